@@ -24,7 +24,7 @@ import torch
 from torch import nn
 
 from .config import ModelConfig, get_profile
-from .data.vocab import EOS_ID
+from .tokens import EOS_ID
 from .decoding import beam_search, greedy_decode
 from .geometry import displacement, sinusoidal_embedding
 from .models.attention import BoxEncoderLayer

@@ -1,6 +1,6 @@
 """Checkpoint I/O: atomic writes, clear errors on corrupt files, and the capture/restore of every RNG state.
 
-A checkpoint is one ``torch.save`` dict (see :func:`crt_core.train.train_run` for what it holds). Writes are
+A checkpoint is one ``torch.save`` dict (see :func:`crt_core.training.train_run` for what it holds). Writes are
 atomic: the bytes go to a temporary file in the same folder, which is flushed and fsync'ed and then moved over
 the target with ``os.replace`` (and the folder is fsync'ed), so a run killed at any moment (SIGKILL included)
 leaves either the old file or the new one, never half of one.

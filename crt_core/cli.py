@@ -23,7 +23,7 @@ def cmd_data_synth(args: argparse.Namespace) -> int:
     from .config import apply_overrides, get_profile
     from .data.stats import dataset_statistics, statistics_table
     from .data.synth import generate_dataset
-    from .data.pfnpic import load_scenes
+    from .data.loading import load_scenes
 
     profile = apply_overrides(get_profile(args.profile), args.set)
     out = Path(args.out)
@@ -34,7 +34,7 @@ def cmd_data_synth(args: argparse.Namespace) -> int:
 
 
 def cmd_data_validate(args: argparse.Namespace) -> int:
-    from .data.pfnpic import validate_command
+    from .data.validate import validate_command
 
     return validate_command(args.dir, langs=tuple(args.lang))
 
@@ -50,7 +50,7 @@ def cmd_data_split(args: argparse.Namespace) -> int:
 
 
 def cmd_data_stats(args: argparse.Namespace) -> int:
-    from .data.pfnpic import load_scenes
+    from .data.loading import load_scenes
     from .data.stats import dataset_statistics, statistics_table
 
     scenes = load_scenes(args.dir, "train", lang=args.lang) + load_scenes(args.dir, "validation", lang=args.lang)
@@ -138,8 +138,8 @@ def cmd_augment(args: argparse.Namespace) -> int:
 
 def cmd_listener(args: argparse.Namespace) -> int:
     from .config import apply_overrides, get_profile
-    from .listener import ListenerConfig, listener_table, load_or_train_listener
-    from .train import prepare_run_data
+    from .evaluation.listener import ListenerConfig, listener_table, load_or_train_listener
+    from .training import prepare_run_data
 
     profile = apply_overrides(get_profile(args.profile), args.set)
     data = prepare_run_data(profile)

@@ -1,7 +1,7 @@
 """``crt train``, ``crt evaluate`` and ``crt grid``: one run, or the experiment grid, from the command line.
 
 Configuration is a profile plus ``--set section.key=value`` overrides (``--set model.d_model=64``); the
-notebooks and the grid call the same functions (:mod:`crt_core.train`, :mod:`crt_core.experiments`).
+notebooks and the grid call the same functions (:mod:`crt_core.training`, :mod:`crt_core.experiments`).
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ def _profile(args: argparse.Namespace):
 
 def cmd_train(args: argparse.Namespace) -> int:
     from .experiments import RunSpec
-    from .train import train_run
+    from .training import train_run
 
     profile = _profile(args)
     spec = RunSpec(args.method, args.condition, args.seed)
@@ -34,7 +34,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .train import evaluate_run
+    from .training import evaluate_run
 
     out = evaluate_run(args.run_dir, split=args.split, checkpoint=args.checkpoint, device=args.device)
     print(json.dumps({k: out[k] for k in ("split", "checkpoint", "step", "metrics", "spice_status")}, indent=1))

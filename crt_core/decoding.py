@@ -29,7 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from .data.vocab import BOS_ID, EOS_ID, PAD_ID
+from .tokens import BOS_ID, EOS_ID, PAD_ID
 from .models.base import CaptionModel, FeatureBatch, map_state
 
 

@@ -8,7 +8,7 @@ A run folder holds:
 
 - ``run.json``: ``{"profile", "method", "condition", "seed", "streams"}``;
 - ``config.json``, ``summary.json``, ``curves/loss.jsonl``, ``curves/valid.jsonl``, ``best.pt``/``last.pt``
-  (from :func:`crt_core.train.train_run`; checkpoints are not committed);
+  (from :func:`crt_core.training.train_run`; checkpoints are not committed);
 - ``predictions.jsonl``: one line per test (image, object): ``{"key", "dest_box", "prediction", "references"}``;
 - ``metrics.json``: the paper's metrics (×100; SPICE ``null`` when unavailable, with ``spice_status``),
   ``dest_accuracy``/``dest_coverage`` (×100), the synthetic target checks ``target_category_accuracy``,
@@ -97,7 +97,7 @@ def load_results(results_dir: str | Path, profile: str | None = None) -> pd.Data
         if profile is not None and run.get("profile") != profile:
             continue
         metrics = json.loads(metrics_file.read_text(encoding="utf-8"))
-        listener_file = metrics_file.parent / "listener.json"     # written by crt_core.listener.listener_table
+        listener_file = metrics_file.parent / "listener.json"     # written by crt_core.evaluation.listener.listener_table
         if listener_file.is_file():
             metrics.update({k: v for k, v in json.loads(listener_file.read_text(encoding="utf-8")).items()
                             if k.startswith("listener_")})
@@ -151,7 +151,7 @@ def destination_gold(scenes: list[Scene]) -> dict[str, str]:
 
 def reference_destination_accuracy(scenes: list[Scene]) -> dict[str, Any]:
     """The destination parser's accuracy on the human (or synthetic) reference sentences: its own ceiling."""
-    from .destination import destination_accuracy
+    from .evaluation.destination import destination_accuracy
 
     sentences, gold = {}, {}
     for s in scenes:
@@ -223,9 +223,9 @@ def _write_json(path: Path, obj: Any) -> None:
 def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scorer, progress: bool = True
             ) -> dict[str, Any]:
     """Train, then evaluate on the test split, one run; a finished run is read back instead."""
-    from .destination import destination_accuracy
-    from .target_check import target_check_scores
-    from .train import evaluate_run, train_run
+    from .evaluation.destination import destination_accuracy
+    from .evaluation.target_check import target_check_scores
+    from .training import evaluate_run, train_run
 
     run_dir = Path(results_dir) / spec.run_id(profile.name)
     if is_finished(run_dir):
@@ -260,9 +260,9 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
 def run_grid(profile: Profile, specs: list[RunSpec], results_dir: str | Path = "results/runs",
              data=None, progress: bool = True) -> pd.DataFrame:
     """Run every spec not yet finished (one METEOR start for the whole grid) and return :func:`load_results`."""
-    from .metrics import Scorer
+    from .evaluation.metrics import Scorer
     from .paths import resolve
-    from .train import prepare_run_data
+    from .training import prepare_run_data
 
     results_dir = resolve(results_dir)
     todo = [s for s in specs if not is_finished(results_dir / s.run_id(profile.name))]

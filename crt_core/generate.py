@@ -113,7 +113,7 @@ class Generator:
 def _vocabulary_for(profile: Profile, ckpt: dict[str, Any], ckpt_path: Path, data_dir: Path) -> Vocabulary:
     """The run's vocabulary rebuilt from ``data_dir``, checked against the checkpoint (size and fingerprint)."""
     from .data.splits import build_splits, samples_of
-    from .train import data_fingerprint, max_train_samples, subset_samples
+    from .training import data_fingerprint, max_train_samples, subset_samples
 
     if not (data_dir / "en.train.jsonl").is_file():
         raise GenerateError(f"{ckpt_path}: field 'config.data.data_root': the training data {data_dir} is not "
@@ -142,7 +142,7 @@ def load_generator(checkpoint: str | Path, data_dir: str | Path | None = None, d
     from .checkpoint import CheckpointError
     from .features import load_backbone
     from .paths import resolve
-    from .train import load_run_model
+    from .training import load_run_model
 
     path = Path(checkpoint)
     if not path.is_file():
@@ -374,7 +374,7 @@ def query_batch(store: Any, image_file: str, object_index: int, dest: str) -> tu
 def filter_sentences(sentences: Sequence[str], dest: str) -> tuple[list[str], int, int]:
     """Dedupe (keeping order) and drop sentences whose parsed destination is not ``dest`` →
     (kept, duplicates, dropped for the destination)."""
-    from .destination import parse_destination
+    from .evaluation.destination import parse_destination
 
     kept, seen, dup, bad = [], set(), 0, 0
     for s in sentences:
@@ -449,7 +449,7 @@ def augment_dataset(gen: Generator, data_dir: str | Path, out_dir: str | Path, n
     from tqdm.auto import tqdm
 
     from .data.bins import load_bin_layout
-    from .data.pfnpic import load_scenes
+    from .data.loading import load_scenes
     from .features import load_or_build_features, stack_batch
     from .features.cache import image_path_of
     from .checkpoint import atomic_write_text

@@ -1,11 +1,11 @@
 """Where a table's numbers come from: the provenance footer of every paper table (DESIGN section 6).
 
 :func:`collect_provenance` reads the run folders of one profile (``results/runs/<run-id>/config.json`` as written
-by :func:`crt_core.train.train_run`, ``run.json`` and ``metrics.json``) and says:
+by :func:`crt_core.training.train_run`, ``run.json`` and ``metrics.json``) and says:
 
 - the data source (synthetic or PFN-PIC), its folder and the split counts from the split manifest;
 - the backbone, its weights file, sha256 and whether they are pretrained or random;
-- the SPICE status (:func:`crt_core.metrics.spice_status` now, plus what the runs recorded);
+- the SPICE status (:func:`crt_core.evaluation.metrics.spice_status` now, plus what the runs recorded);
 - the seeds found, the profile, the git commit (``git rev-parse --short HEAD``; ``"unknown"`` outside a git
   checkout) and the date (UTC).
 
@@ -100,7 +100,7 @@ def collect_provenance(profile_name: str, results_dir: str | Path = "results/run
 
     Fields a run did not record are "missing"; with no runs at all, data/backbone fields are "missing (no runs)".
     """
-    from .metrics import spice_status
+    from .evaluation.metrics import spice_status
 
     results_dir = Path(results_dir)
     dirs = run_dirs(results_dir, profile_name) if results_dir.is_dir() else []

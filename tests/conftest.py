@@ -39,7 +39,7 @@ def one_torch_thread():
 def trained_smoke_run(tmp_path_factory, smoke_dataset) -> Path:
     """A smoke CRT run trained once per test session (shared through the session's base temp folder)."""
     from crt_core.config import get_profile
-    from crt_core.train import prepare_run_data, train_run
+    from crt_core.training import prepare_run_data, train_run
 
     base = tmp_path_factory.getbasetemp()
     run_dir = base / "crt-smoke-run"

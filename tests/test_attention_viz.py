@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 import torch
 
-from crt_core.attention_viz import (Pick, PredictionsError, SampleVerdict, encoder_attention,
-                                    encoder_attention_figure, explorer, load_predictions, per_sample_cider,
-                                    pick_examples, qualitative_figure, region_labels, render_query,
-                                    sample_batch, token_attention, token_attention_figure, verdicts)
+from crt_core.evaluation.attention_viz import (Pick, SampleVerdict, encoder_attention, encoder_attention_figure,
+                                               load_predictions, per_sample_cider, pick_examples,
+                                               qualitative_figure, region_labels, token_attention,
+                                               token_attention_figure, verdicts)
+from crt_core.evaluation.explorer import explorer, render_query, sample_batch
+from crt_core.experiments import PredictionsError
 from crt_core.config import get_profile
 from crt_core.data.bins import quadrant_bins
 from crt_core.data.records import ref_key

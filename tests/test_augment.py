@@ -8,7 +8,7 @@ import torch
 
 from crt_core.cli import main
 from crt_core.data.bins import quadrant_bins
-from crt_core.data.pfnpic import load_scenes
+from crt_core.data.loading import load_scenes
 from crt_core.data.records import BBox, Scene, SceneObject
 from crt_core.data.validate import validate_dataset
 from crt_core.generate import (Decoding, augment_dataset, filter_sentences, load_generator,

@@ -11,7 +11,7 @@ import torch
 
 from crt_core.checkpoint import load_checkpoint, seed_everything
 from crt_core.models import build_model
-from crt_core.train import profile_from_dict
+from crt_core.training import profile_from_dict
 
 
 def _free_port() -> int:
@@ -24,7 +24,7 @@ def test_two_gloo_ranks_end_with_identical_weights(tmp_path):
     run_dir, dump = tmp_path / "run", tmp_path / "weights"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nnodes", "1", "--nproc-per-node", "2",
            "--master-addr", "127.0.0.1", "--master-port", str(_free_port()),
-           "-m", "crt_core.train", "--tiny-test", str(run_dir), "--epochs", "2", "--checkpoint-every", "4",
+           "-m", "crt_core.training.tiny", "--tiny-test", str(run_dir), "--epochs", "2", "--checkpoint-every", "4",
            "--dump-weights", str(dump)]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "GLOO_SOCKET_IFNAME": "lo"}
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)

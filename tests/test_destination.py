@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from crt_core.destination import destination_accuracy, find_locations, parse_destination, tokens_of
+from crt_core.evaluation.destination import destination_accuracy, find_locations, parse_destination, tokens_of
 
 # (sentence, expected destination). Sources differ from destinations wherever a source is given.
 CASES: list[tuple[str, str | None]] = [

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from crt_core.cli import main
-from crt_core.data.pfnpic import load_scenes
+from crt_core.data.loading import load_scenes
 from crt_core.data.records import BBox
 from crt_core.generate import (Decoding, GenerateError, generate_for_image, load_context_boxes, load_generator,
                                parse_box)

@@ -8,7 +8,7 @@ import torch
 
 from crt_core.checkpoint import CheckpointError
 from crt_core.data.vocab import Vocabulary
-from crt_core.listener import (ListenerConfig, augmentation_experiment, examples_from_augmented,
+from crt_core.evaluation.listener import (ListenerConfig, augmentation_experiment, examples_from_augmented,
                                examples_from_predictions, examples_from_scenes, listener_accuracy, listener_table,
                                load_listener, save_listener, score_run_with_listener, summarise_augmentation,
                                train_listener)
@@ -29,7 +29,7 @@ def profile(tmp_path_factory, smoke_dataset):
 
 @pytest.fixture(scope="module")
 def data(profile):
-    from crt_core.train import prepare_run_data
+    from crt_core.training import prepare_run_data
 
     return prepare_run_data(profile)
 

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from crt_core import metrics
-from crt_core.metrics import (CORENLP_JARS, MetricsInputError, ScoreResult, Scorer, cider_d, parse_java_version,
+from crt_core.evaluation import metrics
+from crt_core.evaluation.metrics import (CORENLP_JARS, MetricsInputError, ScoreResult, Scorer, cider_d, parse_java_version,
                               selection_metric, spice_command, spice_status, validate_inputs)
 
 HAS_JAVA = shutil.which("java") is not None

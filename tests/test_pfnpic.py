@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
-from crt_core.data.pfnpic import DataError, DataWarning, Problem, load_scenes, read_jsonl, read_split
+from crt_core.data.loading import load_scenes
+from crt_core.data.pfnpic import DataError, DataWarning, Problem, read_jsonl, read_split
 from crt_core.data.records import BBox
 from crt_core.data.validate import validate_command, validate_dataset
 
@@ -149,12 +150,11 @@ def test_clean_dataset_exits_0(dataset: Path) -> None:
     assert report.ok and report.errors == [] and report.warnings == []
 
 
-def test_validator_is_also_importable_from_pfnpic() -> None:
+def test_parser_does_not_reach_up_to_the_validator() -> None:
+    """The layers go records → pfnpic → validate → loading; the parser names neither layer above it."""
     from crt_core.data import pfnpic
 
-    assert pfnpic.validate_command is validate_command and pfnpic.validate_dataset is validate_dataset
-    with pytest.raises(AttributeError):
-        pfnpic.no_such_name
+    assert not hasattr(pfnpic, "validate_command") and not hasattr(pfnpic, "load_scenes")
 
 
 def test_data_error_format_and_pickling() -> None:

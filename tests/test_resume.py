@@ -1,6 +1,6 @@
 """Exact resume: a run killed with SIGKILL mid-run and restarted ends bit-identical to an uninterrupted run.
 
-Both runs are real subprocesses of the tiny in-memory job (``python -m crt_core.train --tiny-test RUN``), so
+Both runs are real subprocesses of the tiny in-memory job (``python -m crt_core.training.tiny --tiny-test RUN``), so
 the comparison covers everything a fresh process has to restore: weights, Adam moments, the schedule step, the
 data order and position, and the python/numpy/torch RNG states (dropout is on in the tiny model).
 """
@@ -18,14 +18,15 @@ import pytest
 import torch
 
 from crt_core.checkpoint import CheckpointError, load_checkpoint
-from crt_core.train import tiny_job, tiny_score, train_run
+from crt_core.training import train_run
+from crt_core.training.tiny import tiny_job, tiny_score
 
 EPOCHS = 3
 TOTAL_STEPS = EPOCHS * 12      # tiny_job: 48 train samples, batch 4
 
 
 def _cmd(run_dir: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "crt_core.train", "--tiny-test", str(run_dir), "--epochs", str(EPOCHS),
+    return [sys.executable, "-m", "crt_core.training.tiny", "--tiny-test", str(run_dir), "--epochs", str(EPOCHS),
             "--checkpoint-every", "3", *extra]
 
 

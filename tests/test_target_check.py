@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from crt_core.data.records import BBox, Scene, SceneObject
-from crt_core.target_check import check_target, target_check_scores
+from crt_core.evaluation.target_check import check_target, target_check_scores
 
 RED_CAN = {"category": "can", "colours": ["red"]}
 

@@ -12,10 +12,11 @@ from crt_core.checkpoint import CheckpointError, atomic_write_bytes, load_checkp
 from crt_core.config import TrainConfig
 from crt_core.data.records import Sample
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID
-from crt_core.train import (TrainingData, caption_loss, epochs_for, evaluate_run, learning_rate, max_train_samples,
-                            noam_factor,
-                            profile_from_dict, resolve_device, schedule_record, subset_samples, tiny_job, tiny_score,
-                            train_run)
+from crt_core.training import (TrainingData, caption_loss, epochs_for, evaluate_run, learning_rate,
+                               max_train_samples, noam_factor, profile_from_dict, schedule_record, subset_samples,
+                               train_run)
+from crt_core.training.distributed import resolve_device
+from crt_core.training.tiny import tiny_job, tiny_score
 
 
 # ---------------------------------------------------------------------------------------------------------------

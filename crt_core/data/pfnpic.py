@@ -13,8 +13,8 @@ the validator (``validate.py``) collects them all. Keys we do not know (the synt
 ``"synthetic"``, say) are kept in ``extra`` and never needed.
 
 - :func:`read_jsonl` / :func:`read_split`: parse only (no image access).
-- :func:`load_scenes`: the training path; also checks every image and box (``validate.check_split_file``),
-  raises on any error and clips partly-outside boxes.
+- The training path, which also checks every image and box, is :func:`crt_core.data.loading.load_scenes`; the
+  validator that collects every problem is ``validate.py``. Both build on this module, never the reverse.
 """
 from __future__ import annotations
 
@@ -328,7 +328,7 @@ def read_jsonl(path: str | Path, image_dir: str | Path | None = None) -> list[Sc
     """Read one PFN-PIC jsonl file. ``image_dir`` defaults to ``image_file/`` beside it (the PFN-PIC layout).
 
     Raises :class:`DataError` on the first bad line; warnings (blank lines, ...) go to ``warnings`` as
-    :class:`DataWarning`. Images are not opened here; :func:`load_scenes` checks them.
+    :class:`DataWarning`. Images are not opened here; :func:`crt_core.data.loading.load_scenes` checks them.
     """
     path = Path(path)
     if not path.is_file():
@@ -351,63 +351,3 @@ def read_jsonl(path: str | Path, image_dir: str | Path | None = None) -> list[Sc
 def read_split(data_dir: str | Path, name: str, lang: str = "en") -> list[Scene]:
     """``data_dir/<lang>.<name>.jsonl`` with images under ``data_dir/image_file/``."""
     return read_jsonl(split_path(data_dir, name, lang), Path(data_dir) / IMAGE_DIR)
-
-
-def load_scenes(data_dir: str | Path, name: str, clip_partial: bool = True, lang: str = "en",
-                decode_images: bool = True) -> list[Scene]:
-    """The training path: read a split, check every image and box, raise :class:`DataError` on any error.
-
-    Also an error: an image that the other split file of the same language holds too.
-
-    Boxes partly outside their image are clipped to it when ``clip_partial`` (kept as they are otherwise) and
-    reported with one :class:`DataWarning`. The error raised is the first one; its message says how many more
-    there are (``crt data validate DIR`` lists them all).
-    """
-    from .validate import check_split_file, first_lines, mark_cross_split_duplicates  # (avoids an import cycle)
-
-    path = split_path(data_dir, name, lang)
-    if not path.is_file():
-        raise missing_file_problem(path).to_error()
-    other = split_path(data_dir, SPLITS[1 - SPLITS.index(name)], lang)
-    try:
-        check = check_split_file(path, Path(data_dir) / IMAGE_DIR, decode_images=decode_images)
-        if other.is_file():  # an image in both splits would leak test images into training
-            mark_cross_split_duplicates(check, first_lines(other))
-    except OSError as err:
-        raise DataError(getattr(err, "filename", None) or path, 0, FILE_FIELD,
-                        f"cannot read the file: {err.strerror or err}") from None
-    errors = check.errors
-    if errors:
-        first = errors[0]
-        more = f" (and {len(errors) - 1} more errors; `crt data validate {data_dir}` lists them all)" \
-            if len(errors) > 1 else ""
-        raise DataError(first.file, first.line, first.field, first.message + more)
-    clipped = [p for p in check.warnings if p.field.endswith(".bbox")]  # box_bounds_problem's warnings
-    others = [p for p in check.warnings if p not in clipped]
-    _warn_all(others)
-    if clipped:
-        action = "clipped them to the image" if clip_partial else "kept them unclipped (clip_partial=False)"
-        warnings.warn(f"{path}: {len(clipped)} boxes partly outside their image; {action}; first: {clipped[0]}",
-                      DataWarning, stacklevel=2)
-    scenes = [p.scene for p in check.lines if p.scene is not None]
-    if clip_partial:
-        for scene in scenes:
-            w, h = check.image_sizes[scene.image_file]
-            for obj in scene.objects:
-                x0, y0, x1, y1 = obj.bbox.xyxy
-                if x0 < 0 or y0 < 0 or x1 > w or y1 > h:
-                    obj.bbox = obj.bbox.clipped(w, h)
-    return scenes
-
-
-_FROM_VALIDATE = ("ValidationReport", "validate_dataset", "validate_command")
-
-
-def __getattr__(name: str) -> Any:
-    """``from crt_core.data.pfnpic import validate_command`` works too (the validator lives in validate.py,
-    which builds on this module, so it is fetched lazily here; PEP 562)."""
-    if name in _FROM_VALIDATE:
-        from . import validate
-
-        return getattr(validate, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

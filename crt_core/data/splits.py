@@ -81,7 +81,7 @@ def build_splits(data_dir: str | Path, data_cfg: DataConfig, out_dir: str | Path
                  lang: str = "en") -> Splits:
     """Read en.train/en.validation, split en.train by image, build the vocabulary on train and write
     ``manifest.json`` and ``vocab.json`` into ``out_dir`` (default ``DATA/splits/seed<N>``)."""
-    from .pfnpic import load_scenes
+    from .loading import load_scenes
 
     data_dir = Path(data_dir)
     train_all = load_scenes(data_dir, "train", lang=lang)

@@ -53,7 +53,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..config import ModelConfig
-from ..data.vocab import SPECIALS
+from ..tokens import SPECIALS
 from .base import CaptionModel, FeatureBatch
 from .lstm_attention import AttentionLSTMCore, InitialState, check_grid, check_tokens
 

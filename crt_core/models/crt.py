@@ -26,7 +26,7 @@ import torch
 from torch import Tensor, nn
 
 from ..config import STREAMS, ModelConfig
-from ..data.vocab import PAD_ID
+from ..tokens import PAD_ID
 from ..geometry import displacement, sinusoidal_embedding
 from .attention import AttentionCapture, BoxEncoderLayer, FeedForward, MultiHeadAttention
 from .base import ROLE_OF_STREAM, ROLE_PAD, CaptionModel, FeatureBatch

@@ -23,7 +23,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from ..data.vocab import PAD_ID
+from ..tokens import PAD_ID
 
 
 def soft_attention(feats_proj: Tensor, hidden_proj: Tensor, score_weight: Tensor) -> Tensor:

@@ -1,5 +1,6 @@
 """Attention and qualitative figures (notebook 05): the paper's Fig. 5, per-token cross-attention drawn on the
-image, the encoder's ω_G and ω as region × region heatmaps, and a small interactive explorer.
+image and the encoder's ω_G and ω as region × region heatmaps (the interactive explorer is in
+:mod:`.explorer`).
 
 Choices (documented here once, cited by the notebook):
 
@@ -37,12 +38,12 @@ import torch
 from matplotlib.patches import Rectangle
 from torch import Tensor
 
-from .data.records import DEST_CODES, BBox, Sample, Scene, ref_key
-from .experiments import PREDICTION_FIELDS, PredictionsError
-from .experiments import load_predictions as _load_predictions
-from .data.vocab import EOS_ID, PAD_ID, Vocabulary, tokenize
-from .models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, CaptionModel, FeatureBatch
-from .viz import CONTEXT_COLOUR, DESTINATION_COLOUR, TARGET_COLOUR, draw_scene, heatmap
+from ..data.records import BBox, Scene, ref_key
+from ..experiments import PREDICTION_FIELDS
+from ..experiments import load_predictions as _load_predictions
+from ..data.vocab import EOS_ID, PAD_ID, Vocabulary, tokenize
+from ..models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, CaptionModel, FeatureBatch
+from ..viz import CONTEXT_COLOUR, DESTINATION_COLOUR, TARGET_COLOUR, draw_scene, heatmap
 
 ROLE_COLOURS = {ROLE_TARGET: TARGET_COLOUR, ROLE_DESTINATION: DESTINATION_COLOUR, ROLE_CONTEXT: CONTEXT_COLOUR}
 MAX_ALPHA = 0.75
@@ -59,7 +60,7 @@ def load_predictions(path: str | Path) -> dict[str, dict[str, Any]]:
 
 
 def per_sample_cider(predictions: Mapping[str, str], references: Mapping[str, Sequence[str]]) -> dict[str, float]:
-    """Per-sample CIDEr-D ×100 (:func:`crt_core.metrics.cider_d`) on PTB-style tokens (``vocab.tokenize``,
+    """Per-sample CIDEr-D ×100 (:func:`crt_core.evaluation.metrics.cider_d`) on PTB-style tokens (``vocab.tokenize``,
     the tokenisation the scorer applies), without starting Java."""
     from .metrics import cider_d
 
@@ -186,9 +187,9 @@ def pick_examples(items: Sequence[SampleVerdict], success_min: float | None = No
 # the paper's Fig. 5
 
 
-def _scene_image(scene: Scene, data_dir: str | Path | None) -> np.ndarray:
+def scene_image(scene: Scene, data_dir: str | Path | None) -> np.ndarray:
     """The scene's image as an (H, W, 3) array in [0, 1]."""
-    from .features import image_path_of, load_image
+    from ..features import image_path_of, load_image
 
     path = Path(scene.image_path) if scene.image_path else None
     if path is None or not path.is_file():
@@ -202,9 +203,9 @@ def _scene_image(scene: Scene, data_dir: str | Path | None) -> np.ndarray:
 
 def scene_bins(scene: Scene, data_dir: str | Path) -> dict[str, BBox]:
     """The dataset's bin boxes (``bins.json`` or the quadrants) at the size of ``scene``'s image."""
-    from .data.bins import load_bin_layout
+    from ..data.bins import load_bin_layout
 
-    image = _scene_image(scene, data_dir)
+    image = scene_image(scene, data_dir)
     return load_bin_layout(data_dir, image.shape[1], image.shape[0])
 
 
@@ -233,7 +234,7 @@ def qualitative_figure(scenes: Sequence[Scene], picks: Sequence[Pick],
     fig, axes = plt.subplots(1, len(picks), figsize=(4.6 * len(picks), 5.4), squeeze=False)
     for ax, pick in zip(axes[0], picks):
         scene, index = _scene_by_key(scenes, pick.key)
-        draw_scene(scene, _scene_image(scene, data_dir), target_index=index, bins=dict(bins), show_context=False,
+        draw_scene(scene, scene_image(scene, data_dir), target_index=index, bins=dict(bins), show_context=False,
                    ax=ax)
         ax.set_title(textwrap.fill(f"{pick.key} — {pick.label}", width=wrap + 12), fontsize=8)
         lines = [_wrap("Reference", scene.objects[index].instructions[0], wrap)]
@@ -301,7 +302,7 @@ def token_attention(model: CaptionModel, batch: FeatureBatch, vocab: Vocabulary,
                     layer: int = -1, head: int | None = None) -> TokenAttention:
     """Greedy-decode one sample with ``return_attention=True`` and keep, per emitted token, the decoder's
     cross-attention over the regions: layer ``layer`` (default the last), mean over heads or head ``head``."""
-    from .decoding import greedy_decode
+    from ..decoding import greedy_decode
 
     if batch.batch_size != 1:
         raise ValueError(f"token_attention: expected a one-sample batch, got {batch.batch_size}")
@@ -420,111 +421,3 @@ def encoder_attention_figure(layers: Sequence[Mapping[str, Any]], head: int | No
             m = m.mean(axis=0) if head is None else m[head]
             heatmap(m, labels, labels, f"layer {i + 1}: {symbol}, {which}", ax=axes[i, j])
     return fig
-
-
-# ================================================================================================================
-# one query (scene, target, destination) and the explorer
-
-
-def sample_batch(store: Any, image_file: str, object_index: int, dest: str | None = None) -> FeatureBatch:
-    """The one-sample FeatureBatch of (image, object) from a run's FeatureStore; ``dest`` asks for another
-    destination bin than the annotated one (the bin's stored crop feature and box replace region 1)."""
-    sample = Sample(image_file, object_index, 0)
-    batch = store.batch([sample])
-    if dest is None:
-        return batch
-    if dest not in DEST_CODES:
-        raise ValueError(f"dest must be one of {DEST_CODES}, got {dest!r}")
-    images = getattr(store, "images", None)
-    if images is None or image_file not in images:
-        raise ValueError(f"{type(store).__name__} has no per-bin features for {image_file!r}; cannot change the "
-                         f"destination")
-    f = images[image_file]
-    d = DEST_CODES.index(dest)
-    batch.region_feats[0, 1] = f.bin_feats[d].float()
-    batch.region_boxes[0, 1] = f.bin_boxes[d].float()
-    return batch
-
-
-@dataclass
-class Query:
-    """One rendering of the explorer: the sentence and its figure."""
-
-    image_file: str
-    object_index: int
-    dest: str
-    attention: TokenAttention
-    figure: Any
-
-
-def render_query(model: CaptionModel, store: Any, vocab: Vocabulary, scene: Scene, object_index: int,
-                 max_len: int, dest: str | None = None, data_dir: str | Path | None = None,
-                 columns: int = 6) -> Query:
-    """Decode (scene, target, destination) greedily and draw its per-token attention panels (the target's box
-    light blue, the destination bin's red, context yellow)."""
-    dest = dest or scene.objects[object_index].dest_box
-    batch = sample_batch(store, scene.image_file, object_index, dest)
-    att = token_attention(model, batch, vocab, max_len)
-    image = _scene_image(scene, data_dir)
-    fig = token_attention_figure(image, att, columns=columns)
-    return Query(scene.image_file, object_index, dest, att, fig)
-
-
-def explorer(model: CaptionModel, store: Any, vocab: Vocabulary, scenes: Sequence[Scene],
-             max_len: int, data_dir: str | Path | None = None,
-             interactive: bool | None = None) -> Any:
-    """An ipywidgets explorer: pick a scene, a target and a destination; see the sentence and its attention.
-
-    It always shows one static rendering first (the first scene's first object), so a headless run (papermill,
-    nbval) or a missing ipywidgets still gives a figure; then, when ipywidgets imports and ``interactive`` is
-    not False, it returns the widget (``None`` otherwise, after saying why).
-    """
-    if not scenes:
-        raise ValueError("explorer: no scenes")
-    first = render_query(model, store, vocab, scenes[0], 0, max_len, data_dir=data_dir)
-    print(f"static rendering: {first.image_file} object 0 → destination {first.dest}: “{first.attention.sentence}”")
-    _display(first.figure)
-    plt.close(first.figure)
-    if interactive is False:
-        print("explorer: interactive=False; open the notebook in JupyterLab for the interactive version")
-        return None
-    try:
-        import ipywidgets as widgets
-    except ImportError:
-        print("explorer: ipywidgets is not installed; the explorer is interactive (pip install ipywidgets); "
-              "showing the static rendering only")
-        return None
-    by_name = {s.image_file: s for s in scenes}
-    scene_w = widgets.Dropdown(options=list(by_name), value=scenes[0].image_file, description="scene")
-    target_w = widgets.Dropdown(options=list(range(len(scenes[0].objects))), value=0, description="target")
-    dest_w = widgets.ToggleButtons(options=list(DEST_CODES), value=first.dest, description="destination")
-    out = widgets.Output()
-
-    def refresh(*_: Any) -> None:
-        scene = by_name[scene_w.value]
-        with out:
-            out.clear_output(wait=True)
-            q = render_query(model, store, vocab, scene, int(target_w.value), max_len, dest=dest_w.value,
-                             data_dir=data_dir)
-            print(f"“{q.attention.sentence}”")
-            _display(q.figure)
-            plt.close(q.figure)
-
-    def scene_changed(*_: Any) -> None:
-        target_w.options = list(range(len(by_name[scene_w.value].objects)))
-        target_w.value = 0
-        refresh()
-
-    scene_w.observe(scene_changed, names="value")
-    target_w.observe(refresh, names="value")
-    dest_w.observe(refresh, names="value")
-    print("explorer: interactive; change the scene, target or destination above the plot (needs a live kernel)")
-    return widgets.VBox([widgets.HBox([scene_w, target_w]), dest_w, out])
-
-
-def _display(fig: Any) -> None:
-    try:
-        from IPython.display import display
-    except ImportError:
-        return
-    display(fig)

@@ -40,7 +40,7 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from .data.records import DEST_CODES
+from ..data.records import DEST_CODES
 
 VERTICAL = {"top": "t", "upper": "t", "up": "t", "bottom": "b", "lower": "b", "down": "b"}
 HORIZONTAL = {"left": "l", "right": "r"}

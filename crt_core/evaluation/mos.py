@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from .data.records import DEST_NAMES, Scene, ref_key
+from ..data.records import DEST_NAMES, Scene, ref_key
 
 SYSTEMS = ("reference", "aben", "crt")
 SHEET_COLUMNS = ("row_id", "item_id", "image", "target_box", "destination", "sentence", "rating")
@@ -193,12 +193,12 @@ def make_mos_sheet(profile: str, results_dir: str | Path = "results/runs", out_d
                    ) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, Path]]:
     """The blinded sheet of the profile's test split: references, the ABEN and the CRT (all streams) run of
     ``run_seed`` (default: the profile's first seed); written with :func:`write_mos_files`."""
-    from .config import get_profile
-    from .data.pfnpic import load_scenes
-    from .data.prepare import ensure_dataset
+    from ..config import get_profile
+    from ..data.loading import load_scenes
+    from ..data.prepare import ensure_dataset
     from .error_analysis import read_predictions
-    from .experiments import RunSpec
-    from .paths import resolve
+    from ..experiments import RunSpec
+    from ..paths import resolve
 
     prof = get_profile(profile)
     run_seed = prof.seeds[0] if run_seed is None else run_seed

@@ -24,9 +24,9 @@ import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from .data.records import Scene, ref_key
-from .data.synth_language import ADJ_OF_MANY, ADJ_OF_TWO, CATEGORY_WORDS, pluralise
-from .data.synth_scene import COLOURS
+from ..data.records import Scene, ref_key
+from ..data.synth_language import ADJ_OF_MANY, ADJ_OF_TWO, CATEGORY_WORDS, pluralise
+from ..data.synth_scene import COLOURS
 
 COLOUR_SYNONYMS: dict[str, str] = {**{c: c for c in COLOURS}, "gray": "grey"}
 BIN_LOCATION_WORDS = {"left", "right", "top", "bottom", "upper", "lower"}

@@ -35,8 +35,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from .data.records import DEST_CODES, Scene
-from .data.vocab import PAD_ID, Vocabulary
+from ..data.records import DEST_CODES, Scene
+from ..data.vocab import PAD_ID, Vocabulary
 
 
 @dataclass
@@ -122,7 +122,7 @@ def examples_from_scenes(scenes: Sequence[Scene]) -> list[ListenerExample]:
 def examples_from_predictions(path: str | Path) -> list[ListenerExample]:
     """A run's ``predictions.jsonl`` (``{"key": "<image>#<object>", "dest_box", "prediction"}`` per line), read
     and checked by :func:`crt_core.experiments.load_predictions`."""
-    from .experiments import load_predictions
+    from ..experiments import load_predictions
 
     out = []
     for key, row in load_predictions(path, required=("dest_box", "prediction")).items():
@@ -135,7 +135,7 @@ def examples_from_augmented(data_dir: str | Path, images: set[str] | None = None
                             split: str = "train") -> list[ListenerExample]:
     """The generated instructions of a ``crt augment`` folder, mapped back to the source object
     (``generated.source_object``); only ``images`` when given (e.g. the train split, never valid/test)."""
-    from .data.pfnpic import load_scenes
+    from ..data.loading import load_scenes
 
     import warnings
 
@@ -159,7 +159,7 @@ def examples_from_augmented(data_dir: str | Path, images: set[str] | None = None
 def collate(examples: Sequence[ListenerExample], store: Any, vocab: Vocabulary) -> dict[str, Tensor]:
     """Examples → padded tensors: tokens (B, L), obj_feats (B, N, D), obj_boxes (B, N, 4), obj_mask (B, N),
     bin_feats (B, 4, D), bin_boxes (B, 4, 4), target (B,), dest (B,)."""
-    from .train import encode_instructions
+    from ..training import encode_instructions
 
     feats = [store.images[e.image_file] for e in examples]
     for e, f in zip(examples, feats):
@@ -274,7 +274,7 @@ def vocab_hash(vocab: Vocabulary) -> str:
 
 
 def save_listener(path: str | Path, listener: Listener, vocab: Vocabulary, meta: dict[str, Any]) -> None:
-    from .checkpoint import save_checkpoint
+    from ..checkpoint import save_checkpoint
 
     save_checkpoint(path, {"model": listener.state_dict(), "config": asdict(listener.cfg),
                            "vocab_size": listener.vocab_size, "feat_dim": listener.feat_dim,
@@ -283,7 +283,7 @@ def save_listener(path: str | Path, listener: Listener, vocab: Vocabulary, meta:
 
 def load_listener(path: str | Path, vocab: Vocabulary) -> Listener:
     """A saved listener; refuses one trained with another vocabulary."""
-    from .checkpoint import CheckpointError, load_checkpoint
+    from ..checkpoint import CheckpointError, load_checkpoint
 
     ckpt = load_checkpoint(path)
     if ckpt.get("vocab_sha") != vocab_hash(vocab):
@@ -295,7 +295,7 @@ def load_listener(path: str | Path, vocab: Vocabulary) -> Listener:
 
 
 def listener_dir(profile_name: str, root: str | Path = "results/listener") -> Path:
-    from .paths import resolve
+    from ..paths import resolve
 
     return resolve(root) / profile_name
 
@@ -306,8 +306,8 @@ def load_or_train_listener(profile: Any, data: Any = None, cfg: ListenerConfig |
     """The profile's listener: loaded from ``out_dir`` (default ``results/listener/<profile>``) when it was
     trained with this config and vocabulary, else trained on the train split and saved with a report of its
     accuracy on the valid and test references (the ceiling) and chance."""
-    from .checkpoint import CheckpointError, atomic_write_text
-    from .train import prepare_run_data
+    from ..checkpoint import CheckpointError, atomic_write_text
+    from ..training import prepare_run_data
 
     cfg = cfg or ListenerConfig()
     data = data if data is not None else prepare_run_data(profile)
@@ -356,12 +356,12 @@ def listener_table(results_dir: str | Path, profile: Any, data: Any = None, list
     are also written to ``RUN/listener.json``."""
     import pandas as pd
 
-    from .checkpoint import atomic_write_text
-    from .config import get_profile
-    from .experiments import aggregate, load_results
-    from .train import prepare_run_data
+    from ..checkpoint import atomic_write_text
+    from ..config import get_profile
+    from ..experiments import aggregate, load_results
+    from ..training import prepare_run_data
 
-    from .paths import resolve
+    from ..paths import resolve
 
     profile = get_profile(profile) if isinstance(profile, str) else profile
     results_dir = resolve(results_dir)

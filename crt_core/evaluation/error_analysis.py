@@ -7,9 +7,9 @@ error), MTE 12 (minor target error), DE 0 (destination error), SE 7 (syntax erro
 writes one row each: key, image, target description, reference(s), generated sentence, one column per category
 (1 = error, 0 = no error, empty = not yet annotated) and ``auto_labels``, the categories filled automatically:
 
-- **DE** (any data): :func:`crt_core.destination.parse_destination` of the sentence differs from the requested
+- **DE** (any data): :func:`crt_core.evaluation.destination.parse_destination` of the sentence differs from the requested
   ``dest_box`` (no destination named counts as an error).
-- **STE / MTE** (synthetic data only): :func:`crt_core.target_check.check_target` against the generator's
+- **STE / MTE** (synthetic data only): :func:`crt_core.evaluation.target_check.check_target` against the generator's
   metadata. A wrong (or no) category is STE. With the right category, exactly one wrong colour word is MTE; two
   or more wrong colours describe another object, so they are STE.
 - **SE / O** are left empty for a human.
@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .data.records import DEST_NAMES, Scene, ref_key
+from ..data.records import DEST_NAMES, Scene, ref_key
 from .destination import parse_destination
 from .target_check import check_target, synthetic_meta
 
@@ -37,7 +37,7 @@ REFERENCE_SEPARATOR = " || "
 
 def read_predictions(run_dir: str | Path) -> dict[str, str]:
     """key → generated sentence from ``run_dir/predictions.jsonl`` (see :mod:`crt_core.experiments`)."""
-    from .experiments import load_predictions
+    from ..experiments import load_predictions
 
     rows = load_predictions(Path(run_dir) / "predictions.jsonl", required=("prediction",))
     return {key: row["prediction"] for key, row in rows.items()}
@@ -45,7 +45,7 @@ def read_predictions(run_dir: str | Path) -> dict[str, str]:
 
 def _image_name(scene: Scene) -> str:
     """The image's path relative to the project root when it lies inside it, else as stored."""
-    from .paths import project_root
+    from ..paths import project_root
 
     if not scene.image_path:
         return scene.image_file
@@ -186,11 +186,11 @@ def make_error_sheet(profile: str, results_dir: str | Path = "results/runs",
                      run_seed: int | None = None) -> tuple[pd.DataFrame, Path, str]:
     """The sheet of the profile's CRT (all streams) run on its test split, saved as ``<profile>_sheet.csv``.
     ``run_seed`` defaults to the profile's first seed."""
-    from .config import get_profile
-    from .data.pfnpic import load_scenes
-    from .data.prepare import ensure_dataset
-    from .experiments import RunSpec
-    from .paths import resolve
+    from ..config import get_profile
+    from ..data.loading import load_scenes
+    from ..data.prepare import ensure_dataset
+    from ..experiments import RunSpec
+    from ..paths import resolve
 
     prof = get_profile(profile)
     run_seed = prof.seeds[0] if run_seed is None else run_seed

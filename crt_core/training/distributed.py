@@ -1,0 +1,96 @@
+"""Devices, DDP and autocast: what a run needs to know about where it runs.
+
+Launch with ``torchrun`` for DDP (gloo on CPU, nccl on GPU); a single process gets a no-op
+:class:`DistContext`, so the loop calls the same helpers either way.
+"""
+from __future__ import annotations
+
+import os
+from contextlib import nullcontext
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+
+def resolve_device(name: str, local_rank: int = 0) -> torch.device:
+    """``auto`` → ``cuda:<local_rank>`` when CUDA is available, else ``cpu``; ``cuda`` without CUDA raises."""
+    if name == "auto":
+        return torch.device(f"cuda:{local_rank}") if torch.cuda.is_available() else torch.device("cpu")
+    device = torch.device(name)
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise RuntimeError(f"train.device={name!r} but CUDA is not available; use 'auto' or 'cpu'")
+        if device.index is None:
+            device = torch.device(f"cuda:{local_rank}")
+    return device
+
+
+@dataclass
+class DistContext:
+    rank: int = 0
+    local_rank: int = 0
+    world_size: int = 1
+    owns_group: bool = False
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    @property
+    def enabled(self) -> bool:
+        return self.world_size > 1
+
+
+def init_distributed(device_name: str) -> DistContext:
+    """Join the process group that ``torchrun`` describes (WORLD_SIZE/RANK/LOCAL_RANK), if any.
+
+    Backend: nccl when the run trains on CUDA, gloo on CPU. A single process returns a no-op context.
+    """
+    import torch.distributed as dist
+
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return DistContext()
+    rank, local_rank = int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0"))
+    owns = False
+    if not dist.is_initialized():
+        on_cuda = resolve_device(device_name, local_rank).type == "cuda"
+        if on_cuda:
+            torch.cuda.set_device(local_rank)
+        dist.init_process_group(backend="nccl" if on_cuda else "gloo")
+        owns = True
+    return DistContext(rank=rank, local_rank=local_rank, world_size=world, owns_group=owns)
+
+
+def gather_objects(ctx: DistContext, obj: Any) -> list[Any]:
+    if not ctx.enabled:
+        return [obj]
+    import torch.distributed as dist
+
+    out: list[Any] = [None] * ctx.world_size
+    dist.all_gather_object(out, obj)
+    return out
+
+
+def barrier(ctx: DistContext) -> None:
+    if ctx.enabled:
+        import torch.distributed as dist
+
+        dist.barrier()
+
+
+def mean_over_ranks(ctx: DistContext, values: list[float]) -> list[float]:
+    if not ctx.enabled:
+        return values
+    import torch.distributed as dist
+
+    t = torch.tensor(values, dtype=torch.float64, device="cuda" if dist.get_backend() == "nccl" else "cpu")
+    dist.all_reduce(t)
+    return (t / ctx.world_size).tolist()
+
+
+def autocast_context(device: torch.device, bf16: bool):
+    if bf16 and device.type == "cuda":
+        return torch.autocast(device_type="cuda", dtype=torch.bfloat16)
+    return nullcontext()

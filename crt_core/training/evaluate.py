@@ -1,0 +1,76 @@
+"""A finished run on a split: restore its checkpoint, beam-search one sentence per (image, object), score it.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ..checkpoint import CheckpointError, atomic_write_text, load_checkpoint
+from ..config import DecodeConfig, Profile
+from ..models.base import CaptionModel
+from .distributed import resolve_device
+from .feeder import RunData, prepare_run_data
+from .run_config import profile_from_dict
+from .validation import ScoreFn, finite_scores, generate_sentences, object_queries
+
+
+def load_run_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[CaptionModel, Profile, dict]:
+    """A model restored from ``best.pt``/``last.pt`` → (model in eval mode, run profile, checkpoint)."""
+    from ..models import build_model
+
+    ckpt = load_checkpoint(path, map_location="cpu")
+    profile = profile_from_dict(ckpt["config"], where=f"{path}: field 'config'")
+    model = build_model(profile.model)
+    try:
+        model.load_state_dict(ckpt["model"])
+    except RuntimeError as err:
+        raise CheckpointError(f"{path}: field 'model' does not fit the saved config ({err})") from None
+    return model.to(device).eval(), profile, ckpt
+
+
+def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None = None, *,
+                 checkpoint: str = "best.pt", decode: DecodeConfig | None = None, score_fn: ScoreFn | None = None,
+                 device: str | None = None, batch_size: int = 64, write: bool = True) -> dict[str, Any]:
+    """Decode ``split`` with the run's checkpoint (beam search per ``DecodeConfig``) and score it.
+
+    Returns ``{"split", "checkpoint", "step", "decode", "predictions": {ref_key: sentence}, "metrics": {...},
+    "spice_status"}`` and, with ``write``, saves ``predictions_<split>.json`` and ``metrics_<split>.json`` in
+    the run directory. ``score_fn`` defaults to every metric of ``crt_core.evaluation.metrics.score``.
+    """
+    from ..data.splits import references_of
+
+    run_dir = Path(run_dir)
+    dev = resolve_device(device or "auto")
+    model, profile, ckpt = load_run_model(run_dir / checkpoint, device=dev)
+    decode = decode or profile.decode
+    if data is None:
+        data = prepare_run_data(profile, device=str(dev))
+    scenes = data.scenes(split)
+    if not scenes:
+        raise ValueError(f"split {split!r} is empty")
+    predictions = generate_sentences(model, data.store, data.vocab, object_queries(scenes), decode, dev,
+                                     batch_size=batch_size, beam=True,
+                                     autocast_bf16=bool(profile.train.bf16 and dev.type == "cuda"))
+    references = references_of(scenes)
+    if score_fn is None:
+        from ..evaluation.metrics import score
+
+        result = score(predictions, references)
+    else:
+        result = score_fn(predictions, references)
+    out = {"run_dir": str(run_dir), "split": split, "checkpoint": checkpoint, "step": ckpt.get("step"),
+           "decode": asdict(decode), "predictions": predictions, "metrics": finite_scores(result),
+           "spice_status": getattr(result, "spice_status", None),
+           "selection_metric": ckpt.get("selection_metric")}
+    if write:
+        atomic_write_text(run_dir / f"predictions_{split}.json",
+                          json.dumps({k: out[k] for k in ("split", "checkpoint", "step", "decode", "predictions")},
+                                     indent=1, sort_keys=True))
+        atomic_write_text(run_dir / f"metrics_{split}.json",
+                          json.dumps({k: v for k, v in out.items() if k != "predictions"}, indent=1,
+                                     sort_keys=True))
+    return out

@@ -1,0 +1,339 @@
+"""The training loop: one function trains every method, because the models share one interface.
+
+    summary = train_run(get_profile("default"), "crt", None, seed=0, run_dir="results/runs/crt/g/seed0")
+
+What a run does (the paper's section V-A and Table I unless said otherwise):
+
+- Adam (β = 0.9, 0.999), lr 5e-4, batch 15, ``TrainConfig.epochs[method]`` epochs over the train samples
+  (image, object, instruction), reshuffled every epoch by a seeded ``torch.Generator`` (:mod:`.feeder`). ABEN may
+  be capped to ``TrainConfig.aben_max_samples`` samples (a seeded subset; the paper used 4,000).
+- Loss :func:`.objective.caption_loss` (eq. 13) plus the model's auxiliary loss (SAT's doubly stochastic term,
+  ABEN's attention-branch loss; 0 for CRT/ORT). Schedule ``constant`` or ``noam``; optional gradient clipping.
+- Every ``eval_every_samples`` training samples, and once at the end, the valid split is greedy-decoded (one
+  sentence per (image, object)) and scored (:mod:`.validation`); the checkpoint with the best selection metric
+  is kept as ``best.pt``. The selection metric is SPICE when it can be computed and CIDEr-D otherwise.
+- ``last.pt`` is written every ``checkpoint_every`` optimiser steps and at the end. It holds everything needed to
+  continue *bit-identically*: configs, model, optimiser, schedule step, every RNG state (per rank under DDP), the
+  data order and the position within it, best-so-far, the curves and the partial loss window.
+- Curves go to ``RUN/curves/loss.jsonl`` and ``RUN/curves/valid.jsonl``, rewritten at every checkpoint (so they
+  always agree with ``last.pt``); ``RUN/config.json`` says how the run was made, ``RUN/summary.json`` what came out.
+
+Devices: ``TrainConfig.device="auto"`` picks CUDA when available, else the CPU. ``TrainConfig.bf16`` turns on
+bf16 autocast on CUDA (ignored on the CPU; the run records what was used). On the CPU
+``torch.use_deterministic_algorithms`` is on for the run, which bit-identical resume relies on. Under DDP only
+rank 0 validates and writes files (:mod:`.distributed`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import torch
+
+from ..checkpoint import (CheckpointError, atomic_write_text, capture_rng_states, load_checkpoint,
+                          restore_rng_states, save_checkpoint, seed_everything)
+from ..config import Profile
+from ..models.base import CaptionModel
+from .distributed import (DistContext, autocast_context, barrier, gather_objects, init_distributed,
+                          mean_over_ranks, resolve_device)
+from .feeder import RunData, TrainingData, epochs_for, max_train_samples, prepare_run_data, subset_samples
+from .objective import caption_loss, learning_rate, schedule_record
+from .run_config import check_same_run, data_fingerprint, run_fingerprint, run_model_config
+from .validation import (ScoreFn, choose_selection_metric, default_validation_scorer, finite_scores,
+                         generate_sentences, object_queries)
+
+StepHook = Callable[[int, CaptionModel], None]
+
+
+@dataclass
+class RunState:
+    """The loop's bookkeeping that a checkpoint carries (beside model, optimiser, data and RNG states)."""
+
+    step: int = 0
+    samples_seen: int = 0
+    next_eval_at: int = 0
+    best_value: float = -math.inf
+    best_step: int = -1
+    selection_metric: str | None = None
+    selection_note: str | None = None          # why: the scorer's SPICE status
+    loss_curve: list[dict[str, Any]] = field(default_factory=list)
+    valid_curve: list[dict[str, Any]] = field(default_factory=list)
+    loss_window: list[list[float]] = field(default_factory=list)   # [total, caption, aux] since the last log
+    last_eval_step: int = -1
+
+
+def write_curves(run_dir: Path, state: RunState) -> None:
+    curves = run_dir / "curves"
+    curves.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(curves / "loss.jsonl", "".join(json.dumps(r) + "\n" for r in state.loss_curve))
+    atomic_write_text(curves / "valid.jsonl", "".join(json.dumps(r) + "\n" for r in state.valid_curve))
+
+
+def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed: int, run_dir: str | Path,
+              data: RunData | None = None, *, device: str | None = None, checkpoint_every: int = 200,
+              log_every: int = 10, score_fn: ScoreFn | None = None, progress: bool = True, resume: bool = True,
+              eval_batch_size: int = 64, deterministic: bool | None = None,
+              step_hook: StepHook | None = None) -> dict[str, Any]:
+    """Train ``method`` with ``streams`` (None = the profile's) and ``seed`` into ``run_dir``; return the summary.
+
+    ``data`` defaults to :func:`prepare_run_data` of the profile. ``score_fn(candidates, references)`` scores
+    validation (default :func:`default_validation_scorer`). With ``resume`` (default) an existing
+    ``run_dir/last.pt`` is continued, after checking it was made by the same configuration (else
+    :class:`CheckpointError`); a finished run returns its summary without training. ``deterministic`` (default:
+    on CPU) turns on ``torch.use_deterministic_algorithms`` for the run. ``step_hook(step)`` is called after
+    each step's checkpointing, on every rank, with the (unwrapped) model (tests use it to slow a run down and to
+    read each rank's weights).
+    """
+    run_dir = Path(run_dir)
+    if checkpoint_every < 1 or log_every < 1:
+        raise ValueError(f"checkpoint_every and log_every must be >= 1, got {checkpoint_every}, {log_every}")
+    ctx = init_distributed(device or profile.train.device)
+    dev = resolve_device(device or profile.train.device, ctx.local_rank)
+    if data is None:
+        data = prepare_run_data(profile, device=str(dev))
+    if not data.valid:
+        raise ValueError("the valid split is empty: nothing to select a checkpoint on")
+    deterministic = dev.type == "cpu" if deterministic is None else deterministic
+    previous_det = torch.are_deterministic_algorithms_enabled()
+    torch.use_deterministic_algorithms(deterministic)
+    try:
+        run = _Run(profile, method, streams, seed, run_dir, data, dev, ctx, score_fn, eval_batch_size)
+        finished = run.restore() if resume else None
+        if finished is not None:
+            return finished
+        return run.train(checkpoint_every, log_every, progress and ctx.is_main, step_hook)
+    finally:
+        torch.use_deterministic_algorithms(previous_det)
+        if ctx.owns_group:
+            import torch.distributed as dist
+
+            dist.destroy_process_group()
+
+
+class _Run:
+    """One run's model, optimiser, batches and bookkeeping, and the four things the loop does with them:
+    restore, step, validate and checkpoint."""
+
+    def __init__(self, profile: Profile, method: str, streams: Sequence[str] | None, seed: int, run_dir: Path,
+                 data: RunData, dev: torch.device, ctx: DistContext, score_fn: ScoreFn | None,
+                 eval_batch_size: int) -> None:
+        from ..data.splits import references_of, samples_of
+        from ..models import build_model
+
+        self.profile, self.method, self.seed, self.run_dir = profile, method, seed, run_dir
+        self.data, self.dev, self.ctx, self.eval_batch_size = data, dev, ctx, eval_batch_size
+        train_cfg = self.train_cfg = profile.train
+        self.model_cfg = run_model_config(profile, method, streams, data)
+        self.run_profile = dataclasses.replace(profile, model=self.model_cfg)
+        self.epochs = epochs_for(train_cfg, method)
+        self.train_samples = subset_samples(samples_of(data.train), max_train_samples(train_cfg, method), seed)
+        self.bf16 = bool(train_cfg.bf16 and dev.type == "cuda")
+        run_config = {
+            "profile": self.run_profile.to_dict(), "method": method, "streams": list(self.model_cfg.streams),
+            "seed": seed, "epochs": self.epochs, "schedule": schedule_record(train_cfg),
+            "world_size": ctx.world_size, "train_samples": len(self.train_samples),
+            "data_fingerprint": data_fingerprint(self.train_samples, data.vocab),
+        }
+        self.fingerprint = run_fingerprint(run_config)
+
+        seed_everything(seed)
+        self.model = build_model(self.model_cfg).to(dev)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=learning_rate(train_cfg, 1),
+                                          betas=tuple(train_cfg.betas))
+        self.batches = TrainingData.from_scenes(data.store, data.vocab, data.train, self.train_samples,
+                                                train_cfg.batch_size, seed, rank=ctx.rank,
+                                                world_size=ctx.world_size)
+        if ctx.rank > 0:   # different dropout masks per rank; the weights come from rank 0 through DDP's broadcast
+            torch.manual_seed(seed + 104729 * ctx.rank)
+        self.state = RunState(next_eval_at=train_cfg.eval_every_samples if train_cfg.eval_every_samples > 0 else -1)
+        self.last_path, self.best_path = run_dir / "last.pt", run_dir / "best.pt"
+        self.resumed_from: int | None = None
+        self.score_fn, self.scorer_note = score_fn, None
+        if score_fn is None and ctx.is_main:
+            self.score_fn, _, self.scorer_note = default_validation_scorer()
+        self.queries, self.references = object_queries(data.valid), references_of(data.valid)
+
+    # ---------------------------------------------------------------------------------------------- restore
+    def restore(self) -> dict[str, Any] | None:
+        """Continue from ``last.pt`` when there is one; a finished run's summary when it has finished."""
+        if not self.last_path.exists():
+            return None
+        ckpt = load_checkpoint(self.last_path, map_location="cpu")
+        check_same_run(self.last_path, ckpt, self.fingerprint)
+        if ckpt.get("finished") and (self.run_dir / "summary.json").is_file():
+            return json.loads((self.run_dir / "summary.json").read_text(encoding="utf-8"))
+        try:
+            self.model.load_state_dict(ckpt["model"])
+            self.optimizer.load_state_dict(ckpt["optimizer"])
+            self.batches.load_state_dict(ckpt["data"])
+            self.state = RunState(**ckpt["run_state"])
+            rng = ckpt["rng"]
+        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+            raise CheckpointError(f"{self.last_path}: cannot resume from it ({type(err).__name__}: {err})") from None
+        if len(rng) != self.ctx.world_size:
+            raise CheckpointError(f"{self.last_path}: field 'rng': {len(rng)} ranks saved, world size is "
+                                  f"{self.ctx.world_size}")
+        restore_rng_states(rng[self.ctx.rank], source=str(self.last_path))
+        self.resumed_from = self.state.step
+        return None
+
+    # ------------------------------------------------------------------------------------------------ train
+    def train(self, checkpoint_every: int, log_every: int, progress: bool,
+              step_hook: StepHook | None) -> dict[str, Any]:
+        from tqdm.auto import tqdm
+
+        if self.resumed_from is None and self.ctx.is_main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            described = {**self.fingerprint, "device": str(self.dev), "bf16": self.bf16,
+                         "data_provenance": self.data.provenance}
+            atomic_write_text(self.run_dir / "config.json",
+                              json.dumps(described, indent=1, sort_keys=True, default=str))
+        net: torch.nn.Module = self.model
+        if self.ctx.enabled:
+            from torch.nn.parallel import DistributedDataParallel as DDP
+
+            net = DDP(self.model, device_ids=[self.dev.index] if self.dev.type == "cuda" else None,
+                      find_unused_parameters=True)
+        state, batches = self.state, self.batches
+        total_steps = self.epochs * batches.steps_per_epoch()
+        bar = tqdm(total=total_steps, initial=state.step, disable=not progress,
+                   desc=f"{self.method} seed {self.seed}", dynamic_ncols=True)
+        t_start, steps_here = time.perf_counter(), 0
+        net.train()
+        while batches.epoch < self.epochs:
+            if batches.order is None:
+                batches.start_epoch()
+            while not batches.epoch_done():
+                loss_value, lr = self.step(net)
+                if state.step % log_every == 0:
+                    self.flush_loss_window()
+                if 0 < state.next_eval_at <= state.samples_seen:
+                    self.validate()
+                    while state.next_eval_at <= state.samples_seen:
+                        state.next_eval_at += self.train_cfg.eval_every_samples
+                if state.step % checkpoint_every == 0:
+                    self.write_last(finished=False)
+                steps_here += 1
+                bar.update(1)
+                bar.set_postfix(loss=f"{loss_value:.3f}", lr=f"{lr:.2e}")
+                if step_hook is not None:
+                    step_hook(state.step, self.model)
+            batches.end_epoch()
+        bar.close()
+        seconds = time.perf_counter() - t_start
+        self.flush_loss_window()
+        if state.last_eval_step != state.step:
+            self.validate()
+        self.write_last(finished=True)
+        return self.write_summary(seconds, steps_here)
+
+    def step(self, net: torch.nn.Module) -> tuple[float, float]:
+        """One optimiser step on the next batch → (loss, lr)."""
+        state, train_cfg = self.state, self.train_cfg
+        feats, tokens_in, tokens_out, n_global = self.batches.next_batch()
+        feats, tokens_in, tokens_out = feats.to(self.dev), tokens_in.to(self.dev), tokens_out.to(self.dev)
+        state.step += 1
+        lr = learning_rate(train_cfg, state.step)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        with autocast_context(self.dev, self.bf16):
+            out = net(feats, tokens_in)
+        cap = caption_loss(out.logits, tokens_out, train_cfg.label_smoothing)
+        loss = cap + out.aux_loss.float()
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"step {state.step} (epoch {self.batches.epoch}): loss is "
+                                     f"{float(loss.detach())} (caption {float(cap.detach())}, aux "
+                                     f"{float(out.aux_loss.detach())})")
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if train_cfg.grad_clip is not None:
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), train_cfg.grad_clip)
+        self.optimizer.step()
+        state.samples_seen += n_global
+        loss_value = float(loss.detach())
+        state.loss_window.append([loss_value, float(cap.detach()), float(out.aux_loss.detach())])
+        return loss_value, lr
+
+    # ----------------------------------------------------------------------------- validate and checkpoint
+    def validate(self) -> None:
+        """Decode and score the valid split; keep ``best.pt`` when the selection metric improves."""
+        state = self.state
+        if self.ctx.is_main:
+            t0 = time.perf_counter()
+            candidates = generate_sentences(self.model, self.data.store, self.data.vocab, self.queries,
+                                            self.profile.decode, self.dev, batch_size=self.eval_batch_size,
+                                            beam=False, autocast_bf16=self.bf16)
+            result = self.score_fn(candidates, {k: self.references[k] for k in candidates})
+            metric = choose_selection_metric(result)
+            if state.selection_metric is None:
+                state.selection_metric = metric
+                state.selection_note = self.scorer_note or getattr(result, "spice_status", None) or (
+                    "SPICE not in the validation scores" if metric != "SPICE" else None)
+            elif metric != state.selection_metric:
+                raise RuntimeError(f"validation at step {state.step}: selection metric changed from "
+                                   f"{state.selection_metric} to {metric} (SPICE stopped or started working)")
+            value = float(result[metric])
+            if not math.isfinite(value):
+                raise FloatingPointError(f"validation at step {state.step}: {metric} is {value}")
+            record = {"step": state.step, "epoch": round(self.batches.progress(), 6), "samples": state.samples_seen,
+                      "selection_metric": metric, "value": value, "scores": finite_scores(result),
+                      "seconds": round(time.perf_counter() - t0, 3)}
+            if value > state.best_value:
+                state.best_value, state.best_step = value, state.step
+                record["best"] = True
+                save_checkpoint(self.best_path, {"config": self.run_profile.to_dict(), "run_config": self.fingerprint,
+                                                 "model": self.model.state_dict(), "step": state.step,
+                                                 "selection_metric": metric, "value": value,
+                                                 "scores": finite_scores(result)})
+            state.valid_curve.append(record)
+        state.last_eval_step = state.step
+        barrier(self.ctx)
+
+    def write_last(self, finished: bool) -> None:
+        rng = gather_objects(self.ctx, capture_rng_states())
+        if self.ctx.is_main:
+            save_checkpoint(self.last_path, {
+                "config": self.run_profile.to_dict(), "run_config": self.fingerprint,
+                "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "schedule": {**schedule_record(self.train_cfg), "step": self.state.step},
+                "data": self.batches.state_dict(), "rng": rng, "run_state": asdict(self.state),
+                "finished": finished})
+            write_curves(self.run_dir, self.state)
+
+    def flush_loss_window(self) -> None:
+        state = self.state
+        if not state.loss_window:
+            return
+        n = len(state.loss_window)
+        means = mean_over_ranks(self.ctx, [sum(w[i] for w in state.loss_window) / n for i in range(3)])
+        state.loss_curve.append({"step": state.step, "epoch": round(self.batches.progress(), 6),
+                                 "samples": state.samples_seen, "steps": n, "loss": means[0],
+                                 "caption_loss": means[1], "aux_loss": means[2],
+                                 "lr": self.optimizer.param_groups[0]["lr"]})
+        state.loss_window = []
+
+    def write_summary(self, seconds: float, steps_here: int) -> dict[str, Any]:
+        state, profile = self.state, self.profile
+        summary = {
+            "run_dir": str(self.run_dir), "method": self.method, "streams": list(self.model_cfg.streams),
+            "seed": self.seed, "profile": profile.name, "epochs": self.epochs, "steps": state.step,
+            "samples_seen": state.samples_seen, "train_samples": len(self.train_samples),
+            "schedule": schedule_record(self.train_cfg), "selection_metric": state.selection_metric,
+            "selection_note": state.selection_note,
+            "validation_decoding": {"method": "greedy", "max_len": profile.decode.max_len},
+            "best_value": state.best_value, "best_step": state.best_step,
+            "final_valid": state.valid_curve[-1]["scores"] if state.valid_curve else None,
+            "device": str(self.dev), "bf16": self.bf16, "world_size": self.ctx.world_size,
+            "parameters": self.model.num_parameters(), "resumed_from_step": self.resumed_from,
+            "seconds_this_process": round(seconds, 3),
+            "seconds_per_step_this_process": round(seconds / steps_here, 5) if steps_here else None,
+        }
+        if self.ctx.is_main:
+            atomic_write_text(self.run_dir / "summary.json", json.dumps(summary, indent=1, sort_keys=True))
+        barrier(self.ctx)
+        return summary

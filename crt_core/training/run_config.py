@@ -1,0 +1,91 @@
+"""A run's configuration as plain data: the profile round trip, the model config of a run and the fingerprints
+that resuming and reusing a run compare.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from ..checkpoint import CheckpointError
+from ..config import DataConfig, DecodeConfig, FeatureConfig, ModelConfig, Profile, TrainConfig
+from ..data.records import Sample
+from ..data.vocab import Vocabulary
+from .feeder import RunData
+
+
+def json_normal(obj: Any) -> Any:
+    return json.loads(json.dumps(obj, sort_keys=True, default=str))
+
+
+def dataclass_from_dict(cls: type, values: Mapping[str, Any], where: str) -> Any:
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise ValueError(f"{where}: unknown field(s) {unknown} for {cls.__name__}")
+    defaults = cls()
+    kwargs = {}
+    for key, value in values.items():
+        if isinstance(getattr(defaults, key), tuple) and isinstance(value, list):
+            value = tuple(value)
+        kwargs[key] = value
+    return cls(**kwargs)
+
+
+def profile_from_dict(d: Mapping[str, Any], where: str = "profile") -> Profile:
+    """Inverse of ``Profile.to_dict`` (lists from JSON become tuples where the config has tuples)."""
+    try:
+        return Profile(name=d["name"],
+                       data=dataclass_from_dict(DataConfig, d["data"], f"{where}.data"),
+                       features=dataclass_from_dict(FeatureConfig, d["features"], f"{where}.features"),
+                       model=dataclass_from_dict(ModelConfig, d["model"], f"{where}.model"),
+                       train=dataclass_from_dict(TrainConfig, d["train"], f"{where}.train"),
+                       decode=dataclass_from_dict(DecodeConfig, d["decode"], f"{where}.decode"),
+                       seeds=tuple(d.get("seeds", (0,))))
+    except KeyError as err:
+        raise ValueError(f"{where}: missing field {err}") from None
+
+
+def run_model_config(profile: Profile, method: str, streams: Sequence[str] | None, data: RunData) -> ModelConfig:
+    """The profile's ModelConfig with the run's method, streams and the data's vocabulary size (and feature
+    size when the store states one)."""
+    feat_dim = getattr(data.store, "feat_dim", None) or profile.model.feat_dim
+    return dataclasses.replace(profile.model, method=method,
+                               streams=tuple(streams) if streams is not None else tuple(profile.model.streams),
+                               vocab_size=len(data.vocab), feat_dim=int(feat_dim))
+
+
+# Settings that cannot change what a run computes (or are recorded elsewhere): resuming ignores them.
+NOT_IN_FINGERPRINT = (("seeds",), ("train", "device"), ("features", "cache_dir"), ("features", "batch_size"))
+
+
+def run_fingerprint(run_config: Mapping[str, Any]) -> dict[str, Any]:
+    """The JSON-normal run config minus :data:`NOT_IN_FINGERPRINT`: what a resumed run must match."""
+    out = json_normal(run_config)
+    for path in NOT_IN_FINGERPRINT:
+        node = out.get("profile", {})
+        for key in path[:-1]:
+            node = node.get(key, {})
+        node.pop(path[-1], None)
+    return out
+
+
+def data_fingerprint(samples: Sequence[Sample], vocab: Vocabulary) -> str:
+    h = hashlib.sha256()
+    for s in samples:
+        h.update(f"{s.image_file}#{s.object_index}#{s.instruction_index};".encode())
+    h.update(json.dumps(vocab.itos).encode())
+    return h.hexdigest()[:16]
+
+
+def check_same_run(path: Path, ckpt: Mapping[str, Any], fingerprint: Mapping[str, Any]) -> None:
+    saved = ckpt.get("run_config")
+    if saved == fingerprint:
+        return
+    if not isinstance(saved, dict):
+        raise CheckpointError(f"{path}: field 'run_config' is missing or malformed")
+    diffs = sorted(k for k in set(saved) | set(fingerprint) if saved.get(k) != fingerprint.get(k))
+    raise CheckpointError(f"{path}: made by a different configuration (differs in {diffs}); use another run "
+                          f"directory or delete the checkpoint to start afresh")

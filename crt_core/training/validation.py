@@ -1,0 +1,76 @@
+"""Decoding one sentence per (image, object) and scoring it: periodic validation and the test evaluation.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable, Mapping, Sequence
+
+import torch
+
+from ..config import DecodeConfig
+from ..data.records import Sample, Scene
+from ..data.vocab import Vocabulary
+from ..models.base import CaptionModel
+from .distributed import autocast_context
+from .feeder import FeatureSource
+
+ScoreFn = Callable[[Mapping[str, str], Mapping[str, list[str]]], Mapping[str, float]]
+
+
+def object_queries(scenes: Sequence[Scene]) -> list[Sample]:
+    """One query per (image, object): what is decoded and scored (instruction_index 0 is a placeholder)."""
+    return [Sample(s.image_file, oi, 0) for s in scenes for oi in range(len(s.objects))]
+
+
+@torch.no_grad()
+def generate_sentences(model: CaptionModel, store: FeatureSource, vocab: Vocabulary, queries: Sequence[Sample],
+                       decode: DecodeConfig, device: torch.device, batch_size: int = 64,
+                       beam: bool = True, autocast_bf16: bool = False) -> dict[str, str]:
+    """Decode one sentence per query → {ref_key: sentence}. Greedy when ``beam`` is False or beam_size == 1."""
+    from ..decoding import beam_search, greedy_decode
+
+    was_training = model.training
+    model.eval()
+    out: dict[str, str] = {}
+    try:
+        for start in range(0, len(queries), batch_size):
+            chunk = list(queries[start: start + batch_size])
+            feats = store.batch(chunk).to(device)
+            with autocast_context(device, autocast_bf16):
+                if beam and decode.beam_size > 1:
+                    tokens = beam_search(model, feats, beam_size=decode.beam_size, max_len=decode.max_len,
+                                         length_penalty=decode.length_penalty)
+                else:
+                    tokens = greedy_decode(model, feats, max_len=decode.max_len)
+            tokens = tokens[0] if isinstance(tokens, tuple) else tokens                 # (B, T)
+            for sample, row in zip(chunk, tokens.cpu().tolist()):
+                out[sample.ref_key] = vocab.decode(row)
+    finally:
+        model.train(was_training)
+    return out
+
+
+def default_validation_scorer() -> tuple[ScoreFn, tuple[str, ...], str]:
+    """Score only what selection needs: SPICE and CIDEr-D when SPICE can run, else CIDEr-D with no Java start
+    at all (:func:`crt_core.evaluation.metrics.fast_cider_d`).
+
+    Returns (score function, metrics scored, SPICE status: "ok: ..." or why it is unavailable).
+    """
+    from ..evaluation import metrics
+
+    spice_ok, status = metrics.spice_status()
+    if spice_ok:
+        wanted = ("SPICE", "CIDEr-D")
+        return (lambda c, r: metrics.score(c, r, metrics=wanted)), wanted, status
+    return metrics.fast_cider_d, ("CIDEr-D",), status
+
+
+def choose_selection_metric(result: Mapping[str, float]) -> str:
+    from ..evaluation.metrics import selection_metric
+
+    return selection_metric(result)
+
+
+def finite_scores(result: Mapping[str, float]) -> dict[str, float | None]:
+    """JSON-safe copy of a score mapping (NaN → None)."""
+    return {k: (None if isinstance(v, float) and math.isnan(v) else float(v)) for k, v in result.items()}
