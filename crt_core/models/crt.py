@@ -72,7 +72,9 @@ class CaseRelationBlock(nn.Module):
         valid = torch.zeros(b, r, dtype=torch.bool, device=feats.device)
         for stream in self.streams:
             is_role = roles == ROLE_OF_STREAM[stream]                           # (B, R)
-            h = h.masked_scatter(is_role[..., None], self.proj[stream](feats[is_role]))
+            proj = self.proj[stream](feats[is_role])                           # (n_role, d)
+            # under autocast the projection is bf16 while the buffer is fp32; masked_scatter needs one dtype
+            h = h.to(proj.dtype).masked_scatter(is_role[..., None], proj)
             valid = valid | is_role
         h = h + self.role_embedding(roles.masked_fill(~valid, ROLE_PAD))
         return h, valid
