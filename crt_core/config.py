@@ -41,6 +41,13 @@ class DataConfig:
     min_freq: int = 2
     max_len: int = 24                  # tokens per instruction, without BOS/EOS
     max_context: int = 30              # N in the paper
+    # Context regions (crt_core/features/detector.py): "detector" = all objects of the image, the target among
+    # them, as a simulated detector finds them (jittered boxes, misses), top-to-bottom/left-to-right, the same for
+    # every target of an image; "annotated_nearest" = the other annotated objects, nearest to the target first.
+    context: str = "detector"
+    detector_iou: float = 0.85         # mean IoU of a detection with its true box
+    detector_miss_rate: float = 0.03   # share of objects the detector misses
+    detector_seed: int = 0             # jitter and misses are drawn per (image file, this seed), never per target
 
 
 @dataclass

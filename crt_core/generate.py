@@ -48,7 +48,7 @@ from .config import Profile
 from .data.records import DEST_CODES, BBox, Scene
 from .data.splits import sha256_file
 from .data.vocab import Vocabulary
-from .models.base import CaptionModel, FeatureBatch
+from .models.base import ROLE_CONTEXT, CaptionModel, FeatureBatch
 
 DECODING_METHODS = ("greedy", "beam", "sample")
 PARTIAL_SUFFIX = ".partial"
@@ -151,6 +151,8 @@ def load_generator(checkpoint: str | Path, data_dir: str | Path | None = None, d
         model, profile, ckpt = load_run_model(path, device=device)
     except (CheckpointError, KeyError, TypeError) as err:
         raise GenerateError(f"{path}: not a usable checkpoint ({err})") from None
+    if "context" not in ckpt["config"].get("data", {}):   # trained before detector-style context existed
+        profile.data.context = "annotated_nearest"
     root = resolve(profile.data.data_root)
     if data_dir is not None and not (root / "en.train.jsonl").is_file():
         root = Path(data_dir)
@@ -283,14 +285,19 @@ def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: st
                        data_dir: str | Path | None = None, with_attention: bool = False) -> dict[str, Any]:
     """Instruction(s) for one image, target box and destination bin.
 
-    ``context=None`` takes the other annotated objects when the image is in a PFN-PIC-format dataset
-    (``data_dir``, else the checkpoint's; an annotated box within 1 px of the target is the target itself and is
-    left out, so a box that matches none makes every annotated object context), else no context; ``context=[]`` forces none. Returns a dict with
+    ``context=None`` takes the image's context as training did when the image is in a PFN-PIC-format dataset
+    (``data_dir``, else the checkpoint's): with ``data.context = "detector"`` the image's simulated detections
+    (the target among them); with ``"annotated_nearest"`` the other annotated objects (an annotated box within
+    1 px of the target is the target itself and is left out, so a box that matches none makes every annotated
+    object context). Else no context, or in detector mode the target box alone. ``context=[]`` forces none (the
+    target box alone in detector mode, as a detector that found only it). Given boxes are ordered and capped by
+    the checkpoint's rule (``features.regions.query_context``). Returns a dict with
     ``sentences``, ``context_source``, ``n_context``, ``bins_source``, ``decoding``, ``seconds`` and, with
     ``with_attention``, ``attention`` (CRT/ORT only).
     """
     from .data.bins import load_bin_layout, quadrant_bins
     from .features import features_for_query, load_image
+    from .features.detector import simulate_detections
 
     decoding = decoding or Decoding(max_len=gen.profile.decode.max_len)
     if dest not in DEST_CODES:
@@ -304,11 +311,19 @@ def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: st
     dirs = [Path(data_dir)] if data_dir is not None else []
     dirs.append(gen.data_dir)
     found = find_scene(image, dirs)
+    detector = gen.profile.data.context == "detector"
+    includes_target = False
     if context is not None:
         for i, b in enumerate(context):
             check_box_in_image(b, w, h, f"--context box {i}")
         ctx = list(context)
         context_source = f"--context ({len(ctx)} boxes)"
+    elif found is not None and detector:
+        scene, where = found
+        ctx = simulate_detections(scene.image_file, [o.bbox for o in scene.objects], w, h, gen.profile.data).boxes
+        includes_target = any(_same_box(o.bbox, target) for o in scene.objects)   # else the target joins them
+        context_source = (f"the {len(ctx)} simulated detections of the {len(scene.objects)} annotated objects of "
+                          f"{scene.image_file} in {where}")
     elif found is not None:
         scene, where = found
         ctx = [o.bbox.clipped(w, h) for o in scene.objects if not _same_box(o.bbox, target)]
@@ -324,14 +339,16 @@ def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: st
         bins_source = "the image's quadrants"
     t0 = time.perf_counter()
     batch = features_for_query(img, target, dest, ctx, gen.backbone, gen.profile.features, gen.profile.data,
-                               bins=bins, with_grid=gen.needs_grid)
+                               bins=bins, with_grid=gen.needs_grid, context_includes_target=includes_target)
+    n_context = int((batch.region_roles[0] == ROLE_CONTEXT).sum())
     rng = torch.Generator(device=gen.device).manual_seed(decoding.seed)
     sentences = decode_batch(gen, batch, decoding, generator=rng)[0]
     out: dict[str, Any] = {
         "image": str(image), "image_size": [w, h], "target": target.to_json(), "dest": dest,
         "sentences": sentences, "method": gen.method, "checkpoint": str(gen.checkpoint),
         "checkpoint_sha256": gen.checkpoint_sha256, "decoding": decoding.record(),
-        "context_source": context_source, "n_context": min(len(ctx), gen.profile.data.max_context),
+        "context_source": context_source, "n_context": n_context,
+        "context_mode": gen.profile.data.context,
         "bins_source": bins_source, "seconds": round(time.perf_counter() - t0, 4),
     }
     if with_attention:
@@ -366,9 +383,9 @@ def query_batch(store: Any, image_file: str, object_index: int, dest: str) -> tu
 
     f = store.images[image_file]
     d = DEST_CODES.index(dest)
-    ctx = torch.tensor(store.context_of(image_file, object_index), dtype=torch.long)
+    ctx_feats, ctx_boxes = store.context_regions(image_file, object_index)
     return assemble_regions(f.object_feats[object_index], f.object_boxes[object_index], f.bin_feats[d],
-                            f.bin_boxes[d], f.object_feats[ctx], f.object_boxes[ctx], store.num_regions)
+                            f.bin_boxes[d], ctx_feats, ctx_boxes, store.num_regions)
 
 
 def filter_sentences(sentences: Sequence[str], dest: str) -> tuple[list[str], int, int]:

@@ -104,7 +104,7 @@ def built(tmp_path_factory):
     root = tmp_path_factory.mktemp("data")
     scenes = write_scenes(root)
     cfg = feat_cfg(root)
-    store = load_or_build_features(scenes, root, cfg, DataConfig(max_context=3), progress=False)
+    store = load_or_build_features(scenes, root, cfg, DataConfig(max_context=3, context="annotated_nearest"), progress=False)
     return root, scenes, cfg, store
 
 
@@ -134,7 +134,7 @@ def test_batch_shapes_roles_padding(built):
 
 def test_padding_when_fewer_objects_than_max_context(built):
     root, scenes, cfg, _ = built
-    store = load_or_build_features(scenes, root, cfg, DataConfig(max_context=30), progress=False)
+    store = load_or_build_features(scenes, root, cfg, DataConfig(max_context=30, context="annotated_nearest"), progress=False)
     assert store.provenance["cache_hit"] is True                       # max_context is not a feature setting
     b = store.batch([Sample("2.png", 1, 0)])
     assert b.region_feats.shape == (1, 32, 1280)
@@ -157,7 +157,7 @@ def test_features_for_query_matches_store(built):
     backbone = load_backbone(cfg)
     target, others = BOXES[1], [b for i, b in enumerate(BOXES) if i != 1]
     q = features_for_query(root / "image_file" / "1.png", target, "br", others, backbone, cfg,
-                           DataConfig(max_context=3), data_dir=root)
+                           DataConfig(max_context=3, context="annotated_nearest"), data_dir=root)
     ref = store.batch([Sample("1.png", 1, 0)])
     f1 = store.images["1.png"]
     assert q.region_feats.shape == ref.region_feats.shape and q.region_roles.tolist() == ref.region_roles.tolist()
@@ -180,7 +180,7 @@ def test_cache_hit_loads_identical_tensors_and_ignores_instructions(built):
     for s in scenes:
         for o in s.objects:
             o.instructions.append("an extra instruction")               # not a feature input
-    again = load_or_build_features(scenes, root, cfg, DataConfig(max_context=3), progress=False)
+    again = load_or_build_features(scenes, root, cfg, DataConfig(max_context=3, context="annotated_nearest"), progress=False)
     assert again.provenance["cache_hit"] is True
     assert again.provenance["cache_file"] == store.provenance["cache_file"]
     for name, f in store.images.items():
@@ -193,7 +193,7 @@ def test_cache_hit_loads_identical_tensors_and_ignores_instructions(built):
 
 def test_changed_image_or_setting_recomputes(tmp_path):
     scenes = write_scenes(tmp_path, n_images=1, boxes=BOXES[:2])
-    data = DataConfig(max_context=3)
+    data = DataConfig(max_context=3, context="annotated_nearest")
     first = load_or_build_features(scenes, tmp_path, feat_cfg(tmp_path), data, progress=False)
     # one pixel inside object 0 changes: new key, new features for that object
     path = tmp_path / "image_file" / "1.png"
@@ -218,7 +218,7 @@ def test_changed_image_or_setting_recomputes(tmp_path):
 @pytest.mark.parametrize("damage", ["truncate", "flip", "garbage"])
 def test_corrupt_cache_is_rebuilt_with_warning(tmp_path, damage):
     scenes = write_scenes(tmp_path, n_images=1, boxes=BOXES[:2])
-    cfg, data = feat_cfg(tmp_path), DataConfig(max_context=3)
+    cfg, data = feat_cfg(tmp_path), DataConfig(max_context=3, context="annotated_nearest")
     first = load_or_build_features(scenes, tmp_path, cfg, data, progress=False)
     path = Path(first.provenance["cache_file"])
     raw = path.read_bytes()
@@ -242,7 +242,7 @@ def test_corrupt_cache_is_rebuilt_with_warning(tmp_path, damage):
 
 def test_atomic_write_leaves_no_partial_file(tmp_path, monkeypatch):
     scenes = write_scenes(tmp_path, n_images=1, boxes=BOXES[:2])
-    cfg, data = feat_cfg(tmp_path), DataConfig(max_context=3)
+    cfg, data = feat_cfg(tmp_path), DataConfig(max_context=3, context="annotated_nearest")
 
     def broken_fsync(fd):
         raise OSError("disk full (simulated)")

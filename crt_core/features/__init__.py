@@ -3,6 +3,7 @@
 - :mod:`.efficientnet`: EfficientNet-Lite0 (the default backbone; packaged ImageNet weights, 1280-d)
 - :mod:`.resnet`: ResNet-50 (the paper's; torchvision-compatible keys, 2048-d)
 - :mod:`.backbones`: registry, weight loading with provenance, batched eval extraction
+- :mod:`.detector`: the simulated detector of the default context regions (jitter, misses, reading order)
 - :mod:`.regions`: crops, context order, assembly into a FeatureBatch, features for a user image
 - :mod:`.cache`: the per-split FeatureStore and its on-disk cache
 """
@@ -11,9 +12,11 @@ from .backbones import (BACKBONES, RANDOM_WEIGHTS, Backbone, BackboneSpec, Backb
 from .cache import (FeatureCacheError, FeatureStore, ImageFeatures, bench_feature_cache, build_feature_store,
                     cache_key, cache_key_fields, cache_path, image_path_of, load_or_build_features,
                     make_synthetic_scenes, read_payload, save_store)
+from .detector import CONTEXT_MODES, Detections, reading_order, simulate_detections
 from .efficientnet import EfficientNetLite0
 from .regions import (assemble_regions, context_order, crop_region, features_for_query, image_to_tensor,
-                      load_image, margin_box, normalised_box, resize_whole, stack_batch)
+                      load_image, margin_box, normalised_box, query_context, resize_whole, scene_context_boxes,
+                      stack_batch)
 from .resnet import ResNet50
 
 __all__ = [
@@ -23,5 +26,6 @@ __all__ = [
     "cache_key", "cache_key_fields", "cache_path", "image_path_of", "load_or_build_features",
     "make_synthetic_scenes", "read_payload", "save_store", "EfficientNetLite0", "assemble_regions",
     "context_order", "crop_region", "features_for_query", "image_to_tensor", "load_image", "margin_box",
-    "normalised_box", "resize_whole", "stack_batch", "ResNet50",
+    "normalised_box", "resize_whole", "stack_batch", "ResNet50", "CONTEXT_MODES", "Detections",
+    "reading_order", "simulate_detections", "query_context", "scene_context_boxes",
 ]

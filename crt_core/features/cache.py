@@ -1,7 +1,10 @@
 """The feature store of one dataset split, and its cache on disk.
 
 A :class:`FeatureStore` keeps, per image: the pooled object features (n_obj, D), the four bin features (4, D) in
-``DEST_CODES`` order, their normalised boxes, and the whole-image grid (Hg, Wg, D) in float16. ``batch(samples)``
+``DEST_CODES`` order, their normalised boxes, the whole-image grid (Hg, Wg, D) in float16 and, in
+``DataConfig.context = "detector"`` mode, the pooled crops of the simulated detections (n_det, D) with their boxes
+(:mod:`crt_core.features.detector`; jittered boxes are other crops than the annotated ones: at most n_obj extra
+crops per image, every detection, uncapped, so that ``max_context`` stays out of the key). ``batch(samples)``
 assembles :class:`~crt_core.models.base.FeatureBatch` es from it.
 
 **Cache key** (``FeatureConfig.cache_dir``): the sha256 of a canonical JSON of everything the stored tensors
@@ -11,6 +14,8 @@ depend on, and nothing else:
   and every object box; plus the sha256 of the dataset's ``bins.json`` (or "quadrants" when absent);
 - the backbone name and the **sha256 of its weights file** ("random-seed0" for random weights);
 - the crop settings: ``crop_margin``, ``crop_size``, ``grid_size``, and whether grids are stored;
+- in detector mode only: the detector settings (mean IoU, miss rate, seed, simulation version) and the sha256 of
+  every image's detection boxes (so an ``annotated_nearest`` store keeps the key it had before detector mode);
 - the cache format version.
 
 We hash the scenes' boxes rather than the jsonl bytes, so editing instructions or destinations (which are read
@@ -47,6 +52,8 @@ from ..models.base import FeatureBatch
 from ..paths import resolve
 from .backbones import (Backbone, clear_hash_memo, describe_weights, extract_grid, extract_pooled, load_backbone,
                         sha256_file)
+from .detector import (Detections, check_context_config, context_provenance, detection_stats,
+                       simulate_detections)
 from .regions import (assemble_regions, context_order, crop_region, load_image, margin_box, normalised_box,
                       resize_whole, stack_batch)
 
@@ -71,16 +78,21 @@ class ImageFeatures:
     bin_feats: Tensor           # (4, D) float32, DEST_CODES order
     bin_boxes: Tensor           # (4, 4) normalised xyxy
     grid: Tensor | None = None  # (Hg, Wg, D) float16
+    context_feats: Tensor | None = None   # (n_det, D) float32 detector-mode crops, reading order
+    context_boxes: Tensor | None = None   # (n_det, 4) normalised xyxy of the detections
+    context_source: Tensor | None = None  # (n_det,) long, the annotated object each detection comes from
+
+    _OPTIONAL = ("grid", "context_feats", "context_boxes", "context_source")
 
     def to_payload(self) -> dict[str, Any]:
         return {"width": self.width, "height": self.height, "object_feats": self.object_feats,
                 "object_boxes": self.object_boxes, "bin_feats": self.bin_feats, "bin_boxes": self.bin_boxes,
-                "grid": self.grid}
+                **{k: getattr(self, k) for k in self._OPTIONAL}}
 
     @classmethod
     def from_payload(cls, d: dict[str, Any]) -> "ImageFeatures":
-        return cls(**{k: d[k] for k in ("width", "height", "object_feats", "object_boxes", "bin_feats",
-                                         "bin_boxes", "grid")})
+        required = {k: d[k] for k in ("width", "height", "object_feats", "object_boxes", "bin_feats", "bin_boxes")}
+        return cls(**required, **{k: d.get(k) for k in cls._OPTIONAL})
 
 
 def _where(scene: Scene) -> str:
@@ -102,12 +114,16 @@ def image_path_of(scene: Scene, data_dir: str | Path) -> Path:
 
 class FeatureStore:
     """Per-image features of one split, plus what ``batch`` needs from the scenes (boxes for the context order,
-    destinations). Tensors live on the CPU; move batches with ``FeatureBatch.to``."""
+    destinations). Tensors live on the CPU; move batches with ``FeatureBatch.to``.
+
+    ``context``: ``"annotated_nearest"`` (context = other annotated objects, nearest first) or ``"detector"``
+    (context = the image's stored detections, the same for every target; needs ``context_feats``)."""
 
     def __init__(self, images: dict[str, ImageFeatures], scenes: Sequence[Scene], max_context: int,
-                 provenance: dict[str, Any]) -> None:
+                 provenance: dict[str, Any], context: str = "annotated_nearest") -> None:
         self.images = images
         self.max_context = max_context
+        self.context = context
         self.num_regions = max_context + 2
         self.provenance = provenance
         self.scenes = {s.image_file: s for s in scenes}
@@ -119,6 +135,11 @@ class FeatureStore:
             if n != len(scene.objects):
                 raise ValueError(f"{_where(scene)}: image {name!r} has {len(scene.objects)} objects but "
                                  f"{n} stored features")
+            if context == "detector" and images[name].context_feats is None:
+                raise ValueError(f"{_where(scene)}: image {name!r} has no detector context features "
+                                 f"(the store was built for context='annotated_nearest')")
+        if context not in ("detector", "annotated_nearest"):
+            raise ValueError(f"data.context: {context!r} is not one of ('detector', 'annotated_nearest')")
 
     @property
     def feat_dim(self) -> int:
@@ -135,12 +156,23 @@ class FeatureStore:
         return image_file in self.images
 
     def context_of(self, image_file: str, object_index: int) -> list[int]:
-        """The context object indices of a target: nearest first, at most ``max_context``."""
+        """The context rows of a target, at most ``max_context``: object indices, nearest first
+        (``"annotated_nearest"``), or detection indices in reading order, whatever the target (``"detector"``)."""
+        if self.context == "detector":
+            return list(range(min(self.max_context, self.images[image_file].context_feats.shape[0])))
         key = (image_file, object_index)
         if key not in self._context:
             boxes = [o.bbox for o in self.scenes[image_file].objects]
             self._context[key] = context_order(object_index, boxes, self.max_context)
         return self._context[key]
+
+    def context_regions(self, image_file: str, object_index: int) -> tuple[Tensor, Tensor]:
+        """The context block of a target: feats (C, D), normalised boxes (C, 4), C <= ``max_context``."""
+        f = self.images[image_file]
+        ctx = torch.tensor(self.context_of(image_file, object_index), dtype=torch.long)
+        if self.context == "detector":
+            return f.context_feats[ctx], f.context_boxes[ctx]
+        return f.object_feats[ctx], f.object_boxes[ctx]
 
     def _lookup(self, sample: Sample) -> tuple[Scene, ImageFeatures]:
         scene = self.scenes.get(sample.image_file)
@@ -159,9 +191,9 @@ class FeatureStore:
         if dest not in DEST_CODES:
             raise ValueError(f"{_where(scene)}: field 'objects[{i}].dest_box': {dest!r} is not one of {DEST_CODES}")
         d = DEST_CODES.index(dest)
-        ctx = torch.tensor(self.context_of(sample.image_file, i), dtype=torch.long)
+        ctx_feats, ctx_boxes = self.context_regions(sample.image_file, i)
         return assemble_regions(f.object_feats[i], f.object_boxes[i], f.bin_feats[d], f.bin_boxes[d],
-                                f.object_feats[ctx], f.object_boxes[ctx], self.num_regions)
+                                ctx_feats, ctx_boxes, self.num_regions)
 
     def batch(self, samples: Sequence[Sample], with_grid: bool | None = None) -> FeatureBatch:
         """Samples → FeatureBatch: region_feats (B, R, D), region_boxes (B, R, 4), region_roles (B, R),
@@ -182,10 +214,13 @@ class FeatureStore:
 # ----------------------------------------------------------------------------------------------- building
 
 def extract_image_features(image: Tensor, boxes: Sequence[BBox], bins: dict[str, BBox], backbone: Backbone,
-                           feat_cfg: FeatureConfig, with_grid: bool = True) -> ImageFeatures:
-    """All features of one image (3, H, W): its object boxes, its four bins, and the grid."""
+                           feat_cfg: FeatureConfig, with_grid: bool = True,
+                           detections: Detections | None = None) -> ImageFeatures:
+    """All features of one image (3, H, W): its object boxes, its four bins, the grid and, when given, the
+    detections' boxes (one backbone pass over all the crops)."""
     _, h, w = image.shape
-    regions = [*boxes, *(bins[c] for c in DEST_CODES)]
+    det_boxes = [] if detections is None else list(detections.boxes)
+    regions = [*boxes, *(bins[c] for c in DEST_CODES), *det_boxes]
     crops = (crop_region(image, b, feat_cfg.crop_margin, feat_cfg.crop_size) for b in regions)
     feats = extract_pooled(backbone, crops, total=len(regions), batch_size=feat_cfg.batch_size,
                            progress=False)                     # (n + 4, D)
@@ -193,9 +228,13 @@ def extract_image_features(image: Tensor, boxes: Sequence[BBox], bins: dict[str,
     grid = None
     if with_grid:
         grid = extract_grid(backbone, [resize_whole(image, feat_cfg.grid_size)], total=1, progress=False)[0]
-    n = len(boxes)
+    n, nb = len(boxes), len(boxes) + len(DEST_CODES)
+    ctx = {}
+    if detections is not None:
+        ctx = {"context_feats": feats[nb:].contiguous(), "context_boxes": norm[nb:].clone(),
+               "context_source": torch.tensor(detections.source, dtype=torch.long)}
     return ImageFeatures(width=w, height=h, object_feats=feats[:n].contiguous(), object_boxes=norm[:n].clone(),
-                         bin_feats=feats[n:].contiguous(), bin_boxes=norm[n:].clone(), grid=grid)
+                         bin_feats=feats[n:nb].contiguous(), bin_boxes=norm[n:nb].clone(), grid=grid, **ctx)
 
 
 def _check_unique(scenes: Sequence[Scene]) -> None:
@@ -207,15 +246,55 @@ def _check_unique(scenes: Sequence[Scene]) -> None:
         seen[s.image_file] = s
 
 
+def image_size_of(scene: Scene, data_dir: str | Path) -> tuple[int, int]:
+    """(width, height) of a scene's image, read from the file header only."""
+    from PIL import Image
+
+    path = image_path_of(scene, data_dir)
+    try:
+        with Image.open(path) as im:
+            return im.size
+    except (OSError, ValueError) as err:
+        raise ValueError(f"{_where(scene)}: field 'image_file': cannot read {path} ({err})") from None
+
+
+def scene_detections(scenes: Sequence[Scene], data_dir: str | Path,
+                     data_cfg: DataConfig) -> dict[str, Detections] | None:
+    """The simulated detections of every scene in ``"detector"`` mode, else None."""
+    check_context_config(data_cfg)
+    if data_cfg.context != "detector":
+        return None
+    out = {}
+    for scene in scenes:
+        w, h = image_size_of(scene, data_dir)
+        out[scene.image_file] = simulate_detections(scene.image_file, [o.bbox for o in scene.objects], w, h, data_cfg)
+    return out
+
+
+def _context_record(scenes: Sequence[Scene], data_cfg: DataConfig,
+                    detections: dict[str, Detections] | None) -> dict[str, Any]:
+    if detections is None:
+        return context_provenance(data_cfg)
+    stats = detection_stats([detections[s.image_file] for s in scenes],
+                            [[o.bbox for o in s.objects] for s in scenes], data_cfg.max_context)
+    return context_provenance(data_cfg, stats)
+
+
 def build_feature_store(scenes: Sequence[Scene], data_dir: str | Path, feat_cfg: FeatureConfig,
                         data_cfg: DataConfig, backbone: Backbone | None = None, device: str = "cpu",
-                        with_grid: bool = True, progress: bool = True) -> FeatureStore:
-    """Extract every image's features (no cache)."""
+                        with_grid: bool = True, progress: bool = True,
+                        detections: dict[str, Detections] | None = None) -> FeatureStore:
+    """Extract every image's features (no cache). ``detections``: :func:`scene_detections`, computed here when
+    not given."""
     _check_unique(scenes)
+    if detections is None:
+        detections = scene_detections(scenes, data_dir, data_cfg)
     if backbone is None:
         backbone = load_backbone(feat_cfg, device=device)
     images: dict[str, ImageFeatures] = {}
     n_crops = sum(len(s.objects) + len(DEST_CODES) for s in scenes)
+    if detections is not None:
+        n_crops += sum(len(d.boxes) for d in detections.values())
     with tqdm(total=n_crops, desc=f"features ({backbone.spec.name})", unit="crop", disable=not progress) as bar:
         for scene in scenes:
             img = load_image(image_path_of(scene, data_dir))    # (3, H, W)
@@ -227,23 +306,28 @@ def build_feature_store(scenes: Sequence[Scene], data_dir: str | Path, feat_cfg:
                 except ValueError as err:
                     raise ValueError(f"{_where(scene)}: field 'objects[{i}].bbox': {err}") from None
             bins = load_bin_layout(data_dir, w, h)
-            feats = extract_image_features(img, boxes, bins, backbone, feat_cfg, with_grid)
-            if not (torch.isfinite(feats.object_feats).all() and torch.isfinite(feats.bin_feats).all()
-                    and (feats.grid is None or torch.isfinite(feats.grid).all())):
+            det = None if detections is None else detections[scene.image_file]
+            feats = extract_image_features(img, boxes, bins, backbone, feat_cfg, with_grid, det)
+            if not all(t is None or torch.isfinite(t).all()
+                       for t in (feats.object_feats, feats.bin_feats, feats.grid, feats.context_feats)):
                 raise ValueError(f"{_where(scene)}: field 'image_file': non-finite features for {scene.image_file!r}")
             images[scene.image_file] = feats
-            bar.update(len(boxes) + len(DEST_CODES))
+            bar.update(len(boxes) + len(DEST_CODES) + (0 if det is None else len(det.boxes)))
     provenance = dict(backbone.provenance)
     provenance.update(crop_margin=feat_cfg.crop_margin, crop_size=feat_cfg.crop_size,
-                      grid_size=list(feat_cfg.grid_size), with_grid=with_grid)
-    return FeatureStore(images, scenes, data_cfg.max_context, provenance)
+                      grid_size=list(feat_cfg.grid_size), with_grid=with_grid,
+                      context=_context_record(scenes, data_cfg, detections))
+    return FeatureStore(images, scenes, data_cfg.max_context, provenance, context=data_cfg.context)
 
 
 # ----------------------------------------------------------------------------------------------- the cache
 
 def cache_key_fields(scenes: Sequence[Scene], data_dir: str | Path, feat_cfg: FeatureConfig,
-                     weights: dict[str, Any], with_grid: bool = True) -> dict[str, Any]:
-    """What the cache key covers (see the module docstring); JSON-serialisable."""
+                     weights: dict[str, Any], with_grid: bool = True,
+                     detections: dict[str, Detections] | None = None,
+                     data_cfg: DataConfig | None = None) -> dict[str, Any]:
+    """What the cache key covers (see the module docstring); JSON-serialisable. ``detections`` (detector mode,
+    with its ``data_cfg``) adds the detector settings and the detection boxes."""
     bins_file = Path(data_dir) / BINS_FILE
     dataset = []
     for scene in sorted(scenes, key=lambda s: s.image_file):
@@ -251,7 +335,19 @@ def cache_key_fields(scenes: Sequence[Scene], data_dir: str | Path, feat_cfg: Fe
                         "image_sha256": sha256_file(image_path_of(scene, data_dir)),
                         "boxes": [[o.bbox.x, o.bbox.y, o.bbox.width, o.bbox.height] for o in scene.objects]})
     dataset_sha = hashlib.sha256(json.dumps(dataset, sort_keys=True).encode()).hexdigest()
-    return {"format": CACHE_FORMAT,
+    extra: dict[str, Any] = {}
+    if detections is not None:
+        if data_cfg is None:
+            raise ValueError("cache_key_fields: detections need their data_cfg")
+        det = [[s.image_file, [[b.x, b.y, b.width, b.height] for b in detections[s.image_file].boxes]]
+               for s in sorted(scenes, key=lambda s: s.image_file)]
+        prov = context_provenance(data_cfg)
+        extra["context"] = {"mode": "detector", "detector_iou": float(data_cfg.detector_iou),
+                            "detector_miss_rate": float(data_cfg.detector_miss_rate),
+                            "detector_seed": int(data_cfg.detector_seed),
+                            "detector_version": prov["detector_version"],
+                            "detections_sha256": hashlib.sha256(json.dumps(det).encode()).hexdigest()}
+    return {**extra, "format": CACHE_FORMAT,
             "backbone": weights["backbone"],
             "weights_sha256": weights["weights_sha256"] or f"random-seed{weights['random_seed']}",
             "crop_margin": float(feat_cfg.crop_margin), "crop_size": int(feat_cfg.crop_size),
@@ -326,22 +422,25 @@ def load_or_build_features(scenes: Sequence[Scene], data_dir: str | Path, feat_c
     crop settings, the cache file and whether this was a hit.
     """
     _check_unique(scenes)
+    detections = scene_detections(scenes, data_dir, data_cfg)
     weights = describe_weights(feat_cfg)
-    fields = cache_key_fields(scenes, data_dir, feat_cfg, weights, with_grid)
+    fields = cache_key_fields(scenes, data_dir, feat_cfg, weights, with_grid, detections, data_cfg)
     key = cache_key(fields)
     path = cache_path(feat_cfg, key, name)
     if path.is_file():
         try:
             obj = read_payload(path, key)
             images = {k: ImageFeatures.from_payload(v) for k, v in obj["images"].items()}
-            store = FeatureStore(images, scenes, data_cfg.max_context, dict(obj["provenance"]))
-            store.provenance.update(cache_file=str(path), cache_key=key, cache_hit=True)
+            store = FeatureStore(images, scenes, data_cfg.max_context, dict(obj["provenance"]),
+                                 context=data_cfg.context)
+            store.provenance.update(cache_file=str(path), cache_key=key, cache_hit=True,
+                                    context=_context_record(scenes, data_cfg, detections))
             return store
         except (FeatureCacheError, KeyError, TypeError, ValueError) as err:
             warnings.warn(f"feature cache {path} is unusable ({err}); rebuilding it", stacklevel=2)
     backbone = load_backbone(feat_cfg, device=device, provenance=weights)
     store = build_feature_store(scenes, data_dir, feat_cfg, data_cfg, backbone=backbone, with_grid=with_grid,
-                                progress=progress)
+                                progress=progress, detections=detections)
     save_store(store, path, key, fields)
     store.provenance.update(cache_file=str(path), cache_key=key, cache_hit=False)
     return store

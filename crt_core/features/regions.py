@@ -9,8 +9,14 @@ Each region x_i = (x_V, x_G) (DESIGN section 1):
 - x_G = [xmin/W, ymin/H, xmax/W, ymax/H] of the box clipped to the image (``BBox.normalised``).
 
 The region order is the CRB's [targ, dest, cont_1..cont_N], padded with zeros (role ``ROLE_PAD``) to
-R = max_context + 2. Context = the other annotated objects, nearest (box centre, pixels) to the target first,
-ties broken by annotation order, at most ``DataConfig.max_context``.
+R = max_context + 2. The target and destination are the annotated boxes. The context depends on
+``DataConfig.context``:
+
+- ``"detector"`` (default): all objects of the image, the target among them, as a simulated detector finds them
+  (jittered boxes, a few misses; :mod:`crt_core.features.detector`), top-to-bottom then left-to-right by box
+  centre, at most ``max_context``: the same context block for every target of an image.
+- ``"annotated_nearest"``: the other annotated objects, nearest (box centre, pixels) to the target first, ties
+  broken by annotation order, at most ``max_context`` (:func:`context_order`).
 """
 from __future__ import annotations
 
@@ -29,6 +35,7 @@ from ..data.bins import load_bin_layout, quadrant_bins
 from ..data.records import DEST_CODES, BBox
 from ..models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET, FeatureBatch
 from .backbones import Backbone, extract_grid, extract_pooled
+from .detector import check_context_config, reading_order, simulate_detections
 
 
 def image_to_tensor(image: Image.Image) -> Tensor:
@@ -96,6 +103,39 @@ def context_order(target: int, boxes: Sequence[BBox], max_context: int) -> list[
     return others[:max(0, max_context)]
 
 
+def same_box(a: BBox, b: BBox, tol: float = 1.0) -> bool:
+    """Two boxes whose corners agree within ``tol`` pixels (a user's copy of the target box)."""
+    return all(abs(u - v) <= tol for u, v in zip(a.xyxy, b.xyxy))
+
+
+def query_context(target_box: BBox, context_boxes: Sequence[BBox], data_cfg: DataConfig,
+                  includes_target: bool = False) -> list[BBox]:
+    """The context regions of one query (a user image), ordered and capped as a dataset's are.
+
+    ``"detector"``: the given boxes plus the target box (unless ``includes_target`` says the boxes are a whole
+    detector output already, or one of them is within 1 px of the target), in :func:`reading_order`, the first
+    ``max_context``. ``"annotated_nearest"``: the given boxes, nearest to the target first (:func:`context_order`).
+    """
+    check_context_config(data_cfg)
+    boxes = list(context_boxes)
+    if data_cfg.context == "annotated_nearest":
+        all_boxes = [target_box, *boxes]
+        return [all_boxes[i] for i in context_order(0, all_boxes, data_cfg.max_context)]
+    if not includes_target and not any(same_box(b, target_box) for b in boxes):
+        boxes.append(target_box)
+    return [boxes[i] for i in reading_order(boxes)][:max(0, data_cfg.max_context)]
+
+
+def scene_context_boxes(image_file: str, boxes: Sequence[BBox], target: int, data_cfg: DataConfig,
+                        width: float, height: float) -> list[BBox]:
+    """The context boxes a dataset sample gets (what the feature store crops): the image's detections in
+    ``"detector"`` mode (``target`` is not used), the nearest other annotated boxes in ``"annotated_nearest"``."""
+    check_context_config(data_cfg)
+    if data_cfg.context == "annotated_nearest":
+        return [boxes[i] for i in context_order(target, boxes, data_cfg.max_context)]
+    return simulate_detections(image_file, boxes, width, height, data_cfg).boxes[:max(0, data_cfg.max_context)]
+
+
 def assemble_regions(target_feat: Tensor, target_box: Tensor, dest_feat: Tensor, dest_box: Tensor,
                      context_feats: Tensor, context_boxes: Tensor, num_regions: int
                      ) -> tuple[Tensor, Tensor, Tensor]:
@@ -146,9 +186,10 @@ def features_for_query(image: Tensor | Image.Image | str | Path, target_box: BBo
                        context_boxes: Sequence[BBox], backbone: Backbone, feat_cfg: FeatureConfig,
                        data_cfg: DataConfig, bins: dict[str, BBox] | None = None,
                        data_dir: str | Path | None = None, with_grid: bool = True,
-                       progress: bool = False) -> FeatureBatch:
+                       progress: bool = False, context_includes_target: bool = False) -> FeatureBatch:
     """A one-sample FeatureBatch for an arbitrary image, target box, destination and context boxes
-    (``crt generate`` on a user image). Context boxes are ordered nearest-first and capped like a dataset's.
+    (``crt generate`` on a user image). Context boxes are ordered and capped like a dataset's
+    (:func:`query_context`: in ``"detector"`` mode the target box joins them unless ``context_includes_target``).
 
     ``bins``: the bin boxes; default ``load_bin_layout(data_dir)`` when ``data_dir`` is given, else the image's
     quadrants.
@@ -159,9 +200,7 @@ def features_for_query(image: Tensor | Image.Image | str | Path, target_box: BBo
     _, h, w = img.shape
     if bins is None:
         bins = load_bin_layout(data_dir, w, h) if data_dir is not None else quadrant_bins(0.0, 0.0, w, h)
-    all_boxes = [target_box, *context_boxes]
-    order = context_order(0, all_boxes, data_cfg.max_context)
-    regions = [target_box, bins[dest], *[all_boxes[i] for i in order]]
+    regions = [target_box, bins[dest], *query_context(target_box, context_boxes, data_cfg, context_includes_target)]
     crops = (crop_region(img, b, feat_cfg.crop_margin, feat_cfg.crop_size) for b in regions)
     feats = extract_pooled(backbone, crops, total=len(regions), batch_size=feat_cfg.batch_size,
                            progress=progress)                   # (2 + C, D)
