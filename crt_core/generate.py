@@ -289,9 +289,9 @@ def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: st
     (``data_dir``, else the checkpoint's): with ``data.context = "detector"`` the image's simulated detections
     (the target among them); with ``"annotated_nearest"`` the other annotated objects (an annotated box within
     1 px of the target is the target itself and is left out, so a box that matches none makes every annotated
-    object context). Else no context, or in detector mode the target box alone. ``context=[]`` forces none (the
-    target box alone in detector mode, as a detector that found only it). Given boxes are ordered and capped by
-    the checkpoint's rule (``features.regions.query_context``). Returns a dict with
+    object context). Else no context, or in detector mode the target box alone. ``context=[]`` forces none. Given
+    boxes are ordered and capped by the checkpoint's rule (``features.regions.query_context``: in detector mode
+    the target box joins them). Returns a dict with
     ``sentences``, ``context_source``, ``n_context``, ``bins_source``, ``decoding``, ``seconds`` and, with
     ``with_attention``, ``attention`` (CRT/ORT only).
     """
@@ -317,6 +317,7 @@ def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: st
         for i, b in enumerate(context):
             check_box_in_image(b, w, h, f"--context box {i}")
         ctx = list(context)
+        includes_target = not ctx                     # --no-context: no context regions at all
         context_source = f"--context ({len(ctx)} boxes)"
     elif found is not None and detector:
         scene, where = found

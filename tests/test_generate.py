@@ -46,7 +46,26 @@ def test_greedy_and_beam_are_deterministic(gen, smoke_dataset, scene):
         assert a["sentences"][0].strip()
 
 
+def test_dataset_image_uses_its_simulated_detections_as_context(gen, smoke_dataset, scene):
+    from crt_core.features import simulate_detections
+
+    assert gen.profile.data.context == "detector"
+    w, h = gen.profile.data.image_width, gen.profile.data.image_height
+    n_det = len(simulate_detections(scene.image_file, [o.bbox for o in scene.objects], w, h, gen.profile.data).boxes)
+    out = generate_for_image(gen, _image(smoke_dataset, scene), scene.objects[0].bbox, "bl")
+    assert out["n_context"] == min(n_det, gen.profile.data.max_context) and out["context_mode"] == "detector"
+    assert "simulated detections" in out["context_source"]
+    forced = generate_for_image(gen, _image(smoke_dataset, scene), scene.objects[0].bbox, "bl", context=[])
+    assert forced["n_context"] == 0
+    given = generate_for_image(gen, _image(smoke_dataset, scene), scene.objects[0].bbox, "bl",
+                               context=[o.bbox for o in scene.objects[1:4]])
+    assert given["n_context"] == 4                        # the three given boxes and the target
+
+
 def test_dataset_image_uses_the_other_annotated_objects_as_context(gen, smoke_dataset, scene):
+    gen = copy.copy(gen)
+    gen.profile = copy.deepcopy(gen.profile)
+    gen.profile.data.context = "annotated_nearest"
     out = generate_for_image(gen, _image(smoke_dataset, scene), scene.objects[0].bbox, "bl")
     assert out["n_context"] == min(len(scene.objects) - 1, gen.profile.data.max_context)
     assert "other annotated objects" in out["context_source"]
@@ -105,7 +124,7 @@ def test_context_file(tmp_path, gen, smoke_dataset, scene):
     assert [b.xyxy for b in load_context_boxes(path)] == [(1, 2, 11, 14), (30, 30, 35, 35)]
     out = generate_for_image(gen, _image(smoke_dataset, scene), scene.objects[0].bbox, "tl",
                              context=load_context_boxes(path))
-    assert out["n_context"] == 2 and out["context_source"].startswith("--context")
+    assert out["n_context"] == 3 and out["context_source"].startswith("--context")   # two boxes + the target
     path.write_text("[[1, 2, 3]]")
     with pytest.raises(GenerateError, match=r"boxes\[0\]"):
         load_context_boxes(path)
