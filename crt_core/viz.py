@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Rectangle
 
+from .config import DataConfig
 from .data.records import BBox, Scene
 
 TARGET_COLOUR = "#4fc3f7"       # light blue, as in the paper's Fig. 5
@@ -87,16 +88,22 @@ def example_target(scenes: list[Scene]) -> tuple[Scene, int]:
 
 
 def sample_crops(image, scene: Scene, target_index: int, bins: dict[str, BBox], margin: float, size: int,
-                 max_context: int, dest_box: str | None = None) -> list[tuple[str, np.ndarray]]:
+                 max_context: int, dest_box: str | None = None,
+                 data_cfg: DataConfig | None = None) -> list[tuple[str, np.ndarray]]:
     """The crops the backbone sees for one sample, in the CRB order: target, destination, context (nearest
-    first). ``image`` is (3, H, W) in [0, 1]; returns (label, HxWx3 array) pairs."""
-    from .features.regions import context_order, crop_region
+    first; with ``data_cfg``, its ``context`` mode, e.g. the image's simulated detections in reading order).
+    ``image`` is (3, H, W) in [0, 1]; returns (label, HxWx3 array) pairs."""
+    import dataclasses
+
+    from .features.regions import crop_region, scene_context_boxes
 
     dest_box = dest_box or scene.objects[target_index].dest_box
     boxes = [o.bbox for o in scene.objects]
-    order = context_order(target_index, boxes, max_context)
+    cfg = DataConfig(context="annotated_nearest") if data_cfg is None else data_cfg
+    cfg = dataclasses.replace(cfg, max_context=max_context)
+    context = scene_context_boxes(scene.image_file, boxes, target_index, cfg, image.shape[2], image.shape[1])
     named = [("target", boxes[target_index]), (f"destination ({dest_box})", bins[dest_box])]
-    named += [(f"context {k + 1}", boxes[i]) for k, i in enumerate(order)]
+    named += [(f"context {k + 1}", box) for k, box in enumerate(context)]
     return [(label, crop_region(image, box, margin, size).permute(1, 2, 0).numpy()) for label, box in named]
 
 

@@ -192,3 +192,17 @@ def test_bad_context_settings_name_the_field():
         simulate_detections("a.png", boxes, W, H, DataConfig(detector_iou=0.0))
     with pytest.raises(ValueError, match="data.detector_miss_rate"):
         simulate_detections("a.png", boxes, W, H, DataConfig(detector_miss_rate=1.0))
+
+
+def test_viz_sample_crops_follow_the_context_mode(stores):
+    from crt_core.data.bins import quadrant_bins
+    from crt_core.features import load_image
+    from crt_core.viz import sample_crops
+
+    _, scenes, det, _ = stores
+    scene = scenes[0]
+    img, bins = load_image(scene.image_path), quadrant_bins(0.0, 0.0, W, H)
+    old = sample_crops(img, scene, 0, bins, 0.1, 16, 30)
+    new = sample_crops(img, scene, 0, bins, 0.1, 16, 30, data_cfg=DataConfig())
+    assert len(old) == 2 + len(scene.objects) - 1
+    assert len(new) == 2 + det.images[scene.image_file].context_feats.shape[0]

@@ -104,7 +104,8 @@ def built(tmp_path_factory):
     root = tmp_path_factory.mktemp("data")
     scenes = write_scenes(root)
     cfg = feat_cfg(root)
-    store = load_or_build_features(scenes, root, cfg, DataConfig(max_context=3, context="annotated_nearest"), progress=False)
+    store = load_or_build_features(scenes, root, cfg, DataConfig(max_context=3, context="annotated_nearest"),
+                                   progress=False)
     return root, scenes, cfg, store
 
 
@@ -134,7 +135,8 @@ def test_batch_shapes_roles_padding(built):
 
 def test_padding_when_fewer_objects_than_max_context(built):
     root, scenes, cfg, _ = built
-    store = load_or_build_features(scenes, root, cfg, DataConfig(max_context=30, context="annotated_nearest"), progress=False)
+    store = load_or_build_features(scenes, root, cfg, DataConfig(max_context=30, context="annotated_nearest"),
+                                   progress=False)
     assert store.provenance["cache_hit"] is True                       # max_context is not a feature setting
     b = store.batch([Sample("2.png", 1, 0)])
     assert b.region_feats.shape == (1, 32, 1280)
@@ -180,7 +182,8 @@ def test_cache_hit_loads_identical_tensors_and_ignores_instructions(built):
     for s in scenes:
         for o in s.objects:
             o.instructions.append("an extra instruction")               # not a feature input
-    again = load_or_build_features(scenes, root, cfg, DataConfig(max_context=3, context="annotated_nearest"), progress=False)
+    again = load_or_build_features(scenes, root, cfg, DataConfig(max_context=3, context="annotated_nearest"),
+                                   progress=False)
     assert again.provenance["cache_hit"] is True
     assert again.provenance["cache_file"] == store.provenance["cache_file"]
     for name, f in store.images.items():
@@ -286,4 +289,4 @@ def test_bench_feature_cache_reports_both_timings(tmp_path):
     assert set(out) >= {"extract_s", "hit_s", "speedup"}
     assert out["extract_s"] > 0 and out["hit_s"] > 0 and math.isfinite(out["speedup"])
     assert out["speedup"] == pytest.approx(out["extract_s"] / out["hit_s"])
-    assert out["n_crops"] == 2 * (3 + 4)
+    assert 2 * (3 + 4) < out["n_crops"] <= 2 * (3 + 4 + 3)      # objects, bins and (detector mode) detections

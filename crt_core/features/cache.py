@@ -484,7 +484,8 @@ def bench_feature_cache(n_images: int = 8, n_objects: int = 12, crop_size: int =
     """Time a feature extraction (cache miss, written) against a cache hit on the same small synthetic set.
 
     Returns {"extract_s", "hit_s", "speedup", "n_images", "n_crops"}; both timings include the cache-key
-    computation (hashing every image and the weights).
+    computation (hashing every image and the weights). ``n_crops`` counts the detector-mode context crops of the
+    default ``DataConfig`` too.
     """
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
         scenes = make_synthetic_scenes(tmp, n_images=n_images, n_objects=n_objects)
@@ -499,6 +500,8 @@ def bench_feature_cache(n_images: int = 8, n_objects: int = 12, crop_size: int =
         t2 = time.perf_counter()
         if built.provenance["cache_hit"] or not hit.provenance["cache_hit"]:
             raise RuntimeError("bench_feature_cache: expected a miss then a hit")
+        n_crops = sum(f.object_feats.shape[0] + f.bin_feats.shape[0]
+                      + (0 if f.context_feats is None else f.context_feats.shape[0]) for f in built.images.values())
     extract_s, hit_s = t1 - t0, t2 - t1
     return {"extract_s": extract_s, "hit_s": hit_s, "speedup": extract_s / max(hit_s, 1e-9),
-            "n_images": float(n_images), "n_crops": float(n_images * (n_objects + len(DEST_CODES)))}
+            "n_images": float(n_images), "n_crops": float(n_crops)}
