@@ -227,8 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", required=True, metavar="X,Y,W,H", help="target box in pixels (top-left corner, size)")
     p.add_argument("--dest", required=True, help="destination bin: tl|tr|bl|br")
     p.add_argument("--context", default=None, metavar="BOXES.json",
-                   help="context boxes: a JSON list of {x,y,width,height} or [x,y,w,h] (default: the other "
-                        "annotated objects when the image is in a PFN-PIC-format dataset, else none)")
+                   help="context boxes: a JSON list of {x,y,width,height} or [x,y,w,h]; with the default "
+                        "detector-style context the target box joins them (default: the image's context as in "
+                        "training when it is in a PFN-PIC-format dataset, else none)")
     p.add_argument("--no-context", action="store_true", help="use no context regions")
     p.add_argument("--data", default=None, metavar="DIR",
                    help="PFN-PIC-format dataset to look the image up in (default: the checkpoint's data_root)")

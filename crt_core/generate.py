@@ -6,8 +6,11 @@
 - x_targ: the user's target box ``x,y,w,h`` in pixels (PFN-PIC's convention, top-left corner plus size);
 - x_dest: the bin quadrant ``tl|tr|bl|br`` of the image (``data.bins.quadrant_bins``), or the dataset's
   ``bins.json`` when the image belongs to a PFN-PIC-format dataset that has one;
-- X_cont: ``--context`` boxes from a JSON file, else the *other annotated objects* when the image is found (by file
-  name) in the checkpoint's dataset or in ``--data``, else none. The result says which (``context_source``).
+- X_cont: ``--context`` boxes from a JSON file, else, when the image is found (by file name) in the checkpoint's
+  dataset or in ``--data``, the context the run was trained with (``data.context``: the image's simulated
+  detections by default, or its *other annotated objects*), else none. In the default ``"detector"`` mode the
+  target box joins the given boxes and they are ordered top-to-bottom, left-to-right, as in training
+  (``features.regions.query_context``). The result says which (``context_source``, ``context_mode``).
 
 **Vocabulary check.** A checkpoint stores its config and a data fingerprint (the sha256 of the training samples
 and the vocabulary's tokens, ``train.data_fingerprint``) but not the vocabulary itself. We rebuild the vocabulary

@@ -206,3 +206,23 @@ def test_viz_sample_crops_follow_the_context_mode(stores):
     new = sample_crops(img, scene, 0, bins, 0.1, 16, 30, data_cfg=DataConfig())
     assert len(old) == 2 + len(scene.objects) - 1
     assert len(new) == 2 + det.images[scene.image_file].context_feats.shape[0]
+
+
+@pytest.mark.parametrize("method,streams", [("ort", ("context",)), ("crt", ("context",)),
+                                            ("crt", ("context", "destination", "target"))])
+def test_ort_and_ablation_a_outputs_do_not_depend_on_the_target(stores, method, streams):
+    from crt_core.config import ModelConfig
+    from crt_core.models import build_model
+
+    _, scenes, det, _ = stores
+    scene = scenes[0]
+    torch.manual_seed(0)
+    model = build_model(ModelConfig(method=method, streams=streams, feat_dim=det.feat_dim, d_model=16, n_heads=2,
+                                    n_enc_layers=1, n_dec_layers=1, d_ff=32, dropout=0.0, vocab_size=12)).eval()
+    samples = [Sample(scene.image_file, i, 0) for i in range(len(scene.objects))]
+    batch = det.batch(samples, with_grid=False)
+    tokens = torch.tensor([[1, 5, 6, 7]]).repeat(len(samples), 1)
+    with torch.no_grad():
+        logits = model(batch, tokens).logits                                     # (n, T, V)
+    same = torch.allclose(logits, logits[:1].expand_as(logits), atol=1e-5)
+    assert same == (streams == ("context",))                  # blind to the target only without its stream
