@@ -154,8 +154,6 @@ def load_generator(checkpoint: str | Path, data_dir: str | Path | None = None, d
         model, profile, ckpt = load_run_model(path, device=device)
     except (CheckpointError, KeyError, TypeError) as err:
         raise GenerateError(f"{path}: not a usable checkpoint ({err})") from None
-    if "context" not in ckpt["config"].get("data", {}):   # trained before detector-style context existed
-        profile.data.context = "annotated_nearest"
     root = resolve(profile.data.data_root)
     if data_dir is not None and not (root / "en.train.jsonl").is_file():
         root = Path(data_dir)

@@ -8,7 +8,7 @@ import torch
 from crt_core.config import ModelConfig
 from crt_core.models import build_model
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, FeatureBatch
-from crt_core.train import caption_loss
+from crt_core.training import caption_loss
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

@@ -226,3 +226,13 @@ def test_ort_and_ablation_a_outputs_do_not_depend_on_the_target(stores, method, 
         logits = model(batch, tokens).logits                                     # (n, T, V)
     same = torch.allclose(logits, logits[:1].expand_as(logits), atol=1e-5)
     assert same == (streams == ("context",))                  # blind to the target only without its stream
+
+
+def test_a_run_saved_before_detector_context_loads_as_annotated_nearest() -> None:
+    from crt_core.config import get_profile
+    from crt_core.training import profile_from_dict
+
+    saved = get_profile("smoke").to_dict()
+    saved["data"].pop("context")
+    assert profile_from_dict(saved).data.context == "annotated_nearest"
+    assert profile_from_dict(get_profile("smoke").to_dict()).data.context == "detector"

@@ -34,11 +34,16 @@ def dataclass_from_dict(cls: type, values: Mapping[str, Any], where: str) -> Any
     return cls(**kwargs)
 
 
+def _with_legacy_context(data: Mapping[str, Any]) -> Mapping[str, Any]:
+    """A run saved before detector-style context existed used the other annotated objects, nearest first."""
+    return {"context": "annotated_nearest", **data}
+
+
 def profile_from_dict(d: Mapping[str, Any], where: str = "profile") -> Profile:
     """Inverse of ``Profile.to_dict`` (lists from JSON become tuples where the config has tuples)."""
     try:
         return Profile(name=d["name"],
-                       data=dataclass_from_dict(DataConfig, d["data"], f"{where}.data"),
+                       data=dataclass_from_dict(DataConfig, _with_legacy_context(d["data"]), f"{where}.data"),
                        features=dataclass_from_dict(FeatureConfig, d["features"], f"{where}.features"),
                        model=dataclass_from_dict(ModelConfig, d["model"], f"{where}.model"),
                        train=dataclass_from_dict(TrainConfig, d["train"], f"{where}.train"),
