@@ -210,6 +210,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_run_commands(sub)
 
+    from .cli_human import add_human_commands
+
+    add_human_commands(sub)
+
     p = sub.add_parser("bench", help="speed benchmarks, measured side by side in one run")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")

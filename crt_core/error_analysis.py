@@ -1,7 +1,8 @@
 """The error-analysis sheet: a seeded sample of CRT test outputs in the paper's error categories.
 
 The paper (section V-D) classified 100 random CRT outputs: 43 errors in 42 samples, STE 22 (serious target
-error), MTE 12 (minor target error), DE 0 (destination error), SE 7 (syntax error), O 2 (other).
+error), MTE 12 (minor target error), DE 0 (destination error), SE 7 (spatial referring
+expression error: a wrong spatial expression for the target or destination), O 2 (other).
 
 :func:`error_sheet` samples ``n`` (image, object) outputs of a run with ``numpy.random.default_rng(seed)`` and
 writes one row each: key, image, target description, reference(s), generated sentence, one column per category

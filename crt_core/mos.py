@@ -155,7 +155,7 @@ def paired_test(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:
 
 def analyse_mos(ratings_csv: str | Path, key_csv: str | Path) -> dict[str, Any]:
     """Join the ratings with the hidden key. Returns ``systems`` {system: {mean, std, n}}, ``test`` (CRT vs
-    ABEN, :func:`paired_test`), ``raters``, ``unrated`` (rows still empty, reported, not silently dropped) and
+    ABEN, :func:`paired_test`), ``raters``, ``items`` (rated), ``unrated`` (rows still empty, reported, not silently dropped) and
     ``table``, a DataFrame of system, mean, std, n."""
     ratings = parse_ratings(ratings_csv)
     key = _read_csv(key_csv, KEY_COLUMNS)
@@ -184,8 +184,8 @@ def analyse_mos(ratings_csv: str | Path, key_csv: str | Path) -> dict[str, Any]:
         test = {"name": "Wilcoxon signed-rank", "n_pairs": 0, "p": float("nan"), "effect_size": float("nan"),
                 "effect_size_name": "rank-biserial r", "note": "no item has both a CRT and an ABEN rating"}
     table = pd.DataFrame([{"system": s, **systems[s]} for s in SYSTEMS if s in systems])
-    return {"systems": systems, "test": test, "raters": int(rated["rater"].nunique()), "unrated": unrated,
-            "table": table}
+    return {"systems": systems, "test": test, "raters": int(rated["rater"].nunique()),
+            "items": int(rated["item_id"].nunique()), "unrated": unrated, "table": table}
 
 
 def make_mos_sheet(profile: str, results_dir: str | Path = "results/runs", out_dir: str | Path = "results/mos",

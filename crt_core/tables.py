@@ -383,7 +383,8 @@ def table_mos(prov: dict[str, Any], ratings_csv: Path | None, key_csv: Path | No
         notes.append(f"Test: {test['name']}; effect size {test['effect_size_name']} = "
                      f"{test['effect_size']:.2f}." if is_number(test.get("effect_size")) else
                      f"Test: {test['name']}; effect size n/a.")
-        notes.append(f"Ratings: {ratings_csv.name}; key: {key_csv.name}; {res['raters']} rater(s).")
+        notes.append(f"Ratings: {ratings_csv.name}; key: {key_csv.name}; {res['raters']} rater(s), "
+                     f"{res['items']} item(s).")
     else:
         rows = [[Cell(names[s]), paper_cell(PAPER_MOS[s]), Cell("not collected"), Cell("0")] for s in systems]
         rows.append([Cell("CRT vs ABEN p"), Cell(f"{PAPER_MOS_P:.1e}"), Cell("not collected"), Cell("")])
@@ -401,7 +402,7 @@ def table_errors(prov: dict[str, Any], sheet_csv: Path | None) -> Table:
 
     header = ["category", "meaning", "paper", "ours", "labelled by"]
     meaning = {"STE": "serious target error", "MTE": "minor target error", "DE": "destination error",
-               "SE": "syntax error", "O": "other"}
+               "SE": "spatial referring expression error", "O": "other"}
     notes = ["Paper: 100 random CRT outputs, 43 errors in 42 samples."]
     if sheet_csv is not None and sheet_csv.is_file():
         sheet = read_sheet(sheet_csv)

@@ -1,0 +1,253 @@
+"""The human-evaluation pages and their import: building, blinding, validation, and a real browser.
+
+The fixture runs are hand-made predictions files over the smoke dataset's test split (no training): the "CRT"
+names the right bin, the "ABEN" writes a broken sentence. The browser test drives Debian's Chromium with
+Playwright; it skips (saying why) where either is absent, and installs nothing.
+"""
+import json
+import shutil
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from crt_core.cli import main
+from crt_core.data.pfnpic import load_scenes
+from crt_core.data.records import DEST_NAMES, ref_key
+from crt_core.human_import import SheetError, import_study
+from crt_core.human_pages import ERROR_DEFINITIONS, MOS_SCALE, build_error_study, build_mos_study
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+SCREENS = Path("/work/helpers/screens")
+
+
+def _make_run(root: Path, method: str, data: Path) -> Path:
+    run = root / f"smoke_{method}_g_s0"
+    run.mkdir(parents=True)
+    (run / "run.json").write_text(json.dumps({"profile": "smoke", "method": method, "condition": "g", "seed": 0}))
+    (run / "config.json").write_text(json.dumps({"data_provenance": {"data_dir": str(data)}}))
+    lines = []
+    for s in load_scenes(data, "validation"):
+        for i, o in enumerate(s.objects):
+            pred = f"move the object to the {DEST_NAMES[o.dest_box]} box" if method == "crt" else "move the the"
+            lines.append(json.dumps({"key": ref_key(s.image_file, i), "dest_box": o.dest_box, "prediction": pred,
+                                     "references": list(o.instructions)}))
+    (run / "predictions.jsonl").write_text("\n".join(lines) + "\n")
+    return run
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, smoke_dataset):
+    root = tmp_path_factory.mktemp("human-runs")
+    return {m: _make_run(root, m, smoke_dataset) for m in ("aben", "crt")}
+
+
+@pytest.fixture(scope="module")
+def mos_study(tmp_path_factory, runs):
+    out = tmp_path_factory.mktemp("mos-study")
+    build_mos_study([runs["aben"], runs["crt"]], out, n=4, seed=1)
+    return out
+
+
+def _page_study(page: Path) -> dict:
+    text = page.read_text(encoding="utf-8")
+    blob = text.split('<script type="application/json" id="study">', 1)[1].split("</script>", 1)[0]
+    return json.loads(blob)
+
+
+def _write_mos_csv(study_dir: Path, rater: str, rating_of, name: str | None = None) -> Path:
+    study = json.loads((study_dir / "study.json").read_text())
+    key = pd.read_csv(study_dir / "key.csv", dtype=str)
+    rows = [{"study": study["id"], "rater": rater, "row_id": r.row_id, "item_id": r.item_id,
+             "rating": rating_of(r)} for r in key.itertuples()]
+    path = study_dir / (name or f"mos_{rater}.csv")
+    pd.DataFrame(rows).to_csv(path, index=False)
+    return path
+
+
+def test_mos_page_is_self_contained_and_blinded(mos_study):
+    page = mos_study / "page" / "index.html"
+    text = page.read_text(encoding="utf-8")
+    key = pd.read_csv(mos_study / "key.csv", dtype=str)
+    assert len(key) == 12 and sorted(set(key["system"])) == ["aben", "crt", "reference"]
+    # nothing from outside: no http(s) resource, no CDN; every image is a local file beside the page
+    assert "http://" not in text and "https://" not in text and "<link" not in text
+    study = _page_study(page)
+    assert [it["row"] for it in study["items"]] == list(key["row_id"])
+    for it in study["items"]:
+        assert (page.parent / it["image"]).is_file() and set(it) == {"row", "item", "image", "sentence"}
+    # blinded: no system name and no (image, object) key anywhere in the page
+    for word in ("aben", "ABEN", "CRT", '"crt"', "reference\""):
+        assert word not in json.dumps(study), word
+    assert not any(k in text for k in key["key"])
+    assert [s["label"] for s in study["scale"]] == [label for _, label in MOS_SCALE]
+    assert "Very bad" in text and "Very good" in text
+
+
+def test_import_gives_the_mos_table_and_refuses_bad_sheets(mos_study, tmp_path):
+    values = {"reference": "5", "aben": "1", "crt": "3"}
+    a = _write_mos_csv(mos_study, "alice", lambda r: values[r.system])
+    b = _write_mos_csv(mos_study, "bob", lambda r: {"reference": "4", "aben": "2", "crt": "4"}[r.system])
+    res = import_study([a, b, mos_study / "key.csv"])            # DIR/*.csv: the key itself is skipped
+    s = res["analysis"]["systems"]
+    assert s["reference"]["mean"] == pytest.approx(4.5) and s["aben"]["mean"] == pytest.approx(1.5)
+    assert s["crt"]["mean"] == pytest.approx(3.5) and s["crt"]["n"] == 8
+    assert res["analysis"]["raters"] == 2 and res["analysis"]["items"] == 4
+    md = res["markdown"]
+    assert "3.5 ± 0.5" in md and "Wilcoxon signed-rank" in md and "2 rater(s), 4 item(s)" in md
+    assert (mos_study / "table_mos.md").is_file()
+    # a rater twice
+    twice = _write_mos_csv(mos_study, "alice", lambda r: "3", name="again.csv")
+    with pytest.raises(SheetError, match=r"again.csv: line 2: field 'rater': rater 'alice' is also in"):
+        import_study([a, twice])
+    twice.unlink()
+    # a sheet of another study's key
+    other = _write_mos_csv(mos_study, "carol", lambda r: "3", name="other.csv")
+    other.write_text(other.read_text().replace(json.loads((mos_study / "study.json").read_text())["id"],
+                                               "0123456789ab"))
+    with pytest.raises(SheetError, match=r"other.csv: line 2 \(row r0001\): field 'study': '0123456789ab' is "
+                                         r"another study's sheet"):
+        import_study([other])
+    other.unlink()
+    # missing items
+    short = _write_mos_csv(mos_study, "dave", lambda r: "3", name="short.csv")
+    lines = short.read_text().splitlines()
+    short.write_text("\n".join(lines[:-2]) + "\n")
+    with pytest.raises(SheetError, match=r"short.csv: field 'row_id': 2 of the key's 12 rows are missing"):
+        import_study([short])
+    short.unlink()
+
+
+def test_corrupted_csv_exits_2_naming_row_and_field(mos_study, capsys):
+    bad = _write_mos_csv(mos_study, "erin", lambda r: "3", name="bad.csv")
+    lines = bad.read_text().splitlines()
+    lines[3] = lines[3][: lines[3].rindex(",")] + ",7"          # line 4 of the file: a rating of 7
+    lines[5] = lines[5][: lines[5].rindex(",")] + ","           # line 6: not rated
+    bad.write_text("\n".join(lines) + "\n")
+    assert main(["human", "import", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.csv: line 4 (row r0003): field 'rating': expected an integer 1-5, got '7'" in err
+    assert "bad.csv: line 6 (row r0005): field 'rating': empty (item not rated)" in err
+    bad.unlink()
+
+
+def test_error_page_and_import(runs, tmp_path):
+    out = tmp_path / "errors"
+    assert main(["human", "errors", "--run", str(runs["crt"]), "--out", str(out), "--n", "5"]) == 0
+    study = _page_study(out / "page" / "index.html")
+    assert [c["code"] for c in study["categories"]] == ["STE", "MTE", "DE", "SE", "O"]
+    assert "Spatial referring expression error" in (out / "page" / "index.html").read_text()
+    assert [name for _, name, _ in ERROR_DEFINITIONS][3] == "Spatial referring expression error"
+    # a second build into the same folder is refused (the key must not change under collected answers)
+    assert main(["human", "errors", "--run", str(runs["crt"]), "--out", str(out), "--n", "5"]) == 2
+    key = pd.read_csv(out / "key.csv", dtype=str)
+    sid = study["id"]
+    rows = [{"study": sid, "rater": "ann", "row_id": r, "STE": int(k == 0), "MTE": 0, "DE": 0, "SE": int(k < 2),
+             "O": 0, "no_error": int(k >= 2)} for k, r in enumerate(key["row_id"])]
+    pd.DataFrame(rows).to_csv(out / "errors_ann.csv", index=False)
+    res = import_study([out / "errors_ann.csv"])
+    counts = res["analysis"]["counts"].set_index("category")
+    assert counts.loc["STE", "count"] == 1 and counts.loc["SE", "count"] == 2 and counts.loc["DE", "count"] == 0
+    assert counts.loc["SE", "labelled by"] == "human"
+    assert "spatial referring expression error" in res["markdown"]
+    rows[1]["no_error"] = 1                                       # SE marked and "no error": contradictory
+    pd.DataFrame(rows).to_csv(out / "errors_ann.csv", index=False)
+    with pytest.raises(SheetError, match=r"line 3 \(row e0002\): field 'no_error': 1 but 1 error"):
+        import_study([out / "errors_ann.csv"])
+
+
+def test_mos_needs_an_aben_and_a_crt_run(runs, tmp_path):
+    assert main(["human", "mos", "--run", str(runs["crt"]), "--out", str(tmp_path / "x")]) == 2
+
+
+# ------------------------------------------------------------------------------------------------ the browser
+def _browser():
+    if CHROMIUM is None:
+        pytest.skip("Chromium is not installed (Debian: apt-get install -y chromium; .ci/run does it)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("the playwright Python package is not installed (pip install -e .[dev])")
+    return sync_playwright
+
+
+def test_rate_in_chromium_reload_export_import(tmp_path, runs):
+    sync_playwright = _browser()
+    study_dir = tmp_path / "study"
+    build_mos_study([runs["aben"], runs["crt"]], study_dir, n=3, seed=2)
+    key = pd.read_csv(study_dir / "key.csv", dtype=str).set_index("row_id")
+    n_rows = len(key)
+    # what the "rater" types: reference 5, CRT 4 or 3 by item, ABEN 1 or 2 by item
+    item_no = {item: k for k, item in enumerate(sorted(set(key["item_id"])))}
+
+    def rating_for(row_id):
+        system, item = key.loc[row_id, "system"], item_no[key.loc[row_id, "item_id"]]
+        return {"reference": 5, "crt": 4 - item % 2, "aben": 1 + item % 2}[system]
+
+    typed = {}
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                    args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                                          "--disable-component-update", "--disable-sync", "--no-first-run",
+                                          "--disable-quic"])
+        try:
+            context = browser.new_context(viewport={"width": 1366, "height": 768}, accept_downloads=True)
+            page = context.new_page()
+            page.goto((study_dir / "page" / "index.html").resolve().as_uri())
+            page.fill("#rater", "tester")
+            page.keyboard.press("Enter")
+            assert page.text_content("#progress") == f"1 / {n_rows}"
+            page.wait_for_function("document.getElementById('scene').complete && "
+                                   "document.getElementById('scene').naturalWidth > 0")
+            shot = tmp_path / "mos_item.png"
+            page.screenshot(path=str(shot))
+            if SCREENS.parent.is_dir():
+                SCREENS.mkdir(exist_ok=True)
+                shutil.copy(shot, SCREENS / "mos_item_1366x768.png")
+            # the scene, the sentence and the labelled scale are all inside the 1366x768 viewport
+            for sel in ("#scene", "#sentence", ".choice[data-v='1']", ".choice[data-v='5']", "#export"):
+                box = page.locator(sel).bounding_box()
+                assert box is not None and box["y"] >= 0 and box["y"] + box["height"] <= 768, sel
+                assert box["x"] >= 0 and box["x"] + box["width"] <= 1366, sel
+            assert page.locator(".choice[data-v='3']").inner_text().split() == ["3", "Normal"]
+            for k in range(n_rows - 1):               # rate all but the last, keyboard only
+                row = page.get_attribute("#work", "data-row")
+                typed[row] = rating_for(row)
+                page.keyboard.press(str(typed[row]))
+                assert page.text_content("#progress") == f"{k + 2} / {n_rows}"
+            page.keyboard.press("ArrowLeft")          # back one, then forward again
+            assert page.text_content("#progress") == f"{n_rows - 1} / {n_rows}"
+            page.keyboard.press("ArrowRight")
+            page.reload()                            # answers and position survive a reload
+            assert page.text_content("#who") == "rater: tester"
+            assert page.text_content("#progress") == f"{n_rows} / {n_rows}"
+            assert f"{n_rows - 1} of {n_rows} answered" in page.text_content("#notice")
+            row = page.get_attribute("#work", "data-row")
+            typed[row] = rating_for(row)
+            page.keyboard.press(str(typed[row]))
+            assert f"All {n_rows} answered" in page.text_content("#notice")
+            with page.expect_download() as info:
+                page.click("#export")
+            csv_path = study_dir / info.value.suggested_filename
+            info.value.save_as(csv_path)
+            # a second rater sees another order of the same rows
+            page.click("#change")
+            page.fill("#rater", "tester2")
+            page.keyboard.press("Enter")
+            order2 = []
+            for _ in range(n_rows):
+                order2.append(page.get_attribute("#work", "data-row"))
+                page.keyboard.press("ArrowRight")
+        finally:
+            browser.close()
+    assert len(typed) == n_rows and sorted(order2) == sorted(key.index) and order2 != list(typed)
+    exported = pd.read_csv(csv_path, dtype=str)
+    assert dict(zip(exported["row_id"], exported["rating"].astype(int))) == typed
+    res = import_study([csv_path])
+    expected = pd.DataFrame({"system": key.loc[list(typed), "system"].to_numpy(), "r": list(typed.values())})
+    for system, group in expected.groupby("system"):
+        got = res["analysis"]["systems"][system]
+        assert got["mean"] == pytest.approx(group["r"].mean()) and got["n"] == len(group)
+        assert got["std"] == pytest.approx(group["r"].std(ddof=1))
+    assert res["analysis"]["raters"] == 1 and res["analysis"]["test"]["n_pairs"] == 3
+    assert "Wilcoxon" in res["markdown"]
