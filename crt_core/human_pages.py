@@ -46,7 +46,7 @@ ERROR_DEFINITIONS = (
     ("SE", "Spatial referring expression error",
      "a wrong spatial expression for the target or the destination (\"to the box with the blue flip flop\" "
      "where there is none)"),
-    ("O", "Other", "any other error (grammar, repetition, unreadable sentence, …)"),
+    ("O", "Others", "any other error"),
 )
 PAGE_DIR, IMAGE_DIR, KEY_FILE, STUDY_FILE = "page", "images", "key.csv", "study.json"
 

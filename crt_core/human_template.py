@@ -222,7 +222,7 @@ $("begin").addEventListener("click", () => {
   if (!/^[A-Za-z0-9_-]{1,40}$/.test(r)) { $("start-error").textContent = "Please type an id of letters, digits, - or _."; return; }
   begin(r);
 });
-$("rater").addEventListener("keydown", e => { if (e.key === "Enter") $("begin").click(); });
+$("rater").addEventListener("keydown", e => { if (e.key === "Enter") { e.preventDefault(); e.stopPropagation(); $("begin").click(); } });
 document.addEventListener("keydown", e => {
   if (rater === null || e.ctrlKey || e.metaKey || e.altKey) return;
   if (e.key === "ArrowRight" || (!MOS && e.key === "Enter")) { e.preventDefault(); go(1); }

@@ -171,6 +171,10 @@ def _browser():
     return sync_playwright
 
 
+LAUNCH_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+               "--disable-sync", "--no-first-run", "--disable-quic"]
+
+
 def test_rate_in_chromium_reload_export_import(tmp_path, runs):
     sync_playwright = _browser()
     study_dir = tmp_path / "study"
@@ -186,10 +190,7 @@ def test_rate_in_chromium_reload_export_import(tmp_path, runs):
 
     typed = {}
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
-                                    args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                                          "--disable-component-update", "--disable-sync", "--no-first-run",
-                                          "--disable-quic"])
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS)
         try:
             context = browser.new_context(viewport={"width": 1366, "height": 768}, accept_downloads=True)
             page = context.new_page()
@@ -251,3 +252,45 @@ def test_rate_in_chromium_reload_export_import(tmp_path, runs):
         assert got["std"] == pytest.approx(group["r"].std(ddof=1))
     assert res["analysis"]["raters"] == 1 and res["analysis"]["test"]["n_pairs"] == 3
     assert "Wilcoxon" in res["markdown"]
+
+
+def test_annotate_errors_in_chromium(tmp_path, runs):
+    sync_playwright = _browser()
+    study_dir = tmp_path / "errors"
+    build_error_study(runs["crt"], study_dir, n=4, seed=0)
+    rows = list(pd.read_csv(study_dir / "key.csv", dtype=str)["row_id"])
+    # keys typed per row, by the row's number: 1 = STE, 4 = SE, 0 = no error; 1 then 1 again toggles STE off
+    plan = {rows[0]: ["1", "4"], rows[1]: ["0"], rows[2]: ["1", "1", "0"], rows[3]: ["4"]}
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS)
+        try:
+            page = browser.new_context(viewport={"width": 1366, "height": 768}).new_page()
+            page.goto((study_dir / "page" / "index.html").resolve().as_uri())
+            assert "Spatial referring expression error" in page.inner_text("#instructions")
+            page.fill("#rater", "annotator1")
+            page.keyboard.press("Enter")              # starts; does not also move on to the second item
+            assert page.text_content("#progress") == "1 / 4"
+            page.wait_for_function("document.getElementById('scene').naturalWidth > 0")
+            page.screenshot(path=str(tmp_path / "errors_item.png"))
+            if SCREENS.parent.is_dir():
+                SCREENS.mkdir(exist_ok=True)
+                shutil.copy(tmp_path / "errors_item.png", SCREENS / "errors_item_1366x768.png")
+            for sel in ("#scene", "#sentence", ".choice[data-v='STE']", ".choice[data-v='none']"):
+                box = page.locator(sel).bounding_box()
+                assert box is not None and box["y"] + box["height"] <= 768, sel
+            for _ in rows:
+                row = page.get_attribute("#work", "data-row")
+                for key in plan[row]:
+                    page.keyboard.press(key)
+                page.keyboard.press("Enter")
+            with page.expect_download() as info:
+                page.click("#export")
+            csv_path = study_dir / info.value.suggested_filename
+            info.value.save_as(csv_path)
+        finally:
+            browser.close()
+    got = pd.read_csv(csv_path, dtype=str).set_index("row_id")
+    assert got.loc[rows[0], ["STE", "SE", "no_error"]].tolist() == ["1", "1", "0"]
+    assert got.loc[rows[1], "no_error"] == "1" and got.loc[rows[2], ["STE", "no_error"]].tolist() == ["0", "1"]
+    counts = import_study([csv_path])["analysis"]["counts"].set_index("category")
+    assert counts.loc["STE", "count"] == 1 and counts.loc["SE", "count"] == 2 and counts.loc["MTE", "count"] == 0
