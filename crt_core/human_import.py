@@ -141,6 +141,19 @@ def check_sheets(csvs: Sequence[Path], study: dict[str, Any], key: pd.DataFrame)
     return sheets
 
 
+def blank_sheet(study_dir: str | Path, rater: str) -> pd.DataFrame:
+    """The CSV a rater's page exports, with every answer empty: for raters who prefer a spreadsheet (fill the
+    ``rating`` column, or the 0/1 columns), and for demonstrations."""
+    folder = Path(study_dir)
+    study = json.loads((folder / STUDY_FILE).read_text(encoding="utf-8"))
+    key = pd.read_csv(folder / KEY_FILE, dtype=str, keep_default_na=False)
+    if study["kind"] == "mos":
+        return pd.DataFrame({"study": study["id"], "rater": rater, "row_id": key["row_id"],
+                             "item_id": key["item_id"], "rating": ""})
+    return pd.DataFrame({"study": study["id"], "rater": rater, "row_id": key["row_id"],
+                         **{c: "" for c in (*ERROR_LABELS, "no_error")}})
+
+
 def _provenance(study: dict[str, Any]) -> dict[str, Any]:
     from .provenance import collect_provenance
 

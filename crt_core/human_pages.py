@@ -144,6 +144,15 @@ def page_html(study: dict[str, Any]) -> str:
     return PAGE_TEMPLATE.replace("__TITLE__", title).replace("__STUDY_JSON__", blob)
 
 
+def existing_study(out_dir: str | Path) -> dict[str, Path] | None:
+    """The paths of the study already in ``out_dir`` (None when there is none): rerunning a notebook reuses a
+    study rather than replacing a key whose answers may be out with raters."""
+    out = Path(out_dir)
+    if not ((out / KEY_FILE).is_file() and (out / STUDY_FILE).is_file() and (out / PAGE_DIR / "index.html").is_file()):
+        return None
+    return {"page": out / PAGE_DIR / "index.html", "key": out / KEY_FILE, "study": out / STUDY_FILE}
+
+
 def _prepare_out(out: Path, overwrite: bool) -> None:
     if (out / KEY_FILE).is_file() and not overwrite:
         raise StudyExists(f"{out / KEY_FILE}: a study is already there (its ratings would no longer match a new "

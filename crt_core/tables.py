@@ -388,9 +388,10 @@ def table_mos(prov: dict[str, Any], ratings_csv: Path | None, key_csv: Path | No
     else:
         rows = [[Cell(names[s]), paper_cell(PAPER_MOS[s]), Cell("not collected"), Cell("0")] for s in systems]
         rows.append([Cell("CRT vs ABEN p"), Cell(f"{PAPER_MOS_P:.1e}"), Cell("not collected"), Cell("")])
-        notes.append("No human ratings have been collected for this profile: make the blinded sheet with "
-                     "crt_core.mos.mos_sheet (notebook 07), have people fill in the 'rating' column (1-5), and "
-                     "save it as " + (_display_path(ratings_csv) if ratings_csv else "<profile>_ratings.csv") + ".")
+        notes.append("No human ratings have been collected for this profile: write the blinded rating page with "
+                     "`crt human mos` (notebook 07), have people rate it, check their CSVs with `crt human "
+                     "import`, and save the stacked ratings as "
+                     + (_display_path(ratings_csv) if ratings_csv else "<profile>_ratings.csv") + ".")
     bold_best(rows, [1], [[0, 1, 2]])
     bold_best(rows, [2], [[0, 1, 2]])
     return Table("table_mos", "Mean opinion score (1-5)", header, rows, notes, prov)
