@@ -383,13 +383,15 @@ def table_mos(prov: dict[str, Any], ratings_csv: Path | None, key_csv: Path | No
         notes.append(f"Test: {test['name']}; effect size {test['effect_size_name']} = "
                      f"{test['effect_size']:.2f}." if is_number(test.get("effect_size")) else
                      f"Test: {test['name']}; effect size n/a.")
-        notes.append(f"Ratings: {ratings_csv.name}; key: {key_csv.name}; {res['raters']} rater(s).")
+        notes.append(f"Ratings: {ratings_csv.name}; key: {key_csv.name}; {res['raters']} rater(s), "
+                     f"{res['items']} item(s).")
     else:
         rows = [[Cell(names[s]), paper_cell(PAPER_MOS[s]), Cell("not collected"), Cell("0")] for s in systems]
         rows.append([Cell("CRT vs ABEN p"), Cell(f"{PAPER_MOS_P:.1e}"), Cell("not collected"), Cell("")])
-        notes.append("No human ratings have been collected for this profile: make the blinded sheet with "
-                     "crt_core.evaluation.mos.mos_sheet (notebook 07), have people fill in the 'rating' column (1-5), and "
-                     "save it as " + (_display_path(ratings_csv) if ratings_csv else "<profile>_ratings.csv") + ".")
+        notes.append("No human ratings have been collected for this profile: write the blinded rating page with "
+                     "`crt human mos` (notebook 07), have people rate it, check their CSVs with `crt human "
+                     "import`, and save the stacked ratings as "
+                     + (_display_path(ratings_csv) if ratings_csv else "<profile>_ratings.csv") + ".")
     bold_best(rows, [1], [[0, 1, 2]])
     bold_best(rows, [2], [[0, 1, 2]])
     return Table("table_mos", "Mean opinion score (1-5)", header, rows, notes, prov)
@@ -401,7 +403,7 @@ def table_errors(prov: dict[str, Any], sheet_csv: Path | None) -> Table:
 
     header = ["category", "meaning", "paper", "ours", "labelled by"]
     meaning = {"STE": "serious target error", "MTE": "minor target error", "DE": "destination error",
-               "SE": "syntax error", "O": "other"}
+               "SE": "spatial referring expression error", "O": "other"}
     notes = ["Paper: 100 random CRT outputs, 43 errors in 42 samples."]
     if sheet_csv is not None and sheet_csv.is_file():
         sheet = read_sheet(sheet_csv)
