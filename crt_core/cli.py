@@ -59,6 +59,20 @@ def cmd_data_stats(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_data_calibrate(args: argparse.Namespace) -> int:
+    from .config import apply_overrides, get_profile
+    from .data.calibrate import calibrate_dataset
+
+    profile = apply_overrides(get_profile(args.profile), args.set)
+    cal = calibrate_dataset(args.dir, profile, with_features=not args.no_features, device=args.device)
+    if args.json:
+        print(json.dumps(cal.to_json(), indent=1))
+    else:
+        print(cal.table().to_string())
+        print(f"constant sentence (best train CIDEr-D {cal.constant_train_cider:.2f}): {cal.constant!r}")
+    return EXIT_OK
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import format_benchmarks, run_benchmarks
 
@@ -176,7 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="crt", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    data = sub.add_parser("data", help="dataset tools: synth, validate, split, stats")
+    data = sub.add_parser("data", help="dataset tools: synth, validate, split, stats, calibrate")
     dsub = data.add_subparsers(dest="data_command", required=True)
 
     p = dsub.add_parser("synth", help="write the synthetic PFN-PIC (same files and schema as the real one)")
@@ -205,6 +219,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lang", default="en", choices=["en", "ja"])
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_data_stats)
+
+    p = dsub.add_parser("calibrate", help="constant sentence, nearest-neighbour copy and human leave-one-out on "
+                                          "the test split, beside the paper's ORT and CRT rows")
+    p.add_argument("dir")
+    _profile_arg(p)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--no-features", action="store_true", help="skip the nearest-neighbour row (no backbone)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_data_calibrate)
 
     from .cli_runs import add_run_commands
 

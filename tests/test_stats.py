@@ -85,7 +85,8 @@ def test_statistics_table() -> None:
     assert one.loc["objects", "paper en.validation (test)"] == 352
     assert one.loc["instructions", "maintainer en.train"] == 89820
     assert one.loc["instructions", "paper en.train (train+valid)"] == 81087 + 8774
-    assert pd.isna(one.loc["vocabulary_size", "README en.train"])
+    assert one.loc["vocabulary_size", "README en.train"] == "unknown"
+    assert one.loc["objects", "paper PFN-PIC (all)"] == 25900 and not one.isna().any().any()
     both = statistics_table({"en.train": st, "en.validation": st, "generator": {"seed": 0}})
     assert list(both.columns[:2]) == ["ours en.train", "ours en.validation"]
     with pytest.raises(ValueError):

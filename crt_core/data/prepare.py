@@ -16,8 +16,9 @@ class DatasetMissing(FileNotFoundError):
 
 
 def _synth_stamp(cfg: DataConfig, seed: int) -> dict:
-    return {"train_images": cfg.train_images, "test_images": cfg.test_images, "image_width": cfg.image_width,
-            "image_height": cfg.image_height, "seed": seed}
+    from .synth import synth_stamp
+
+    return synth_stamp(cfg, seed)
 
 
 def ensure_dataset(cfg: DataConfig, seed: int = 0, progress: bool = True) -> Path:

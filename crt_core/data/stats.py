@@ -11,6 +11,7 @@ disambiguation by the source bin.
 """
 from __future__ import annotations
 
+import math
 import re
 from collections import Counter
 from typing import Any
@@ -39,7 +40,11 @@ PUBLISHED_COUNTS: dict[str, Any] = {
     "maintainer": {  # a maintainer's later note on the README's count
         "en.train": {"instructions": 89820},
     },
+    "paper_total": {  # Kambara & Sugiura 2021, section V-A: the whole of PFN-PIC
+        "images": 1180, "objects": 25900, "instructions": 91590,
+    },
 }
+UNKNOWN = "unknown"     # a quantity the source does not give (tables never show a blank or None)
 
 
 def has_synthetic_metadata(scenes: list[Scene]) -> bool:
@@ -61,6 +66,7 @@ def dataset_statistics(scenes: list[Scene]) -> dict[str, Any]:
     sentences = [t for o in objects for t in o.instructions]
     lengths = [len(tokenize(t)) for t in sentences]
     vocab = Counter(tok for t in sentences for tok in tokenize(t))
+    ranked = sorted(lengths)
     per_image = [len(s.objects) for s in scenes]
     out: dict[str, Any] = {
         "images": len(scenes),
@@ -71,7 +77,9 @@ def dataset_statistics(scenes: list[Scene]) -> dict[str, Any]:
         "objects_per_image_max": max(per_image, default=0),
         "instructions_per_object": round(len(sentences) / len(objects), 3) if objects else 0.0,
         "vocabulary_size": len(vocab),
+        "hapax_share": round(sum(c == 1 for c in vocab.values()) / len(vocab), 4) if vocab else 0.0,
         "mean_length": round(sum(lengths) / len(lengths), 3) if lengths else 0.0,
+        "p90_length": float(ranked[min(len(ranked) - 1, int(math.ceil(0.9 * len(ranked))) - 1)]) if ranked else 0.0,
         "max_length": max(lengths, default=0),
         "min_length": min(lengths, default=0),
         "dest_boxes": {c: sum(o.dest_box == c for o in objects) for c in DEST_CODES},
@@ -81,6 +89,13 @@ def dataset_statistics(scenes: list[Scene]) -> dict[str, Any]:
         syn = [o.extra["synthetic"] for o in objects]
         out["spatial_source"] = "synthetic metadata"
         out["spatial_share"] = round(sum(m.get("spatial") is not None for m in metas) / len(metas), 4)
+        amb = [m for o in objects if o.extra["synthetic"].get("ambiguous") for m in o.extra["synthetic"]["instructions"]]
+        out["ambiguous_share"] = round(sum(bool(m.get("ambiguous")) for m in syn) / len(syn), 4)
+        out["ambiguous_spatial_share"] = round(sum(m.get("spatial") is not None for m in amb) / len(amb), 4) \
+            if amb else UNKNOWN
+        out["ambiguous_correct_spatial_share"] = round(sum(
+            m.get("spatial") is not None and "wrong_spatial" not in m.get("noise", []) for m in amb) / len(amb), 4) \
+            if amb else UNKNOWN
         noise = Counter(n for m in metas for n in m.get("noise", []))
         out["synthetic"] = {
             "ambiguous_share": round(sum(bool(m.get("ambiguous")) for m in syn) / len(syn), 4),
@@ -92,15 +107,21 @@ def dataset_statistics(scenes: list[Scene]) -> dict[str, Any]:
             "styles": dict(sorted(Counter(m.get("style") for m in metas).items())),
             "noise_counts": dict(sorted(noise.items())),
             "noise_rates": {k: round(v / len(metas), 4) for k, v in sorted(noise.items())},
+            "descriptions": dict(sorted(Counter(str(m.get("description")) for m in metas).items())),
+            "unique_share": round(sum(bool(m.get("unique")) for m in metas) / len(metas), 4),
+            "patterned_share": round(sum(m.get("pattern") is not None for m in syn) / len(syn), 4),
+            "shiny_share": round(sum(bool(m.get("shiny")) for m in syn) / len(syn), 4),
         }
     else:
         out["spatial_source"] = "regex heuristic"
         out["spatial_share"] = round(sum(map(is_spatial, sentences)) / len(sentences), 4) if sentences else 0.0
+        out["ambiguous_share"] = out["ambiguous_spatial_share"] = out["ambiguous_correct_spatial_share"] = UNKNOWN
     return out
 
 
 _ROWS = ("images", "objects", "instructions", "instructions_per_object", "objects_per_image", "vocabulary_size",
-         "mean_length", "max_length", "spatial_share")
+         "hapax_share", "mean_length", "p90_length", "max_length", "ambiguous_share", "spatial_share",
+         "ambiguous_spatial_share", "ambiguous_correct_spatial_share")
 
 
 def statistics_table(ours: dict[str, Any]) -> pd.DataFrame:
@@ -138,7 +159,11 @@ def statistics_table(ours: dict[str, Any]) -> pd.DataFrame:
                                                paper["test_instructions"] / paper["test_targets"], 3),
                                            "objects_per_image": round(paper["test_targets"] / paper["test_images"], 3)}
     table["maintainer en.train"] = {"instructions": PUBLISHED_COUNTS["maintainer"]["en.train"]["instructions"]}
-    frame = pd.DataFrame({name: pd.Series([col.get(r) for r in _ROWS], index=list(_ROWS), dtype=object)
+    total = PUBLISHED_COUNTS["paper_total"]
+    table["paper PFN-PIC (all)"] = {**total, "instructions_per_object": round(total["instructions"] / total["objects"], 3),
+                                    "objects_per_image": round(total["objects"] / total["images"], 3)}
+    frame = pd.DataFrame({name: pd.Series([UNKNOWN if col.get(r) is None else col.get(r) for r in _ROWS],
+                                          index=list(_ROWS), dtype=object)
                           for name, col in table.items()})
     frame.index.name = "quantity"
     return frame

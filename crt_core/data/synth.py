@@ -26,8 +26,9 @@ from PIL import Image
 from ..config import DataConfig
 from .bins import BINS_FILE
 from .records import DEST_CODES, BBox, Scene, SceneObject
-from .synth_language import (INSTRUCTIONS_PER_OBJECT, NOISE_RATES, STYLES, SceneItem, lookalikes,
-                             referring_options, write_scene_instructions)
+from .synth_language import (INSTRUCTIONS_PER_OBJECT, NOISE_RATES, STYLES, SceneItem, language_settings,
+                             lookalikes, referring_options, write_scene_instructions)
+from .synth_objects import PATTERNS, SCALE_RANGE
 from .synth_scene import (CATEGORIES, COLOURS, MAX_OBJECTS, MIN_OBJECTS, BinLayout, ObjectSpec, assign_bins,
                           compose_scene, default_bin_layout, place_objects, render_sprite, sample_colours,
                           sample_object_types, sprite_bbox)
@@ -37,6 +38,9 @@ TRAIN_FILE, TEST_FILE, IMAGE_DIR, STATS_FILE = "en.train.jsonl", "en.validation.
 DUPLICATE_RATE = 0.10           # P(an object copies the type of an earlier one): look-alikes for ~30 % of objects
 PNG_COMPRESS_LEVEL = 3          # zlib level: fast, and the bytes are still deterministic
 MAX_RECOLOUR_ROUNDS = 10
+# Bumped whenever the generator's output changes; recorded in the data stamp so stale data is regenerated.
+# 1: 16 categories, flat colours; 2: 26 categories, patterns/shine/sizes, crowd-like language and noise.
+GENERATOR_VERSION = 2
 
 
 def _r4(v: float) -> float:
@@ -44,7 +48,8 @@ def _r4(v: float) -> float:
 
 
 def _items(specs: list[ObjectSpec]) -> list[SceneItem]:
-    return [SceneItem(s.category, s.colours, s.bin, s.bbox) for s in specs]  # type: ignore[arg-type]
+    return [SceneItem(s.category, s.colours, s.bin, s.bbox, pattern=s.pattern, shiny=s.shiny, size=s.size,  # type: ignore[arg-type]
+                      label=s.label) for s in specs]
 
 
 def make_scene(rng: np.random.Generator, layout: BinLayout, image_number: int
@@ -53,7 +58,8 @@ def make_scene(rng: np.random.Generator, layout: BinLayout, image_number: int
     n = int(rng.integers(MIN_OBJECTS, MAX_OBJECTS + 1))
     types = sample_object_types(rng, n, DUPLICATE_RATE)
     bins = assign_bins(rng, n)
-    specs = [ObjectSpec(cat, colours, label, b) for (cat, colours, label), b in zip(types, bins)]
+    specs = [ObjectSpec(cat, colours, label, b, pattern=pattern, shiny=shiny)
+             for (cat, colours, label, pattern, shiny), b in zip(types, bins)]
     place_objects(rng, layout, specs)
     angle = float(rng.uniform(0, 2 * np.pi))
     light = (float(np.cos(angle)), float(np.sin(angle)))
@@ -70,6 +76,8 @@ def make_scene(rng: np.random.Generator, layout: BinLayout, image_number: int
         i = stuck[0]
         used = tuple(c for s in specs if s.category == specs[i].category for c in s.colours)
         specs[i].colours = sample_colours(rng, CATEGORIES[specs[i].category], exclude_main=used)
+        specs[i].shiny = specs[i].shiny and specs[i].colours[0] == "silver"
+        specs[i].pattern = specs[i].pattern if len(specs[i].colours) > 1 else None
         sprites[i] = render_sprite(rng, specs[i], light)
         specs[i].bbox = sprite_bbox(specs[i], sprites[i], layout.width, layout.height)
     else:
@@ -83,6 +91,7 @@ def make_scene(rng: np.random.Generator, layout: BinLayout, image_number: int
         assert b is not None
         looks = lookalikes(items, i)
         meta = {"category": s.category, "colours": list(s.colours), "label_stripe": s.label, "bin": s.bin,
+                "pattern": s.pattern, "shiny": s.shiny, "size": s.size,
                 "ambiguous": bool(looks), "lookalikes": len(looks), "angle": _r4(s.angle), "scale": _r4(s.scale),
                 "instructions": metas}
         objects.append(SceneObject(bbox=BBox(_r4(b.x), _r4(b.y), _r4(b.width), _r4(b.height)), dest_box=dest,
@@ -104,12 +113,20 @@ def bins_json(layout: BinLayout) -> dict[str, Any]:
 
 def generator_settings(cfg: DataConfig, seed: int) -> dict[str, Any]:
     """What the data was made with (stored in synthetic_stats.json)."""
-    return {"seed": seed, "train_images": cfg.train_images, "test_images": cfg.test_images,
+    return {"generator_version": GENERATOR_VERSION, "seed": seed, "train_images": cfg.train_images, "test_images": cfg.test_images,
             "image_width": cfg.image_width, "image_height": cfg.image_height,
             "objects_per_image": [MIN_OBJECTS, MAX_OBJECTS], "categories": list(CATEGORIES),
             "colours": list(COLOURS), "styles": [s.id for s in STYLES], "noise_rates": dict(NOISE_RATES),
             "instructions_per_object": {str(k): v for k, v in INSTRUCTIONS_PER_OBJECT.items()},
-            "duplicate_rate": DUPLICATE_RATE}
+            "duplicate_rate": DUPLICATE_RATE, "patterns": list(PATTERNS), "scale_range": list(SCALE_RANGE),
+            **language_settings()}
+
+
+def synth_stamp(cfg: DataConfig, seed: int) -> dict[str, Any]:
+    """What a generated folder's stamp (``synthetic_config.json``) must hold for the data to be reused: the sizes,
+    the seed and :data:`GENERATOR_VERSION` (a newer generator regenerates stale data)."""
+    return {"train_images": cfg.train_images, "test_images": cfg.test_images, "image_width": cfg.image_width,
+            "image_height": cfg.image_height, "seed": seed, "generator_version": GENERATOR_VERSION}
 
 
 def generate_dataset(out_dir: str | Path, data_cfg: DataConfig, seed: int, progress: bool = True) -> dict:

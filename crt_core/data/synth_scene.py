@@ -15,83 +15,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFilter
 
 from .records import DEST_CODES, BBox
+from .synth_objects import (CATEGORIES, COLOURS, PALETTE, PATTERNS, SCALE_RANGE, Category, ObjectSpec,  # noqa: F401
+                            sample_colours, sample_object_types, sample_type, weighted_choice)
+from .synth_sprites import SUPERSAMPLE, render_sprite  # noqa: F401
 
-RGB = tuple[int, int, int]
-SUPERSAMPLE = 2                 # sprites are drawn at 2x and box-reduced
 MIN_OBJECTS, MAX_OBJECTS = 16, 30   # per image, like PFN-PIC (en.train averages 24, en.validation 17.6)
 MAX_PER_BIN = 9
 FILL_LIMIT = 0.42               # at most this share of a bin's paper is covered by object rectangles
 PLACEMENT_TRIES = 50            # random positions tried before an object is shrunk by 10 %
 # Mean RGB gains: the reference photograph's warm indoor light (its paper reads about (240, 210, 160)).
 WHITE_BALANCE = np.array([1.0, 0.9, 0.72])
-
-# ----------------------------------------------------------------------------------------------- colours
-# Colour words and their base RGB; each object jitters its colours a little.
-PALETTE: dict[str, RGB] = {
-    "red": (196, 32, 38), "blue": (34, 78, 186), "green": (46, 146, 66), "yellow": (238, 198, 36),
-    "white": (236, 236, 230), "black": (34, 34, 38), "orange": (236, 118, 28), "pink": (236, 124, 172),
-    "purple": (118, 54, 158), "brown": (122, 78, 44), "grey": (128, 130, 134), "silver": (184, 188, 194),
-}
-COLOURS: tuple[str, ...] = tuple(PALETTE)
-
-
-# ----------------------------------------------------------------------------------------------- categories
-@dataclass(frozen=True)
-class Category:
-    """An object kind: its size on the bin paper (fractions of the paper's width), its colour distribution, how
-    often it is two-tone (a second colour worth naming) and how often it carries an unnamed label stripe."""
-
-    name: str
-    length: float                       # along the sprite's vertical axis
-    width: float
-    colours: dict[str, float]           # colour word -> weight of the main colour
-    second: dict[str, float]            # colour word -> weight of the second colour (two-tone objects)
-    two_tone: float                     # probability of being two-tone
-    label: float                        # probability of a white label stripe with text marks
-    frequency: float = 1.0              # relative frequency in scenes
-
-
-CATEGORIES: dict[str, Category] = {c.name: c for c in [
-    Category("can", .30, .18, {"red": 4, "silver": 2, "blue": 2, "green": 1.5, "yellow": 1, "black": 1,
-                               "orange": 1}, {"white": 3, "silver": 2, "red": 1, "yellow": 1}, .25, .5, 1.4),
-    Category("bottle", .42, .15, {"white": 2, "green": 2, "blue": 2, "red": 1.5, "orange": 1, "brown": 1,
-                                  "yellow": 1}, {"white": 2, "red": 1, "blue": 1}, .3, .6, 1.2),
-    Category("box", .28, .22, {"red": 2, "blue": 2, "white": 2, "green": 1.5, "yellow": 1.5, "orange": 1,
-                               "pink": 1, "purple": .7}, {"white": 3, "red": 1, "yellow": 1, "blue": 1}, .4, .5, 1.4),
-    Category("tube", .36, .11, {"white": 3, "blue": 2, "red": 1, "green": 1, "black": 1, "silver": 1},
-             {"blue": 2, "red": 1, "white": 1, "green": 1}, .4, .4),
-    Category("cup", .22, .28, {"white": 3, "red": 1.5, "blue": 1.5, "black": 1, "yellow": 1, "pink": 1,
-                               "green": 1}, {"white": 2, "black": 1}, .25, 0.0),
-    Category("ball", .17, .17, {"red": 2, "blue": 1.5, "yellow": 2, "green": 1.5, "orange": 2, "white": 1,
-                                "pink": 1, "purple": .7}, {"white": 3, "blue": 1, "red": 1}, .3, 0.0),
-    Category("sandal", .40, .16, {"black": 2, "blue": 2, "pink": 1.5, "red": 1, "brown": 1.5, "green": 1,
-                                  "yellow": .7}, {"white": 2, "black": 1, "yellow": 1}, .5, 0.0),
-    Category("glove", .34, .24, {"white": 2, "yellow": 2, "blue": 1.5, "grey": 1.5, "black": 1, "orange": 1,
-                                 "green": 1}, {"black": 1, "blue": 1, "red": 1}, .3, 0.0),
-    Category("snack bag", .32, .24, {"red": 2, "orange": 2, "yellow": 2, "green": 1.5, "blue": 1.5, "purple": 1,
-                                     "silver": 1}, {"yellow": 1, "white": 2, "red": 1}, .45, .4, 1.2),
-    Category("jar", .22, .22, {"brown": 2, "white": 2, "black": 2, "red": 1, "green": 1, "yellow": 1},
-             {"white": 2, "yellow": 1, "black": 1}, .35, 0.0),
-    Category("tissue box", .44, .24, {"white": 3, "blue": 1.5, "pink": 1.5, "yellow": 1, "green": 1, "orange": 1},
-             {"blue": 2, "orange": 1, "pink": 1, "green": 1, "white": 2}, .7, 0.0),
-    Category("spray bottle", .40, .16, {"white": 2, "blue": 2, "green": 1.5, "pink": 1, "yellow": 1, "purple": 1},
-             {"white": 2, "blue": 1, "red": 1}, .5, .4),
-    Category("sponge", .22, .15, {"yellow": 3, "blue": 1.5, "pink": 1.5, "green": 1, "orange": 1},
-             {"green": 3, "blue": 1, "grey": 1}, .6, 0.0, .8),
-    Category("plastic wrap", .50, .11, {"red": 2, "blue": 1.5, "green": 1, "white": 1.5, "yellow": 1},
-             {"yellow": 2, "white": 2}, .35, .5, .8),
-    Category("tape", .18, .18, {"white": 1.5, "brown": 2, "silver": 1, "blue": 1, "yellow": 1, "red": 1},
-             {"brown": 1, "white": 1}, .0, 0.0, .7),
-    Category("marker", .30, .06, {"black": 3, "red": 2, "blue": 2, "green": 1, "yellow": 1, "orange": 1},
-             {"black": 2, "white": 2}, .4, 0.0, .8),
-]}
-
 
 # ----------------------------------------------------------------------------------------------- layout
 @dataclass(frozen=True)
@@ -128,65 +66,6 @@ def default_bin_layout(width: int, height: int) -> BinLayout:
         paper[code] = BBox(float(pa), float(pb), float(pc - pa), float(pd - pb))
     return BinLayout(width, height, outer, paper)
 
-
-@dataclass
-class ObjectSpec:
-    """One object before rendering: what it is and where it lies (centre, angle and size in pixels)."""
-
-    category: str
-    colours: tuple[str, ...]            # the colour words worth naming: (main,) or (main, second)
-    label: bool
-    bin: str
-    cx: float = 0.0
-    cy: float = 0.0
-    angle: float = 0.0                  # degrees, counter-clockwise (PIL's convention)
-    length: float = 0.0                 # pixels
-    width: float = 0.0
-    scale: float = 1.0
-    bbox: BBox | None = None            # set by rendering: the extent of the drawn sprite
-
-    @property
-    def key(self) -> tuple[str, frozenset[str]]:
-        """The plain description (colour words + category); objects sharing it are look-alikes."""
-        return (self.category, frozenset(self.colours))
-
-
-def _weighted_choice(rng: np.random.Generator, weights: dict[str, float], exclude: tuple[str, ...] = ()) -> str:
-    names = [n for n in weights if n not in exclude]
-    if not names:
-        raise ValueError(f"no choice left after excluding {exclude}")
-    p = np.array([weights[n] for n in names], dtype=np.float64)
-    return names[int(rng.choice(len(names), p=p / p.sum()))]
-
-
-def sample_colours(rng: np.random.Generator, cat: Category, exclude_main: tuple[str, ...] = ()) -> tuple[str, ...]:
-    """Main colour from the category's distribution; a second colour (different) with its two-tone rate."""
-    pool = cat.colours if any(c not in exclude_main for c in cat.colours) else dict.fromkeys(COLOURS, 1.0)
-    main = _weighted_choice(rng, pool, exclude_main)
-    if rng.random() < cat.two_tone and any(c != main for c in cat.second):
-        return (main, _weighted_choice(rng, cat.second, (main,)))
-    return (main,)
-
-
-def sample_object_types(rng: np.random.Generator, n: int, dup_rate: float) -> list[tuple[str, tuple[str, ...], bool]]:
-    """(category, colours, label) for ``n`` objects. With probability ``dup_rate`` an object copies the type of one
-    drawn before it, which makes look-alikes (two red cans) common, as the task needs. A copied type already seen
-    twice is picked a quarter as often, and never one seen three times, so look-alike groups stay small."""
-    names = list(CATEGORIES)
-    freq = np.array([CATEGORIES[c].frequency for c in names])
-    out: list[tuple[str, tuple[str, ...], bool]] = []
-    for _ in range(n):
-        if out and rng.random() < dup_rate:
-            seen: dict[tuple[str, frozenset[str]], int] = {}
-            for cat, cols, _lab in out:
-                seen[(cat, frozenset(cols))] = seen.get((cat, frozenset(cols)), 0) + 1
-            w = np.array([{1: 1.0, 2: 0.25}.get(seen[(c, frozenset(cols))], 0.0) for c, cols, _ in out])
-            if w.sum() > 0:
-                out.append(out[int(rng.choice(len(out), p=w / w.sum()))])
-                continue
-        cat = CATEGORIES[names[int(rng.choice(len(names), p=freq / freq.sum()))]]
-        out.append((cat.name, sample_colours(rng, cat), bool(rng.random() < cat.label)))
-    return out
 
 
 def assign_bins(rng: np.random.Generator, n: int) -> list[str]:
@@ -237,7 +116,7 @@ def place_objects(rng: np.random.Generator, layout: BinLayout, specs: list[Objec
         pw = paper.width
         for s in members:
             cat = CATEGORIES[s.category]
-            s.scale = float(rng.uniform(0.85, 1.15))
+            s.scale = float(np.exp(rng.uniform(*np.log(SCALE_RANGE))))
             s.length, s.width = cat.length * pw * s.scale, cat.width * pw * s.scale
             s.angle = float(rng.uniform(0, 360))
         area = sum(s.length * s.width for s in members)
@@ -272,259 +151,6 @@ def place_objects(rng: np.random.Generator, layout: BinLayout, specs: list[Objec
             else:
                 raise RuntimeError(f"could not place a {s.category} in bin {code} after 40 shrinks")
 
-
-# ----------------------------------------------------------------------------------------------- drawing
-def _clamp(v: float) -> int:
-    return int(min(255, max(0, round(v))))
-
-
-def shade(c: RGB, f: float) -> RGB:
-    """Darken (f < 1) or lighten (f > 1, towards white) a colour."""
-    if f <= 1:
-        return (_clamp(c[0] * f), _clamp(c[1] * f), _clamp(c[2] * f))
-    g = f - 1
-    return (_clamp(c[0] + (255 - c[0]) * g), _clamp(c[1] + (255 - c[1]) * g), _clamp(c[2] + (255 - c[2]) * g))
-
-
-def jitter_colour(rng: np.random.Generator, c: RGB, amount: float = 14.0) -> RGB:
-    d = rng.normal(0, amount, 3) + rng.normal(0, amount / 2)
-    return (_clamp(c[0] + d[0]), _clamp(c[1] + d[1]), _clamp(c[2] + d[2]))
-
-
-@dataclass
-class Paint:
-    """The RGB values one sprite uses."""
-
-    main: RGB
-    second: RGB
-    two_tone: bool
-    label: bool
-    ink: RGB = (40, 40, 44)
-    paper: RGB = (240, 240, 236)
-    metal: RGB = (196, 198, 204)
-
-
-def _text_marks(d: ImageDraw.ImageDraw, box: tuple[float, float, float, float], ink: RGB,
-                rng: np.random.Generator) -> None:
-    """A few short strokes that read as printed text from a distance."""
-    x0, y0, x1, y1 = box
-    w, h = x1 - x0, y1 - y0
-    if w < 6 or h < 6:
-        return
-    rows = max(1, min(4, int(h / max(w, 1) * 2) + 1))
-    for r in range(rows):
-        yy = y0 + h * (r + 0.5) / rows
-        xa = x0 + w * rng.uniform(0.1, 0.3)
-        xb = x0 + w * rng.uniform(0.6, 0.9)
-        d.line([(xa, yy), (xb, yy)], fill=ink + (255,), width=max(1, int(min(w, h) * 0.08)))
-
-
-def _draw_can(d, w, h, p: Paint, rng) -> None:
-    d.rounded_rectangle([0, 0, w - 1, h - 1], radius=w * 0.12, fill=p.main + (255,))
-    end = h * 0.07
-    d.rectangle([0, 0, w - 1, end], fill=p.metal + (255,))
-    d.rectangle([0, h - 1 - end, w - 1, h - 1], fill=shade(p.metal, 0.85) + (255,))
-    if p.two_tone:
-        d.rectangle([0, h * 0.35, w - 1, h * 0.65], fill=p.second + (255,))
-    if p.label:
-        d.rectangle([w * 0.15, h * 0.2, w * 0.85, h * 0.32], fill=p.paper + (255,))
-        _text_marks(d, (w * 0.15, h * 0.2, w * 0.85, h * 0.32), p.ink, rng)
-    d.rectangle([w * 0.22, end, w * 0.32, h - end], fill=shade(p.main, 1.35) + (255,))
-
-
-def _draw_bottle(d, w, h, p: Paint, rng) -> None:
-    neck = w * 0.4
-    d.rounded_rectangle([0, h * 0.26, w - 1, h - 1], radius=w * 0.2, fill=p.main + (255,))
-    d.polygon([(0, h * 0.30), (w - 1, h * 0.30), ((w + neck) / 2, h * 0.13), ((w - neck) / 2, h * 0.13)],
-              fill=p.main + (255,))
-    cap = p.second if p.two_tone else shade(p.main, 0.6)
-    d.rectangle([(w - neck) / 2, 0, (w + neck) / 2, h * 0.14], fill=cap + (255,))
-    if p.two_tone:
-        d.rectangle([0, h * 0.5, w - 1, h * 0.75], fill=p.second + (255,))
-    elif p.label:
-        d.rectangle([0, h * 0.5, w - 1, h * 0.75], fill=p.paper + (255,))
-        _text_marks(d, (w * 0.1, h * 0.52, w * 0.9, h * 0.73), p.ink, rng)
-    d.rectangle([w * 0.2, h * 0.3, w * 0.32, h * 0.95], fill=shade(p.main, 1.3) + (255,))
-
-
-def _draw_box(d, w, h, p: Paint, rng) -> None:
-    d.rectangle([0, 0, w - 1, h - 1], fill=p.main + (255,), outline=shade(p.main, 0.7) + (255,),
-                width=max(1, int(w * 0.04)))
-    if p.two_tone:
-        d.polygon([(0, h * 0.55), (w - 1, h * 0.25), (w - 1, h - 1), (0, h - 1)], fill=p.second + (255,))
-    if p.label:
-        d.rectangle([w * 0.15, h * 0.15, w * 0.85, h * 0.4], fill=p.paper + (255,))
-        _text_marks(d, (w * 0.15, h * 0.15, w * 0.85, h * 0.4), p.ink, rng)
-    else:
-        _text_marks(d, (w * 0.2, h * 0.6, w * 0.8, h * 0.85), shade(p.main, 0.45), rng)
-
-
-def _draw_tube(d, w, h, p: Paint, rng) -> None:
-    d.polygon([(0, h - 1), (w - 1, h - 1), (w * 0.8, h * 0.16), (w * 0.2, h * 0.16)], fill=p.main + (255,))
-    cap = p.second if p.two_tone else p.paper
-    d.rectangle([w * 0.28, 0, w * 0.72, h * 0.17], fill=cap + (255,))
-    for k in range(3):
-        yy = h * (0.93 - 0.03 * k)
-        d.line([(0, yy), (w - 1, yy)], fill=shade(p.main, 0.7) + (255,), width=1)
-    if p.two_tone:
-        d.rectangle([w * 0.08, h * 0.45, w * 0.92, h * 0.62], fill=p.second + (255,))
-    if p.label:
-        _text_marks(d, (w * 0.15, h * 0.25, w * 0.85, h * 0.42), p.ink, rng)
-
-
-def _draw_cup(d, w, h, p: Paint, rng) -> None:
-    r = min(h, w * 0.8)
-    d.rounded_rectangle([r * 0.75, h / 2 - r * 0.12, w - 1, h / 2 + r * 0.12], radius=r * 0.1,
-                        fill=shade(p.main, 0.85) + (255,))
-    d.ellipse([0, (h - r) / 2, r, (h + r) / 2], fill=p.main + (255,))
-    inner = p.second if p.two_tone else shade(p.main, 0.6)
-    m = r * 0.12
-    d.ellipse([m, (h - r) / 2 + m, r - m, (h + r) / 2 - m], fill=inner + (255,))
-
-
-def _draw_ball(d, w, h, p: Paint, rng) -> None:
-    d.ellipse([0, 0, w - 1, h - 1], fill=p.main + (255,))
-    if p.two_tone:
-        d.pieslice([0, 0, w - 1, h - 1], 20, 200, fill=p.second + (255,))
-    d.ellipse([w * 0.22, h * 0.18, w * 0.42, h * 0.36], fill=shade(p.main, 1.5) + (255,))
-
-
-def _draw_sandal(d, w, h, p: Paint, rng) -> None:
-    d.ellipse([0, 0, w - 1, h * 0.62], fill=p.main + (255,))
-    d.ellipse([w * 0.1, h * 0.4, w * 0.9, h - 1], fill=p.main + (255,))
-    d.rectangle([w * 0.1, h * 0.3, w * 0.9, h * 0.7], fill=p.main + (255,))
-    strap = p.second if p.two_tone else shade(p.main, 0.6)
-    t = max(1, int(w * 0.14))
-    d.line([(w * 0.5, h * 0.15), (w * 0.08, h * 0.5)], fill=strap + (255,), width=t)
-    d.line([(w * 0.5, h * 0.15), (w * 0.92, h * 0.5)], fill=strap + (255,), width=t)
-
-
-def _draw_glove(d, w, h, p: Paint, rng) -> None:
-    fill = p.main + (255,)
-    d.rounded_rectangle([w * 0.18, h * 0.38, w * 0.88, h - 1], radius=w * 0.15, fill=fill)
-    for k, top in enumerate((0.08, 0.0, 0.04, 0.14)):
-        x0 = w * (0.2 + 0.17 * k)
-        d.rounded_rectangle([x0, h * top, x0 + w * 0.15, h * 0.5], radius=w * 0.07, fill=fill)
-    d.polygon([(w * 0.2, h * 0.55), (0, h * 0.32), (w * 0.08, h * 0.28), (w * 0.3, h * 0.5)], fill=fill)
-    if p.two_tone:
-        d.rectangle([w * 0.18, h * 0.82, w * 0.88, h - 1], fill=p.second + (255,))
-
-
-def _draw_snack_bag(d, w, h, p: Paint, rng) -> None:
-    d.rectangle([0, h * 0.06, w - 1, h * 0.94], fill=p.main + (255,))
-    teeth = 7
-    for edge, sign in ((h * 0.06, -1), (h * 0.94, 1)):
-        pts = [(0, edge)]
-        for k in range(teeth):
-            pts += [((k + 0.5) * w / teeth, edge + sign * h * 0.05), ((k + 1) * w / teeth, edge)]
-        d.polygon(pts, fill=shade(p.main, 1.2) + (255,))
-    if p.two_tone:
-        d.ellipse([w * 0.15, h * 0.3, w * 0.85, h * 0.75], fill=p.second + (255,))
-    if p.label:
-        d.rectangle([w * 0.1, h * 0.12, w * 0.9, h * 0.26], fill=p.paper + (255,))
-        _text_marks(d, (w * 0.1, h * 0.12, w * 0.9, h * 0.26), p.ink, rng)
-
-
-def _draw_jar(d, w, h, p: Paint, rng) -> None:
-    d.ellipse([0, 0, w - 1, h - 1], fill=shade(p.main, 0.8) + (255,))
-    lid = p.second if p.two_tone else p.main
-    m = w * 0.08
-    d.ellipse([m, m, w - 1 - m, h - 1 - m], fill=lid + (255,))
-    for f in (0.22, 0.3):
-        d.ellipse([w * f, h * f, w * (1 - f), h * (1 - f)], outline=shade(lid, 0.75) + (255,), width=1)
-
-
-def _draw_tissue_box(d, w, h, p: Paint, rng) -> None:
-    base = p.paper if p.two_tone else p.main
-    pattern = p.main if p.two_tone else shade(p.main, 0.8)
-    d.rectangle([0, 0, w - 1, h - 1], fill=base + (255,))
-    d.chord([-w * 0.5, -h * 0.1, w * 0.35, h * 1.1], 270, 90, fill=pattern + (255,))
-    d.chord([w * 0.65, -h * 0.1, w * 1.5, h * 1.1], 90, 270, fill=pattern + (255,))
-    if p.two_tone:
-        d.chord([-w * 0.45, 0, w * 0.25, h], 270, 90, fill=p.second + (255,))
-    d.rounded_rectangle([w * 0.33, h * 0.28, w * 0.67, h * 0.72], radius=w * 0.12, fill=(250, 250, 250, 255),
-                        outline=shade(base, 0.75) + (255,), width=1)
-
-
-def _draw_spray_bottle(d, w, h, p: Paint, rng) -> None:
-    d.rounded_rectangle([w * 0.05, h * 0.34, w * 0.95, h - 1], radius=w * 0.25, fill=p.main + (255,))
-    d.rectangle([w * 0.33, h * 0.24, w * 0.67, h * 0.36], fill=shade(p.main, 0.8) + (255,))
-    head = p.second if p.two_tone else shade(p.main, 0.55)
-    d.polygon([(w * 0.2, h * 0.25), (w * 0.85, h * 0.25), (w * 0.7, h * 0.02), (w * 0.35, h * 0.02)],
-              fill=head + (255,))
-    d.rectangle([w * 0.44, 0, w * 0.58, h * 0.05], fill=shade(head, 0.7) + (255,))
-    if p.label:
-        d.rectangle([w * 0.12, h * 0.55, w * 0.88, h * 0.78], fill=p.paper + (255,))
-        _text_marks(d, (w * 0.12, h * 0.55, w * 0.88, h * 0.78), p.ink, rng)
-
-
-def _draw_sponge(d, w, h, p: Paint, rng) -> None:
-    d.rounded_rectangle([0, 0, w - 1, h - 1], radius=w * 0.12, fill=p.main + (255,))
-    if p.two_tone:
-        d.rounded_rectangle([0, 0, w - 1, h * 0.32], radius=w * 0.12, fill=p.second + (255,))
-    for _ in range(8):
-        x, y = rng.uniform(0.1, 0.9) * w, rng.uniform(0.4, 0.9) * h
-        d.ellipse([x - 1, y - 1, x + 1, y + 1], fill=shade(p.main, 0.8) + (255,))
-
-
-def _draw_plastic_wrap(d, w, h, p: Paint, rng) -> None:
-    d.rectangle([0, 0, w - 1, h - 1], fill=p.main + (255,), outline=shade(p.main, 0.7) + (255,), width=1)
-    end = p.second if p.two_tone else shade(p.main, 0.8)
-    d.rectangle([0, h * 0.78, w - 1, h - 1], fill=end + (255,))
-    if p.label:
-        d.rectangle([w * 0.15, h * 0.25, w * 0.85, h * 0.6], fill=p.paper + (255,))
-        _text_marks(d, (w * 0.15, h * 0.25, w * 0.85, h * 0.6), p.ink, rng)
-    else:
-        _text_marks(d, (w * 0.2, h * 0.2, w * 0.8, h * 0.6), shade(p.main, 1.6), rng)
-
-
-def _draw_tape(d, w, h, p: Paint, rng) -> None:
-    d.ellipse([0, 0, w - 1, h - 1], fill=p.main + (255,))
-    d.ellipse([w * 0.28, h * 0.28, w * 0.72, h * 0.72], fill=(150, 120, 80, 255))
-    d.ellipse([w * 0.34, h * 0.34, w * 0.66, h * 0.66], fill=(0, 0, 0, 0))
-
-
-def _draw_marker(d, w, h, p: Paint, rng) -> None:
-    d.rounded_rectangle([0, h * 0.05, w - 1, h - 1], radius=w * 0.4, fill=p.main + (255,))
-    cap = p.second if p.two_tone else shade(p.main, 0.7)
-    d.rounded_rectangle([0, 0, w - 1, h * 0.3], radius=w * 0.4, fill=cap + (255,))
-    d.rectangle([w * 0.35, h * 0.32, w * 0.65, h * 0.8], fill=p.paper + (255,))
-
-
-DRAWERS: dict[str, Callable[..., None]] = {
-    "can": _draw_can, "bottle": _draw_bottle, "box": _draw_box, "tube": _draw_tube, "cup": _draw_cup,
-    "ball": _draw_ball, "sandal": _draw_sandal, "glove": _draw_glove, "snack bag": _draw_snack_bag,
-    "jar": _draw_jar, "tissue box": _draw_tissue_box, "spray bottle": _draw_spray_bottle,
-    "sponge": _draw_sponge, "plastic wrap": _draw_plastic_wrap, "tape": _draw_tape, "marker": _draw_marker,
-}
-assert set(DRAWERS) == set(CATEGORIES)
-
-
-def render_sprite(rng: np.random.Generator, spec: ObjectSpec, light: tuple[float, float]) -> Image.Image:
-    """The object's RGBA sprite at 1x, rotated, with directional shading (light direction ``light``)."""
-    ss = SUPERSAMPLE
-    w = max(4, int(round(spec.width * ss)))
-    h = max(4, int(round(spec.length * ss)))
-    cat = CATEGORIES[spec.category]
-    main = jitter_colour(rng, PALETTE[spec.colours[0]])
-    second_name = spec.colours[1] if len(spec.colours) > 1 else _weighted_choice(rng, cat.second)
-    paint = Paint(main=main, second=jitter_colour(rng, PALETTE[second_name]), two_tone=len(spec.colours) > 1,
-                  label=spec.label)
-    img = Image.new("RGBA", (w, h), (0, 0, 0, 0))
-    DRAWERS[spec.category](ImageDraw.Draw(img), w, h, paint, rng)
-    img = img.rotate(spec.angle, resample=Image.BICUBIC, expand=True)
-    pad_w, pad_h = (-img.width) % ss, (-img.height) % ss
-    if pad_w or pad_h:
-        canvas = Image.new("RGBA", (img.width + pad_w, img.height + pad_h), (0, 0, 0, 0))
-        canvas.paste(img, (0, 0))
-        img = canvas
-    img = img.reduce(ss)
-    arr = np.asarray(img).astype(np.float32)
-    hh, ww = arr.shape[:2]
-    yy, xx = np.mgrid[0:hh, 0:ww].astype(np.float32)
-    ramp = ((xx / max(ww - 1, 1) - 0.5) * light[0] + (yy / max(hh - 1, 1) - 0.5) * light[1])
-    arr[..., :3] *= (1.0 - 0.16 * ramp)[..., None]
-    return Image.fromarray(np.clip(arr, 0, 255).astype(np.uint8), "RGBA")
 
 
 # ----------------------------------------------------------------------------------------------- background
