@@ -61,7 +61,7 @@ def cmd_data_stats(args: argparse.Namespace) -> int:
 
 def cmd_data_calibrate(args: argparse.Namespace) -> int:
     from .config import apply_overrides, get_profile
-    from .data.calibrate import calibrate_dataset
+    from .evaluation.calibration import calibrate_dataset
 
     profile = apply_overrides(get_profile(args.profile), args.set)
     cal = calibrate_dataset(args.dir, profile, with_features=not args.no_features, device=args.device)

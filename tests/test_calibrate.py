@@ -7,11 +7,11 @@ from pathlib import Path
 import pytest
 
 from crt_core.config import get_profile
-from crt_core.data.calibrate import (ConstantCider, calibrate_dataset, calibration_table, candidate_sentences,
+from crt_core.evaluation.calibration import (ConstantCider, calibrate_dataset, calibration_table, candidate_sentences,
                                      leave_one_out)
 from crt_core.data.records import BBox, Scene, SceneObject
 from crt_core.data.vocab import tokenize
-from crt_core.metrics import cider_d
+from crt_core.evaluation.metrics import cider_d
 
 REFS = {"a": ["move the red can to the top left box", "put the red tin in the upper left bin"],
         "b": ["take the blue cup to the bottom right box", "move the blue mug to the lower right box",

@@ -10,7 +10,7 @@
 - **human leave-one-out**: every test reference scored against the same object's other references (objects
   with a single reference are left out). A ceiling of sorts; it should lie well above the paper's CRT row.
 
-All rows are scored by :func:`crt_core.metrics.score`'s pipeline (one :class:`~crt_core.metrics.Scorer`, one
+All rows are scored by :func:`crt_core.evaluation.metrics.score`'s pipeline (one :class:`~crt_core.evaluation.metrics.Scorer`, one
 METEOR start): BLEU-4, ROUGE-L, METEOR and CIDEr-D on the paper's x100 scale.
 
 The train-side choice of the constant uses :func:`constant_cider_d`, an exact CIDEr-D of a constant candidate
@@ -27,8 +27,8 @@ from typing import Any, Sequence
 import numpy as np
 import pandas as pd
 
-from .records import Scene, ref_key
-from .vocab import tokenize
+from ..data.records import Scene, ref_key
+from ..data.vocab import tokenize
 
 CONSTANT_CANDIDATES = 150       # most frequent training sentences tried as the constant (+ as many random ones)
 CALIBRATION_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D")
@@ -203,7 +203,7 @@ def calibrate(train: Sequence[Scene], test: Sequence[Scene], store: Any | None =
               scorer: Any | None = None, k: int = CONSTANT_CANDIDATES) -> Calibration:
     """The three rows on ``test`` (the constant chosen on ``train``). Without a feature ``store`` the
     nearest-neighbour row is left out (and the reason recorded)."""
-    from ..metrics import Scorer
+    from .metrics import Scorer
 
     constant, train_cider = best_constant(train, k)
     test_refs = references_of(test)
@@ -237,7 +237,7 @@ def calibrate(train: Sequence[Scene], test: Sequence[Scene], store: Any | None =
 
 def calibration_table(cal: Calibration) -> pd.DataFrame:
     """Our rows, then the paper's ORT and CRT rows (Table II means, real PFN-PIC)."""
-    from ..tables import PAPER_TABLE_II
+    from .tables import PAPER_TABLE_II
 
     data = {f"ours: {name}": row for name, row in cal.rows.items()}
     for m in PAPER_ROWS:
@@ -251,10 +251,10 @@ def calibrate_dataset(data_dir: str | Path, profile: Any, with_features: bool = 
                       device: str = "cpu") -> Calibration:
     """:func:`calibrate` on a PFN-PIC-format folder: the profile's train/test split (``build_splits``) and, for
     the nearest-neighbour row, the feature cache ``crt train`` uses (``prepare_run_data``; built on first use)."""
-    from .splits import build_splits
+    from ..data.splits import build_splits
 
     if with_features:
-        from ..train import prepare_run_data
+        from ..training import prepare_run_data
 
         data = prepare_run_data(profile, data_dir=data_dir, device=device)
         return calibrate(data.train, data.test, store=data.store)
