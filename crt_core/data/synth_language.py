@@ -21,31 +21,28 @@ where each of these occurs): a typo in one word, the destination left out, a wro
 """
 from __future__ import annotations
 
-import math
 from collections import Counter
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .records import DEST_CODES, BBox
+from .records import DEST_CODES
 from .synth_lexicon import (BIN_TEMPLATES, CATEGORY_WORDS, COLOUR_ALIASES, CONTAINER_NOUNS, CORNER_TEMPLATES,
                             FILLER_AFTER, FILLER_BEFORE, FRAMES, FROM_FRAMES, FUNCTION_WORDS, LABEL_PHRASES,
                             MATERIALS, PATTERN_WITH, PATTERN_WORDS, PLURALS, SHAPE_WORDS, SHINE_WORDS, SIZE_WORDS,
                             THING_WORDS)
+from .synth_annotators import (ARCHETYPES, N_STYLES, NOISE_RATES, STYLE_BY_ID, STYLE_SEED, STYLES,  # noqa: F401
+                               AnnotatorStyle, make_style, make_styles)
 from .synth_objects import CATEGORIES, COLOURS
+from .synth_referring import (DIRECTIONAL_RATIO, NEIGHBOUR_EXCLUSIVITY, NEIGHBOUR_REACH,  # noqa: F401
+                              POSITION_MARGIN, RefOption, SceneItem, extreme_directions, find_neighbour,
+                              lookalikes, referring_options)
 
 # Noise on references of ambiguous targets: P(no spatial expression at all) and, of the spatial expressions
 # used, P(one that is false: the opposite direction or another bin).
 AMBIGUITY_NOISE: dict[str, float] = {"no_disambiguation": 0.2, "wrong_spatial": 0.06}
 # How many instructions an object gets (PFN-PIC: 71,701 / 25,500 = 2.8 in en.train, 898 / 353 = 2.5 in en.validation).
 INSTRUCTIONS_PER_OBJECT: dict[int, float] = {2: 0.25, 3: 0.6, 4: 0.15}
-
-# Margins that make a spatial expression unmistakable (fractions of the target's smaller box side / radii).
-POSITION_MARGIN = 0.35          # the target's centre must beat every look-alike's by this much along the axis
-NEIGHBOUR_REACH = 1.25          # centre distance <= this x (r_target + r_neighbour), r = half box diagonal
-NEIGHBOUR_EXCLUSIVITY = 1.6     # every look-alike is at least this many times farther from the neighbour
-DIRECTIONAL_RATIO = 2.0         # "to the left of" only when |dx| >= 2 |dy| (and likewise for above/below)
 
 NUMBER_WORDS = {2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
 VERTICAL = {"t": ("top", "upper"), "b": ("bottom", "lower")}
@@ -56,202 +53,6 @@ ADJ_OF_MANY = {"left": ("leftmost",), "right": ("rightmost",), "top": ("topmost"
 SIDE_PHRASE = {"left": "on the left", "right": "on the right", "top": "at the top", "bottom": "at the bottom"}
 DIRECTIONAL_WORDS = {"left": "to the left of", "right": "to the right of", "above": "above", "below": "below"}
 
-@dataclass(frozen=True)
-class AnnotatorStyle:
-    """One simulated annotator's habits (drawn from an archetype: terse, plain, verbose, polite, redundant or
-    misspelling-prone)."""
-
-    id: str
-    archetype: str
-    frames: dict[str, float]
-    upper_word: float               # P("upper"/"lower") rather than "top"/"bottom"
-    templates: dict[str, float]     # destination / source-bin phrasings (BIN_TEMPLATES keys)
-    nouns: dict[str, float]         # container words
-    corner: float                   # P(a corner phrasing for a destination)
-    article_drop: float             # P(dropping each "the")
-    capitalise: bool
-    period: bool
-    source_prob: float              # P(naming the source bin of an unambiguous target)
-    from_form: float                # P("from the top left box") rather than "in the top left box"
-    description: dict[str, float]   # how an unambiguous target is named: full | category | colour | colour_shape | shape
-    attribute: float                # P(mentioning each visible attribute: size, pattern, shine, label, material)
-    alias: float                    # P(a colour alias: "navy", "crimson")
-    short_colour: float             # P(only the main colour of a two-tone object)
-    synonym_temperature: float      # < 1 sticks to the commonest word, > 1 spreads over synonyms
-    spatial: dict[str, float]       # preference over referring kinds
-    relations: dict[str, float]     # non-directional neighbour words
-    directional: float              # P(a directional relation when one holds)
-    relative_clause: float          # P("that is next to ...")
-    count_form: float               # P("there are two red cans in ..., move the one on the left ...")
-    extra_relation: float           # P(an unneeded neighbour relation on an unambiguous target)
-    polite: float                   # P(a filler before the sentence: "please", "could you")
-    thanks: float                   # P(a filler after it: "thanks", "please")
-    verbose: float                  # P(an extra clause about the target)
-    typo_rate: float                # P(a typo); misspelling-prone annotators make more, sometimes two
-    redundancy: float               # P(a doubled word or restated phrase)
-    colour_suffix: float = 0.0      # P("red colored")
-
-
-ARCHETYPES = ("terse", "plain", "plain", "verbose", "polite", "redundant", "misspelling-prone")
-N_STYLES = 28
-STYLE_SEED = 2021
-
-
-def _subset(rng: np.random.Generator, weights: dict[str, float], k: int, keep: tuple[str, ...] = ()) -> dict[str, float]:
-    """``k`` entries of ``weights`` drawn by weight (plus ``keep``), re-weighted Zipf-like by a random order."""
-    names = list(weights)
-    p = np.array([weights[n] for n in names], dtype=np.float64)
-    k = min(k, len(names))
-    chosen = [names[i] for i in rng.choice(len(names), size=k, replace=False, p=p / p.sum())]
-    chosen += [n for n in keep if n not in chosen]
-    return {n: weights[n] * float(rng.uniform(0.3, 3.0)) for n in chosen}
-
-
-def make_style(rng: np.random.Generator, sid: str, archetype: str) -> AnnotatorStyle:
-    u = lambda a, b: float(rng.uniform(a, b))  # noqa: E731
-    terse, verbose = archetype == "terse", archetype == "verbose"
-    frames = _subset(rng, dict.fromkeys(FRAMES, 1.0) | {"move": 6, "put": 4, "place": 2, "pick_put": 3,
-                                                        "take": 2, "grab_move": 1.5}, int(rng.integers(3, 9)))
-    desc = {"full": u(3, 8), "category": u(0.2, 1.5), "colour": u(0.2, 1.5) * (2 if terse else 1),
-            "colour_shape": u(0.1, 1.0), "shape": u(0.05, 0.6)}
-    return AnnotatorStyle(
-        id=sid, archetype=archetype, frames=frames, upper_word=u(0, 0.8),
-        templates=_subset(rng, BIN_TEMPLATES, int(rng.integers(3, 8)), keep=("the {V} {H} {N}",)),
-        nouns=_subset(rng, CONTAINER_NOUNS, int(rng.integers(1, 5)), keep=("box",) if rng.random() < .6 else ()),
-        corner=u(0, 0.3), article_drop=u(0.5, 0.95) if terse else (u(0, 0.1) if rng.random() < .3 else 0.0),
-        capitalise=bool(rng.random() < 0.5), period=bool(rng.random() < 0.4),
-        source_prob=u(0.05, 0.45), from_form=u(0, 0.9), description=desc,
-        attribute=u(0.3, 0.7) if verbose else u(0.02, 0.25), alias=u(0, 0.35), short_colour=u(0.05, 0.4),
-        synonym_temperature=u(0.5, 2.2), spatial=_subset(rng, {"neighbour": 3, "position": 2, "extreme": 2,
-                                                             "bin": 2}, 4),
-        relations=_subset(rng, {"next to": 5, "near": 2, "beside": 2, "close to": 1.5, "by": 1, "alongside": .3,
-                                "nearby": .2, "adjacent to": .3, "right by": .3, "beside of": .05}, 3),
-        directional=u(0.2, 0.7), relative_clause=u(0, 0.5), count_form=u(0, 0.4),
-        extra_relation=u(0.05, 0.2) if verbose else u(0, 0.05),
-        polite=u(0.5, 0.95) if archetype == "polite" else u(0, 0.12),
-        thanks=u(0.3, 0.7) if archetype == "polite" else u(0, 0.05),
-        verbose=u(0.3, 0.6) if verbose else u(0, 0.05),
-        typo_rate=u(0.5, 0.75) if archetype == "misspelling-prone" else u(0.0, 0.05),
-        redundancy=u(0.2, 0.4) if archetype == "redundant" else u(0, 0.03),
-        colour_suffix=u(0, 0.3) if rng.random() < 0.3 else 0.0)
-
-
-def make_styles(n: int = N_STYLES, seed: int = STYLE_SEED) -> tuple[AnnotatorStyle, ...]:
-    """The fixed pool of annotators (the same for every dataset and seed)."""
-    rng = np.random.default_rng(seed)
-    return tuple(make_style(rng, f"A{k:02d}", ARCHETYPES[k % len(ARCHETYPES)]) for k in range(n))
-
-
-STYLES: tuple[AnnotatorStyle, ...] = make_styles()
-STYLE_BY_ID = {s.id: s for s in STYLES}
-# Per-instruction noise probabilities (each drawn independently); typo and redundancy are the annotator pool's
-# mean rates (misspelling-prone and redundant annotators make most of them).
-NOISE_RATES: dict[str, float] = {"typo": round(float(np.mean([s.typo_rate for s in STYLES])), 4),
-                                 "missing_destination": 0.02, "wrong_colour": 0.02,
-                                 "redundancy": round(float(np.mean([s.redundancy for s in STYLES])), 4)}
-
-@dataclass(frozen=True)
-class SceneItem:
-    """What the language needs of an object: its kind, colour words, bin and rendered box."""
-
-    category: str
-    colours: tuple[str, ...]
-    bin: str
-    box: BBox
-    pattern: str | None = None
-    shiny: bool = False
-    size: str | None = None
-    label: bool = False
-
-    @property
-    def key(self) -> tuple[str, frozenset[str]]:
-        return (self.category, frozenset(self.colours))
-
-    @property
-    def radius(self) -> float:
-        return 0.5 * math.hypot(self.box.width, self.box.height)
-
-
-@dataclass(frozen=True)
-class RefOption:
-    """A way to single out an object: ``kind`` is bin | position | extreme | neighbour."""
-
-    kind: str
-    detail: dict[str, Any] = field(default_factory=dict)
-
-
-def lookalikes(items: list[SceneItem], i: int) -> list[int]:
-    """Indices of the other objects sharing object ``i``'s plain description (colour words + category)."""
-    return [j for j, o in enumerate(items) if j != i and o.key == items[i].key]
-
-
-def extreme_directions(target: SceneItem, others: list[SceneItem]) -> list[tuple[str, float]]:
-    """Directions (left/right/top/bottom) in which ``target`` is beyond every one of ``others`` by the margin,
-    with the size of the lead (pixels)."""
-    if not others:
-        return []
-    tx, ty = target.box.center
-    margin = POSITION_MARGIN * min(target.box.width, target.box.height)
-    xs = [o.box.center[0] for o in others]
-    ys = [o.box.center[1] for o in others]
-    leads = {"left": min(xs) - tx, "right": tx - max(xs), "top": min(ys) - ty, "bottom": ty - max(ys)}
-    return [(d, lead) for d, lead in leads.items() if lead > margin]
-
-
-def find_neighbour(items: list[SceneItem], i: int, looks: list[int]) -> tuple[int, str | None] | None:
-    """The nearest distinctive neighbour (unique plain description, same bin) that singles out object ``i``
-    among its look-alikes, and the directional relation that holds, if any (left/right/above/below)."""
-    t = items[i]
-    tx, ty = t.box.center
-    counts: dict[tuple[str, frozenset[str]], int] = {}
-    for o in items:
-        counts[o.key] = counts.get(o.key, 0) + 1
-    best: tuple[float, int] | None = None
-    for j, o in enumerate(items):
-        if j == i or j in looks or counts[o.key] != 1 or o.bin != t.bin:
-            continue
-        ox, oy = o.box.center
-        d = math.hypot(tx - ox, ty - oy)
-        if d > NEIGHBOUR_REACH * (t.radius + o.radius):
-            continue
-        if any(math.hypot(items[k].box.center[0] - ox, items[k].box.center[1] - oy) < NEIGHBOUR_EXCLUSIVITY * d
-               for k in looks):
-            continue
-        if best is None or d < best[0]:
-            best = (d, j)
-    if best is None:
-        return None
-    j = best[1]
-    dx, dy = tx - items[j].box.center[0], ty - items[j].box.center[1]
-    if abs(dx) >= DIRECTIONAL_RATIO * abs(dy):
-        return j, ("left" if dx < 0 else "right")
-    if abs(dy) >= DIRECTIONAL_RATIO * abs(dx):
-        return j, ("above" if dy < 0 else "below")
-    return j, None
-
-
-def referring_options(items: list[SceneItem], i: int) -> list[RefOption]:
-    """Every spatial referring expression that singles out object ``i`` (empty when it needs none)."""
-    looks = lookalikes(items, i)
-    if not looks:
-        return []
-    t = items[i]
-    opts: list[RefOption] = []
-    same_bin = [j for j in looks if items[j].bin == t.bin]
-    if not same_bin:
-        opts.append(RefOption("bin", {"bin": t.bin}))
-    else:
-        for d, _ in extreme_directions(t, [items[j] for j in same_bin]):
-            opts.append(RefOption("position", {"bin": t.bin, "direction": d, "group": len(same_bin) + 1}))
-    for d, _ in extreme_directions(t, [items[j] for j in looks]):
-        opts.append(RefOption("extreme", {"direction": d, "group": len(looks) + 1}))
-    nb = find_neighbour(items, i, looks)
-    if nb is not None:
-        opts.append(RefOption("neighbour", {"neighbour": nb[0], "direction": nb[1]}))
-    return opts
-
-
-# ----------------------------------------------------------------------------------------------- wording
 def _pick(rng: np.random.Generator, weights: dict[str, float], temperature: float = 1.0) -> str:
     names = list(weights)
     p = np.array([weights[n] for n in names], dtype=np.float64) ** (1.0 / temperature)
