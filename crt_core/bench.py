@@ -28,7 +28,7 @@ from .data.vocab import EOS_ID
 from .decoding import beam_search, greedy_decode
 from .geometry import displacement, sinusoidal_embedding
 from .models.attention import BoxEncoderLayer
-from .models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET, FeatureBatch, map_state
+from .models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET, FeatureBatch
 from .models.crt import CRTModel
 
 PAPER_PARAMS = 59e6            # the paper's stated trainable parameter count
@@ -138,13 +138,13 @@ def bench_beam_cache(batch_size: int = 64, beam_size: int = 3, length: int = 20,
     if not torch.equal(cached, full):
         raise AssertionError(f"cached and full-prefix beam search differ in "
                              f"{int((cached != full).any(1).sum())} of {batch_size} sentences")
-    def encode_and_expand() -> None:     # the part both paths share: encoding and the per-beam repeat
+    def encode() -> None:     # the part both paths share (the reference then repeats the state per beam)
         with torch.no_grad():
-            map_state(model.encode(batch), lambda t: t.repeat_interleave(beam_size, dim=0))
+            model.encode(batch)
 
     t = _interleaved_times({"cached": lambda: beam_search(model, batch, use_cache=True, **kw),
                             "full": lambda: beam_search(model, batch, use_cache=False, **kw),
-                            "encode": encode_and_expand}, repeats, warmup=0)
+                            "encode": encode}, repeats, warmup=0)
     return {
         "model": f"medium CRT: d {config.d_model}, {config.n_heads} heads, {config.n_enc_layers}+"
                  f"{config.n_dec_layers} layers, d_ff {config.d_ff}, vocab {config.vocab_size}, {n_regions} regions",

@@ -6,14 +6,16 @@ All three take a :class:`~crt_core.models.base.FeatureBatch` on the model's devi
 run and T ≤ max_len + 1; a sentence that never emitted EOS within them simply has none. Decoding stops early
 once every row has emitted EOS. The model is put in eval mode for the call and its mode restored after.
 
-Beam search (``beam_search``) flattens samples × beams into B·k rows: the encoder state is repeated once with
-``repeat_interleave`` and the decoder cache is reordered every step with ``index_select`` on dim 0
-(``base.map_state``). A finished beam keeps its slot and its score and emits PAD at zero cost; the search stops
+Beam search (``beam_search``) flattens samples × beams into B·k rows: the encoder state is expanded once
+(``model.expand_state``: by default ``repeat_interleave``; CRT shares the encoder keys among a sample's rows) and
+the decoder cache follows the surviving beams every step (``model.reorder_cache``: by default ``index_select`` on
+dim 0; CRT reorders its preallocated cache into a spare buffer, ``models.kv_cache``). A finished beam keeps its slot and its score and emits PAD at zero cost; the search stops
 when all beams of all samples have finished. Candidates are ranked by score / lp(len) with GNMT's length
 penalty lp(len) = ((5 + len) / 6)^α (Wu et al. 2016), len = generated tokens including EOS; α = 0 (the
 default) ranks by the summed log-probability. The best finished beam is returned; if no beam of a sample
 finished by max_len, the best unfinished one is. ``use_cache=False`` recomputes the full prefix with
-``decode_prefix`` every step: the slow reference the cached path must match token for token.
+``decode_prefix`` every step on the plainly repeated state: the slow reference the cached path must match token
+for token.
 
 Attention capture convention: a model whose state was encoded with ``capture_attention=True`` puts the current
 step's attention over its inputs (any shape (B, ...)) in ``cache["attention"]``; ``greedy_decode(...,
@@ -107,7 +109,10 @@ def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_le
         state = model.encode(batch)
         b = batch.batch_size
         device = batch.region_feats.device
-        state = map_state(state, lambda t: t.repeat_interleave(k, dim=0))         # (B*k, ...)
+        if use_cache:
+            state = model.expand_state(state, k)                                   # B*k decoder rows
+        else:
+            state = map_state(state, lambda t: t.repeat_interleave(k, dim=0))     # (B*k, ...)
         scores = torch.full((b, k), float("-inf"), device=device)
         scores[:, 0] = 0.0                                                          # only beam 0 is live at first
         finished = torch.zeros(b, k, dtype=torch.bool, device=device)
@@ -131,7 +136,9 @@ def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_le
             logp = torch.where(finished[..., None], pad_row, logp)                  # finished: PAD at no cost
             cand = scores[..., None] + logp                                         # (B, k, V)
             cand_len = torch.where(finished, lengths, torch.full_like(lengths, step + 1))
-            key = cand / length_penalty_factor(cand_len, length_penalty)[..., None]
+            key = cand                                                              # ranking key: log p / lp
+            if length_penalty != 0.0:
+                key = cand / length_penalty_factor(cand_len, length_penalty)[..., None]
             _, top = key.view(b, k * vocab).topk(k, dim=-1)                         # (B, k)
             origin, tok = top // vocab, top % vocab                                 # beam of origin, new token
             scores = cand.view(b, k * vocab).gather(1, top)
@@ -140,7 +147,7 @@ def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_le
             flat = (row_base + origin).view(-1)                                     # (B*k,)
             seqs = torch.cat([seqs.index_select(0, flat), tok.view(-1, 1)], dim=1)
             if use_cache:
-                cache = map_state(cache, lambda t: t.index_select(0, flat))
+                cache = model.reorder_cache(cache, flat)
             if bool(finished.all()):
                 break
         final = scores / length_penalty_factor(lengths, length_penalty)            # (B, k)
@@ -176,7 +183,7 @@ def sample_decode(model: CaptionModel, batch: FeatureBatch, max_len: int, top_p:
     if temperature <= 0.0:
         raise ValueError(f"temperature must be > 0, got {temperature}")
     with _inference(model):
-        state = map_state(model.encode(batch), lambda t: t.repeat_interleave(num, dim=0))  # (B*num, ...)
+        state = model.expand_state(model.encode(batch), num)                        # B*num decoder rows
         rows = batch.batch_size * num
         device = batch.region_feats.device
         prev = torch.full((rows,), BOS_ID, dtype=torch.long, device=device)

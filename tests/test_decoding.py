@@ -150,3 +150,15 @@ def test_no_hard_coded_cuda():
     root = Path(__file__).resolve().parents[1] / "crt_core"
     for rel in ("decoding.py", "geometry.py", "models/attention.py", "models/crt.py"):
         assert "cuda" not in (root / rel).read_text(), rel
+
+
+def test_cached_beam_grows_its_preallocated_cache():
+    """CRT's KV cache starts at config.max_len positions and doubles when a search runs longer."""
+    model, batch = make_model(eos_bias=-1e4), make_batch(b=3)
+    model.config.max_len = 2
+    cached, s1 = beam_search(model, batch, 3, max_len=9, return_scores=True)
+    full, s2 = beam_search(model, batch, 3, max_len=9, use_cache=False, return_scores=True)
+    assert cached.shape == (3, 10) and torch.equal(cached, full)
+    torch.testing.assert_close(s1, s2, rtol=1e-4, atol=1e-4)
+    samples = sample_decode(model, batch, max_len=9, num=2, generator=torch.Generator(device=DEVICE).manual_seed(0))
+    assert samples.shape == (3, 2, 10)

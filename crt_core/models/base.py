@@ -9,6 +9,10 @@ A model sees a :class:`FeatureBatch` and token ids. Decoding is split in two so 
   step 0.
 - ``decode_prefix(state, tokens)`` → logits for every position: the full-prefix recompute, the slow reference
   that the cached path must match, and what teacher forcing uses.
+- ``expand_state(state, n)`` and ``reorder_cache(cache, index)``: the two hooks beam search and sampling use
+  to run n decoder rows per sample and to follow the surviving beams. The defaults repeat / index every tensor
+  on dim 0 (``map_state``); a model may keep per-sample tensors shared by its n rows and reorder a
+  preallocated cache in place (CRT does both).
 
 ``forward(batch, tokens_in)`` returns a :class:`ModelOutput` with the logits and any auxiliary loss (SAT's
 doubly stochastic term, ABEN's attention-branch loss); the training loss (eq. 15) is computed outside.
@@ -86,6 +90,14 @@ class CaptionModel(nn.Module):
     def decode_prefix(self, state: dict[str, Any], tokens: Tensor) -> Tensor:
         """tokens (B, T) → logits (B, T, V), without any cache (the reference path)."""
         raise NotImplementedError
+
+    def expand_state(self, state: dict[str, Any], n: int) -> dict[str, Any]:
+        """The state for n decoder rows per sample, rows of a sample adjacent (beam search, sampling)."""
+        return map_state(state, lambda t: t.repeat_interleave(n, dim=0))
+
+    def reorder_cache(self, cache: Any, index: Tensor) -> Any:
+        """The decoder cache with row i taken from row ``index[i]`` (index (rows,) long)."""
+        return map_state(cache, lambda t: t.index_select(0, index))
 
     def aux_loss(self, state: dict[str, Any]) -> Tensor:
         """Auxiliary loss from the last ``decode_prefix`` on this state (0 by default)."""

@@ -28,7 +28,9 @@ from torch import Tensor, nn
 from ..config import STREAMS, ModelConfig
 from ..data.vocab import PAD_ID
 from ..geometry import displacement, sinusoidal_embedding
-from .attention import AttentionCapture, BoxEncoderLayer, FeedForward, MultiHeadAttention
+from . import kv_cache
+from .attention import (AttentionCapture, BoxEncoderLayer, FeedForward, MultiHeadAttention, merge_heads,
+                        padding_bias, query_has_keys, split_heads)
 from .base import ROLE_OF_STREAM, ROLE_PAD, CaptionModel, FeatureBatch
 
 
@@ -118,19 +120,13 @@ class DecoderLayer(nn.Module):
         self.ffn = FeedForward(d_model, d_ff, dropout)
         self.dropout = nn.Dropout(dropout)
 
-    def forward(self, x: Tensor, cross_kv: tuple[Tensor, Tensor], memory_mask: Tensor,
-                self_kv: tuple[Tensor, Tensor] | None = None, capture: bool = False
+    def forward(self, x: Tensor, cross_kv: tuple[Tensor, Tensor], memory_mask: Tensor, capture: bool = False
                 ) -> tuple[Tensor, tuple[Tensor, Tensor], Tensor | None]:
-        """x (B, T, d) → (B, T, d), the self-attention (k, v) to cache, cross weights (B, H, T, R) or None.
-
-        With ``self_kv`` given (the cache of earlier positions), x holds only the new positions and attends to
-        cache + itself; without it, x is the whole prefix and attends causally.
-        """
+        """The whole prefix x (B, T, d), attending causally → (B, T, d), its self-attention (k, v), cross weights
+        (B, H, T, R) or None. Incremental decoding uses :meth:`step`."""
         hx = self.norm1(x)
         k, v = self.self_attn.project_kv(hx)                                     # (B, H, T, dk)
-        if self_kv is not None:
-            k, v = torch.cat([self_kv[0], k], dim=2), torch.cat([self_kv[1], v], dim=2)
-        a, _ = self.self_attn(hx, k, v, causal=self_kv is None)
+        a, _ = self.self_attn(hx, k, v, causal=True)
         x = x + self.dropout(a)
         c, weights = self.cross_attn(self.norm2(x), cross_kv[0], cross_kv[1], key_mask=memory_mask,
                                      capture=capture)
@@ -138,13 +134,40 @@ class DecoderLayer(nn.Module):
         x = x + self.dropout(self.ffn(self.norm3(x)))
         return x, (k, v), weights
 
+    def step(self, x: Tensor, layer: int, cache: dict[str, Any], cross_keys_t: Tensor, cross_values: Tensor,
+             cross_bias: Tensor, has_keys: Tensor) -> tuple[Tensor, Tensor]:
+        """One new position: x (rows, d) → (rows, d), cross weights (rows, H, R).
+
+        The same computation as :meth:`forward` on that position, through the preallocated cache
+        (``kv_cache``): its k, v are written at ``cache["length"]``; the cross keys (B, H, dk, R) may be shared by
+        rows // B rows per sample.
+        """
+        sa, ca = self.self_attn, self.cross_attn
+        rows, d = x.shape
+        h = sa.n_heads
+        p_sa = sa.dropout if self.training else 0.0
+        p_ca = ca.dropout if self.training else 0.0
+        hx = self.norm1(x)
+        kv = sa.kv(hx).view(rows, 2, h, d // h)                                    # (rows, 2, H, dk)
+        keys, values = kv_cache.write_position(cache, layer, kv)                  # (t+1, rows, H, dk) each
+        a = kv_cache.self_attention_step(sa.q(hx).view(rows, h, d // h), keys, values, p_sa, self.training)
+        x = x + self.dropout(sa.out(a.reshape(rows, d)))
+        q = ca.q(self.norm2(x)).view(rows, h, d // h)
+        c, weights = kv_cache.grouped_cross_attention(q, cross_keys_t, cross_values, cross_bias, has_keys, p_ca,
+                                                      self.training)
+        x = x + self.dropout(ca.out(c.reshape(rows, d)))
+        x = x + self.dropout(self.ffn(self.norm3(x)))
+        return x, weights
+
 
 class CRTModel(CaptionModel):
     """CRT (and ORT with ``streams=("context",)``) behind the :class:`CaptionModel` interface.
 
-    ``encode`` returns the state ``{"memory", "memory_mask", "cross_kv", "capture_attention"}`` (plus
+    ``encode`` returns the state ``{"memory", "memory_mask", "cross_kv", "cross_keys_t", "memory_bias", "memory_has_keys",
+    "capture_attention", "rows_per_sample"}`` (``expand_state`` raises ``rows_per_sample`` instead of repeating) (plus
     ``"encoder_attention"``: per layer {"weights": ω, "geo": ω_G}, each (B, H, R, R), when capturing). The
-    decoder cache is ``{"self_kv": [(k, v) per layer]}`` with k, v (B, H, t, dk); when the state was encoded
+    decoder cache is ``kv_cache.new_cache``'s preallocated, time-major buffers (``"kv"``, per layer
+    (capacity, 2, rows, H, dk), ``"length"`` positions filled) plus the position table; when the state was encoded
     with ``capture_attention=True``, each step also puts its cross-attention, (B, L, H, R), in
     ``cache["attention"]``.
     """
@@ -182,11 +205,17 @@ class CRTModel(CaptionModel):
             raise ValueError(f"region_feats has D={feats.shape[-1]}, model.feat_dim is {self.config.feat_dim}")
         h, valid = self.crb(feats, roles)                                          # (B, R, d), (B, R)
         memory, captures = self.encoder(h, boxes, valid, capture_attention)
+        cross_kv = [(k, v.contiguous()) for k, v in                                   # (B, H, R, dk) each
+                    (layer.cross_attn.project_kv(memory) for layer in self.decoder)]
         state: dict[str, Any] = {
             "memory": memory,
             "memory_mask": valid,
-            "cross_kv": [layer.cross_attn.project_kv(memory) for layer in self.decoder],
+            "cross_kv": cross_kv,
+            "cross_keys_t": [k.transpose(-2, -1).contiguous() for k, _ in cross_kv],  # (B, H, dk, R)
+            "memory_bias": padding_bias(valid, memory.dtype),                      # (B, 1, 1, R)
+            "memory_has_keys": query_has_keys(valid).to(memory.dtype),            # (B, 1, 1, 1)
             "capture_attention": capture_attention,
+            "rows_per_sample": 1,
         }
         if capture_attention:
             state["encoder_attention"] = [{"weights": c.weights, "geo": c.geo} for c in captures]
@@ -200,30 +229,54 @@ class CRTModel(CaptionModel):
             pos, self.config.d_model).to(self.token_embedding.weight.dtype)
         return self.embed_dropout(x)
 
+    def expand_state(self, state: dict[str, Any], n: int) -> dict[str, Any]:
+        """n decoder rows per sample that share the sample's encoder keys/values (not repeated; see
+        ``kv_cache.grouped_cross_attention``)."""
+        if n < 1:
+            raise ValueError(f"expand_state: n must be >= 1, got {n}")
+        return {**state, "rows_per_sample": int(state.get("rows_per_sample", 1)) * n}
+
+    def reorder_cache(self, cache: Any, index: Tensor) -> Any:
+        return kv_cache.reorder(cache, index)
+
+    def _per_row(self, state: dict[str, Any]) -> tuple[list[tuple[Tensor, Tensor]], Tensor]:
+        """The cross keys/values and memory mask repeated to one per decoder row (the full-prefix path)."""
+        g = int(state.get("rows_per_sample", 1))
+        if g == 1:
+            return state["cross_kv"], state["memory_mask"]
+        rep = lambda t: t.repeat_interleave(g, dim=0)  # noqa: E731
+        return [(rep(k), rep(v)) for k, v in state["cross_kv"]], rep(state["memory_mask"])
+
     def decode_prefix(self, state: dict[str, Any], tokens: Tensor) -> Tensor:
         x = self._embed(tokens, 0)
-        for layer, kv in zip(self.decoder, state["cross_kv"]):
-            x, _, _ = layer(x, kv, state["memory_mask"])
+        cross_kv, memory_mask = self._per_row(state)
+        for layer, kv in zip(self.decoder, cross_kv):
+            x, _, _ = layer(x, kv, memory_mask)
         return self.generator(self.decoder_norm(x))                                # (B, T, V)
 
     def decode_step(self, prev_tokens: Tensor, step: int, state: dict[str, Any],
                     cache: Any | None) -> tuple[Tensor, Any]:
-        capture = bool(state.get("capture_attention", False))
-        x = self._embed(prev_tokens[:, None], step)                                # (B, 1, d)
-        past = None if cache is None else cache["self_kv"]
-        if (past is None) != (step == 0):
-            raise ValueError(f"decode_step: step {step} with {'no' if past is None else 'a'} cache")
-        new_kv, weights = [], []
-        for i, (layer, kv) in enumerate(zip(self.decoder, state["cross_kv"])):
-            self_kv = None if past is None else past[i]
-            if self_kv is None:   # step 0: one position, causal over itself == attend to itself
-                self_kv = (x.new_zeros(x.shape[0], self.config.n_heads, 0, self.config.d_model // self.config.n_heads),) * 2
-            x, kv_i, w = layer(x, kv, state["memory_mask"], self_kv=self_kv, capture=capture)
-            new_kv.append(kv_i)
-            if w is not None:
-                weights.append(w[:, :, 0])                                         # (B, H, R)
-        new_cache: dict[str, Any] = {"self_kv": new_kv}
-        if capture:
-            new_cache["attention"] = torch.stack(weights, dim=1)                   # (B, L, H, R)
-        logits = self.generator(self.decoder_norm(x[:, 0]))                        # (B, V)
-        return logits, new_cache
+        if (cache is None) != (step == 0):
+            raise ValueError(f"decode_step: step {step} with {'no' if cache is None else 'a'} cache")
+        c = self.config
+        if cache is None:
+            cache = kv_cache.new_cache(c.n_dec_layers, prev_tokens.shape[0], c.n_heads, c.d_model // c.n_heads,
+                                       max(c.max_len, 1), self.token_embedding.weight)
+            cache["positions"] = sinusoidal_positions(torch.arange(max(c.max_len, 1), device=prev_tokens.device),
+                                                      c.d_model).to(self.token_embedding.weight.dtype)
+        if cache["length"] != step:
+            raise ValueError(f"decode_step: step {step} but the cache holds {cache['length']} positions")
+        if step >= cache["positions"].shape[0]:
+            cache["positions"] = sinusoidal_positions(torch.arange(2 * step + 1, device=prev_tokens.device),
+                                                      c.d_model).to(self.token_embedding.weight.dtype)
+        x = self.token_embedding(prev_tokens) * math.sqrt(c.d_model) + cache["positions"][step]
+        x = self.embed_dropout(x)                                                  # (rows, d)
+        weights = []
+        for i, (layer, (_, v), kt) in enumerate(zip(self.decoder, state["cross_kv"], state["cross_keys_t"])):
+            x, w = layer.step(x, i, cache, kt, v, state["memory_bias"], state["memory_has_keys"])
+            weights.append(w)                                                      # (rows, H, R)
+        cache["length"] = step + 1
+        if state.get("capture_attention", False):
+            cache["attention"] = torch.stack(weights, dim=1)                       # (rows, L, H, R)
+        logits = self.generator(self.decoder_norm(x))                              # (rows, V)
+        return logits, cache
