@@ -97,11 +97,14 @@ def greedy_decode(model: CaptionModel, batch: FeatureBatch, max_len: int,
 
 def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_len: int,
                 length_penalty: float = 0.0, use_cache: bool = True, return_scores: bool = False,
-                min_len: int = 0) -> Tensor | tuple[Tensor, Tensor]:
+                min_len: int = 0, return_all: bool = False) -> Tensor | tuple[Tensor, Tensor]:
     """Batched beam search → best beam's tokens (B, T) [, its score (B,) = log p / lp(len)].
 
     ``min_len`` forbids EOS before that many word tokens (0: never forbidden; used by the benchmark to force a
-    fixed length).
+    fixed length). ``return_all``: every final beam, best first → tokens (B, k, T) [, scores (B, k)], where
+    beam 0 is what ``return_all=False`` returns and a score is -inf for a filler beam (k larger than the
+    reachable hypotheses) or an unfinished beam of a sample that has a finished one (the candidates a
+    reranker may choose among are those with a finite score).
     """
     _check_args(max_len, beam_size=beam_size)
     k = beam_size
@@ -153,6 +156,11 @@ def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_le
         final = scores / length_penalty_factor(lengths, length_penalty)            # (B, k)
         real = finished & torch.isfinite(scores)          # k > reachable hypotheses leaves -inf filler beams
         final = final.masked_fill(real.any(dim=1, keepdim=True) & ~real, float("-inf"))  # prefer finished
+        if return_all:
+            order = final.sort(dim=1, descending=True, stable=True).indices        # (B, k), argmax first
+            rows = (row_base + order).view(-1)
+            out = seqs.index_select(0, rows)[:, 1:].view(b, k, -1)                 # (B, k, T)
+            return (out, final.gather(1, order)) if return_scores else out
         best = final.argmax(dim=1)                                                  # (B,)
         best_rows = (row_base[:, 0] + best)
         out = seqs.index_select(0, best_rows)[:, 1:]                                # (B, T)

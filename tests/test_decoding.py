@@ -162,3 +162,13 @@ def test_cached_beam_grows_its_preallocated_cache():
     torch.testing.assert_close(s1, s2, rtol=1e-4, atol=1e-4)
     samples = sample_decode(model, batch, max_len=9, num=2, generator=torch.Generator(device=DEVICE).manual_seed(0))
     assert samples.shape == (3, 2, 10)
+
+
+def test_beam_return_all_puts_the_best_beam_first():
+    model, batch = make_model(), make_batch(b=5)
+    best, best_score = beam_search(model, batch, 4, max_len=10, return_scores=True)
+    every, scores = beam_search(model, batch, 4, max_len=10, return_scores=True, return_all=True)
+    assert every.shape[:2] == (5, 4) and torch.equal(every[:, 0], best)
+    torch.testing.assert_close(scores[:, 0], best_score)
+    finite = torch.isfinite(scores)
+    assert (scores[:, :-1][finite[:, 1:]] >= scores[:, 1:][finite[:, 1:]]).all()       # best first

@@ -1,0 +1,134 @@
+"""Choosing λ and K for listener reranking on the valid split, and measuring what reranking buys on the test
+split against plain beam search in one run (listener accuracy with the *evaluation* listener, BLEU-4 / CIDEr-D,
+sentences per second).
+
+Selection rule on valid (recorded with the grid): among the (K, λ) grid, the highest target-and-destination
+accuracy of the *reranking* listener on the chosen sentences whose CIDEr-D (``metrics.fast_cider_d``) stays within
+``cider_tolerance`` (relative) of plain beam search's; ties go to the smaller λ, then the smaller K. The
+evaluation listener never sees valid-split decisions, so its test numbers are not tuned on.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Sequence
+
+import torch
+
+from .rerank import (Query, RerankConfig, listener_logprob, make_candidates, rerank_select, valid_candidates)
+
+
+def queries_of(scenes: Sequence[Any]) -> tuple[list[Any], list[Query]]:
+    """One query per (image, object) with its annotated destination: (samples for ``store.batch``, queries)."""
+    from .train import object_queries
+
+    samples = object_queries(scenes)
+    by_name = {s.image_file: s for s in scenes}
+    return samples, [Query(s.image_file, s.object_index, by_name[s.image_file].objects[s.object_index].dest_box)
+                     for s in samples]
+
+
+def candidate_table(model: Any, data: Any, scenes: Sequence[Any], listener: Any, cfg: RerankConfig,
+                    device: str = "cpu", batch_size: int = 64) -> dict[str, Any]:
+    """Candidates of every query of ``scenes`` with speaker and listener scores: {"keys", "sentences" (B lists),
+    "speaker", "listener", "listener_ok", "valid"} (tensors (B, C))."""
+    samples, queries = queries_of(scenes)
+    gen = torch.Generator(device=device).manual_seed(cfg.seed)
+    sents, spk, lis, ok = [], [], [], []
+    for start in range(0, len(samples), batch_size):
+        batch = data.store.batch(samples[start: start + batch_size]).to(device)
+        cand = make_candidates(model, batch, cfg, gen)
+        rows = [[data.vocab.decode(r) for r in row] for row in cand.tokens.cpu().tolist()]
+        lp, good = listener_logprob(listener, rows, queries[start: start + batch_size], data.store, data.vocab)
+        sents += rows
+        spk.append(cand.speaker.cpu())
+        lis.append(lp)
+        ok.append(good)
+    speaker = torch.cat(spk)
+    return {"keys": [s.ref_key for s in samples], "sentences": sents, "speaker": speaker,
+            "listener": torch.cat(lis), "listener_ok": torch.cat(ok), "valid": valid_candidates(sents, speaker)}
+
+
+def _choose(table: dict[str, Any], lam: float) -> tuple[dict[str, str], float]:
+    """Chosen sentence per key and the reranking listener's both-right share (×100) on them."""
+    idx = rerank_select(table["speaker"], table["listener"], table["valid"], lam)[:, 0]
+    preds = {k: row[j] for k, row, j in zip(table["keys"], table["sentences"], idx.tolist())}
+    acc = 100.0 * float(table["listener_ok"].gather(1, idx[:, None]).float().mean())
+    return preds, acc
+
+
+def tune_rerank(model: Any, data: Any, listener: Any, base: RerankConfig, ks: Sequence[int] = (3, 5, 8),
+                lambdas: Sequence[float] = (0.0, 0.5, 1.0, 2.0, 4.0), plain_beam: int = 3,
+                cider_tolerance: float = 0.1, device: str = "cpu") -> tuple[RerankConfig, list[dict[str, Any]]]:
+    """The grid on the valid split → (chosen config, grid rows). Plain beam search (size ``plain_beam``) is the
+    CIDEr-D reference of the selection rule (module docstring)."""
+    from .data.splits import references_of
+    from .metrics import fast_cider_d
+
+    refs = references_of(data.valid)
+    plain = candidate_table(model, data, data.valid, listener,
+                            dataclasses.replace(base, rerank_candidates=plain_beam, rerank_samples=0), device)
+    plain_preds, plain_acc = _choose(plain, 0.0)
+    plain_cider = fast_cider_d(plain_preds, refs)["CIDEr-D"]
+    rows = [{"K": plain_beam, "lambda": None, "plain_beam": True, "valid_CIDEr-D": plain_cider,
+             "valid_rerank_listener_both": plain_acc}]
+    best = None
+    for k in ks:
+        table = candidate_table(model, data, data.valid, listener, dataclasses.replace(base, rerank_candidates=k),
+                                device)
+        for lam in lambdas:
+            preds, acc = _choose(table, lam)
+            cider = fast_cider_d(preds, refs)["CIDEr-D"]
+            ok = cider >= (1.0 - cider_tolerance) * plain_cider
+            rows.append({"K": k, "lambda": lam, "plain_beam": False, "valid_CIDEr-D": cider,
+                         "valid_rerank_listener_both": acc, "within_cider_tolerance": ok})
+            if ok and (best is None or acc > best[0] + 1e-9):
+                best = (acc, k, lam)
+    if best is None:           # nothing within the tolerance: no reranking weight
+        best = (plain_acc, plain_beam, 0.0)
+    return dataclasses.replace(base, rerank_candidates=best[1], rerank_lambda=best[2]), rows
+
+
+def compare_on_test(model: Any, data: Any, rerank_listener: Any, eval_listener: Any, cfg: RerankConfig,
+                    plain_beam: int = 3, max_len: int = 24, device: str = "cpu", batch_size: int = 64,
+                    spice: str = "off") -> dict[str, Any]:
+    """Plain beam search vs reranked decoding on the test split, timed in the same run: per decoding the
+    evaluation listener's accuracies, BLEU-4 and CIDEr-D (``metrics.score``), sentences/s."""
+    from .data.splits import references_of
+    from .decoding import beam_search
+    from .listener import examples_from_scenes, listener_accuracy, ListenerExample
+    from .metrics import score
+
+    from .rerank import rerank_decode
+
+    samples, queries = queries_of(data.test)
+    refs = references_of(data.test)
+    out: dict[str, Any] = {"n": len(samples)}
+    for name in ("plain beam", "reranked"):
+        preds: dict[str, str] = {}
+        gen = torch.Generator(device=device).manual_seed(cfg.seed)
+        t0 = time.perf_counter()
+        for start in range(0, len(samples), batch_size):
+            chunk = samples[start: start + batch_size]
+            batch = data.store.batch(chunk).to(device)
+            if name == "plain beam":
+                toks = beam_search(model, batch, beam_size=plain_beam, max_len=max_len,
+                                   length_penalty=cfg.length_penalty)
+                sents = [data.vocab.decode(r) for r in toks.cpu().tolist()]
+            else:
+                sents = [e["sentences"][0] for e in rerank_decode(model, batch, queries[start: start + batch_size],
+                                                                  data.store, data.vocab, rerank_listener, cfg,
+                                                                  generator=gen)]
+            preds.update({s.ref_key: t for s, t in zip(chunk, sents)})
+        seconds = time.perf_counter() - t0
+        examples = [ListenerExample(q.image_file, q.target, q.dest, preds[s.ref_key]) for s, q in zip(samples, queries)]
+        acc = listener_accuracy(eval_listener, examples, data.store, data.vocab)
+        metrics = dict(score(preds, refs, spice=spice, metrics=("BLEU4", "CIDEr-D")))
+        out[name] = {"seconds": round(seconds, 3), "sentences_per_s": round(len(samples) / seconds, 2),
+                     "eval_listener_target_accuracy": acc["target_accuracy"],
+                     "eval_listener_dest_accuracy": acc["dest_accuracy"],
+                     "eval_listener_both_accuracy": acc["both_accuracy"], **metrics,
+                     "examples": {k: preds[k] for k in list(preds)[:5]}}
+    out["reference_ceiling"] = listener_accuracy(eval_listener, examples_from_scenes(data.test), data.store,
+                                                 data.vocab)
+    return out

@@ -1,0 +1,134 @@
+"""Listener reranking: λ = 0 is exactly beam search, a listener that strongly prefers one candidate gets it, the
+reranking and evaluation listeners have different seeds and never see the test split."""
+import pytest
+import torch
+
+from crt_core.data.vocab import EOS_ID
+from crt_core.decoding import beam_search
+from crt_core.listener import ListenerConfig, load_or_train_listener
+from crt_core.rerank import (Query, RerankConfig, check_listeners_independent, images_sha, load_rerank_listener,
+                             make_candidates, rerank_decode, rerank_select, speaker_logprob, train_rerank_listener,
+                             valid_candidates)
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+TINY = dict(d_model=32, n_heads=2, d_ff=64, dropout=0.0, epochs=1, batch_size=32)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory, smoke_dataset):
+    from crt_core.config import get_profile
+    from crt_core.train import prepare_run_data
+
+    p = get_profile("smoke")
+    p.data.data_root = str(smoke_dataset)
+    p.features.cache_dir = str(tmp_path_factory.getbasetemp() / "crt-features")
+    return prepare_run_data(p)
+
+
+@pytest.fixture(scope="module")
+def model(data):
+    from crt_core.config import ModelConfig
+    from crt_core.models import build_model
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(feat_dim=data.store.feat_dim, d_model=32, n_heads=2, n_enc_layers=1, n_dec_layers=1,
+                      d_ff=48, dropout=0.0, vocab_size=len(data.vocab))
+    m = build_model(cfg).eval()
+    with torch.no_grad():
+        m.generator.weight.mul_(3.0)
+        m.generator.bias[EOS_ID] += 6.0
+    return m
+
+
+def _queries(data, n=6):
+    from crt_core.rerank_study import queries_of
+
+    samples, queries = queries_of(data.test)
+    return data.store.batch(samples[:n]), queries[:n]
+
+
+def test_lambda_zero_returns_exactly_the_beam_output(data, model, tmp_path):
+    listener, _ = train_rerank_listener(data, ListenerConfig(seed=1, **TINY))
+    batch, queries = _queries(data)
+    beam = beam_search(model, batch, beam_size=4, max_len=12)
+    out = rerank_decode(model, batch, queries, data.store, data.vocab, listener,
+                        RerankConfig(rerank_lambda=0.0, rerank_candidates=4, max_len=12))
+    assert [e["sentences"][0] for e in out] == [data.vocab.decode(r) for r in beam.tolist()]
+
+
+def test_strongly_preferring_listener_picks_its_candidate():
+    speaker = torch.tensor([[-1.0, -2.0, -3.0], [-0.5, -0.6, float("-inf")]])
+    listener = torch.tensor([[-9.0, -9.0, 0.0], [-9.0, 0.0, 0.0]])
+    valid = torch.isfinite(speaker)
+    assert rerank_select(speaker, listener, valid, 0.0)[:, 0].tolist() == [0, 0]
+    assert rerank_select(speaker, listener, valid, 10.0)[:, 0].tolist() == [2, 1]   # invalid index 2 never wins
+    assert rerank_select(speaker, listener, valid, 10.0, top_n=3)[1].tolist() == [1, 0, -1]
+
+
+def test_reranked_decode_follows_a_listener_that_prefers_one_sentence(data, model):
+    """End to end: a fake listener that gives log p 0 to one candidate text and -50 to all others."""
+    batch, queries = _queries(data, 3)
+    cfg = RerankConfig(rerank_lambda=5.0, rerank_candidates=4, rerank_samples=3, max_len=12)
+    cand = make_candidates(model, batch, cfg, torch.Generator().manual_seed(0))
+    rows = [[data.vocab.decode(r) for r in row] for row in cand.tokens.tolist()]
+    valid = valid_candidates(rows, cand.speaker)
+    wanted = [row[int(valid[i].nonzero()[-1])] for i, row in enumerate(rows)]   # the last valid candidate
+
+    targets = torch.tensor([q.target for q in queries for _ in rows[0]])     # the examples' order, one call
+
+    class Fake(torch.nn.Module):
+        def forward(self, tokens, obj_feats, obj_boxes, obj_mask, bin_feats, bin_boxes):
+            hit = torch.tensor([data.vocab.decode(t) in wanted for t in tokens.tolist()])
+            target = torch.zeros(obj_mask.shape).masked_fill(~obj_mask, float("-inf"))
+            rows_ = torch.arange(len(targets))
+            target[rows_, targets] = torch.where(hit, 50.0, -50.0)        # sure of the target, or sure it is not
+            return target, torch.zeros(tokens.shape[0], 4)
+
+    out = rerank_decode(model, batch, queries, data.store, data.vocab, Fake(), cfg,
+                        generator=torch.Generator().manual_seed(0), keep_candidates=True)
+    assert [e["sentences"][0] for e in out] == wanted
+    assert all(sum(c["chosen"] for c in e["candidates"]) == 1 for e in out)
+
+
+def test_sample_speaker_scores_are_length_normalised_logprobs(data, model):
+    batch, _ = _queries(data, 2)
+    toks, scores = beam_search(model, batch, beam_size=3, max_len=12, return_scores=True, return_all=True,
+                               length_penalty=0.7)
+    again = speaker_logprob(model, batch, toks, length_penalty=0.7)
+    finite = torch.isfinite(scores) & (toks == EOS_ID).any(-1)     # finished beams (unfinished: -inf here)
+    assert finite.any() and not torch.isfinite(again[~(toks == EOS_ID).any(-1)]).any()
+    torch.testing.assert_close(again[finite], scores[finite], rtol=1e-4, atol=1e-4)
+
+
+def test_listeners_have_different_seeds_and_never_see_the_test_split(data, tmp_path):
+    evaluation, report = load_or_train_listener(_profile_of(data), data, ListenerConfig(**TINY),
+                                                out_dir=tmp_path / "eval")
+    path = tmp_path / "rerank" / "listener.pt"
+    listener, meta = train_rerank_listener(data, ListenerConfig(seed=1, **TINY), out_path=path)
+    _, saved = load_rerank_listener(path, data.vocab)
+    assert saved == meta and meta["seed"] != report["config"]["seed"]
+    assert meta["splits_seen"] == ["train"] and report["trained_on"].startswith("train split")
+    assert meta["train_images_sha"] == images_sha([s.image_file for s in data.train])
+    test_images = {s.image_file for s in data.test}
+    assert not test_images & {s.image_file for s in data.train}
+    assert meta["train_images"] == len({s.image_file for s in data.train})
+    check_listeners_independent(meta, report)
+    with pytest.raises(ValueError, match="different seeds"):
+        check_listeners_independent({**meta, "seed": report["config"]["seed"]}, report)
+    with pytest.raises(ValueError, match="evaluation listener's default seed"):
+        train_rerank_listener(data, ListenerConfig(seed=0, **TINY))
+    assert not torch.equal(next(listener.parameters()), next(evaluation.parameters()))
+
+
+def _profile_of(data):
+    from crt_core.config import get_profile
+
+    return get_profile("smoke")
+
+
+def test_rerank_config_rejects_bad_settings():
+    with pytest.raises(ValueError, match="at least one candidate"):
+        RerankConfig(rerank_candidates=0, rerank_samples=0)
+    with pytest.raises(ValueError, match="rerank_lambda"):
+        RerankConfig(rerank_lambda=-1.0)
+    assert Query("a.png", 0, "tl").dest == "tl"
