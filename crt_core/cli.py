@@ -79,8 +79,18 @@ def _decoding_from_args(args: argparse.Namespace, default: str) -> "Any":
     if args.sample and args.beam is not None:
         raise UserError("choose one of --beam K and --sample, not both")
     method = "sample" if args.sample else ("beam" if args.beam is not None else default)
+    rerank = None
+    if args.rerank:
+        from .rerank import RerankConfig
+
+        try:
+            rerank = RerankConfig(rerank_lambda=args.rerank_lambda, rerank_candidates=args.rerank_k,
+                                  rerank_samples=args.rerank_samples, top_p=args.top_p, max_len=args.max_len,
+                                  seed=args.seed, rerank_listener=args.rerank)
+        except ValueError as err:
+            raise UserError(f"--rerank: {err}") from None
     return Decoding(method=method, beam_size=args.beam or 3, top_p=args.top_p, num=getattr(args, "num", 1),
-                    max_len=args.max_len, seed=args.seed)
+                    max_len=args.max_len, seed=args.seed, rerank=rerank)
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
@@ -160,6 +170,12 @@ def _decoding_args(p: argparse.ArgumentParser, num: bool) -> None:
         p.add_argument("--num", type=int, default=1, help="sentences to sample with --sample (default 1)")
     p.add_argument("--max-len", type=int, default=24, help="most words per sentence (default 24)")
     p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    p.add_argument("--rerank", default=None, metavar="LISTENER.pt",
+                   help="listener-reranked decoding with this reranking listener (crt_core.rerank): the best of "
+                        "--rerank-k beams and --rerank-samples nucleus samples by log p + λ log p_listener")
+    p.add_argument("--rerank-lambda", type=float, default=1.0, help="λ of the listener term (default 1)")
+    p.add_argument("--rerank-k", type=int, default=5, help="beam candidates for --rerank (default 5)")
+    p.add_argument("--rerank-samples", type=int, default=0, help="nucleus-sample candidates for --rerank (default 0)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=None,
                    help="torch CPU threads (default: torch's); 1 is much faster on a busy 2-core machine")

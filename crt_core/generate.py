@@ -33,6 +33,7 @@ images already there are skipped on restart, and the finished file is moved into
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -69,6 +70,7 @@ class Decoding:
     max_len: int = 24
     length_penalty: float = 0.0
     seed: int = 0
+    rerank: Any = None     # a rerank.RerankConfig: listener-reranked candidates instead of ``method``'s output
 
     def __post_init__(self) -> None:
         if self.method not in DECODING_METHODS:
@@ -83,7 +85,10 @@ class Decoding:
         """The settings that matter for this method (what the ``generated`` key stores)."""
         keep = {"greedy": ("method", "max_len"), "beam": ("method", "beam_size", "max_len", "length_penalty"),
                 "sample": ("method", "top_p", "num", "max_len", "seed")}[self.method]
-        return {k: v for k, v in asdict(self).items() if k in keep}
+        out = {k: v for k, v in asdict(self).items() if k in keep}
+        if self.rerank is not None:
+            out["rerank"] = self.rerank.record()
+        return out
 
 
 # ----------------------------------------------------------------------------------------------- the generator
@@ -101,9 +106,26 @@ class Generator:
     data_dir: Path
     device: torch.device
     method: str = field(init=False)
+    rerank_listeners: dict[str, Any] = field(default_factory=dict, init=False)   # path → (listener, meta)
 
     def __post_init__(self) -> None:
         self.method = self.profile.model.method
+
+    def rerank_listener(self, path: str | None) -> Any:
+        """The reranking listener at ``path`` (loaded once; refused when trained with another vocabulary)."""
+        from .checkpoint import CheckpointError
+        from .rerank import load_rerank_listener
+
+        if not path:
+            raise GenerateError("--rerank: the reranking listener's checkpoint path is required")
+        if path not in self.rerank_listeners:
+            if not Path(path).is_file():
+                raise GenerateError(f"--rerank: {path}: listener checkpoint not found")
+            try:
+                self.rerank_listeners[path] = load_rerank_listener(path, self.vocab)
+            except (CheckpointError, KeyError, TypeError) as err:
+                raise GenerateError(f"--rerank: {path}: not a usable listener ({err})") from None
+        return self.rerank_listeners[path][0]
 
     @property
     def needs_grid(self) -> bool:
@@ -169,11 +191,24 @@ def load_generator(checkpoint: str | Path, data_dir: str | Path | None = None, d
 # ----------------------------------------------------------------------------------------------- decoding
 
 def decode_batch(gen: Generator, batch: FeatureBatch, decoding: Decoding,
-                 generator: torch.Generator | None = None) -> list[list[str]]:
-    """A batch of B queries → B lists of sentences (1 for greedy/beam, ``num`` for sampling)."""
+                 generator: torch.Generator | None = None, queries: Sequence[Any] | None = None,
+                 scenes: Any = None) -> list[list[str]]:
+    """A batch of B queries → B lists of sentences (1 for greedy/beam, ``num`` for sampling; with
+    ``decoding.rerank`` the best 1 (``num`` for sampling) by the reranking score, which needs the
+    ``rerank.Query`` of each row and the ``scenes`` (a FeatureStore) the listener reads)."""
     from .decoding import beam_search, greedy_decode, sample_decode
 
     batch = batch.to(gen.device)
+    if decoding.rerank is not None:
+        from .rerank import rerank_decode
+
+        if queries is None or scenes is None:
+            raise GenerateError("decoding: reranking needs each query's target, destination and scene")
+        cfg = dataclasses.replace(decoding.rerank, max_len=decoding.max_len)
+        top_n = decoding.num if decoding.method == "sample" else 1
+        return [e["sentences"] for e in rerank_decode(gen.model, batch, queries, scenes, gen.vocab,
+                                                      gen.rerank_listener(cfg.rerank_listener), cfg,
+                                                      generator=generator, top_n=top_n)]
     if decoding.method == "greedy":
         tokens = greedy_decode(gen.model, batch, max_len=decoding.max_len)[:, None]             # (B, 1, T)
     elif decoding.method == "beam":
@@ -326,7 +361,26 @@ def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: st
     batch = features_for_query(img, target, dest, ctx, gen.backbone, gen.profile.features, gen.profile.data,
                                bins=bins, with_grid=gen.needs_grid)
     rng = torch.Generator(device=gen.device).manual_seed(decoding.seed)
-    sentences = decode_batch(gen, batch, decoding, generator=rng)[0]
+    rerank_info = None
+    if decoding.rerank is None:
+        sentences = decode_batch(gen, batch, decoding, generator=rng)[0]
+    else:   # the listener reads the whole scene: the target (object 0), the context objects, the four bins
+        from types import SimpleNamespace
+
+        from .features.cache import extract_image_features
+        from .rerank import Query, rerank_decode
+
+        scene = extract_image_features(img, [target, *ctx], bins, gen.backbone, gen.profile.features,
+                                       with_grid=False)
+        cfg = dataclasses.replace(decoding.rerank, max_len=decoding.max_len)
+        entry = rerank_decode(gen.model, batch.to(gen.device), [Query("query", 0, dest)],
+                              SimpleNamespace(images={"query": scene}), gen.vocab,
+                              gen.rerank_listener(cfg.rerank_listener), cfg, generator=rng,
+                              top_n=decoding.num if decoding.method == "sample" else 1, keep_candidates=True)[0]
+        sentences = entry["sentences"]
+        rerank_info = {"listener": cfg.rerank_listener,
+                       "listener_meta": gen.rerank_listeners[cfg.rerank_listener][1],
+                       "candidates": entry["candidates"]}
     out: dict[str, Any] = {
         "image": str(image), "image_size": [w, h], "target": target.to_json(), "dest": dest,
         "sentences": sentences, "method": gen.method, "checkpoint": str(gen.checkpoint),
@@ -334,6 +388,8 @@ def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: st
         "context_source": context_source, "n_context": min(len(ctx), gen.profile.data.max_context),
         "bins_source": bins_source, "seconds": round(time.perf_counter() - t0, 4),
     }
+    if rerank_info is not None:
+        out["rerank"] = rerank_info
     if with_attention:
         labels = ["target", f"destination ({dest})"] + [f"context {i}" for i in range(out["n_context"])]
         out["attention"] = attention_summary(gen, batch, decoding.max_len, labels)
@@ -453,6 +509,7 @@ def augment_dataset(gen: Generator, data_dir: str | Path, out_dir: str | Path, n
     from .features import load_or_build_features, stack_batch
     from .features.cache import image_path_of
     from .checkpoint import atomic_write_text
+    from .rerank import Query
 
     if split not in ("train", "validation"):
         raise GenerateError(f"--split: {split!r} is not one of train|validation")
@@ -504,7 +561,8 @@ def augment_dataset(gen: Generator, data_dir: str | Path, out_dir: str | Path, n
                 chunk = queries[start: start + batch_size]
                 rows = [query_batch(store, scene.image_file, i, d) for i, d in chunk]
                 grids = [store.images[scene.image_file].grid] * len(rows) if gen.needs_grid else None
-                sentences += decode_batch(gen, stack_batch(rows, grids), decoding, generator=rng)
+                sentences += decode_batch(gen, stack_batch(rows, grids), decoding, generator=rng, scenes=store,
+                                          queries=[Query(scene.image_file, i, d) for i, d in chunk])
             objects = []
             for (i, d), sents in zip(queries, sentences):
                 kept, dup, bad = filter_sentences(sents, d)

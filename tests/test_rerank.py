@@ -132,3 +132,36 @@ def test_rerank_config_rejects_bad_settings():
     with pytest.raises(ValueError, match="rerank_lambda"):
         RerankConfig(rerank_lambda=-1.0)
     assert Query("a.png", 0, "tl").dest == "tl"
+
+
+def test_generate_and_augment_rerank(smoke_crt_run, smoke_dataset, data, tmp_path, capsys):
+    """`crt generate --rerank` with λ = 0 prints the beam's sentence; with λ > 0 it records the candidates;
+    `crt augment --rerank` writes the reranking config into every generated object."""
+    import json
+
+    from crt_core.cli import main
+    from crt_core.data.pfnpic import load_scenes
+
+    path = tmp_path / "rerank_listener.pt"
+    train_rerank_listener(data, ListenerConfig(seed=1, **TINY), out_path=path)
+    scene = load_scenes(smoke_dataset, "validation")[0]
+    b = scene.objects[0].bbox
+    base = ["generate", "--checkpoint", str(smoke_crt_run / "best.pt"),
+            "--image", str(smoke_dataset / "image_file" / scene.image_file),
+            "--target", f"{b.x},{b.y},{b.width},{b.height}", "--dest", "br", "--json", "--max-len", "12"]
+    assert main(base + ["--beam", "3"]) == 0
+    beam = json.loads(capsys.readouterr().out)["sentences"]
+    assert main(base + ["--rerank", str(path), "--rerank-lambda", "0", "--rerank-k", "3"]) == 0
+    assert json.loads(capsys.readouterr().out)["sentences"] == beam
+    assert main(base + ["--rerank", str(path), "--rerank-k", "3", "--rerank-samples", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["rerank"]["candidates"]) == 5 and out["decoding"]["rerank"]["rerank_samples"] == 2
+    assert out["rerank"]["listener_meta"]["splits_seen"] == ["train"]
+    assert main(base + ["--rerank", str(tmp_path / "missing.pt")]) == 2
+    capsys.readouterr()
+    aug = tmp_path / "aug"
+    assert main(["augment", "--checkpoint", str(smoke_crt_run / "best.pt"), "--data", str(smoke_dataset),
+                 "--out", str(aug), "--max-images", "1", "--beam", "2", "--rerank", str(path), "--quiet",
+                 "--max-len", "12"]) == 0
+    line = json.loads((aug / "en.train.jsonl").read_text().splitlines()[0])
+    assert all(o["generated"]["decoding"]["rerank"]["rerank_listener"] == str(path) for o in line["objects"])
