@@ -6,7 +6,9 @@
    all layers) and with Λ and Emb(Λ) recomputed in the timed region.
 2. ``bench_beam_cache``: cached batched beam search vs the full-prefix recompute, k = 3, 20 tokens, batch 64, on
    a medium CRT (d 256, 4 heads, 3 + 3 layers, d_ff 1024, vocabulary 1000, 32 regions); the two outputs are
-   asserted identical. Target: speedup ≥ 5.
+   asserted identical. Target: speedup ≥ 5. The cached path is ``models.kv_cache`` (preallocated time-major
+   cache reordered into a spare buffer, encoder keys shared by a sample's beams); ``encode_s`` is the encoder
+   alone, the part both paths share.
 3. ``bench_greedy_throughput``: greedy sentences per second for the ``default`` and ``paper`` profile model
    sizes, untrained weights with EOS suppressed so every sentence runs the full max_len + 1 steps (worst case).
 4. ``crt_core.features.bench_feature_cache()`` when that module provides it.

@@ -9,7 +9,8 @@ once every row has emitted EOS. The model is put in eval mode for the call and i
 Beam search (``beam_search``) flattens samples × beams into B·k rows: the encoder state is expanded once
 (``model.expand_state``: by default ``repeat_interleave``; CRT shares the encoder keys among a sample's rows) and
 the decoder cache follows the surviving beams every step (``model.reorder_cache``: by default ``index_select`` on
-dim 0; CRT reorders its preallocated cache into a spare buffer, ``models.kv_cache``). A finished beam keeps its slot and its score and emits PAD at zero cost; the search stops
+dim 0; CRT reorders its preallocated cache into a spare buffer, ``models.kv_cache``). A finished beam keeps its
+slot and its score and emits PAD at zero cost; the search stops
 when all beams of all samples have finished. Candidates are ranked by score / lp(len) with GNMT's length
 penalty lp(len) = ((5 + len) / 6)^α (Wu et al. 2016), len = generated tokens including EOS; α = 0 (the
 default) ranks by the summed log-probability. The best finished beam is returned; if no beam of a sample

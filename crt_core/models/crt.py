@@ -163,8 +163,8 @@ class DecoderLayer(nn.Module):
 class CRTModel(CaptionModel):
     """CRT (and ORT with ``streams=("context",)``) behind the :class:`CaptionModel` interface.
 
-    ``encode`` returns the state ``{"memory", "memory_mask", "cross_kv", "cross_keys_t", "memory_bias", "memory_has_keys",
-    "capture_attention", "rows_per_sample"}`` (``expand_state`` raises ``rows_per_sample`` instead of repeating) (plus
+    ``encode`` returns the state ``{"memory", "memory_mask", "cross_kv", "cross_keys_t", "memory_bias",
+    "memory_has_keys", "capture_attention", "rows_per_sample"}`` (``expand_state`` raises ``rows_per_sample`` instead of repeating) (plus
     ``"encoder_attention"``: per layer {"weights": ω, "geo": ω_G}, each (B, H, R, R), when capturing). The
     decoder cache is ``kv_cache.new_cache``'s preallocated, time-major buffers (``"kv"``, per layer
     (capacity, 2, rows, H, dk), ``"length"`` positions filled) plus the position table; when the state was encoded

@@ -4,8 +4,8 @@ What a decoding step costs besides its matrix products is memory traffic, so the
 little as possible:
 
 - **Preallocated, time-major buffers.** Per decoder layer the self-attention keys and values live in one
-  buffer (capacity, 2, rows, H, dk); step t writes position t in place (no ``torch.cat`` of the whole prefix). Time-major
-  means the filled prefix ``buf[:t]`` is one contiguous block.
+  buffer (capacity, 2, rows, H, dk); step t writes position t in place (no ``torch.cat`` of the whole
+  prefix). Time-major means the filled prefix ``buf[:t]`` is one contiguous block.
 - **Reordering into a spare buffer.** Beam search reorders the rows after every step. With the prefix
   contiguous, ``torch.index_select(buf[:t], 2, index, out=spare[:t])`` does it in one copy and no allocation;
   the two buffers then swap roles (double buffering).
