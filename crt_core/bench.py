@@ -6,7 +6,9 @@
    all layers) and with Λ and Emb(Λ) recomputed in the timed region.
 2. ``bench_beam_cache``: cached batched beam search vs the full-prefix recompute, k = 3, 20 tokens, batch 64, on
    a medium CRT (d 256, 4 heads, 3 + 3 layers, d_ff 1024, vocabulary 1000, 32 regions); the two outputs are
-   asserted identical. Target: speedup ≥ 5.
+   asserted identical. Target: speedup ≥ 5. The cached path is ``models.kv_cache`` (preallocated time-major
+   cache reordered into a spare buffer, encoder keys shared by a sample's beams); ``encode_s`` is the encoder
+   alone, the part both paths share.
 3. ``bench_greedy_throughput``: greedy sentences per second for the ``default`` and ``paper`` profile model
    sizes, untrained weights with EOS suppressed so every sentence runs the full max_len + 1 steps (worst case).
 4. ``crt_core.features.bench_feature_cache()`` when that module provides it.
@@ -28,7 +30,7 @@ from .tokens import EOS_ID
 from .decoding import beam_search, greedy_decode
 from .geometry import displacement, sinusoidal_embedding
 from .models.attention import BoxEncoderLayer
-from .models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET, FeatureBatch, map_state
+from .models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET, FeatureBatch
 from .models.crt import CRTModel
 
 PAPER_PARAMS = 59e6            # the paper's stated trainable parameter count
@@ -138,13 +140,13 @@ def bench_beam_cache(batch_size: int = 64, beam_size: int = 3, length: int = 20,
     if not torch.equal(cached, full):
         raise AssertionError(f"cached and full-prefix beam search differ in "
                              f"{int((cached != full).any(1).sum())} of {batch_size} sentences")
-    def encode_and_expand() -> None:     # the part both paths share: encoding and the per-beam repeat
+    def encode() -> None:     # the part both paths share (the reference then repeats the state per beam)
         with torch.no_grad():
-            map_state(model.encode(batch), lambda t: t.repeat_interleave(beam_size, dim=0))
+            model.encode(batch)
 
     t = _interleaved_times({"cached": lambda: beam_search(model, batch, use_cache=True, **kw),
                             "full": lambda: beam_search(model, batch, use_cache=False, **kw),
-                            "encode": encode_and_expand}, repeats, warmup=0)
+                            "encode": encode}, repeats, warmup=0)
     return {
         "model": f"medium CRT: d {config.d_model}, {config.n_heads} heads, {config.n_enc_layers}+"
                  f"{config.n_dec_layers} layers, d_ff {config.d_ff}, vocab {config.vocab_size}, {n_regions} regions",
