@@ -82,7 +82,7 @@ def test_generator_references_pass():
         for obj in scene.objects:
             meta = obj.extra["synthetic"]
             for text, im in zip(obj.instructions, meta["instructions"]):
-                if im["colour"] == "wrong" or "typo" in im["noise"]:
+                if im["colour"] in ("wrong", "seen_white") or "typo" in im["noise"]:   # recorded deviations
                     continue
                 checked += 1
                 failed += not check_target(text, meta)["both_ok"]

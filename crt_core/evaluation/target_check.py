@@ -11,7 +11,8 @@ The synthetic generator records each object's ``category`` and ``colours`` under
    box``) or followed by ``at the`` + location is a bin, not the object, and is skipped.
 3. **Its colour words.** Walking back from the noun over colour words (:data:`COLOURS`, ``gray`` = ``grey``),
    ``and``, ``colored`` and position adjectives (``left``, ``leftmost`` ...) gives the colours said.
-4. **Verdicts.** ``category_ok``: the noun's category is the object's. ``colour_ok``: no colour was said that the
+4. **Verdicts.** ``category_ok``: the noun's category is the object's (None when the description names no
+   category: "the red thing", "the round object"; the category accuracy counts it as not named). ``colour_ok``: no colour was said that the
    object does not have (leaving a colour out is not wrong: the generator's annotators do it too, when the
    category alone is unique). ``wrong_colours`` lists the offending words, which make an MTE in the error
    analysis; a wrong category is an STE.
@@ -26,13 +27,38 @@ from typing import Any
 
 from ..data.records import Scene, ref_key
 from ..data.synth_language import ADJ_OF_MANY, ADJ_OF_TWO, CATEGORY_WORDS, pluralise
+from ..data.synth_lexicon import (COLOUR_ALIASES, CONTAINER_NOUNS, FUNCTION_WORDS, MATERIALS, PATTERN_WORDS,
+                                  SHAPE_WORDS, SHINE_WORDS, SIZE_WORDS, THING_WORDS)
 from ..data.synth_scene import COLOURS
 
-COLOUR_SYNONYMS: dict[str, str] = {**{c: c for c in COLOURS}, "gray": "grey"}
+
+def _words(*tables: Any) -> set[str]:
+    """Every single word of the phrases in these lexicon tables (dicts of phrases, or of dicts of phrases)."""
+    out: set[str] = set()
+    for table in tables:
+        for value in table.values() if isinstance(table, Mapping) else table:
+            phrases = value if isinstance(value, (Mapping, tuple, list, set)) else [value]
+            for phrase in phrases:
+                out.update(str(phrase).replace("-", " ").split())
+    return out
+
+
+# Canonical colour of each colour word, aliases included ("navy" → blue; "dark blue" reads as dark + blue).
+COLOUR_SYNONYMS: dict[str, str] = {**{c: c for c in COLOURS}, "gray": "grey",
+                                   **{a: c for c, aliases in COLOUR_ALIASES.items() for a in aliases
+                                      if " " not in a and a != "dark"}}    # "dark" mostly modifies: "dark blue"
 BIN_LOCATION_WORDS = {"left", "right", "top", "bottom", "upper", "lower"}
+# Nouns the generator uses for a bin ("the lower left container"); a category word among them is a bin there.
+BIN_NOUNS = set(CONTAINER_NOUNS) | {pluralise(n) for n in CONTAINER_NOUNS} | {"corner"}
+# A description may name no category at all: "the red thing", "the round object", "the small orange one".
+GENERIC_NOUNS = set(THING_WORDS) | {"things", "objects", "items"}
+# Words after which a one-word category match is a verb or an auxiliary: "slide the ...", "can you ...".
+VERB_FOLLOWERS = {"the", "a", "an", "you", "it", "this", "those", "these", "my", "me"}
+DETERMINERS = {"the", "a", "an", "that", "this", "those", "these"}
 # Words that may sit between the determiner and the noun of the target phrase besides colours.
-NOUN_PHRASE_FILLERS = ({"and", "colored", "coloured", "one"} | {w for ws in ADJ_OF_TWO.values() for w in ws}
-                       | {w for ws in ADJ_OF_MANY.values() for w in ws})
+NOUN_PHRASE_FILLERS = ({"and", "colored", "coloured", "one", "dark", "light", "bright", "pale"}
+                       | {w for ws in ADJ_OF_TWO.values() for w in ws} | {w for ws in ADJ_OF_MANY.values() for w in ws}
+                       | _words(SIZE_WORDS, PATTERN_WORDS, SHAPE_WORDS, MATERIALS, FUNCTION_WORDS) | set(SHINE_WORDS))
 
 
 def _category_phrases() -> list[tuple[tuple[str, ...], str]]:
@@ -55,25 +81,48 @@ def tokens_of(sentence: str) -> list[str]:
     return re.sub(r"[^a-z0-9\- ]+", " ", sentence.lower()).replace(" - ", " ").split()
 
 
+def _is_location(word: str) -> bool:
+    return any(part in BIN_LOCATION_WORDS or part in ("hand", "side", "corner") for part in word.split("-"))
+
+
 def _is_bin_noun(tokens: list[str], start: int, end: int) -> bool:
-    """``box`` used for a bin: after a location word (``top right box``, ``upper-left box``) or before
-    ``at the <location>``."""
-    if tokens[end - 1] not in ("box", "boxes") or end - start != 1:
+    """A container noun used for a bin: after a location word (``top right box``, ``upper-left container``) or
+    followed by a preposition and a location within three words (``the tub at the upper left``)."""
+    if end - start != 1 or tokens[start] not in BIN_NOUNS:
         return False
     before = tokens[start - 1] if start > 0 else ""
-    if any(part in BIN_LOCATION_WORDS for part in before.split("-")):
+    if _is_location(before):
         return True
-    after = tokens[end:end + 3]
-    return len(after) == 3 and after[:2] == ["at", "the"] and after[2].split("-")[0] in BIN_LOCATION_WORDS
+    if before in COLOUR_SYNONYMS or before in NOUN_PHRASE_FILLERS:     # "the pink box to the upper right bin"
+        return False
+    after = tokens[end:end + 4]
+    return bool(after) and after[0] in ("at", "in", "on", "to", "located", "which", "that") and \
+        any(_is_location(w) for w in after[1:])
 
 
-def find_target_noun(tokens: list[str]) -> tuple[int, int, str] | None:
-    """(start, end, category) of the first category mention that is not a bin, or None."""
+def _is_verb(tokens: list[str], start: int, end: int) -> bool:
+    """``slide the ...`` or ``can you ...``: a one-word category match used as a verb or an auxiliary (not after
+    a determiner or a modifier, and followed by what follows a verb)."""
+    before = tokens[start - 1] if start > 0 else ""
+    if before in DETERMINERS or before in COLOUR_SYNONYMS or before in NOUN_PHRASE_FILLERS:
+        return False
+    return end - start == 1 and end < len(tokens) and tokens[end] in VERB_FOLLOWERS
+
+
+def find_target_noun(tokens: list[str]) -> tuple[int, int, str | None] | None:
+    """(start, end, category) of the target's noun: the first category mention that is not a bin or a verb, or
+    a generic noun ("thing", "object", "one") before any such mention (category None); None when neither."""
     for start in range(len(tokens)):
         for phrase, category in CATEGORY_PHRASES:
             end = start + len(phrase)
-            if tuple(tokens[start:end]) == phrase and not _is_bin_noun(tokens, start, end):
+            if tuple(tokens[start:end]) == phrase and not _is_bin_noun(tokens, start, end) \
+                    and not _is_verb(tokens, start, end):
                 return start, end, category
+        if tokens[start] in GENERIC_NOUNS and start > 0 and (
+                tokens[start - 1] in COLOUR_SYNONYMS or tokens[start - 1] in NOUN_PHRASE_FILLERS
+                or tokens[start - 1] in ("the", "a", "an")) and tokens[start] != "one" or (
+                tokens[start] == "one" and start > 0 and tokens[start - 1] in COLOUR_SYNONYMS):
+            return start, start + 1, None
     return None
 
 
@@ -117,9 +166,9 @@ def check_target(sentence: str, meta: Mapping[str, Any] | None) -> dict[str, Any
         raise KeyError(f"synthetic metadata needs 'category' and 'colours', got keys {sorted(meta)}")
     true_colours = [COLOUR_SYNONYMS.get(c, c) for c in meta["colours"]]
     wrong = [c for c in colours if c not in true_colours]
-    category_ok = named == meta["category"]
+    category_ok = None if found is not None and named is None else named == meta["category"]   # None: not said
     colour_ok = found is not None and not wrong
-    out.update(category_ok=category_ok, colour_ok=colour_ok, both_ok=category_ok and colour_ok,
+    out.update(category_ok=category_ok, colour_ok=colour_ok, both_ok=category_ok is not False and colour_ok,
                wrong_colours=wrong, missing_colours=[c for c in true_colours if c not in colours])
     return out
 
@@ -144,7 +193,7 @@ def target_check_scores(predictions: Mapping[str, str], scenes: Sequence[Scene])
         return {"target_category_accuracy": None, "target_colour_accuracy": None, "target_both_accuracy": None,
                 "target_checked": 0, "target_check_status": "n/a: no synthetic metadata in these scenes"}
     n = len(checked)
-    return {"target_category_accuracy": 100.0 * sum(c["category_ok"] for c in checked) / n,
+    return {"target_category_accuracy": 100.0 * sum(c["category_ok"] is True for c in checked) / n,
             "target_colour_accuracy": 100.0 * sum(c["colour_ok"] for c in checked) / n,
             "target_both_accuracy": 100.0 * sum(c["both_ok"] for c in checked) / n,
             "target_checked": n,
