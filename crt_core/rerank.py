@@ -3,7 +3,7 @@
 Beam search returns the most probable, often shortest sentence ("move the green tube to the upper left box")
 even when two green tubes lie side by side. Speaker-listener reranking (Andreas & Klein 2016, "Reasoning about
 pragmatics with neural listeners and speakers"; Cohn-Gordon et al. 2018; the discriminability objective of
-Luo et al. 2018) keeps the speaker but re-scores its candidates with a listener (``crt_core.listener``):
+Luo et al. 2018) keeps the speaker but re-scores its candidates with a listener (``crt_core.evaluation.listener``):
 
     score(y) = log p_speaker(y | x) / lp(|y|)  +  λ · log p_listener(target, destination | y, scene)
     (unnumbered, speaker-listener reranking; lp is beam search's GNMT length penalty, 1 at α = 0)
@@ -139,7 +139,7 @@ def listener_logprob(listener: Any, sentences: Sequence[Sequence[str]], queries:
     """log p_listener(target) + log p_listener(dest) of every candidate sentence → (B, C), and whether the
     listener's argmax picks both right (B, C) bool. ``scenes``: anything with ``images[image_file]`` holding
     ``object_feats, object_boxes, bin_feats, bin_boxes`` (a FeatureStore)."""
-    from .listener import ListenerExample, _inputs, collate
+    from .evaluation.listener import ListenerExample, listener_inputs, collate
 
     c = len(sentences[0]) if sentences else 0
     if len(sentences) != len(queries) or any(len(r) != c for r in sentences):
@@ -150,7 +150,7 @@ def listener_logprob(listener: Any, sentences: Sequence[Sequence[str]], queries:
     for start in range(0, len(examples), batch_size):
         chunk = examples[start: start + batch_size]
         batch = collate(chunk, scenes, vocab)
-        t_logits, d_logits = listener(*_inputs(batch))
+        t_logits, d_logits = listener(*listener_inputs(batch))
         t_lp = torch.log_softmax(t_logits, dim=-1).gather(1, batch["target"][:, None])[:, 0]
         d_lp = torch.log_softmax(d_logits, dim=-1).gather(1, batch["dest"][:, None])[:, 0]
         lp.append(t_lp + d_lp)
@@ -223,7 +223,7 @@ def train_rerank_listener(data: Any, cfg: Any = None, out_path: str | Path | Non
     """The reranking listener: trained on the train split's reference instructions only, seed
     ``RERANK_LISTENER_SEED`` unless ``cfg`` says otherwise (never the evaluation listener's default seed).
     Returns (listener, meta); with ``out_path`` it is saved there with the meta."""
-    from .listener import ListenerConfig, examples_from_scenes, save_listener, train_listener
+    from .evaluation.listener import ListenerConfig, examples_from_scenes, save_listener, train_listener
 
     cfg = cfg or ListenerConfig(seed=RERANK_LISTENER_SEED)
     if cfg.seed == ListenerConfig().seed:
@@ -250,7 +250,7 @@ def train_rerank_listener(data: Any, cfg: Any = None, out_path: str | Path | Non
 def load_rerank_listener(path: str | Path, vocab: Vocabulary) -> tuple[Any, dict[str, Any]]:
     """A saved reranking listener and its meta (refused when it was trained with another vocabulary)."""
     from .checkpoint import load_checkpoint
-    from .listener import load_listener
+    from .evaluation.listener import load_listener
 
     return load_listener(path, vocab), dict(load_checkpoint(path).get("meta") or {})
 

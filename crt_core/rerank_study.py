@@ -20,7 +20,7 @@ from .rerank import (Query, RerankConfig, listener_logprob, make_candidates, rer
 
 def queries_of(scenes: Sequence[Any]) -> tuple[list[Any], list[Query]]:
     """One query per (image, object) with its annotated destination: (samples for ``store.batch``, queries)."""
-    from .train import object_queries
+    from .training import object_queries
 
     samples = object_queries(scenes)
     by_name = {s.image_file: s for s in scenes}
@@ -63,7 +63,7 @@ def tune_rerank(model: Any, data: Any, listener: Any, base: RerankConfig, ks: Se
     """The grid on the valid split → (chosen config, grid rows). Plain beam search (size ``plain_beam``) is the
     CIDEr-D reference of the selection rule (module docstring)."""
     from .data.splits import references_of
-    from .metrics import fast_cider_d
+    from .evaluation.metrics import fast_cider_d
 
     refs = references_of(data.valid)
     plain = candidate_table(model, data, data.valid, listener,
@@ -96,8 +96,8 @@ def compare_on_test(model: Any, data: Any, rerank_listener: Any, eval_listener: 
     evaluation listener's accuracies, BLEU-4 and CIDEr-D (``metrics.score``), sentences/s."""
     from .data.splits import references_of
     from .decoding import beam_search
-    from .listener import examples_from_scenes, listener_accuracy, ListenerExample
-    from .metrics import score
+    from .evaluation.listener import examples_from_scenes, listener_accuracy, ListenerExample
+    from .evaluation.metrics import score
 
     from .rerank import rerank_decode
 

@@ -5,7 +5,7 @@ import torch
 
 from crt_core.data.vocab import EOS_ID
 from crt_core.decoding import beam_search
-from crt_core.listener import ListenerConfig, load_or_train_listener
+from crt_core.evaluation.listener import ListenerConfig, load_or_train_listener
 from crt_core.rerank import (Query, RerankConfig, check_listeners_independent, images_sha, load_rerank_listener,
                              make_candidates, rerank_decode, rerank_select, speaker_logprob, train_rerank_listener,
                              valid_candidates)
@@ -17,7 +17,7 @@ TINY = dict(d_model=32, n_heads=2, d_ff=64, dropout=0.0, epochs=1, batch_size=32
 @pytest.fixture(scope="module")
 def data(tmp_path_factory, smoke_dataset):
     from crt_core.config import get_profile
-    from crt_core.train import prepare_run_data
+    from crt_core.training import prepare_run_data
 
     p = get_profile("smoke")
     p.data.data_root = str(smoke_dataset)
@@ -140,7 +140,7 @@ def test_generate_and_augment_rerank(smoke_crt_run, smoke_dataset, data, tmp_pat
     import json
 
     from crt_core.cli import main
-    from crt_core.data.pfnpic import load_scenes
+    from crt_core.data.loading import load_scenes
 
     path = tmp_path / "rerank_listener.pt"
     train_rerank_listener(data, ListenerConfig(seed=1, **TINY), out_path=path)

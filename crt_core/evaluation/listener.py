@@ -180,7 +180,7 @@ def collate(examples: Sequence[ListenerExample], store: Any, vocab: Vocabulary) 
             "dest": torch.tensor([DEST_CODES.index(e.dest) for e in examples], dtype=torch.long)}
 
 
-def _inputs(batch: dict[str, Tensor]) -> tuple[Tensor, ...]:
+def listener_inputs(batch: dict[str, Tensor]) -> tuple[Tensor, ...]:
     return tuple(batch[k] for k in ("tokens", "obj_feats", "obj_boxes", "obj_mask", "bin_feats", "bin_boxes"))
 
 
@@ -224,7 +224,7 @@ def _train_listener(examples: Sequence[ListenerExample], store: Any, vocab: Voca
         total, steps = 0.0, 0
         for start in range(0, len(order), cfg.batch_size):
             batch = collate([examples[i] for i in order[start: start + cfg.batch_size]], store, vocab)
-            t_logits, d_logits = model(*_inputs(batch))
+            t_logits, d_logits = model(*listener_inputs(batch))
             loss = listener_loss(t_logits, d_logits, batch["target"], batch["dest"])
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"listener epoch {epoch}: loss is {float(loss)}")
@@ -244,7 +244,7 @@ def listener_predict(listener: Listener, examples: Sequence[ListenerExample], st
     targets, dests = [], []
     for start in range(0, len(examples), batch_size):
         batch = collate(examples[start: start + batch_size], store, vocab)
-        t_logits, d_logits = listener(*_inputs(batch))
+        t_logits, d_logits = listener(*listener_inputs(batch))
         targets += t_logits.argmax(-1).tolist()
         dests += [DEST_CODES[i] for i in d_logits.argmax(-1).tolist()]
     return targets, dests
