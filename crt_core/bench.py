@@ -10,6 +10,8 @@
 3. ``bench_greedy_throughput``: greedy sentences per second for the ``default`` and ``paper`` profile model
    sizes, untrained weights with EOS suppressed so every sentence runs the full max_len + 1 steps (worst case).
 4. ``crt_core.features.bench_feature_cache()`` when that module provides it.
+5. ``crt_core.bench_train.bench_training_throughput``: training samples/s per method (CRT, ORT, SAT, ABEN) at
+   the default and paper model sizes, fp32 beside bf16 autocast (paper size: a few steps).
 
 Also ``paper_parameter_count``: the paper-size CRT's trainable parameters for an assumed vocabulary, beside
 the paper's 59M.
@@ -234,6 +236,10 @@ def _run_all(quick: bool, device: str, t0: float) -> dict[str, Any]:
         result["greedy_throughput"] = bench_greedy_throughput(device=device)
     result["paper_parameters"] = paper_parameter_count()
     result["feature_cache"] = bench_features()
+    from .bench_train import bench_training_throughput
+
+    result["training_throughput"] = bench_training_throughput(
+        repeats={"default": 1, "paper": 1} if quick else {"default": 5, "paper": 2}, device=device)
     result["total_s"] = time.perf_counter() - t0
     return result
 
@@ -268,5 +274,9 @@ def format_benchmarks(d: dict[str, Any]) -> str:
     else:
         lines.append("[4] feature cache: " + ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
                                                       for k, v in f.items()))
+    if "training_throughput" in d:
+        from .bench_train import format_training_throughput
+
+        lines.extend(format_training_throughput(d["training_throughput"]))
     lines.append(f"total {d['total_s']:.1f} s")
     return "\n".join(lines)

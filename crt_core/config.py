@@ -57,7 +57,7 @@ class FeatureConfig:
     allow_random_weights: bool = False      # only when asked for explicitly; recorded in provenance
     crop_margin: float = 0.1                # fraction of the box size added on each side
     crop_size: int = 224
-    grid_size: tuple[int, int] = (320, 256)  # whole-image input (W, H) for SAT/ABEN grid features
+    grid_size: tuple[int, int] = (448, 448)  # whole-image input (W, H) for SAT/ABEN: 14x14 cells at stride 32 (Xu)
     batch_size: int = 32
     cache_dir: str = "cache/features"
 
@@ -81,8 +81,9 @@ class ModelConfig:
     lstm_hidden: int = 256             # SAT / ABEN decoder
     att_dim: int = 256                 # SAT / ABEN soft attention MLP
     embed_dim: int = 128               # SAT / ABEN word embedding
-    doubly_stochastic: float = 1.0     # SAT's λ for Σ_i (1 - Σ_t α_ti)^2
+    doubly_stochastic: float = 1.0     # SAT's λ for mean_i (1 - Σ_t α_ti)^2 (mean over cells, as Xu's code)
     aben_att_loss: float = 1.0         # ABEN attention-branch auxiliary loss weight
+    aben_box_inputs: bool = False      # ABEN extras not in the published model: target box coords + coverage map
     vocab_size: int = 0                # set from the vocabulary at build time
     max_len: int = 26                  # decoder positions (tokens incl. BOS/EOS)
 
@@ -92,16 +93,22 @@ class TrainConfig:
     lr: float = 5e-4
     betas: tuple[float, float] = (0.9, 0.999)
     batch_size: int = 15
+    # The epoch CAP per method (a run stops earlier on its patience rule; crt_core/training/plateau.py).
     epochs: dict[str, int] = field(default_factory=lambda: {"crt": 10, "ort": 20, "sat": 20, "aben": 30})
     aben_max_samples: int | None = None   # the paper trained ABEN on 4,000 samples
-    schedule: str = "constant"            # "constant" | "noam"
-    warmup: int = 10000
+    schedule: str = "constant"            # "constant" | "noam" (for methods not in ``method_schedule``)
+    method_schedule: dict[str, str] = field(default_factory=lambda: {"ort": "noam"})  # ORT's released recipe
+    warmup: int = 10000                   # Noam warm-up steps, unless warmup_fraction is set
+    warmup_fraction: float | None = 0.09  # warm-up = this share of the cap's steps (ORT: 20k of ~226k steps)
     grad_clip: float | None = None
     label_smoothing: float = 0.0
-    eval_every_samples: int = 3000
+    eval_every_samples: int = 3000        # validation interval, unless evals_per_epoch > 0
+    evals_per_epoch: float = 0.0          # > 0: validate every ceil(train samples / this) samples
+    patience: int | None = None           # stop after this many validations without a new best (None: run to cap)
+    min_evals: int = 0                    # never stop on patience before this many validation points
     seed: int = 0
     device: str = "auto"
-    bf16: bool = False
+    bf16: bool | str = False              # False | True | "auto" (on where the device has native bf16: CUDA, AMX/AVX512-BF16)
 
 
 @dataclass
@@ -125,6 +132,12 @@ class Profile:
         return asdict(self)
 
 
+# The default profile's plateau rule, from the curves in results/curves_issue10/ (recalibrate on new data).
+DEFAULT_CAPS = {"crt": 8, "ort": 8, "sat": 8, "aben": 8}   # epoch caps
+DEFAULT_EVALS_PER_EPOCH = 4.0
+DEFAULT_PATIENCE = 6                                       # validations (1.5 epochs) without a new best
+
+
 def _smoke() -> Profile:
     return Profile(
         name="smoke",
@@ -140,15 +153,19 @@ def _smoke() -> Profile:
 
 
 def _default() -> Profile:
-    """The main job on a 2-core CPU. The paper's 10/20/20/30 epochs of a 59M model do not fit in 45 minutes
-    (DESIGN section 2: about 16 h for CRT alone), so every method gets one epoch of the same samples here: a
-    CPU-budget deviation, recorded in each run's config. Sizes were chosen from measured step times."""
+    """The main job on a 2-core CPU. The paper's 59M models do not fit the CPU budget (DESIGN section 2), so the
+    models are small; every method trains to its plateau: validation 4x per epoch (>= 8 points per run), stop
+    after ``patience`` validations without a new best, at most ``epochs[method]`` epochs. The caps and the
+    patience come from the validation curves measured in results/curves_issue10/ (README there); recalibrate
+    them here when the data changes."""
     return Profile(
         name="default",
         data=DataConfig(),
         features=FeatureConfig(),
         model=ModelConfig(),
-        train=TrainConfig(epochs={"crt": 1, "ort": 1, "sat": 1, "aben": 1}),
+        train=TrainConfig(epochs={"crt": DEFAULT_CAPS["crt"], "ort": DEFAULT_CAPS["ort"], "sat": DEFAULT_CAPS["sat"],
+                                  "aben": DEFAULT_CAPS["aben"]},
+                          evals_per_epoch=DEFAULT_EVALS_PER_EPOCH, patience=DEFAULT_PATIENCE, min_evals=8),
         decode=DecodeConfig(),
         seeds=(0, 1, 2),
     )
@@ -162,7 +179,8 @@ def _paper() -> Profile:
         features=FeatureConfig(backbone="resnet50"),
         model=ModelConfig(feat_dim=2048, d_model=512, n_heads=8, n_enc_layers=6, n_dec_layers=6, d_ff=2048,
                           dropout=0.1, lstm_hidden=512, att_dim=512, embed_dim=512),
-        train=TrainConfig(),
+        # caps = the paper's epochs (CRT 10, ORT/SAT 20, ABEN 30 on 4,000 samples); one validation per epoch
+        train=TrainConfig(aben_max_samples=4000, evals_per_epoch=1.0, patience=5, min_evals=8),
         decode=DecodeConfig(),
         seeds=(0, 1, 2, 3, 4),
     )

@@ -13,7 +13,9 @@ A run folder holds:
 - ``metrics.json``: the paper's metrics (×100; SPICE ``null`` when unavailable, with ``spice_status``),
   ``dest_accuracy``/``dest_coverage`` (×100), the synthetic target checks ``target_category_accuracy``,
   ``target_colour_accuracy``, ``target_both_accuracy`` (×100; ``null`` without metadata), ``selection_metric``,
-  ``best_step``, timings, decode settings.
+  ``best_step``, ``best_epoch``, ``stop_reason``, ``validations``, the output diagnostics of
+  :func:`crt_core.evaluation.diagnostics.output_diagnostics` (distinct sentences per object and per image, mean
+  length, spatial-expression share, ``input_independent``), timings, decode settings.
   It is written last; with ``best.pt`` beside it, the run counts as finished (:func:`is_finished`).
 
 Aggregation reports mean ± std over seeds with **ddof = 1** (the sample standard deviation, as is usual for
@@ -51,6 +53,12 @@ class RunSpec:
 
     def run_id(self, profile: str) -> str:
         return f"{profile}_{self.method}_{self.condition}_s{self.seed}"
+
+
+def run_streams(spec: RunSpec) -> tuple[str, ...]:
+    """The region streams a run really sees: the condition's for CRT; ORT the context, SAT none (the grid),
+    ABEN the target (with the grid); as :func:`crt_core.training.run_config.run_model_config` sets them."""
+    return {"crt": spec.streams, "ort": ("context",), "sat": (), "aben": ("target",)}[spec.method]
 
 
 def grid(profile: Profile, methods: tuple[str, ...] = METHODS, conditions: tuple[str, ...] = tuple(ABLATIONS),
@@ -104,7 +112,7 @@ def load_results(results_dir: str | Path, profile: str | None = None) -> pd.Data
         row = {"run_id": metrics_file.parent.name, "profile": run.get("profile"), "method": run.get("method"),
                "condition": run.get("condition"), "seed": run.get("seed")}
         row.update({k: v for k, v in metrics.items()
-                    if isinstance(v, (int, float)) or v is None or k in ("spice_status", "selection_metric")})
+                    if isinstance(v, (int, float)) or v is None or k in ("spice_status", "selection_metric", "stop_reason")})
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -224,6 +232,7 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
             ) -> dict[str, Any]:
     """Train, then evaluate on the test split, one run; a finished run is read back instead."""
     from .evaluation.destination import destination_accuracy
+    from .evaluation.diagnostics import collapse_warning, output_diagnostics
     from .evaluation.target_check import target_check_scores
     from .training import evaluate_run, train_run
 
@@ -231,7 +240,7 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     if is_finished(run_dir):
         return json.loads((run_dir / "metrics.json").read_text(encoding="utf-8"))
     run_dir.mkdir(parents=True, exist_ok=True)
-    _write_json(run_dir / "run.json", {"profile": profile.name, **asdict(spec), "streams": list(spec.streams)})
+    _write_json(run_dir / "run.json", {"profile": profile.name, **asdict(spec), "streams": list(run_streams(spec))})
     t0 = time.perf_counter()
     streams = spec.streams if spec.method == "crt" else None
     summary = train_run(profile, spec.method, streams, spec.seed, run_dir, data=data, progress=progress)
@@ -250,9 +259,15 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     metrics.update(target_check_scores(ev["predictions"], data.test))
     metrics.update({"spice_status": ev["spice_status"], "selection_metric": ev.get("selection_metric"),
                     "dest_accuracy": 100.0 * dest["accuracy"], "dest_coverage": 100.0 * dest["coverage"],
-                    "best_step": ev.get("step"), "train_seconds": round(train_s, 2),
+                    "best_step": ev.get("step"), "best_epoch": summary.get("best_epoch"),
+                    "stop_reason": summary.get("stop_reason"), "validations": summary.get("validations"),
+                    "inputs": summary.get("inputs"), "train_seconds": round(train_s, 2),
                     "eval_seconds": round(time.perf_counter() - t1, 2), "decode": ev["decode"],
                     "train_summary": {k: v for k, v in summary.items() if isinstance(v, (int, float, str))}})
+    metrics.update(output_diagnostics(ev["predictions"]))
+    warning = collapse_warning(spec.run_id(profile.name), metrics)
+    if warning:
+        print(warning, flush=True)
     _write_json(run_dir / "metrics.json", metrics)     # written last: its presence marks the run finished
     return metrics
 

@@ -133,7 +133,10 @@ def test_ort_sees_only_context_and_keeps_caller_config():
     config = tiny_config(method="ort")
     model = model_for(config)
     assert model.config.streams == ("context",) and config.streams == ("target", "destination", "context")
-    assert set(model.crb.proj.keys()) == {"context"}
+    # ORT's released embedding: one shared projection, no per-role projection and no role embedding
+    from crt_core.models.crt import SharedRegionEmbedding
+
+    assert isinstance(model.crb, SharedRegionEmbedding) and not hasattr(model.crb, "role_embedding")
 
 
 def nll_eq15(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:

@@ -143,9 +143,10 @@ def test_doubly_stochastic_zero_when_each_region_sums_to_one():
     padded = torch.cat([alphas, torch.softmax(torch.randn(2, 3, L), -1)], dim=1)
     pad_mask = torch.cat([mask, torch.zeros(2, 3, dtype=torch.bool)], dim=1)
     assert doubly_stochastic_penalty(padded, pad_mask).item() == 0.0
-    # Otherwise positive, and equal to λ Σ_i (1 − Σ_t α_ti)^2 averaged over the batch.
+    # Otherwise positive, and equal to λ mean_i (1 − Σ_t α_ti)^2 (mean over cells, as the reference code)
+    # averaged over the batch.
     rand = torch.softmax(torch.randn(2, 4, L), -1)
-    expected = 0.5 * ((1 - rand.sum(1)) ** 2).sum(-1).mean()
+    expected = 0.5 * ((1 - rand.sum(1)) ** 2).mean(-1).mean()
     got = doubly_stochastic_penalty(rand, torch.ones(2, 4, dtype=torch.bool), weight=0.5)
     assert got.item() > 0
     torch.testing.assert_close(got, expected)
@@ -159,7 +160,7 @@ def test_sat_aux_loss_is_weighted_nonnegative_and_ignores_padding_steps():
     aux = model.aux_loss(state)
     alphas = state["aux"]["alphas"]                                   # (B, T, L)
     mask = tokens != PAD_ID
-    torch.testing.assert_close(aux, 2.0 * ((1 - (alphas * mask[..., None]).sum(1)) ** 2).sum(-1).mean())
+    torch.testing.assert_close(aux, 2.0 * ((1 - (alphas * mask[..., None]).sum(1)) ** 2).mean(-1).mean())
     assert aux.item() >= 0
     longer = torch.cat([tokens, torch.full((3, 4), PAD_ID)], dim=1)
     model.decode_prefix(state, longer)
@@ -193,10 +194,11 @@ def test_box_coverage_map():
     assert abs(half[0, 0].item() - 0.5) < 1e-6 and half[0, 1:].abs().sum() == 0
 
 
-@pytest.mark.parametrize("method", ["sat", "aben"])
-def test_inputs_each_method_reads(method):
-    """SAT sees the grid only; ABEN the grid and the target; neither the regions (where the destination is)."""
-    model = build(method).eval()
+@pytest.mark.parametrize("method,box_inputs", [("sat", False), ("aben", False), ("aben", True)])
+def test_inputs_each_method_reads(method, box_inputs):
+    """SAT sees the grid only; ABEN the grid and the target crop (its box only with the optional
+    aben_box_inputs); neither the regions (where the destination is)."""
+    model = build(method, **({"aben_box_inputs": True} if box_inputs else {})).eval()
     batch, tokens = make_batch(2), make_tokens(2, 6)
     base = model(batch, tokens).logits
 
@@ -205,9 +207,9 @@ def test_inputs_each_method_reads(method):
         return not torch.allclose(model(other, tokens).logits, base)
 
     assert not changed(region_feats=torch.randn(2, 3, FEAT), region_boxes=torch.rand(2, 3, 4))
-    assert changed(grid=batch.grid.flip(1))
+    assert changed(grid=batch.grid.flip(1) * 0.5)
     assert changed(target_feat=torch.randn(2, FEAT)) == (method == "aben")
-    assert changed(target_box=torch.tensor([[0.6, 0.6, 0.9, 0.9]] * 2)) == (method == "aben")
+    assert changed(target_box=torch.tensor([[0.6, 0.6, 0.9, 0.9]] * 2)) == box_inputs
 
 
 @pytest.mark.parametrize("method", ["sat", "aben"])
@@ -230,7 +232,8 @@ def test_bad_inputs_raise_clear_errors(method):
         with pytest.raises(ValueError, match="batch.target_feat missing"):
             model.encode(FeatureBatch(**{**batch.__dict__, "target_feat": None}))
         with pytest.raises(ValueError, match=r"batch.target_box must be \(2, 4\)"):
-            model.encode(FeatureBatch(**{**batch.__dict__, "target_box": torch.zeros(2, 2)}))
+            build(method, aben_box_inputs=True).encode(FeatureBatch(**{**batch.__dict__,
+                                                                       "target_box": torch.zeros(2, 2)}))
 
 
 def test_no_hard_coded_device():

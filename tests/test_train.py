@@ -273,7 +273,8 @@ def test_evaluate_run_decodes_each_test_object_and_records_decoding(tiny_run):
 
 def test_noam_schedule_clipping_and_smoothing_in_a_run(tmp_path):
     profile, data = tiny_job(seed=0, images=4)
-    profile.train = dataclasses.replace(profile.train, schedule="noam", warmup=3, grad_clip=0.5,
+    profile.train = dataclasses.replace(profile.train, schedule="noam", warmup=3, warmup_fraction=None,
+                                        grad_clip=0.5,
                                         label_smoothing=0.1, epochs={"crt": 1})
     summary = train_run(profile, "crt", None, 0, tmp_path / "noam", data, log_every=1, score_fn=tiny_score,
                         progress=False)

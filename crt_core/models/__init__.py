@@ -10,8 +10,9 @@ from .base import CaptionModel
 def build_model(config: ModelConfig) -> CaptionModel:
     """A fresh model for ``config.method`` in {"crt", "ort", "sat", "aben"}.
 
-    ORT is CRT over the context regions only, so its streams are forced to ("context",) (on a copy of the
-    config; the caller's config is not changed). SAT and ABEN are imported lazily.
+    ORT is CRT's encoder-decoder over the context regions only with ORT's shared region embedding
+    (``crt.SharedRegionEmbedding``); its streams are forced to ("context",) (on a copy of the config; the
+    caller's config is not changed). SAT and ABEN are imported lazily.
     """
     method = config.method
     if method == "crt":

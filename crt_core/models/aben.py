@@ -4,17 +4,20 @@ No code was released; this is a re-implementation from the published description
 style of ABN, Fukui et al. CVPR 2019, that produces a visual attention map modulating the image feature map, is
 trained with its own loss and feeds an LSTM decoder). Every choice below is ours unless marked as published.
 
-Inputs (DESIGN section 5): the target crop's pooled feature ``batch.target_feat`` (B, D), its normalised box
-``batch.target_box`` (B, 4) xyxy and the whole image's grid ``batch.grid`` (B, Hg, Wg, D). **No destination
-input** (published: ABEN does not see the destination).
+Inputs (DESIGN section 5), as published: the target crop's pooled feature ``batch.target_feat`` (B, D) and the
+whole image's grid ``batch.grid`` (B, Hg, Wg, D). **No destination input** (published: ABEN does not see the
+destination). ``ModelConfig.aben_box_inputs`` (default False, not published) adds the target's normalised box
+``batch.target_box`` (B, 4) xyxy to the target code and the box-coverage map to the branch; runs record which
+(``training.run_config.model_inputs``).
 
 Attention branch (ABN-style, 1x1 convolutions written as per-cell linear layers over the L = Hg·Wg cells):
 
-1. Target code t = tanh(W_t [target_feat; target_box] + b), size E = ModelConfig.embed_dim.
-2. Box map m_i ∈ [0, 1]: the fraction of grid cell i covered by the target box (a location prior that lets
-   the branch find the target in the grid; :func:`box_coverage_map`).
-3. Branch hidden map u_i = ReLU(W_u [a_i; t; m_i] + b), size A = ModelConfig.att_dim: a 1x1 conv over the grid
-   conditioned on the target code and the box map (:func:`branch_hidden`).
+1. Target code t = tanh(W_t target_feat + b) (with box inputs: W_t [target_feat; target_box]), size
+   E = ModelConfig.embed_dim.
+2. (box inputs only) Box map m_i ∈ [0, 1]: the fraction of grid cell i covered by the target box (a location
+   prior; :func:`box_coverage_map`).
+3. Branch hidden map u_i = ReLU(W_u [a_i; t] + b) (with box inputs [a_i; t; m_i]), size A = ModelConfig.att_dim:
+   a 1x1 conv over the grid conditioned on the target code.
 4. Word maps k_i = W_k u_i, one channel per vocabulary word (ABN's K class channels, K = V here).
 5. Bag-of-words logits s = GAP_i(k_i) (B, V) (ABN's global average pooling to class scores).
 6. Attention map M_i = σ(w_M^T k_i + b_M) (B, L) (ABN: a 1x1 conv of the K-channel map to one channel + σ).
@@ -95,17 +98,21 @@ def modulate(feats: Tensor, att_map: Tensor) -> Tensor:
 class AttentionBranch(nn.Module):
     """Steps 3-6 of the module docstring: grid + target code + box map → bag-of-words logits and M."""
 
-    def __init__(self, feat_dim: int, code_dim: int, hidden_dim: int, vocab_size: int) -> None:
+    def __init__(self, feat_dim: int, code_dim: int, hidden_dim: int, vocab_size: int, box_map: bool = False) -> None:
         super().__init__()
-        self.hidden = nn.Linear(feat_dim + code_dim + 1, hidden_dim)  # W_u: 1x1 conv over [a_i; t; m_i]
+        self.use_box_map = box_map
+        self.hidden = nn.Linear(feat_dim + code_dim + int(box_map), hidden_dim)  # W_u: 1x1 conv over [a_i; t (; m_i)]
         self.word_maps = nn.Linear(hidden_dim, vocab_size)           # W_k: 1x1 conv to V channels
         self.to_attention = nn.Linear(vocab_size, 1)                  # w_M: 1x1 conv V → 1
         nn.init.constant_(self.word_maps.bias, BOW_BIAS_INIT)
 
-    def forward(self, feats: Tensor, code: Tensor, box_map: Tensor) -> tuple[Tensor, Tensor]:
-        """feats (B, L, D), code (B, E), box_map (B, L) → bow_logits (B, V), att_map (B, L)."""
+    def forward(self, feats: Tensor, code: Tensor, box_map: Tensor | None) -> tuple[Tensor, Tensor]:
+        """feats (B, L, D), code (B, E), box_map (B, L) or None → bow_logits (B, V), att_map (B, L)."""
         L = feats.shape[1]
-        inputs = torch.cat([feats, code.unsqueeze(1).expand(-1, L, -1), box_map.unsqueeze(-1)], dim=-1)
+        parts = [feats, code.unsqueeze(1).expand(-1, L, -1)]
+        if self.use_box_map:
+            parts.append(box_map.unsqueeze(-1))
+        inputs = torch.cat(parts, dim=-1)
         hidden = torch.relu(self.hidden(inputs))                       # (B, L, A)
         word_maps = self.word_maps(hidden)                             # (B, L, V)
         bow_logits = word_maps.mean(dim=1)                             # (B, V) GAP
@@ -123,8 +130,10 @@ class ABEN(CaptionModel):
                              f"{config.vocab_size}")
         self.config = config
         code_dim = config.embed_dim
-        self.target_code = nn.Linear(config.feat_dim + 4, code_dim)
-        self.branch = AttentionBranch(config.feat_dim, code_dim, config.att_dim, config.vocab_size)
+        self.box_inputs = bool(config.aben_box_inputs)
+        self.target_code = nn.Linear(config.feat_dim + 4 * self.box_inputs, code_dim)
+        self.branch = AttentionBranch(config.feat_dim, code_dim, config.att_dim, config.vocab_size,
+                                      box_map=self.box_inputs)
         self.init_state = InitialState(config.feat_dim + code_dim, config.lstm_hidden)
         self.core = AttentionLSTMCore(config.vocab_size, config.embed_dim, config.feat_dim, config.lstm_hidden,
                                       config.att_dim, config.dropout, extra_dim=code_dim, deep_output=deep_output)
@@ -132,6 +141,8 @@ class ABEN(CaptionModel):
     def _check_target(self, batch: FeatureBatch, batch_size: int) -> tuple[Tensor, Tensor]:
         D = self.config.feat_dim
         feat, box = batch.target_feat, batch.target_box
+        if not self.box_inputs:
+            box = torch.zeros(batch_size, 4) if feat is None else feat.new_zeros(batch_size, 4)  # not an input
         if feat is None or box is None:
             missing = [n for n, v in (("target_feat", feat), ("target_box", box)) if v is None]
             raise ValueError(f"ABEN: batch.{' and batch.'.join(missing)} missing; it needs the target crop "
@@ -150,8 +161,10 @@ class ABEN(CaptionModel):
         grid = batch.grid
         feats = check_grid(grid, self.config.feat_dim, "ABEN")                         # (B, L, D)
         target_feat, target_box = self._check_target(batch, feats.shape[0])
-        code = torch.tanh(self.target_code(torch.cat([target_feat, target_box], dim=-1)))  # (B, E)
-        box_map = box_coverage_map(target_box, grid.shape[1], grid.shape[2]).to(feats.dtype)  # (B, L)
+        code_in = torch.cat([target_feat, target_box], dim=-1) if self.box_inputs else target_feat
+        code = torch.tanh(self.target_code(code_in))                                  # (B, E)
+        box_map = (box_coverage_map(target_box, grid.shape[1], grid.shape[2]).to(feats.dtype)
+                   if self.box_inputs else None)                                       # (B, L)
         bow_logits, att_map = self.branch(feats, code, box_map)                       # (B, V), (B, L)
         feats = modulate(feats, att_map)                                               # (B, L, D)
         h0, c0 = self.init_state(torch.cat([feats.mean(dim=1), code], dim=-1))        # (B, H) each

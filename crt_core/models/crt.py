@@ -15,7 +15,10 @@ CRT = Case Relation Block → N box-attention encoder layers → a standard Tran
   token embedding ×√d plus sinusoidal positions; a per-layer KV cache for incremental decoding.
 - **Generator**: p(ŷ) = softmax(FC(h)); the model returns the logits FC(h), the loss applies the softmax.
 
-ORT (Herdade et al. 2019) is the same model with ``streams=("context",)``.
+ORT (Herdade et al. 2019) as its released code has it: the same encoder-decoder over the context regions only,
+with :class:`SharedRegionEmbedding` (ORT's ``att_embed``: one ``Linear → ReLU → Dropout`` for every region, no
+role embedding) instead of the CRB, and (set by the run's recipe, ``training.run_config.run_model_config``) ORT's
+displacement variant. Ablation (a) stays CRT with only the context stream: CRB projection + role embedding.
 """
 from __future__ import annotations
 
@@ -77,6 +80,20 @@ class CaseRelationBlock(nn.Module):
             h = h.to(proj.dtype).masked_scatter(is_role[..., None], proj)
             valid = valid | is_role
         h = h + self.role_embedding(roles.masked_fill(~valid, ROLE_PAD))
+        return h, valid
+
+
+class SharedRegionEmbedding(nn.Module):
+    """ORT's input embedding: one ``Linear → ReLU → Dropout`` shared by all regions, no role embedding; only the
+    regions of the context stream (ORT's detections) are valid. feats (B, R, D) → h (B, R, d), valid (B, R)."""
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.proj = nn.Sequential(nn.Linear(config.feat_dim, config.d_model), nn.ReLU(), nn.Dropout(config.dropout))
+
+    def forward(self, feats: Tensor, roles: Tensor) -> tuple[Tensor, Tensor]:
+        valid = roles == ROLE_OF_STREAM["context"]                              # (B, R)
+        h = self.proj(feats) * valid[..., None].to(feats.dtype)                # (B, R, d), padding rows 0
         return h, valid
 
 
@@ -155,7 +172,7 @@ class CRTModel(CaptionModel):
         super().__init__()
         _check_config(config)
         self.config = config
-        self.crb = CaseRelationBlock(config)
+        self.crb: nn.Module = SharedRegionEmbedding(config) if config.method == "ort" else CaseRelationBlock(config)
         self.encoder = BoxEncoder(config)
         self.token_embedding = nn.Embedding(config.vocab_size, config.d_model, padding_idx=PAD_ID)
         self.embed_dropout = nn.Dropout(config.dropout)

@@ -54,7 +54,9 @@ def deep_output(prev_embed: Tensor, hidden_out: Tensor, context_out: Tensor) -> 
 
 
 def doubly_stochastic_penalty(alphas: Tensor, step_mask: Tensor, weight: float = 1.0) -> Tensor:
-    """Xu et al. eq. 14: λ Σ_i (1 − Σ_t α_ti)^2, summed over regions i, averaged over the batch.
+    """Xu et al. eq. 14 as the reference implementations scale it: λ · mean_i (1 − Σ_t α_ti)^2, the mean over
+    the L regions i (Xu's Theano code and the common PyTorch ports average over cells; eq. 14's plain sum over
+    196 cells would be a near-constant floor that dominates the caption loss), averaged over the batch.
 
     alphas (B, T, L) attention weights, step_mask (B, T) bool, True on real (non-PAD) input steps; masked steps
     do not count in Σ_t. Returns a non-negative scalar.
@@ -63,7 +65,7 @@ def doubly_stochastic_penalty(alphas: Tensor, step_mask: Tensor, weight: float =
         raise ValueError(f"alphas must be (B, T, L) and step_mask (B, T); got {tuple(alphas.shape)} and "
                          f"{tuple(step_mask.shape)}")
     coverage = (alphas * step_mask.unsqueeze(-1).to(alphas.dtype)).sum(dim=1)  # (B, L) Σ_t α_ti
-    return weight * ((1.0 - coverage) ** 2).sum(dim=-1).mean()
+    return weight * ((1.0 - coverage) ** 2).mean(dim=-1).mean()
 
 
 class InitialState(nn.Module):

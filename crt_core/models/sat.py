@@ -8,7 +8,7 @@ Input is the whole image's backbone grid ``batch.grid`` (B, Hg, Wg, D) only: no 
 - The gating scalar β_t = σ(W_β h_{t-1}) multiplies the context vector (sec. 4.2.1).
 - An LSTMCell over [E y_{t-1}; ẑ_t] (eq. 1-3).
 - Deep output layer (eq. 7) by default; ``deep_output=False`` uses a linear layer on h_t instead.
-- ``aux_loss`` is the doubly stochastic term λ Σ_i (1 − Σ_t α_ti)^2 (eq. 14) with λ = ModelConfig.
+- ``aux_loss`` is the doubly stochastic term λ mean_i (1 − Σ_t α_ti)^2 (eq. 14, scaled as the reference code) with λ = ModelConfig.
   doubly_stochastic, averaged over the batch, Σ_t over real (non-PAD) input steps only. It is computed from the
   attention weights that the last ``decode_prefix`` on the same state stored under ``state["aux"]``; the base
   class's ``forward`` (encode → decode_prefix → aux_loss) therefore returns it.
@@ -70,7 +70,7 @@ class SAT(CaptionModel):
         return torch.stack(logits, dim=1)
 
     def aux_loss(self, state: dict[str, Any]) -> Tensor:
-        """λ Σ_i (1 − Σ_t α_ti)^2 (Xu eq. 14) over the last ``decode_prefix`` on this state."""
+        """λ mean_i (1 − Σ_t α_ti)^2 (Xu eq. 14, mean over cells) over the last ``decode_prefix`` on this state."""
         if "aux" not in state:
             raise RuntimeError("SAT.aux_loss needs the attention of a decode_prefix call on this state first")
         aux = state["aux"]

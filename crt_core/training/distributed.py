@@ -73,6 +73,17 @@ def gather_objects(ctx: DistContext, obj: Any) -> list[Any]:
     return out
 
 
+def broadcast_object(ctx: DistContext, obj: Any) -> Any:
+    """Rank 0's ``obj`` on every rank (``obj`` itself without DDP)."""
+    if not ctx.enabled:
+        return obj
+    import torch.distributed as dist
+
+    box = [obj]
+    dist.broadcast_object_list(box, src=0)
+    return box[0]
+
+
 def barrier(ctx: DistContext) -> None:
     if ctx.enabled:
         import torch.distributed as dist
@@ -91,6 +102,6 @@ def mean_over_ranks(ctx: DistContext, values: list[float]) -> list[float]:
 
 
 def autocast_context(device: torch.device, bf16: bool):
-    if bf16 and device.type == "cuda":
-        return torch.autocast(device_type="cuda", dtype=torch.bfloat16)
+    if bf16 and device.type in ("cuda", "cpu"):
+        return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
     return nullcontext()

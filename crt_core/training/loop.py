@@ -9,9 +9,12 @@ What a run does (the paper's section V-A and Table I unless said otherwise):
   be capped to ``TrainConfig.aben_max_samples`` samples (a seeded subset; the paper used 4,000).
 - Loss :func:`.objective.caption_loss` (eq. 13) plus the model's auxiliary loss (SAT's doubly stochastic term,
   ABEN's attention-branch loss; 0 for CRT/ORT). Schedule ``constant`` or ``noam``; optional gradient clipping.
-- Every ``eval_every_samples`` training samples, and once at the end, the valid split is greedy-decoded (one
-  sentence per (image, object)) and scored (:mod:`.validation`); the checkpoint with the best selection metric
-  is kept as ``best.pt``. The selection metric is SPICE when it can be computed and CIDEr-D otherwise.
+- Every :func:`.plateau.eval_interval` training samples (``evals_per_epoch`` per epoch, or every
+  ``eval_every_samples``), and once at the end, the valid split is greedy-decoded (one sentence per (image,
+  object)) and scored (:mod:`.validation`); the checkpoint with the best selection metric is kept as ``best.pt``.
+  The selection metric is SPICE when it can be computed and CIDEr-D otherwise. The run stops on its plateau rule
+  (``patience`` validations without a new best) or at its epoch cap (:mod:`.plateau`); summary.json says which
+  (``stop_reason``) and where the best checkpoint is (``best_step``, ``best_epoch``).
 - ``last.pt`` is written every ``checkpoint_every`` optimiser steps and at the end. It holds everything needed to
   continue *bit-identically*: configs, model, optimiser, schedule step, every RNG state (per rank under DDP), the
   data order and the position within it, best-so-far, the curves and the partial loss window.
@@ -19,7 +22,7 @@ What a run does (the paper's section V-A and Table I unless said otherwise):
   always agree with ``last.pt``); ``RUN/config.json`` says how the run was made, ``RUN/summary.json`` what came out.
 
 Devices: ``TrainConfig.device="auto"`` picks CUDA when available, else the CPU. ``TrainConfig.bf16`` turns on
-bf16 autocast on CUDA (ignored on the CPU; the run records what was used). On the CPU
+bf16 autocast (:mod:`.precision`: ``"auto"`` = where the device has native bf16; the run records what was used). On the CPU
 ``torch.use_deterministic_algorithms`` is on for the run, which bit-identical resume relies on. Under DDP only
 rank 0 validates and writes files (:mod:`.distributed`).
 """
@@ -39,11 +42,13 @@ from ..checkpoint import (CheckpointError, atomic_write_text, capture_rng_states
                           restore_rng_states, save_checkpoint, seed_everything)
 from ..config import Profile
 from ..models.base import CaptionModel
-from .distributed import (DistContext, autocast_context, barrier, gather_objects, init_distributed,
-                          mean_over_ranks, resolve_device)
+from .distributed import (DistContext, autocast_context, barrier, broadcast_object, gather_objects,
+                          init_distributed, mean_over_ranks, resolve_device)
 from .feeder import RunData, TrainingData, epochs_for, max_train_samples, prepare_run_data, subset_samples
 from .objective import caption_loss, learning_rate, schedule_record
-from .run_config import check_same_run, data_fingerprint, run_fingerprint, run_model_config
+from .plateau import check_plateau_config, eval_interval, patience_exhausted, run_train_config
+from .precision import resolve_bf16
+from .run_config import check_same_run, data_fingerprint, model_inputs, run_fingerprint, run_model_config
 from .validation import (ScoreFn, choose_selection_metric, default_validation_scorer, finite_scores,
                          generate_sentences, object_queries)
 
@@ -65,6 +70,9 @@ class RunState:
     valid_curve: list[dict[str, Any]] = field(default_factory=list)
     loss_window: list[list[float]] = field(default_factory=list)   # [total, caption, aux] since the last log
     last_eval_step: int = -1
+    best_epoch: float | None = None            # fractional epoch of the best checkpoint
+    evals_since_best: int = 0                  # validations since the last new best (the patience counter)
+    stop_reason: str | None = None             # "patience" | "epoch_cap" once the run has stopped
 
 
 def write_curves(run_dir: Path, state: RunState) -> None:
@@ -127,16 +135,22 @@ class _Run:
 
         self.profile, self.method, self.seed, self.run_dir = profile, method, seed, run_dir
         self.data, self.dev, self.ctx, self.eval_batch_size = data, dev, ctx, eval_batch_size
-        train_cfg = self.train_cfg = profile.train
+        check_plateau_config(profile.train)
         self.model_cfg = run_model_config(profile, method, streams, data)
-        self.run_profile = dataclasses.replace(profile, model=self.model_cfg)
-        self.epochs = epochs_for(train_cfg, method)
-        self.train_samples = subset_samples(samples_of(data.train), max_train_samples(train_cfg, method), seed)
-        self.bf16 = bool(train_cfg.bf16 and dev.type == "cuda")
+        self.epochs = epochs_for(profile.train, method)
+        self.train_samples = subset_samples(samples_of(data.train), max_train_samples(profile.train, method), seed)
+        global_batch = profile.train.batch_size * ctx.world_size
+        padded = math.ceil(len(self.train_samples) / ctx.world_size) * ctx.world_size
+        train_cfg = self.train_cfg = run_train_config(profile.train, method,
+                                                      self.epochs * math.ceil(padded / global_batch))
+        self.eval_interval = eval_interval(train_cfg, padded)
+        self.run_profile = dataclasses.replace(profile, model=self.model_cfg, train=train_cfg)
+        self.bf16, self.bf16_note = resolve_bf16(train_cfg.bf16, dev)
         run_config = {
             "profile": self.run_profile.to_dict(), "method": method, "streams": list(self.model_cfg.streams),
             "seed": seed, "epochs": self.epochs, "schedule": schedule_record(train_cfg),
             "world_size": ctx.world_size, "train_samples": len(self.train_samples),
+            "inputs": list(model_inputs(self.model_cfg)),
             "data_fingerprint": data_fingerprint(self.train_samples, data.vocab),
         }
         self.fingerprint = run_fingerprint(run_config)
@@ -150,7 +164,7 @@ class _Run:
                                                 world_size=ctx.world_size)
         if ctx.rank > 0:   # different dropout masks per rank; the weights come from rank 0 through DDP's broadcast
             torch.manual_seed(seed + 104729 * ctx.rank)
-        self.state = RunState(next_eval_at=train_cfg.eval_every_samples if train_cfg.eval_every_samples > 0 else -1)
+        self.state = RunState(next_eval_at=self.eval_interval if self.eval_interval > 0 else -1)
         self.last_path, self.best_path = run_dir / "last.pt", run_dir / "best.pt"
         self.resumed_from: int | None = None
         self.score_fn, self.scorer_note = score_fn, None
@@ -205,7 +219,8 @@ class _Run:
                    desc=f"{self.method} seed {self.seed}", dynamic_ncols=True)
         t_start, steps_here = time.perf_counter(), 0
         net.train()
-        while batches.epoch < self.epochs:
+        postfix_every = max(1, log_every)
+        while batches.epoch < self.epochs and state.stop_reason is None:
             if batches.order is None:
                 batches.start_epoch()
             while not batches.epoch_done():
@@ -215,20 +230,26 @@ class _Run:
                 if 0 < state.next_eval_at <= state.samples_seen:
                     self.validate()
                     while state.next_eval_at <= state.samples_seen:
-                        state.next_eval_at += self.train_cfg.eval_every_samples
+                        state.next_eval_at += self.eval_interval
                 if state.step % checkpoint_every == 0:
                     self.write_last(finished=False)
                 steps_here += 1
                 bar.update(1)
-                bar.set_postfix(loss=f"{loss_value:.3f}", lr=f"{lr:.2e}")
+                if state.step % postfix_every == 0:   # formatting the bar every step costs ~1 ms
+                    bar.set_postfix(loss=f"{loss_value:.3f}", lr=f"{lr:.2e}", refresh=False)
                 if step_hook is not None:
                     step_hook(state.step, self.model)
-            batches.end_epoch()
+                if state.stop_reason is not None:
+                    break
+            if state.stop_reason is None:
+                batches.end_epoch()
         bar.close()
         seconds = time.perf_counter() - t_start
         self.flush_loss_window()
         if state.last_eval_step != state.step:
             self.validate()
+        if state.stop_reason is None:
+            state.stop_reason = "epoch_cap"
         self.write_last(finished=True)
         return self.write_summary(seconds, steps_here)
 
@@ -285,12 +306,18 @@ class _Run:
                       "seconds": round(time.perf_counter() - t0, 3)}
             if value > state.best_value:
                 state.best_value, state.best_step = value, state.step
+                state.best_epoch, state.evals_since_best = record["epoch"], 0
                 record["best"] = True
                 save_checkpoint(self.best_path, {"config": self.run_profile.to_dict(), "run_config": self.fingerprint,
                                                  "model": self.model.state_dict(), "step": state.step,
                                                  "selection_metric": metric, "value": value,
                                                  "scores": finite_scores(result)})
+            else:
+                state.evals_since_best += 1
             state.valid_curve.append(record)
+            if patience_exhausted(self.train_cfg, len(state.valid_curve), state.evals_since_best):
+                state.stop_reason = "patience"
+        state.stop_reason = broadcast_object(self.ctx, state.stop_reason)
         state.last_eval_step = state.step
         barrier(self.ctx)
 
@@ -326,7 +353,11 @@ class _Run:
             "schedule": schedule_record(self.train_cfg), "selection_metric": state.selection_metric,
             "selection_note": state.selection_note,
             "validation_decoding": {"method": "greedy", "max_len": profile.decode.max_len},
-            "best_value": state.best_value, "best_step": state.best_step,
+            "best_value": state.best_value, "best_step": state.best_step, "best_epoch": state.best_epoch,
+            "stop_reason": state.stop_reason, "validations": len(state.valid_curve),
+            "eval_every_samples": self.eval_interval, "patience": self.train_cfg.patience,
+            "min_evals": self.train_cfg.min_evals, "bf16_note": self.bf16_note,
+            "inputs": list(model_inputs(self.model_cfg)),
             "final_valid": state.valid_curve[-1]["scores"] if state.valid_curve else None,
             "device": str(self.dev), "bf16": self.bf16, "world_size": self.ctx.world_size,
             "parameters": self.model.num_parameters(), "resumed_from_step": self.resumed_from,

@@ -54,12 +54,39 @@ def profile_from_dict(d: Mapping[str, Any], where: str = "profile") -> Profile:
 
 
 def run_model_config(profile: Profile, method: str, streams: Sequence[str] | None, data: RunData) -> ModelConfig:
-    """The profile's ModelConfig with the run's method, streams and the data's vocabulary size (and feature
-    size when the store states one)."""
+    """The profile's ModelConfig with the run's method, its real streams, the method's recipe and the data's
+    vocabulary size (and feature size when the store states one).
+
+    ``streams`` applies to CRT only (None = the profile's). The baselines get what they really see, so their
+    record is true: ORT the context regions with ORT's own displacement variant (its released code), SAT no
+    region stream (the whole-image grid), ABEN the target (its crop, plus the grid)."""
     feat_dim = getattr(data.store, "feat_dim", None) or profile.model.feat_dim
-    return dataclasses.replace(profile.model, method=method,
-                               streams=tuple(streams) if streams is not None else tuple(profile.model.streams),
-                               vocab_size=len(data.vocab), feat_dim=int(feat_dim))
+    recipe: dict = {}
+    if method == "crt":
+        recipe["streams"] = tuple(streams) if streams is not None else tuple(profile.model.streams)
+    elif method == "ort":
+        recipe.update(streams=("context",), displacement_variant="ort")
+    elif method == "sat":
+        recipe["streams"] = ()
+    elif method == "aben":
+        recipe["streams"] = ("target",)
+    return dataclasses.replace(profile.model, method=method, vocab_size=len(data.vocab), feat_dim=int(feat_dim),
+                               **recipe)
+
+
+def model_inputs(model_cfg: ModelConfig) -> tuple[str, ...]:
+    """What a model of ``model_cfg`` is given, in words (recorded in every run's config and summary)."""
+    method = model_cfg.method
+    if method == "crt":
+        return tuple(f"{s} region" for s in model_cfg.streams)
+    if method == "ort":
+        return ("context regions (one shared embedding, no roles)",)
+    if method == "sat":
+        return ("whole-image grid",)
+    if method == "aben":
+        extras = ("target box coordinates", "target box coverage map") if model_cfg.aben_box_inputs else ()
+        return ("target crop", "whole-image grid", *extras)
+    raise ValueError(f"model.method: unknown method {method!r}")
 
 
 # Settings that cannot change what a run computes (or are recorded elsewhere): resuming ignores them.
