@@ -19,6 +19,7 @@ from .models import build_model
 from .models.base import FeatureBatch
 from .training.distributed import autocast_context
 from .training.objective import caption_loss
+from .timing import _interleaved_times, random_feature_batch
 from .training.precision import cpu_bf16_support
 
 VOCAB = 1000
@@ -26,8 +27,6 @@ VOCAB = 1000
 
 def _batch(batch_size: int, n_regions: int, feat_dim: int, grid: tuple[int, int], device: torch.device,
            seq_len: int = 16) -> tuple[FeatureBatch, torch.Tensor, torch.Tensor]:
-    from .bench import random_feature_batch
-
     feats = random_feature_batch(batch_size, n_regions, feat_dim, device=device)
     g = torch.Generator().manual_seed(1)
     feats.grid = torch.randn(batch_size, grid[0], grid[1], feat_dim, generator=g).to(device)
@@ -40,8 +39,6 @@ def bench_training_throughput(profiles: tuple[str, ...] = ("default", "paper"),
                               methods: tuple[str, ...] = METHODS, repeats: dict[str, int] | None = None,
                               device: str = "cpu", grid: tuple[int, int] = (14, 14)) -> dict[str, Any]:
     """{profile: {method: {"fp32_samples_per_s", "bf16_samples_per_s", "bf16_speedup", ...}}} measured in one run."""
-    from .bench import _interleaved_times
-
     dev = torch.device(device)
     repeats = repeats or {"default": 5, "paper": 2}
     native, why = cpu_bf16_support() if dev.type == "cpu" else (torch.cuda.is_bf16_supported(), "cuda")

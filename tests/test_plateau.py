@@ -158,3 +158,19 @@ def test_bf16_setting_resolves_and_records():
     assert resolve_bf16(True, torch.device("cpu"))[0] is True
     with pytest.raises(ValueError, match="train.bf16"):
         resolve_bf16("sometimes", torch.device("cpu"))
+
+
+def test_diagnostics_table_warns_on_collapsed_runs(capsys):
+    import pandas as pd
+
+    from crt_core.evaluation.diagnostics import diagnostics_table
+
+    df = pd.DataFrame([{"run_id": "a", "distinct_sentences": 1, "test_images": 20, "test_objects": 100,
+                        "input_independent": True, "stop_reason": "patience"},
+                       {"run_id": "b", "distinct_sentences": 50, "test_images": 20, "test_objects": 100,
+                        "input_independent": False, "stop_reason": "epoch_cap"}])
+    table = diagnostics_table(df)
+    assert list(table.index) == ["a", "b"] and "stop_reason" in table.columns
+    out = capsys.readouterr().out
+    assert "WARNING a" in out and "WARNING b" not in out
+    assert len(diagnostics_table(pd.DataFrame([{"run_id": "old", "BLEU4": 1.0}]))) == 1   # runs before issue 10

@@ -68,6 +68,17 @@ def prepare_run_data(profile: Profile, data_dir: str | Path | None = None, devic
                    provenance=provenance)
 
 
+GRID_METHODS = ("sat", "aben")   # the methods that read the whole-image grid (CRT/ORT read regions only)
+
+
+def store_batch(store: FeatureSource, samples: Sequence[Sample], with_grid: bool | None = None) -> FeatureBatch:
+    """``store.batch(samples)``, without stacking the grid when ``with_grid`` is False and the store can skip it
+    (a 14x14x1280 grid per sample is most of a batch's bytes, and CRT/ORT never read it)."""
+    if with_grid is False and getattr(store, "has_grid", False):
+        return store.batch(samples, with_grid=False)
+    return store.batch(samples)
+
+
 def encode_instructions(vocab: Vocabulary, sentences: Sequence[str]) -> Tensor:
     """Sentences → (N, L) long ids ``BOS w_1..w_n EOS`` right-padded with PAD_ID to the longest (L ≥ 2)."""
     if not sentences:
@@ -125,6 +136,7 @@ class TrainingData:
         self.epoch = 0
         self.position = 0              # global samples of ``order`` consumed in this epoch
         self.order: Tensor | None = None
+        self.with_grid: bool | None = None   # False: batches without the grid (set by the loop for CRT/ORT)
 
     @classmethod
     def from_scenes(cls, store: FeatureSource, vocab: Vocabulary, scenes: Sequence[Scene],
@@ -168,7 +180,7 @@ class TrainingData:
         seq = self.tokens.index_select(0, mine)                                    # (B, L)
         length = int((seq != PAD_ID).sum(dim=1).max())
         seq = seq[:, :length]
-        feats = self.store.batch([self.samples[int(i)] for i in mine])
+        feats = store_batch(self.store, [self.samples[int(i)] for i in mine], self.with_grid)
         if feats.batch_size != len(mine):
             raise ValueError(f"feature store returned {feats.batch_size} rows for {len(mine)} samples")
         return feats, seq[:, :-1], seq[:, 1:], len(chunk)

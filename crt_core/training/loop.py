@@ -44,7 +44,8 @@ from ..config import Profile
 from ..models.base import CaptionModel
 from .distributed import (DistContext, autocast_context, barrier, broadcast_object, gather_objects,
                           init_distributed, mean_over_ranks, resolve_device)
-from .feeder import RunData, TrainingData, epochs_for, max_train_samples, prepare_run_data, subset_samples
+from .feeder import (GRID_METHODS, RunData, TrainingData, epochs_for, max_train_samples, prepare_run_data,
+                     subset_samples)
 from .objective import caption_loss, learning_rate, schedule_record
 from .plateau import check_plateau_config, eval_interval, patience_exhausted, run_train_config
 from .precision import resolve_bf16
@@ -162,6 +163,7 @@ class _Run:
         self.batches = TrainingData.from_scenes(data.store, data.vocab, data.train, self.train_samples,
                                                 train_cfg.batch_size, seed, rank=ctx.rank,
                                                 world_size=ctx.world_size)
+        self.batches.with_grid = method in GRID_METHODS
         if ctx.rank > 0:   # different dropout masks per rank; the weights come from rank 0 through DDP's broadcast
             torch.manual_seed(seed + 104729 * ctx.rank)
         self.state = RunState(next_eval_at=self.eval_interval if self.eval_interval > 0 else -1)

@@ -12,7 +12,7 @@ from ..data.records import Sample, Scene
 from ..data.vocab import Vocabulary
 from ..models.base import CaptionModel
 from .distributed import autocast_context
-from .feeder import FeatureSource
+from .feeder import GRID_METHODS, FeatureSource, store_batch
 
 ScoreFn = Callable[[Mapping[str, str], Mapping[str, list[str]]], Mapping[str, float]]
 
@@ -26,7 +26,8 @@ def object_queries(scenes: Sequence[Scene]) -> list[Sample]:
 def generate_sentences(model: CaptionModel, store: FeatureSource, vocab: Vocabulary, queries: Sequence[Sample],
                        decode: DecodeConfig, device: torch.device, batch_size: int = 64,
                        beam: bool = True, autocast_bf16: bool = False) -> dict[str, str]:
-    """Decode one sentence per query → {ref_key: sentence}. Greedy when ``beam`` is False or beam_size == 1."""
+    """Decode one sentence per query → {ref_key: sentence}. Greedy when ``beam`` is False or beam_size == 1.
+    The grid is stacked only for the methods that read it (:data:`.feeder.GRID_METHODS`)."""
     from ..decoding import beam_search, greedy_decode
 
     was_training = model.training
@@ -35,7 +36,8 @@ def generate_sentences(model: CaptionModel, store: FeatureSource, vocab: Vocabul
     try:
         for start in range(0, len(queries), batch_size):
             chunk = list(queries[start: start + batch_size])
-            feats = store.batch(chunk).to(device)
+            method = getattr(getattr(model, "config", None), "method", None)
+            feats = store_batch(store, chunk, None if method is None else method in GRID_METHODS).to(device)
             with autocast_context(device, autocast_bf16):
                 if beam and decode.beam_size > 1:
                     tokens = beam_search(model, feats, beam_size=decode.beam_size, max_len=decode.max_len,
