@@ -132,7 +132,9 @@ class Profile:
         return asdict(self)
 
 
-# The default profile's plateau rule, from the curves in results/curves_issue10/ (recalibrate on new data).
+# The default profile's plateau rule. PROVISIONAL, not yet calibrated on committed curves: set from issue 10's
+# measured 8-epoch CRT (g) run on the old default data (valid CIDEr-D 210 at epoch 1.7, best 238 at 5.4, flat
+# after). Recalibrate from validation curves (4 points per epoch) when the new synthetic corpus lands.
 DEFAULT_CAPS = {"crt": 8, "ort": 8, "sat": 8, "aben": 8}   # epoch caps
 DEFAULT_EVALS_PER_EPOCH = 4.0
 DEFAULT_PATIENCE = 6                                       # validations (1.5 epochs) without a new best
@@ -155,9 +157,8 @@ def _smoke() -> Profile:
 def _default() -> Profile:
     """The main job on a 2-core CPU. The paper's 59M models do not fit the CPU budget (DESIGN section 2), so the
     models are small; every method trains to its plateau: validation 4x per epoch (>= 8 points per run), stop
-    after ``patience`` validations without a new best, at most ``epochs[method]`` epochs. The caps and the
-    patience come from the validation curves measured in results/curves_issue10/ (README there); recalibrate
-    them here when the data changes."""
+    after ``patience`` validations without a new best, at most ``epochs[method]`` epochs (DEFAULT_CAPS,
+    DEFAULT_PATIENCE above: provisional until measured curves are committed)."""
     return Profile(
         name="default",
         data=DataConfig(),
