@@ -5,6 +5,11 @@ atomic: the bytes go to a temporary file in the same folder, which is flushed an
 the target with ``os.replace`` (and the folder is fsync'ed), so a run killed at any moment (SIGKILL included)
 leaves either the old file or the new one, never half of one.
 
+**Loading runs no code**: files are read with ``torch.load(weights_only=True)``, PyTorch's restricted unpickler
+that builds only tensors and plain containers (dict, list, tuple, str, numbers, None). So a checkpoint stores
+only plain types (:func:`to_plain` converts numpy values and paths on the way in); a crafted file whose pickle
+would call a function is rejected as :class:`CheckpointError` before anything in it runs.
+
 A file that cannot be read back (truncated, garbage, a different kind of file, missing keys) raises
 :class:`CheckpointError` naming the file: a run never silently restarts from scratch over a broken checkpoint.
 """
@@ -12,6 +17,7 @@ from __future__ import annotations
 
 import io
 import os
+import pickle
 import random
 import tempfile
 from pathlib import Path
@@ -67,18 +73,38 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def to_plain(obj: Any, where: str = "payload") -> Any:
+    """``obj`` with numpy arrays as tensors, numpy scalars as Python numbers and paths as strings, so that
+    ``torch.load(weights_only=True)`` reads it back; anything else that is not plain raises TypeError."""
+    if obj is None or isinstance(obj, (bool, int, float, str, torch.Tensor)):
+        return obj
+    if isinstance(obj, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(obj).astype(np.int64) if obj.dtype == np.uint32 else obj)
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if isinstance(obj, dict):
+        return {k: to_plain(v, f"{where}.{k}") for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        items = [to_plain(v, f"{where}[{i}]") for i, v in enumerate(obj)]
+        return items if isinstance(obj, list) else tuple(items)
+    raise TypeError(f"{where}: a {type(obj).__name__} cannot go into a checkpoint (plain types only)")
+
+
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
-    """``torch.save`` ``payload`` (plus the format tag) to ``path`` atomically."""
+    """``torch.save`` ``payload`` (plus the format tag; plain types only, :func:`to_plain`) to ``path``
+    atomically."""
     buffer = io.BytesIO()
-    torch.save({"format": CHECKPOINT_FORMAT, **payload}, buffer)
+    torch.save(to_plain({"format": CHECKPOINT_FORMAT, **payload}), buffer)
     atomic_write_bytes(path, buffer.getvalue())
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Read a checkpoint written by :func:`save_checkpoint`; any problem raises :class:`CheckpointError`.
 
-    ``weights_only=False`` because the payload holds plain Python objects (configs, curves, RNG tuples); only
-    load checkpoints you wrote yourself.
+    ``weights_only=True``: nothing in the file is executed; a file that needs more than tensors and plain
+    containers (a crafted pickle, or a checkpoint of another program) is refused naming the file.
     """
     path = Path(path)
     if not path.is_file():
@@ -87,7 +113,14 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     if size == 0:
         raise CheckpointError(f"{path}: checkpoint is empty (0 bytes); delete it to start the run afresh")
     try:
-        payload = torch.load(path, map_location=map_location, weights_only=False)
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as err:
+        lines = [ln.strip() for ln in str(err).splitlines() if "Unsupported" in ln or "GLOBAL" in ln]
+        first = lines[0] if lines else "not a plain-types file"
+        raise CheckpointError(f"{path}: refused to load: the file needs code or objects beyond tensors and plain "
+                              f"types ({first}); it was not written by crt_core (or by an older version that "
+                              f"pickled objects). Nothing in it was run. Only use checkpoints you trust; "
+                              f"retrain to get a safe one") from None
     except Exception as err:  # torch raises many types for truncated/garbage files (RuntimeError, EOFError, ...)
         raise CheckpointError(f"{path}: checkpoint is corrupt or truncated ({size} bytes): "
                               f"{type(err).__name__}: {err}; delete it to start the run afresh") from None
@@ -122,7 +155,9 @@ def restore_rng_states(states: dict[str, Any], source: str = "checkpoint") -> No
     """Inverse of :func:`capture_rng_states`."""
     try:
         random.setstate(states["python"])
-        np.random.set_state(states["numpy"])
+        name, keys, *rest = states["numpy"]
+        np.random.set_state((name, np.asarray(keys.numpy() if isinstance(keys, torch.Tensor) else keys,
+                                              dtype=np.uint32), *rest))
         torch.set_rng_state(states["torch"].cpu())
     except (KeyError, TypeError, ValueError, RuntimeError) as err:
         raise CheckpointError(f"{source}: field 'rng': cannot restore RNG states ({err})") from None

@@ -1,4 +1,6 @@
-"""The ``crt`` command. Exit code 0 means OK, 2 means bad input (the message names file, line and field)."""
+"""The ``crt`` command. Exit codes: 0 OK; 2 bad input (one line naming the file, line and field or the option);
+3 the environment failed (disk full, Java missing or hung); 1 a bug (with a traceback). ``--debug`` shows the
+traceback of any error."""
 from __future__ import annotations
 
 import argparse
@@ -7,11 +9,32 @@ import sys
 from pathlib import Path
 from typing import Any
 
-EXIT_OK, EXIT_BAD_INPUT = 0, 2
+EXIT_OK, EXIT_BAD_INPUT, EXIT_ENVIRONMENT = 0, 2, 3
 
 
 class UserError(Exception):
     """An error caused by the user's input: printed without a traceback, exit code 2."""
+
+
+def _classify(err: BaseException) -> tuple[int, str] | None:
+    """(exit code, one-line message) of an error that is the user's input or the environment; None for a bug."""
+    import errno
+
+    from .checkpoint import CheckpointError
+    from .environment import EnvironmentFailure
+
+    if isinstance(err, EnvironmentFailure):
+        return EXIT_ENVIRONMENT, str(err)
+    if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EDQUOT):
+        where = f"{err.filename}: " if err.filename else ""
+        return EXIT_ENVIRONMENT, (f"{where}disk full ({err.strerror or err}): free space (or point the run/cache "
+                                  f"folder elsewhere) and rerun; finished work is kept and runs resume")
+    if isinstance(err, (UserError, ValueError, KeyError, CheckpointError, OSError)):
+        text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
+        if isinstance(err, OSError) and err.filename and str(err.filename) not in text:
+            text = f"{err.filename}: {text}"
+        return EXIT_BAD_INPUT, text
+    return None
 
 
 def _profile_arg(p: argparse.ArgumentParser) -> None:
@@ -166,14 +189,23 @@ def _decoding_args(p: argparse.ArgumentParser, num: bool) -> None:
 
 
 def _set_threads(args: argparse.Namespace) -> None:
-    if getattr(args, "threads", None):
+    """Check ``--threads`` and ``--device`` before any work; set the torch thread count."""
+    threads = getattr(args, "threads", None)
+    if threads is not None and threads < 1:
+        raise UserError(f"--threads must be >= 1, got {threads}")
+    if getattr(args, "device", None):
+        from .training.distributed import resolve_device
+
+        args.device = str(resolve_device(args.device))
+    if threads:
         import torch
 
-        torch.set_num_threads(args.threads)
+        torch.set_num_threads(threads)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="crt", description=__doc__)
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error (anywhere on the line)")
     sub = parser.add_subparsers(dest="command", required=True)
 
     data = sub.add_parser("data", help="dataset tools: synth, validate, split, stats")
@@ -196,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = dsub.add_parser("split", help="split en.train by image into train/valid; write manifest and vocabulary")
     p.add_argument("dir")
     _profile_arg(p)
-    p.add_argument("--out", default=None, help="where manifest.json and vocab.json go (default DIR/splits/seedN)")
+    p.add_argument("--out", default=None, help="where manifest.json and vocab.json go (default cache/splits/<DIR name>-<hash>/seedN; the dataset folder is never written)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.set_defaults(func=cmd_data_split)
 
@@ -262,8 +294,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """One error path: a user error exits 2, an environment failure 3, each with one line and no traceback
+    (``--debug`` anywhere on the command line shows it); anything else is a bug and keeps its traceback."""
     from .config import get_profile  # noqa: F401  (fail early if the package is broken)
 
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "lang", "x") is None:
@@ -273,9 +310,17 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except (UserError, ValueError, FileNotFoundError, OSError) as err:
-        print(f"crt: error: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    except Exception as err:
+        verdict = _classify(err)
+        if verdict is None or debug:
+            if verdict is None:
+                raise
+            import traceback
+
+            traceback.print_exc()
+        code, message = verdict
+        print(f"crt: error: {message}", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

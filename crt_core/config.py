@@ -10,6 +10,7 @@ Profiles (DESIGN section 3):
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -102,6 +103,8 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"
     bf16: bool = False
+    checkpoint_every_steps: int = 200          # last.pt every N optimiser steps (and at the end) ...
+    checkpoint_every_minutes: float | None = None   # ... and/or every M minutes of training, whichever comes first
 
 
 @dataclass
@@ -133,7 +136,8 @@ def _smoke() -> Profile:
         features=FeatureConfig(crop_size=96, grid_size=(160, 128), cache_dir="cache/features"),
         model=ModelConfig(d_model=32, n_heads=2, n_enc_layers=1, n_dec_layers=1, d_ff=64, dropout=0.0,
                           lstm_hidden=48, att_dim=32, embed_dim=32),
-        train=TrainConfig(epochs={"crt": 2, "ort": 2, "sat": 2, "aben": 2}, eval_every_samples=200),
+        train=TrainConfig(epochs={"crt": 2, "ort": 2, "sat": 2, "aben": 2}, eval_every_samples=200,
+                          checkpoint_every_steps=5),
         decode=DecodeConfig(beam_size=2, max_len=20),
         seeds=(0,),
     )
@@ -179,12 +183,51 @@ def get_profile(name: str) -> Profile:
         raise ValueError(f"unknown profile {name!r}; choose one of {sorted(PROFILES)}") from None
 
 
+def _coerce(item: str, key: str, value: Any, current: Any, hint: Any) -> Any:
+    """``value`` (parsed from ``--set``) as the field's type, or ValueError naming the option and the type."""
+    import typing
+
+    args = typing.get_args(hint)
+    optional = type(None) in args or current is None
+    if value is None:
+        if optional:
+            return None
+        raise ValueError(f"--set {item!r}: {key} cannot be null")
+    base = type(current) if current is not None else next((a for a in args if a is not type(None)), str)
+    base = typing.get_origin(base) or base
+    if base is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"--set {item!r}: {key} must be true or false, got {value!r}")
+        return value
+    if base is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"--set {item!r}: {key} must be an integer, got {value!r}")
+        return value
+    if base is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"--set {item!r}: {key} must be a number, got {value!r}")
+        return float(value)
+    if base is str:
+        if not isinstance(value, str):
+            value = json.dumps(value)   # e.g. data.data_root=2024 stays the folder name "2024"
+        return value
+    if base is tuple:
+        if not isinstance(value, list):
+            raise ValueError(f"--set {item!r}: {key} must be a JSON list, got {value!r}")
+        return tuple(value)
+    if base is dict and not isinstance(value, dict):
+        raise ValueError(f"--set {item!r}: {key} must be a JSON object, got {value!r}")
+    return value
+
+
 def apply_overrides(obj: Any, overrides: list[str]) -> Any:
     """Apply ``section.key=value`` overrides (``--set model.d_model=64``) to a profile or config, in place.
 
-    Values are parsed as JSON when they can be (numbers, lists, true/false/null), else kept as strings.
+    Values are parsed as JSON when they can be (numbers, lists, true/false/null), else kept as strings, and must
+    fit the field's type (``train.lr=abc`` and ``train.batch_size=1.5`` are errors naming the option); a profile
+    is then checked by :func:`validate_profile`.
     """
-    import json
+    import typing
 
     for item in overrides:
         if "=" not in item:
@@ -203,8 +246,48 @@ def apply_overrides(obj: Any, overrides: list[str]) -> Any:
         leaf = parts[-1]
         if not dataclasses.is_dataclass(target) or leaf not in {f.name for f in dataclasses.fields(target)}:
             raise ValueError(f"--set {item!r}: unknown field {key!r}")
-        current = getattr(target, leaf)
-        if isinstance(current, tuple) and isinstance(value, list):
-            value = tuple(value)
-        setattr(target, leaf, value)
+        hint = typing.get_type_hints(type(target)).get(leaf)
+        setattr(target, leaf, _coerce(item, key, value, getattr(target, leaf), hint))
+    if isinstance(obj, Profile):
+        validate_profile(obj)
     return obj
+
+
+def validate_profile(profile: Profile) -> Profile:
+    """Range checks of the values a run cannot work with; ValueError naming the field (``model.d_model``)."""
+    problems = []
+
+    def need(ok: bool, field_name: str, value: Any, what: str) -> None:
+        if not ok:
+            problems.append(f"{field_name}={value!r}: must be {what}")
+
+    m, t, d, dec = profile.model, profile.train, profile.data, profile.decode
+    for name in ("d_model", "n_heads", "d_ff", "feat_dim", "lstm_hidden", "att_dim", "embed_dim", "max_len",
+                 "max_regions", "geo_dim"):
+        need(getattr(m, name) >= 1, f"model.{name}", getattr(m, name), ">= 1")
+    for name in ("n_enc_layers", "n_dec_layers"):
+        need(getattr(m, name) >= 1, f"model.{name}", getattr(m, name), ">= 1")
+    if m.d_model >= 1 and m.n_heads >= 1:
+        need(m.d_model % m.n_heads == 0, "model.d_model", m.d_model, f"a multiple of model.n_heads={m.n_heads}")
+    need(0.0 <= m.dropout < 1.0, "model.dropout", m.dropout, "in [0, 1)")
+    need(t.lr > 0 and t.lr == t.lr, "train.lr", t.lr, "> 0")
+    need(t.batch_size >= 1, "train.batch_size", t.batch_size, ">= 1")
+    need(len(t.betas) == 2 and all(0 <= b < 1 for b in t.betas), "train.betas", t.betas, "two numbers in [0, 1)")
+    need(all(isinstance(v, int) and v >= 0 for v in t.epochs.values()), "train.epochs", t.epochs,
+         "integers >= 0 per method")
+    need(t.schedule in ("constant", "noam"), "train.schedule", t.schedule, "'constant' or 'noam'")
+    need(t.warmup >= 1, "train.warmup", t.warmup, ">= 1")
+    need(t.checkpoint_every_steps >= 1, "train.checkpoint_every_steps", t.checkpoint_every_steps, ">= 1")
+    need(t.checkpoint_every_minutes is None or t.checkpoint_every_minutes > 0, "train.checkpoint_every_minutes",
+         t.checkpoint_every_minutes, "> 0 or null")
+    need(0.0 <= t.label_smoothing < 1.0, "train.label_smoothing", t.label_smoothing, "in [0, 1)")
+    need(d.source in ("synthetic", "pfnpic"), "data.source", d.source, "'synthetic' or 'pfnpic'")
+    need(0.0 < d.valid_fraction < 1.0, "data.valid_fraction", d.valid_fraction, "in (0, 1)")
+    need(d.max_len >= 1, "data.max_len", d.max_len, ">= 1")
+    need(d.min_freq >= 1, "data.min_freq", d.min_freq, ">= 1")
+    need(d.max_context >= 0, "data.max_context", d.max_context, ">= 0")
+    need(dec.beam_size >= 1, "decode.beam_size", dec.beam_size, ">= 1 (1 is greedy)")
+    need(dec.max_len >= 1, "decode.max_len", dec.max_len, ">= 1")
+    if problems:
+        raise ValueError(f"profile {profile.name!r}: " + "; ".join(problems))
+    return profile

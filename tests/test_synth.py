@@ -80,6 +80,9 @@ def test_images_do_not_depend_on_dataset_size(small_dataset: Path, tmp_path: Pat
 
 
 def test_stale_numbered_images_are_removed(tmp_path: Path) -> None:
+    from crt_core.data.ownership import mark_as_ours
+
+    mark_as_ours(tmp_path)          # a folder an earlier, larger generation made
     (tmp_path / "image_file").mkdir()
     (tmp_path / "image_file" / "7.png").write_bytes(b"old")
     (tmp_path / "image_file" / "notes.txt").write_text("keep")

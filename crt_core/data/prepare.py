@@ -22,13 +22,16 @@ def _synth_stamp(cfg: DataConfig, seed: int) -> dict:
 
 def ensure_dataset(cfg: DataConfig, seed: int = 0, progress: bool = True) -> Path:
     """The dataset folder for ``cfg``, generating the synthetic data when it is absent or was made with other
-    settings. Raises :class:`DatasetMissing` with placement instructions for a missing real dataset."""
+    settings. Raises :class:`DatasetMissing` with placement instructions for a missing real dataset.
+
+    Synthetic data is generated only into a folder that is absent, empty or marked as made by the generator
+    (:mod:`.ownership`); a folder of someone's data raises :class:`~.ownership.NotOurFolder` and is not touched."""
     root = resolve(cfg.data_root)
     if cfg.source == "pfnpic":
         if not (root / "en.train.jsonl").is_file() or not (root / "en.validation.jsonl").is_file():
             raise DatasetMissing(
                 f"{root}: PFN-PIC not found (expected en.train.jsonl, en.validation.jsonl and image_file/). "
-                "Run `python data_scripts/fetch_pfn_pic.py --out {root}` online, or download dataset-main.zip "
+                f"Run `python data_scripts/fetch_pfn_pic.py --out {root}` online, or download dataset-main.zip "
                 "from figshare article 23675100 and unpack its dataset/ folder there; then `crt data validate`.")
         return root
     if cfg.source != "synthetic":
@@ -41,8 +44,10 @@ def ensure_dataset(cfg: DataConfig, seed: int = 0, progress: bool = True) -> Pat
                 return root
         except (json.JSONDecodeError, UnicodeDecodeError):
             pass
+    from .ownership import check_generation_target
     from .synth import generate_dataset
 
+    check_generation_target(root)
     generate_dataset(root, cfg, seed=seed, progress=progress)
     tmp = stamp_file.with_suffix(".tmp")
     tmp.write_text(json.dumps(stamp, sort_keys=True), encoding="utf-8")

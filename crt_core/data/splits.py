@@ -77,10 +77,22 @@ class Splits:
         return getattr(self, name)
 
 
+def splits_cache_dir(data_dir: str | Path, data_cfg: DataConfig, cache_root: str | Path | None = None) -> Path:
+    """Where the derived split files of ``data_dir`` go: ``CACHE/splits/<folder name>-<path hash>/seed<N>``
+    (``CACHE`` = ``cache_root``, default the project's ``cache/``)."""
+    from ..paths import resolve
+
+    data_dir = Path(data_dir).resolve()
+    root = Path(cache_root) if cache_root is not None else resolve("cache")
+    key = hashlib.sha256(str(data_dir).encode("utf-8")).hexdigest()[:12]
+    return root / "splits" / f"{data_dir.name}-{key}" / f"seed{data_cfg.split_seed}"
+
+
 def build_splits(data_dir: str | Path, data_cfg: DataConfig, out_dir: str | Path | None = None,
                  lang: str = "en") -> Splits:
     """Read en.train/en.validation, split en.train by image, build the vocabulary on train and write
-    ``manifest.json`` and ``vocab.json`` into ``out_dir`` (default ``DATA/splits/seed<N>``)."""
+    ``manifest.json`` and ``vocab.json`` into ``out_dir`` (default :func:`splits_cache_dir`: under the cache, never
+    into the dataset folder, which is read-only to the tool)."""
     from .loading import load_scenes
 
     data_dir = Path(data_dir)
@@ -106,7 +118,7 @@ def build_splits(data_dir: str | Path, data_cfg: DataConfig, out_dir: str | Path
                           for k, v in vocab.coverage(i for s in sc for o in s.objects for i in o.instructions).items()
                           if k in ("oov_rate", "truncated")}},
     }
-    out = Path(out_dir) if out_dir is not None else data_dir / "splits" / f"seed{data_cfg.split_seed}"
+    out = Path(out_dir) if out_dir is not None else splits_cache_dir(data_dir, data_cfg)
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / "manifest.json.tmp"
     tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True), encoding="utf-8")

@@ -115,12 +115,17 @@ def generator_settings(cfg: DataConfig, seed: int) -> dict[str, Any]:
 def generate_dataset(out_dir: str | Path, data_cfg: DataConfig, seed: int, progress: bool = True) -> dict:
     """Write the synthetic PFN-PIC to ``out_dir`` and return its statistics plus timing.
 
-    Numbered PNGs in ``out_dir/image_file`` beyond this dataset's images (left by an earlier, larger run) are
+    ``out_dir`` must be absent, empty or made by this generator (:mod:`.ownership`), else
+    :class:`~.ownership.NotOurFolder`. Numbered PNGs in ``out_dir/image_file`` beyond this dataset's images (left by an earlier, larger run) are
     removed so the folder holds exactly this dataset."""
     from .stats import dataset_statistics
 
+    from .ownership import check_generation_target, mark_as_ours
+
     _check_config(data_cfg)
     out = Path(out_dir)
+    check_generation_target(out)     # never overwrite a folder the generator did not make (a user's data)
+    mark_as_ours(out)
     img_dir = out / IMAGE_DIR
     img_dir.mkdir(parents=True, exist_ok=True)
     layout = default_bin_layout(data_cfg.image_width, data_cfg.image_height)

@@ -16,6 +16,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ..environment import JAVA_TIMEOUT_ENV, JavaError, java_timeout
+
+_FIX = (f"install Java 17 (e.g. apt-get install openjdk-17-jre-headless) or put a working `java` first on "
+        f"PATH; raise ${JAVA_TIMEOUT_ENV} (seconds) if the machine is just slow")
+
 
 # ----------------------------------------------------------------------------------------------------------------
 # Java helpers
@@ -31,8 +36,8 @@ def require_java(java: str = "java") -> str:
     """Absolute path of the ``java`` executable, or a clear error (PTBTokenizer and METEOR need it)."""
     path = shutil.which(java)
     if path is None:
-        raise RuntimeError(f"{java!r} not found on PATH: pycocoevalcap's PTBTokenizer and METEOR need Java "
-                           "(Java 17 is known to work)")
+        raise JavaError(f"{java!r} not found on PATH: pycocoevalcap's PTBTokenizer and METEOR need Java "
+                        "(Java 17 is known to work); install it (apt-get install openjdk-17-jre-headless)")
     return path
 
 
@@ -74,14 +79,22 @@ def ptb_tokenize(sentences: Sequence[str], java: str = "java") -> list[str]:
     java_path = require_java(java)
     jar = _pycocoevalcap_dir() / "tokenizer" / STANFORD_CORENLP_3_4_1_JAR
     if not jar.is_file():
-        raise RuntimeError(f"PTBTokenizer jar missing: {jar}")
+        raise JavaError(f"PTBTokenizer jar missing: {jar} (reinstall pycocoevalcap)")
     lines = [_LINE_BREAKS.sub(" ", s) for s in sentences]
     cmd = [java_path, "-cp", str(jar), "edu.stanford.nlp.process.PTBTokenizer", "-preserveLines", "-lowerCase",
            "-encoding", "utf-8"]
-    proc = subprocess.run(cmd, input="\n".join(lines).encode("utf-8") + b"\n", capture_output=True)
+    timeout = java_timeout()
+    try:
+        proc = subprocess.run(cmd, input="\n".join(lines).encode("utf-8") + b"\n", capture_output=True,
+                              timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise JavaError(f"PTBTokenizer ({java_path}) did not finish within {timeout:g} s and was killed: "
+                        f"{_FIX}") from None
+    except OSError as err:
+        raise JavaError(f"PTBTokenizer: cannot start {java_path} ({err}): {_FIX}") from None
     if proc.returncode != 0:
-        raise RuntimeError(f"PTBTokenizer failed (exit {proc.returncode}): "
-                           f"{proc.stderr.decode('utf-8', 'replace')[-2000:]}")
+        raise JavaError(f"PTBTokenizer ({java_path}) failed (exit {proc.returncode}): "
+                        f"{proc.stderr.decode('utf-8', 'replace')[-500:].strip()}; {_FIX}")
     out = proc.stdout.decode("utf-8").split("\n")
     if out and out[-1] == "":
         out = out[:-1]
@@ -108,11 +121,16 @@ class Meteor:
         meteor_dir = _pycocoevalcap_dir() / "meteor"
         jar = meteor_dir / "meteor-1.5.jar"
         if not jar.is_file():
-            raise RuntimeError(f"METEOR jar missing: {jar}")
+            raise JavaError(f"METEOR jar missing: {jar} (reinstall pycocoevalcap)")
         self._stderr = tempfile.TemporaryFile()
-        self._proc: subprocess.Popen | None = subprocess.Popen(
-            [java_path, "-jar", f"-Xmx{max_heap}", jar.name, "-", "-", "-stdio", "-l", "en", "-norm"],
-            cwd=meteor_dir, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr)
+        self._java, self._timed_out = java_path, False
+        try:
+            self._proc: subprocess.Popen | None = subprocess.Popen(
+                [java_path, "-jar", f"-Xmx{max_heap}", jar.name, "-", "-", "-stdio", "-l", "en", "-norm"],
+                cwd=meteor_dir, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr)
+        except OSError as err:
+            self._proc = None
+            raise JavaError(f"METEOR: cannot start {java_path} ({err}): {_FIX}") from None
 
     def _ask(self, line: str) -> str:
         proc = self._proc
@@ -132,9 +150,18 @@ class Meteor:
         proc = self._proc
         code = proc.poll() if proc is not None else None
         self._stderr.seek(0)
-        err = self._stderr.read().decode("utf-8", "replace")[-2000:]
+        err = self._stderr.read().decode("utf-8", "replace")[-500:].strip()
         self.close()
-        return RuntimeError(f"METEOR process failed ({what}; exit code {code}): {err}")
+        if self._timed_out:
+            return JavaError(f"METEOR ({self._java}) did not answer within {java_timeout():g} s and was killed: "
+                             f"{_FIX}")
+        return JavaError(f"METEOR process ({self._java}) failed ({what}; exit code {code}): {err}; {_FIX}")
+
+    def _kill_hung(self) -> None:
+        proc = self._proc
+        if proc is not None and proc.poll() is None:
+            self._timed_out = True
+            proc.kill()
 
     def score(self, candidates: Sequence[str], references: Sequence[Sequence[str]]) -> tuple[float, list[float]]:
         """Corpus METEOR and per-sample scores for tokenised candidates and their references."""
@@ -144,10 +171,18 @@ class Meteor:
         def clean(text: str) -> str:
             return " ".join(text.replace("|||", " ").split())
 
-        stats = [self._ask(" ||| ".join(["SCORE", *(clean(r) for r in refs), clean(cand)]))
-                 for cand, refs in zip(candidates, references)]
-        first = self._ask(" ||| ".join(["EVAL", *stats]))
-        answers = [first] + [self._ask_more() for _ in range(len(stats))]
+        import threading
+
+        watchdog = threading.Timer(java_timeout(), self._kill_hung)   # a hung JVM: kill it, readline returns b""
+        watchdog.daemon = True
+        watchdog.start()
+        try:
+            stats = [self._ask(" ||| ".join(["SCORE", *(clean(r) for r in refs), clean(cand)]))
+                     for cand, refs in zip(candidates, references)]
+            first = self._ask(" ||| ".join(["EVAL", *stats]))
+            answers = [first] + [self._ask_more() for _ in range(len(stats))]
+        finally:
+            watchdog.cancel()
         try:
             values = [float(a) for a in answers]
         except ValueError:

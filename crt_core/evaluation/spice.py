@@ -104,10 +104,14 @@ def run_spice(candidates: Mapping[str, str], references: Mapping[str, list[str]]
                                        for k in ids]), encoding="utf-8")
         cmd = spice_command(spice_jar, lib, in_file, out_file, java=require_java(java),
                             java_major=java_major_version(java))
+        from ..environment import JavaError, java_timeout
+
+        timeout = java_timeout() if timeout is None else timeout
         try:
             proc = subprocess.run(cmd, capture_output=True, timeout=timeout, cwd=spice_jar.parent)
         except subprocess.TimeoutExpired:
-            raise RuntimeError(f"SPICE timed out after {timeout} s") from None
+            raise JavaError(f"SPICE timed out after {timeout:g} s and was killed (raise $CRT_JAVA_TIMEOUT if the "
+                            f"machine is just slow)") from None
         if proc.returncode != 0 or not out_file.is_file():
             raise RuntimeError(f"SPICE failed (exit {proc.returncode}): "
                                f"{proc.stderr.decode('utf-8', 'replace')[-2000:]}")

@@ -17,10 +17,16 @@ def resolve_device(name: str, local_rank: int = 0) -> torch.device:
     """``auto`` → ``cuda:<local_rank>`` when CUDA is available, else ``cpu``; ``cuda`` without CUDA raises."""
     if name == "auto":
         return torch.device(f"cuda:{local_rank}") if torch.cuda.is_available() else torch.device("cpu")
-    device = torch.device(name)
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError) as err:
+        raise ValueError(f"--device/train.device {name!r}: not a device ({err}); use auto, cpu, cuda or "
+                         f"cuda:N") from None
+    if device.type not in ("cpu", "cuda"):
+        raise ValueError(f"--device/train.device {name!r}: only auto, cpu, cuda and cuda:N are supported")
     if device.type == "cuda":
         if not torch.cuda.is_available():
-            raise RuntimeError(f"train.device={name!r} but CUDA is not available; use 'auto' or 'cpu'")
+            raise ValueError(f"train.device={name!r} but CUDA is not available; use 'auto' or 'cpu'")
         if device.index is None:
             device = torch.device(f"cuda:{local_rank}")
     return device

@@ -48,7 +48,7 @@ class RunData:
 
 def prepare_run_data(profile: Profile, data_dir: str | Path | None = None, device: str = "cpu") -> RunData:
     """Splits, vocabulary and cached features of ``profile.data`` (built on first use)."""
-    from ..data.splits import build_splits
+    from ..data.splits import build_splits, splits_cache_dir
     from ..features import load_or_build_features
     from ..paths import resolve
 
@@ -58,7 +58,8 @@ def prepare_run_data(profile: Profile, data_dir: str | Path | None = None, devic
         root = ensure_dataset(profile.data)      # the synthetic data is generated on first use
     else:
         root = resolve(data_dir)
-    splits = build_splits(root, profile.data)
+    cache_root = resolve(profile.features.cache_dir).parent     # splits/ beside features/, not in the data folder
+    splits = build_splits(root, profile.data, out_dir=splits_cache_dir(root, profile.data, cache_root))
     scenes = splits.train + splits.valid + splits.test
     store = load_or_build_features(scenes, root, profile.features, profile.data, device=device)
     provenance = {"data_dir": str(root), "manifest_counts": splits.manifest.get("counts"),

@@ -12,7 +12,8 @@ What a run does (the paper's section V-A and Table I unless said otherwise):
 - Every ``eval_every_samples`` training samples, and once at the end, the valid split is greedy-decoded (one
   sentence per (image, object)) and scored (:mod:`.validation`); the checkpoint with the best selection metric
   is kept as ``best.pt``. The selection metric is SPICE when it can be computed and CIDEr-D otherwise.
-- ``last.pt`` is written every ``checkpoint_every`` optimiser steps and at the end. It holds everything needed to
+- ``last.pt`` is written every ``train.checkpoint_every_steps`` optimiser steps (and every ``checkpoint_every_minutes``
+  when set), and at the end. It holds everything needed to
   continue *bit-identically*: configs, model, optimiser, schedule step, every RNG state (per rank under DDP), the
   data order and the position within it, best-so-far, the curves and the partial loss window.
 - Curves go to ``RUN/curves/loss.jsonl`` and ``RUN/curves/valid.jsonl``, rewritten at every checkpoint (so they
@@ -39,6 +40,7 @@ from ..checkpoint import (CheckpointError, atomic_write_text, capture_rng_states
                           restore_rng_states, save_checkpoint, seed_everything)
 from ..config import Profile
 from ..models.base import CaptionModel
+from ..runlock import run_lock
 from .distributed import (DistContext, autocast_context, barrier, gather_objects, init_distributed,
                           mean_over_ranks, resolve_device)
 from .feeder import RunData, TrainingData, epochs_for, max_train_samples, prepare_run_data, subset_samples
@@ -75,7 +77,7 @@ def write_curves(run_dir: Path, state: RunState) -> None:
 
 
 def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed: int, run_dir: str | Path,
-              data: RunData | None = None, *, device: str | None = None, checkpoint_every: int = 200,
+              data: RunData | None = None, *, device: str | None = None, checkpoint_every: int | None = None,
               log_every: int = 10, score_fn: ScoreFn | None = None, progress: bool = True, resume: bool = True,
               eval_batch_size: int = 64, deterministic: bool | None = None,
               step_hook: StepHook | None = None) -> dict[str, Any]:
@@ -90,29 +92,32 @@ def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed
     read each rank's weights).
     """
     run_dir = Path(run_dir)
+    if checkpoint_every is None:
+        checkpoint_every = profile.train.checkpoint_every_steps
     if checkpoint_every < 1 or log_every < 1:
         raise ValueError(f"checkpoint_every and log_every must be >= 1, got {checkpoint_every}, {log_every}")
     ctx = init_distributed(device or profile.train.device)
     dev = resolve_device(device or profile.train.device, ctx.local_rank)
-    if data is None:
-        data = prepare_run_data(profile, device=str(dev))
-    if not data.valid:
-        raise ValueError("the valid split is empty: nothing to select a checkpoint on")
-    deterministic = dev.type == "cpu" if deterministic is None else deterministic
-    previous_det = torch.are_deterministic_algorithms_enabled()
-    torch.use_deterministic_algorithms(deterministic)
-    try:
-        run = _Run(profile, method, streams, seed, run_dir, data, dev, ctx, score_fn, eval_batch_size)
-        finished = run.restore() if resume else None
-        if finished is not None:
-            return finished
-        return run.train(checkpoint_every, log_every, progress and ctx.is_main, step_hook)
-    finally:
-        torch.use_deterministic_algorithms(previous_det)
-        if ctx.owns_group:
-            import torch.distributed as dist
+    with run_lock(run_dir, enabled=ctx.is_main):      # one process per run folder (crt_core.runlock)
+        if data is None:
+            data = prepare_run_data(profile, device=str(dev))
+        if not data.valid:
+            raise ValueError("the valid split is empty: nothing to select a checkpoint on")
+        deterministic = dev.type == "cpu" if deterministic is None else deterministic
+        previous_det = torch.are_deterministic_algorithms_enabled()
+        torch.use_deterministic_algorithms(deterministic)
+        try:
+            run = _Run(profile, method, streams, seed, run_dir, data, dev, ctx, score_fn, eval_batch_size)
+            finished = run.restore() if resume else None
+            if finished is not None:
+                return finished
+            return run.train(checkpoint_every, log_every, progress and ctx.is_main, step_hook)
+        finally:
+            torch.use_deterministic_algorithms(previous_det)
+            if ctx.owns_group:
+                import torch.distributed as dist
 
-            dist.destroy_process_group()
+                dist.destroy_process_group()
 
 
 class _Run:
@@ -153,6 +158,7 @@ class _Run:
         self.state = RunState(next_eval_at=train_cfg.eval_every_samples if train_cfg.eval_every_samples > 0 else -1)
         self.last_path, self.best_path = run_dir / "last.pt", run_dir / "best.pt"
         self.resumed_from: int | None = None
+        self.last_written_at = time.monotonic()
         self.score_fn, self.scorer_note = score_fn, None
         if score_fn is None and ctx.is_main:
             self.score_fn, _, self.scorer_note = default_validation_scorer()
@@ -216,7 +222,7 @@ class _Run:
                     self.validate()
                     while state.next_eval_at <= state.samples_seen:
                         state.next_eval_at += self.train_cfg.eval_every_samples
-                if state.step % checkpoint_every == 0:
+                if state.step % checkpoint_every == 0 or self.checkpoint_due_by_time():
                     self.write_last(finished=False)
                 steps_here += 1
                 bar.update(1)
@@ -294,7 +300,16 @@ class _Run:
         state.last_eval_step = state.step
         barrier(self.ctx)
 
+    def checkpoint_due_by_time(self) -> bool:
+        """``train.checkpoint_every_minutes`` has passed since the last ``last.pt`` (single-process runs only:
+        under DDP the ranks would disagree on the clock; the step interval applies there)."""
+        minutes = getattr(self.train_cfg, "checkpoint_every_minutes", None)
+        if not minutes or self.ctx.enabled:
+            return False
+        return time.monotonic() - self.last_written_at >= 60.0 * minutes
+
     def write_last(self, finished: bool) -> None:
+        self.last_written_at = time.monotonic()
         rng = gather_objects(self.ctx, capture_rng_states())
         if self.ctx.is_main:
             save_checkpoint(self.last_path, {

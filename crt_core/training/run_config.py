@@ -63,7 +63,8 @@ def run_model_config(profile: Profile, method: str, streams: Sequence[str] | Non
 
 
 # Settings that cannot change what a run computes (or are recorded elsewhere): resuming ignores them.
-NOT_IN_FINGERPRINT = (("seeds",), ("train", "device"), ("features", "cache_dir"), ("features", "batch_size"))
+NOT_IN_FINGERPRINT = (("seeds",), ("train", "device"), ("train", "checkpoint_every_steps"),
+                      ("train", "checkpoint_every_minutes"), ("features", "cache_dir"), ("features", "batch_size"))
 
 
 def run_fingerprint(run_config: Mapping[str, Any]) -> dict[str, Any]:
