@@ -101,8 +101,12 @@ def _decoding_from_args(args: argparse.Namespace, default: str) -> "Any":
 
     if args.sample and args.beam is not None:
         raise UserError("choose one of --beam K and --sample, not both")
+    if args.beam is not None and args.beam < 1:
+        raise UserError(f"--beam must be >= 1 (1 is greedy), got {args.beam}")
+    if getattr(args, "num", 1) != 1 and not (args.sample or default == "sample"):
+        raise UserError("--num N needs --sample (greedy and beam search give one sentence)")
     method = "sample" if args.sample else ("beam" if args.beam is not None else default)
-    return Decoding(method=method, beam_size=args.beam or 3, top_p=args.top_p, num=getattr(args, "num", 1),
+    return Decoding(method=method, beam_size=args.beam if args.beam is not None else 3, top_p=args.top_p, num=getattr(args, "num", 1),
                     max_len=args.max_len, seed=args.seed)
 
 
@@ -119,6 +123,9 @@ def cmd_generate(args: argparse.Namespace) -> int:
         target = parse_box(args.target, "--target")
         context = load_context_boxes(args.context) if args.context else ([] if args.no_context else None)
         gen = load_generator(args.checkpoint, data_dir=args.data, device=args.device)
+        if args.attention and gen.method not in ("crt", "ort"):
+            raise UserError(f"--attention: a {gen.method.upper()} checkpoint has no attention over regions "
+                            f"(CRT and ORT only)")
         result = generate_for_image(gen, args.image, target, args.dest, context=context, decoding=decoding,
                                     data_dir=args.data, with_attention=args.attention)
     except GenerateError as err:

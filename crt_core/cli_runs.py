@@ -36,7 +36,16 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from .training import evaluate_run
 
-    out = evaluate_run(args.run_dir, split=args.split, checkpoint=args.checkpoint, device=args.device)
+    run_dir = Path(args.run_dir)
+    if not run_dir.is_dir():
+        raise ValueError(f"{run_dir}: run folder not found")
+    ckpt = run_dir / args.checkpoint
+    if not ckpt.is_file():
+        raise ValueError(f"{ckpt}: checkpoint not found (checkpoints are not committed; train the run with "
+                         f"`crt train`, or pass --checkpoint)")
+    out_dir = Path(args.out) if args.out else ckpt.parent
+    out = evaluate_run(run_dir, split=args.split, checkpoint=args.checkpoint, device=args.device, out_dir=out_dir)
+    print(f"# metrics written to {out_dir / f'metrics_{args.split}.json'}")
     print(json.dumps({k: out[k] for k in ("split", "checkpoint", "step", "metrics", "spice_status")}, indent=1))
     return 0
 
@@ -46,6 +55,8 @@ def cmd_grid(args: argparse.Namespace) -> int:
 
     profile = _profile(args)
     specs = grid(profile, methods=tuple(args.method or METHODS), conditions=tuple(args.condition or ABLATIONS))
+    if args.condition:      # restrict: (g) only when asked for
+        specs = [s for s in specs if s.condition in args.condition]
     if args.shard:
         specs = take_shard(specs, *parse_shard(args.shard))
     print(f"{len(specs)} runs in this shard")
@@ -75,14 +86,19 @@ def add_run_commands(sub) -> None:
     p = sub.add_parser("evaluate", help="decode a split with a run's checkpoint and score it")
     p.add_argument("run_dir")
     p.add_argument("--split", default="test", choices=["train", "valid", "test"])
-    p.add_argument("--checkpoint", default="best.pt")
+    p.add_argument("--checkpoint", default="best.pt",
+                   help="file name in RUN_DIR, or a path to another run's checkpoint (then the metrics are written "
+                        "beside that checkpoint, not into RUN_DIR, unless --out)")
+    p.add_argument("--out", default=None, metavar="DIR", help="where metrics_<split>.json and predictions go "
+                                                              "(default: the checkpoint's folder)")
     p.add_argument("--device", default=None)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("grid", help="the experiment grid (method × condition × seed); finished runs are skipped")
     _common(p)
     p.add_argument("--method", action="append", choices=list(METHODS), help="restrict (repeatable)")
-    p.add_argument("--condition", action="append", choices=list(ABLATIONS), help="restrict (repeatable)")
+    p.add_argument("--condition", action="append", choices=list(ABLATIONS),
+                   help="restrict to these conditions (repeatable); (g) runs only when named")
     p.add_argument("--shard", default=None, metavar="I/N", help="run every N-th spec starting at I (1-based)")
     p.add_argument("--results", default="results/runs")
     p.add_argument("--quiet", action="store_true")

@@ -14,7 +14,8 @@ A run folder holds:
   ``dest_accuracy``/``dest_coverage`` (×100), the synthetic target checks ``target_category_accuracy``,
   ``target_colour_accuracy``, ``target_both_accuracy`` (×100; ``null`` without metadata), ``selection_metric``,
   ``best_step``, timings, decode settings.
-  It is written last; with ``best.pt`` beside it, the run counts as finished (:func:`is_finished`).
+  It is written last; with ``best.pt`` beside it, the run counts as finished (:func:`is_finished`), and is
+  reused only when its ``config.json`` matches the grid's profile (:func:`check_finished_run`; else refused).
 
 Aggregation reports mean ± std over seeds with **ddof = 1** (the sample standard deviation, as is usual for
 "mean ± std of 5 runs"), plus a percentile bootstrap confidence interval of the mean.
@@ -31,6 +32,7 @@ import numpy as np
 import pandas as pd
 
 from .config import ABLATIONS, METHODS, Profile
+from .checkpoint import read_json
 from .data.records import Scene, ref_key
 
 PAPER_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE")
@@ -86,6 +88,49 @@ def is_finished(run_dir: Path) -> bool:
     return (run_dir / "metrics.json").is_file() and (run_dir / "best.pt").is_file()
 
 
+FINGERPRINT_SKIP = ("vocab_size", "feat_dim", "method", "streams")   # set from the data or the spec, compared apart
+
+
+def finished_config_mismatch(run_dir: Path, profile: Profile, spec: RunSpec) -> list[str]:
+    """How the stored ``config.json`` of a finished run differs from what ``profile`` and ``spec`` would train
+    (empty: the same run). Settings that cannot change a result (:data:`NOT_IN_FINGERPRINT`) are ignored, and so
+    are fields the stored config predates."""
+    from .training.run_config import run_fingerprint
+
+    config_file = run_dir / "config.json"
+    if not config_file.is_file():
+        return ["config.json missing (cannot tell how the run was made)"]
+    try:
+        stored = read_json(config_file)
+    except (ValueError, UnicodeDecodeError) as err:
+        return [f"config.json unreadable ({err})"]
+    expected = run_fingerprint({"profile": profile.to_dict()})["profile"]
+    diffs = []
+    for section, values in expected.items():
+        if not isinstance(values, dict):
+            continue
+        have = (stored.get("profile") or {}).get(section) or {}
+        for key, want in values.items():
+            if key in FINGERPRINT_SKIP or key not in have:
+                continue
+            if have[key] != want:
+                diffs.append(f"{section}.{key}: run has {have[key]!r}, profile {profile.name!r} has {want!r}")
+    want_streams = list(spec.streams) if spec.method == "crt" else None
+    for key, want in (("method", spec.method), ("seed", spec.seed), ("streams", want_streams)):
+        if want is not None and key in stored and stored[key] != want:
+            diffs.append(f"{key}: run has {stored[key]!r}, grid wants {want!r}")
+    return diffs
+
+
+def check_finished_run(run_dir: Path, profile: Profile, spec: RunSpec) -> None:
+    """Refuse (ValueError, exit 2) a finished run made with other settings instead of reporting it as this
+    profile's result."""
+    diffs = finished_config_mismatch(run_dir, profile, spec)
+    if diffs:
+        raise ValueError(f"{run_dir}: finished, but with other settings than this grid's: {'; '.join(diffs)}. "
+                         f"It is not reused; delete the folder to rerun it, or give another --results folder")
+
+
 def load_results(results_dir: str | Path, profile: str | None = None) -> pd.DataFrame:
     """One row per finished run: method, condition, seed, profile and every number in its metrics.json."""
     rows = []
@@ -93,13 +138,13 @@ def load_results(results_dir: str | Path, profile: str | None = None) -> pd.Data
         run_file = metrics_file.parent / "run.json"
         if not run_file.is_file():
             raise FileNotFoundError(f"{run_file}: missing beside {metrics_file}")
-        run = json.loads(run_file.read_text(encoding="utf-8"))
+        run = read_json(run_file)
         if profile is not None and run.get("profile") != profile:
             continue
-        metrics = json.loads(metrics_file.read_text(encoding="utf-8"))
+        metrics = read_json(metrics_file)
         listener_file = metrics_file.parent / "listener.json"     # written by crt_core.evaluation.listener.listener_table
         if listener_file.is_file():
-            metrics.update({k: v for k, v in json.loads(listener_file.read_text(encoding="utf-8")).items()
+            metrics.update({k: v for k, v in read_json(listener_file).items()
                             if k.startswith("listener_")})
         row = {"run_id": metrics_file.parent.name, "profile": run.get("profile"), "method": run.get("method"),
                "condition": run.get("condition"), "seed": run.get("seed")}
@@ -229,7 +274,8 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
 
     run_dir = Path(results_dir) / spec.run_id(profile.name)
     if is_finished(run_dir):
-        return json.loads((run_dir / "metrics.json").read_text(encoding="utf-8"))
+        check_finished_run(run_dir, profile, spec)
+        return read_json((run_dir / "metrics.json"))
     run_dir.mkdir(parents=True, exist_ok=True)
     _write_json(run_dir / "run.json", {"profile": profile.name, **asdict(spec), "streams": list(spec.streams)})
     t0 = time.perf_counter()
@@ -266,6 +312,9 @@ def run_grid(profile: Profile, specs: list[RunSpec], results_dir: str | Path = "
 
     results_dir = resolve(results_dir)
     todo = [s for s in specs if not is_finished(results_dir / s.run_id(profile.name))]
+    for spec in specs:              # refuse up front, before hours of training, a finished run of other settings
+        if spec not in todo:
+            check_finished_run(results_dir / spec.run_id(profile.name), profile, spec)
     if todo:
         data = data if data is not None else prepare_run_data(profile)
         with Scorer() as scorer:

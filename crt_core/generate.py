@@ -180,8 +180,10 @@ def decode_batch(gen: Generator, batch: FeatureBatch, decoding: Decoding,
     if decoding.method == "greedy":
         tokens = greedy_decode(gen.model, batch, max_len=decoding.max_len)[:, None]             # (B, 1, T)
     elif decoding.method == "beam":
+        # min_len=1: an instruction has at least one word; without it a wide beam keeps the empty hypothesis
+        # (EOS first, one cheap log-probability) and prints an empty sentence
         tokens = beam_search(gen.model, batch, beam_size=decoding.beam_size, max_len=decoding.max_len,
-                             length_penalty=decoding.length_penalty)[:, None]                   # (B, 1, T)
+                             length_penalty=decoding.length_penalty, min_len=1)[:, None]        # (B, 1, T)
     else:
         tokens = sample_decode(gen.model, batch, max_len=decoding.max_len, top_p=decoding.top_p,
                                num=decoding.num, generator=generator)                          # (B, num, T)
@@ -445,6 +447,25 @@ def _check_same_export(out_dir: Path, partial: Path, meta: dict[str, Any]) -> No
                 return
 
 
+def copy_verified(src: Path, dst: Path) -> None:
+    """``dst`` becomes a complete copy of ``src``: copied to a temporary name, fsync'ed, then renamed (a kill or a
+    full disk leaves no truncated ``dst``); an existing ``dst`` whose bytes differ (a truncated copy left by an
+    older version) is replaced."""
+    if dst.is_file() and dst.stat().st_size == src.stat().st_size and sha256_file(dst) == sha256_file(src):
+        return
+    tmp = dst.with_name(f".{dst.name}.partial")
+    try:
+        with open(src, "rb") as fin, open(tmp, "wb") as fout:
+            shutil.copyfileobj(fin, fout, 1 << 20)
+            fout.flush()
+            os.fsync(fout.fileno())
+        shutil.copystat(src, tmp)
+        os.replace(tmp, dst)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def _link_or_copy(src: Path, dst: Path) -> None:
     if dst.exists() or dst.is_symlink():
         return
@@ -551,12 +572,11 @@ def augment_dataset(gen: Generator, data_dir: str | Path, out_dir: str | Path, n
     seconds = time.perf_counter() - t0
     os.replace(partial, final)
     other_name = f"en.{'validation' if split == 'train' else 'train'}.jsonl"
-    if not (out_dir / other_name).exists():
-        shutil.copy2(data_dir / other_name, out_dir / other_name)
+    copy_verified(data_dir / other_name, out_dir / other_name)
     img_src = image_path_of(scenes[0], data_dir).parent if scenes else data_dir / "image_file"
     _link_or_copy(img_src, out_dir / "image_file")
-    if (data_dir / "bins.json").is_file() and not (out_dir / "bins.json").exists():
-        shutil.copy2(data_dir / "bins.json", out_dir / "bins.json")
+    if (data_dir / "bins.json").is_file():
+        copy_verified(data_dir / "bins.json", out_dir / "bins.json")
     summary = {"source": str(data_dir), "split": split, "out": str(out_dir), "images": len(scenes),
                "images_this_process": n_new, "resumed_images": len(done), **totals,
                "dropped_share": totals["dropped_destination"] / max(totals["generated"], 1),

@@ -106,3 +106,31 @@ def test_cli_augment_and_bad_input(smoke_crt_run, smoke_dataset, tmp_path, capsy
     assert "en.train.jsonl" in capsys.readouterr().err
     assert main(["augment", "--checkpoint", str(ckpt), "--data", str(smoke_dataset), "--out", str(out / "y"),
                  "--num", "0"]) == 2
+
+
+def test_kill_during_the_copy_leaves_no_truncated_file_and_a_rerun_repairs_it(gen, smoke_dataset, tmp_path,
+                                                                              monkeypatch):
+    """Issue 16 item 6: the copied split goes to a temporary name and is renamed; a truncated copy left behind
+    (by a kill or a full disk in an older version) is detected by its hash and replaced on the rerun."""
+    import shutil
+
+    from crt_core import generate as generate_module
+
+    out = tmp_path / "out"
+    dec = dict(num=1, decoding=Decoding("beam", beam_size=2), max_images=1, progress=False)
+    real_copy = shutil.copyfileobj
+
+    def torn(fin, fout, length=0):
+        fout.write(fin.read(100))
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(generate_module.shutil, "copyfileobj", torn)
+    with pytest.raises(OSError):
+        augment_dataset(gen, smoke_dataset, out, **dec)
+    assert not (out / "en.validation.jsonl").exists()           # never a truncated copy under the real name
+    assert not list(out.glob(".*.partial"))
+    monkeypatch.setattr(generate_module.shutil, "copyfileobj", real_copy)
+    (out / "en.validation.jsonl").write_bytes((smoke_dataset / "en.validation.jsonl").read_bytes()[:100])
+    augment_dataset(gen, smoke_dataset, out, **dec)                 # the rerun repairs it
+    assert (out / "en.validation.jsonl").read_bytes() == (smoke_dataset / "en.validation.jsonl").read_bytes()
+    assert validate_dataset(out).ok

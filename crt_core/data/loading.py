@@ -5,6 +5,8 @@ problem of a folder, images included) → this module (the loader that training,
 """
 from __future__ import annotations
 
+import errno
+
 import warnings
 from pathlib import Path
 
@@ -32,6 +34,8 @@ def load_scenes(data_dir: str | Path, name: str, clip_partial: bool = True, lang
         if other.is_file():  # an image in both splits would leak test images into training
             mark_cross_split_duplicates(check, first_lines(other))
     except OSError as err:
+        if err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EIO):
+            raise      # the machine's fault (disk full, I/O error), not bad input: the CLI exits 3
         raise DataError(getattr(err, "filename", None) or path, 0, FILE_FIELD,
                         f"cannot read the file: {err.strerror or err}") from None
     errors = check.errors

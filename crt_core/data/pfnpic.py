@@ -36,6 +36,8 @@ FILE_FIELD = "<file>"     # the field named by problems about a whole file (line
 LINE_FIELD = "<line>"     # ... and by problems about a whole line (not UTF-8, not JSON)
 SCENE_KEYS = ("image_file", "pcd_file", "objects")
 OBJECT_KEYS = ("dest_box", "bbox", "instructions")
+MAX_INSTRUCTION_WORDS = 200   # an instruction longer than this (whitespace words) is an error, not a sentence
+MAX_WORD_CHARS = 64           # ... and so is a "word" longer than this many characters
 BBOX_KEYS = ("x", "y", "width", "height")
 
 
@@ -185,6 +187,14 @@ def _parse_instructions(value: Any, path: str, out: ParsedLine) -> list[str] | N
             good = False
         elif not _is_unicode(text):
             out.error(f"{path}[{j}]", "not valid Unicode (a lone surrogate escape such as \\ud800)")
+            good = False
+        elif len(text.split()) > MAX_INSTRUCTION_WORDS:
+            out.error(f"{path}[{j}]", f"instruction of {len(text.split())} words: more than the limit of "
+                                      f"{MAX_INSTRUCTION_WORDS} (PFN-PIC's are about 5-40)")
+            good = False
+        elif max(len(w) for w in text.split()) > MAX_WORD_CHARS:
+            out.error(f"{path}[{j}]", f"a word of {max(len(w) for w in text.split())} characters: more than the "
+                                      f"limit of {MAX_WORD_CHARS}")
             good = False
     return list(value) if good else None
 

@@ -8,6 +8,8 @@ into training). ``validate_command`` is ``crt data validate DIR``: one line per 
 """
 from __future__ import annotations
 
+import errno
+
 import os
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -82,10 +84,11 @@ class FileCheck(_BySeverity):
     path: Path
     lines: list[ParsedLine] = field(default_factory=list)
     image_sizes: dict[str, tuple[int, int]] = field(default_factory=dict)  # image_file → (W, H)
+    file_problems: list[Problem] = field(default_factory=list)             # about the whole file (line 0)
 
     @property
     def problems(self) -> list[Problem]:
-        return [p for parsed in self.lines for p in parsed.problems]
+        return self.file_problems + [p for parsed in self.lines for p in parsed.problems]
 
 
 def check_split_file(path: str | Path, image_dir: str | Path, decode_images: bool = True,
@@ -101,6 +104,9 @@ def check_split_file(path: str | Path, image_dir: str | Path, decode_images: boo
     path, image_dir = Path(path), Path(image_dir)
     cache = {} if image_cache is None else image_cache
     check = FileCheck(path=path, lines=list(iter_parsed_lines(path, image_dir)))
+    if not check.lines:
+        check.file_problems.append(Problem(str(path), 0, FILE_FIELD, "empty split: the file holds no records "
+                                           "(every split needs at least one image)"))
     first_line: dict[str, int] = {}  # within-file duplicates
     for parsed in check.lines:
         name = parsed.image_file
@@ -216,6 +222,8 @@ def validate_dataset(data_dir: str | Path, langs: tuple[str, ...] = ("en",),
             try:
                 check = check_split_file(path, image_dir, decode_images, cache, check_images=check_images)
             except OSError as err:
+                if err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EIO):
+                    raise      # the machine's fault, not bad input: the CLI exits 3
                 report.problems.append(Problem(str(path), 0, FILE_FIELD,
                                                f"cannot read the file: {err.strerror or err}"))
                 continue

@@ -19,7 +19,10 @@ from ..tokens import BOS, BOS_ID, EOS, EOS_ID, PAD, PAD_ID, SPECIALS, UNK, UNK_I
 PTB_PUNCTUATION = {"''", "'", "``", "`", "-lrb-", "-rrb-", "-lcb-", "-rcb-", ".", "?", "!", ",", ":", "-", "--",
                    "...", ";"}
 _CLITIC = re.compile(r"(n't|'s|'re|'ve|'ll|'d|'m)\b")
-_WORD = re.compile(r"n't|[a-z0-9]+(?:[-/][a-z0-9]+)*|'[a-z]+|[^\sa-z0-9]")
+# Letters and digits of any script (accents kept: "café" is one token, as PTBTokenizer keeps it); CJK characters,
+# written without spaces, stay one token each (as before); anything else is one character.
+_L = r"[^\W_\u3040-\u30ff\u3400-\u9fff\uf900-\ufaff\uac00-\ud7af]"
+_WORD = re.compile(rf"n't|{_L}+(?:[-/]{_L}+)*|'{_L}+|\S")
 
 
 def tokenize(text: str) -> list[str]:

@@ -29,6 +29,7 @@ from typing import Any
 
 import pandas as pd
 
+from ..checkpoint import read_json
 from ..config import ABLATIONS, get_profile
 from ..experiments import PAPER_METRICS, aggregate, load_results
 from ..provenance import PROVENANCE_KEYS, collect_provenance, spice_line
@@ -317,8 +318,8 @@ def _parameters_run(results_dir: Path, profile: str) -> Path | None:
 
     dirs = [d for d in run_dirs(results_dir, profile) if (d / "config.json").is_file()] \
         if results_dir.is_dir() else []
-    crt = [d for d in dirs if json.loads((d / "run.json").read_text(encoding="utf-8")).get("method") == "crt"
-           and json.loads((d / "run.json").read_text(encoding="utf-8")).get("condition") == "g"]
+    crt = [d for d in dirs if read_json((d / "run.json")).get("method") == "crt"
+           and read_json((d / "run.json")).get("condition") == "g"]
     return (crt or dirs or [None])[0]
 
 
@@ -328,11 +329,11 @@ def table_parameters(results_dir: Path, profile: str, prov: dict[str, Any]) -> T
     notes = []
     params: Any = MISSING
     if run is not None:
-        cfg = json.loads((run / "config.json").read_text(encoding="utf-8"))
+        cfg = read_json((run / "config.json"))
         prof = cfg["profile"]
         metrics_file = run / "metrics.json"
         if metrics_file.is_file():
-            summary = json.loads(metrics_file.read_text(encoding="utf-8")).get("train_summary", {})
+            summary = read_json(metrics_file).get("train_summary", {})
             if is_number(summary.get("parameters")):
                 params = f"{summary['parameters'] / 1e6:.2f}M" + ("" if cfg.get("method") == "crt" else
                                                                  f" ({cfg.get('method')})")

@@ -34,12 +34,14 @@ def load_run_model(path: str | Path, device: str | torch.device = "cpu") -> tupl
 
 def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None = None, *,
                  checkpoint: str = "best.pt", decode: DecodeConfig | None = None, score_fn: ScoreFn | None = None,
-                 device: str | None = None, batch_size: int = 64, write: bool = True) -> dict[str, Any]:
+                 device: str | None = None, batch_size: int = 64, write: bool = True,
+                 out_dir: str | Path | None = None) -> dict[str, Any]:
     """Decode ``split`` with the run's checkpoint (beam search per ``DecodeConfig``) and score it.
 
     Returns ``{"split", "checkpoint", "step", "decode", "predictions": {ref_key: sentence}, "metrics": {...},
     "spice_status"}`` and, with ``write``, saves ``predictions_<split>.json`` and ``metrics_<split>.json`` in
-    the run directory. ``score_fn`` defaults to every metric of ``crt_core.evaluation.metrics.score``.
+    ``out_dir`` (default: the checkpoint's folder, so ``checkpoint`` from another run never writes into
+    ``run_dir``). ``score_fn`` defaults to every metric of ``crt_core.evaluation.metrics.score``.
     """
     from ..data.splits import references_of
 
@@ -67,10 +69,25 @@ def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None 
            "spice_status": getattr(result, "spice_status", None),
            "selection_metric": ckpt.get("selection_metric")}
     if write:
-        atomic_write_text(run_dir / f"predictions_{split}.json",
+        target = Path(out_dir) if out_dir is not None else (run_dir / checkpoint).parent
+        target.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(target / f"predictions_{split}.json",
                           json.dumps({k: out[k] for k in ("split", "checkpoint", "step", "decode", "predictions")},
                                      indent=1, sort_keys=True))
-        atomic_write_text(run_dir / f"metrics_{split}.json",
+        atomic_write_text(target / f"metrics_{split}.json",
                           json.dumps({k: v for k, v in out.items() if k != "predictions"}, indent=1,
                                      sort_keys=True))
     return out
+
+
+STALE_ON_RESTART = ("summary.json", "metrics.json", "predictions.jsonl", "metrics_*.json", "predictions_*.json")
+
+
+def remove_stale_outputs(run_dir: str | Path) -> list[str]:
+    """What a restarted run must not leave behind: outputs of the previous run (``metrics_test.json`` ...)."""
+    removed = []
+    for pattern in STALE_ON_RESTART:
+        for path in Path(run_dir).glob(pattern):
+            path.unlink()
+            removed.append(path.name)
+    return removed

@@ -36,7 +36,7 @@ from typing import Any, Callable, Sequence
 
 import torch
 
-from ..checkpoint import (CheckpointError, atomic_write_text, capture_rng_states, load_checkpoint,
+from ..checkpoint import (CheckpointError, atomic_write_text, read_json, capture_rng_states, load_checkpoint,
                           restore_rng_states, save_checkpoint, seed_everything)
 from ..config import Profile
 from ..models.base import CaptionModel
@@ -44,6 +44,7 @@ from ..runlock import run_lock
 from .distributed import (DistContext, autocast_context, barrier, gather_objects, init_distributed,
                           mean_over_ranks, resolve_device)
 from .feeder import RunData, TrainingData, epochs_for, max_train_samples, prepare_run_data, subset_samples
+from .evaluate import remove_stale_outputs
 from .objective import caption_loss, learning_rate, schedule_record
 from .run_config import check_same_run, data_fingerprint, run_fingerprint, run_model_config
 from .validation import (ScoreFn, choose_selection_metric, default_validation_scorer, finite_scores,
@@ -108,6 +109,8 @@ def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed
         torch.use_deterministic_algorithms(deterministic)
         try:
             run = _Run(profile, method, streams, seed, run_dir, data, dev, ctx, score_fn, eval_batch_size)
+            if not resume and ctx.is_main:
+                remove_stale_outputs(run_dir)        # --restart: no metrics of the previous run survive
             finished = run.restore() if resume else None
             if finished is not None:
                 return finished
@@ -172,7 +175,7 @@ class _Run:
         ckpt = load_checkpoint(self.last_path, map_location="cpu")
         check_same_run(self.last_path, ckpt, self.fingerprint)
         if ckpt.get("finished") and (self.run_dir / "summary.json").is_file():
-            return json.loads((self.run_dir / "summary.json").read_text(encoding="utf-8"))
+            return read_json((self.run_dir / "summary.json"))
         try:
             self.model.load_state_dict(ckpt["model"])
             self.optimizer.load_state_dict(ckpt["optimizer"])
