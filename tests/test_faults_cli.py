@@ -132,17 +132,19 @@ def test_disk_full_is_an_environment_failure_exit_3(tmp_path, capsys, monkeypatc
     assert "disk full" in err and "last.pt" in err
 
 
-def test_unknown_prediction_keys_and_object_indices_exit_2(tmp_path):
-    from crt_core.experiments import PredictionsError, load_predictions
+def test_unknown_prediction_keys_and_object_indices_exit_2(smoke_dataset, capsys, monkeypatch):
+    """Predictions for an image or an object index the scenes lack: one line naming the keys, exit 2."""
+    from crt_core import cli
+    from crt_core.data.loading import load_scenes
+    from crt_core.evaluation.target_check import target_check_scores
 
-    path = tmp_path / "predictions.jsonl"
-    path.write_text(json.dumps({"key": "nope.png#7", "dest_box": "tl", "prediction": "x", "references": ["y"]})
-                    + "\n")
-    from crt_core.evaluation.metrics import validate_inputs
-
-    preds = load_predictions(path)
-    with pytest.raises((PredictionsError, ValueError)):
-        validate_inputs({k: v["prediction"] for k, v in preds.items()}, {"1.png#0": ["a cup"]})
+    scenes = load_scenes(smoke_dataset, "validation")
+    bad = {"nope.png#0": "move the cup to the top left box",
+           f"{scenes[0].image_file}#99": "move the cup to the top left box"}
+    monkeypatch.setattr(cli, "cmd_data_stats", lambda args: target_check_scores(bad, scenes))
+    assert main(["data", "stats", str(smoke_dataset)]) == 2
+    err = _no_traceback(capsys)
+    assert "nope.png#0" in err and "#99" in err
 
 
 # --------------------------------------------------------------------------------------- 8. options that lie
