@@ -33,7 +33,7 @@ from .decoding import beam_search, greedy_decode
 from .geometry import displacement, sinusoidal_embedding
 from .models.attention import BoxEncoderLayer
 from .models.crt import CRTModel
-from .timing import _best_time, _interleaved_times, random_feature_batch  # noqa: F401 (re-exported)
+from .timing import best_time, interleaved_times, random_feature_batch
 
 PAPER_PARAMS = 59e6            # the paper's stated trainable parameter count
 ASSUMED_PAPER_VOCAB = 3000     # PFN-PIC en vocabulary: a few thousand words; our assumption, not a paper number
@@ -62,7 +62,7 @@ def bench_encoder_layer(batch_size: int = 15, n_regions: int = 32, d_model: int 
     def run_ref() -> None:
         ref(x).sum().backward()
 
-    t = _interleaved_times({"box": run_box, "box_geo": run_box_geo, "ref": run_ref}, repeats)
+    t = interleaved_times({"box": run_box, "box_geo": run_box_geo, "ref": run_ref}, repeats)
     return {
         "shape": f"batch {batch_size}, N {n_regions}, d {d_model}, {n_heads} heads, d_ff {d_ff}",
         "box_layer_ms": 1e3 * t["box"],
@@ -107,7 +107,7 @@ def bench_beam_cache(batch_size: int = 64, beam_size: int = 3, length: int = 20,
         with torch.no_grad():
             model.encode(batch)
 
-    t = _interleaved_times({"cached": lambda: beam_search(model, batch, use_cache=True, **kw),
+    t = interleaved_times({"cached": lambda: beam_search(model, batch, use_cache=True, **kw),
                             "full": lambda: beam_search(model, batch, use_cache=False, **kw),
                             "encode": encode}, repeats, warmup=0)
     return {
@@ -136,7 +136,7 @@ def bench_greedy_throughput(profiles: tuple[str, ...] = ("default", "paper"), ba
         model = _peaked_untrained(config, device, suppress_eos=True)
         batch = random_feature_batch(batch_size, config.max_regions, config.feat_dim, device=device)
         max_len = profile.decode.max_len
-        sec = _best_time(lambda: greedy_decode(model, batch, max_len), repeats)
+        sec = best_time(lambda: greedy_decode(model, batch, max_len), repeats)
         out[name] = {"d_model": config.d_model, "layers": f"{config.n_enc_layers}+{config.n_dec_layers}",
                      "params": model.num_parameters(), "batch": batch_size, "tokens": max_len + 1,
                      "seconds": sec, "sentences_per_s": batch_size / sec}

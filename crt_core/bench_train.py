@@ -19,7 +19,7 @@ from .models import build_model
 from .models.base import FeatureBatch
 from .training.distributed import autocast_context
 from .training.objective import caption_loss
-from .timing import _interleaved_times, random_feature_batch
+from .timing import interleaved_times, random_feature_batch
 from .training.precision import cpu_bf16_support
 
 VOCAB = 1000
@@ -63,7 +63,7 @@ def bench_training_throughput(profiles: tuple[str, ...] = ("default", "paper"),
                 loss.backward()
                 opt.step()
 
-            times = _interleaved_times({"fp32": lambda: step(False), "bf16": lambda: step(True)},
+            times = interleaved_times({"fp32": lambda: step(False), "bf16": lambda: step(True)},
                                        repeats=repeats.get(name, 2), warmup=1)
             rows[method] = {"params": model.num_parameters(), "batch": batch_size,
                             "fp32_ms_per_step": 1e3 * times["fp32"], "bf16_ms_per_step": 1e3 * times["bf16"],

@@ -21,7 +21,7 @@ def random_feature_batch(batch_size: int, n_regions: int, feat_dim: int, seed: i
     return FeatureBatch(feats, boxes, roles).to(device)
 
 
-def _best_time(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> float:
+def best_time(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> float:
     """Best-of-``repeats`` seconds per call (the minimum is the least disturbed by background load)."""
     for _ in range(warmup):
         fn()
@@ -33,7 +33,7 @@ def _best_time(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> float:
     return min(times)
 
 
-def _interleaved_times(fns: dict[str, Callable[[], Any]], repeats: int, warmup: int = 2) -> dict[str, float]:
+def interleaved_times(fns: dict[str, Callable[[], Any]], repeats: int, warmup: int = 2) -> dict[str, float]:
     """Best-of-``repeats`` seconds per call of each function, calls interleaved so that background load (other
     processes on the same cores) hits all alike; the minimum is the least disturbed estimate."""
     for _ in range(warmup):

@@ -15,7 +15,8 @@ What a run does (the paper's section V-A and Table I unless said otherwise):
   The selection metric is SPICE when it can be computed and CIDEr-D otherwise. The run stops on its plateau rule
   (``patience`` validations without a new best) or at its epoch cap (:mod:`.plateau`); summary.json says which
   (``stop_reason``) and where the best checkpoint is (``best_step``, ``best_epoch``).
-- ``last.pt`` is written every ``checkpoint_every`` optimiser steps and at the end. It holds everything needed to
+- ``last.pt`` is written every ``train.checkpoint_every_steps`` optimiser steps (and every
+  ``checkpoint_every_minutes`` when set), and at the end. It holds everything needed to
   continue *bit-identically*: configs, model, optimiser, schedule step, every RNG state (per rank under DDP), the
   data order and the position within it, best-so-far, the curves and the partial loss window.
 - Curves go to ``RUN/curves/loss.jsonl`` and ``RUN/curves/valid.jsonl``, rewritten at every checkpoint (so they
@@ -38,14 +39,16 @@ from typing import Any, Callable, Sequence
 
 import torch
 
-from ..checkpoint import (CheckpointError, atomic_write_text, capture_rng_states, load_checkpoint,
+from ..checkpoint import (CheckpointError, atomic_write_text, read_json, capture_rng_states, load_checkpoint,
                           restore_rng_states, save_checkpoint, seed_everything)
 from ..config import Profile
 from ..models.base import CaptionModel
+from ..runlock import run_lock
 from .distributed import (DistContext, autocast_context, barrier, broadcast_object, gather_objects,
                           init_distributed, mean_over_ranks, resolve_device)
 from .feeder import (GRID_METHODS, RunData, TrainingData, epochs_for, max_train_samples, prepare_run_data,
                      subset_samples)
+from .evaluate import remove_stale_outputs
 from .objective import caption_loss, learning_rate, schedule_record
 from .plateau import check_plateau_config, eval_interval, patience_exhausted, run_train_config
 from .precision import resolve_bf16
@@ -84,7 +87,7 @@ def write_curves(run_dir: Path, state: RunState) -> None:
 
 
 def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed: int, run_dir: str | Path,
-              data: RunData | None = None, *, device: str | None = None, checkpoint_every: int = 200,
+              data: RunData | None = None, *, device: str | None = None, checkpoint_every: int | None = None,
               log_every: int = 10, score_fn: ScoreFn | None = None, progress: bool = True, resume: bool = True,
               eval_batch_size: int = 64, deterministic: bool | None = None,
               step_hook: StepHook | None = None) -> dict[str, Any]:
@@ -99,29 +102,34 @@ def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed
     read each rank's weights).
     """
     run_dir = Path(run_dir)
+    if checkpoint_every is None:
+        checkpoint_every = profile.train.checkpoint_every_steps
     if checkpoint_every < 1 or log_every < 1:
         raise ValueError(f"checkpoint_every and log_every must be >= 1, got {checkpoint_every}, {log_every}")
     ctx = init_distributed(device or profile.train.device)
     dev = resolve_device(device or profile.train.device, ctx.local_rank)
-    if data is None:
-        data = prepare_run_data(profile, device=str(dev))
-    if not data.valid:
-        raise ValueError("the valid split is empty: nothing to select a checkpoint on")
-    deterministic = dev.type == "cpu" if deterministic is None else deterministic
-    previous_det = torch.are_deterministic_algorithms_enabled()
-    torch.use_deterministic_algorithms(deterministic)
-    try:
-        run = _Run(profile, method, streams, seed, run_dir, data, dev, ctx, score_fn, eval_batch_size)
-        finished = run.restore() if resume else None
-        if finished is not None:
-            return finished
-        return run.train(checkpoint_every, log_every, progress and ctx.is_main, step_hook)
-    finally:
-        torch.use_deterministic_algorithms(previous_det)
-        if ctx.owns_group:
-            import torch.distributed as dist
+    with run_lock(run_dir, enabled=ctx.is_main):      # one process per run folder (crt_core.runlock)
+        if data is None:
+            data = prepare_run_data(profile, device=str(dev))
+        if not data.valid:
+            raise ValueError("the valid split is empty: nothing to select a checkpoint on")
+        deterministic = dev.type == "cpu" if deterministic is None else deterministic
+        previous_det = torch.are_deterministic_algorithms_enabled()
+        torch.use_deterministic_algorithms(deterministic)
+        try:
+            run = _Run(profile, method, streams, seed, run_dir, data, dev, ctx, score_fn, eval_batch_size)
+            if not resume and ctx.is_main:
+                remove_stale_outputs(run_dir)        # --restart: no metrics of the previous run survive
+            finished = run.restore() if resume else None
+            if finished is not None:
+                return finished
+            return run.train(checkpoint_every, log_every, progress and ctx.is_main, step_hook)
+        finally:
+            torch.use_deterministic_algorithms(previous_det)
+            if ctx.owns_group:
+                import torch.distributed as dist
 
-            dist.destroy_process_group()
+                dist.destroy_process_group()
 
 
 class _Run:
@@ -169,6 +177,7 @@ class _Run:
         self.state = RunState(next_eval_at=self.eval_interval if self.eval_interval > 0 else -1)
         self.last_path, self.best_path = run_dir / "last.pt", run_dir / "best.pt"
         self.resumed_from: int | None = None
+        self.last_written_at = time.monotonic()
         self.score_fn, self.scorer_note = score_fn, None
         if score_fn is None and ctx.is_main:
             self.score_fn, _, self.scorer_note = default_validation_scorer()
@@ -182,7 +191,7 @@ class _Run:
         ckpt = load_checkpoint(self.last_path, map_location="cpu")
         check_same_run(self.last_path, ckpt, self.fingerprint)
         if ckpt.get("finished") and (self.run_dir / "summary.json").is_file():
-            return json.loads((self.run_dir / "summary.json").read_text(encoding="utf-8"))
+            return read_json((self.run_dir / "summary.json"))
         try:
             self.model.load_state_dict(ckpt["model"])
             self.optimizer.load_state_dict(ckpt["optimizer"])
@@ -233,7 +242,7 @@ class _Run:
                     self.validate()
                     while state.next_eval_at <= state.samples_seen:
                         state.next_eval_at += self.eval_interval
-                if state.step % checkpoint_every == 0:
+                if state.step % checkpoint_every == 0 or self.checkpoint_due_by_time():
                     self.write_last(finished=False)
                 steps_here += 1
                 bar.update(1)
@@ -323,7 +332,16 @@ class _Run:
         state.last_eval_step = state.step
         barrier(self.ctx)
 
+    def checkpoint_due_by_time(self) -> bool:
+        """``train.checkpoint_every_minutes`` has passed since the last ``last.pt`` (single-process runs only:
+        under DDP the ranks would disagree on the clock; the step interval applies there)."""
+        minutes = getattr(self.train_cfg, "checkpoint_every_minutes", None)
+        if not minutes or self.ctx.enabled:
+            return False
+        return time.monotonic() - self.last_written_at >= 60.0 * minutes
+
     def write_last(self, finished: bool) -> None:
+        self.last_written_at = time.monotonic()
         rng = gather_objects(self.ctx, capture_rng_states())
         if self.ctx.is_main:
             save_checkpoint(self.last_path, {
