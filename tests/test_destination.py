@@ -26,6 +26,9 @@ CASES: list[tuple[str, str | None]] = [
     ("set the green can on the right upper box", "tr"),
     ("drop the flip-flop at the bottom right", "br"),
     ("throw the crumpled snack bag into the top left", "tl"),
+    ("the black sock belongs in the lower right bin", "br"),
+    ("the cotton glove that is in the top left container should be in the bottom right one", "br"),
+    ("i want the scissors in the bottom left hand box", "bl"),
     # sources with in / from / at / relative clauses, destination elsewhere
     ("move the can from the top right box to the top left box", "tl"),
     ("take the black bottle out of the lower left bin and put it in the lower right bin", "br"),

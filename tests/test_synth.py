@@ -195,7 +195,7 @@ def test_spatial_expressions_are_used_and_true(small_dataset: Path) -> None:
     assert kinds == {"bin", "position", "extreme", "neighbour"}
 
 
-_DEST = re.compile(r"(top|upper|bottom|lower)(?:most)?[ -](left|right)")
+_DEST = re.compile(r"(top|upper|bottom|lower)(?:most)?[ -](left|right)|(left|right)[ -](top|upper|bottom|lower)")
 _ALIAS = {a: c for c, names in COLOUR_ALIASES.items() for a in names}
 
 
@@ -215,7 +215,8 @@ def test_destination_colour_and_category_words_match_the_metadata(small_dataset:
                     continue
                 places = _DEST.findall(low)
                 assert places, text
-                v, h = places[-1]                                   # the destination comes last
+                v, h, h2, v2 = places[-1]                           # the destination comes last
+                v, h = (v, h) if v else (v2, h2)                    # "the left top box": either order
                 assert ("t" if v in ("top", "upper") else "b") + h[0] == obj["dest_box"], text
                 if "category" in meta["attributes"]:
                     assert any(w in low for w in CATEGORY_WORDS[syn["category"]]), text

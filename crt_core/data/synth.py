@@ -39,8 +39,9 @@ DUPLICATE_RATE = 0.10           # P(an object copies the type of an earlier one)
 PNG_COMPRESS_LEVEL = 3          # zlib level: fast, and the bytes are still deterministic
 MAX_RECOLOUR_ROUNDS = 10
 # Bumped whenever the generator's output changes; recorded in the data stamp so stale data is regenerated.
-# 1: 16 categories, flat colours; 2: 26 categories, patterns/shine/sizes, crowd-like language and noise.
-GENERATOR_VERSION = 2
+# 1: 16 categories, flat colours; 2: 26 categories, patterns/shine/sizes, crowd-like language and noise;
+# 3: per-object look (shared name, salience), horizontal-first bin phrasings, varied source links, fewer sources.
+GENERATOR_VERSION = 3
 
 
 def _r4(v: float) -> float:

@@ -48,21 +48,35 @@ class AnnotatorStyle:
     typo_rate: float                # P(a typo); misspelling-prone annotators make more, sometimes two
     redundancy: float               # P(a doubled word or restated phrase)
     colour_suffix: float = 0.0      # P("red colored")
+    hv_order: float = 0.0           # P(the horizontal word first: "the left top box", "the right-bottom bin")
+    source_forms: dict[str, float] | None = None    # how a named source bin is attached (SOURCE_FORMS keys)
 
 
+# Per-annotator phrasing habits for bins (phrasings, container words) start from the crowd-wide weights raised
+# to this power: each annotator has favourites, but the pool as a whole spreads over many phrasings.
+HABIT_FLATNESS = 1.0
 ARCHETYPES = ("terse", "plain", "plain", "verbose", "polite", "redundant", "misspelling-prone")
 N_STYLES = 28
 STYLE_SEED = 2021
 
 
-def _subset(rng: np.random.Generator, weights: dict[str, float], k: int, keep: tuple[str, ...] = ()) -> dict[str, float]:
-    """``k`` entries of ``weights`` drawn by weight (plus ``keep``), re-weighted Zipf-like by a random order."""
+# How a named source bin joins the target phrase: "the can in the top left box", "the can from the top left box"
+# (motion frames only), "the can that is in ...", "the can located in ...", "the can sitting in ...".
+SOURCE_FORMS: dict[str, float] = {"in": 6, "from": 4, "that is in": 1, "which is in": .6, "located in": .6,
+                                  "sitting in": .5, "lying in": .3, "inside": .4, "currently in": .2}
+
+
+def _subset(rng: np.random.Generator, weights: dict[str, float], k: int, keep: tuple[str, ...] = (),
+            flatness: float = 1.0) -> dict[str, float]:
+    """``k`` entries of ``weights`` drawn by weight (plus ``keep``), each re-weighted by the annotator's own
+    liking (x 0.3..3). ``flatness`` < 1 flattens the crowd-wide weights first (weight ** flatness): the
+    annotator's habits then differ more from the crowd's commonest phrasing."""
     names = list(weights)
     p = np.array([weights[n] for n in names], dtype=np.float64)
     k = min(k, len(names))
     chosen = [names[i] for i in rng.choice(len(names), size=k, replace=False, p=p / p.sum())]
     chosen += [n for n in keep if n not in chosen]
-    return {n: weights[n] * float(rng.uniform(0.3, 3.0)) for n in chosen}
+    return {n: weights[n] ** flatness * float(rng.uniform(0.3, 3.0)) for n in chosen}
 
 
 def make_style(rng: np.random.Generator, sid: str, archetype: str) -> AnnotatorStyle:
@@ -74,11 +88,13 @@ def make_style(rng: np.random.Generator, sid: str, archetype: str) -> AnnotatorS
             "colour_shape": u(0.1, 1.0), "shape": u(0.05, 0.6)}
     return AnnotatorStyle(
         id=sid, archetype=archetype, frames=frames, upper_word=u(0, 0.8),
-        templates=_subset(rng, BIN_TEMPLATES, int(rng.integers(3, 8)), keep=("the {V} {H} {N}",)),
-        nouns=_subset(rng, CONTAINER_NOUNS, int(rng.integers(1, 5)), keep=("box",) if rng.random() < .6 else ()),
+        templates=_subset(rng, BIN_TEMPLATES, int(rng.integers(3, 8)), keep=("the {V} {H} {N}",),
+                          flatness=HABIT_FLATNESS),
+        nouns=_subset(rng, CONTAINER_NOUNS, int(rng.integers(1, 5)), keep=("box",) if rng.random() < .6 else (),
+                      flatness=HABIT_FLATNESS),
         corner=u(0, 0.3), article_drop=u(0.5, 0.95) if terse else (u(0, 0.1) if rng.random() < .3 else 0.0),
         capitalise=bool(rng.random() < 0.5), period=bool(rng.random() < 0.4),
-        source_prob=u(0.05, 0.45), from_form=u(0, 0.9), description=desc,
+        source_prob=u(0.0, 0.15), from_form=u(0, 0.9), description=desc,
         attribute=u(0.3, 0.7) if verbose else u(0.02, 0.25), alias=u(0, 0.35), short_colour=u(0.05, 0.4),
         synonym_temperature=u(0.5, 2.2), spatial=_subset(rng, {"neighbour": 3, "position": 2, "extreme": 2,
                                                              "bin": 2}, 4),
@@ -91,7 +107,9 @@ def make_style(rng: np.random.Generator, sid: str, archetype: str) -> AnnotatorS
         verbose=u(0.3, 0.6) if verbose else u(0, 0.05),
         typo_rate=u(0.5, 0.75) if archetype == "misspelling-prone" else u(0.0, 0.05),
         redundancy=u(0.2, 0.4) if archetype == "redundant" else u(0, 0.03),
-        colour_suffix=u(0, 0.3) if rng.random() < 0.3 else 0.0)
+        colour_suffix=u(0, 0.3) if rng.random() < 0.3 else 0.0,
+        hv_order=u(0.15, 0.6) if rng.random() < 0.35 else 0.0,
+        source_forms=_subset(rng, SOURCE_FORMS, int(rng.integers(2, 6)), keep=("in",)))
 
 
 def make_styles(n: int = N_STYLES, seed: int = STYLE_SEED) -> tuple[AnnotatorStyle, ...]:

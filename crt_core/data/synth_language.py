@@ -82,7 +82,15 @@ def bin_phrase(rng: np.random.Generator, style: AnnotatorStyle, code: str, allow
         tpl = _pick(rng, style.templates)
     if "most" in tpl and v in ("upper", "lower"):
         tpl = "the {V} {H} {N}"
+    if "most" not in tpl and "hand" not in tpl and rng.random() < style.hv_order:
+        tpl = tpl.replace("{V} {H}", "{H} {V}").replace("{V}-{H}", "{H}-{V}")
     return tpl.format(V=v, H=h, N=noun)
+
+
+def source_link(rng: np.random.Generator, style: AnnotatorStyle) -> str:
+    """The words joining a source bin to the target phrase other than "from": "in", "that is in", "sitting in"."""
+    forms = {k: w for k, w in (style.source_forms or {"in": 1.0}).items() if k != "from"}
+    return _pick(rng, forms)
 
 
 def colour_word(rng: np.random.Generator, style: AnnotatorStyle, colour: str) -> str:
@@ -113,19 +121,34 @@ def matches(items: list[SceneItem], said: dict[str, Any]) -> list[int]:
     return out
 
 
+# What one object looks like to every annotator (annotators of the same object agree on what stands out): a name
+# its look suggests, said by P(OBJECT_NAME_AGREEMENT) of its references, its most visible material, and a salience
+# factor on how often its visible attributes (size, shine, label, material) get mentioned.
+OBJECT_NAME_AGREEMENT = 0.75
+SALIENCE_RANGE = (0.5, 3.0)
+
+
 class Writer:
     """Writes the instructions of one scene; ``items`` are its objects in file order."""
 
     def __init__(self, items: list[SceneItem], rng: np.random.Generator):
         self.items = items
         self.rng = rng
+        self.looks = [self.look(o) for o in items]
+
+    def look(self, o: SceneItem) -> dict[str, Any]:
+        rng = self.rng
+        mats = MATERIALS[o.category]
+        return {"name": _pick(rng, CATEGORY_WORDS[o.category], 1.5), "material": mats[int(rng.integers(len(mats)))],
+                "salience": float(rng.uniform(*SALIENCE_RANGE))}
 
     # -- noun phrases
     def describe(self, style: AnnotatorStyle, i: int, mode: str = "full", wrong: str | None = None
                  ) -> tuple[str, dict[str, Any], str, str]:
         """("the small striped red and white box", what was said, colour phrase, how much colour)."""
-        o, rng = self.items[i], self.rng
+        o, rng, look = self.items[i], self.rng, self.looks[i]
         cat = CATEGORIES[o.category]
+        attribute = min(0.9, style.attribute * look["salience"])      # P(mentioning a visible attribute)
         said: dict[str, Any] = {"mode": mode}
         pre: list[str] = []
         post: list[str] = []
@@ -137,10 +160,10 @@ class Writer:
             colours, amount = colours[:1], "main"
         elif mode in ("colour", "colour_shape") and len(colours) == 2 and rng.random() < 0.5:
             colours, amount = colours[:1], "main"
-        if mode != "shape" and o.size and rng.random() < style.attribute * 2:
+        if mode != "shape" and o.size and rng.random() < attribute * 2:
             pre.append(_pick(rng, SIZE_WORDS[o.size]))
             said["size"] = o.size
-        if o.shiny and wrong is None and rng.random() < style.attribute * 2:
+        if o.shiny and wrong is None and rng.random() < attribute * 2:
             pre.append(_pick(rng, SHINE_WORDS))
             said["shiny"] = True
         words = []
@@ -176,14 +199,16 @@ class Writer:
         if mode in ("full", "category"):
             if o.category in FUNCTION_WORDS and rng.random() < style.attribute * 0.5:
                 pre.append(_pick(rng, FUNCTION_WORDS[o.category]))
-            if rng.random() < style.attribute * 0.5:
-                mats = MATERIALS[o.category]
-                pre.append(mats[int(rng.integers(len(mats)))])
-            noun = _pick(rng, CATEGORY_WORDS[o.category], style.synonym_temperature)
+            if rng.random() < attribute * 0.5:
+                pre.append(look["material"])
+            if rng.random() < OBJECT_NAME_AGREEMENT:
+                noun = look["name"]
+            else:
+                noun = _pick(rng, CATEGORY_WORDS[o.category], style.synonym_temperature)
             said["category"] = o.category
         else:
             noun = _pick(rng, THING_WORDS)
-        if o.label and rng.random() < style.attribute:
+        if o.label and rng.random() < attribute:
             post.append(_pick(rng, LABEL_PHRASES))
             said["label"] = True
         if seen_white:
@@ -229,7 +254,7 @@ class Writer:
             if rng.random() < style.from_form:
                 src_from = ref_src
             else:
-                target += " in " + ref_src
+                target += f" {source_link(rng, style)} {ref_src}"
         elif ref is not None:
             target, prefix, src_from, source_location = self.realise(style, ref, target, colour, i)
         if rng.random() < style.verbose:
@@ -260,9 +285,10 @@ class Writer:
             text = text[0].upper() + text[1:]
         if style.period:
             text += "."
-        fits = matches(self.items, {k: v for k, v in said.items() if k != "mode"}) if wrong is None else []
+        said_wrong = amount == "wrong"          # a wrong colour said ("category"/"shape" descriptions say none)
+        fits = matches(self.items, {k: v for k, v in said.items() if k != "mode"}) if not said_wrong else []
         unique = (len(fits) == 1 or (ref is not None and "wrong_spatial" not in noise and len(options) > 0
-                                     and set(fits) <= {i, *lookalikes(self.items, i)})) and wrong is None
+                                     and set(fits) <= {i, *lookalikes(self.items, i)})) and not said_wrong
         meta = {"style": style.id, "archetype": style.archetype, "spatial": ref.kind if ref is not None else None,
                 "referring": dict(ref.detail) if ref is not None else None, "source_location": source_location,
                 "colour": amount, "description": said["mode"],
@@ -293,7 +319,7 @@ class Writer:
             src = bin_phrase(rng, style, d["bin"], allow_corner=False)
             if rng.random() < style.from_form:
                 return target, "", src, True
-            return f"{target} in {src}", "", None, True
+            return f"{target} {source_link(rng, style)} {src}", "", None, True
         if ref.kind == "neighbour":
             other, _, _, _ = self.describe(style, d["neighbour"], "full")
             if d["direction"] is not None and rng.random() < style.directional:

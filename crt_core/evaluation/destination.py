@@ -27,7 +27,8 @@ Rules, in order:
    - Anything else (no preposition, ``of``, ``by``) → neither.
 5. **Decision.** The last destination phrase wins. Without one, weak phrases decide: if there are two or more,
    the last is the destination (``put the can in the top left box in the bottom right one``); a single weak
-   phrase is the destination only when a placing verb (put/place/drop/set/...) comes before it
+   phrase is the destination only when a placing verb (put/place/drop/set/...) or a wanting verb
+   (``i want the can in ...``) comes before it
    (``put the green sachet in the upper left box``) and no ``away`` follows it (``put the pen in the top left
    box away``); after a motion verb (move/take/bring/grab/pick up) it qualifies the object, so it is the source
    (``move the can in the top left box``). Otherwise ``None``.
@@ -67,6 +68,10 @@ PLACING_VERBS = {"put", "puts", "putting", "place", "places", "placing", "drop",
                  "sets", "setting", "insert", "inserts", "stick", "throw", "throws", "toss", "tosses", "leave",
                  "leaves", "store", "stores", "deposit", "deposits", "stash", "lay", "lays", "stuff", "shove",
                  "dump", "dumps", "pack", "keep", "rest", "release", "position"}
+# "it belongs in ...", "should be in ...", "goes in ...": a weak preposition right after these introduces the goal.
+GOAL_VERBS = {"belongs", "belong", "goes", "go", "be", "ends", "end"}
+# "i want the can in the top left box": a single weak phrase after these is the destination, like a placing verb.
+WANTING_VERBS = {"want", "wants", "need", "needs", "like"}
 BIN_NOUNS = {"bin", "bins", "box", "boxes", "container", "containers", "corner", "corners", "basket", "baskets",
              "one", "area", "section", "tray", "compartment", "quadrant", "part", "side", "region", "crate",
              "bucket", "space", "spot", "zone", "square", "cell", "slot"}
@@ -221,7 +226,7 @@ def _role(tokens: list[str], m: int | None) -> str:
     # weak prepositions: in / on / at / inside / within
     p = _skip_back(tokens, m - 1, PARTICLES)
     prev = tokens[p] if p >= 0 else ""
-    if prev in PRONOUNS or prev in PLACING_VERBS:
+    if prev in PRONOUNS or prev in PLACING_VERBS or prev in GOAL_VERBS:
         return "destination"
     if before in RELATIVE_WORDS:
         return "source"
@@ -250,7 +255,7 @@ def parse_destination(sentence: str) -> str | None:
     if len(weak) >= 2:
         return weak[-1].code
     if len(weak) == 1:
-        placing_before = any(t in PLACING_VERBS for t in tokens[: weak[0].start])
+        placing_before = any(t in PLACING_VERBS or t in WANTING_VERBS for t in tokens[: weak[0].start])
         away_after = "away" in tokens[weak[0].start:]
         return weak[0].code if placing_before and not away_after else None
     return None
