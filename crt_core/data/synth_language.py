@@ -449,4 +449,5 @@ def language_settings() -> dict[str, Any]:
     """The language generator's stated settings (stored in synthetic_stats.json)."""
     return {"ambiguity_noise_rates": dict(AMBIGUITY_NOISE), "annotators": len(STYLES),
             "archetypes": dict(sorted(Counter(s.archetype for s in STYLES).items())),
-            "frames": len(FRAMES), "destination_phrasings": destination_phrasings()}
+            "frames": len(FRAMES), "destination_phrasings": destination_phrasings(),
+            "object_name_agreement": OBJECT_NAME_AGREEMENT, "salience_range": list(SALIENCE_RANGE)}
