@@ -8,10 +8,10 @@ import torch
 
 from crt_core.checkpoint import CheckpointError
 from crt_core.data.vocab import Vocabulary
-from crt_core.evaluation.listener import (ListenerConfig, augmentation_experiment, examples_from_augmented,
-                               examples_from_predictions, examples_from_scenes, listener_accuracy, listener_table,
-                               load_listener, save_listener, score_run_with_listener, summarise_augmentation,
-                               train_listener)
+from crt_core.evaluation.augmentation_study import augmentation_experiment, summarise_augmentation
+from crt_core.evaluation.listener import (ListenerConfig, examples_from_augmented, examples_from_predictions,
+                                          examples_from_scenes, listener_accuracy, listener_table, load_listener,
+                                          save_listener, score_run_with_listener, train_listener)
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -1,0 +1,100 @@
+"""The augmentation study of notebook 08: does adding CRT-generated instructions (``crt augment``) to the training
+data help a listener pick the target? Listeners are trained per seed on train alone and on train + augmented
+data and compared on the test references.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+from .listener import (ListenerConfig, examples_from_augmented, examples_from_scenes, listener_accuracy,
+                       train_listener)
+
+# Sizes of the augmentation study per profile (notebook 08). ``max_images``: train images augmented (None = all);
+# ``num``: sentences sampled per (object, destination). Chosen so smoke runs in about a minute and default in
+# about 5 minutes on 2 cores (an estimate; the CRT run itself comes from the main grid).
+AUGMENTATION_STUDY: dict[str, dict[str, Any]] = {
+    "smoke": {"seeds": (0, 1), "num": 2, "top_p": 0.9, "max_images": None, "listener_epochs": 6},
+    "default": {"seeds": (0, 1, 2), "num": 2, "top_p": 0.9, "max_images": 40, "listener_epochs": 3},
+    "paper": {"seeds": (0, 1, 2, 3, 4), "num": 5, "top_p": 0.9, "max_images": None, "listener_epochs": 10},
+}
+
+
+def study_settings(profile_name: str) -> dict[str, Any]:
+    """The augmentation study's sizes for a profile, with the listener config they imply."""
+    if profile_name not in AUGMENTATION_STUDY:
+        raise ValueError(f"no augmentation study settings for profile {profile_name!r}; "
+                         f"choose one of {sorted(AUGMENTATION_STUDY)}")
+    out = dict(AUGMENTATION_STUDY[profile_name])
+    out["listener"] = ListenerConfig(epochs=out["listener_epochs"])
+    return out
+
+
+def augmentation_experiment(data: Any, augmented_dir: str | Path, seeds: Sequence[int] = (0, 1, 2),
+                            cfg: ListenerConfig | None = None, progress: bool = False) -> Any:
+    """Does CRT augmentation help a listener? Per seed, train on (a) the train split's references and (b) those
+    plus the augmented instructions of the train images only; score both on the test references.
+    Returns one row per (training set, seed)."""
+    import dataclasses
+
+    import pandas as pd
+
+    cfg = cfg or ListenerConfig()
+    base = examples_from_scenes(data.train)
+    aug = examples_from_augmented(augmented_dir, images={s.image_file for s in data.train})
+    test = examples_from_scenes(data.test)
+    rows = []
+    for seed in seeds:
+        for name, train_ex in (("train", base), ("train + CRT-augmented", base + aug)):
+            t0 = time.perf_counter()
+            listener, _ = train_listener(train_ex, data.store, data.vocab, dataclasses.replace(cfg, seed=seed),
+                                         progress=progress)
+            acc = listener_accuracy(listener, test, data.store, data.vocab)
+            rows.append({"training set": name, "seed": seed, "train_examples": len(train_ex),
+                         "test target accuracy": acc["target_accuracy"], "test dest accuracy": acc["dest_accuracy"],
+                         "test both accuracy": acc["both_accuracy"],
+                         "seconds": round(time.perf_counter() - t0, 2)})
+    return pd.DataFrame(rows)
+
+
+def summarise_augmentation(df: Any) -> Any:
+    """Mean ± std (ddof 1) over seeds per training set."""
+    cols = ["test target accuracy", "test dest accuracy", "test both accuracy"]
+    g = df.groupby("training set", sort=False)
+    out = g[cols].agg(["mean", "std"])
+    out.columns = [f"{a} {b}" for a, b in out.columns]
+    out.insert(0, "seeds", g.size())
+    out.insert(1, "train_examples", g["train_examples"].first())
+    return out.reset_index()
+
+
+
+def augmentation_effect(df: Any) -> dict[str, float]:
+    """Mean difference (augmented - train only) of the test accuracies over seeds, with Welch's t-test p-value
+    (NaN with fewer than 2 seeds a side)."""
+    import warnings
+
+    from scipy import stats
+
+    out: dict[str, float] = {}
+    base = df[df["training set"] == "train"]
+    aug = df[df["training set"] != "train"]
+    for col in ("test target accuracy", "test dest accuracy"):
+        a, b = aug[col].to_numpy(float), base[col].to_numpy(float)
+        out[f"{col} difference"] = float(a.mean() - b.mean())
+        with warnings.catch_warnings():   # scipy warns when a side has identical values; the p-value stands
+            warnings.simplefilter("ignore", RuntimeWarning)
+            out[f"{col} p"] = (float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+                               if len(a) > 1 and len(b) > 1 and (a.std() > 0 or b.std() > 0) else float("nan"))
+    return out
+
+
+def listener_report_table(report: dict[str, Any]) -> Any:
+    """The listener's accuracies (×100) on train, valid, the test references (its ceiling) and chance."""
+    import pandas as pd
+
+    rows = {"train": report["train"], "valid": report["valid"], "test references (ceiling)":
+            report["test_references"], "test chance": {"n": report["test_references"]["n"],
+                                                       **report["chance_test"]}}
+    return pd.DataFrame(rows).T[["n", "target_accuracy", "dest_accuracy", "both_accuracy"]]
