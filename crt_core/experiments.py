@@ -99,10 +99,11 @@ def is_finished(run_dir: Path) -> bool:
 FINGERPRINT_SKIP = ("vocab_size", "feat_dim", "method", "streams")   # set from the data or the spec, compared apart
 
 
-def finished_config_mismatch(run_dir: Path, profile: Profile, spec: RunSpec) -> list[str]:
+def finished_config_mismatch(run_dir: Path, profile: Profile, spec: RunSpec, data: Any = None) -> list[str]:
     """How the stored ``config.json`` of a finished run differs from what ``profile`` and ``spec`` would train
     (empty: the same run). Settings that cannot change a result (:data:`NOT_IN_FINGERPRINT`) are ignored, and so
-    are fields the stored config predates."""
+    are fields the stored config predates. With ``data`` (the grid's RunData), the run's training samples and
+    vocabulary are compared too (regenerated data makes an old run stale)."""
     from .training.run_config import run_fingerprint
 
     config_file = run_dir / "config.json"
@@ -127,13 +128,22 @@ def finished_config_mismatch(run_dir: Path, profile: Profile, spec: RunSpec) -> 
     for key, want in (("method", spec.method), ("seed", spec.seed), ("streams", want_streams)):
         if want is not None and key in stored and stored[key] != want:
             diffs.append(f"{key}: run has {stored[key]!r}, grid wants {want!r}")
+    if data is not None and "data_fingerprint" in stored:
+        from .data.splits import samples_of
+        from .training import data_fingerprint, max_train_samples, subset_samples
+
+        samples = subset_samples(samples_of(data.train), max_train_samples(profile.train, spec.method), spec.seed)
+        want = data_fingerprint(samples, data.vocab)
+        if stored["data_fingerprint"] != want:
+            diffs.append(f"data_fingerprint: the run was trained on other data or another vocabulary "
+                         f"({stored['data_fingerprint']} vs {want}; was the dataset regenerated?)")
     return diffs
 
 
-def check_finished_run(run_dir: Path, profile: Profile, spec: RunSpec) -> None:
-    """Refuse (ValueError, exit 2) a finished run made with other settings instead of reporting it as this
-    profile's result."""
-    diffs = finished_config_mismatch(run_dir, profile, spec)
+def check_finished_run(run_dir: Path, profile: Profile, spec: RunSpec, data: Any = None) -> None:
+    """Refuse (ValueError, exit 2) a finished run made with other settings (or other data) instead of reporting
+    it as this profile's result."""
+    diffs = finished_config_mismatch(run_dir, profile, spec, data)
     if diffs:
         raise ValueError(f"{run_dir}: finished, but with other settings than this grid's: {'; '.join(diffs)}. "
                          f"It is not reused; delete the folder to rerun it, or give another --results folder")
@@ -283,7 +293,7 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
 
     run_dir = Path(results_dir) / spec.run_id(profile.name)
     if is_finished(run_dir):
-        check_finished_run(run_dir, profile, spec)
+        check_finished_run(run_dir, profile, spec, data)
         return read_json((run_dir / "metrics.json"))
     run_dir.mkdir(parents=True, exist_ok=True)
     _write_json(run_dir / "run.json", {"profile": profile.name, **asdict(spec), "streams": list(run_streams(spec))})
@@ -324,12 +334,15 @@ def run_grid(profile: Profile, specs: list[RunSpec], results_dir: str | Path = "
     from .evaluation.metrics import Scorer
     from .paths import resolve
     from .training import prepare_run_data
+    from .training.feeder import run_splits
 
     results_dir = resolve(results_dir)
     todo = [s for s in specs if not is_finished(results_dir / s.run_id(profile.name))]
-    for spec in specs:              # refuse up front, before hours of training, a finished run of other settings
-        if spec not in todo:
-            check_finished_run(results_dir / spec.run_id(profile.name), profile, spec)
+    finished = [s for s in specs if s not in todo]
+    if finished:                    # refuse up front, before hours of training, a finished run of other settings
+        reference = data if data is not None else run_splits(profile)[1]     # train scenes and vocabulary
+        for spec in finished:
+            check_finished_run(results_dir / spec.run_id(profile.name), profile, spec, reference)
     if todo:
         data = data if data is not None else prepare_run_data(profile)
         with Scorer() as scorer:

@@ -56,6 +56,19 @@ def test_grid_reuses_a_finished_run_with_the_same_settings(tmp_path):
     assert list(df["BLEU4"]) == [1.0]
 
 
+def test_grid_refuses_a_finished_run_trained_on_other_data(tmp_path):
+    """A run finished before the dataset was regenerated (another generator version, say) is stale."""
+    from crt_core.config import get_profile
+    from crt_core.experiments import RunSpec, run_grid
+
+    profile, spec = get_profile("smoke"), RunSpec("crt", "g", 0)
+    run_dir = _finished_run(tmp_path, profile, spec, dict(profile.train.epochs))
+    config = json.loads((run_dir / "config.json").read_text())
+    (run_dir / "config.json").write_text(json.dumps({**config, "data_fingerprint": "0123456789abcdef"}))
+    with pytest.raises(ValueError, match=r"data_fingerprint: the run was trained on other data"):
+        run_grid(profile, [spec], results_dir=tmp_path, progress=False)
+
+
 # ------------------------------------------------------------------------------- 7. one line, exit 2
 @pytest.mark.parametrize("override, field", [
     ("train.lr=abc", "train.lr"), ("train.batch_size=1.5", "train.batch_size"), ("model.d_model=0", "model.d_model"),

@@ -46,20 +46,27 @@ class RunData:
         return getattr(self, split)
 
 
-def prepare_run_data(profile: Profile, data_dir: str | Path | None = None, device: str = "cpu") -> RunData:
-    """Splits, vocabulary and cached features of ``profile.data`` (built on first use)."""
+def run_splits(profile: Profile, data_dir: str | Path | None = None) -> tuple[Path, Any]:
+    """(data folder, splits) of ``profile.data``: the train/valid/test scenes and the vocabulary, no features
+    (the synthetic data is generated on first use; splits/ go beside the feature cache, not into the data)."""
     from ..data.splits import build_splits, splits_cache_dir
-    from ..features import load_or_build_features
     from ..paths import resolve
 
     if data_dir is None:
         from ..data.prepare import ensure_dataset
 
-        root = ensure_dataset(profile.data)      # the synthetic data is generated on first use
+        root = ensure_dataset(profile.data)
     else:
         root = resolve(data_dir)
-    cache_root = resolve(profile.features.cache_dir).parent     # splits/ beside features/, not in the data folder
-    splits = build_splits(root, profile.data, out_dir=splits_cache_dir(root, profile.data, cache_root))
+    cache_root = resolve(profile.features.cache_dir).parent
+    return root, build_splits(root, profile.data, out_dir=splits_cache_dir(root, profile.data, cache_root))
+
+
+def prepare_run_data(profile: Profile, data_dir: str | Path | None = None, device: str = "cpu") -> RunData:
+    """Splits, vocabulary and cached features of ``profile.data`` (built on first use)."""
+    from ..features import load_or_build_features
+
+    root, splits = run_splits(profile, data_dir)
     scenes = splits.train + splits.valid + splits.test
     store = load_or_build_features(scenes, root, profile.features, profile.data, device=device)
     provenance = {"data_dir": str(root), "manifest_counts": splits.manifest.get("counts"),
