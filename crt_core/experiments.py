@@ -288,6 +288,7 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     """Train, then evaluate on the test split, one run; a finished run is read back instead."""
     from .evaluation.destination import destination_accuracy
     from .evaluation.diagnostics import collapse_warning, output_diagnostics
+    from .evaluation.identification import identification_scores
     from .evaluation.target_check import target_check_scores
     from .training import evaluate_run, train_run
 
@@ -313,6 +314,7 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     (run_dir / "predictions.jsonl.tmp").replace(run_dir / "predictions.jsonl")
     metrics = dict(ev["metrics"])
     metrics.update(target_check_scores(ev["predictions"], data.test))
+    metrics.update(identification_scores(ev["predictions"], data.test))
     metrics.update({"spice_status": ev["spice_status"], "selection_metric": ev.get("selection_metric"),
                     "dest_accuracy": 100.0 * dest["accuracy"], "dest_coverage": 100.0 * dest["coverage"],
                     "best_step": ev.get("step"), "best_epoch": summary.get("best_epoch"),

@@ -1,0 +1,198 @@
+"""Unique identification: does a sentence pick its target out of the scene, look-alikes included?
+
+The paper's central claim is that CRT names the target *unambiguously*, with a spatial referring expression
+where look-alikes exist (DESIGN section 6). On synthetic data every object's category, colours, pattern, size,
+shine and bin are known (``SceneObject.extra["synthetic"]``), so a sentence can be *executed* against the scene:
+
+1. **Description.** The target phrase of :func:`crt_core.evaluation.target_check.find_target_noun` gives the
+   category (or none: "the red thing") and the colours; pattern, size and shine words in that phrase narrow it
+   further. The candidates are the scene's objects that fit every word said.
+2. **Source bin.** A location phrase that is not the destination (:mod:`.destination`: role ``source``, or the
+   first of two location phrases) keeps the candidates in that bin.
+3. **Position.** A direction word in the target phrase, outside bin names ("the leftmost red can", "the red can
+   on the left", "the upper one") keeps the candidate farthest that way (box centres), when it is farthest by a
+   margin; otherwise the expression picks out nobody.
+4. **Neighbour.** "next to / near / beside / close to / by the <description>" keeps the candidates whose nearest
+   object fitting that description is closer to them than to any other candidate.
+
+The sentence identifies its target when exactly the target remains. A sentence with no target phrase, or whose
+words fit no object, identifies nothing. The rule is checked against the generator's own record of which
+references are unique (``tests/test_identification.py``); it reads English, so it is an estimate, and the
+references' share is reported beside every model's.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from ..data.records import BBox, Scene, ref_key
+from ..data.synth_lexicon import PATTERN_WORDS, SHINE_WORDS, SIZE_WORDS
+from .destination import find_locations, parse_destination
+from .target_check import COLOUR_SYNONYMS, colours_before, find_target_noun, synthetic_meta, tokens_of
+
+DIRECTION_WORDS: dict[str, str] = {
+    "left": "left", "leftmost": "left", "right": "right", "rightmost": "right", "top": "top", "topmost": "top",
+    "upper": "top", "uppermost": "top", "highest": "top", "bottom": "bottom", "bottommost": "bottom",
+    "lower": "bottom", "lowermost": "bottom", "lowest": "bottom"}
+RELATION_WORDS = ("next to", "close to", "adjacent to", "right by", "near", "beside", "alongside", "by", "nearby",
+                  "to the left of", "to the right of", "to left of", "to right of", "left of", "right of",
+                  "above", "below", "under", "underneath", "beneath")
+VERTICAL_WORDS = {"top", "upper", "bottom", "lower"}
+HORIZONTAL_WORDS = {"left", "right"}
+PATTERN_OF = {w: p for p, words in PATTERN_WORDS.items() for phrase in words for w in phrase.split()}
+SIZE_OF = {w: s for s, words in SIZE_WORDS.items() for w in words}
+POSITION_MARGIN = 0.25     # the chosen candidate beats the runner-up by this fraction of its box's smaller side
+
+
+def _centre(box: BBox) -> tuple[float, float]:
+    return box.x + box.width / 2, box.y + box.height / 2
+
+
+def _fits(meta: Mapping[str, Any], category: str | None, colours: Sequence[str], words: Sequence[str]) -> bool:
+    """Does an object's metadata fit the description (category if named, every colour, pattern/size/shine)?"""
+    if category is not None and meta.get("category") != category:
+        return False
+    own = {COLOUR_SYNONYMS.get(c, c) for c in meta.get("colours", ())}
+    if any(c not in own for c in colours):
+        return False
+    for w in words:
+        if w in PATTERN_OF and meta.get("pattern") != PATTERN_OF[w]:
+            return False
+        if w in SIZE_OF and meta.get("size") != SIZE_OF[w]:
+            return False
+        if w in SHINE_WORDS and not meta.get("shiny"):
+            return False
+    return True
+
+
+def _describe(tokens: list[str], start: int) -> tuple[str | None, list[str], int, int] | None:
+    """(category, colours, phrase start, phrase end) of the first noun phrase at or after ``start``."""
+    found = find_target_noun(tokens[start:])
+    if found is None:
+        return None
+    s, e, category = found
+    colours, first = colours_before(tokens[start:], s)
+    return category, colours, start + first, start + e
+
+
+def _source_bin(sentence: str) -> str | None:
+    locations = find_locations(sentence)
+    sources = [loc for loc in locations if loc.role == "source"]
+    if sources:
+        return sources[0].code
+    dest = parse_destination(sentence)
+    others = [loc for loc in locations if loc.code != dest or loc.role not in ("destination", "weak")]
+    if len(locations) >= 2 and others and others[0] is locations[0]:
+        return locations[0].code
+    return None
+
+
+def _is_bin_word(tokens: list[str], k: int) -> bool:
+    """A direction word that is part of a bin's name: "top-right", or next to a word of the other axis."""
+    w = tokens[k]
+    if "-" in w:
+        return True
+    other = HORIZONTAL_WORDS if w in VERTICAL_WORDS or DIRECTION_WORDS.get(w) in ("top", "bottom") \
+        else VERTICAL_WORDS
+    return any(0 <= j < len(tokens) and tokens[j] in other for j in (k - 1, k + 1))
+
+
+def _count_form_direction(tokens: list[str]) -> str | None:
+    """"there are two red cups in ..., move the one on the left": the direction after "one on/at the"."""
+    for k in range(len(tokens) - 3):
+        if tokens[k] == "one" and tokens[k + 1] in ("on", "at") and tokens[k + 2] == "the" \
+                and tokens[k + 3] in DIRECTION_WORDS:
+            return DIRECTION_WORDS[tokens[k + 3]]
+    return None
+
+
+def _farthest(cands: list[int], boxes: Sequence[BBox], direction: str) -> list[int]:
+    """The candidate farthest in ``direction`` when it wins by the margin, else none."""
+    sign, axis = {"left": (-1, 0), "right": (1, 0), "top": (-1, 1), "bottom": (1, 1)}[direction]
+    ranked = sorted(cands, key=lambda j: -sign * _centre(boxes[j])[axis])
+    if len(ranked) < 2:
+        return ranked
+    best, second = ranked[0], ranked[1]
+    gap = abs(_centre(boxes[best])[axis] - _centre(boxes[second])[axis])
+    return [best] if gap >= POSITION_MARGIN * min(boxes[best].width, boxes[best].height) else []
+
+
+def resolve_referent(sentence: str, metas: Sequence[Mapping[str, Any]], boxes: Sequence[BBox]) -> list[int]:
+    """The indices of the scene's objects that ``sentence`` can refer to, after every constraint it states."""
+    tokens = tokens_of(sentence)
+    described = _describe(tokens, 0)
+    if described is None:
+        return []
+    category, colours, p0, p1 = described
+    if category is None and not colours:
+        return []                                     # "the thing": no description at all
+    phrase = tokens[p0:p1]
+    cands = [j for j, m in enumerate(metas) if _fits(m, category, colours, phrase)]
+    source = _source_bin(sentence)
+    if source is not None:
+        in_bin = [j for j in cands if metas[j].get("bin") == source]
+        cands = in_bin if in_bin else cands
+    window = range(p0, min(len(tokens), p1 + 4))      # the target phrase and "on the left" after it
+    directions = [DIRECTION_WORDS[tokens[k]] for k in window
+                  if tokens[k] in DIRECTION_WORDS and not _is_bin_word(tokens, k)]
+    counted = _count_form_direction(tokens)
+    directions = [counted] if counted else directions
+    if directions and len(cands) > 1:
+        cands = _farthest(cands, boxes, directions[0])
+    text = " ".join(tokens[p1:])
+    for rel in RELATION_WORDS:
+        k = text.find(rel + " ")
+        if k < 0 or len(cands) < 2:
+            continue
+        rest = text[k + len(rel) + 1:].split()
+        other = _describe(rest, 0)
+        if other is None:
+            break
+        n_cat, n_col, q0, q1 = other
+        anchors = [j for j, m in enumerate(metas) if _fits(m, n_cat, n_col, rest[q0:q1])]
+
+        def dist(a: int, b: int) -> float:
+            (ax, ay), (bx, by) = _centre(boxes[a]), _centre(boxes[b])
+            return math.hypot(ax - bx, ay - by)
+
+        keep = []
+        for c in cands:
+            near = [a for a in anchors if a != c]
+            if near and all(min(dist(c, a) for a in near) < min(dist(o, a) for a in near) for o in cands if o != c):
+                keep.append(c)
+        cands = keep
+        break
+    return cands
+
+
+def identifies_target(sentence: str, scene: Scene, object_index: int) -> bool | None:
+    """True when ``sentence`` leaves exactly the target; None on data without synthetic metadata."""
+    metas = [synthetic_meta(o.extra) for o in scene.objects]
+    if any(m is None for m in metas):
+        return None
+    return resolve_referent(sentence, metas, [o.bbox for o in scene.objects]) == [object_index]
+
+
+def identification_scores(predictions: Mapping[str, str], scenes: Sequence[Scene]) -> dict[str, Any]:
+    """Unique identification of look-alike targets (×100): the share of predictions that pick their target
+    out, and the references' share on the same objects; None without synthetic metadata."""
+    by_key = {ref_key(s.image_file, i): (s, i) for s in scenes for i in range(len(s.objects))}
+    missing = [k for k in predictions if k not in by_key]
+    if missing:
+        raise KeyError(f"predictions for (image, object) keys not in the scenes: {missing[:5]}")
+    outputs, refs = [], []
+    for key, sentence in predictions.items():
+        scene, i = by_key[key]
+        meta = synthetic_meta(scene.objects[i].extra)
+        if meta is None or not meta.get("ambiguous"):
+            continue
+        outputs.append(identifies_target(sentence, scene, i))
+        refs.extend(identifies_target(r, scene, i) for r in scene.objects[i].instructions)
+    if not outputs or None in outputs:
+        return {"unique_id_share": None, "unique_id_reference_share": None, "unique_id_targets": 0,
+                "unique_id_status": "n/a: no look-alike targets with synthetic metadata"}
+    return {"unique_id_share": 100.0 * sum(outputs) / len(outputs),
+            "unique_id_reference_share": 100.0 * sum(bool(r) for r in refs) / len(refs),
+            "unique_id_targets": len(outputs),
+            "unique_id_status": f"ok: {len(outputs)} look-alike targets checked against the scene"}
