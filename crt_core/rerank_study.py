@@ -89,6 +89,31 @@ def tune_rerank(model: Any, data: Any, listener: Any, base: RerankConfig, ks: Se
     return dataclasses.replace(base, rerank_candidates=best[1], rerank_lambda=best[2]), rows
 
 
+def unique_identification_gain(reranked: dict[str, str], plain: dict[str, str], scenes: Sequence[Any]
+                               ) -> dict[str, Any]:
+    """Shares (×100) of look-alike targets that each decoding identifies uniquely in the scene
+    (:mod:`crt_core.evaluation.identification`), the references' share, and the reranked − plain difference with
+    a 95% paired bootstrap interval over test images (:mod:`crt_core.evaluation.bootstrap`)."""
+    from .data.records import ref_key
+    from .evaluation.bootstrap import paired_image_bootstrap
+    from .evaluation.identification import identification_scores, identifies_target
+    from .evaluation.target_check import synthetic_meta
+
+    looks = {ref_key(s.image_file, i): (s, i) for s in scenes for i, o in enumerate(s.objects)
+             if (synthetic_meta(o.extra) or {}).get("ambiguous")}
+    if not looks:
+        return {"status": "n/a: no look-alike targets with synthetic metadata"}
+    hit = {name: {k: 100.0 * bool(identifies_target(preds[k], *looks[k])) for k in looks if k in preds}
+           for name, preds in (("reranked", reranked), ("plain", plain))}
+    boot = paired_image_bootstrap(hit["reranked"], hit["plain"])
+    refs = identification_scores({k: plain[k] for k in looks if k in plain}, scenes)
+    return {"targets": len(looks), "plain_share": sum(hit["plain"].values()) / len(hit["plain"]),
+            "reranked_share": sum(hit["reranked"].values()) / len(hit["reranked"]),
+            "reference_share": refs["unique_id_reference_share"], "diff": boot["diff"],
+            "ci95": [boot["low"], boot["high"]], "n_images": boot["n_images"],
+            "holds": boot["low"] > 0}
+
+
 def compare_on_test(model: Any, data: Any, rerank_listener: Any, eval_listener: Any, cfg: RerankConfig,
                     plain_beam: int = 3, max_len: int = 24, device: str = "cpu", batch_size: int = 64,
                     spice: str = "off") -> dict[str, Any]:
@@ -104,6 +129,7 @@ def compare_on_test(model: Any, data: Any, rerank_listener: Any, eval_listener: 
     samples, queries = queries_of(data.test)
     refs = references_of(data.test)
     out: dict[str, Any] = {"n": len(samples)}
+    decoded: dict[str, dict[str, str]] = {}
     for name in ("plain beam", "reranked"):
         preds: dict[str, str] = {}
         gen = torch.Generator(device=device).manual_seed(cfg.seed)
@@ -129,6 +155,8 @@ def compare_on_test(model: Any, data: Any, rerank_listener: Any, eval_listener: 
                      "eval_listener_dest_accuracy": acc["dest_accuracy"],
                      "eval_listener_both_accuracy": acc["both_accuracy"], **metrics,
                      "examples": {k: preds[k] for k in list(preds)[:5]}}
+        decoded[name] = preds
+    out["unique_identification"] = unique_identification_gain(decoded["reranked"], decoded["plain beam"], data.test)
     out["reference_ceiling"] = listener_accuracy(eval_listener, examples_from_scenes(data.test), data.store,
                                                  data.vocab)
     return out

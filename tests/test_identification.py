@@ -75,3 +75,13 @@ def test_agrees_with_the_generators_record_of_unique_references():
                     agree[identifies_target(text, scene, i) == im["unique"]] += 1
     assert sum(agree.values()) > 80
     assert agree[True] / sum(agree.values()) >= 0.8
+
+
+def test_reranking_gain_is_measured_on_look_alike_targets_with_a_paired_interval(scene):
+    from crt_core.rerank_study import unique_identification_gain
+
+    plain = {f"1.png#{i}": "move the red can to the top right box" for i in range(4)}
+    reranked = dict(plain, **{"1.png#0": "move the left red can in the bottom left box to the top right box"})
+    out = unique_identification_gain(reranked, plain, [scene])
+    assert out["targets"] == 4 and out["plain_share"] == 0.0 and out["reranked_share"] == 25.0
+    assert out["diff"] == 25.0 and out["n_images"] == 1     # one image: the interval cannot be wider
