@@ -24,6 +24,7 @@ Aggregation reports mean ± std over seeds with **ddof = 1** (the sample standar
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import asdict, dataclass
@@ -113,7 +114,15 @@ def finished_config_mismatch(run_dir: Path, profile: Profile, spec: RunSpec, dat
         stored = read_json(config_file)
     except (ValueError, UnicodeDecodeError) as err:
         return [f"config.json unreadable ({err})"]
-    expected = run_fingerprint({"profile": profile.to_dict()})["profile"]
+    from .training.run_config import method_recipe
+
+    streams = spec.streams if spec.method == "crt" else None     # the run's own recipe, as the loop sets it
+    schedule = dict(profile.train.method_schedule or {}).get(spec.method, profile.train.schedule)
+    run_profile = dataclasses.replace(
+        profile, model=dataclasses.replace(profile.model, **method_recipe(profile, spec.method, streams)),
+        train=dataclasses.replace(profile.train, schedule=schedule))
+    expected = run_fingerprint({"profile": run_profile.to_dict()})["profile"]
+    run_length_warmup = schedule == "noam" and profile.train.warmup_fraction is not None
     diffs = []
     for section, values in expected.items():
         if not isinstance(values, dict):
@@ -122,6 +131,8 @@ def finished_config_mismatch(run_dir: Path, profile: Profile, spec: RunSpec, dat
         for key, want in values.items():
             if key in FINGERPRINT_SKIP or key not in have:
                 continue
+            if section == "train" and key == "warmup" and run_length_warmup:
+                continue        # a share of the run's length: the data fingerprint and the epochs compare it
             if have[key] != want:
                 diffs.append(f"{section}.{key}: run has {have[key]!r}, profile {profile.name!r} has {want!r}")
     want_streams = list(spec.streams) if spec.method == "crt" else None

@@ -301,3 +301,22 @@ def test_checkpoint_interval_is_a_config_field_and_a_kill_loses_at_most_it(smoke
     saved = load_checkpoint(run_dir / "last.pt")["run_state"]["step"]
     assert saved == 4 and 5 - saved <= profile.train.checkpoint_every_steps
     assert not (run_dir / ".lock").exists()          # the lock is released on the way out
+
+
+def test_grid_reuses_its_own_finished_baseline_runs(tmp_path, smoke_dataset):
+    """ORT trains on its own recipe (Noam, ORT's displacement, context only): the finished run must be recognised
+    as this grid's, not refused as "other settings" against the bare profile."""
+    from crt_core.config import get_profile
+    from crt_core.experiments import RunSpec, finished_config_mismatch, run_grid
+    from crt_core.training import prepare_run_data
+
+    profile = get_profile("smoke")
+    profile.data.data_root = str(smoke_dataset)
+    profile.features.cache_dir = str(tmp_path / "features")
+    profile.train.epochs = {**profile.train.epochs, "ort": 1}
+    data = prepare_run_data(profile)
+    spec = RunSpec("ort", "g", 0)
+    run_grid(profile, [spec], results_dir=tmp_path / "runs", data=data, progress=False)
+    assert finished_config_mismatch(tmp_path / "runs" / spec.run_id("smoke"), profile, spec, data) == []
+    df = run_grid(profile, [spec], results_dir=tmp_path / "runs", progress=False)    # no data given: splits only
+    assert list(df["method"]) == ["ort"]

@@ -61,17 +61,22 @@ def run_model_config(profile: Profile, method: str, streams: Sequence[str] | Non
     record is true: ORT the context regions with ORT's own displacement variant (its released code), SAT no
     region stream (the whole-image grid), ABEN the target (its crop, plus the grid)."""
     feat_dim = getattr(data.store, "feat_dim", None) or profile.model.feat_dim
-    recipe: dict = {}
-    if method == "crt":
-        recipe["streams"] = tuple(streams) if streams is not None else tuple(profile.model.streams)
-    elif method == "ort":
-        recipe.update(streams=("context",), displacement_variant="ort")
-    elif method == "sat":
-        recipe["streams"] = ()
-    elif method == "aben":
-        recipe["streams"] = ("target",)
     return dataclasses.replace(profile.model, method=method, vocab_size=len(data.vocab), feat_dim=int(feat_dim),
-                               **recipe)
+                               **method_recipe(profile, method, streams))
+
+
+def method_recipe(profile: Profile, method: str, streams: Sequence[str] | None) -> dict[str, Any]:
+    """The ModelConfig fields a method sets for itself, whatever the data: its streams and, for ORT, its own
+    displacement variant."""
+    if method == "crt":
+        return {"streams": tuple(streams) if streams is not None else tuple(profile.model.streams)}
+    if method == "ort":
+        return {"streams": ("context",), "displacement_variant": "ort"}
+    if method == "sat":
+        return {"streams": ()}
+    if method == "aben":
+        return {"streams": ("target",)}
+    return {}
 
 
 def model_inputs(model_cfg: ModelConfig) -> tuple[str, ...]:
