@@ -5,7 +5,7 @@ Modules, one concept each:
 - ``config``      dataclass configs and the named profiles ``smoke``, ``default`` and ``paper``
 - ``data``        the PFN-PIC reader and validator, the synthetic generator, splits and vocabulary
 - ``features``    backbones, region crops and the cached feature store
-- ``geometry``    boxes, the displacement Λ and its sinusoidal embedding (eq. 3-4)
+- ``geometry``    boxes, the displacement Λ and its sinusoidal embedding (unnumbered Λ; f_em of eq. 3)
 - ``models``      box attention, CRT/ORT, SAT and ABEN behind one interface
 - ``decoding``    greedy and batched, KV-cached beam search
 """

@@ -1,6 +1,6 @@
 """Training throughput per method, fp32 beside bf16 autocast, at the ``default`` and ``paper`` model sizes.
 
-One optimiser step (forward, eq. 15 loss + the method's auxiliary loss, backward, Adam) on a random batch of
+One optimiser step (forward, eq. (13) loss + the method's auxiliary loss, backward, Adam) on a random batch of
 the profile's batch size, with the region count of the profile and a 14x14 grid (SAT/ABEN). The fp32 and bf16
 steps of a model are interleaved so that background load hits both alike; the best of ``repeats`` is reported
 as training samples per second. bf16 runs ``torch.autocast(device_type, bfloat16)``, the training loop's path;

@@ -77,7 +77,7 @@ class ModelConfig:
     geo_dim: int = 64                  # sinusoidal embedding size of Λ (ORT)
     geo_wave_len: float = 1000.0
     geo_scale: float = 100.0
-    displacement_variant: str = "paper"  # "paper" (eq. 3) or "ort" (ORT's released code)
+    displacement_variant: str = "paper"  # "paper" (unnumbered, Λ) or "ort" (ORT's released code)
     max_regions: int = 32              # N + 2
     lstm_hidden: int = 256             # SAT / ABEN decoder
     att_dim: int = 256                 # SAT / ABEN soft attention MLP

@@ -12,7 +12,7 @@ from .geometry import RATIO_EPS, displacement
 
 def displacement_worked_example(box_m: tuple[float, float, float, float],
                                 box_n: tuple[float, float, float, float]) -> pd.DataFrame:
-    """Eq. 3 for one pair of normalised xyxy boxes, term by term (the paper's text: δw = |xmin_m − xmin_n|,
+    """The unnumbered Λ for one pair of normalised xyxy boxes, term by term (the paper's text: δw = |xmin_m − xmin_n|,
     δh = |ymin_m − ymin_n|), next to :func:`crt_core.geometry.displacement` on the same pair."""
     (ax0, ay0, ax1, ay1), (bx0, by0, bx1, by1) = box_m, box_n
     w_m, h_m, w_n, h_n = ax1 - ax0, ay1 - ay0, bx1 - bx0, by1 - by0

@@ -1,12 +1,12 @@
-"""Boxes, the pairwise displacement Λ (eq. 3) and its sinusoidal embedding (eq. 4).
+"""Boxes, the pairwise displacement Λ (unnumbered, Λ) and its sinusoidal embedding f_em (inside eq. 3).
 
 Boxes are normalised ``xyxy`` (x_G = [xmin/W, ymin/H, xmax/W, ymax/H], paper section IV-A). For every ordered
 pair of regions (m, n) the encoder sees a 4-vector Λ(m, n) of log-ratios, which box attention turns into the
-geometric weight ω_G (eq. 5-11, see ``crt_core.models.attention``).
+geometric weight ω_G = ReLU(f_em(Λ) W_G) (eq. 3, see ``crt_core.models.attention.geometric_weights``).
 
 Two variants:
 
-- ``"paper"``: the paper's text (eq. 3), δw = |xmin_m − xmin_n|, δh = |ymin_m − ymin_n|::
+- ``"paper"``: the paper's text (unnumbered, Λ), δw = |xmin_m − xmin_n|, δh = |ymin_m − ymin_n|::
 
       Λ(m, n) = (log(δw / w_m), log(δh / h_m), log(w_n / w_m), log(h_n / h_m))
 
@@ -42,10 +42,10 @@ def _check_boxes(boxes: Tensor) -> None:
 
 
 def displacement(boxes: Tensor, variant: str = "paper") -> Tensor:
-    """Eq. 3: the pairwise displacement Λ(m, n) of boxes (..., N, 4) normalised xyxy → (..., N, N, 4).
+    """(unnumbered, Λ): the pairwise displacement Λ(m, n) of boxes (..., N, 4) normalised xyxy → (..., N, N, 4).
 
-    Row m is the query box, column n the key box. ``variant`` is ``"paper"`` (eq. 3 as the paper's text
-    defines δw, δh) or ``"ort"`` (ORT's released code); see the module docstring for both and for the epsilons.
+    Row m is the query box, column n the key box. ``variant`` is ``"paper"`` (the paper's
+    unnumbered Λ as its text defines δw, δh) or ``"ort"`` (ORT's released code); see the module docstring for both and for the epsilons.
     """
     _check_boxes(boxes)
     if variant not in VARIANTS:
@@ -78,7 +78,7 @@ def displacement(boxes: Tensor, variant: str = "paper") -> Tensor:
 
 
 def sinusoidal_embedding(lam: Tensor, dim: int = 64, wave_len: float = 1000.0, scale: float = 100.0) -> Tensor:
-    """Eq. 4: Emb(Λ), the sinusoidal embedding of the displacement, (..., 4) → (..., dim), as in ORT.
+    """f_em(Λ) of eq. 3: the sinusoidal embedding of the displacement, (..., 4) → (..., dim), as in ORT.
 
     Each of the 4 components, multiplied by ``scale`` (100), is expanded over dim/8 frequencies
     1 / wave_len^(i / (dim/8)), i = 0..dim/8-1; the output is [sin of all 4×dim/8 products, cos of them],

@@ -145,7 +145,7 @@ def _read_jsonl(path: Path) -> list[dict]:
 
 
 def training_curves(run_dirs: dict[str, str | Path]):
-    """Training loss (eq. 15, per sample) and the validation selection metric against samples seen, one line
+    """Training loss (eq. (13), per sample) and the validation selection metric against samples seen, one line
     per run (``{label: run_dir}``, reading ``curves/loss.jsonl`` and ``curves/valid.jsonl``)."""
     fig, (ax_loss, ax_val) = plt.subplots(1, 2, figsize=(10, 3.2))
     metric = None
@@ -159,7 +159,7 @@ def training_curves(run_dirs: dict[str, str | Path]):
             ax_val.plot([r["samples"] for r in valid], [r["value"] for r in valid], marker="o", markersize=3,
                         label=label, linewidth=1)
     ax_loss.set_xlabel("training samples")
-    ax_loss.set_ylabel("loss (eq. 15, summed over tokens)")
+    ax_loss.set_ylabel("loss (eq. 13, summed over tokens)")
     ax_val.set_xlabel("training samples")
     ax_val.set_ylabel(f"valid {metric or 'selection metric'}")
     ax_loss.legend(fontsize=7)

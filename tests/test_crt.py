@@ -140,7 +140,7 @@ def test_ort_sees_only_context_and_keeps_caller_config():
 
 
 def nll_eq15(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-    """Eq. 15: NLL summed over tokens, averaged over samples."""
+    """Eq. (13): NLL summed over tokens, averaged over samples."""
     nll = F.cross_entropy(logits.transpose(1, 2), targets, ignore_index=PAD_ID, reduction="none")
     return nll.sum(1).mean()
 

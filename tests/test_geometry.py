@@ -1,4 +1,4 @@
-"""Λ (eq. 3) against hand-computed values, finiteness on degenerate boxes, and the embedding (eq. 4)."""
+"""Λ (unnumbered, Λ) against hand-computed values, finiteness on degenerate boxes, and the embedding f_em (of eq. 3)."""
 import math
 
 import pytest

@@ -272,7 +272,7 @@ def train_until_greedy_reproduces(model, batch, tokens, steps: int = 400) -> boo
         model.train()
         out = model(batch, tokens[:, :-1])
         nll = F.cross_entropy(out.logits.flatten(0, 1), tokens[:, 1:].flatten(), ignore_index=PAD_ID,
-                              reduction="sum") / tokens.shape[0]                          # eq. 15
+                              reduction="sum") / tokens.shape[0]                          # CRT paper eq. (13)
         opt.zero_grad()
         (nll + out.aux_loss).backward()
         opt.step()

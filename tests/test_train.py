@@ -1,4 +1,4 @@
-"""The training loop's parts: eq. 15, the schedule, the seeded data order, checkpoints, a tiny run and evaluation."""
+"""The training loop's parts: eq. (13), the schedule, the seeded data order, checkpoints, a tiny run and evaluation."""
 from __future__ import annotations
 
 import dataclasses
@@ -20,7 +20,7 @@ from crt_core.training.tiny import tiny_job, tiny_score
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# eq. 15
+# eq. (13)
 
 
 def test_caption_loss_is_token_sum_over_samples_ignoring_pad():

@@ -20,8 +20,8 @@ Choices (documented here once, cited by the notebook):
   regions, from the **last decoder layer, averaged over its heads** (the last layer feeds the generator
   directly; single heads are noisier and specialise). Each panel of :func:`token_attention_figure` fills every
   region's box with an alpha proportional to its weight, scaled so the panel's largest weight has alpha 0.75.
-- **Encoder** (:func:`encoder_attention_figure`). For every encoder layer, the geometric weight ω_G (eq. 5-11,
-  before normalisation) and the combined weight ω (eq. 5-11, the normalised weight the layer applies), each
+- **Encoder** (:func:`encoder_attention_figure`). For every encoder layer, the geometric weight ω_G (eq. 3,
+  before normalisation) and the combined weight ω (eq. 6, the normalised weight the layer applies), each
   **averaged over heads** by default, or one head with ``head=``. Rows are queries, columns keys; padding is
   dropped. Labels are ``targ``, ``dest``, ``c1``.. in the CRB order.
 """
@@ -407,7 +407,7 @@ def encoder_attention(model: CaptionModel, batch: FeatureBatch) -> list[dict[str
 
 
 def encoder_attention_figure(layers: Sequence[Mapping[str, Any]], head: int | None = None):
-    """For every encoder layer, ω_G and ω (eq. 5-11) as heatmaps (rows: queries, columns: keys),
+    """For every encoder layer, ω_G (eq. 3) and ω (eq. 6) as heatmaps (rows: queries, columns: keys),
     averaged over heads, or head ``head``. Returns the figure: 2 heatmap axes per layer (plus colour bars)."""
     if not layers:
         raise ValueError("encoder_attention_figure: no layers")

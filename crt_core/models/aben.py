@@ -27,7 +27,7 @@ Attention branch (ABN-style, 1x1 convolutions written as per-cell linear layers 
 Attention-branch loss (``aux_loss``): multi-label binary cross-entropy between s and the instruction's bag of
 words y ∈ {0, 1}^V (1 for every vocabulary word that occurs in the input tokens, special tokens <pad>, <bos>,
 <eos> and <unk> excluded), **summed over the vocabulary and averaged over the batch** (the same per-sample scale
-as the caption NLL of eq. 15), times ModelConfig.aben_att_loss. The bag of words comes from the tokens given to
+as the caption NLL of the CRT paper's eq. (13)), times ModelConfig.aben_att_loss. The bag of words comes from the tokens given to
 ``decode_prefix`` (teacher forcing input, which holds every word of the sentence), stored in ``state["aux"]``;
 so the base class's ``forward`` (encode → decode_prefix → aux_loss) returns it with no extra argument. The word-
 map bias starts at ``BOW_BIAS_INIT`` = −4 (p ≈ 0.018) so the V-term sum does not swamp the caption loss early.

@@ -1,12 +1,15 @@
-"""Box multi-head attention (paper eq. 5-11, after ORT) and a plain multi-head attention with a KV cache.
+"""Box multi-head attention (paper eqs. 3-9, after ORT) and a plain multi-head attention with a KV cache.
 
 Box attention, per head (DESIGN section 1):
 
-- visual logits      ω_A = Q Kᵀ / √d_k                                  (:func:`visual_logits`)
-- geometric weight   ω_G = ReLU(Emb(Λ) W_G), one W_G per head            (:func:`geometric_weights`)
+- projections        Q_E, K_E, V_E = W_qe h, W_ke h, W_ve h   eq. (4)    (:meth:`BoxMultiHeadAttention.project`)
+- visual logits      ω_A = Q Kᵀ / √d_k                        eq. (5)    (:func:`visual_logits`)
+- geometric weight   ω_G = ReLU(f_em(Λ) W_G), one W_G per head eq. (3)  (:func:`geometric_weights`)
 - combined weight    ω = ω_G·exp(ω_A) / Σ_l ω_G·exp(ω_A)
-                       = softmax(ω_A + log(max(ω_G, 1e-6)))              (:func:`box_attention_weights`)
-- head output        ω V, heads concatenated and projected by W_O
+                       = softmax(ω_A + log(max(ω_G, 1e-6)))  eq. (6)    (:func:`box_attention_weights`)
+- one head           h_sa = ω V_E                             eq. (7)    (:func:`head_output`)
+- multi-head         h_mh = [h_sa^1 … h_sa^N_E] W^M           eq. (8)    (:func:`merge_heads` + ``out``)
+- encoder layer      h_out = f_FFN(h_mh)                      eq. (9)    (:class:`FeedForward`)
 
 :func:`box_attention_weights_product` is the slow product form, kept only as the reference the log-space form
 is tested against. The modules never materialise ω unless asked to capture it: the fast path hands
@@ -29,12 +32,12 @@ GEO_FLOOR = 1e-6   # ω_G is clamped at this before the log, as in ORT's release
 
 
 def visual_logits(q: Tensor, k: Tensor) -> Tensor:
-    """Eq. 5-11 (box MHA), the visual part: ω_A = Q Kᵀ / √d_k. q (B, H, N, dk), k (B, H, S, dk) → (B, H, N, S)."""
+    """Eq. (5), the visual part of box MHA: ω_A = Q Kᵀ / √d_k. q (B, H, N, dk), k (B, H, S, dk) → (B, H, N, S)."""
     return q @ k.transpose(-2, -1) / math.sqrt(q.shape[-1])
 
 
 def geometric_weights(geo_emb: Tensor, w_g: nn.Linear) -> Tensor:
-    """Eq. 5-11 (box MHA), the geometric part: ω_G = ReLU(Emb(Λ) W_G).
+    """Eq. (3), the geometric part of box MHA: ω_G = ReLU(f_em(Λ) W_G).
 
     geo_emb (B, N, S, G) → (B, H, N, S). ``w_g`` is ``Linear(G, H)``: its h-th output column is head h's own
     W_G (with bias, as in ORT's code), i.e. one W_G per head.
@@ -70,7 +73,7 @@ def log_geometric_bias(omega_g: Tensor, key_mask: Tensor | None) -> Tensor:
 
 
 def box_attention_weights(omega_a: Tensor, omega_g: Tensor, key_mask: Tensor | None = None) -> Tensor:
-    """Eq. 5-11 (box MHA), the combined weight in log space: ω = softmax(ω_A + log(max(ω_G, 1e-6))), masked.
+    """Eq. (6), the combined weight of box MHA in log space: ω = softmax(ω_A + log(max(ω_G, 1e-6))), masked.
 
     omega_a, omega_g (B, H, N, S); key_mask (B, S) bool → ω (B, H, N, S); padded keys get exactly 0, rows with no
     valid key are all 0.
@@ -82,7 +85,7 @@ def box_attention_weights(omega_a: Tensor, omega_g: Tensor, key_mask: Tensor | N
 
 
 def box_attention_weights_product(omega_a: Tensor, omega_g: Tensor, key_mask: Tensor | None = None) -> Tensor:
-    """Eq. 5-11 (box MHA) in the paper's product form, ω = ω_G·exp(ω_A) / Σ_l ω_G·exp(ω_A).
+    """Eq. (6) in the paper's product form, ω = ω_G·exp(ω_A) / Σ_l ω_G·exp(ω_A).
 
     The slow reference for tests only: it overflows for large logits and is undefined when every ω_G of a row is
     0 (the log-space form floors ω_G at 1e-6; this one floors it identically so the two agree).
@@ -94,6 +97,11 @@ def box_attention_weights_product(omega_a: Tensor, omega_g: Tensor, key_mask: Te
     return torch.where(den > 0, num / den.clamp(min=torch.finfo(num.dtype).tiny), torch.zeros_like(num))
 
 
+def head_output(weights: Tensor, v: Tensor) -> Tensor:
+    """Eq. (7), one head: h_sa = ω V_E. weights (B, H, N, S), v (B, H, S, dk) → (B, H, N, dk)."""
+    return weights @ v
+
+
 def split_heads(x: Tensor, n_heads: int) -> Tensor:
     """(B, N, H*dk) → (B, H, N, dk)."""
     b, n, d = x.shape
@@ -101,7 +109,7 @@ def split_heads(x: Tensor, n_heads: int) -> Tensor:
 
 
 def merge_heads(x: Tensor) -> Tensor:
-    """(B, H, N, dk) → (B, N, H*dk)."""
+    """(B, H, N, dk) → (B, N, H*dk): the concatenation [h_sa^1 … h_sa^N_E] of eq. (8), before W^M."""
     b, h, n, dk = x.shape
     return x.transpose(1, 2).reshape(b, n, h * dk)
 
@@ -115,7 +123,7 @@ class AttentionCapture:
 
 
 class BoxMultiHeadAttention(nn.Module):
-    """Box multi-head self-attention over regions (eq. 5-11): visual logits biased by geometric weights."""
+    """Box multi-head self-attention over regions (eqs. 3-8): visual logits (5) biased by geometric weights (3)."""
 
     def __init__(self, d_model: int, n_heads: int, geo_dim: int = 64, dropout: float = 0.1) -> None:
         super().__init__()
@@ -127,15 +135,24 @@ class BoxMultiHeadAttention(nn.Module):
         self.w_g = nn.Linear(geo_dim, n_heads)   # one W_G (geo_dim → 1) per head
         self.dropout = dropout
 
+    def project(self, h: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Eq. (4): Q_E, K_E, V_E = W_qe h, W_ke h, W_ve h. h (B, N, d) → three (B, H, N, dk)."""
+        q, k, v = self.qkv(h).chunk(3, dim=-1)
+        return split_heads(q, self.n_heads), split_heads(k, self.n_heads), split_heads(v, self.n_heads)
+
     def forward(self, x: Tensor, geo_emb: Tensor, key_mask: Tensor,
                 capture: bool = False) -> tuple[Tensor, AttentionCapture | None]:
-        """x (B, N, d), geo_emb (B, N, N, G), key_mask (B, N) bool → (B, N, d), capture or None."""
-        q, k, v = (split_heads(t, self.n_heads) for t in self.qkv(x).chunk(3, dim=-1))  # each (B, H, N, dk)
+        """x (B, N, d), geo_emb (B, N, N, G), key_mask (B, N) bool → (B, N, d), capture or None.
+
+        Eqs. (4)-(8) in order: projections, ω_G (3) and ω_A (5) combined into ω (6), one head per ω (7), the
+        heads concatenated and projected by W^M (8) in ``self.out``.
+        """
+        q, k, v = self.project(x)                                                         # each (B, H, N, dk)
         omega_g = geometric_weights(geo_emb, self.w_g)                                    # (B, H, N, N)
         p_drop = self.dropout if self.training else 0.0
         if capture:
             w = box_attention_weights(visual_logits(q, k), omega_g, key_mask)            # (B, H, N, N)
-            y = F.dropout(w, p_drop, self.training) @ v
+            y = head_output(F.dropout(w, p_drop, self.training), v)
             cap = AttentionCapture(weights=w.detach(), geo=omega_g.detach())
         else:
             bias = log_geometric_bias(omega_g, key_mask)
@@ -146,7 +163,7 @@ class BoxMultiHeadAttention(nn.Module):
 
 
 class FeedForward(nn.Module):
-    """Position-wise FFN: Linear → ReLU → dropout → Linear."""
+    """Eq. (9), f_FFN: position-wise Linear → ReLU → dropout → Linear."""
 
     def __init__(self, d_model: int, d_ff: int, dropout: float = 0.1) -> None:
         super().__init__()

@@ -15,7 +15,7 @@ A model sees a :class:`FeatureBatch` and token ids. Decoding is split in two so 
   preallocated cache in place (CRT does both).
 
 ``forward(batch, tokens_in)`` returns a :class:`ModelOutput` with the logits and any auxiliary loss (SAT's
-doubly stochastic term, ABEN's attention-branch loss); the training loss (eq. 15) is computed outside.
+doubly stochastic term, ABEN's attention-branch loss); the training loss (eq. (13)) is computed outside.
 """
 from __future__ import annotations
 

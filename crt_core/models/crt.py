@@ -8,7 +8,7 @@ CRT = Case Relation Block → N box-attention encoder layers → a standard Tran
   [targ, dest, cont...]. Without the per-role projection or the role embedding the target would be
   indistinguishable from its copy among the context regions. Regions of roles not in ``config.streams`` are
   masked out entirely (ablations a-g): they are never a key of any attention, so they cannot change the output.
-- **Encoder**: box multi-head attention (eq. 3-11) with the pairwise displacement Λ of the region boxes,
+- **Encoder**: box multi-head attention (eqs. 3-9) with the pairwise displacement Λ of the region boxes,
   pre-norm layers as in ORT's code, and a final LayerNorm. There is no positional encoding: the encoder is
   permutation-equivariant over regions, and only the role embedding tells the target from the context.
 - **Decoder**: pre-norm layers of masked self-attention, cross-attention over the encoder output and an FFN,
@@ -59,7 +59,8 @@ def sinusoidal_positions(positions: Tensor, d_model: int) -> Tensor:
 
 
 class CaseRelationBlock(nn.Module):
-    """CRB: per-role projection plus role embedding; (B, R, D) features → h_V (B, R, d) and the valid mask."""
+    """(unnumbered, CRB): per-role projection plus role embedding, h_V = {f_FC(x_V^targ), f_FC(x_V^dest),
+    f_FC(x_V^cont)} in this order; (B, R, D) features → h_V (B, R, d) and the valid mask."""
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
@@ -110,7 +111,7 @@ class BoxEncoder(nn.Module):
         self.norm = nn.LayerNorm(config.d_model)
 
     def geometry(self, boxes: Tensor) -> Tensor:
-        """boxes (B, R, 4) → Emb(Λ) (B, R, R, G) (eq. 3-4)."""
+        """boxes (B, R, 4) → f_em(Λ) (B, R, R, G) (unnumbered Λ, then f_em of eq. 3)."""
         c = self.config
         return sinusoidal_embedding(displacement(boxes, c.displacement_variant), c.geo_dim, c.geo_wave_len,
                                     c.geo_scale)
@@ -127,7 +128,8 @@ class BoxEncoder(nn.Module):
 
 
 class DecoderLayer(nn.Module):
-    """Pre-norm Transformer decoder layer: masked self-attention, cross-attention over regions, FFN."""
+    """Eqs. (10)-(11): a pre-norm Transformer decoder layer over y_1:k (10): masked self-attention, the
+    cross-attention Q_D, K_D, V_D over the encoder output (11), and an FFN."""
 
     def __init__(self, d_model: int, n_heads: int, d_ff: int, dropout: float) -> None:
         super().__init__()
@@ -266,12 +268,17 @@ class CRTModel(CaptionModel):
         rep = lambda t: t.repeat_interleave(g, dim=0)  # noqa: E731
         return [(rep(k), rep(v)) for k, v in state["cross_kv"]], rep(state["memory_mask"])
 
+    def generate(self, h_dec: Tensor) -> Tensor:
+        """Eq. (12), the generator before its softmax: h_dec (..., d) → logits f_FC(h_g) (..., V); p(ŷ) = softmax of
+        these (the loss, eq. (13), applies it)."""
+        return self.generator(self.decoder_norm(h_dec))
+
     def decode_prefix(self, state: dict[str, Any], tokens: Tensor) -> Tensor:
         x = self._embed(tokens, 0)
         cross_kv, memory_mask = self._per_row(state)
         for layer, kv in zip(self.decoder, cross_kv):
             x, _, _ = layer(x, kv, memory_mask)
-        return self.generator(self.decoder_norm(x))                                # (B, T, V)
+        return self.generate(x)                                                    # (B, T, V)
 
     def decode_step(self, prev_tokens: Tensor, step: int, state: dict[str, Any],
                     cache: Any | None) -> tuple[Tensor, Any]:
@@ -297,5 +304,5 @@ class CRTModel(CaptionModel):
         cache["length"] = step + 1
         if state.get("capture_attention", False):
             cache["attention"] = torch.stack(weights, dim=1)                       # (rows, L, H, R)
-        logits = self.generator(self.decoder_norm(x))                              # (rows, V)
+        logits = self.generate(x)                                                  # (rows, V)
         return logits, cache

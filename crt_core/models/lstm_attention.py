@@ -8,7 +8,7 @@ Equations are those of Show, Attend and Tell (Xu et al., ICML 2015; equation num
 - sec. 3.1.2: h_0 = f_init,h(mean_i a_i), c_0 = f_init,c(mean_i a_i), two MLPs.      :class:`InitialState`
 - eq. 1-3: an LSTM over [E y_{t-1}; ẑ_t] (plus an optional extra input, ABEN's target code).
 - eq. 7: the deep output layer p(y_t) ∝ exp(L_o(E y_{t-1} + L_h h_t + L_z ẑ_t)).   :func:`deep_output`
-- eq. 14: the doubly stochastic regulariser λ Σ_i (1 − Σ_t α_ti)^2.           :func:`doubly_stochastic_penalty`
+- Xu eq. 14: the doubly stochastic regulariser λ Σ_i (1 − Σ_t α_ti)^2.           :func:`doubly_stochastic_penalty`
 
 Choices that the paper leaves open, taken from the authors' released ``arctic-captions`` code as facts:
 the deep output sum goes through ``tanh`` and dropout before L_o, the init MLPs are one ``tanh`` layer each,

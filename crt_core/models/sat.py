@@ -4,11 +4,11 @@ Input is the whole image's backbone grid ``batch.grid`` (B, Hg, Wg, D) only: no 
 (DESIGN section 5). The Hg·Wg grid cells are the annotation vectors a_i.
 
 - h_0, c_0: two tanh MLPs over the mean annotation vector (Xu sec. 3.1.2).
-- Soft attention with a tanh MLP, e_ti = w^T tanh(W_a a_i + W_h h_{t-1}) (eq. 4-5).
+- Soft attention with a tanh MLP, e_ti = w^T tanh(W_a a_i + W_h h_{t-1}) (Xu et al. eq. 4-5).
 - The gating scalar β_t = σ(W_β h_{t-1}) multiplies the context vector (sec. 4.2.1).
-- An LSTMCell over [E y_{t-1}; ẑ_t] (eq. 1-3).
-- Deep output layer (eq. 7) by default; ``deep_output=False`` uses a linear layer on h_t instead.
-- ``aux_loss`` is the doubly stochastic term λ mean_i (1 − Σ_t α_ti)^2 (eq. 14, scaled as the reference code) with λ = ModelConfig.
+- An LSTMCell over [E y_{t-1}; ẑ_t] (Xu et al. eq. 1-3).
+- Deep output layer (Xu et al. eq. 7) by default; ``deep_output=False`` uses a linear layer on h_t instead.
+- ``aux_loss`` is the doubly stochastic term λ mean_i (1 − Σ_t α_ti)^2 (Xu et al. eq. 14, scaled as the reference code) with λ = ModelConfig.
   doubly_stochastic, averaged over the batch, Σ_t over real (non-PAD) input steps only. It is computed from the
   attention weights that the last ``decode_prefix`` on the same state stored under ``state["aux"]``; the base
   class's ``forward`` (encode → decode_prefix → aux_loss) therefore returns it.

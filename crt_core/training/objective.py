@@ -18,7 +18,7 @@ SCHEDULES = ("constant", "noam")
 
 
 def caption_loss(logits: Tensor, targets: Tensor, label_smoothing: float = 0.0) -> Tensor:
-    """Eq. 15 of the paper: L = -(1/B) Σ_b Σ_t log p(y*_{b,t}), the NLL summed over tokens and averaged over
+    """Eq. (13) of the paper: L = -(1/B) Σ_b Σ_t log p(y*_{b,t}), the NLL summed over tokens and averaged over
     samples; PAD targets are ignored.
 
     logits (B, T, V), targets (B, T) long → scalar. With ``label_smoothing`` ε the per-token term is the
