@@ -344,7 +344,7 @@ def run_grid(profile: Profile, specs: list[RunSpec], results_dir: str | Path = "
         for spec in finished:
             check_finished_run(results_dir / spec.run_id(profile.name), profile, spec, reference)
     if todo:
-        data = data if data is not None else prepare_run_data(profile)
+        data = data if data is not None else prepare_run_data(profile, progress=progress)
         with Scorer() as scorer:
             for k, spec in enumerate(todo, 1):
                 if progress:

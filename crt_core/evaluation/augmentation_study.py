@@ -71,22 +71,29 @@ def summarise_augmentation(df: Any) -> Any:
 
 
 def augmentation_effect(df: Any) -> dict[str, float]:
-    """Mean difference (augmented - train only) of the test accuracies over seeds, with Welch's t-test p-value
-    (NaN with fewer than 2 seeds a side)."""
+    """Mean difference (augmented − train only) of the test accuracies over seeds, with a **paired** t-test
+    (``scipy.stats.ttest_rel``) and the Wilcoxon signed-rank p-value over the seeds both arms share: each seed is
+    one listener initialisation and data order trained on both sets, so the comparison is within seed. The p-values
+    are NaN with fewer than 2 shared seeds, or when every paired difference is 0."""
     import warnings
 
+    import numpy as np
     from scipy import stats
 
-    out: dict[str, float] = {}
-    base = df[df["training set"] == "train"]
-    aug = df[df["training set"] != "train"]
+    base = df[df["training set"] == "train"].set_index("seed")
+    aug = df[df["training set"] != "train"].set_index("seed")
+    shared = sorted(set(base.index) & set(aug.index))
+    out: dict[str, float] = {"paired seeds": float(len(shared))}
     for col in ("test target accuracy", "test dest accuracy"):
-        a, b = aug[col].to_numpy(float), base[col].to_numpy(float)
-        out[f"{col} difference"] = float(a.mean() - b.mean())
-        with warnings.catch_warnings():   # scipy warns when a side has identical values; the p-value stands
-            warnings.simplefilter("ignore", RuntimeWarning)
-            out[f"{col} p"] = (float(stats.ttest_ind(a, b, equal_var=False).pvalue)
-                               if len(a) > 1 and len(b) > 1 and (a.std() > 0 or b.std() > 0) else float("nan"))
+        a, b = aug.loc[shared, col].to_numpy(float), base.loc[shared, col].to_numpy(float)
+        d = a - b
+        out[f"{col} difference"] = float(d.mean()) if len(d) else float("nan")
+        out[f"{col} difference std"] = float(d.std(ddof=1)) if len(d) > 1 else float("nan")
+        testable = len(d) > 1 and bool(np.any(d != 0))
+        with warnings.catch_warnings():   # scipy warns on tiny samples; the p-value stands
+            warnings.simplefilter("ignore")
+            out[f"{col} p"] = float(stats.ttest_rel(a, b).pvalue) if testable else float("nan")
+            out[f"{col} wilcoxon p"] = float(stats.wilcoxon(d).pvalue) if testable else float("nan")
     return out
 
 

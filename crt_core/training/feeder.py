@@ -62,13 +62,15 @@ def run_splits(profile: Profile, data_dir: str | Path | None = None) -> tuple[Pa
     return root, build_splits(root, profile.data, out_dir=splits_cache_dir(root, profile.data, cache_root))
 
 
-def prepare_run_data(profile: Profile, data_dir: str | Path | None = None, device: str = "cpu") -> RunData:
-    """Splits, vocabulary and cached features of ``profile.data`` (built on first use)."""
+def prepare_run_data(profile: Profile, data_dir: str | Path | None = None, device: str = "cpu",
+                     progress: bool = True) -> RunData:
+    """Splits, vocabulary and cached features of ``profile.data`` (built on first use; ``progress`` shows the
+    feature extraction's bar)."""
     from ..features import load_or_build_features
 
     root, splits = run_splits(profile, data_dir)
     scenes = splits.train + splits.valid + splits.test
-    store = load_or_build_features(scenes, root, profile.features, profile.data, device=device)
+    store = load_or_build_features(scenes, root, profile.features, profile.data, device=device, progress=progress)
     provenance = {"data_dir": str(root), "manifest_counts": splits.manifest.get("counts"),
                   "source_sha256": splits.manifest.get("source_sha256"),
                   "features": dict(getattr(store, "provenance", {}) or {})}
