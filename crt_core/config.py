@@ -212,7 +212,10 @@ def _coerce(item: str, key: str, value: Any, current: Any, hint: Any) -> Any:
         if optional:
             return None
         raise ValueError(f"--set {item!r}: {key} cannot be null")
-    choices = tuple(typing.get_origin(a) or a for a in args if a is not type(None))
+    import types
+
+    is_union = typing.get_origin(hint) in (typing.Union, types.UnionType)   # not tuple[int, ...]'s args
+    choices = tuple(typing.get_origin(a) or a for a in args if a is not type(None)) if is_union else ()
     if len(choices) > 1:     # a union such as ``bool | str``: any of its types; validate_profile checks the value
         if not isinstance(value, choices):
             raise ValueError(f"--set {item!r}: {key} must be one of the types {[c.__name__ for c in choices]}, "
