@@ -56,6 +56,19 @@ def test_grid_reuses_a_finished_run_with_the_same_settings(tmp_path):
     assert list(df["BLEU4"]) == [1.0]
 
 
+def test_grid_refuses_a_finished_run_trained_on_other_data(tmp_path):
+    """A run finished before the dataset was regenerated (another generator version, say) is stale."""
+    from crt_core.config import get_profile
+    from crt_core.experiments import RunSpec, run_grid
+
+    profile, spec = get_profile("smoke"), RunSpec("crt", "g", 0)
+    run_dir = _finished_run(tmp_path, profile, spec, dict(profile.train.epochs))
+    config = json.loads((run_dir / "config.json").read_text())
+    (run_dir / "config.json").write_text(json.dumps({**config, "data_fingerprint": "0123456789abcdef"}))
+    with pytest.raises(ValueError, match=r"data_fingerprint: the run was trained on other data"):
+        run_grid(profile, [spec], results_dir=tmp_path, progress=False)
+
+
 # ------------------------------------------------------------------------------- 7. one line, exit 2
 @pytest.mark.parametrize("override, field", [
     ("train.lr=abc", "train.lr"), ("train.batch_size=1.5", "train.batch_size"), ("model.d_model=0", "model.d_model"),
@@ -288,3 +301,22 @@ def test_checkpoint_interval_is_a_config_field_and_a_kill_loses_at_most_it(smoke
     saved = load_checkpoint(run_dir / "last.pt")["run_state"]["step"]
     assert saved == 4 and 5 - saved <= profile.train.checkpoint_every_steps
     assert not (run_dir / ".lock").exists()          # the lock is released on the way out
+
+
+def test_grid_reuses_its_own_finished_baseline_runs(tmp_path, smoke_dataset):
+    """ORT trains on its own recipe (Noam, ORT's displacement, context only): the finished run must be recognised
+    as this grid's, not refused as "other settings" against the bare profile."""
+    from crt_core.config import get_profile
+    from crt_core.experiments import RunSpec, finished_config_mismatch, run_grid
+    from crt_core.training import prepare_run_data
+
+    profile = get_profile("smoke")
+    profile.data.data_root = str(smoke_dataset)
+    profile.features.cache_dir = str(tmp_path / "features")
+    profile.train.epochs = {**profile.train.epochs, "ort": 1}
+    data = prepare_run_data(profile)
+    spec = RunSpec("ort", "g", 0)
+    run_grid(profile, [spec], results_dir=tmp_path / "runs", data=data, progress=False)
+    assert finished_config_mismatch(tmp_path / "runs" / spec.run_id("smoke"), profile, spec, data) == []
+    df = run_grid(profile, [spec], results_dir=tmp_path / "runs", progress=False)    # no data given: splits only
+    assert list(df["method"]) == ["ort"]
