@@ -48,7 +48,14 @@ def cmd_data_synth(args: argparse.Namespace) -> int:
     from .data.synth import generate_dataset
     from .data.loading import load_scenes
 
-    profile = apply_overrides(get_profile(args.profile), args.set)
+    sized = args.profile == "paper-scale" or any(v is not None for v in (args.images, args.width, args.height))
+    profile = get_profile("default" if args.profile == "paper-scale" else args.profile)
+    if sized:     # PFN-PIC's size (config.paper_scale_data), or the sizes given
+        from .config import PAPER_SCALE, paper_scale_data
+
+        profile.data = paper_scale_data(args.images or PAPER_SCALE["images"], args.width or PAPER_SCALE["width"],
+                                        args.height or PAPER_SCALE["height"])
+    profile = apply_overrides(profile, args.set)
     out = Path(args.out)
     generate_dataset(out, profile.data, seed=args.seed, progress=not args.quiet)
     scenes = load_scenes(out, "train") + load_scenes(out, "validation")
@@ -107,7 +114,28 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .reproduce import run_notebooks
 
+    if args.dry_run:
+        if args.profile != "paper":
+            raise UserError("--dry-run is the paper profile's scale check: use --profile paper")
+        from .scale import report_markdown, run_dry_run
+
+        report = run_dry_run(images=args.images, steps=args.steps, work_dir=args.work, report_dir=args.report_dir,
+                             overrides=args.set, tracemalloc=args.tracemalloc)
+        print(report_markdown(report))
+        print(f"# scale report written to {Path(args.report_dir) / 'scale_report.json'} and .md")
+        return EXIT_OK
+
     return run_notebooks(profile=args.profile, only=args.only, out_dir=args.out)
+
+
+def cmd_export_model(args: argparse.Namespace) -> int:
+    from .export import MODEL_FILE, export_model
+
+    manifest = export_model(args.run_dir, args.out, checkpoint=args.checkpoint, data_dir=args.data)
+    print(f"wrote {Path(args.out) / MODEL_FILE} ({manifest['method']}, step {manifest['step']}, vocabulary "
+          f"{manifest['vocab_size']}) with config.json, vocab.json, export.json and MODEL_CARD.md; try\n"
+          f"  crt generate --checkpoint {Path(args.out) / MODEL_FILE} --image IMG --target X,Y,W,H --dest tr")
+    return EXIT_OK
 
 
 def _decoding_from_args(args: argparse.Namespace, default: str) -> "Any":
@@ -250,7 +278,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = dsub.add_parser("synth", help="write the synthetic PFN-PIC (same files and schema as the real one)")
     p.add_argument("--out", required=True, help="output folder")
-    _profile_arg(p)
+    p.add_argument("--profile", default="default", choices=["smoke", "default", "paper", "paper-scale"],
+                   help="named profile's data sizes; paper-scale = PFN-PIC's size (1,180 images: 1,160 en.train "
+                        "split 90/10 + 20 test, 1245 x 982 px)")
+    p.add_argument("--images", type=int, default=None, help="images in all (paper-scale sizing; 20 are the test)")
+    p.add_argument("--width", type=int, default=None, help="image width in px (paper-scale sizing)")
+    p.add_argument("--height", type=int, default=None, help="image height in px (paper-scale sizing)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. data.train_images=50")
     p.add_argument("--quiet", action="store_true")
@@ -302,7 +335,24 @@ def build_parser() -> argparse.ArgumentParser:
     _profile_arg(p)
     p.add_argument("--only", action="append", default=None, help="run only notebooks whose name contains this")
     p.add_argument("--out", default="results/notebooks", help="where executed copies go")
+    p.add_argument("--dry-run", action="store_true",
+                   help="paper profile only: every stage on synthetic PFN-PIC-sized data, --steps steps a run, "
+                        "random ResNet-50 weights; writes a scale report (crt_core/scale.py)")
+    p.add_argument("--steps", type=int, default=20, help="--dry-run: optimiser steps per run (default 20)")
+    p.add_argument("--images", type=int, default=1180, help="--dry-run: images in all (default 1180, PFN-PIC's)")
+    p.add_argument("--work", default="cache/scale", help="--dry-run: data, caches and runs go here")
+    p.add_argument("--report-dir", default="results/scale", help="--dry-run: where scale_report.json/.md go")
+    p.add_argument("--tracemalloc", action="store_true", help="--dry-run: also the Python heap peak (slower)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="--dry-run: config override")
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("export-model", help="a run's checkpoint as a self-contained model folder (weights, "
+                                            "config, vocabulary, model card) that `crt generate` uses without data")
+    p.add_argument("run_dir", metavar="RUN")
+    p.add_argument("--out", required=True, metavar="DIR", help="e.g. models/default/")
+    p.add_argument("--checkpoint", default="best.pt", help="file name in RUN (default best.pt)")
+    p.add_argument("--data", default=None, metavar="DIR", help="the run's dataset when not at its data_root")
+    p.set_defaults(func=cmd_export_model)
 
     p = sub.add_parser("generate", help="instruction(s) for your own image, target box and destination bin")
     p.add_argument("--checkpoint", required=True, help="a run's best.pt")

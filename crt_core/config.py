@@ -112,6 +112,7 @@ class TrainConfig:
     bf16: bool | str = False              # False | True | "auto" (on where the device has native bf16: CUDA, AMX/AVX512-BF16)
     checkpoint_every_steps: int = 200          # last.pt every N optimiser steps (and at the end) ...
     checkpoint_every_minutes: float | None = None   # ... and/or every M minutes of training, whichever comes first
+    max_steps: int | None = None          # hard cap on optimiser steps (dry runs and GPU checks; None: no cap)
 
 
 @dataclass
@@ -193,6 +194,25 @@ def _paper() -> Profile:
 
 PROFILES = {"smoke": _smoke, "default": _default, "paper": _paper}
 
+# PFN-PIC's size (DESIGN section 2): 1,180 images, en.train 1,160 (split 90/10 into train/valid by image) and
+# en.validation 20 (the test set); 1,245 x 982 px as in the one real scene we have (reference/).
+PAPER_SCALE = {"images": 1180, "test_images": 20, "width": 1245, "height": 982}
+
+
+def paper_scale_data(images: int = PAPER_SCALE["images"], width: int = PAPER_SCALE["width"],
+                     height: int = PAPER_SCALE["height"], data_root: str | None = None) -> DataConfig:
+    """The synthetic data at PFN-PIC's size (``crt data synth --profile paper-scale``): ``images`` in all, 20 of
+    them the test split (fewer when ``images`` < 40: a quarter), the rest en.train; the paper profile's
+    ``min_freq`` 1. ``data_root`` defaults to ``data/synthetic-paper-scale-<images>``."""
+    if images < 3:
+        raise ValueError(f"--images: need at least 3 images (train, valid and test), got {images}")
+    if width < 64 or height < 64:
+        raise ValueError(f"--width/--height: images of at least 64 x 64 px, got {width} x {height}")
+    test = PAPER_SCALE["test_images"] if images >= 40 else max(1, images // 4)
+    root = data_root or f"data/synthetic-paper-scale-{images}"
+    return DataConfig(data_root=root, train_images=images - test, test_images=test, image_width=width,
+                      image_height=height, min_freq=1)
+
 
 def get_profile(name: str) -> Profile:
     """A fresh copy of a named profile."""
@@ -213,7 +233,10 @@ def _coerce(item: str, key: str, value: Any, current: Any, hint: Any) -> Any:
             return None
         raise ValueError(f"--set {item!r}: {key} cannot be null")
     choices = tuple(typing.get_origin(a) or a for a in args if a is not type(None))
-    if len(choices) > 1:     # a union such as ``bool | str``: any of its types; validate_profile checks the value
+    import types
+
+    is_union = typing.get_origin(hint) in (typing.Union, types.UnionType)   # not tuple[int, int]'s args
+    if is_union and len(choices) > 1:     # a union such as ``bool | str``: any of its types; validate_profile checks the value
         if not isinstance(value, choices):
             raise ValueError(f"--set {item!r}: {key} must be one of the types {[c.__name__ for c in choices]}, "
                              f"got {value!r}")
@@ -305,6 +328,8 @@ def validate_profile(profile: Profile) -> Profile:
     need(t.checkpoint_every_steps >= 1, "train.checkpoint_every_steps", t.checkpoint_every_steps, ">= 1")
     need(t.checkpoint_every_minutes is None or t.checkpoint_every_minutes > 0, "train.checkpoint_every_minutes",
          t.checkpoint_every_minutes, "> 0 or null")
+    need(t.max_steps is None or (isinstance(t.max_steps, int) and t.max_steps >= 1), "train.max_steps",
+         t.max_steps, "an integer >= 1 or null")
     need(0.0 <= t.label_smoothing < 1.0, "train.label_smoothing", t.label_smoothing, "in [0, 1)")
     need(t.evals_per_epoch >= 0, "train.evals_per_epoch", t.evals_per_epoch, ">= 0 (0: every eval_every_samples)")
     need(t.patience is None or (isinstance(t.patience, int) and t.patience >= 1), "train.patience", t.patience,

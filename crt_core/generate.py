@@ -179,7 +179,14 @@ def load_generator(checkpoint: str | Path, data_dir: str | Path | None = None, d
     root = resolve(profile.data.data_root)
     if data_dir is not None and not (root / "en.train.jsonl").is_file():
         root = Path(data_dir)
-    vocab = _vocabulary_for(profile, ckpt, path, root)
+    from .export import ExportError, shipped_vocabulary
+
+    try:    # an exported model folder (crt_core.export) ships its vocabulary: no dataset needed
+        vocab = shipped_vocabulary(path, profile.model.vocab_size)
+    except ExportError as err:
+        raise GenerateError(str(err)) from None
+    if vocab is None:
+        vocab = _vocabulary_for(profile, ckpt, path, root)
     try:
         backbone = load_backbone(profile.features, device=device)
     except Exception as err:  # noqa: BLE001 - any weights problem is reported as bad input

@@ -57,4 +57,8 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
             return 1
         print(f"[{k}/{len(notebooks)}] {nb.name} done in {time.perf_counter() - t0:.1f} s -> {target}", flush=True)
     print(f"all {len(notebooks)} notebooks done in {time.perf_counter() - t_all:.1f} s")
+    if not only:      # the whole job: ship its CRT (g) seed-0 model (crt_core.export)
+        from .export import export_default_model
+
+        export_default_model(profile)
     return 0

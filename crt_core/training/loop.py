@@ -224,8 +224,10 @@ class _Run:
 
             net = DDP(self.model, device_ids=[self.dev.index] if self.dev.type == "cuda" else None,
                       find_unused_parameters=True)
-        state, batches = self.state, self.batches
+        state, batches, train_cfg = self.state, self.batches, self.train_cfg
         total_steps = self.epochs * batches.steps_per_epoch()
+        if train_cfg.max_steps is not None:
+            total_steps = min(total_steps, train_cfg.max_steps)
         bar = tqdm(total=total_steps, initial=state.step, disable=not progress,
                    desc=f"{self.method} seed {self.seed}", dynamic_ncols=True)
         t_start, steps_here = time.perf_counter(), 0
@@ -250,6 +252,8 @@ class _Run:
                     bar.set_postfix(loss=f"{loss_value:.3f}", lr=f"{lr:.2e}", refresh=False)
                 if step_hook is not None:
                     step_hook(state.step, self.model)
+                if train_cfg.max_steps is not None and state.step >= train_cfg.max_steps:
+                    state.stop_reason = "max_steps"      # a bounded run (dry runs, GPU checks)
                 if state.stop_reason is not None:
                     break
             if state.stop_reason is None:

@@ -102,6 +102,9 @@ def run_fingerprint(run_config: Mapping[str, Any]) -> dict[str, Any]:
         for key in path[:-1]:
             node = node.get(key, {})
         node.pop(path[-1], None)
+    train = out.get("profile", {}).get("train", {})
+    if isinstance(train, dict) and train.get("max_steps", 0) is None:
+        train.pop("max_steps")      # no cap: the same run as one saved before the field existed
     return out
 
 

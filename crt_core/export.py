@@ -1,0 +1,203 @@
+"""A trained run as a self-contained model folder (``crt export-model RUN --out models/default/``).
+
+    models/default/
+      model.pt        the checkpoint: config, run config, weights, step, selection score (plain types only, so
+                      it loads with ``torch.load(weights_only=True)``; :mod:`crt_core.checkpoint`)
+      config.json     the run profile and the run config (how it was made), readable without torch
+      vocab.json      the vocabulary the model was trained with (:class:`crt_core.data.vocab.Vocabulary`)
+      export.json     what was exported from where, with the sha256 of every file
+      MODEL_CARD.md   data, training, metrics (from the run's ``metrics.json``), limits, licence
+
+``crt generate --checkpoint models/default/model.pt`` works without the dataset: :func:`shipped_vocabulary`
+finds ``vocab.json`` beside the checkpoint and checks it against the checkpoint (size, and the sha256 of its
+tokens recorded in ``export.json``), where a run's ``best.pt`` needs the training data to rebuild its vocabulary.
+
+Nothing here trains or scores: the model card's numbers are those the run wrote (``metrics.json`` of
+:func:`crt_core.experiments.run_one`, else ``metrics_test.json`` of ``crt evaluate``), quoted with their file.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+from .checkpoint import atomic_write_text, load_checkpoint, read_json, save_checkpoint
+from .data.vocab import Vocabulary
+
+MODEL_FILE, VOCAB_FILE, CONFIG_FILE, MANIFEST_FILE, CARD_FILE = ("model.pt", "vocab.json", "config.json",
+                                                                 "export.json", "MODEL_CARD.md")
+EXPORT_FORMAT = "crt_core.export/1"
+CARD_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE", "dest_accuracy", "target_both_accuracy")
+
+
+class ExportError(ValueError):
+    """A run that cannot be exported, or an exported folder that does not check out (names the file)."""
+
+
+def vocab_sha256(vocab: Vocabulary) -> str:
+    """The sha256 of the vocabulary's tokens in order (what decoding depends on)."""
+    return hashlib.sha256(json.dumps(list(vocab.itos)).encode("utf-8")).hexdigest()
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _run_metrics(run_dir: Path) -> tuple[dict[str, Any] | None, str | None]:
+    for name in ("metrics.json", "metrics_test.json"):
+        path = run_dir / name
+        if path.is_file():
+            data = read_json(path)
+            return (data.get("metrics", data) if name == "metrics_test.json" else data), name
+    return None, None
+
+
+def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "best.pt",
+                 data_dir: str | Path | None = None) -> dict[str, Any]:
+    """Write ``run_dir/checkpoint`` as a model folder ``out_dir`` (see the module docstring); returns the
+    manifest. The vocabulary is rebuilt from the run's data (or ``data_dir``) and checked against the checkpoint
+    exactly as ``crt generate`` does, so a folder is only written for a model whose vocabulary is right."""
+    from .generate import GenerateError, _vocabulary_for
+    from .paths import resolve
+    from .training import load_run_model
+
+    run_dir, out = Path(run_dir), Path(out_dir)
+    ckpt_path = run_dir / checkpoint
+    if not ckpt_path.is_file():
+        raise ExportError(f"{ckpt_path}: checkpoint not found (train the run first: `crt train`, or `make paper`)")
+    _model, profile, ckpt = load_run_model(ckpt_path)          # the weights fit the config
+    root = resolve(data_dir) if data_dir is not None else resolve(profile.data.data_root)
+    try:
+        vocab = _vocabulary_for(profile, ckpt, ckpt_path, Path(root))
+    except GenerateError as err:
+        raise ExportError(str(err)) from None
+    out.mkdir(parents=True, exist_ok=True)
+    keep = ("config", "run_config", "model", "step", "selection_metric", "value", "scores")
+    save_checkpoint(out / MODEL_FILE, {k: ckpt[k] for k in keep if k in ckpt})
+    vocab.save(out / VOCAB_FILE)
+    atomic_write_text(out / CONFIG_FILE, json.dumps({"profile": ckpt["config"], "run_config": ckpt.get("run_config")},
+                                                    indent=1, sort_keys=True, default=str))
+    metrics, metrics_file = _run_metrics(run_dir)
+    summary = read_json(run_dir / "summary.json") if (run_dir / "summary.json").is_file() else {}
+    run_config = read_json(run_dir / "config.json") if (run_dir / "config.json").is_file() else {}
+    manifest = {"format": EXPORT_FORMAT, "source_run": str(run_dir), "source_checkpoint": checkpoint,
+                "method": profile.model.method, "streams": list(profile.model.streams), "step": ckpt.get("step"),
+                "vocab_size": len(vocab), "vocab_sha256": vocab_sha256(vocab),
+                "metrics_file": metrics_file,
+                "files": {}}
+    atomic_write_text(out / CARD_FILE, model_card(profile, ckpt, manifest, metrics, summary, run_config))
+    for name in (MODEL_FILE, VOCAB_FILE, CONFIG_FILE, CARD_FILE):
+        manifest["files"][name] = {"sha256": _sha256(out / name), "bytes": (out / name).stat().st_size}
+    atomic_write_text(out / MANIFEST_FILE, json.dumps(manifest, indent=1, sort_keys=True))
+    return manifest
+
+
+def shipped_vocabulary(checkpoint: str | Path, vocab_size: int) -> Vocabulary | None:
+    """The vocabulary shipped beside an exported checkpoint, checked against it; None when there is none
+    (a run's ``best.pt``). Raises :class:`ExportError` naming the file when it does not fit."""
+    folder = Path(checkpoint).parent
+    vocab_file, manifest_file = folder / VOCAB_FILE, folder / MANIFEST_FILE
+    if not vocab_file.is_file():
+        return None
+    if not manifest_file.is_file():
+        raise ExportError(f"{manifest_file}: missing beside {vocab_file} (cannot tell which model the vocabulary "
+                          f"belongs to); re-export the model with `crt export-model`")
+    manifest = read_json(manifest_file)
+    try:
+        vocab = Vocabulary.load(vocab_file)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ExportError(f"{vocab_file}: not a vocabulary file ({type(err).__name__}: {err})") from None
+    if len(vocab) != vocab_size:
+        raise ExportError(f"{vocab_file}: {len(vocab)} tokens but the checkpoint's field 'config.model.vocab_size' "
+                          f"is {vocab_size}")
+    if manifest.get("vocab_sha256") != vocab_sha256(vocab):
+        raise ExportError(f"{manifest_file}: field 'vocab_sha256' does not match {vocab_file} (edited or from "
+                          f"another export)")
+    return vocab
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.1f}"
+    return str(value)
+
+
+def model_card(profile: Any, ckpt: dict[str, Any], manifest: dict[str, Any], metrics: dict[str, Any] | None,
+               summary: dict[str, Any], run_config: dict[str, Any]) -> str:
+    """MODEL_CARD.md: data, training, metrics, limits, licence, from the run's own files."""
+    m, t, d, f = profile.model, profile.train, profile.data, profile.features
+    prov = (run_config.get("data_provenance") or {})
+    counts = prov.get("manifest_counts") or {}
+    feats = prov.get("features") or {}
+    weights = ("RANDOM weights (seed 0): features carry no ImageNet knowledge" if feats.get("random")
+               else f"{feats.get('weights_source', 'default weights')}, sha256 {str(feats.get('weights_sha256'))[:16]}…")
+    data_kind = ("the synthetic PFN-PIC of this repository (crt_core/data/synth.py): generated scenes, not photos"
+                 if d.source == "synthetic" else "PFN-PIC (Preferred Networks, CC BY 4.0)")
+    lines = [f"# Model card: {m.method.upper()} ({', '.join(m.streams) or 'grid'}) from `{manifest['source_run']}`",
+             "", "Generated by `crt export-model` (crt_core/export.py) from the run's own files; do not edit.", "",
+             "## Model",
+             f"- Method {m.method.upper()}, streams {list(m.streams)}; d_model {m.d_model}, {m.n_heads} heads, "
+             f"{m.n_enc_layers}+{m.n_dec_layers} layers, vocabulary {manifest['vocab_size']} tokens, "
+             f"{_fmt(summary.get('parameters'))} parameters.",
+             f"- Features: {f.backbone} ({m.feat_dim}-d), {weights}; crops {f.crop_size} px, margin {f.crop_margin}.",
+             f"- Context: `{d.context}` (max {d.max_context} regions).", "",
+             "## Data",
+             f"- {data_kind}; data_root `{d.data_root}`; split counts {json.dumps(counts, sort_keys=True) if counts else 'n/a'}.",
+             "", "## Training",
+             f"- Profile `{profile.name}`: Adam {tuple(t.betas)}, lr {t.lr}, batch {t.batch_size}, schedule "
+             f"{(ckpt.get('run_config') or {}).get('schedule', {}).get('schedule', t.schedule)}, seed "
+             f"{(ckpt.get('run_config') or {}).get('seed', t.seed)}.",
+             f"- {_fmt(summary.get('steps'))} steps ({_fmt(summary.get('samples_seen'))} samples), stopped by "
+             f"{summary.get('stop_reason', 'n/a')}; best checkpoint at step {ckpt.get('step')} by "
+             f"{ckpt.get('selection_metric')} = {_fmt(ckpt.get('value'))} on the valid split; device "
+             f"{summary.get('device', 'n/a')}, bf16 {summary.get('bf16', 'n/a')}.", "",
+             "## Metrics (test split)"]
+    if metrics is None:
+        lines.append("- none: the run has no metrics.json / metrics_test.json (evaluate it with `crt evaluate`).")
+    else:
+        lines += [f"From `{manifest['metrics_file']}` of the run (×100; beam {((metrics.get('decode') or {}).get('beam_size', 'n/a'))}).", "",
+                  "| " + " | ".join(CARD_METRICS) + " |", "|" + "---|" * len(CARD_METRICS),
+                  "| " + " | ".join(_fmt(metrics.get(k)) for k in CARD_METRICS) + " |"]
+        if metrics.get("spice_status") and metrics.get("SPICE") is None:
+            lines.append(f"\nSPICE n/a: {str(metrics['spice_status']).split(';')[0]}")
+    lines += ["", "## Limits",
+              "- Trained on " + ("synthetic scenes: expect poor instructions on real photos; it knows only the "
+                                 "generator's object categories, colours and phrasing." if d.source == "synthetic"
+                                 else "PFN-PIC's tabletop scenes; other scenes are out of distribution."),
+              "- English only; one target box and one of four bins (tl, tr, bl, br) per query; the target is named "
+              "from its crop and context boxes, and look-alikes may still be confused (the paper's main error "
+              "class).",
+              "- Not a safety component: check an instruction before a robot acts on it.", "",
+              "## Licence",
+              "- Code and these weights: MIT (the repository's LICENSE)."
+              + (" Training data generated by this repository (MIT)." if d.source == "synthetic"
+                 else " Trained on PFN-PIC, CC BY 4.0 (Preferred Networks): attribute it when you share outputs."),
+              ""]
+    return "\n".join(lines)
+
+
+DEFAULT_MODEL_RUN = "results/runs/{profile}_crt_g_s0"     # the shipped model: CRT (g), seed 0
+DEFAULT_MODEL_DIR = "models/{profile}"
+
+
+def export_default_model(profile: str = "default", results_dir: str = "results/runs",
+                         out_dir: str | None = None) -> dict[str, Any] | None:
+    """What ``make paper`` ends with: the profile's CRT (g) seed-0 run exported to ``models/<profile>/``;
+    None (with a line saying why) when that run has no checkpoint."""
+    from .paths import resolve
+
+    run = resolve(results_dir) / DEFAULT_MODEL_RUN.format(profile=profile).split("/")[-1]
+    if not (run / "best.pt").is_file():
+        print(f"export-model: {run}/best.pt not found; no model exported")
+        return None
+    out = resolve(out_dir or DEFAULT_MODEL_DIR.format(profile=profile))
+    manifest = export_model(run, out)
+    print(f"export-model: {run.name} -> {out} ({manifest['files'][MODEL_FILE]['bytes'] / 1e6:.1f} MB)")
+    return manifest
