@@ -180,7 +180,8 @@ def run_dry_run(images: int = PAPER_SCALE["images"], steps: int = 20, work_dir: 
     runs_dir = work / "runs"
     with meter.stage("data: synthetic paper-scale generation") as info:
         root = ensure_dataset(profile.data, progress=progress)
-        info.update(images=images, width=width, height=height, data_bytes=folder_bytes(root), data_dir=str(root))
+        info.update(images=images, width=profile.data.image_width, height=profile.data.image_height,
+                    data_bytes=folder_bytes(root), data_dir=str(root))
     with meter.stage("features: extract + cache write (ResNet-50, random weights)") as info:
         data = prepare_run_data(profile)
         prov = data.store.provenance
@@ -229,7 +230,8 @@ def run_dry_run(images: int = PAPER_SCALE["images"], steps: int = 20, work_dir: 
     report = {
         "what": "crt reproduce --profile paper --dry-run: every stage of the paper profile on synthetic "
                 "paper-scale data, a bounded number of steps per run",
-        "size_used": {"images": images, "width": width, "height": height, "steps_per_run": steps,
+        "size_used": {"images": images, "width": profile.data.image_width, "height": profile.data.image_height,
+                      "steps_per_run": steps,
                       "methods": list(methods), "overrides": list(overrides or [])},
         "split_counts": counts,
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "torch": torch.__version__,
@@ -283,6 +285,7 @@ def report_markdown(report: dict[str, Any]) -> str:
                      f"{p['samples_per_second'] and round(p['samples_per_second'], 1)} | {p['steps_per_epoch']} | "
                      f"{p['epoch_cap']} | {p['seconds_per_validation']} | {p['test_eval_seconds']} | "
                      f"{p['projected_hours']} |")
+    lines.append("\nThe first run's test evaluation includes METEOR's Java start (about 10 s), paid once per grid.")
     g = report["projected_grid"]
     lines += ["", f"Whole Table II/III grid: {g['runs']} runs ({g['seeds']} seeds): **{g['hours_one_worker']} h** "
                   f"on one such machine ({g['measured_on']}); shard it with `crt grid --shard i/n`.", ""]

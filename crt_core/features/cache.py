@@ -31,7 +31,6 @@ check out is rebuilt with a warning. A JSON manifest beside it says what the key
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import os
 import tempfile
@@ -375,33 +374,66 @@ def _atomic_write(path: Path, data: bytes) -> None:
             os.unlink(tmp)
 
 
+HEADER_BYTES = len(MAGIC) + 65     # magic + 64 hex digits of the payload's sha256 + "\n"
+CHUNK = 1 << 20
+
+
+def _payload_sha256(f: Any, start: int) -> tuple[str, int]:
+    """sha256 and length of an open file's bytes from ``start`` to the end, read in 1 MB chunks."""
+    f.seek(start)
+    h, n = hashlib.sha256(), 0
+    for block in iter(lambda: f.read(CHUNK), b""):
+        h.update(block)
+        n += len(block)
+    return h.hexdigest(), n
+
+
 def save_store(store: FeatureStore, path: str | Path, key: str, fields: dict[str, Any] | None = None) -> None:
-    """Write the store to ``path`` (header + checksum + payload) atomically, and a JSON manifest beside it."""
-    buf = io.BytesIO()
-    torch.save(store.to_payload(key), buf)
-    payload = buf.getvalue()
-    digest = hashlib.sha256(payload).hexdigest().encode()
+    """Write the store to ``path`` (header + checksum + payload) atomically, and a JSON manifest beside it.
+
+    Streamed, in bounded memory: ``torch.save`` writes the payload straight into the temp file after a
+    placeholder header, the checksum is computed by reading the file back in 1 MB chunks and patched into the
+    header; no copy of the payload is ever held in memory (tests/test_scale_memory.py)."""
     path = Path(path)
-    _atomic_write(path, MAGIC + digest + b"\n" + payload)
-    manifest = {"key": key, "key_fields": fields, "payload_sha256": digest.decode(), "bytes": len(payload),
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w+b") as f:
+            f.write(MAGIC + b"0" * 64 + b"\n")
+            torch.save(store.to_payload(key), f)
+            f.flush()
+            digest, size = _payload_sha256(f, HEADER_BYTES)
+            f.seek(len(MAGIC))
+            f.write(digest.encode("ascii"))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    manifest = {"key": key, "key_fields": fields, "payload_sha256": digest, "bytes": size,
                 "provenance": store.provenance}
     _atomic_write(path.with_suffix(".json"), json.dumps(manifest, indent=1, sort_keys=True, default=str).encode())
 
 
 def read_payload(path: str | Path, key: str | None = None) -> dict[str, Any]:
-    """The verified payload of a cache file. Raises :class:`FeatureCacheError` naming the file and the problem."""
+    """The verified payload of a cache file. Raises :class:`FeatureCacheError` naming the file and the problem.
+
+    Streamed: the checksum is computed over 1 MB chunks and ``torch.load`` reads the tensors from the open file,
+    so only the tensors themselves are held in memory (not a copy of the file)."""
     path = Path(path)
-    data = path.read_bytes()
-    head = len(MAGIC) + 65
-    if len(data) < head or not data.startswith(MAGIC) or data[head - 1:head] != b"\n":
-        raise FeatureCacheError(f"{path}: not a feature cache file (bad header)")
-    digest, payload = data[len(MAGIC):head - 1].decode("ascii", "replace"), data[head:]
-    if hashlib.sha256(payload).hexdigest() != digest:
-        raise FeatureCacheError(f"{path}: checksum mismatch (truncated or corrupt file)")
-    try:
-        obj = torch.load(io.BytesIO(payload), map_location="cpu", weights_only=True)
-    except Exception as err:  # noqa: BLE001 - reported as a corrupt cache
-        raise FeatureCacheError(f"{path}: unreadable payload ({type(err).__name__}: {err})") from None
+    with open(path, "rb") as f:
+        head = f.read(HEADER_BYTES)
+        if len(head) < HEADER_BYTES or not head.startswith(MAGIC) or head[-1:] != b"\n":
+            raise FeatureCacheError(f"{path}: not a feature cache file (bad header)")
+        digest = head[len(MAGIC):-1].decode("ascii", "replace")
+        if _payload_sha256(f, HEADER_BYTES)[0] != digest:
+            raise FeatureCacheError(f"{path}: checksum mismatch (truncated or corrupt file)")
+        f.seek(HEADER_BYTES)
+        try:
+            obj = torch.load(f, map_location="cpu", weights_only=True)
+        except Exception as err:  # noqa: BLE001 - reported as a corrupt cache
+            raise FeatureCacheError(f"{path}: unreadable payload ({type(err).__name__}: {err})") from None
     if not isinstance(obj, dict) or obj.get("format") != CACHE_FORMAT or "images" not in obj:
         raise FeatureCacheError(f"{path}: unexpected payload format")
     if key is not None and obj.get("key") != key:
