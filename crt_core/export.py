@@ -22,22 +22,11 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .checkpoint import atomic_write_text, load_checkpoint, read_json, save_checkpoint
-from .data.vocab import Vocabulary
+from .checkpoint import atomic_write_text, read_json, save_checkpoint
+from .model_folder import (CARD_FILE, CONFIG_FILE, EXPORT_FORMAT, MANIFEST_FILE, MODEL_FILE, VOCAB_FILE,  # noqa: F401
+                           ExportError, shipped_vocabulary, vocab_sha256)
 
-MODEL_FILE, VOCAB_FILE, CONFIG_FILE, MANIFEST_FILE, CARD_FILE = ("model.pt", "vocab.json", "config.json",
-                                                                 "export.json", "MODEL_CARD.md")
-EXPORT_FORMAT = "crt_core.export/1"
 CARD_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE", "dest_accuracy", "target_both_accuracy")
-
-
-class ExportError(ValueError):
-    """A run that cannot be exported, or an exported folder that does not check out (names the file)."""
-
-
-def vocab_sha256(vocab: Vocabulary) -> str:
-    """The sha256 of the vocabulary's tokens in order (what decoding depends on)."""
-    return hashlib.sha256(json.dumps(list(vocab.itos)).encode("utf-8")).hexdigest()
 
 
 def _sha256(path: Path) -> str:
@@ -95,30 +84,6 @@ def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "be
         manifest["files"][name] = {"sha256": _sha256(out / name), "bytes": (out / name).stat().st_size}
     atomic_write_text(out / MANIFEST_FILE, json.dumps(manifest, indent=1, sort_keys=True))
     return manifest
-
-
-def shipped_vocabulary(checkpoint: str | Path, vocab_size: int) -> Vocabulary | None:
-    """The vocabulary shipped beside an exported checkpoint, checked against it; None when there is none
-    (a run's ``best.pt``). Raises :class:`ExportError` naming the file when it does not fit."""
-    folder = Path(checkpoint).parent
-    vocab_file, manifest_file = folder / VOCAB_FILE, folder / MANIFEST_FILE
-    if not vocab_file.is_file():
-        return None
-    if not manifest_file.is_file():
-        raise ExportError(f"{manifest_file}: missing beside {vocab_file} (cannot tell which model the vocabulary "
-                          f"belongs to); re-export the model with `crt export-model`")
-    manifest = read_json(manifest_file)
-    try:
-        vocab = Vocabulary.load(vocab_file)
-    except (KeyError, TypeError, ValueError) as err:
-        raise ExportError(f"{vocab_file}: not a vocabulary file ({type(err).__name__}: {err})") from None
-    if len(vocab) != vocab_size:
-        raise ExportError(f"{vocab_file}: {len(vocab)} tokens but the checkpoint's field 'config.model.vocab_size' "
-                          f"is {vocab_size}")
-    if manifest.get("vocab_sha256") != vocab_sha256(vocab):
-        raise ExportError(f"{manifest_file}: field 'vocab_sha256' does not match {vocab_file} (edited or from "
-                          f"another export)")
-    return vocab
 
 
 def _fmt(value: Any) -> str:

@@ -15,7 +15,9 @@
 **Vocabulary check.** A checkpoint stores its config and a data fingerprint (the sha256 of the training samples
 and the vocabulary's tokens, ``train.data_fingerprint``) but not the vocabulary itself. We rebuild the vocabulary
 from the checkpoint's ``data_root`` (or ``--data``) with the run's split settings and refuse the checkpoint when
-the size or the fingerprint differs: decoding with another vocabulary would print fluent nonsense.
+the size or the fingerprint differs: decoding with another vocabulary would print fluent nonsense. An exported
+model folder (``crt export-model``, :mod:`crt_core.model_folder`) ships ``vocab.json`` beside the checkpoint, checked
+against it, so it needs no dataset.
 
 **Augmentation** (:func:`augment_dataset`). For every object of a split and every *possible* destination (every
 bin but the one the object lies in), N instructions are drawn (nucleus sampling by default), deduplicated, and
@@ -179,7 +181,7 @@ def load_generator(checkpoint: str | Path, data_dir: str | Path | None = None, d
     root = resolve(profile.data.data_root)
     if data_dir is not None and not (root / "en.train.jsonl").is_file():
         root = Path(data_dir)
-    from .export import ExportError, shipped_vocabulary
+    from .model_folder import ExportError, shipped_vocabulary
 
     try:    # an exported model folder (crt_core.export) ships its vocabulary: no dataset needed
         vocab = shipped_vocabulary(path, profile.model.vocab_size)
