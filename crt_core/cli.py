@@ -199,7 +199,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 
 def cmd_augment(args: argparse.Namespace) -> int:
-    from .generate import GenerateError, augment_dataset, load_generator
+    from .augment import augment_dataset
+    from .generate import GenerateError, load_generator
 
     if args.num < 1:
         raise UserError(f"--num must be >= 1, got {args.num}")

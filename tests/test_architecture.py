@@ -7,6 +7,7 @@ from pathlib import Path
 import crt_core
 
 PACKAGE = Path(crt_core.__file__).parent
+MAX_LINES = 450
 
 
 def _module_name(path: Path) -> str:
@@ -82,3 +83,9 @@ def test_models_import_nothing_from_data() -> None:
     offending = {m: sorted(d for d in graph[m] if d.startswith("crt_core.data")) for m in model_modules}
     assert {m: d for m, d in offending.items() if d} == {}
 
+
+
+def test_no_module_is_too_long_to_read() -> None:
+    long = {str(p.relative_to(PACKAGE)): n for p in PACKAGE.rglob("*.py")
+            if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
+    assert long == {}

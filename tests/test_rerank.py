@@ -78,7 +78,8 @@ def test_reranked_decode_follows_a_listener_that_prefers_one_sentence(data, mode
 
     class Fake(torch.nn.Module):
         def forward(self, tokens, obj_feats, obj_boxes, obj_mask, bin_feats, bin_boxes):
-            hit = torch.tensor([data.vocab.decode(t) in wanted for t in tokens.tolist()])
+            per_query = len(rows[0])          # rows are query-major: the query's own wanted sentence only
+            hit = torch.tensor([data.vocab.decode(t) == wanted[k // per_query] for k, t in enumerate(tokens.tolist())])
             target = torch.zeros(obj_mask.shape).masked_fill(~obj_mask, float("-inf"))
             rows_ = torch.arange(len(targets))
             target[rows_, targets] = torch.where(hit, 50.0, -50.0)        # sure of the target, or sure it is not

@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 
 from .records import DEST_CODES
-from .synth_lexicon import (BIN_TEMPLATES, CATEGORY_WORDS, COLOUR_ALIASES, CONTAINER_NOUNS, CORNER_TEMPLATES,
-                            FILLER_AFTER, FILLER_BEFORE, FRAMES, FROM_FRAMES, FUNCTION_WORDS, LABEL_PHRASES,
-                            MATERIALS, PATTERN_WITH, PATTERN_WORDS, PLURALS, SHAPE_WORDS, SHINE_WORDS, SIZE_WORDS,
-                            THING_WORDS)
+from .synth_lexicon import (CATEGORY_WORDS, COLOUR_ALIASES, CORNER_TEMPLATES, FILLER_AFTER,  # noqa: F401
+                            FILLER_BEFORE, FRAMES, FROM_FRAMES, FUNCTION_WORDS, LABEL_PHRASES, MATERIALS,
+                            PATTERN_WITH, PATTERN_WORDS, PLURALS, SHAPE_WORDS, SHINE_WORDS, SIZE_WORDS, THING_WORDS,
+                            destination_phrasings)
 from .synth_annotators import (ARCHETYPES, N_STYLES, NOISE_RATES, STYLE_BY_ID, STYLE_SEED, STYLES,  # noqa: F401
                                AnnotatorStyle, make_style, make_styles)
 from .synth_objects import CATEGORIES, COLOURS
@@ -434,15 +434,6 @@ def write_scene_instructions(rng: np.random.Generator, items: list[SceneItem]
             metas.append(meta)
         out.append((dest, texts, metas, options))
     return out
-
-
-def destination_phrasings() -> int:
-    """How many distinct destination phrasings the lexicon can produce (template x container noun)."""
-    forms = set()
-    for tpl in list(BIN_TEMPLATES) + list(CORNER_TEMPLATES):
-        for noun in CONTAINER_NOUNS:
-            forms.add(tpl.format(V="V", H="H", N=noun))
-    return len(forms)
 
 
 def language_settings() -> dict[str, Any]:

@@ -199,3 +199,12 @@ CONTAINER_NOUNS: dict[str, float] = {"box": 10, "bin": 5, "container": 3, "baske
                                      "tub": .3, "bucket": .3, "compartment": .3, "section": .4, "area": .4,
                                      "spot": .2, "space": .2, "quadrant": .15, "square": .1, "case": .1,
                                      "holder": .05, "cubby": .05}
+
+
+def destination_phrasings() -> int:
+    """How many distinct destination phrasings the lexicon can produce (template x container noun)."""
+    forms = set()
+    for tpl in list(BIN_TEMPLATES) + list(CORNER_TEMPLATES):
+        for noun in CONTAINER_NOUNS:
+            forms.add(tpl.format(V="V", H="H", N=noun))
+    return len(forms)

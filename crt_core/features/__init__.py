@@ -9,9 +9,10 @@
 """
 from .backbones import (BACKBONES, RANDOM_WEIGHTS, Backbone, BackboneSpec, BackboneWeightsError, describe_weights,
                         extract_grid, extract_pooled, get_spec, load_backbone, resnet50_weights_path, sha256_file)
-from .cache import (FeatureCacheError, FeatureStore, ImageFeatures, bench_feature_cache, build_feature_store,
-                    cache_key, cache_key_fields, cache_path, image_path_of, load_or_build_features,
-                    make_synthetic_scenes, read_payload, save_store)
+from .cache import (FeatureStore, ImageFeatures, build_feature_store, cache_key, cache_key_fields, cache_path,
+                    image_path_of, load_or_build_features)
+from .cache_bench import bench_feature_cache, make_synthetic_scenes
+from .cache_file import FeatureCacheError, read_payload, save_store
 from .detector import CONTEXT_MODES, Detections, reading_order, simulate_detections
 from .efficientnet import EfficientNetLite0
 from .regions import (assemble_regions, context_order, crop_region, features_for_query, image_to_tensor,

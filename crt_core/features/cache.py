@@ -32,9 +32,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
-import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,21 +46,16 @@ from ..data.bins import BINS_FILE, load_bin_layout
 from ..data.records import DEST_CODES, BBox, Sample, Scene
 from ..models.base import FeatureBatch
 from ..paths import resolve
-from .backbones import (Backbone, clear_hash_memo, describe_weights, extract_grid, extract_pooled, load_backbone,
+from .backbones import (Backbone, describe_weights, extract_grid, extract_pooled, load_backbone,
                         sha256_file)
+from .cache_file import (CACHE_FORMAT, CACHE_SUFFIX, HEADER_BYTES, MAGIC,  # noqa: F401 (re-exported)
+                         FeatureCacheError, read_payload, save_store)
 from .detector import (Detections, check_context_config, context_provenance, detection_stats,
                        simulate_detections)
 from .regions import (assemble_regions, context_order, crop_region, load_image, margin_box, normalised_box,
                       resize_whole, stack_batch)
 
-CACHE_FORMAT = 1
-MAGIC = b"CRTFEAT1\n"
-CACHE_SUFFIX = ".crtfeat"
 IMAGE_DIR = "image_file"   # PFN-PIC keeps its images in dataset/image_file/
-
-
-class FeatureCacheError(ValueError):
-    """A cache file that cannot be used (bad header, checksum, payload or key)."""
 
 
 @dataclass
@@ -359,88 +351,6 @@ def cache_key(fields: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temp file beside ``path``, fsync, then ``os.replace``: all or nothing."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-HEADER_BYTES = len(MAGIC) + 65     # magic + 64 hex digits of the payload's sha256 + "\n"
-CHUNK = 1 << 20
-
-
-def _payload_sha256(f: Any, start: int) -> tuple[str, int]:
-    """sha256 and length of an open file's bytes from ``start`` to the end, read in 1 MB chunks."""
-    f.seek(start)
-    h, n = hashlib.sha256(), 0
-    for block in iter(lambda: f.read(CHUNK), b""):
-        h.update(block)
-        n += len(block)
-    return h.hexdigest(), n
-
-
-def save_store(store: FeatureStore, path: str | Path, key: str, fields: dict[str, Any] | None = None) -> None:
-    """Write the store to ``path`` (header + checksum + payload) atomically, and a JSON manifest beside it.
-
-    Streamed, in bounded memory: ``torch.save`` writes the payload straight into the temp file after a
-    placeholder header, the checksum is computed by reading the file back in 1 MB chunks and patched into the
-    header; no copy of the payload is ever held in memory (tests/test_scale_memory.py)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w+b") as f:
-            f.write(MAGIC + b"0" * 64 + b"\n")
-            torch.save(store.to_payload(key), f)
-            f.flush()
-            digest, size = _payload_sha256(f, HEADER_BYTES)
-            f.seek(len(MAGIC))
-            f.write(digest.encode("ascii"))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    manifest = {"key": key, "key_fields": fields, "payload_sha256": digest, "bytes": size,
-                "provenance": store.provenance}
-    _atomic_write(path.with_suffix(".json"), json.dumps(manifest, indent=1, sort_keys=True, default=str).encode())
-
-
-def read_payload(path: str | Path, key: str | None = None) -> dict[str, Any]:
-    """The verified payload of a cache file. Raises :class:`FeatureCacheError` naming the file and the problem.
-
-    Streamed: the checksum is computed over 1 MB chunks and ``torch.load`` reads the tensors from the open file,
-    so only the tensors themselves are held in memory (not a copy of the file)."""
-    path = Path(path)
-    with open(path, "rb") as f:
-        head = f.read(HEADER_BYTES)
-        if len(head) < HEADER_BYTES or not head.startswith(MAGIC) or head[-1:] != b"\n":
-            raise FeatureCacheError(f"{path}: not a feature cache file (bad header)")
-        digest = head[len(MAGIC):-1].decode("ascii", "replace")
-        if _payload_sha256(f, HEADER_BYTES)[0] != digest:
-            raise FeatureCacheError(f"{path}: checksum mismatch (truncated or corrupt file)")
-        f.seek(HEADER_BYTES)
-        try:
-            obj = torch.load(f, map_location="cpu", weights_only=True)
-        except Exception as err:  # noqa: BLE001 - reported as a corrupt cache
-            raise FeatureCacheError(f"{path}: unreadable payload ({type(err).__name__}: {err})") from None
-    if not isinstance(obj, dict) or obj.get("format") != CACHE_FORMAT or "images" not in obj:
-        raise FeatureCacheError(f"{path}: unexpected payload format")
-    if key is not None and obj.get("key") != key:
-        raise FeatureCacheError(f"{path}: stored key {str(obj.get('key'))[:16]}… does not match {key[:16]}…")
-    return obj
-
-
 def cache_path(feat_cfg: FeatureConfig, key: str, name: str = "features") -> Path:
     return resolve(feat_cfg.cache_dir) / f"{name}-{feat_cfg.backbone}-{key[:20]}{CACHE_SUFFIX}"
 
@@ -478,62 +388,3 @@ def load_or_build_features(scenes: Sequence[Scene], data_dir: str | Path, feat_c
     return store
 
 
-# ----------------------------------------------------------------------------------------------- benchmark
-
-def make_synthetic_scenes(folder: str | Path, n_images: int = 4, n_objects: int = 8, width: int = 320,
-                          height: int = 252, seed: int = 0) -> list[Scene]:
-    """Tiny scenes of coloured rectangles on a dark floor, written as PNGs under ``folder/image_file`` (for the
-    benchmark and the tests; the real synthetic generator lives in ``crt_core.data``)."""
-    import random
-
-    from PIL import Image, ImageDraw
-
-    from ..data.records import SceneObject
-
-    rng = random.Random(seed)
-    img_dir = Path(folder) / IMAGE_DIR
-    img_dir.mkdir(parents=True, exist_ok=True)
-    scenes = []
-    for k in range(n_images):
-        im = Image.new("RGB", (width, height), (30, 30, 34))
-        draw = ImageDraw.Draw(im)
-        objects = []
-        for i in range(n_objects):
-            bw, bh = rng.uniform(0.08, 0.2) * width, rng.uniform(0.08, 0.2) * height
-            x, y = rng.uniform(0, width - bw), rng.uniform(0, height - bh)
-            colour = tuple(rng.randrange(40, 256) for _ in range(3))
-            draw.rectangle([x, y, x + bw, y + bh], fill=colour)
-            objects.append(SceneObject(BBox(x, y, bw, bh), rng.choice(DEST_CODES), [f"move object {i}"]))
-        name = f"{k + 1}.png"
-        im.save(img_dir / name)
-        scenes.append(Scene(image_file=name, objects=objects, image_path=str(img_dir / name)))
-    return scenes
-
-
-def bench_feature_cache(n_images: int = 8, n_objects: int = 12, crop_size: int = 96,
-                        grid_size: tuple[int, int] = (160, 128), backbone: str = "efficientnet_lite0",
-                        folder: str | Path | None = None) -> dict[str, float]:
-    """Time a feature extraction (cache miss, written) against a cache hit on the same small synthetic set.
-
-    Returns {"extract_s", "hit_s", "speedup", "n_images", "n_crops"}; both timings include the cache-key
-    computation (hashing every image and the weights). ``n_crops`` counts the detector-mode context crops of the
-    default ``DataConfig`` too.
-    """
-    with tempfile.TemporaryDirectory(dir=folder) as tmp:
-        scenes = make_synthetic_scenes(tmp, n_images=n_images, n_objects=n_objects)
-        feat_cfg = FeatureConfig(backbone=backbone, crop_size=crop_size, grid_size=grid_size,
-                                 cache_dir=str(Path(tmp) / "cache"))
-        data_cfg = DataConfig()
-        t0 = time.perf_counter()
-        built = load_or_build_features(scenes, tmp, feat_cfg, data_cfg, progress=False)
-        t1 = time.perf_counter()
-        clear_hash_memo()   # a fair hit: re-hash the weights and images as a fresh process would
-        hit = load_or_build_features(scenes, tmp, feat_cfg, data_cfg, progress=False)
-        t2 = time.perf_counter()
-        if built.provenance["cache_hit"] or not hit.provenance["cache_hit"]:
-            raise RuntimeError("bench_feature_cache: expected a miss then a hit")
-        n_crops = sum(f.object_feats.shape[0] + f.bin_feats.shape[0]
-                      + (0 if f.context_feats is None else f.context_feats.shape[0]) for f in built.images.values())
-    extract_s, hit_s = t1 - t0, t2 - t1
-    return {"extract_s": extract_s, "hit_s": hit_s, "speedup": extract_s / max(hit_s, 1e-9),
-            "n_images": float(n_images), "n_crops": float(n_crops)}
