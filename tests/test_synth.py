@@ -350,3 +350,17 @@ def test_generator_version_change_forces_regeneration(tmp_path: Path) -> None:
     ensure_dataset(cfg, seed=0, progress=False)                     # older generator: regenerated
     assert (root / "en.train.jsonl").read_bytes() == good
     assert json.loads((root / STAMP).read_text())["generator_version"] == synth.GENERATOR_VERSION
+
+
+def test_a_folder_written_by_crt_data_synth_is_reused_by_training(tmp_path):
+    """``crt data synth --out X`` then ``crt train --set data.data_root=X`` must not generate X again."""
+    import dataclasses
+
+    from crt_core.config import get_profile
+    from crt_core.data.prepare import ensure_dataset
+
+    cfg = dataclasses.replace(get_profile("smoke").data, data_root=str(tmp_path / "syn"))
+    generate_dataset(tmp_path / "syn", cfg, seed=0, progress=False)
+    before = {p: p.stat().st_mtime_ns for p in (tmp_path / "syn").rglob("*") if p.is_file()}
+    assert ensure_dataset(cfg, seed=0, progress=False) == tmp_path / "syn"
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "syn").rglob("*") if p.is_file()} == before

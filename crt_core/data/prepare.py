@@ -8,7 +8,7 @@ from pathlib import Path
 from ..config import DataConfig
 from ..paths import resolve
 
-STAMP = "synthetic_config.json"
+STAMP = "synthetic_config.json"      # written by synth.generate_dataset (synth.STAMP_FILE) when a folder is complete
 
 
 class DatasetMissing(FileNotFoundError):
@@ -49,8 +49,5 @@ def ensure_dataset(cfg: DataConfig, seed: int = 0, progress: bool = True) -> Pat
     from .synth import generate_dataset
 
     check_generation_target(root)
-    generate_dataset(root, cfg, seed=seed, progress=progress)
-    tmp = stamp_file.with_suffix(".tmp")
-    tmp.write_text(json.dumps(stamp, sort_keys=True), encoding="utf-8")
-    tmp.replace(stamp_file)
+    generate_dataset(root, cfg, seed=seed, progress=progress)     # writes the stamp last
     return root

@@ -123,6 +123,9 @@ def generator_settings(cfg: DataConfig, seed: int) -> dict[str, Any]:
             **language_settings()}
 
 
+STAMP_FILE = "synthetic_config.json"
+
+
 def synth_stamp(cfg: DataConfig, seed: int) -> dict[str, Any]:
     """What a generated folder's stamp (``synthetic_config.json``) must hold for the data to be reused: the sizes,
     the seed and :data:`GENERATOR_VERSION` (a newer generator regenerates stale data)."""
@@ -172,5 +175,9 @@ def generate_dataset(out_dir: str | Path, data_cfg: DataConfig, seed: int, progr
     stats = {"en.train": dataset_statistics(train), "en.validation": dataset_statistics(test),
              "generator": generator_settings(data_cfg, seed)}
     (out / STATS_FILE).write_text(json.dumps(stats, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    stamp = out / STAMP_FILE             # last: a folder with this stamp is complete and is reused as it is
+    tmp = stamp.with_suffix(".tmp")
+    tmp.write_text(json.dumps(synth_stamp(data_cfg, seed), sort_keys=True), encoding="utf-8")
+    tmp.replace(stamp)
     return {"out_dir": str(out), "images": total, "seconds": round(elapsed, 2),
             "images_per_minute": round(60.0 * total / max(elapsed, 1e-9), 1), "stats": stats}
