@@ -83,8 +83,9 @@ def cmd_data_stats(args: argparse.Namespace) -> int:
     from .data.loading import load_scenes
     from .data.stats import dataset_statistics, statistics_table
 
-    scenes = load_scenes(args.dir, "train", lang=args.lang) + load_scenes(args.dir, "validation", lang=args.lang)
-    stats = dataset_statistics(scenes)
+    train, test = load_scenes(args.dir, "train", lang=args.lang), load_scenes(args.dir, "validation", lang=args.lang)
+    stats = {f"{args.lang}.train": dataset_statistics(train), f"{args.lang}.validation": dataset_statistics(test),
+             "all": dataset_statistics(train + test)}       # per file, as PFN-PIC's README counts them
     print(json.dumps(stats, indent=1) if args.json else statistics_table(stats).to_string())
     return EXIT_OK
 

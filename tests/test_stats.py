@@ -1,6 +1,7 @@
 """Dataset statistics: generic counts, the spatial-expression share (metadata or heuristic), published numbers."""
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -91,3 +92,14 @@ def test_statistics_table() -> None:
     assert list(both.columns[:2]) == ["ours en.train", "ours en.validation"]
     with pytest.raises(ValueError):
         statistics_table({"generator": {"seed": 0}})
+
+
+def test_crt_data_stats_reports_each_file_beside_the_whole(smoke_dataset, capsys):
+    """The issue's yardstick is en.train alone (word types, share seen once): the command shows it per file."""
+    from crt_core.cli import main
+
+    assert main(["data", "stats", str(smoke_dataset), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"en.train", "en.validation", "all"}
+    assert out["en.train"]["images"] + out["en.validation"]["images"] == out["all"]["images"]
+    assert out["all"]["vocabulary_size"] >= out["en.train"]["vocabulary_size"]
