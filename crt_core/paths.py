@@ -28,6 +28,24 @@ def resolve(path: str | os.PathLike) -> Path:
     return p if p.is_absolute() else project_root() / p
 
 
+def display_path(path: str | os.PathLike) -> str:
+    """How a path is shown in anything we commit (tables, notebooks, provenance): relative to the project root
+    when inside it, ``<site-packages>/...`` inside an installed package, else as given. No machine's absolute
+    path ends up in a committed file this way."""
+    p = Path(path)
+    if not p.is_absolute():
+        return str(p)
+    p = p.resolve()
+    try:
+        return str(p.relative_to(project_root()))
+    except ValueError:
+        pass
+    parts = p.parts
+    if "site-packages" in parts:
+        return str(Path("<site-packages>", *parts[parts.index("site-packages") + 1:]))
+    return str(p)
+
+
 def shared_reference_dir() -> Path | None:
     """``../shared/reference`` beside the checkout (developers and CI only), or None."""
     ref = project_root().parent / "shared" / "reference"

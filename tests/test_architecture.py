@@ -89,3 +89,12 @@ def test_no_module_is_too_long_to_read() -> None:
     long = {str(p.relative_to(PACKAGE)): n for p in PACKAGE.rglob("*.py")
             if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
     assert long == {}
+
+
+def test_display_path_never_shows_a_machines_absolute_path(tmp_path):
+    from crt_core.paths import display_path, project_root
+
+    assert display_path(project_root() / "data" / "x") == "data/x"
+    assert display_path("results/runs") == "results/runs"
+    assert display_path("/opt/venv/lib/python3.11/site-packages/pycocoevalcap/spice/lib") == \
+        "<site-packages>/pycocoevalcap/spice/lib"

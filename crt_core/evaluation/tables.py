@@ -99,12 +99,9 @@ def _spice_note(prov: dict[str, Any]) -> str:
 
 
 def _display_path(path: Path) -> str:
-    from ..paths import project_root
+    from ..paths import display_path
 
-    try:
-        return str(path.resolve().relative_to(project_root()))
-    except ValueError:
-        return str(path)
+    return display_path(path)
 
 
 def _extra_present(df: pd.DataFrame) -> list[str]:
