@@ -157,6 +157,17 @@ def grid_hours(projections: dict[str, dict[str, Any]], seeds: int = PAPER_SEEDS)
             "measured_on": "CPU-measured"}
 
 
+def _shown(path: Path, work: Path) -> str:
+    """A path as the report shows it: ``<work>/...`` inside the dry run's work folder, else repo-relative
+    (:func:`crt_core.paths.display_path`); never a machine's absolute path."""
+    from .paths import display_path
+
+    try:
+        return str(Path("<work>") / Path(path).resolve().relative_to(Path(work).resolve()))
+    except ValueError:
+        return display_path(path)
+
+
 def run_dry_run(images: int = PAPER_SCALE["images"], steps: int = 20, work_dir: str | Path = "cache/scale",
                 report_dir: str | Path = "results/scale", methods: tuple[str, ...] = METHODS,
                 width: int = PAPER_SCALE["width"], height: int = PAPER_SCALE["height"],
@@ -181,12 +192,12 @@ def run_dry_run(images: int = PAPER_SCALE["images"], steps: int = 20, work_dir: 
     with meter.stage("data: synthetic paper-scale generation") as info:
         root = ensure_dataset(profile.data, progress=progress)
         info.update(images=images, width=profile.data.image_width, height=profile.data.image_height,
-                    data_bytes=folder_bytes(root), data_dir=str(root))
+                    data_bytes=folder_bytes(root), data_dir=_shown(root, work))
     with meter.stage("features: extract + cache write (ResNet-50, random weights)") as info:
         data = prepare_run_data(profile)
         prov = data.store.provenance
         cache_file = Path(prov["cache_file"])
-        info.update(cache_hit=prov.get("cache_hit"), cache_file=str(cache_file),
+        info.update(cache_hit=prov.get("cache_hit"), cache_file=_shown(cache_file, work),
                     cache_bytes=cache_file.stat().st_size, backbone=prov.get("backbone"),
                     random_weights=prov.get("random"), weights_source=prov.get("weights_source"),
                     crops=sum(f.object_feats.shape[0] + f.bin_feats.shape[0]
