@@ -18,7 +18,6 @@ from crt_core.evaluation.human_import import SheetError, import_study
 from crt_core.evaluation.human_pages import ERROR_DEFINITIONS, MOS_SCALE, build_error_study, build_mos_study
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-SCREENS = Path("/work/helpers/screens")
 
 
 def _make_run(root: Path, method: str, data: Path) -> Path:
@@ -202,9 +201,6 @@ def test_rate_in_chromium_reload_export_import(tmp_path, runs):
                                    "document.getElementById('scene').naturalWidth > 0")
             shot = tmp_path / "mos_item.png"
             page.screenshot(path=str(shot))
-            if SCREENS.parent.is_dir():
-                SCREENS.mkdir(exist_ok=True)
-                shutil.copy(shot, SCREENS / "mos_item_1366x768.png")
             # the scene, the sentence and the labelled scale are all inside the 1366x768 viewport
             for sel in ("#scene", "#sentence", ".choice[data-v='1']", ".choice[data-v='5']", "#export"):
                 box = page.locator(sel).bounding_box()
@@ -272,9 +268,6 @@ def test_annotate_errors_in_chromium(tmp_path, runs):
             assert page.text_content("#progress") == "1 / 4"
             page.wait_for_function("document.getElementById('scene').naturalWidth > 0")
             page.screenshot(path=str(tmp_path / "errors_item.png"))
-            if SCREENS.parent.is_dir():
-                SCREENS.mkdir(exist_ok=True)
-                shutil.copy(tmp_path / "errors_item.png", SCREENS / "errors_item_1366x768.png")
             for sel in ("#scene", "#sentence", ".choice[data-v='STE']", ".choice[data-v='none']"):
                 box = page.locator(sel).bounding_box()
                 assert box is not None and box["y"] + box["height"] <= 768, sel

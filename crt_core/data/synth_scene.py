@@ -1,6 +1,6 @@
 """Synthetic PFN-PIC scenes: the bin layout, object placement and PIL rendering (DESIGN section 4).
 
-A scene imitates the real PFN-PIC photographs (``/work/shared/reference/pfn-pic-example-scene.png``): a top view of
+A scene imitates the real PFN-PIC photographs (``../shared/reference/pfn-pic-example-scene.png`` beside the checkout): a top view of
 four translucent plastic bins in a 2x2 layout on a dark carpet, each bin floor covered by a sheet of white paper,
 with everyday objects lying inside the bins and an AR-marker card beside them. Everything scales with the image
 width, so the 320x252 smoke images are the 640x504 ones at half size.

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..paths import display_path
 from .java import _pycocoevalcap_dir, java_major_version, require_java
 
 CORENLP_JARS: tuple[str, ...] = ("stanford-corenlp-3.6.0.jar", "stanford-corenlp-3.6.0-models.jar")
@@ -50,13 +51,13 @@ def spice_status(lib_dir: str | Path | None = None, java: str = "java") -> tuple
         return False, f"SPICE unavailable: {java!r} not found on PATH"
     spice_jar = _pycocoevalcap_dir() / "spice" / SPICE_JAR
     if not spice_jar.is_file():
-        return False, f"SPICE unavailable: {spice_jar} is missing (reinstall pycocoevalcap)"
+        return False, f"SPICE unavailable: {display_path(spice_jar)} is missing (reinstall pycocoevalcap)"
     if not lib.is_dir():
-        return False, f"SPICE unavailable: CoreNLP folder {lib} does not exist; {FETCH_HINT}"
+        return False, f"SPICE unavailable: CoreNLP folder {display_path(lib)} does not exist; {FETCH_HINT}"
     missing = [name for name in CORENLP_JARS if not (lib / name).is_file()]
     if missing:
-        return False, f"SPICE unavailable: {', '.join(missing)} not found in {lib}; {FETCH_HINT}"
-    return True, f"ok: SPICE 1.0 with Stanford CoreNLP 3.6.0 from {lib}"
+        return False, f"SPICE unavailable: {', '.join(missing)} not found in {display_path(lib)}; {FETCH_HINT}"
+    return True, f"ok: SPICE 1.0 with Stanford CoreNLP 3.6.0 from {display_path(lib)}"
 
 
 def spice_command(spice_jar: str | Path, corenlp_dir: str | Path, in_file: str | Path, out_file: str | Path, *,
