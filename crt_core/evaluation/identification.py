@@ -81,10 +81,10 @@ def _source_bin(sentence: str) -> str | None:
     sources = [loc for loc in locations if loc.role == "source"]
     if sources:
         return sources[0].code
-    dest = parse_destination(sentence)
-    others = [loc for loc in locations if loc.code != dest or loc.role not in ("destination", "weak")]
-    if len(locations) >= 2 and others and others[0] is locations[0]:
-        return locations[0].code
+    first = locations[0] if len(locations) >= 2 else None     # of two location phrases, the first one,
+    if first is not None and (first.code != parse_destination(sentence)        # unless it is the destination
+                              or first.role not in ("destination", "weak")):
+        return first.code
     return None
 
 

@@ -118,11 +118,14 @@ def find_target_noun(tokens: list[str]) -> tuple[int, int, str | None] | None:
             if tuple(tokens[start:end]) == phrase and not _is_bin_noun(tokens, start, end) \
                     and not _is_verb(tokens, start, end):
                 return start, end, category
-        if tokens[start] in GENERIC_NOUNS and start > 0 and (
-                tokens[start - 1] in COLOUR_SYNONYMS or tokens[start - 1] in NOUN_PHRASE_FILLERS
-                or tokens[start - 1] in ("the", "a", "an")) and tokens[start] != "one" or (
-                tokens[start] == "one" and start > 0 and tokens[start - 1] in COLOUR_SYNONYMS):
-            return start, start + 1, None
+        if tokens[start] in GENERIC_NOUNS and start > 0:
+            before = tokens[start - 1]
+            if tokens[start] == "one":          # "the small orange one", not "the one on the left"
+                generic = before in COLOUR_SYNONYMS
+            else:
+                generic = before in COLOUR_SYNONYMS or before in NOUN_PHRASE_FILLERS or before in ("the", "a", "an")
+            if generic:
+                return start, start + 1, None
     return None
 
 
