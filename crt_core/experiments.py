@@ -356,13 +356,27 @@ def run_grid(profile: Profile, specs: list[RunSpec], results_dir: str | Path = "
         reference = data if data is not None else run_splits(profile)[1]     # train scenes and vocabulary
         for spec in finished:
             check_finished_run(results_dir / spec.run_id(profile.name), profile, spec, reference)
-    if todo:
+    workers = max(1, int(profile.train.parallel_runs))
+    if len(todo) > 1 and workers > 1:       # side by side in worker processes (crt_core.parallel_runs)
+        from .parallel_runs import run_parallel
+
+        data_dir = None if data is None else data.provenance.get("data_dir")
+        run_parallel(profile, todo, results_dir, data_dir, workers, profile.train.threads, progress=progress)
+    elif todo:
+        import torch
+
         data = data if data is not None else prepare_run_data(profile, progress=progress)
-        with Scorer() as scorer:
-            for k, spec in enumerate(todo, 1):
-                if progress:
-                    print(f"[{k}/{len(todo)}] {spec.run_id(profile.name)}", flush=True)
-                run_one(profile, spec, results_dir, data, scorer, progress=progress)
+        previous_threads = torch.get_num_threads()
+        if profile.train.threads:
+            torch.set_num_threads(profile.train.threads)
+        try:
+            with Scorer() as scorer:
+                for k, spec in enumerate(todo, 1):
+                    if progress:
+                        print(f"[{k}/{len(todo)}] {spec.run_id(profile.name)}", flush=True)
+                    run_one(profile, spec, results_dir, data, scorer, progress=progress)
+        finally:
+            torch.set_num_threads(previous_threads)
     return load_results(results_dir, profile.name)
 
 

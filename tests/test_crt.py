@@ -83,7 +83,8 @@ def test_permuting_context_permutes_encoder_outputs():
     perm = torch.tensor([0, 1, 5, 3, 2, 4, 6], device=DEVICE)       # shuffle the context slots 2..5 only
     permuted = FeatureBatch(batch.region_feats[:, perm], batch.region_boxes[:, perm], batch.region_roles[:, perm])
     with torch.no_grad():
-        m1, m2 = model.encode(batch)["memory"], model.encode(permuted)["memory"]
+        m1 = model.encode(batch, capture_attention=True)["memory"]        # all R slots (no dropped padding)
+        m2 = model.encode(permuted, capture_attention=True)["memory"]
         torch.testing.assert_close(m2, m1[:, perm], rtol=1e-5, atol=1e-5)
         torch.testing.assert_close(model(permuted, tok).logits, model(batch, tok).logits, rtol=1e-5, atol=1e-5)
 
@@ -122,7 +123,7 @@ def test_unused_streams_are_masked_out(streams, unused):
     changed.region_boxes[sel] = torch.tensor([0.9, 0.9, 0.95, 0.99], device=DEVICE)
     with torch.no_grad():
         torch.testing.assert_close(model(changed, tok).logits, model(batch, tok).logits)
-        assert not model.encode(batch)["memory_mask"][sel].any()
+        assert not model.encode(batch, capture_attention=True)["memory_mask"][sel].any()
     # the full model does read that stream
     full = model_for(tiny_config())
     with torch.no_grad():
@@ -202,3 +203,22 @@ def test_paper_profile_parameter_count():
     n = sum(p.numel() for p in model.parameters())
     assert n == expected_parameters(config)
     assert 45e6 < n < 59e6            # the paper reports 59M; see crt_core.bench for the difference
+
+
+@pytest.mark.parametrize("streams", [("target",), ("destination", "target"), ("context", "destination", "target")])
+def test_dropping_unused_slots_changes_nothing(streams):
+    """drop_empty_slots: encoding without the slots no sample uses (the fast path) gives the logits of the
+    full R-slot encoder (capture_attention keeps every slot)."""
+    from crt_core.models.crt import drop_empty_slots
+
+    model = model_for(tiny_config(streams=streams))
+    batch, tok = make_batch(), tokens_for(3)
+    with torch.no_grad():
+        full = model.decode_prefix(model.encode(batch, capture_attention=True), tok)
+        compact_state = model.encode(batch)
+        compact = model.decode_prefix(compact_state, tok)
+    torch.testing.assert_close(compact, full, rtol=1e-5, atol=1e-5)
+    assert compact_state["memory"].shape[1] < batch.region_feats.shape[1]
+    h = torch.zeros(2, 3, 4)
+    _, _, valid = drop_empty_slots(h, torch.zeros(2, 3, 4), torch.zeros(2, 3, dtype=torch.bool))
+    assert valid.shape == (2, 1), "a batch without any valid slot keeps one masked slot"

@@ -308,3 +308,47 @@ def test_overfits_four_samples_and_beam1_equals_greedy(method):
     assert attention.shape == (*tokens_out.shape, GRID_H * GRID_W)
     live = tokens_out != PAD_ID
     torch.testing.assert_close(attention.sum(-1)[live], torch.ones(int(live.sum())))
+
+
+def _aben_reference_logits(model: ABEN, batch: FeatureBatch, tokens: torch.Tensor):
+    """ABEN as its module docstring writes it: word maps built, the modulated map a'_i materialised."""
+    from crt_core.models.aben import modulate
+
+    feats = batch.grid.flatten(1, 2)                                           # (B, L, D)
+    code_in = torch.cat([batch.target_feat, batch.target_box], -1) if model.box_inputs else batch.target_feat
+    code = torch.tanh(model.target_code(code_in))
+    box_map = box_coverage_map(batch.target_box, GRID_H, GRID_W) if model.box_inputs else None
+    bow, att = model.branch.forward_reference(feats, code, box_map)
+    modulated = modulate(feats, att)
+    h, c = model.init_state(torch.cat([modulated.mean(dim=1), code], dim=-1))
+    proj = model.core.project_features(modulated)
+    logits = []
+    for t in range(tokens.shape[1]):
+        step_logits, h, c, _ = model.core.step(tokens[:, t], h, c, modulated, proj, extra=code)
+        logits.append(step_logits)
+    return torch.stack(logits, dim=1), bow
+
+
+@pytest.mark.parametrize("box_inputs", [False, True])
+def test_aben_fast_path_equals_the_written_out_reference(box_inputs):
+    """The fast attention branch (no (B, L, V) word maps) and the gain on the decoder's weights (no modulated
+    map) give the reference's logits, branch scores and gradients."""
+    model = build("aben", aben_box_inputs=box_inputs)
+    batch, tokens = make_batch(3), make_tokens(3, 7)
+    grads = []
+    for path in ("fast", "reference"):
+        model.zero_grad()
+        if path == "fast":
+            state = model.encode(batch)
+            logits, bow = model.decode_prefix(state, tokens), state["bow_logits"]
+        else:
+            logits, bow = _aben_reference_logits(model, batch, tokens)
+        (logits.square().mean() + bow.sigmoid().sum()).backward()
+        grads.append({n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None})
+        if path == "fast":
+            fast_logits, fast_bow = logits.detach(), bow.detach()
+    assert torch.allclose(fast_logits, logits.detach(), atol=1e-5)
+    assert torch.allclose(fast_bow, bow.detach(), atol=1e-5)
+    assert grads[0].keys() == grads[1].keys()
+    for name in grads[0]:
+        assert torch.allclose(grads[0][name], grads[1][name], atol=1e-5, rtol=1e-4), name

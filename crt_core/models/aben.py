@@ -42,7 +42,8 @@ No doubly stochastic term (none is published for ABEN). The published ABEN also 
 linguistic attention branch; it is not reproduced: in crt_core every method shares one word-level vocabulary,
 tokenised as the metrics tokenise.
 
-State (batch-first): ``feats`` (B, L, D) modulated map, ``feats_proj`` (B, L, A), ``target_code`` (B, E),
+State (batch-first): ``feats`` (B, L, D) the grid and ``cell_gain`` (B, L) = 1 + M_i (the modulated map is
+``cell_gain · feats``, never built), ``feats_proj`` (B, L, A) = W_a a'_i + b, ``target_code`` (B, E),
 ``h0``/``c0`` (B, H), ``bow_logits`` (B, V), ``att_map`` (B, L) (reshape to (B, Hg, Wg) for figures).
 Cache: ``{"h", "c", "attention"}``: (B, H), (B, H) and the decoder's α over the L modulated cells (B, L), always
 present, as in SAT.
@@ -107,7 +108,29 @@ class AttentionBranch(nn.Module):
         nn.init.constant_(self.word_maps.bias, BOW_BIAS_INIT)
 
     def forward(self, feats: Tensor, code: Tensor, box_map: Tensor | None) -> tuple[Tensor, Tensor]:
-        """feats (B, L, D), code (B, E), box_map (B, L) or None → bow_logits (B, V), att_map (B, L)."""
+        """feats (B, L, D), code (B, E), box_map (B, L) or None → bow_logits (B, V), att_map (B, L).
+
+        The fast path: both 1x1 convolutions after the ReLU are linear, so the (B, L, V) word maps are never
+        built. GAP commutes with W_k: s = W_k mean_i(u_i) + b_k; and w_M^T (W_k u_i + b_k) + b_M =
+        (W_k^T w_M)^T u_i + (w_M^T b_k + b_M). W_u [a_i; t; m_i] is split into W_a a_i + W_t t + w_m m_i, so the
+        target code is not copied to every cell. Same parameters and, up to float rounding, the same values as
+        :meth:`forward_reference` (``tests/test_sat_aben.py`` pins it); ~200x fewer multiply-adds for V = 1,200.
+        """
+        D, E = feats.shape[-1], code.shape[-1]
+        w_u = self.hidden.weight                                       # (A, D + E (+ 1))
+        pre = F.linear(feats, w_u[:, :D]) + F.linear(code, w_u[:, D:D + E], self.hidden.bias).unsqueeze(1)
+        if self.use_box_map:
+            pre = pre + box_map.unsqueeze(-1) * w_u[:, D + E]           # (B, L, A)
+        hidden = torch.relu(pre)                                       # (B, L, A) u_i
+        bow_logits = self.word_maps(hidden.mean(dim=1))                # (B, V) = GAP_i(W_k u_i + b_k)
+        w_m = self.to_attention.weight[0]                              # (V,)
+        cell_weight = w_m @ self.word_maps.weight                      # (A,) W_k^T w_M
+        cell_bias = w_m @ self.word_maps.bias + self.to_attention.bias  # (1,)
+        att_map = torch.sigmoid(hidden @ cell_weight + cell_bias)      # (B, L)
+        return bow_logits, att_map
+
+    def forward_reference(self, feats: Tensor, code: Tensor, box_map: Tensor | None) -> tuple[Tensor, Tensor]:
+        """The slow reference, as the module docstring writes steps 3-6: the (B, L, V) word maps built."""
         L = feats.shape[1]
         parts = [feats, code.unsqueeze(1).expand(-1, L, -1)]
         if self.use_box_map:
@@ -166,9 +189,13 @@ class ABEN(CaptionModel):
         box_map = (box_coverage_map(target_box, grid.shape[1], grid.shape[2]).to(feats.dtype)
                    if self.box_inputs else None)                                       # (B, L)
         bow_logits, att_map = self.branch(feats, code, box_map)                       # (B, V), (B, L)
-        feats = modulate(feats, att_map)                                               # (B, L, D)
-        h0, c0 = self.init_state(torch.cat([feats.mean(dim=1), code], dim=-1))        # (B, H) each
-        return {"feats": feats, "feats_proj": self.core.project_features(feats), "target_code": code,
+        # a'_i = a_i (1 + M_i) (:func:`modulate`) is never built: the decoder applies the gain 1 + M_i to its
+        # (B, L) weights (AttentionLSTMCore.step's cell_gain), and W_a a'_i + b = (1 + M_i) W_a a_i + b.
+        gain = 1.0 + att_map                                                           # (B, L)
+        mean_modulated = torch.bmm(gain.unsqueeze(1), feats).squeeze(1) / feats.shape[1]  # (B, D) mean_i a'_i
+        h0, c0 = self.init_state(torch.cat([mean_modulated, code], dim=-1))           # (B, H) each
+        feats_proj = gain.unsqueeze(-1) * F.linear(feats, self.core.att_feat.weight) + self.core.att_feat.bias
+        return {"feats": feats, "cell_gain": gain, "feats_proj": feats_proj, "target_code": code,
                 "h0": h0, "c0": c0, "bow_logits": bow_logits, "att_map": att_map}
 
     def decode_step(self, prev_tokens: Tensor, step: int, state: dict[str, Any],
@@ -176,7 +203,7 @@ class ABEN(CaptionModel):
         """prev_tokens (B,) → logits (B, V); the cache carries (h, c). ``step`` is not needed by an LSTM."""
         h, c = (state["h0"], state["c0"]) if cache is None else (cache["h"], cache["c"])
         logits, h, c, alpha = self.core.step(prev_tokens, h, c, state["feats"], state["feats_proj"],
-                                             extra=state["target_code"])
+                                             extra=state["target_code"], cell_gain=state["cell_gain"])
         return logits, {"h": h, "c": c, "attention": alpha}
 
     def decode_prefix(self, state: dict[str, Any], tokens: Tensor) -> Tensor:

@@ -58,6 +58,22 @@ def sinusoidal_positions(positions: Tensor, d_model: int) -> Tensor:
     return pe
 
 
+def drop_empty_slots(h: Tensor, boxes: Tensor, valid: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Remove the region slots that no sample of the batch uses (another stream's slots in an ablation, context
+    padding beyond the batch's largest scene), keeping the CRB order. Exact: a masked key adds exp(−inf) = 0
+    to every softmax and a padded query row is never read, so only float rounding can change; the encoder
+    then costs O(R'²) instead of O(R²) (ablation (c) attends over 1 slot instead of N + 2 = 32).
+
+    h (B, R, d), boxes (B, R, 4), valid (B, R) bool → the same with R' = the used slots (at least 1).
+    """
+    keep = valid.any(dim=0)                                                    # (R,)
+    if bool(keep.all()):
+        return h, boxes, valid
+    if not bool(keep.any()):
+        keep[0] = True                 # no sample has a valid region: keep one (masked) slot, as before
+    return h[:, keep], boxes[:, keep], valid[:, keep]
+
+
 class CaseRelationBlock(nn.Module):
     """(unnumbered, CRB): per-role projection plus role embedding, h_V = {f_FC(x_V^targ), f_FC(x_V^dest),
     f_FC(x_V^cont)} in this order; (B, R, D) features → h_V (B, R, d) and the valid mask."""
@@ -225,6 +241,8 @@ class CRTModel(CaptionModel):
         if feats.shape[-1] != self.config.feat_dim:
             raise ValueError(f"region_feats has D={feats.shape[-1]}, model.feat_dim is {self.config.feat_dim}")
         h, valid = self.crb(feats, roles)                                          # (B, R, d), (B, R)
+        if not capture_attention:       # figures index attention by region slot, so they keep all R slots
+            h, boxes, valid = drop_empty_slots(h, boxes, valid)                    # (B, R', ...), R' <= R
         memory, captures = self.encoder(h, boxes, valid, capture_attention)
         cross_kv = [(k, v.contiguous()) for k, v in                                   # (B, H, R, dk) each
                     (layer.cross_attn.project_kv(memory) for layer in self.decoder)]

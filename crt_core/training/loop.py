@@ -114,8 +114,10 @@ def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed
         if not data.valid:
             raise ValueError("the valid split is empty: nothing to select a checkpoint on")
         deterministic = dev.type == "cpu" if deterministic is None else deterministic
-        previous_det = torch.are_deterministic_algorithms_enabled()
+        previous_det, previous_threads = torch.are_deterministic_algorithms_enabled(), torch.get_num_threads()
         torch.use_deterministic_algorithms(deterministic)
+        if profile.train.threads and dev.type == "cpu":     # part of the fingerprint: reductions depend on it
+            torch.set_num_threads(profile.train.threads)
         try:
             run = _Run(profile, method, streams, seed, run_dir, data, dev, ctx, score_fn, eval_batch_size)
             if not resume and ctx.is_main:
@@ -126,6 +128,7 @@ def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed
             return run.train(checkpoint_every, log_every, progress and ctx.is_main, step_hook)
         finally:
             torch.use_deterministic_algorithms(previous_det)
+            torch.set_num_threads(previous_threads)
             if ctx.owns_group:
                 import torch.distributed as dist
 

@@ -96,7 +96,8 @@ def model_inputs(model_cfg: ModelConfig) -> tuple[str, ...]:
 
 # Settings that cannot change what a run computes (or are recorded elsewhere): resuming ignores them.
 NOT_IN_FINGERPRINT = (("seeds",), ("train", "device"), ("train", "checkpoint_every_steps"),
-                      ("train", "checkpoint_every_minutes"), ("features", "cache_dir"), ("features", "batch_size"))
+                      ("train", "checkpoint_every_minutes"), ("features", "cache_dir"), ("features", "batch_size"),
+                      ("train", "parallel_runs"))
 
 
 def run_fingerprint(run_config: Mapping[str, Any]) -> dict[str, Any]:
