@@ -72,3 +72,24 @@ def test_papermill_honours_data_root(tmp_path):
         text = "".join("".join(o.get("text", "")) for c in _cells(out) for o in c.get("outputs", []))
         assert str(copy) in text, f"{name} did not report the data_root it was given"
         assert str(src) not in text, f"{name} still used the profile's folder"
+
+
+def _code(name: str) -> str:
+    return "".join("".join(c["source"]) for c in _cells(REPO / "notebooks" / name) if c["cell_type"] == "code")
+
+
+def test_each_notebook_does_its_own_work_and_the_tables_run_last():
+    """The error sheet is made in the error-analysis notebook, the listener trained in the augmentation notebook
+    that uses it, both before the tables notebook, which runs last and only reads results (issue 12, item 8)."""
+    names = [p.name for p in NOTEBOOKS]
+    assert names[-1] == "08_paper_tables.ipynb", names
+    order = {n.split("_", 1)[1]: k for k, n in enumerate(names)}
+    assert order["error_analysis_and_mos.ipynb"] < order["augmentation.ipynb"] < order["paper_tables.ipynb"]
+    assert "make_error_sheet(" in _code("06_error_analysis_and_mos.ipynb")
+    assert "load_or_train_listener(" in _code("07_augmentation.ipynb") and "listener_table(" in _code("07_augmentation.ipynb")
+    tables = _code("08_paper_tables.ipynb")
+    hidden = [f for f in ("make_error_sheet", "make_mos_sheet", "listener_table", "load_or_train_listener",
+                          "train_listener", "ensure_runs(") if f in tables]
+    assert not hidden, f"08_paper_tables trains or labels: {hidden}"
+    others = [n for n in names[:-1] if "write_all_tables" in _code(n)]
+    assert not others, f"only the tables notebook writes paper_tables/: {others}"

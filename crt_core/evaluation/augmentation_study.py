@@ -1,4 +1,4 @@
-"""The augmentation study of notebook 08: does adding CRT-generated instructions (``crt augment``) to the training
+"""The augmentation study of notebook 07: does adding CRT-generated instructions (``crt augment``) to the training
 data help a listener pick the target? Listeners are trained per seed on train alone and on train + augmented
 data and compared on the test references.
 """
@@ -11,7 +11,7 @@ from typing import Any, Sequence
 from .listener import (ListenerConfig, examples_from_augmented, examples_from_scenes, listener_accuracy,
                        train_listener)
 
-# Sizes of the augmentation study per profile (notebook 08). ``max_images``: train images augmented (None = all);
+# Sizes of the augmentation study per profile (notebook 07). ``max_images``: train images augmented (None = all);
 # ``num``: sentences sampled per (object, destination). Chosen so smoke runs in about a minute and default in
 # about 5 minutes on 2 cores (an estimate; the CRT run itself comes from the main grid).
 AUGMENTATION_STUDY: dict[str, dict[str, Any]] = {

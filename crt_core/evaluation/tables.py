@@ -250,7 +250,7 @@ def table_mos(prov: dict[str, Any], ratings_csv: Path | None, key_csv: Path | No
         rows = [[Cell(names[s]), paper_cell(PAPER_MOS[s]), Cell("not collected"), Cell("0")] for s in systems]
         rows.append([Cell("CRT vs ABEN p"), Cell(f"{PAPER_MOS_P:.1e}"), Cell("not collected"), Cell("")])
         notes.append("No human ratings have been collected for this profile: write the blinded rating page with "
-                     "`crt human mos` (notebook 07), have people rate it, check their CSVs with `crt human "
+                     "`crt human mos` (notebook 06), have people rate it, check their CSVs with `crt human "
                      "import`, and save the stacked ratings as "
                      + (_display_path(ratings_csv) if ratings_csv else "<profile>_ratings.csv") + ".")
     bold_best(rows, [1], [[0, 1, 2]])
@@ -284,7 +284,7 @@ def table_errors(prov: dict[str, Any], sheet_csv: Path | None) -> Table:
         rows.append([Cell("total"), Cell("errors (samples with errors / samples)"),
                      Cell(f"{PAPER_ERROR_TOTALS['errors']} ({PAPER_ERROR_TOTALS['samples with errors']} / "
                           f"{PAPER_ERROR_TOTALS['samples']})"), Cell(MISSING), Cell("")])
-        notes.append("No annotation sheet yet: make it with crt_core.evaluation.error_analysis.error_sheet (notebook 07).")
+        notes.append("No annotation sheet yet: make it with crt_core.evaluation.error_analysis.error_sheet (notebook 06).")
     return Table("table_errors", "Error analysis of sampled CRT outputs", header, rows, notes, prov)
 
 

@@ -197,12 +197,23 @@ def augmentation_takeaways(effect: Mapping[str, float], alpha: float = ALPHA) ->
 
 
 # ---- tables -----------------------------------------------------------------------------------------------
-def tables_takeaways(tables: Mapping[str, Any], n_runs: int, n_files: int) -> Takeaways:
-    """The tables notebook: what was written, from how many runs."""
+def tables_takeaways(tables: Mapping[str, Any], n_runs: int, n_files: int, missing: Sequence[str] = (),
+                     listener_scored: int | None = None) -> Takeaways:
+    """The tables notebook: what was written, from how many runs, which of the grid's runs were missing (their
+    cells read *missing*) and how many runs carried the listener's scores (notebook 07)."""
     rows = ", ".join(f"{key} {len(t.rows)} rows" for key, t in tables.items())
-    return Takeaways([f"{n_runs} finished runs gave {len(tables)} tables ({rows}), written as {n_files} files.",
-                      "Every table carries the same provenance footer, so each number traces to its data, "
-                      "weights, seeds and commit."])
+    out = [f"{n_runs} finished runs gave {len(tables)} tables ({rows}), written as {n_files} files."]
+    if missing:
+        out.append(f"{len(missing)} run(s) of the grid were not finished (for example {missing[0]}); their cells "
+                   "say 'missing', not a number.")
+    else:
+        out.append("Every run of the grid was finished, so no cell is 'missing' for want of a run.")
+    if listener_scored is not None:
+        out.append(f"The listener's [extra] columns cover {listener_scored} of the {n_runs} runs"
+                   + ("." if listener_scored == n_runs else "; the others were not scored (notebook 07 scores them)."))
+    out.append("Every table carries the same provenance footer, so each number traces to its data, weights, seeds "
+               "and commit.")
+    return Takeaways(out, numbers={"runs": n_runs, "missing": len(missing), "listener_scored": listener_scored})
 
 
 # ---- provenance -------------------------------------------------------------------------------------------
