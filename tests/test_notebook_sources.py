@@ -93,3 +93,14 @@ def test_each_notebook_does_its_own_work_and_the_tables_run_last():
     assert not hidden, f"08_paper_tables trains or labels: {hidden}"
     others = [n for n in names[:-1] if "write_all_tables" in _code(n)]
     assert not others, f"only the tables notebook writes paper_tables/: {others}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_functions_that_read_the_data_get_the_profile_with_its_parameters(path):
+    """``-p data_root``/``seeds`` reach every function that loads the dataset: they are given the Profile that
+    ``notebook_profile`` returned, not the profile's name (which would reload the profile's own folder)."""
+    import re
+
+    code = "".join("".join(c["source"]) for c in _cells(path) if c["cell_type"] == "code")
+    bare = re.findall(r"\b(make_error_sheet|make_mos_sheet|prepare_run_data|run_grid)\(profile\b", code)
+    assert not bare, f"{path.name}: {sorted(set(bare))} get the profile name instead of the Profile"

@@ -182,7 +182,7 @@ def save_sheet(sheet: pd.DataFrame, path: str | Path) -> tuple[Path, str]:
     return path, f"wrote {path.name} ({len(sheet)} rows)"
 
 
-def make_error_sheet(profile: str, results_dir: str | Path = "results/runs",
+def make_error_sheet(profile: "str | object", results_dir: str | Path = "results/runs",
                      out_dir: str | Path = "results/error_analysis", n: int = 100, seed: int = 0,
                      run_seed: int | None = None) -> tuple[pd.DataFrame, Path, str]:
     """The sheet of the profile's CRT (all streams) run on its test split, saved as ``<profile>_sheet.csv``.
@@ -193,7 +193,8 @@ def make_error_sheet(profile: str, results_dir: str | Path = "results/runs",
     from ..experiments import RunSpec
     from ..paths import resolve
 
-    prof = get_profile(profile)
+    prof = get_profile(profile) if isinstance(profile, str) else profile   # a Profile keeps its data_root
+    profile = prof.name
     run_seed = prof.seeds[0] if run_seed is None else run_seed
     run_dir = resolve(results_dir) / RunSpec("crt", "g", run_seed).run_id(profile)
     scenes = load_scenes(ensure_dataset(prof.data, progress=False), "validation")

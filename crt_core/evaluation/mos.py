@@ -188,7 +188,7 @@ def analyse_mos(ratings_csv: str | Path, key_csv: str | Path) -> dict[str, Any]:
             "items": int(rated["item_id"].nunique()), "unrated": unrated, "table": table}
 
 
-def make_mos_sheet(profile: str, results_dir: str | Path = "results/runs", out_dir: str | Path = "results/mos",
+def make_mos_sheet(profile: Any, results_dir: str | Path = "results/runs", out_dir: str | Path = "results/mos",
                    n: int = 50, seed: int = 0, run_seed: int | None = None
                    ) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, Path]]:
     """The blinded sheet of the profile's test split: references, the ABEN and the CRT (all streams) run of
@@ -200,7 +200,8 @@ def make_mos_sheet(profile: str, results_dir: str | Path = "results/runs", out_d
     from ..experiments import RunSpec
     from ..paths import resolve
 
-    prof = get_profile(profile)
+    prof = get_profile(profile) if isinstance(profile, str) else profile   # a Profile keeps its data_root
+    profile = prof.name
     run_seed = prof.seeds[0] if run_seed is None else run_seed
     runs = resolve(results_dir)
     scenes = load_scenes(ensure_dataset(prof.data, progress=False), "validation")
