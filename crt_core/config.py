@@ -4,7 +4,7 @@ A config is saved with every checkpoint and every run (``asdict``), so a result 
 Profiles (DESIGN section 3):
 
 - ``smoke``: CI and nbval; tiny data and models, seconds to minutes.
-- ``default``: the main job (``make paper``) on a 2-core CPU, at most 45 minutes for all notebooks.
+- ``default``: the main job (``make paper``) on a 2-core CPU, at most 60 minutes for all notebooks and the 30 runs.
 - ``paper``: the paper's Table I on real PFN-PIC, 5 seeds; for GPUs.
 """
 from __future__ import annotations
@@ -138,10 +138,15 @@ class Profile:
         return asdict(self)
 
 
-# The default profile's plateau rule. PROVISIONAL, not yet calibrated on committed curves: set from issue 10's
-# measured 8-epoch CRT (g) run on the old default data (valid CIDEr-D 210 at epoch 1.7, best 238 at 5.4, flat
-# after). Recalibrate from validation curves (4 points per epoch) when the new synthetic corpus lands.
-DEFAULT_CAPS = {"crt": 8, "ort": 8, "sat": 8, "aben": 8}   # epoch caps
+# The default profile's plateau rule, from the validation curves committed in results/curves_issue10/ (v3 corpus,
+# CRT/ORT/SAT/ABEN (g) seed 0, 4 validations per epoch, patience off, 8-epoch cap):
+# - ORT and SAT peak in their first two epochs (valid CIDEr-D 25 / 23 at epoch 0.5, 21 / 18 at 2.0) and stay flat
+#   at 16-22 to epoch 8: cap 2 epochs = the 8 validation points the selection needs.
+# - CRT climbs fast to epoch 3 (29, 76, 97 at epochs 1, 2, 3) and then slowly (99, 105, 106, 107, 114 at 4-8);
+#   ABEN climbs to epoch 4.75 (1, 32, 65, 85 at epochs 1-4). Both are capped at 3 epochs by the 60-minute budget
+#   of `make paper` on 2 cores (issue 10), not by a plateau: their runs stop on the cap (stop_reason "epoch_cap"),
+#   about 15% below CRT's 8-epoch validation score. A machine with more time sets train.epochs higher.
+DEFAULT_CAPS = {"crt": 3, "ort": 2, "sat": 2, "aben": 3}   # epoch caps
 DEFAULT_EVALS_PER_EPOCH = 4.0
 DEFAULT_PATIENCE = 6                                       # validations (1.5 epochs) without a new best
 
@@ -163,9 +168,9 @@ def _smoke() -> Profile:
 
 def _default() -> Profile:
     """The main job on a 2-core CPU. The paper's 59M models do not fit the CPU budget (DESIGN section 2), so the
-    models are small; every method trains to its plateau: validation 4x per epoch (>= 8 points per run), stop
-    after ``patience`` validations without a new best, at most ``epochs[method]`` epochs (DEFAULT_CAPS,
-    DEFAULT_PATIENCE above: provisional until measured curves are committed)."""
+    models are small; validation 4x per epoch (>= 8 points per run), stop after ``patience`` validations without
+    a new best, at most ``epochs[method]`` epochs (DEFAULT_CAPS above, from the committed curves and the budget).
+    Two runs train at once, one torch thread each (crt_core.parallel_runs)."""
     return Profile(
         name="default",
         data=DataConfig(),
@@ -173,7 +178,8 @@ def _default() -> Profile:
         model=ModelConfig(),
         train=TrainConfig(epochs={"crt": DEFAULT_CAPS["crt"], "ort": DEFAULT_CAPS["ort"], "sat": DEFAULT_CAPS["sat"],
                                   "aben": DEFAULT_CAPS["aben"]},
-                          evals_per_epoch=DEFAULT_EVALS_PER_EPOCH, patience=DEFAULT_PATIENCE, min_evals=8),
+                          evals_per_epoch=DEFAULT_EVALS_PER_EPOCH, patience=DEFAULT_PATIENCE, min_evals=8,
+                          threads=1, parallel_runs=2),
         decode=DecodeConfig(),
         seeds=(0, 1, 2),
     )
