@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 
 def project_root() -> Path:
@@ -44,6 +45,19 @@ def display_path(path: str | os.PathLike) -> str:
     if "site-packages" in parts:
         return str(Path("<site-packages>", *parts[parts.index("site-packages") + 1:]))
     return str(p)
+
+
+def display_paths(obj: Any) -> Any:
+    """``obj`` (JSON-like: dicts, lists, strings) with every absolute-path string shown by :func:`display_path`;
+    used where provenance is written to files that get committed (run config, summary, metrics)."""
+    if isinstance(obj, dict):
+        return {k: display_paths(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [display_paths(v) for v in obj]
+    if isinstance(obj, os.PathLike) or (isinstance(obj, str) and obj.startswith(os.sep) and "\n" not in obj
+                                        and len(obj) < 4096):
+        return display_path(obj)
+    return obj
 
 
 def shared_reference_dir() -> Path | None:

@@ -33,6 +33,7 @@ from typing import Any
 import pandas as pd
 
 from ..data.records import Scene, ref_key
+from ..paths import resolve
 
 MOS_SCALE = ((1, "Very bad"), (2, "Bad"), (3, "Normal"), (4, "Good"), (5, "Very good"))
 # The paper's error categories with its definitions and examples (section V-D; DESIGN section 1).
@@ -85,8 +86,8 @@ def run_data_dir(run_dir: Path, data: str | Path | None = None) -> Path:
     cfg_file = run_dir / "config.json"
     if cfg_file.is_file():
         recorded = (json.loads(cfg_file.read_text(encoding="utf-8")).get("data_provenance") or {}).get("data_dir")
-        if recorded and (Path(recorded) / "en.validation.jsonl").is_file():
-            return Path(recorded)
+        if recorded and (resolve(recorded) / "en.validation.jsonl").is_file():   # repo-relative when inside
+            return resolve(recorded)
     profile = run_profile(run_dir)
     if profile is None:
         raise FileNotFoundError(f"{run_dir}: cannot tell which dataset the run used; pass --data DIR")

@@ -64,7 +64,9 @@ def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None 
         result = score(predictions, references)
     else:
         result = score_fn(predictions, references)
-    out = {"run_dir": str(run_dir), "split": split, "checkpoint": checkpoint, "step": ckpt.get("step"),
+    from ..paths import display_path
+
+    out = {"run_dir": display_path(run_dir), "split": split, "checkpoint": checkpoint, "step": ckpt.get("step"),
            "decode": asdict(decode), "predictions": predictions, "metrics": finite_scores(result),
            "spice_status": getattr(result, "spice_status", None),
            "selection_metric": ckpt.get("selection_metric")}

@@ -39,6 +39,7 @@ from typing import Any, Callable, Sequence
 
 import torch
 
+from ..paths import display_path, display_paths
 from ..checkpoint import (CheckpointError, atomic_write_text, read_json, capture_rng_states, load_checkpoint,
                           restore_rng_states, save_checkpoint, seed_everything)
 from ..config import Profile
@@ -218,7 +219,7 @@ class _Run:
         if self.resumed_from is None and self.ctx.is_main:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             described = {**self.fingerprint, "device": str(self.dev), "bf16": self.bf16,
-                         "data_provenance": self.data.provenance}
+                         "data_provenance": display_paths(self.data.provenance)}   # no machine paths
             atomic_write_text(self.run_dir / "config.json",
                               json.dumps(described, indent=1, sort_keys=True, default=str))
         net: torch.nn.Module = self.model
@@ -374,7 +375,7 @@ class _Run:
     def write_summary(self, seconds: float, steps_here: int) -> dict[str, Any]:
         state, profile = self.state, self.profile
         summary = {
-            "run_dir": str(self.run_dir), "method": self.method, "streams": list(self.model_cfg.streams),
+            "run_dir": display_path(self.run_dir), "method": self.method, "streams": list(self.model_cfg.streams),
             "seed": self.seed, "profile": profile.name, "epochs": self.epochs, "steps": state.step,
             "samples_seen": state.samples_seen, "train_samples": len(self.train_samples),
             "schedule": schedule_record(self.train_cfg), "selection_metric": state.selection_metric,
