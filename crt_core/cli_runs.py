@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 from .config import ABLATIONS, METHODS
+from .evaluation.units import UNITS
 
 
 def _profile(args: argparse.Namespace):
@@ -35,6 +36,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from .training import evaluate_run
+    from .training.evaluate import metrics_file_name
 
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
@@ -44,9 +46,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise ValueError(f"{ckpt}: checkpoint not found (checkpoints are not committed; train the run with "
                          f"`crt train`, or pass --checkpoint)")
     out_dir = Path(args.out) if args.out else ckpt.parent
-    out = evaluate_run(run_dir, split=args.split, checkpoint=args.checkpoint, device=args.device, out_dir=out_dir)
-    print(f"# metrics written to {out_dir / f'metrics_{args.split}.json'}")
-    print(json.dumps({k: out[k] for k in ("split", "checkpoint", "step", "metrics", "spice_status")}, indent=1))
+    out = evaluate_run(run_dir, split=args.split, checkpoint=args.checkpoint, device=args.device, out_dir=out_dir,
+                       unit=args.unit)
+    print(f"# {args.unit} unit ({out['samples']} samples): metrics written to "
+          f"{out_dir / metrics_file_name(args.split, args.unit)}")
+    print(json.dumps({k: out[k] for k in ("split", "unit", "samples", "checkpoint", "step", "metrics",
+                                          "spice_status")}, indent=1))
     return 0
 
 
@@ -92,6 +97,9 @@ def add_run_commands(sub) -> None:
     p.add_argument("--out", default=None, metavar="DIR", help="where metrics_<split>.json and predictions go "
                                                               "(default: the checkpoint's folder)")
     p.add_argument("--device", default=None)
+    p.add_argument("--unit", default="object", choices=list(UNITS),
+                   help="scoring unit: object = one sentence per test object against all its instructions "
+                        "(default); instruction = one sample per test instruction, scored against it alone")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("grid", help="the experiment grid (method × condition × seed); finished runs are skipped")

@@ -10,7 +10,10 @@ A run folder holds:
 - ``config.json``, ``summary.json``, ``curves/loss.jsonl``, ``curves/valid.jsonl``, ``best.pt``/``last.pt``
   (from :func:`crt_core.training.train_run`; checkpoints are not committed);
 - ``predictions.jsonl``: one line per test (image, object): ``{"key", "dest_box", "prediction", "references"}``;
-- ``metrics.json``: the paper's metrics (×100; SPICE ``null`` when unavailable, with ``spice_status``),
+- ``metrics.json``: the paper's metrics in the object unit (×100; SPICE ``null`` when unavailable, with
+  ``spice_status``; ``"unit": "object"``, ``samples``), the same metrics in the instruction unit under
+  ``instruction_unit`` (``{"BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE", "samples", "spice_status"}``, see
+  :mod:`crt_core.evaluation.units`),
   ``dest_accuracy``/``dest_coverage`` (×100), the synthetic target checks ``target_category_accuracy``,
   ``target_colour_accuracy``, ``target_both_accuracy`` (×100; ``null`` without metadata), ``selection_metric``,
   ``best_step``, ``best_epoch``, ``stop_reason``, ``validations``, the output diagnostics of
@@ -160,8 +163,19 @@ def check_finished_run(run_dir: Path, profile: Profile, spec: RunSpec, data: Any
                          f"It is not reused; delete the folder to rerun it, or give another --results folder")
 
 
+def unit_columns(metrics: dict[str, Any]) -> dict[str, Any]:
+    """The instruction-unit scores of a metrics.json as flat columns: ``{"BLEU4@instruction": ...,
+    "samples@instruction": N, ...}`` (empty for a run made before the instruction unit was scored)."""
+    nested = metrics.get("instruction_unit")
+    if not isinstance(nested, dict):
+        return {}
+    return {f"{k}@instruction": v for k, v in nested.items() if isinstance(v, (int, float)) or v is None}
+
+
 def load_results(results_dir: str | Path, profile: str | None = None) -> pd.DataFrame:
-    """One row per finished run: method, condition, seed, profile and every number in its metrics.json."""
+    """One row per finished run: method, condition, seed, profile and every number in its metrics.json; the
+    top-level metrics are in the object unit (column ``unit``), the instruction unit's are the columns
+    ``"<metric>@instruction"`` (:func:`unit_columns`; :mod:`crt_core.evaluation.units`)."""
     rows = []
     for metrics_file in sorted(Path(results_dir).glob("*/metrics.json")):
         run_file = metrics_file.parent / "run.json"
@@ -178,7 +192,9 @@ def load_results(results_dir: str | Path, profile: str | None = None) -> pd.Data
         row = {"run_id": metrics_file.parent.name, "profile": run.get("profile"), "method": run.get("method"),
                "condition": run.get("condition"), "seed": run.get("seed")}
         row.update({k: v for k, v in metrics.items()
-                    if isinstance(v, (int, float)) or v is None or k in ("spice_status", "selection_metric", "stop_reason")})
+                    if isinstance(v, (int, float)) or v is None
+                    or k in ("spice_status", "selection_metric", "stop_reason", "unit")})
+        row.update(unit_columns(metrics))
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -301,6 +317,7 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     from .evaluation.diagnostics import collapse_warning, output_diagnostics
     from .evaluation.identification import identification_scores
     from .evaluation.target_check import target_check_scores
+    from .evaluation.units import score_in_unit
     from .training import evaluate_run, train_run
 
     run_dir = Path(results_dir) / spec.run_id(profile.name)
@@ -323,7 +340,8 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
             f.write(json.dumps({"key": key, "dest_box": gold[key], "prediction": sentence,
                                 "references": refs[key]}, ensure_ascii=False) + "\n")
     (run_dir / "predictions.jsonl.tmp").replace(run_dir / "predictions.jsonl")
-    metrics = dict(ev["metrics"])
+    metrics = dict(ev["metrics"], unit="object", samples=ev["samples"])
+    metrics["instruction_unit"] = score_in_unit(ev["predictions"], refs, "instruction", scorer.score)
     metrics.update(target_check_scores(ev["predictions"], data.test))
     metrics.update(identification_scores(ev["predictions"], data.test))
     metrics.update({"spice_status": ev["spice_status"], "selection_metric": ev.get("selection_metric"),

@@ -269,6 +269,12 @@ def test_evaluate_run_decodes_each_test_object_and_records_decoding(tiny_run):
     saved = json.loads((run_dir / "predictions_test.json").read_text())
     assert saved["predictions"] == result["predictions"] and saved["decode"]["beam_size"] == 2
     assert json.loads((run_dir / "metrics_test.json").read_text())["metrics"] == result["metrics"]
+    assert result["unit"] == "object" and result["samples"] == len(keys)
+    per_instruction = evaluate_run(run_dir, "test", data, score_fn=tiny_score, device="cpu", unit="instruction")
+    assert per_instruction["predictions"] == result["predictions"]
+    assert per_instruction["samples"] == sum(len(r) for r in references.values())
+    saved = json.loads((run_dir / "metrics_test_instruction.json").read_text())
+    assert saved["unit"] == "instruction" and saved["metrics"] == per_instruction["metrics"]
 
 
 def test_noam_schedule_clipping_and_smoothing_in_a_run(tmp_path):

@@ -1,4 +1,5 @@
-"""A finished run on a split: restore its checkpoint, beam-search one sentence per (image, object), score it.
+"""A finished run on a split: restore its checkpoint, beam-search one sentence per (image, object), score it in the
+object or the instruction unit (:mod:`crt_core.evaluation.units`).
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from ..models.base import CaptionModel
 from .distributed import resolve_device
 from .feeder import RunData, prepare_run_data
 from .run_config import profile_from_dict
-from .validation import ScoreFn, finite_scores, generate_sentences, object_queries
+from .validation import ScoreFn, generate_sentences, object_queries
 
 
 def load_run_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[CaptionModel, Profile, dict]:
@@ -35,17 +36,21 @@ def load_run_model(path: str | Path, device: str | torch.device = "cpu") -> tupl
 def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None = None, *,
                  checkpoint: str = "best.pt", decode: DecodeConfig | None = None, score_fn: ScoreFn | None = None,
                  device: str | None = None, batch_size: int = 64, write: bool = True,
-                 out_dir: str | Path | None = None) -> dict[str, Any]:
-    """Decode ``split`` with the run's checkpoint (beam search per ``DecodeConfig``) and score it.
+                 out_dir: str | Path | None = None, unit: str = "object") -> dict[str, Any]:
+    """Decode ``split`` with the run's checkpoint (beam search per ``DecodeConfig``) and score it in the
+    scoring ``unit`` (``object`` | ``instruction``, :mod:`crt_core.evaluation.units`).
 
     Returns ``{"split", "checkpoint", "step", "decode", "predictions": {ref_key: sentence}, "metrics": {...},
-    "spice_status"}`` and, with ``write``, saves ``predictions_<split>.json`` and ``metrics_<split>.json`` in
-    ``out_dir`` (default: the checkpoint's folder, so ``checkpoint`` from another run never writes into
+    "unit", "samples", "spice_status"}`` and, with ``write``, saves ``predictions_<split>.json`` and
+    :func:`metrics_file_name` (``metrics_<split>.json``; ``metrics_<split>_instruction.json`` in the instruction
+    unit) in ``out_dir`` (default: the checkpoint's folder, so ``checkpoint`` from another run never writes into
     ``run_dir``). ``score_fn`` defaults to every metric of ``crt_core.evaluation.metrics.score``.
     """
     from ..data.splits import references_of
+    from ..evaluation.units import check_unit, score_in_unit
 
     run_dir = Path(run_dir)
+    check_unit(unit)
     dev = resolve_device(device or "auto")
     model, profile, ckpt = load_run_model(run_dir / checkpoint, device=dev)
     decode = decode or profile.decode
@@ -59,14 +64,13 @@ def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None 
                                      autocast_bf16=bool(profile.train.bf16 and dev.type == "cuda"))
     references = references_of(scenes)
     if score_fn is None:
-        from ..evaluation.metrics import score
-
-        result = score(predictions, references)
-    else:
-        result = score_fn(predictions, references)
+        from ..evaluation.metrics import score as score_fn
+    scored = score_in_unit(predictions, references, unit, score_fn)
+    samples, spice_status = scored.pop("samples"), scored.pop("spice_status")
     out = {"run_dir": str(run_dir), "split": split, "checkpoint": checkpoint, "step": ckpt.get("step"),
-           "decode": asdict(decode), "predictions": predictions, "metrics": finite_scores(result),
-           "spice_status": getattr(result, "spice_status", None),
+           "decode": asdict(decode), "predictions": predictions, "unit": unit, "samples": samples,
+           "metrics": {k: v for k, v in scored.items() if v is not None or k == "SPICE"},
+           "spice_status": spice_status,
            "selection_metric": ckpt.get("selection_metric")}
     if write:
         target = Path(out_dir) if out_dir is not None else (run_dir / checkpoint).parent
@@ -74,10 +78,15 @@ def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None 
         atomic_write_text(target / f"predictions_{split}.json",
                           json.dumps({k: out[k] for k in ("split", "checkpoint", "step", "decode", "predictions")},
                                      indent=1, sort_keys=True))
-        atomic_write_text(target / f"metrics_{split}.json",
+        atomic_write_text(target / metrics_file_name(split, unit),
                           json.dumps({k: v for k, v in out.items() if k != "predictions"}, indent=1,
                                      sort_keys=True))
     return out
+
+
+def metrics_file_name(split: str, unit: str = "object") -> str:
+    """``metrics_test.json`` (object unit) or ``metrics_test_instruction.json`` (instruction unit)."""
+    return f"metrics_{split}.json" if unit == "object" else f"metrics_{split}_{unit}.json"
 
 
 STALE_ON_RESTART = ("summary.json", "metrics.json", "predictions.jsonl", "metrics_*.json", "predictions_*.json")
