@@ -1,21 +1,21 @@
 """The error-analysis sheet: a seeded sample of CRT test outputs in the paper's error categories.
 
 The paper (section V-D) classified 100 random CRT outputs: 43 errors in 42 samples, STE 22 (serious target
-error), MTE 12 (minor target error), DE 0 (destination error), SE 7 (spatial referring
-expression error: a wrong spatial expression for the target or destination), O 2 (other).
+object error), MTE 12 (minor target object error), DE 0 (destination error), SE 7 (spatial referring
+expression error: a wrong spatial expression for the target or destination), O 2 (others).
 
 :func:`error_sheet` samples ``n`` (image, object) outputs of a run with ``numpy.random.default_rng(seed)`` and
 writes one row each: key, image, target description, reference(s), generated sentence, one column per category
-(1 = error, 0 = no error, empty = not yet annotated) and ``auto_labels``, the categories filled automatically:
+(1 = error, 0 = no error, empty = not yet annotated), ``auto_labels`` (the categories a program filled),
+``auto_cause`` (the automatic main cause, or "correct") and ``auto_reasons`` (every rule that fired, secondary
+errors included). The rules and the one-main-cause priority (STE, DE, SE, MTE, O; an empty output is O) are
+:mod:`crt_core.evaluation.error_categories`: DE and O on any data, STE / MTE / SE on synthetic data, where the
+generator's metadata describes every object of the scene. Each row has at most one automatic 1.
 
-- **DE** (any data): :func:`crt_core.evaluation.destination.parse_destination` of the sentence differs from the requested
-  ``dest_box`` (no destination named counts as an error).
-- **STE / MTE** (synthetic data only): :func:`crt_core.evaluation.target_check.check_target` against the generator's
-  metadata. A wrong (or no) category is STE. With the right category, exactly one wrong colour word is MTE; two
-  or more wrong colours describe another object, so they are STE.
-- **SE / O** are left empty for a human.
-
-:func:`error_counts` tabulates a (possibly hand-completed) sheet and says which counts are automatic.
+A person may change any label in the CSV: :func:`has_human_labels` sees a label that differs from what
+``auto_cause`` implies, or one in a column the program left empty, and :func:`save_sheet` then never
+overwrites the sheet. :func:`error_counts` tabulates a (possibly hand-completed) sheet and says which counts
+are automatic.
 """
 from __future__ import annotations
 
@@ -26,13 +26,15 @@ import numpy as np
 import pandas as pd
 
 from ..data.records import DEST_NAMES, Scene, ref_key
-from .destination import parse_destination
-from .target_check import check_target, synthetic_meta
+from .error_categories import CATEGORIES, classify_output
+from .target_check import synthetic_meta
 
-CATEGORIES = ("STE", "MTE", "DE", "SE", "O")
-AUTOMATIC = ("STE", "MTE", "DE")
+AUTOMATIC = ("STE", "MTE", "DE", "SE", "O")      # decided by a program where the data allows (see above)
+MEANINGS = {"STE": "serious target object error (colour and/or shape)",
+            "MTE": "minor target object error (colour or shape)", "DE": "destination error",
+            "SE": "spatial referring expression error", "O": "others (repetition, broken grammar, empty)"}
 SHEET_COLUMNS = ("sample", "key", "image", "target", "dest_box", "references", "generated", *CATEGORIES,
-                 "auto_labels", "notes")
+                 "auto_labels", "auto_cause", "auto_reasons", "notes")
 REFERENCE_SEPARATOR = " || "
 
 
@@ -66,16 +68,10 @@ def describe_target(meta: Mapping | None) -> str:
     return text
 
 
-def auto_labels(sentence: str, dest_box: str, meta: Mapping | None) -> dict[str, int]:
-    """The automatic labels of one output (see the module docstring); categories not decidable are absent."""
-    labels = {"DE": int(parse_destination(sentence) != dest_box)}
-    if meta is not None:
-        check = check_target(sentence, meta)
-        n_wrong = len(check["wrong_colours"])
-        serious = (not check["category_ok"]) or n_wrong >= 2
-        labels["STE"] = int(serious)
-        labels["MTE"] = int(not serious and n_wrong == 1)
-    return labels
+def auto_labels(sentence: str, scene: Scene, object_index: int) -> dict[str, int]:
+    """The automatic labels of one output: category → 0/1 for each category decidable on this data, exactly
+    the main cause 1 (:func:`crt_core.evaluation.error_categories.classify_output`)."""
+    return classify_output(sentence, scene, object_index)["labels"]
 
 
 def error_sheet(predictions: str | Path | Mapping[str, str], scenes: Sequence[Scene], n: int = 100,
@@ -83,7 +79,7 @@ def error_sheet(predictions: str | Path | Mapping[str, str], scenes: Sequence[Sc
     """A seeded sample of ``n`` outputs (all of them when there are fewer) as an annotation sheet with
     :data:`SHEET_COLUMNS`. ``predictions`` is a run folder or a dict ref_key → sentence."""
     preds = read_predictions(predictions) if isinstance(predictions, (str, Path)) else dict(predictions)
-    objects = {ref_key(s.image_file, i): (s, o) for s in scenes for i, o in enumerate(s.objects)}
+    objects = {ref_key(s.image_file, i): (s, i) for s in scenes for i in range(len(s.objects))}
     unknown = [k for k in preds if k not in objects]
     if unknown:
         raise KeyError(f"predictions for (image, object) keys not in the scenes: {unknown[:5]}")
@@ -94,14 +90,18 @@ def error_sheet(predictions: str | Path | Mapping[str, str], scenes: Sequence[Sc
     rows = []
     for k, idx in enumerate(chosen, 1):
         key = keys[idx]
-        scene, obj = objects[key]
+        scene, index = objects[key]
+        obj = scene.objects[index]
         meta = synthetic_meta(obj.extra)
-        labels = auto_labels(preds[key], obj.dest_box, meta)
+        verdict = classify_output(preds[key], scene, index)
+        labels = verdict["labels"]
         row = {"sample": k, "key": key, "image": _image_name(scene),
                "target": describe_target(meta), "dest_box": f"{obj.dest_box} ({DEST_NAMES[obj.dest_box]})",
                "references": REFERENCE_SEPARATOR.join(obj.instructions), "generated": preds[key]}
         row.update({c: labels.get(c, "") for c in CATEGORIES})
         row["auto_labels"] = ",".join(c for c in CATEGORIES if c in labels)
+        row["auto_cause"] = verdict["cause"]
+        row["auto_reasons"] = verdict["reasons"]
         row["notes"] = ""
         rows.append(row)
     return pd.DataFrame(rows, columns=list(SHEET_COLUMNS))
@@ -139,7 +139,7 @@ def error_counts(sheet: pd.DataFrame) -> pd.DataFrame:
     for c in CATEGORIES:
         values = sheet[c].astype(str).str.strip()
         filled = values != ""
-        auto = sheet["auto_labels"].astype(str).map(lambda s, c=c: c in s.split(",")) & filled
+        auto = automatic_mask(sheet, c) & filled
         k = int(filled.sum())
         if k == 0:
             rows.append({"category": c, "count": None, "annotated": 0, "labelled by": "not annotated",
@@ -161,15 +161,21 @@ def error_counts(sheet: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows).astype({"count": "Int64"})
 
 
+def automatic_mask(sheet: pd.DataFrame, c: str) -> pd.Series:
+    """Rows whose label in column ``c`` is the program's: ``c`` is in ``auto_labels`` and the value is what it
+    wrote (1 for ``auto_cause``, else 0; without an ``auto_cause`` column, any value)."""
+    auto = sheet["auto_labels"].astype(str).map(lambda s, c=c: c in s.split(","))
+    if "auto_cause" in sheet.columns:
+        written = sheet["auto_cause"].astype(str).map(lambda cause, c=c: "1" if cause == c else "0")
+        auto &= sheet[c].astype(str).str.strip() == written
+    return auto
+
+
 def has_human_labels(path: str | Path) -> bool:
-    """Whether a saved sheet holds any label a human wrote (a non-empty SE/O, or a label not in auto_labels)."""
+    """Whether a saved sheet holds any label a human wrote: a non-empty label that is not the program's
+    (:func:`automatic_mask`: in a column it left empty, or a value other than it wrote)."""
     sheet = read_sheet(path)
-    for c in CATEGORIES:
-        filled = sheet[c] != ""
-        auto = sheet["auto_labels"].map(lambda s, c=c: c in s.split(","))
-        if bool((filled & ~auto).any()):
-            return True
-    return False
+    return any(bool(((sheet[c] != "") & ~automatic_mask(sheet, c)).any()) for c in CATEGORIES)
 
 
 def save_sheet(sheet: pd.DataFrame, path: str | Path) -> tuple[Path, str]:

@@ -171,7 +171,8 @@ def merge_error_labels(sheets: Sequence[pd.DataFrame], key: pd.DataFrame) -> pd.
     for c in ERROR_LABELS:
         votes = stacked.assign(v=stacked[c].astype(int)).groupby("row_id")["v"].sum()
         out[c] = [str(int(2 * votes[r] >= n)) for r in out["row_id"]]
-    out["auto_labels"] = ""
+    out["auto_labels"] = out["auto_cause"] = ""
+    out["auto_reasons"] = out["auto_reasons"] if "auto_reasons" in out.columns else ""
     out["notes"] = f"{n} annotator(s): " + ", ".join(sorted(s["rater"].iloc[0] for s in sheets))
     return out[list(SHEET_COLUMNS)]
 

@@ -46,7 +46,8 @@ ERROR_DEFINITIONS = (
     ("SE", "Spatial referring expression error",
      "a wrong spatial expression for the target or the destination (\"to the box with the blue flip flop\" "
      "where there is none)"),
-    ("O", "Others", "any other error"),
+    ("O", "Others", "any other error (a repetition such as \"white and white bottle\", broken grammar, an empty "
+                    "sentence)"),
 )
 PAGE_DIR, IMAGE_DIR, KEY_FILE, STUDY_FILE = "page", "images", "key.csv", "study.json"
 

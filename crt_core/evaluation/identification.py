@@ -18,7 +18,8 @@ shine and bin are known (``SceneObject.extra["synthetic"]``), so a sentence can 
 The sentence identifies its target when exactly the target remains. A sentence with no target phrase, or whose
 words fit no object, identifies nothing. The rule is checked against the generator's own record of which
 references are unique (``tests/test_identification.py``); it reads English, so it is an estimate, and the
-references' share is reported beside every model's.
+references' share is reported beside every model's. :func:`false_spatial_expressions` runs rules 2-4 the other
+way round for the error analysis's SE: which spatial expression is false for the target.
 """
 from __future__ import annotations
 
@@ -118,6 +119,48 @@ def _farthest(cands: list[int], boxes: Sequence[BBox], direction: str) -> list[i
     return [best] if gap >= POSITION_MARGIN * min(boxes[best].width, boxes[best].height) else []
 
 
+def _target_directions(tokens: list[str], p0: int, p1: int) -> list[str]:
+    """Rule 3's direction words: in the target phrase and "on the left" after it (outside bin names), or the
+    count form's "the one on the left"."""
+    counted = _count_form_direction(tokens)
+    if counted:
+        return [counted]
+    window = range(p0, min(len(tokens), p1 + 4))
+    return [DIRECTION_WORDS[tokens[k]] for k in window if tokens[k] in DIRECTION_WORDS and not _is_bin_word(tokens, k)]
+
+
+def _relation_anchors(tokens: list[str], p1: int, metas: Sequence[Mapping[str, Any]]
+                      ) -> tuple[str, list[int]] | None:
+    """Rule 4's relation after the target phrase: (relation words, indices of the objects fitting the
+    neighbour's description), or None when no relation word is followed by a description."""
+    text = " ".join(tokens[p1:])
+    for rel in RELATION_WORDS:
+        k = text.find(rel + " ")
+        if k < 0:
+            continue
+        rest = text[k + len(rel) + 1:].split()
+        other = _describe(rest, 0)
+        if other is None:
+            return None
+        n_cat, n_col, q0, q1 = other
+        return rel, [j for j, m in enumerate(metas) if _fits(m, n_cat, n_col, rest[q0:q1])]
+    return None
+
+
+def _nearest_to_anchor(cands: list[int], anchors: list[int], boxes: Sequence[BBox]) -> list[int]:
+    """The candidates whose nearest anchor (another object) is closer to them than to any other candidate."""
+    def dist(a: int, b: int) -> float:
+        (ax, ay), (bx, by) = _centre(boxes[a]), _centre(boxes[b])
+        return math.hypot(ax - bx, ay - by)
+
+    keep = []
+    for c in cands:
+        near = [a for a in anchors if a != c]
+        if near and all(min(dist(c, a) for a in near) < min(dist(o, a) for a in near) for o in cands if o != c):
+            keep.append(c)
+    return keep
+
+
 def resolve_referent(sentence: str, metas: Sequence[Mapping[str, Any]], boxes: Sequence[BBox]) -> list[int]:
     """The indices of the scene's objects that ``sentence`` can refer to, after every constraint it states."""
     tokens = tokens_of(sentence)
@@ -133,37 +176,53 @@ def resolve_referent(sentence: str, metas: Sequence[Mapping[str, Any]], boxes: S
     if source is not None:
         in_bin = [j for j in cands if metas[j].get("bin") == source]
         cands = in_bin if in_bin else cands
-    window = range(p0, min(len(tokens), p1 + 4))      # the target phrase and "on the left" after it
-    directions = [DIRECTION_WORDS[tokens[k]] for k in window
-                  if tokens[k] in DIRECTION_WORDS and not _is_bin_word(tokens, k)]
-    counted = _count_form_direction(tokens)
-    directions = [counted] if counted else directions
+    directions = _target_directions(tokens, p0, p1)
     if directions and len(cands) > 1:
         cands = _farthest(cands, boxes, directions[0])
-    text = " ".join(tokens[p1:])
-    for rel in RELATION_WORDS:
-        k = text.find(rel + " ")
-        if k < 0 or len(cands) < 2:
-            continue
-        rest = text[k + len(rel) + 1:].split()
-        other = _describe(rest, 0)
-        if other is None:
-            break
-        n_cat, n_col, q0, q1 = other
-        anchors = [j for j, m in enumerate(metas) if _fits(m, n_cat, n_col, rest[q0:q1])]
-
-        def dist(a: int, b: int) -> float:
-            (ax, ay), (bx, by) = _centre(boxes[a]), _centre(boxes[b])
-            return math.hypot(ax - bx, ay - by)
-
-        keep = []
-        for c in cands:
-            near = [a for a in anchors if a != c]
-            if near and all(min(dist(c, a) for a in near) < min(dist(o, a) for a in near) for o in cands if o != c):
-                keep.append(c)
-        cands = keep
-        break
+    if len(cands) >= 2:
+        relation = _relation_anchors(tokens, p1, metas)
+        if relation is not None:
+            cands = _nearest_to_anchor(cands, relation[1], boxes)
     return cands
+
+
+def false_spatial_expressions(sentence: str, metas: Sequence[Mapping[str, Any]], boxes: Sequence[BBox],
+                              target: int) -> list[str]:
+    """The spatial referring expressions of ``sentence`` that are false for object ``target`` of the scene (the
+    paper's SE), each as a short reason; empty when it states none or all hold. Judged as if the sentence meant
+    the target, whatever its colour and category words say (those are STE/MTE), so the candidates are the
+    target, its look-alikes (its category and colours, and the phrase's size, pattern and shine words) and the
+    objects the description fits:
+
+    - **source bin** (rule 2): the bin the sentence takes the object from is not the target's;
+    - **position** (rule 3): the direction does not pick the target out of the candidates (another is farther
+      that way, or none by the margin);
+    - **neighbour** (rule 4): no other object fits the neighbour's description ("next to the blue sandal" where
+      there is none), or another candidate is closer to it than the target.
+    """
+    tokens = tokens_of(sentence)
+    described = _describe(tokens, 0)
+    if described is None:
+        return []
+    category, colours, p0, p1 = described
+    own, phrase = metas[target], tokens[p0:p1]
+    cands = sorted({target, *(j for j, m in enumerate(metas) if _fits(m, category, colours, phrase)
+                              or _fits(m, own.get("category"), own.get("colours", ()), phrase))})
+    false: list[str] = []
+    source = _source_bin(sentence)
+    if source is not None and metas[target].get("bin") not in (None, source):
+        false.append(f"source bin {source}, but the target is in {metas[target].get('bin')}")
+    directions = _target_directions(tokens, p0, p1)
+    if directions and len(cands) > 1 and _farthest(cands, boxes, directions[0]) != [target]:
+        false.append(f"'{directions[0]}' does not pick the target out of {len(cands)} candidates")
+    relation = _relation_anchors(tokens, p1, metas)
+    if relation is not None:
+        rel, anchors = relation
+        if not [a for a in anchors if a != target]:
+            false.append(f"'{rel}' names a neighbour that is not in the scene")
+        elif len(cands) > 1 and _nearest_to_anchor(cands, anchors, boxes) != [target]:
+            false.append(f"'{rel}': the target is not the candidate nearest that neighbour")
+    return false
 
 
 def identifies_target(sentence: str, scene: Scene, object_index: int) -> bool | None:

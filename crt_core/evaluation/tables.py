@@ -260,12 +260,12 @@ def table_mos(prov: dict[str, Any], ratings_csv: Path | None, key_csv: Path | No
 
 def table_errors(prov: dict[str, Any], sheet_csv: Path | None) -> Table:
     """The error analysis: counts per category from the annotation sheet, beside the paper's."""
+    from .error_analysis import MEANINGS as meaning
     from .error_analysis import error_counts, read_sheet
+    from .error_categories import PRIORITY
 
     header = ["category", "meaning", "paper", "ours", "labelled by"]
-    meaning = {"STE": "serious target error", "MTE": "minor target error", "DE": "destination error",
-               "SE": "spatial referring expression error", "O": "other"}
-    notes = ["Paper: 100 random CRT outputs, 43 errors in 42 samples."]
+    notes = ["Paper: 100 random CRT outputs, 43 errors in 42 samples, each error in one category by its main cause."]
     if sheet_csv is not None and sheet_csv.is_file():
         sheet = read_sheet(sheet_csv)
         counts = error_counts(sheet).set_index("category")
@@ -275,9 +275,13 @@ def table_errors(prov: dict[str, Any], sheet_csv: Path | None) -> Table:
         rows.append([Cell("total"), Cell("errors (samples with errors / samples)"),
                      Cell(f"{PAPER_ERROR_TOTALS['errors']} ({PAPER_ERROR_TOTALS['samples with errors']} / "
                           f"{PAPER_ERROR_TOTALS['samples']})"), Cell(tot["ours"]), Cell(tot["labelled by"])])
-        notes.append(f"Ours: {sheet_csv.name}, {len(sheet)} sampled CRT test outputs. 'automatic' labels come "
-                     "from the destination parser (DE) and the synthetic target checks (STE: wrong or no "
-                     "category; MTE: a wrong colour); 'not annotated' means a human has not filled that column.")
+        notes.append(f"Ours: {sheet_csv.name}, {len(sheet)} sampled CRT test outputs, each in one category by its "
+                     f"main cause (priority {', '.join(PRIORITY)}; an empty output is O). 'automatic' labels come "
+                     "from crt_core.evaluation.error_categories: STE/MTE from the target's colour and shape "
+                     "against the synthetic metadata (serious: the description fits another object; minor: one "
+                     "wrong colour or a category of the same shape), DE from the destination parser, SE from "
+                     "spatial expressions false in the scene, O from repetitions, broken grammar and empty "
+                     "outputs; 'not annotated' means a human has not filled that column.")
     else:
         rows = [[Cell(c), Cell(meaning[c]), Cell(str(PAPER_ERRORS[c])), Cell(MISSING), Cell("")]
                 for c in ERROR_CATEGORIES]
