@@ -117,7 +117,7 @@ def target_errors(sentence: str, meta: Mapping[str, Any]) -> tuple[str | None, l
         text = f"colour {' and '.join(wrong)} for a {' and '.join(meta['colours'])} object"
         (minor if right else serious).append(text + ("" if right else " (no colour right)"))
     if len(minor) >= 2:
-        serious.append("two minor errors: " + "; ".join(minor))
+        serious.append("two minor errors: " + " + ".join(minor))
         minor = []
     if serious:
         return "serious", serious + minor
