@@ -2,6 +2,7 @@
 leave-one-out pairs are right, and the rows come out of the real scorer (no features: NN row left out)."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -44,8 +45,10 @@ def test_leave_one_out_and_candidates() -> None:
     assert len(got) == 4 and len(set(got)) == 4
 
 
-def test_calibrate_rows_without_features(smoke_dataset: Path) -> None:
-    cal = calibrate_dataset(smoke_dataset, get_profile("smoke"), with_features=False)
+def test_calibrate_rows_without_features(smoke_dataset: Path, tmp_path: Path) -> None:
+    cal = calibrate_dataset(smoke_dataset, get_profile("smoke"), with_features=False, out_dir=tmp_path)
+    saved = json.loads((tmp_path / "smoke.json").read_text())      # what Table II's calibration rows read
+    assert saved["rows"] == cal.rows and saved["profile"] == "smoke"
     assert set(cal.rows) == {"constant sentence", "human leave-one-out"}
     assert "no feature store" in cal.details["nearest-neighbour copy"]
     for row in cal.rows.values():

@@ -77,8 +77,11 @@ def test_table3_missing_rows_and_paper_cells(results):
     b = _row(t, "(b)", "", "✓", "", "ours")
     assert all(b[col[m]].text == "missing" for m in ("BLEU4", "CIDEr-D", "SPICE"))
     assert _row(t, "(g)", "✓", "✓", "✓", "paper")[col["SPICE"]].text == "44.0 ± 2.3"
-    assert _row(t, "(a)", "✓", "", "", "paper")[col["BLEU4"]].text == "—"
-    assert any("not given here" in n or "not copied" in n for n in t.notes)
+    assert _row(t, "(a)", "✓", "", "", "paper")[col["BLEU4"]].text == "7.1 ± 1.8"   # the paper's five metrics
+    paper_rows = [r for r in t.rows if r[4].text == "paper"]
+    assert len(paper_rows) == 7 and all(r[col[m]].value is not None for r in paper_rows
+                                        for m in ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE"))
+    assert any("Scoring unit: object" in n for n in t.notes)
     g, a = _row(t, "(g)", "✓", "✓", "✓", "ours"), _row(t, "(a)", "✓", "", "", "ours")
     assert g[col["CIDEr-D"]].bold and not a[col["CIDEr-D"]].bold
 
@@ -92,7 +95,8 @@ def test_table1_mos_and_errors(results, tmp_path):
     assert (mos["ours MOS"] == "not collected").all()
     assert list(tabs["table_errors"].frame()["ours"]) == ["missing"] * 6
     # with the fixture ratings the MOS table has numbers and says which test
-    t = build_tables(results, "fake", mos_ratings=FIXTURE / "ratings.csv", mos_key=FIXTURE / "key.csv")[3]
+    t = {t.key: t for t in build_tables(results, "fake", mos_ratings=FIXTURE / "ratings.csv",
+                                        mos_key=FIXTURE / "key.csv", claims=False)}["table_mos"]
     f = t.frame().set_index("system")
     assert f.loc["CRT", "ours MOS"] == "2.7 ± 1.0" and f.loc["reference", "ratings"] == "6"
     assert t.rows[0][2].bold and not t.rows[2][2].bold
@@ -128,7 +132,7 @@ def _balanced(text: str) -> bool:
 
 def test_latex_is_syntactically_sound(results, tmp_path):
     written = write_all_tables(results, tmp_path / "paper_tables", "fake")
-    assert len(written) == 10 and all(p.parent.name == "fake" for p in written)
+    assert len(written) == 16 and all(p.parent.name == "fake" for p in written)   # 8 tables; no README for "fake"
     for path in written:
         text = path.read_text()
         assert "nan" not in text.lower().replace("nanc", "")      # never a NaN printed as a number
@@ -148,6 +152,7 @@ def test_latex_is_syntactically_sound(results, tmp_path):
 def test_no_runs_means_missing_everywhere(tmp_path):
     tabs = {t.key: t for t in build_tables(tmp_path / "runs", "smoke")}
     ours = [r for r in tabs["table2_methods"].rows if r[1].text == "ours"]
-    assert all(c.text == "missing" for r in ours for c in r[2:])
+    assert {r[2].text for r in ours} == {"object", "instruction"}          # every table says its unit
+    assert all(c.text == "missing" for r in ours for c in r[3:])
     assert "No finished run" in tabs["table1_parameters"].notes[0]
     assert to_latex(tabs["table2_methods"]).count(r"\textbf{") >= 5     # paper bests + Provenance label

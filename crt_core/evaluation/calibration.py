@@ -237,7 +237,7 @@ def calibrate(train: Sequence[Scene], test: Sequence[Scene], store: Any | None =
 
 def calibration_table(cal: Calibration) -> pd.DataFrame:
     """Our rows, then the paper's ORT and CRT rows (Table II means, real PFN-PIC)."""
-    from .tables import PAPER_TABLE_II
+    from .paper_numbers import PAPER_TABLE_II
 
     data = {f"ours: {name}": row for name, row in cal.rows.items()}
     for m in PAPER_ROWS:
@@ -247,16 +247,37 @@ def calibration_table(cal: Calibration) -> pd.DataFrame:
     return frame
 
 
+CALIBRATION_DIR = "results/calibration"
+
+
+def save_calibration(cal: Calibration, profile_name: str, out_dir: str | Path = CALIBRATION_DIR) -> Path:
+    """``out_dir/<profile>.json`` (:meth:`Calibration.to_json`), which Table II's calibration rows read."""
+    import json
+
+    from ..checkpoint import atomic_write_text
+    from ..paths import resolve
+
+    path = resolve(out_dir) / f"{profile_name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps({"profile": profile_name, **cal.to_json()}, indent=1, sort_keys=True))
+    return path
+
+
 def calibrate_dataset(data_dir: str | Path, profile: Any, with_features: bool = True,
-                      device: str = "cpu") -> Calibration:
+                      device: str = "cpu", out_dir: str | Path | None = CALIBRATION_DIR) -> Calibration:
     """:func:`calibrate` on a PFN-PIC-format folder: the profile's train/test split (``build_splits``) and, for
-    the nearest-neighbour row, the feature cache ``crt train`` uses (``prepare_run_data``; built on first use)."""
+    the nearest-neighbour row, the feature cache ``crt train`` uses (``prepare_run_data``; built on first use).
+    The result is saved as ``out_dir/<profile>.json`` (:func:`save_calibration`; ``out_dir=None``: not saved)."""
     from ..data.splits import build_splits
 
     if with_features:
         from ..training import prepare_run_data
 
         data = prepare_run_data(profile, data_dir=data_dir, device=device)
-        return calibrate(data.train, data.test, store=data.store)
-    splits = build_splits(data_dir, profile.data)
-    return calibrate(splits.train, splits.test, store=None)
+        cal = calibrate(data.train, data.test, store=data.store)
+    else:
+        splits = build_splits(data_dir, profile.data)
+        cal = calibrate(splits.train, splits.test, store=None)
+    if out_dir is not None:
+        save_calibration(cal, profile.name, out_dir)
+    return cal

@@ -64,6 +64,8 @@ class ScoreResult(dict):
         per_sample: metric → {sample id → score ×100}. BLEU4 here is the sentence-level BLEU of the same scorer
             (the corpus value is not their mean); SPICE is absent when unavailable.
         n_samples: number of scored ids.
+        tokens: ``(candidates, references)`` after the PTB tokenizer ({id: text}, {id: [text, ...]}), the text
+            every metric saw (:mod:`.object_scores` keeps BLEU's n-gram statistics from it); None if not scored.
 
     A subset asked for with ``score(..., metrics=...)`` holds only those keys.
     """
@@ -75,6 +77,7 @@ class ScoreResult(dict):
         self.spice_status = spice_status
         self.per_sample = per_sample
         self.n_samples = n_samples
+        self.tokens: tuple[dict[str, str], dict[str, list[str]]] | None = None
 
     def to_json(self) -> dict[str, Any]:
         """JSON-safe summary: NaN becomes ``None`` (JSON has no NaN), the SPICE status is kept beside it."""
@@ -253,8 +256,10 @@ class Scorer:
             if not all(math.isfinite(v) for v in [raw[name], *values]):
                 raise RuntimeError(f"{name} is not finite ({raw[name]}); this is a bug, not a score")
         if "SPICE" not in metrics:
-            return ScoreResult({k: SCALE * v for k, v in raw.items()}, spice_available=False,
-                               spice_status="SPICE not requested", per_sample=per, n_samples=len(ids))
+            result = ScoreResult({k: SCALE * v for k, v in raw.items()}, spice_available=False,
+                                 spice_status="SPICE not requested", per_sample=per, n_samples=len(ids))
+            result.tokens = (cand_tok, ref_tok)
+            return result
 
         spice_ok, status = (False, "SPICE disabled by the caller (spice='off')") if self.spice == "off" \
             else spice_status(java=self.java)
@@ -272,8 +277,10 @@ class Scorer:
         elif self.spice == "required":
             raise RuntimeError(status)
         scores = {k: SCALE * v for k, v in raw.items()}
-        return ScoreResult(scores, spice_available=spice_ok, spice_status=status, per_sample=per,
-                           n_samples=len(ids))
+        result = ScoreResult(scores, spice_available=spice_ok, spice_status=status, per_sample=per,
+                             n_samples=len(ids))
+        result.tokens = (cand_tok, ref_tok)
+        return result
 
     def close(self) -> None:
         if self._meteor is not None:

@@ -123,7 +123,7 @@ def to_markdown(table: Table) -> str:
 LATEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
                  "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
                  "±": r"$\pm$", "—": "---", "…": r"\ldots{}", "β": r"$\beta$", "✓": r"$\checkmark$",
-                 "×": r"$\times$", "≤": r"$\le$", "·": r"$\cdot$", "ω": r"$\omega$"}
+                 "×": r"$\times$", "−": r"$-$", "≤": r"$\le$", "·": r"$\cdot$", "ω": r"$\omega$"}
 
 
 def latex_escape(text: str) -> str:

@@ -6,9 +6,14 @@ aggregated by :func:`crt_core.experiments.aggregate`: mean ± sample std over se
 
 - ``table1_parameters``: Table I, the hyperparameters actually used (from a run's ``config.json``) beside the
   paper's (Adam β = (0.9, 0.999), lr 5e-4, batch 15, 10 epochs, 6 layers, 8 heads, d_model 512, 59M params);
-- ``table2_methods``: Table II, SAT / ABEN / ORT / CRT on BLEU4, ROUGE-L, METEOR, CIDEr-D, SPICE, with our
-  extra checks (destination accuracy, target category / colour accuracy) in separate columns;
-- ``table3_ablations``: Table III, CRT under the stream conditions (a)-(g) with (X_cont, x_dest, x_targ) marks;
+- ``table2_methods``: Table II, SAT / ABEN / ORT / CRT on BLEU4, ROUGE-L, METEOR, CIDEr-D, SPICE in both
+  scoring units, with the calibration rows, the identification and listener columns and our extra checks
+  (:mod:`.tables_methods`); ``table2_methods_per_seed`` every run's values;
+- ``table3_ablations``: Table III, CRT under the stream conditions (a)-(g) with (X_cont, x_dest, x_targ) marks
+  and the paper's five metrics per condition; ``table3_ablations_per_seed``;
+- ``claims``: every ordering the paper claims, with a paired image-bootstrap interval and a verdict
+  (:mod:`.claims`); for the ``default`` profile the README's results paragraph is rewritten from it
+  (:mod:`.readme_results`);
 - ``table_mos``: the mean opinion score (reference / ABEN / CRT), "not collected" until real ratings exist;
 - ``table_errors``: the error analysis (STE, MTE, DE, SE, O) from the annotation sheet.
 
@@ -30,146 +35,22 @@ from ..checkpoint import read_json
 from ..config import ABLATIONS, get_profile
 from ..experiments import PAPER_METRICS, aggregate, load_results
 from ..provenance import collect_provenance, spice_line
+from .tables_methods import (EXTRA_METRICS, METHOD_NAMES, METHOD_ORDER, lookup, per_seed_table,  # noqa: F401
+                             table_ablations, table_methods)
 from .table_format import (CHECK, MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, latex_escape,  # noqa: F401
                            mean_std_text, number_cell, paper_cell, provenance_lines, short_spice_reason,
                            to_latex, to_markdown)
 
-# ------------------------------------------------------------------------------------------ the paper's numbers
-# Kambara & Sugiura 2021, Tables I-III, the MOS and the error analysis, as DESIGN section 1 lists them.
-PAPER_TABLE_I: dict[str, str] = {
-    "optimiser": "Adam (β1 = 0.9, β2 = 0.999)", "learning rate": "5e-4", "batch size": "15",
-    "epochs (CRT)": "10", "epochs (ORT / SAT / ABEN)": "20 / 20 / 30", "encoder layers": "6",
-    "decoder layers": "6", "attention heads": "8", "d_model": "512 (implied)", "trainable parameters (CRT)": "59M",
-    "context regions N": "30", "visual feature": "ResNet-50 conv5 (2048-d); Up-Down for context",
-}
-PAPER_TABLE_II: dict[str, dict[str, tuple[float, float]]] = {
-    "sat": {"BLEU4": (9.6, 0.5), "ROUGE-L": (36.1, 0.5), "METEOR": (17.2, 0.3), "CIDEr-D": (15.4, 0.7),
-            "SPICE": (9.4, 0.6)},
-    "aben": {"BLEU4": (15.2, 0.8), "ROUGE-L": (46.8, 1.0), "METEOR": (21.2, 0.8), "CIDEr-D": (18.2, 1.8),
-             "SPICE": (23.4, 2.1)},
-    "ort": {"BLEU4": (8.0, 1.2), "ROUGE-L": (39.4, 0.7), "METEOR": (17.3, 0.7), "CIDEr-D": (27.9, 2.8),
-            "SPICE": (26.4, 1.3)},
-    "crt": {"BLEU4": (14.9, 1.1), "ROUGE-L": (49.7, 1.0), "METEOR": (23.1, 0.7), "CIDEr-D": (96.6, 12.0),
-            "SPICE": (44.0, 2.3)},
-}
-# Table III: only SPICE per row is given in DESIGN; the other metrics are not copied here (shown as "—").
-PAPER_TABLE_III_SPICE: dict[str, tuple[float, float]] = {
-    "a": (27.3, 2.2), "b": (29.5, 6.4), "c": (33.4, 1.1), "d": (33.0, 0.8), "e": (34.5, 2.5), "f": (42.5, 2.5),
-    "g": (44.0, 2.3),
-}
-PAPER_MOS: dict[str, tuple[float, float]] = {"reference": (3.8, 1.2), "aben": (1.2, 0.4), "crt": (2.6, 1.5)}
-PAPER_MOS_P = 8.8e-35
-PAPER_ERRORS: dict[str, int] = {"STE": 22, "MTE": 12, "DE": 0, "SE": 7, "O": 2}
-PAPER_ERROR_TOTALS = {"errors": 43, "samples with errors": 42, "samples": 100}
+from .paper_numbers import (PAPER_ERROR_TOTALS, PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P, PAPER_TABLE_I,  # noqa: F401
+                            PAPER_TABLE_II, PAPER_TABLE_III, PAPER_TABLE_III_SPICE)
 
-METHOD_NAMES = {"sat": "SAT", "aben": "ABEN", "ort": "ORT", "crt": "CRT"}
-METHOD_ORDER = ("sat", "aben", "ort", "crt")
-EXTRA_METRICS: dict[str, str] = {"dest_accuracy": "dest. acc.", "target_category_accuracy": "target cat.",
-                                 "target_colour_accuracy": "target colour", "target_both_accuracy": "target both",
-                                 "listener_target_accuracy": "listener target", "listener_dest_accuracy": "listener dest."}
 ERROR_CATEGORIES = ("STE", "MTE", "DE", "SE", "O")
-
-
-# ------------------------------------------------------------------------------------------------ the tables
-def _lookup(agg: pd.DataFrame, method: str, condition: str) -> pd.Series | None:
-    if agg.empty:
-        return None
-    hit = agg[(agg["method"] == method) & (agg["condition"] == condition)]
-    return None if hit.empty else hit.iloc[0]
-
-
-def _metric_cell(row: pd.Series | None, metric: str, spice_reason: str) -> Cell:
-    """Our mean ± std; "missing" without a run; "n/a (reason)" when runs exist but the metric has no value."""
-    if row is None:
-        return Cell(MISSING)
-    mean, std = row.get(f"{metric} mean"), row.get(f"{metric} std")
-    if is_number(mean):
-        return number_cell(mean, std)
-    if metric == "SPICE":
-        return Cell(f"n/a ({short_spice_reason(spice_reason)})")
-    return Cell("n/a")
-
-
-def _spice_note(prov: dict[str, Any]) -> str:
-    spice = prov.get("SPICE", {})
-    if spice.get("available now"):
-        return "computed with SPICE 1.0 (Stanford CoreNLP 3.6.0)."
-    return (f"n/a, never 0 or a substitute; the reason is in the provenance footer. Checkpoints were selected "
-            f"by {prov.get('selection metric')} instead of SPICE.")
 
 
 def _display_path(path: Path) -> str:
     from ..paths import display_path
 
     return display_path(path)
-
-
-def _extra_present(df: pd.DataFrame) -> list[str]:
-    return [m for m in EXTRA_METRICS if m in df.columns and pd.to_numeric(df[m], errors="coerce").notna().any()]
-
-
-def _seed_note(agg: pd.DataFrame) -> str:
-    if agg.empty:
-        return "No finished runs for this profile: every cell of ours is 'missing'."
-    ns = sorted({int(n) for n in agg["n"]})
-    return (f"Ours: mean ± sample std (ddof = 1) over {', '.join(map(str, ns))} seed(s) per cell; "
-            "'(n=1)' marks a single run, which has no std.")
-
-
-def table_methods(df: pd.DataFrame, prov: dict[str, Any]) -> Table:
-    """Table II: the four methods, paper rows beside ours; extra checks in separate columns."""
-    extras = _extra_present(df)
-    agg = aggregate(df, PAPER_METRICS + tuple(extras)) if not df.empty else pd.DataFrame()
-    reason = spice_line(prov)
-    header = ["method", "values", *PAPER_METRICS, *(f"[extra] {EXTRA_METRICS[m]}" for m in extras)]
-    rows: list[list[Cell]] = []
-    for m in METHOD_ORDER:
-        name = METHOD_NAMES[m]
-        rows.append([Cell(name), Cell("paper"), *(paper_cell(PAPER_TABLE_II[m][k]) for k in PAPER_METRICS),
-                     *(Cell(NOT_GIVEN) for _ in extras)])
-        row = _lookup(agg, m, "g")
-        rows.append([Cell(name), Cell("ours"), *(_metric_cell(row, k, reason) for k in PAPER_METRICS),
-                     *(_metric_cell(row, k, reason) for k in extras)])
-    cols = list(range(2, len(header)))
-    bold_best(rows, cols, [list(range(0, len(rows), 2)), list(range(1, len(rows), 2))])
-    notes = [_seed_note(agg), "Bold: the best paper value and, separately, the best of ours, per column.",
-             f"SPICE: {_spice_note(prov)}"]
-    if extras:
-        notes.append("[extra] columns are ours only (the paper has none): destination accuracy of the rule-based "
-                     "parser (crt_core.evaluation.destination) and target category/colour checks against the synthetic "
-                     "metadata (crt_core.evaluation.target_check), and, where scored, the listener's target and destination "
-                     "accuracy on the generated sentences (crt_core.evaluation.listener), ×100.")
-    return Table("table2_methods", "Table II: comparison of the methods (BLEU4, ROUGE-L, METEOR, CIDEr-D, SPICE; "
-                 "×100)", header, rows, notes, prov)
-
-
-def table_ablations(df: pd.DataFrame, prov: dict[str, Any]) -> Table:
-    """Table III: CRT under the conditions (a)-(g), with (X_cont, x_dest, x_targ) marks."""
-    crt = df[df["method"] == "crt"] if not df.empty else df
-    extras = _extra_present(crt) if not crt.empty else []
-    agg = aggregate(crt, PAPER_METRICS + tuple(extras)) if not crt.empty else pd.DataFrame()
-    reason = spice_line(prov)
-    header = ["cond.", "X_cont", "x_dest", "x_targ", "values", *PAPER_METRICS,
-              *(f"[extra] {EXTRA_METRICS[m]}" for m in extras)]
-    rows: list[list[Cell]] = []
-    for cond, streams in ABLATIONS.items():
-        marks = [Cell(CHECK if s in streams else "") for s in ("context", "destination", "target")]
-        paper = [paper_cell(PAPER_TABLE_III_SPICE[cond]) if k == "SPICE" else Cell(NOT_GIVEN)
-                 for k in PAPER_METRICS]
-        rows.append([Cell(f"({cond})"), *marks, Cell("paper"), *paper, *(Cell(NOT_GIVEN) for _ in extras)])
-        row = _lookup(agg, "crt", cond)
-        rows.append([Cell(f"({cond})"), *[Cell(c.text) for c in marks], Cell("ours"),
-                     *(_metric_cell(row, k, reason) for k in PAPER_METRICS),
-                     *(_metric_cell(row, k, reason) for k in extras)])
-    cols = list(range(5, len(header)))
-    bold_best(rows, cols, [list(range(0, len(rows), 2)), list(range(1, len(rows), 2))])
-    notes = [_seed_note(agg), "Bold: the best paper value and, separately, the best of ours, per column.",
-             "— (not given here): the paper's Table III also reports BLEU4, ROUGE-L, METEOR and CIDEr-D per "
-             "condition; those numbers are not in this project's design notes and are not copied here, so only "
-             "the paper's SPICE per row is shown.",
-             f"SPICE: {_spice_note(prov)}"]
-    return Table("table3_ablations", "Table III: ablation of CRT's input streams (X_cont, x_dest, x_targ; ×100)",
-                 header, rows, notes, prov)
 
 
 def _parameters_run(results_dir: Path, profile: str) -> Path | None:
@@ -290,42 +171,69 @@ def table_errors(prov: dict[str, Any], sheet_csv: Path | None) -> Table:
 
 # ------------------------------------------------------------------------------------------------ writing
 def default_paths(results_dir: Path, profile: str) -> dict[str, Path]:
-    """Where the error sheet and MOS files of a profile live: beside ``results/runs``."""
+    """Where the error sheet, MOS files, calibration and listener report of a profile live: beside
+    ``results/runs``."""
     root = results_dir.parent
     return {"error_sheet": root / "error_analysis" / f"{profile}_sheet.csv",
             "mos_ratings": root / "mos" / f"{profile}_ratings.csv",
-            "mos_key": root / "mos" / f"{profile}_key.csv"}
+            "mos_key": root / "mos" / f"{profile}_key.csv",
+            "calibration": root / "calibration" / f"{profile}.json",
+            "listener_report": root / "listener" / profile / "report.json"}
 
 
 def build_tables(results_dir: str | Path, profile: str = "default", error_sheet: str | Path | None = None,
-                 mos_ratings: str | Path | None = None, mos_key: str | Path | None = None) -> list[Table]:
-    """All five tables of one profile (nothing written)."""
+                 mos_ratings: str | Path | None = None, mos_key: str | Path | None = None,
+                 claims: bool = True, n_boot: int | None = None) -> list[Table]:
+    """All tables of one profile (nothing written). ``claims=False`` leaves out the claims table (it scores
+    every run's predictions once, then reads ``RUN/object_scores.json``)."""
+    from .claims import N_BOOT, claim_rows, table_claims
+
     results_dir = Path(results_dir)
     paths = default_paths(results_dir, profile)
     prov = collect_provenance(profile, results_dir)
     df = load_results(results_dir, profile) if results_dir.is_dir() else pd.DataFrame()
-    return [table_parameters(results_dir, profile, prov), table_methods(df, prov), table_ablations(df, prov),
-            table_mos(prov, Path(mos_ratings) if mos_ratings else paths["mos_ratings"],
-                      Path(mos_key) if mos_key else paths["mos_key"]),
-            table_errors(prov, Path(error_sheet) if error_sheet else paths["error_sheet"])]
+    sheet = Path(error_sheet) if error_sheet else paths["error_sheet"]
+    ratings = Path(mos_ratings) if mos_ratings else paths["mos_ratings"]
+    key = Path(mos_key) if mos_key else paths["mos_key"]
+    tables = [table_parameters(results_dir, profile, prov),
+              table_methods(df, prov, paths["calibration"], paths["listener_report"]),
+              per_seed_table(df, prov, "table2_methods_per_seed"),
+              table_ablations(df, prov, paths["listener_report"]),
+              per_seed_table(df, prov, "table3_ablations_per_seed"),
+              table_mos(prov, ratings, key), table_errors(prov, sheet)]
+    if claims:
+        n_boot = n_boot or N_BOOT
+        tables.append(table_claims(claim_rows(results_dir, df, prov, sheet, ratings, key, n_boot=n_boot), prov,
+                                   n_boot=n_boot))
+    return tables
 
 
 def write_all_tables(results_dir: str | Path = "results/runs", out_dir: str | Path = "paper_tables",
-                     profile: str = "default", **paths: str | Path | None) -> list[Path]:
+                     profile: str = "default", readme: str | Path | None = None, claims: bool = True,
+                     **paths: str | Path | None) -> list[Path]:
     """Regenerate every table of ``profile`` into ``out_dir/<profile>/<table>.md`` and ``.tex``; returns the
-    written files. ``paths`` may override ``error_sheet``, ``mos_ratings`` and ``mos_key``."""
-    from ..paths import resolve
+    written files. ``paths`` may override ``error_sheet``, ``mos_ratings`` and ``mos_key``. For the ``default``
+    profile the results paragraph of ``readme`` (default: the project's README.md) is rewritten from the
+    claims table; other profiles leave the README alone."""
+    from ..paths import project_root, resolve
+    from .readme_results import results_paragraph, update_readme
 
     results_dir, out = resolve(results_dir), resolve(out_dir) / profile
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for table in build_tables(results_dir, profile, **paths):
+    tables = build_tables(results_dir, profile, claims=claims, **paths)
+    for table in tables:
         for suffix, text in ((".md", to_markdown(table)), (".tex", to_latex(table))):
             path = out / f"{table.key}{suffix}"
             tmp = path.with_name(path.name + ".tmp")
             tmp.write_text(text, encoding="utf-8")
             tmp.replace(path)
             written.append(path)
+    claims_table = next((t for t in tables if t.key == "claims"), None)
+    if profile == "default" and claims_table is not None:
+        readme = Path(readme) if readme is not None else project_root() / "README.md"
+        update_readme(readme, results_paragraph(claims_table, f"paper_tables/{profile}/claims.md"))
+        written.append(readme)
     return written
 
 
@@ -348,7 +256,7 @@ def plot_methods(results_dir: str | Path, profile: str, metrics: Sequence[str] =
         ax.bar(x - 0.2, paper, 0.4, yerr=paper_err, color="#999999", label="paper")
         means, errs = [], []
         for m in METHOD_ORDER:
-            row = _lookup(agg, m, "g")
+            row = lookup(agg, m, "g")
             mean = row.get(f"{metric} mean") if row is not None else None
             std = row.get(f"{metric} std") if row is not None else None
             means.append(float(mean) if is_number(mean) else 0.0)

@@ -1,0 +1,43 @@
+"""The paper's published numbers (Kambara & Sugiura 2021, Tables I-III, the MOS and the error analysis), as
+DESIGN section 1 lists them. Every table and the claims table read them from here; nothing else types them."""
+from __future__ import annotations
+
+PAPER_TABLE_I: dict[str, str] = {
+    "optimiser": "Adam (β1 = 0.9, β2 = 0.999)", "learning rate": "5e-4", "batch size": "15",
+    "epochs (CRT)": "10", "epochs (ORT / SAT / ABEN)": "20 / 20 / 30", "encoder layers": "6",
+    "decoder layers": "6", "attention heads": "8", "d_model": "512 (implied)", "trainable parameters (CRT)": "59M",
+    "context regions N": "30", "visual feature": "ResNet-50 conv5 (2048-d); Up-Down for context",
+}
+# Table II: mean ± std of 5 runs, ×100.
+PAPER_TABLE_II: dict[str, dict[str, tuple[float, float]]] = {
+    "sat": {"BLEU4": (9.6, 0.5), "ROUGE-L": (36.1, 0.5), "METEOR": (17.2, 0.3), "CIDEr-D": (15.4, 0.7),
+            "SPICE": (9.4, 0.6)},
+    "aben": {"BLEU4": (15.2, 0.8), "ROUGE-L": (46.8, 1.0), "METEOR": (21.2, 0.8), "CIDEr-D": (18.2, 1.8),
+             "SPICE": (23.4, 2.1)},
+    "ort": {"BLEU4": (8.0, 1.2), "ROUGE-L": (39.4, 0.7), "METEOR": (17.3, 0.7), "CIDEr-D": (27.9, 2.8),
+            "SPICE": (26.4, 1.3)},
+    "crt": {"BLEU4": (14.9, 1.1), "ROUGE-L": (49.7, 1.0), "METEOR": (23.1, 0.7), "CIDEr-D": (96.6, 12.0),
+            "SPICE": (44.0, 2.3)},
+}
+# Table III: CRT under the stream conditions (X_cont, x_dest, x_targ), mean ± std of 5 runs, ×100.
+PAPER_TABLE_III: dict[str, dict[str, tuple[float, float]]] = {
+    "a": {"BLEU4": (7.1, 1.8), "ROUGE-L": (39.6, 0.6), "METEOR": (16.5, 1.0), "CIDEr-D": (27.6, 2.3),
+          "SPICE": (27.3, 2.2)},
+    "b": {"BLEU4": (12.6, 4.6), "ROUGE-L": (42.7, 4.7), "METEOR": (19.7, 2.5), "CIDEr-D": (34.0, 5.5),
+          "SPICE": (29.5, 6.4)},
+    "c": {"BLEU4": (9.5, 0.7), "ROUGE-L": (43.9, 0.7), "METEOR": (19.3, 0.5), "CIDEr-D": (74.6, 4.9),
+          "SPICE": (33.4, 1.1)},
+    "d": {"BLEU4": (13.3, 1.0), "ROUGE-L": (44.0, 0.5), "METEOR": (20.4, 0.4), "CIDEr-D": (37.0, 2.8),
+          "SPICE": (33.0, 0.8)},
+    "e": {"BLEU4": (10.3, 0.6), "ROUGE-L": (44.6, 1.1), "METEOR": (19.7, 0.7), "CIDEr-D": (81.8, 7.0),
+          "SPICE": (34.5, 2.5)},
+    "f": {"BLEU4": (14.9, 1.0), "ROUGE-L": (49.3, 1.1), "METEOR": (23.0, 0.5), "CIDEr-D": (92.1, 6.1),
+          "SPICE": (42.5, 2.5)},
+    "g": {"BLEU4": (14.9, 1.1), "ROUGE-L": (49.7, 1.0), "METEOR": (23.1, 0.7), "CIDEr-D": (96.6, 12.0),
+          "SPICE": (44.0, 2.3)},
+}
+PAPER_TABLE_III_SPICE: dict[str, tuple[float, float]] = {c: row["SPICE"] for c, row in PAPER_TABLE_III.items()}
+PAPER_MOS: dict[str, tuple[float, float]] = {"reference": (3.8, 1.2), "aben": (1.2, 0.4), "crt": (2.6, 1.5)}
+PAPER_MOS_P = 8.8e-35
+PAPER_ERRORS: dict[str, int] = {"STE": 22, "MTE": 12, "DE": 0, "SE": 7, "O": 2}
+PAPER_ERROR_TOTALS = {"errors": 43, "samples with errors": 42, "samples": 100}

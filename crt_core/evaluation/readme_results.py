@@ -1,0 +1,61 @@
+"""The README's results paragraph, generated from the claims table (:mod:`.claims`), never written by hand.
+
+:func:`results_paragraph` renders how many of the paper's claims hold, are not shown or are contradicted on
+the default profile, naming each one that does not hold; :func:`update_readme` rewrites the text between the
+markers ``<!-- results:begin -->`` and ``<!-- results:end -->`` of ``README.md`` with it.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .table_format import Table
+
+BEGIN = "<!-- results:begin -->"
+END = "<!-- results:end -->"
+
+
+def results_paragraph(claims: Table, table_path: str = "paper_tables/default/claims.md") -> str:
+    """A short Markdown paragraph from a claims :class:`Table` (its verdict, claim and metric cells)."""
+    from .claims import verdict_counts
+
+    by = verdict_counts(claims)
+    tested = sum(len(by[v]) for v in ("holds", "not shown", "contradicted"))
+    prov = claims.provenance
+    lines = [f"Of the paper's {tested} tested orderings (`{table_path}`: paired bootstrap over test images, "
+             f"all seeds, 95% interval; profile {prov.get('profile', '?')}, commit {prov.get('commit', '?')}), "
+             f"**{len(by['holds'])} hold**, **{len(by['not shown'])} are not shown** and "
+             f"**{len(by['contradicted'])} are contradicted**."]
+    for verdict, word in (("contradicted", "Contradicted"), ("not shown", "Not shown")):
+        if by[verdict]:
+            lines.append(f"{word}: {'; '.join(by[verdict])}.")
+    untested = by.get("no data", []) + by.get("n/a", [])
+    if untested:
+        lines.append(f"Not testable here ({len(untested)}): {'; '.join(untested)}.")
+    return " ".join(lines)
+
+
+def update_readme(readme: str | Path, paragraph: str) -> bool:
+    """Replace the text between :data:`BEGIN` and :data:`END` in ``readme`` with ``paragraph``; True when the
+    file changed. ValueError naming the file when the markers are missing or out of order."""
+    readme = Path(readme)
+    text = readme.read_text(encoding="utf-8")
+    start, end = text.find(BEGIN), text.find(END)
+    if start < 0 or end < 0 or end < start:
+        raise ValueError(f"{readme}: needs the markers {BEGIN} and {END} (in this order) around the results "
+                         "paragraph")
+    new = text[:start + len(BEGIN)] + "\n" + paragraph.strip() + "\n" + text[end:]
+    if new == text:
+        return False
+    tmp = readme.with_name(readme.name + ".tmp")
+    tmp.write_text(new, encoding="utf-8")
+    tmp.replace(readme)
+    return True
+
+
+def readme_block(readme: str | Path) -> str:
+    """The text now between the markers (stripped), for checking that it matches the claims table."""
+    text = Path(readme).read_text(encoding="utf-8")
+    start, end = text.find(BEGIN), text.find(END)
+    if start < 0 or end < start:
+        raise ValueError(f"{readme}: no {BEGIN} ... {END} block")
+    return text[start + len(BEGIN):end].strip()

@@ -1,0 +1,230 @@
+"""The claims table: exact corpus BLEU-4 from per-object statistics, the seeds bootstrap, verdicts, the cached
+object scores, the README paragraph made from the table, and Tables II/III's units, calibration and id columns."""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from crt_core.evaluation.bootstrap import paired_seeds_bootstrap
+from crt_core.evaluation.claims import claim_rows, metric_claims, table_claims, verdict, verdict_counts
+from crt_core.evaluation.object_scores import (CACHE_VERSION, OBJECT_SCORES_FILE, bleu_statistics, corpus_bleu4,
+                                               metric_statistic, object_vectors, run_object_scores)
+from crt_core.evaluation.readme_results import BEGIN, END, readme_block, results_paragraph, update_readme
+from crt_core.evaluation.table_format import to_latex, to_markdown
+from crt_core.evaluation.tables_methods import per_seed_table, table_ablations, table_methods
+
+CANDS = {"1.png#0": "move the red can to the top left box", "1.png#1": "put the blue cup in the box",
+         "2.png#0": "take the white and white bottle", "2.png#1": "a", "3.png#0": "the green marker to the right bin"}
+REFS = {"1.png#0": ["put the red can in the upper left bin", "move the red can to the top left box"],
+        "1.png#1": ["put the blue cup into the lower right box please now"],
+        "2.png#0": ["take the white bottle to the left box", "move the bottle"],
+        "2.png#1": ["grab the yellow sachet", "the sachet goes top right"],
+        "3.png#0": ["move the green marker to the right bin", "the green pen to the top right box"]}
+
+
+def test_corpus_bleu4_from_statistics_equals_pycocoevalcap() -> None:
+    from pycocoevalcap.bleu.bleu import Bleu
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        corpus, _ = Bleu(4).compute_score({k: REFS[k] for k in CANDS}, {k: [v] for k, v in CANDS.items()}, verbose=0)
+    stats = np.stack([bleu_statistics(CANDS[k], REFS[k]) for k in CANDS])
+    assert float(corpus_bleu4(stats.sum(0))) == pytest.approx(corpus[3], rel=1e-12)
+    sub = ["1.png#0", "2.png#0", "2.png#0"]          # a resample with a repeat: the same as scoring it repeated
+    with contextlib.redirect_stdout(io.StringIO()):
+        part, _ = Bleu(4).compute_score({str(i): REFS[k] for i, k in enumerate(sub)},
+                                        {str(i): [CANDS[k]] for i, k in enumerate(sub)}, verbose=0)
+    assert float(corpus_bleu4(stats[[0, 2, 2]].sum(0))) == pytest.approx(part[3], rel=1e-12)
+
+
+def test_seeds_bootstrap_point_is_the_seed_mean_and_shares_draws() -> None:
+    keys = [f"{i}.png#{j}" for i in range(12) for j in range(4)]
+    a1 = {k: np.array([2.0, 1.0]) for k in keys}
+    a2 = {k: np.array([4.0, 1.0]) for k in keys}
+    b = {k: np.array([1.0, 1.0]) for k in keys}
+    res = paired_seeds_bootstrap([a1, a2], [b], metric_statistic("CIDEr-D"), n_boot=200)
+    assert res["diff"] == pytest.approx(2.0) and res["low"] == pytest.approx(2.0) and res["high"] == pytest.approx(2.0)
+    assert res["n_images"] == 12 and res["n_samples"] == 48
+    noisy = {k: np.array([float(hash(k) % 3), 1.0]) for k in keys}
+    res = paired_seeds_bootstrap([noisy], [noisy], metric_statistic("ROUGE-L"), n_boot=200)
+    assert res["diff"] == res["low"] == res["high"] == 0.0          # the same draws on both sides
+    with pytest.raises(ValueError, match="share no sample"):
+        paired_seeds_bootstrap([{"1.png#0": np.ones(2)}], [{"2.png#0": np.ones(2)}], metric_statistic("METEOR"))
+
+
+def test_verdicts_follow_the_papers_direction() -> None:
+    assert verdict(5.0, 1.0, 3.0) == "holds" and verdict(5.0, -1.0, 3.0) == "not shown"
+    assert verdict(5.0, -3.0, -1.0) == "contradicted"
+    assert verdict(-0.3, -3.0, -1.0) == "holds" and verdict(-0.3, 1.0, 3.0) == "contradicted"
+    assert verdict(0.0, 0.5, 1.0) == "holds"                  # a tie in the paper is tested as "a above b"
+    pairs = {(a, b) for a, b, _, _ in metric_claims()}
+    assert len(pairs) == 3 + 6 + 2 + 1                        # (g) vs (f) is one row for two statements
+    assert (("crt", "f"), ("crt", "c")) in pairs and (("crt", "e"), ("crt", "c")) in pairs
+
+
+# ------------------------------------------------------------------------------------------------ fake runs
+def _fake_scores(keys: list[str], level: float, spread: float) -> dict:
+    rng = np.random.default_rng(int(level * 10))
+    vals = level + spread * rng.standard_normal(len(keys))
+    return {"keys": keys, "bleu_stats": [[8, 8, 8, 7, 6, 5, min(8, max(0, round(v / 10))), 5, 4, 3] for v in vals],
+            "ROUGE-L": vals.tolist(), "METEOR": vals.tolist(), "CIDEr-D": vals.tolist()}
+
+
+def _fake_run(root: Path, method: str, cond: str, seed: int, level: float) -> None:
+    d = root / f"fake_{method}_{cond}_s{seed}"
+    d.mkdir(parents=True)
+    keys = [f"{i}.png#{j}" for i in range(10) for j in range(5)]
+    (d / "run.json").write_text(json.dumps({"profile": "fake", "method": method, "condition": cond, "seed": seed}))
+    (d / "metrics.json").write_text(json.dumps({"BLEU4": level, "CIDEr-D": level, "unique_id_share": level / 2,
+                                                "unique_id_reference_share": 60.0}))
+    preds = "".join(json.dumps({"key": k, "dest_box": "tl", "prediction": f"x {method}", "references": ["y"]}) + "\n"
+                    for k in keys)
+    (d / "predictions.jsonl").write_text(preds)
+    scores = _fake_scores(keys, level, 3.0)
+    scores.update({"version": CACHE_VERSION, "predictions_sha256": hashlib.sha256(preds.encode()).hexdigest()})
+    (d / OBJECT_SCORES_FILE).write_text(json.dumps(scores))
+
+
+@pytest.fixture()
+def runs(tmp_path: Path) -> Path:
+    root = tmp_path / "results" / "runs"
+    levels = {("sat", "g"): 10.0, ("aben", "g"): 60.0, ("ort", "g"): 10.0, ("crt", "g"): 60.0}
+    for (m, c), level in levels.items():
+        for seed in (0, 1):
+            _fake_run(root, m, c, seed, level + seed)
+    return root
+
+
+def _claims(runs: Path):
+    from crt_core.experiments import load_results
+
+    df = load_results(runs, "fake")
+    prov = {"profile": "default", "commit": "abc1234"}
+    rows = claim_rows(runs, df, prov, None, None, None, n_boot=300)
+    return df, rows, table_claims(rows, prov, n_boot=300)
+
+
+def test_claims_from_cached_object_scores(runs: Path) -> None:
+    _, rows, table = _claims(runs)
+    by = {(r.claim, r.metric): r for r in rows}
+    assert by[("CRT above SAT", "CIDEr-D")].verdict == "holds"
+    assert by[("CRT above SAT", "CIDEr-D")].ours == pytest.approx(50.0, abs=1.5)
+    assert by[("CRT above ABEN", "ROUGE-L")].verdict in ("not shown", "contradicted")     # the same level
+    assert by[("CRT above SAT", "BLEU4")].ours > 0                                         # from n-gram stats
+    assert by[("CRT (g) above (a)", "CIDEr-D")].verdict == "no data"
+    assert "no finished run of CRT (a)" in by[("CRT (g) above (a)", "CIDEr-D")].detail
+    assert by[("CRT above ABEN", "MOS")].verdict == "no data" and "ratings" in by[("CRT above ABEN", "MOS")].detail
+    assert by[("every claim above", "SPICE")].verdict == "n/a"
+    counts = verdict_counts(table)
+    assert sum(map(len, counts.values())) == len(rows)
+    assert "Scoring unit: object" in to_markdown(table) and r"\begin{tabular}" in to_latex(table)
+
+
+def test_object_scores_cache_is_used_and_invalidated(runs: Path) -> None:
+    run = runs / "fake_crt_g_s0"
+    cached = run_object_scores(run, scorer=object())             # the cache is valid: the scorer is not touched
+    assert cached["keys"][0] == "0.png#0" and len(object_vectors(cached, "BLEU4")["0.png#0"]) == 10
+    with open(run / "predictions.jsonl", "a") as f:
+        f.write("\n")                                             # a changed file: the cache is stale
+
+    class Boom:
+        def score(self, *a, **k):
+            raise RuntimeError("rescored")
+    with pytest.raises(RuntimeError, match="rescored"):
+        run_object_scores(run, scorer=Boom())
+
+
+def test_readme_paragraph_is_made_from_the_claims_table(runs: Path, tmp_path: Path) -> None:
+    _, rows, table = _claims(runs)
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\nintro\n\n{BEGIN}\nold hand-written text\n{END}\n\nafter\n")
+    paragraph = results_paragraph(table)
+    assert update_readme(readme, paragraph) and not update_readme(readme, paragraph)
+    text = readme.read_text()
+    assert "old hand-written" not in text and text.endswith(f"{END}\n\nafter\n")
+    block = readme_block(readme)
+    assert block == paragraph.strip()
+    n = {v: sum(r.verdict == v for r in rows) for v in ("holds", "not shown", "contradicted")}
+    assert f"**{n['holds']} hold**" in block and f"**{n['contradicted']} are contradicted**" in block
+    bad = tmp_path / "no_markers.md"
+    bad.write_text("nothing here")
+    with pytest.raises(ValueError, match="no_markers.md"):
+        update_readme(bad, paragraph)
+
+
+def test_repository_readme_matches_its_claims_table() -> None:
+    """Once paper_tables/default/claims.md exists, the README's block carries its verdict counts."""
+    from crt_core.paths import project_root
+
+    claims_md, readme = project_root() / "paper_tables" / "default" / "claims.md", project_root() / "README.md"
+    block = readme_block(readme)
+    if not claims_md.is_file():
+        pytest.skip("paper_tables/default/claims.md not generated yet (the clean rerun writes it)")
+    lines = [ln for ln in claims_md.read_text().splitlines() if ln.startswith("| ") and "**" in ln]
+    for verdict_word, phrase in (("holds", "hold**"), ("not shown", "are not shown**"),
+                                 ("contradicted", "are contradicted**")):
+        n = sum(f"| **{verdict_word}** |" in ln for ln in lines)
+        assert f"**{n} {phrase}" in block
+
+
+# ------------------------------------------------------------------------------------------------ Tables II, III
+def _fake_df(with_instruction: bool) -> pd.DataFrame:
+    rows = []
+    for m, c in (("sat", "g"), ("aben", "g"), ("ort", "g"), ("crt", "g"), ("crt", "a")):
+        for seed in (0, 1):
+            row = {"run_id": f"fake_{m}_{c}_s{seed}", "method": m, "condition": c, "seed": seed, "BLEU4": 10.0 + seed,
+                   "ROUGE-L": 40.0, "METEOR": 20.0, "CIDEr-D": 50.0 if m == "crt" else 20.0, "SPICE": None,
+                   "unique_id_share": 30.0 + seed, "unique_id_reference_share": 70.0}
+            if with_instruction:
+                row.update({"BLEU4@instruction": 5.0 + seed, "CIDEr-D@instruction": 25.0, "ROUGE-L@instruction": 30.0,
+                            "METEOR@instruction": 15.0})
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def test_table2_both_units_calibration_and_identification(tmp_path: Path) -> None:
+    cal = tmp_path / "fake.json"
+    cal.write_text(json.dumps({"rows": {"constant sentence": {"BLEU4": 3.0, "ROUGE-L": 30.0, "METEOR": 10.0,
+                                                              "CIDEr-D": 5.0},
+                                        "human leave-one-out": {"BLEU4": 50.0, "ROUGE-L": 70.0, "METEOR": 40.0,
+                                                                "CIDEr-D": 300.0}}}))
+    report = tmp_path / "report.json"
+    report.write_text(json.dumps({"test_references": {"target_accuracy": 74.5}}))
+    t = table_methods(_fake_df(True), {}, cal, report)
+    col = {h: i for i, h in enumerate(t.header)}
+    row = {(r[0].text, r[1].text, r[2].text): r for r in t.rows}
+    assert row[("CRT", "ours", "instruction")][col["BLEU4"]].text == "5.5 ± 0.7"
+    assert row[("CRT", "ours", "object")][col["BLEU4"]].text == "10.5 ± 0.7"
+    assert row[("CRT", "ours", "instruction")][col["SPICE"]].text.startswith("n/a")
+    assert row[("[ours] constant sentence", "calibration", "object")][col["CIDEr-D"]].text == "5.0"
+    assert row[("[ours] nearest-neighbour copy", "calibration", "object")][col["BLEU4"]].text.startswith("missing")
+    ref = next(r for r in t.rows if r[0].text == "[ours] test references")
+    assert ref[col["[ours] unique id. (look-alikes)"]].text == "70.0"
+    assert ref[col["[ours] listener target"]].text == "74.5"
+    assert row[("CRT", "ours", "object")][col["[ours] unique id. (look-alikes)"]].text == "30.5 ± 0.7"
+    assert row[("CRT", "ours", "object")][col["[ours] listener target"]].text == "missing (no listener.json)"
+    plain = table_methods(_fake_df(False), {}, None, None)
+    inst = next(r for r in plain.rows if r[0].text == "CRT" and r[2].text == "instruction")
+    assert inst[col["CIDEr-D"]].text.startswith("missing")
+    assert next(r for r in plain.rows if r[0].text == "[ours] constant sentence")[col["BLEU4"]].text == \
+        "missing: run notebook 01"
+
+
+def test_table3_and_per_seed_tables() -> None:
+    df = _fake_df(True)
+    t3 = table_ablations(df, {}, None)
+    col = {h: i for i, h in enumerate(t3.header)}
+    assert next(r for r in t3.rows if r[0].text == "(e)" and r[4].text == "paper")[col["CIDEr-D"]].text == "81.8 ± 7.0"
+    assert next(r for r in t3.rows if r[0].text == "(a)" and r[4].text == "ours")[col["CIDEr-D"]].text == "50.0 ± 0.0"
+    assert any("Scoring unit: object" in n for n in t3.notes)
+    per = per_seed_table(df, {}, "table2_methods_per_seed")
+    assert [r[0].text for r in per.rows] == ["SAT", "SAT", "ABEN", "ABEN", "ORT", "ORT", "CRT", "CRT"]
+    assert "BLEU4 (instruction)" in per.header
+    per3 = per_seed_table(df, {}, "table3_ablations_per_seed")
+    assert {r[0].text for r in per3.rows} == {"(a)", "(g)"} and per3.rows[0][3].text == "10.0"
