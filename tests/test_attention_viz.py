@@ -29,21 +29,32 @@ FEAT_DIM = 8
 SENTENCES = ["move the red can to the top left box", "put the blue bottle in the lower right bin"]
 
 
-def v(key, cider, gold="tl", parsed="tl", ambiguous=False):
-    return SampleVerdict(key, cider, gold, parsed, ambiguous)
+def v(key, cider, gold="tl", parsed="tl", ambiguous=False, identifies=None):
+    return SampleVerdict(key, cider, gold, parsed, ambiguous, identifies)
 
 
 # ---- the pick rule ---------------------------------------------------------------------------------------------
 
 def test_picks_two_kinds_of_success_and_one_failure_from_different_images():
-    items = [v("1.png#0", 90.0), v("1.png#1", 80.0, ambiguous=True), v("2.png#0", 70.0, ambiguous=True),
+    items = [v("1.png#0", 90.0), v("1.png#1", 80.0, ambiguous=True, identifies=True),
+             v("2.png#0", 70.0, ambiguous=True, identifies=True), v("2.png#1", 75.0, ambiguous=True, identifies=False),
              v("3.png#0", 60.0), v("4.png#0", 5.0, parsed="br"), v("5.png#0", 1.0, parsed=None),
              v("6.png#0", 0.5)]
     picks = pick_examples(items)
     assert [p.kind for p in picks] == ["success (no look-alike)", "success (look-alike)", "failure"]
-    assert [p.key for p in picks] == ["1.png#0", "2.png#0", "5.png#0"]   # 1.png#1 loses: same image as 1.png#0
+    # 1.png#1 loses: same image as 1.png#0; 2.png#1 scores higher but does not identify its target
+    assert [p.key for p in picks] == ["1.png#0", "2.png#0", "5.png#0"]
     assert [p.is_success for p in picks] == [True, True, False]
+    assert "identifies the target uniquely" in picks[1].label
     assert len({p.image_file for p in picks}) == 3
+
+
+def test_look_alike_panel_says_when_no_output_identifies_its_target():
+    items = [v("1.png#0", 90.0), v("2.png#0", 80.0, ambiguous=True, identifies=False),
+             v("3.png#0", 70.0, ambiguous=True), v("4.png#0", 5.0, parsed="br")]
+    picks = pick_examples(items)
+    assert picks[1].kind == "look-alike, not identified" and picks[1].is_success is False
+    assert picks[1].key == "2.png#0" and "no output identifies its target uniquely" in picks[1].label
 
 
 def test_success_needs_the_right_destination_and_a_score_at_the_threshold():

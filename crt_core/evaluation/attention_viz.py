@@ -10,7 +10,10 @@ Choices (documented here once, cited by the notebook):
   *success* is a sample whose parsed destination is right and whose CIDEr-D is at least ``success_min``
   (default: the test set's median per-sample CIDEr-D, and above 0). The two successes are of two kinds: one
   whose target has no look-alike in its scene, and one whose target has (from the synthetic metadata's
-  ``ambiguous`` flag; on data without it the second success is simply the next best one). Among candidates the
+  ``ambiguous`` flag) *and* whose sentence identifies it uniquely in the scene
+  (:func:`.identification.identifies_target`). When look-alike targets exist but no output identifies one, that
+  panel shows the best look-alike sample labelled "look-alike: no output identifies its target uniquely"; on data
+  without look-alikes the second success is simply the next best one. Among candidates the
   highest CIDEr-D wins, ties by key. The *failure* is the lowest-CIDEr-D sample whose parsed destination is
   wrong (or missing); if the destination is right everywhere, the lowest-CIDEr-D sample. Picks come from three
   different images when possible. When no sample qualifies as a success (an under-trained smoke model), the
@@ -83,6 +86,7 @@ class SampleVerdict:
     dest_gold: str
     dest_parsed: str | None
     ambiguous: bool
+    identifies: bool | None = None    # does the sentence pick out the target alone? None: not checked
 
     @property
     def dest_ok(self) -> bool:
@@ -98,7 +102,8 @@ class Pick:
     """One scene of the qualitative figure."""
 
     key: str
-    kind: str                 # "success (no look-alike)" | "success (look-alike)" | "best available" | "failure"
+    kind: str                 # "success (no look-alike)" | "success (look-alike)" | "look-alike, not identified"
+    #                           | "best available" | "failure"
     is_success: bool | None   # True/False for what the rule found; None for a "best available" fill-in
     label: str                # the caption shown above the panel
     cider: float
@@ -117,18 +122,24 @@ class Pick:
 def verdicts(predictions: Mapping[str, dict[str, Any]], scenes: Sequence[Scene] | None = None,
              cider: Mapping[str, float] | None = None) -> list[SampleVerdict]:
     """Per-sample verdicts of one run's predictions (``load_predictions`` rows). ``ambiguous`` comes from the
-    scenes' synthetic metadata when given; ``cider`` defaults to :func:`per_sample_cider`."""
+    scenes' synthetic metadata when given, and for look-alike targets ``identifies`` from
+    :func:`.identification.identifies_target`; ``cider`` defaults to :func:`per_sample_cider`."""
     from .destination import parse_destination
+    from .identification import identifies_target
 
     if cider is None:
         cider = per_sample_cider({k: r["prediction"] for k, r in predictions.items()},
                                  {k: r["references"] for k, r in predictions.items()})
     ambiguous: dict[str, bool] = {}
+    where: dict[str, tuple[Scene, int]] = {}
     for s in scenes or ():
         for i, o in enumerate(s.objects):
             ambiguous[ref_key(s.image_file, i)] = bool(o.extra.get("synthetic", {}).get("ambiguous", False))
+            where[ref_key(s.image_file, i)] = (s, i)
     return [SampleVerdict(k, float(cider[k]), r["dest_box"], parse_destination(r["prediction"]),
-                          ambiguous.get(k, False)) for k, r in sorted(predictions.items())]
+                          ambiguous.get(k, False),
+                          identifies_target(r["prediction"], *where[k]) if ambiguous.get(k) else None)
+            for k, r in sorted(predictions.items())]
 
 
 def pick_examples(items: Sequence[SampleVerdict], success_min: float | None = None) -> list[Pick]:
@@ -158,12 +169,22 @@ def pick_examples(items: Sequence[SampleVerdict], success_min: float | None = No
     successes = [v for v in best_first if v.dest_ok and v.cider >= success_min and v.cider > 0]
     failures = [v for v in reversed(best_first) if not v.dest_ok]
     picks: list[Pick] = []
+    lookalikes = [v for v in best_first if v.ambiguous]
     for want_ambiguous in (False, True):
-        preferred = [v for v in successes if v.ambiguous == want_ambiguous]
-        chosen = take(preferred) or take(successes)
+        preferred = [v for v in successes if v.ambiguous == want_ambiguous
+                     and (not want_ambiguous or v.identifies is True)]
+        if want_ambiguous and lookalikes and not preferred:
+            chosen = take(lookalikes)
+            if chosen is not None:
+                picks.append(Pick(chosen.key, "look-alike, not identified", False,
+                                  "look-alike: no output identifies its target uniquely; best look-alike sample: "
+                                  + describe(chosen), chosen.cider, chosen.dest_gold, chosen.dest_parsed))
+                continue
+        chosen = take(preferred) or (None if want_ambiguous and lookalikes else take(successes))
         if chosen is not None:
             kind = "success (look-alike)" if chosen.ambiguous else "success (no look-alike)"
-            picks.append(Pick(chosen.key, kind, True, f"{kind}: {describe(chosen)}", chosen.cider,
+            unique = ", identifies the target uniquely" if chosen.ambiguous else ""
+            picks.append(Pick(chosen.key, kind, True, f"{kind}: {describe(chosen)}{unique}", chosen.cider,
                               chosen.dest_gold, chosen.dest_parsed))
             continue
         chosen = take(best_first)
