@@ -228,3 +228,19 @@ def test_table3_and_per_seed_tables() -> None:
     assert "BLEU4 (instruction)" in per.header
     per3 = per_seed_table(df, {}, "table3_ablations_per_seed")
     assert {r[0].text for r in per3.rows} == {"(a)", "(g)"} and per3.rows[0][3].text == "10.0"
+
+
+def test_write_all_tables_rewrites_the_readme_only_for_default(tmp_path: Path) -> None:
+    from crt_core.evaluation.tables import write_all_tables
+
+    readme = tmp_path / "README.md"
+    readme.write_text(f"{BEGIN}\nhand-written\n{END}\n")
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    written = write_all_tables(runs, tmp_path / "pt", "smoke", readme=readme)
+    assert "hand-written" in readme.read_text() and (tmp_path / "pt" / "smoke" / "claims.md") in written
+    written = write_all_tables(runs, tmp_path / "pt", "default", readme=readme)
+    assert readme not in written and len(written) == 16          # the notebook checks 2 files per table
+    block = readme_block(readme)
+    assert "hand-written" not in block and "**0 hold**" in block
+    assert (tmp_path / "pt" / "default" / "claims.md").read_text().count("no data") > 10

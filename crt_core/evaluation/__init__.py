@@ -14,5 +14,9 @@ Analyses a person reads
     :mod:`.error_analysis` the paper's error categories (STE, MTE, DE, SE, O) on a seeded sample of outputs
     :mod:`.mos`            the blinded mean-opinion-score sheet and its significance test
     :mod:`.tables`         results → the paper's Tables I-III (Markdown and LaTeX) beside the published numbers
+    :mod:`.tables_methods` Tables II and III in full (both units, calibration rows, identification columns)
+    :mod:`.claims`         each of the paper's orderings with a paired image-bootstrap interval and a verdict
+    :mod:`.object_scores`  per-object scores of a run (BLEU-4 n-gram statistics), cached for the bootstrap
+    :mod:`.readme_results` the README's results paragraph, generated from the claims table
     :mod:`.attention_viz`  the qualitative figure and the attention maps of notebook 05
 """

@@ -212,9 +212,12 @@ def write_all_tables(results_dir: str | Path = "results/runs", out_dir: str | Pa
                      profile: str = "default", readme: str | Path | None = None, claims: bool = True,
                      **paths: str | Path | None) -> list[Path]:
     """Regenerate every table of ``profile`` into ``out_dir/<profile>/<table>.md`` and ``.tex``; returns the
-    written files. ``paths`` may override ``error_sheet``, ``mos_ratings`` and ``mos_key``. For the ``default``
-    profile the results paragraph of ``readme`` (default: the project's README.md) is rewritten from the
-    claims table; other profiles leave the README alone."""
+    written table files. ``paths`` may override ``error_sheet``, ``mos_ratings`` and ``mos_key``.
+
+    For the ``default`` profile the results paragraph of ``readme`` is rewritten in place from the claims table
+    (:mod:`.readme_results`; not in the returned list). ``readme=None`` means the project's README.md, and only
+    when the tables go to the project's own ``paper_tables/default`` (a scale study or a test writing elsewhere
+    leaves the README alone); other profiles never touch it."""
     from ..paths import project_root, resolve
     from .readme_results import results_paragraph, update_readme
 
@@ -230,10 +233,10 @@ def write_all_tables(results_dir: str | Path = "results/runs", out_dir: str | Pa
             tmp.replace(path)
             written.append(path)
     claims_table = next((t for t in tables if t.key == "claims"), None)
-    if profile == "default" and claims_table is not None:
-        readme = Path(readme) if readme is not None else project_root() / "README.md"
+    if readme is None and out.resolve() == (project_root() / "paper_tables" / "default").resolve():
+        readme = project_root() / "README.md"
+    if profile == "default" and claims_table is not None and readme is not None:
         update_readme(readme, results_paragraph(claims_table, f"paper_tables/{profile}/claims.md"))
-        written.append(readme)
     return written
 
 
