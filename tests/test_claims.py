@@ -208,7 +208,7 @@ def test_table2_both_units_calibration_and_identification(tmp_path: Path) -> Non
     assert ref[col["[ours] unique id. (look-alikes)"]].text == "70.0"
     assert ref[col["[ours] listener target"]].text == "74.5"
     assert row[("CRT", "ours", "object")][col["[ours] unique id. (look-alikes)"]].text == "30.5 ± 0.7"
-    assert row[("CRT", "ours", "object")][col["[ours] listener target"]].text == "missing (no listener.json)"
+    assert row[("CRT", "ours", "object")][col["[ours] listener target"]].text == "missing (no listener.json or stale)"
     plain = table_methods(_fake_df(False), {}, None, None)
     inst = next(r for r in plain.rows if r[0].text == "CRT" and r[2].text == "instruction")
     assert inst[col["CIDEr-D"]].text.startswith("missing")
@@ -244,3 +244,19 @@ def test_write_all_tables_rewrites_the_readme_only_for_default(tmp_path: Path) -
     block = readme_block(readme)
     assert "hand-written" not in block and "**0 hold**" in block
     assert (tmp_path / "pt" / "default" / "claims.md").read_text().count("no data") > 10
+
+
+def test_a_stale_listener_score_is_dropped(runs: Path) -> None:
+    from crt_core.evaluation.object_scores import predictions_sha256
+    from crt_core.evaluation.tables_methods import drop_stale_listener
+    from crt_core.experiments import load_results
+
+    fresh, stale = runs / "fake_crt_g_s0", runs / "fake_crt_g_s1"
+    for run in (fresh, stale):
+        (run / "listener.json").write_text(json.dumps({"listener_target_accuracy": 50.0,
+                                                       "predictions_sha256": predictions_sha256(run / "predictions.jsonl")}))
+    with open(stale / "predictions.jsonl", "a") as f:
+        f.write("\n")
+    df = drop_stale_listener(load_results(runs, "fake"), runs).set_index("run_id")
+    assert df.loc["fake_crt_g_s0", "listener_target_accuracy"] == 50.0
+    assert pd.isna(df.loc["fake_crt_g_s1", "listener_target_accuracy"])

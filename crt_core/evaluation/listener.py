@@ -345,8 +345,11 @@ def score_run_with_listener(run_dir: str | Path, listener: Listener, data: Any) 
     path = run_dir / "predictions.jsonl"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: not found (the run has not been evaluated)")
+    from .object_scores import predictions_sha256
+
     result = listener_accuracy(listener, examples_from_predictions(path), data.store, data.vocab)
-    return {"run_id": run_dir.name, **{f"listener_{k}" if k != "n" else k: v for k, v in result.items()}}
+    return {"run_id": run_dir.name, "predictions_sha256": predictions_sha256(path),     # a later change is seen
+            **{f"listener_{k}" if k != "n" else k: v for k, v in result.items()}}
 
 
 def listener_table(results_dir: str | Path, profile: Any, data: Any = None, listener: Listener | None = None,

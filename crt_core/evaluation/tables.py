@@ -35,8 +35,8 @@ from ..checkpoint import read_json
 from ..config import ABLATIONS, get_profile
 from ..experiments import PAPER_METRICS, aggregate, load_results
 from ..provenance import collect_provenance, spice_line
-from .tables_methods import (EXTRA_METRICS, METHOD_NAMES, METHOD_ORDER, lookup, per_seed_table,  # noqa: F401
-                             table_ablations, table_methods)
+from .tables_methods import (EXTRA_METRICS, METHOD_NAMES, METHOD_ORDER, drop_stale_listener, lookup,  # noqa: F401
+                             per_seed_table, table_ablations, table_methods)
 from .table_format import (CHECK, MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, latex_escape,  # noqa: F401
                            mean_std_text, number_cell, paper_cell, provenance_lines, short_spice_reason,
                            to_latex, to_markdown)
@@ -192,6 +192,7 @@ def build_tables(results_dir: str | Path, profile: str = "default", error_sheet:
     paths = default_paths(results_dir, profile)
     prov = collect_provenance(profile, results_dir)
     df = load_results(results_dir, profile) if results_dir.is_dir() else pd.DataFrame()
+    df = drop_stale_listener(df, results_dir)
     sheet = Path(error_sheet) if error_sheet else paths["error_sheet"]
     ratings = Path(mos_ratings) if mos_ratings else paths["mos_ratings"]
     key = Path(mos_key) if mos_key else paths["mos_key"]

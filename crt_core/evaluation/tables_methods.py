@@ -36,11 +36,11 @@ EXTRA_METRICS: dict[str, str] = {"dest_accuracy": "dest. acc.", "target_category
 ID_COLUMNS: dict[str, str] = {"unique_id_share": "[ours] unique id. (look-alikes)",
                               "listener_target_accuracy": "[ours] listener target"}
 ID_MISSING = {"unique_id_share": "missing (run predates the check)",
-              "listener_target_accuracy": "missing (no listener.json)"}
+              "listener_target_accuracy": "missing (no listener.json or stale)"}
 ID_MISSING_NOTE = ("missing (run predates the check): metrics.json has no unique_id_share (written by "
                    "experiments.run_one since the identification check; re-evaluate the run). missing (no "
-                   "listener.json): the run was not scored by the eval listener (listener.listener_table, notebook "
-                   "06), or no listener is trained for this profile.")
+                   "listener.json or stale): the run was not scored by the eval listener (listener.listener_table, "
+                   "notebook 06), no listener is trained for this profile, or its predictions changed since.")
 INSTRUCTION = "@instruction"
 UNIT_OBJECT = "object"
 UNIT_INSTRUCTION = "instruction"
@@ -101,6 +101,25 @@ def _aggregate(df: pd.DataFrame, metrics: list[str]) -> pd.DataFrame:
 
 def _id_cells(row: pd.Series | None, reason: str) -> list[Cell]:
     return [metric_cell(row, m, reason, missing=ID_MISSING[m]) for m in ID_COLUMNS]
+
+
+def drop_stale_listener(df: pd.DataFrame, results_dir: Path) -> pd.DataFrame:
+    """Blank the ``listener_*`` values of runs whose ``listener.json`` scored other predictions than the run's
+    ``predictions.jsonl`` now holds (its ``predictions_sha256`` differs); older files without a hash are kept."""
+    from .object_scores import predictions_sha256
+
+    cols = [c for c in df.columns if c.startswith("listener_")]
+    if df.empty or not cols:
+        return df
+    df = df.copy()
+    for i, run_id in df["run_id"].items():
+        scored, preds = results_dir / run_id / "listener.json", results_dir / run_id / "predictions.jsonl"
+        if not (scored.is_file() and preds.is_file()):
+            continue
+        sha = json.loads(scored.read_text(encoding="utf-8")).get("predictions_sha256")
+        if sha is not None and sha != predictions_sha256(preds):
+            df.loc[i, cols] = None
+    return df
 
 
 # ------------------------------------------------------------------------------------------------ reference rows
