@@ -379,7 +379,8 @@ def run_grid(profile: Profile, specs: list[RunSpec], results_dir: str | Path = "
         from .parallel_runs import run_parallel
 
         data_dir = None if data is None else data.provenance.get("data_dir")
-        run_parallel(profile, todo, results_dir, data_dir, workers, profile.train.threads, progress=progress)
+        run_parallel(run_one, profile, todo, results_dir, data_dir, workers, profile.train.threads,
+                     progress=progress)
     elif todo:
         import torch
 

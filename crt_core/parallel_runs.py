@@ -21,7 +21,7 @@ import multiprocessing
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from .config import Profile
 
@@ -54,17 +54,17 @@ def _init_worker(profile: Profile, data_dir: str | None, threads: int | None) ->
     _WORKER["scorer"] = scorer
 
 
-def _train_in_worker(profile: Profile, spec: Any, results_dir: str) -> tuple[str, float]:
-    from .experiments import run_one
-
+def _train_in_worker(run_one: Callable[..., Any], profile: Profile, spec: Any, results_dir: str
+                     ) -> tuple[str, float]:
     t0 = time.perf_counter()
     run_one(profile, spec, results_dir, _WORKER["data"], _WORKER["scorer"], progress=False)
     return spec.run_id(profile.name), time.perf_counter() - t0
 
 
-def run_parallel(profile: Profile, specs: list[Any], results_dir: Path, data_dir: str | None,
-                 workers: int, threads: int | None, progress: bool = True) -> None:
-    """Train and evaluate ``specs`` (none finished) in ``workers`` spawned processes, longest first."""
+def run_parallel(run_one: Callable[..., Any], profile: Profile, specs: list[Any], results_dir: Path,
+                 data_dir: str | None, workers: int, threads: int | None, progress: bool = True) -> None:
+    """``run_one(profile, spec, results_dir, data, scorer, progress=False)`` (``experiments.run_one``, passed in
+    by reference) for each of ``specs`` (none finished) in ``workers`` spawned processes, longest first."""
     queue = sorted(specs, key=lambda s: -expected_cost(profile, s))
     context = multiprocessing.get_context("spawn")      # no forked torch/Java state; works in a Jupyter kernel
     t_all = time.perf_counter()
@@ -76,7 +76,7 @@ def run_parallel(profile: Profile, specs: list[Any], results_dir: Path, data_dir
         while queue or pending:
             while queue and failure is None and len(pending) < workers:
                 spec = queue.pop(0)
-                pending[pool.submit(_train_in_worker, profile, spec, str(results_dir))] = spec
+                pending[pool.submit(_train_in_worker, run_one, profile, spec, str(results_dir))] = spec
             if not pending:
                 break
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
