@@ -34,6 +34,36 @@ def results_paragraph(claims: Table, table_path: str = "paper_tables/default/cla
     return " ".join(lines)
 
 
+SUMMARY_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "dest_accuracy", "unique_id_share")
+SUMMARY_NAMES = {"dest_accuracy": "destination accuracy", "unique_id_share": "unique id. (look-alikes)"}
+
+
+def methods_summary(results_dir: str | Path, profile: str) -> str:
+    """A Markdown table of Table II's methods on the profile's finished runs (condition g, object unit, ×100,
+    mean ± std over seeds), with the references' unique-identification share under it; "" without runs."""
+    from ..experiments import aggregate, format_mean_std, load_results
+    from .tables_methods import METHOD_NAMES, METHOD_ORDER
+
+    df = load_results(results_dir, profile)
+    if not len(df):
+        return ""
+    df = df[df["condition"] == "g"]
+    metrics = tuple(m for m in SUMMARY_METRICS if m in df.columns)
+    table = format_mean_std(aggregate(df, metrics, by=("method",)), metrics)
+    header = ["method", *(SUMMARY_NAMES.get(m, m) for m in metrics), "seeds"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for method in METHOD_ORDER:
+        if method in table.index:
+            row = table.loc[method]
+            lines.append("| " + " | ".join([METHOD_NAMES[method], *(str(row[m]) for m in metrics),
+                                            str(row["seeds"])]) + " |")
+    if "unique_id_reference_share" in df.columns and df["unique_id_reference_share"].notna().any():
+        lines.append("")
+        lines.append(f"The test references themselves identify {df['unique_id_reference_share'].mean():.1f}% of "
+                     f"the look-alike targets uniquely.")
+    return "\n".join(lines)
+
+
 def update_readme(readme: str | Path, paragraph: str) -> bool:
     """Replace the text between :data:`BEGIN` and :data:`END` in ``readme`` with ``paragraph``; True when the
     file changed. ValueError naming the file when the markers are missing or out of order."""

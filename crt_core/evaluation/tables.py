@@ -241,7 +241,13 @@ def write_all_tables(results_dir: str | Path = "results/runs", out_dir: str | Pa
     if readme is None and out.resolve() == (project_root() / "paper_tables" / "default").resolve():
         readme = project_root() / "README.md"
     if profile == "default" and claims_table is not None and readme is not None:
-        update_readme(readme, results_paragraph(claims_table, f"paper_tables/{profile}/claims.md"))
+        from .readme_results import methods_summary
+
+        summary = methods_summary(results_dir, profile)
+        intro = ("Test split, one sentence per test object against all its instructions (object unit), ×100, "
+                 "mean ± std over seeds (SPICE n/a: CoreNLP jars absent; checkpoints selected on CIDEr-D):")
+        paragraph = results_paragraph(claims_table, f"paper_tables/{profile}/claims.md")
+        update_readme(readme, f"{intro}\n\n{summary}\n\n{paragraph}" if summary else paragraph)
     return written
 
 
