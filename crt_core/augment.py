@@ -32,6 +32,7 @@ from torch import Tensor
 
 from .data.records import DEST_CODES, BBox, Scene
 from .data.splits import sha256_file
+from .paths import display_path
 from .generate import PARTIAL_SUFFIX, Decoding, GenerateError, Generator, decode_batch
 
 
@@ -196,7 +197,7 @@ def augment_dataset(gen: Generator, data_dir: str | Path, out_dir: str | Path, n
             raise GenerateError(f"{out_dir / 'augment.json'}: field 'checkpoint_sha256'/'decoding': {out_dir} "
                                 f"holds an export from another checkpoint or decoding; use another --out")
         return previous
-    generated_meta = {"model": gen.method, "checkpoint": str(gen.checkpoint),
+    generated_meta = {"model": gen.method, "checkpoint": display_path(gen.checkpoint),
                       "checkpoint_sha256": gen.checkpoint_sha256, "decoding": decoding.record()}
     _check_same_export(out_dir, partial, generated_meta)
     done = _done_images(partial)
@@ -251,7 +252,7 @@ def augment_dataset(gen: Generator, data_dir: str | Path, out_dir: str | Path, n
     _link_or_copy(img_src, out_dir / "image_file")
     if (data_dir / "bins.json").is_file():
         copy_verified(data_dir / "bins.json", out_dir / "bins.json")
-    summary = {"source": str(data_dir), "split": split, "out": str(out_dir), "images": len(scenes),
+    summary = {"source": display_path(data_dir), "split": split, "out": display_path(out_dir), "images": len(scenes),
                "images_this_process": n_new, "resumed_images": len(done), **totals,
                "dropped_share": totals["dropped_destination"] / max(totals["generated"], 1),
                "sentences_per_second_this_process": (round(totals["generated"] / seconds, 2)

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from .checkpoint import atomic_write_text, read_json, save_checkpoint
+from .paths import display_path
 from .model_folder import (CARD_FILE, CONFIG_FILE, EXPORT_FORMAT, MANIFEST_FILE, MODEL_FILE, VOCAB_FILE,  # noqa: F401
                            ExportError, shipped_vocabulary, vocab_sha256)
 
@@ -74,7 +75,7 @@ def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "be
     metrics, metrics_file = _run_metrics(run_dir)
     summary = read_json(run_dir / "summary.json") if (run_dir / "summary.json").is_file() else {}
     run_config = read_json(run_dir / "config.json") if (run_dir / "config.json").is_file() else {}
-    manifest = {"format": EXPORT_FORMAT, "source_run": str(run_dir), "source_checkpoint": checkpoint,
+    manifest = {"format": EXPORT_FORMAT, "source_run": display_path(run_dir), "source_checkpoint": checkpoint,
                 "method": profile.model.method, "streams": list(profile.model.streams), "step": ckpt.get("step"),
                 "vocab_size": len(vocab), "vocab_sha256": vocab_sha256(vocab),
                 "metrics_file": metrics_file,

@@ -31,6 +31,21 @@ def _failing_cell(path: Path) -> str:
     return "unknown cell"
 
 
+def _relative_papermill_paths(path: Path) -> None:
+    """papermill records the input and output paths in the notebook's metadata; keep them repo-relative (no
+    machine's absolute path in an executed notebook that gets committed)."""
+    import nbformat
+
+    from .paths import display_path
+
+    nb = nbformat.read(path, as_version=4)
+    meta = nb.metadata.get("papermill", {})
+    for key in ("input_path", "output_path"):
+        if meta.get(key):
+            meta[key] = display_path(meta[key])
+    nbformat.write(nb, path)
+
+
 def run_notebooks(profile: str = "default", only: list[str] | None = None,
                   out_dir: str = "results/notebooks", kernel: str = "python3") -> int:
     import papermill as pm
@@ -55,6 +70,7 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
             print(f"[{k}/{len(notebooks)}] {nb.name} FAILED in {_failing_cell(target)}\n"
                   f"  partial notebook kept at {target}\n  {err.ename}: {err.evalue}", file=sys.stderr)
             return 1
+        _relative_papermill_paths(target)
         print(f"[{k}/{len(notebooks)}] {nb.name} done in {time.perf_counter() - t0:.1f} s -> {target}", flush=True)
     print(f"all {len(notebooks)} notebooks done in {time.perf_counter() - t_all:.1f} s")
     if not only:      # the whole job: ship its CRT (g) seed-0 model (crt_core.export)

@@ -32,3 +32,21 @@ def test_runs_in_order_injects_profile_and_stops_at_failing_cell(tmp_path, monke
     assert not (out_dir / "03_never.ipynb").exists()
     err = capsys.readouterr().err
     assert "02_broken.ipynb FAILED" in err and "RuntimeError: boom" in err and "cell" in err
+
+
+def test_executed_notebooks_keep_repo_relative_papermill_paths(tmp_path):
+    """papermill writes absolute input/output paths into the notebook metadata; the main job rewrites them."""
+    import nbformat
+
+    from crt_core.paths import project_root
+    from crt_core.reproduce import _relative_papermill_paths
+
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["papermill"] = {"input_path": str(project_root() / "notebooks" / "01_data_split.ipynb"),
+                                "output_path": str(project_root() / "results" / "notebooks" / "01_data_split.ipynb")}
+    path = tmp_path / "nb.ipynb"
+    nbformat.write(nb, path)
+    _relative_papermill_paths(path)
+    meta = nbformat.read(path, as_version=4).metadata["papermill"]
+    assert meta == {"input_path": "notebooks/01_data_split.ipynb",
+                    "output_path": "results/notebooks/01_data_split.ipynb"}
