@@ -255,11 +255,12 @@ def save_calibration(cal: Calibration, profile_name: str, out_dir: str | Path = 
     import json
 
     from ..checkpoint import atomic_write_text
-    from ..paths import resolve
+    from ..paths import display_paths, resolve
 
     path = resolve(out_dir) / f"{profile_name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, json.dumps({"profile": profile_name, **cal.to_json()}, indent=1, sort_keys=True))
+    record = display_paths({"profile": profile_name, **cal.to_json()})     # no machine paths (weights file)
+    atomic_write_text(path, json.dumps(record, indent=1, sort_keys=True))
     return path
 
 

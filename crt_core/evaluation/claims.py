@@ -187,7 +187,7 @@ def mos_rows(ratings_csv: Path | None, key_csv: Path | None, n_boot: int = N_BOO
     if ratings_csv is None or key_csv is None or not ratings_csv.is_file() or not key_csv.is_file() \
             or not ratings_collected(ratings_csv):
         for r in rows:
-            r.detail = "no data: no human ratings collected (crt human mos, notebook 07)"
+            r.detail = "no data: no human ratings collected (crt human mos, notebook 06)"
         return rows
     ratings = parse_ratings(ratings_csv)
     key = _read_csv(key_csv, KEY_COLUMNS)
@@ -224,7 +224,7 @@ def error_rows(sheet_csv: Path | None, n_boot: int = N_BOOT, seed: int = 0) -> l
         row = ClaimRow(claim, "error analysis (per 100 samples)", f"{'+'.join(a)} − {'+'.join(b)}", paper)
         rows.append(row)
         if sheet is None:
-            row.detail = "no data: no annotation sheet (error_analysis.make_error_sheet, notebook 07)"
+            row.detail = "no data: no annotation sheet (error_analysis.make_error_sheet, notebook 06)"
             continue
         blank = [c for c in (*a, *b) if pd.to_numeric(sheet[c], errors="coerce").isna().any()]
         if blank:

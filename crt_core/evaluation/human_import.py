@@ -26,6 +26,7 @@ from typing import Any
 
 import pandas as pd
 
+from ..paths import resolve
 from .human_pages import KEY_FILE, STUDY_FILE
 
 MAX_PROBLEMS = 12
@@ -157,7 +158,7 @@ def blank_sheet(study_dir: str | Path, rater: str) -> pd.DataFrame:
 def _provenance(study: dict[str, Any]) -> dict[str, Any]:
     from ..provenance import collect_provenance
 
-    return collect_provenance(study.get("profile") or "unknown", study.get("results_dir") or "results/runs")
+    return collect_provenance(study.get("profile") or "unknown", resolve(study.get("results_dir") or "results/runs"))
 
 
 def merge_error_labels(sheets: Sequence[pd.DataFrame], key: pd.DataFrame) -> pd.DataFrame:

@@ -33,7 +33,7 @@ from typing import Any
 import pandas as pd
 
 from ..data.records import Scene, ref_key
-from ..paths import resolve
+from ..paths import display_paths, resolve
 
 MOS_SCALE = ((1, "Very bad"), (2, "Bad"), (3, "Normal"), (4, "Good"), (5, "Very good"))
 # The paper's error categories with its definitions and examples (section V-D; DESIGN section 1).
@@ -177,6 +177,7 @@ def _write_study(out: Path, kind: str, key: pd.DataFrame, items: list[dict[str, 
     meta = {"id": sid, "kind": kind, "seed": seed, "items": len(items), "runs": [str(r) for r in runs],
             "results_dir": str(Path(runs[0]).resolve().parent), "profile": profiles[0] if profiles else None,
             **extra}
+    meta = display_paths(meta)     # repo-relative run and data folders: the study folder gets committed
     (out / STUDY_FILE).write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
     return {"page": page, "key": out / KEY_FILE, "study": out / STUDY_FILE}
 
