@@ -274,7 +274,7 @@ def calibrate_dataset(data_dir: str | Path, profile: Any, with_features: bool = 
     if with_features:
         from ..training import prepare_run_data
 
-        data = prepare_run_data(profile, data_dir=data_dir, device=device)
+        data = prepare_run_data(profile, data_dir=data_dir, device=device, progress=False)   # no widget bar
         cal = calibrate(data.train, data.test, store=data.store)
     else:
         splits = build_splits(data_dir, profile.data)
