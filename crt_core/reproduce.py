@@ -5,8 +5,10 @@ notebook and names the failing cell.
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from .paths import project_root, resolve
@@ -29,6 +31,21 @@ def _failing_cell(path: Path) -> str:
                 return (f"cell {i} ({first[0][:60] if first else 'empty'}): "
                         f"{out.get('ename')}: {out.get('evalue')}")
     return "unknown cell"
+
+
+@contextmanager
+def _headless_kernels():
+    """``CRT_HEADLESS=1`` while a notebook runs; its kernel inherits it, so no interactive widget (and no widget
+    state) ends up in an executed copy that gets committed (``evaluation.explorer``)."""
+    previous = os.environ.get("CRT_HEADLESS")
+    os.environ["CRT_HEADLESS"] = "1"
+    try:
+        yield
+    finally:
+        if previous is None:
+            os.environ.pop("CRT_HEADLESS", None)
+        else:
+            os.environ["CRT_HEADLESS"] = previous
 
 
 def _relative_papermill_paths(path: Path) -> None:
@@ -64,8 +81,9 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
         print(f"[{k}/{len(notebooks)}] {nb.name} (profile={profile}) ...", flush=True)
         t0 = time.perf_counter()
         try:
-            pm.execute_notebook(str(nb), str(target), parameters={"profile": profile}, kernel_name=kernel,
-                                cwd=str(nb.parent), progress_bar=False, log_output=False)
+            with _headless_kernels():
+                pm.execute_notebook(str(nb), str(target), parameters={"profile": profile}, kernel_name=kernel,
+                                    cwd=str(nb.parent), progress_bar=False, log_output=False)
         except pm.PapermillExecutionError as err:
             print(f"[{k}/{len(notebooks)}] {nb.name} FAILED in {_failing_cell(target)}\n"
                   f"  partial notebook kept at {target}\n  {err.ename}: {err.evalue}", file=sys.stderr)

@@ -216,3 +216,10 @@ def test_explorer_builds_a_widget_and_render_query_follows_the_destination(tiny)
     q = render_query(tiny["model"], tiny["store"], tiny["vocab"], tiny["scenes"][1], 2, max_len=5, dest="br")
     assert q.dest == "br" and len(q.figure.axes) == len(q.attention.tokens)
     plt.close("all")
+
+
+def test_explorer_is_static_under_the_main_job(tiny, monkeypatch, capsys):
+    """crt reproduce sets CRT_HEADLESS=1: the explorer then returns no widget, so no widget state is saved."""
+    monkeypatch.setenv("CRT_HEADLESS", "1")
+    assert explorer(tiny["model"], tiny["store"], tiny["vocab"], tiny["scenes"], max_len=5) is None
+    assert "interactive=False" in capsys.readouterr().out

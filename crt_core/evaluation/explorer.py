@@ -3,6 +3,8 @@ interactive explorer of notebook 05 built on it (ipywidgets when present).
 """
 from __future__ import annotations
 
+import os
+
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -59,6 +61,9 @@ def render_query(model: CaptionModel, store: Any, vocab: Vocabulary, scene: Scen
     return Query(scene.image_file, object_index, dest, att, fig)
 
 
+HEADLESS_ENV = "CRT_HEADLESS"   # set to 1 by crt reproduce: no interactive widget in executed notebooks
+
+
 def explorer(model: CaptionModel, store: Any, vocab: Vocabulary, scenes: Sequence[Scene],
              max_len: int, data_dir: str | Path | None = None,
              interactive: bool | None = None) -> Any:
@@ -66,7 +71,9 @@ def explorer(model: CaptionModel, store: Any, vocab: Vocabulary, scenes: Sequenc
 
     It always shows one static rendering first (the first scene's first object), so a headless run (papermill,
     nbval) or a missing ipywidgets still gives a figure; then, when ipywidgets imports and ``interactive`` is
-    not False, it returns the widget (``None`` otherwise, after saying why).
+    not False, it returns the widget (``None`` otherwise, after saying why). ``interactive=None`` means True,
+    except under the main job (``crt reproduce`` sets ``CRT_HEADLESS=1``), whose executed notebooks get
+    committed and keep no widget state.
     """
     if not scenes:
         raise ValueError("explorer: no scenes")
@@ -74,6 +81,8 @@ def explorer(model: CaptionModel, store: Any, vocab: Vocabulary, scenes: Sequenc
     print(f"static rendering: {first.image_file} object 0 → destination {first.dest}: “{first.attention.sentence}”")
     _display(first.figure)
     plt.close(first.figure)
+    if interactive is None and os.environ.get(HEADLESS_ENV) == "1":
+        interactive = False
     if interactive is False:
         print("explorer: interactive=False; open the notebook in JupyterLab for the interactive version")
         return None
