@@ -93,7 +93,8 @@ def unique_identification_gain(reranked: dict[str, str], plain: dict[str, str], 
                                ) -> dict[str, Any]:
     """Shares (×100) of look-alike targets that each decoding identifies uniquely in the scene
     (:mod:`crt_core.evaluation.identification`), the references' share, and the reranked − plain difference with
-    a 95% paired bootstrap interval over test images (:mod:`crt_core.evaluation.bootstrap`)."""
+    a 95% paired bootstrap interval over test images (:mod:`crt_core.evaluation.bootstrap`); ``hits`` holds the
+    per-key 0/100 outcomes of both decodings (pooled over seeds by the claims table)."""
     from .data.records import ref_key
     from .evaluation.bootstrap import paired_image_bootstrap
     from .evaluation.identification import identification_scores, identifies_target
@@ -111,14 +112,16 @@ def unique_identification_gain(reranked: dict[str, str], plain: dict[str, str], 
             "reranked_share": sum(hit["reranked"].values()) / len(hit["reranked"]),
             "reference_share": refs["unique_id_reference_share"], "diff": boot["diff"],
             "ci95": [boot["low"], boot["high"]], "n_images": boot["n_images"],
-            "holds": boot["low"] > 0}
+            "holds": boot["low"] > 0, "hits": hit}
 
 
 def compare_on_test(model: Any, data: Any, rerank_listener: Any, eval_listener: Any, cfg: RerankConfig,
                     plain_beam: int = 3, max_len: int = 24, device: str = "cpu", batch_size: int = 64,
-                    spice: str = "off") -> dict[str, Any]:
+                    spice: str = "off", score_fn: Any = None) -> dict[str, Any]:
     """Plain beam search vs reranked decoding on the test split, timed in the same run: per decoding the
-    evaluation listener's accuracies, BLEU-4 and CIDEr-D (``metrics.score``), sentences/s."""
+    evaluation listener's accuracies, BLEU-4 and CIDEr-D (``metrics.score``; every metric of ``score_fn``
+    when given), sentences/s; ``out["predictions"]`` holds both decodings ({"plain beam"|"reranked": {key:
+    sentence}})."""
     from .data.splits import references_of
     from .decoding import beam_search
     from .evaluation.listener import examples_from_scenes, listener_accuracy, ListenerExample
@@ -149,14 +152,51 @@ def compare_on_test(model: Any, data: Any, rerank_listener: Any, eval_listener: 
         seconds = time.perf_counter() - t0
         examples = [ListenerExample(q.image_file, q.target, q.dest, preds[s.ref_key]) for s, q in zip(samples, queries)]
         acc = listener_accuracy(eval_listener, examples, data.store, data.vocab)
-        metrics = dict(score(preds, refs, spice=spice, metrics=("BLEU4", "CIDEr-D")))
+        result = (score_fn(preds, refs) if score_fn is not None
+                  else score(preds, refs, spice=spice, metrics=("BLEU4", "CIDEr-D")))
+        metrics = {**result, "spice_status": getattr(result, "spice_status", None)}
         out[name] = {"seconds": round(seconds, 3), "sentences_per_s": round(len(samples) / seconds, 2),
                      "eval_listener_target_accuracy": acc["target_accuracy"],
                      "eval_listener_dest_accuracy": acc["dest_accuracy"],
                      "eval_listener_both_accuracy": acc["both_accuracy"], **metrics,
                      "examples": {k: preds[k] for k in list(preds)[:5]}}
         decoded[name] = preds
+    out["predictions"] = decoded
     out["unique_identification"] = unique_identification_gain(decoded["reranked"], decoded["plain beam"], data.test)
     out["reference_ceiling"] = listener_accuracy(eval_listener, examples_from_scenes(data.test), data.store,
                                                  data.vocab)
     return out
+
+
+def rerank_example(model: Any, data: Any, scenes: Sequence[Any], listener: Any, cfg: RerankConfig,
+                   device: str = "cpu", batch_size: int = 64) -> dict[str, Any]:
+    """One look-alike target for teaching: the first test object with a look-alike in its scene (synthetic
+    metadata) whose reranked choice differs from beam search's first beam (else the first look-alike at all).
+    Returns {"image_file", "object_index", "dest", "changed", "candidates": [{"sentence", "source", "speaker",
+    "listener", "combined", "valid", "chosen", "beam_rank"}]} or {"status": reason} without look-alikes."""
+    from .evaluation.target_check import synthetic_meta
+    from .rerank import rerank_decode
+
+    samples, queries = queries_of(scenes)
+    by_name = {s.image_file: s for s in scenes}
+    looks = [i for i, s in enumerate(samples)
+             if (synthetic_meta(by_name[s.image_file].objects[s.object_index].extra) or {}).get("ambiguous")]
+    if not looks:
+        return {"status": "n/a: no look-alike targets with synthetic metadata"}
+    first = None
+    for start in range(0, len(looks), batch_size):
+        idx = looks[start: start + batch_size]
+        batch = data.store.batch([samples[i] for i in idx]).to(device)
+        entries = rerank_decode(model, batch, [queries[i] for i in idx], data.store, data.vocab, listener, cfg,
+                                keep_candidates=True)
+        for i, entry in zip(idx, entries):
+            cands = entry["candidates"]
+            for rank, c in enumerate(cands):
+                c["beam_rank"] = rank + 1 if c["source"] == "beam" else None
+            out = {"image_file": samples[i].image_file, "object_index": samples[i].object_index,
+                   "dest": queries[i].dest, "changed": entry["sentences"][0] != cands[0]["sentence"],
+                   "candidates": cands}
+            if out["changed"]:
+                return out
+            first = first or out
+    return first

@@ -166,3 +166,59 @@ def test_generate_and_augment_rerank(smoke_crt_run, smoke_dataset, data, tmp_pat
                  "--max-len", "12"]) == 0
     line = json.loads((aug / "en.train.jsonl").read_text().splitlines()[0])
     assert all(o["generated"]["decoding"]["rerank"]["rerank_listener"] == str(path) for o in line["objects"])
+
+
+def test_rerank_run_scores_writes_reads_back_and_fills_the_tables(smoke_crt_run, data, tmp_path):
+    """One reranked run: K and λ from the valid grid, both listeners named, the test split scored like a run,
+    read back unchanged on a second call, a '+ listener reranking' row in Tables II/III and a claims row."""
+    import json
+    import shutil
+    import types
+
+    from crt_core.evaluation.claims import VERDICTS, rerank_rows as claim_rerank_rows
+    from crt_core.evaluation.metrics import Scorer
+    from crt_core.evaluation.tables_methods import rerank_note, rerank_rows
+    from crt_core.rerank_runs import (KS, LAMBDAS, load_rerank_results, pooled_identification_hits, rerank_run,
+                                      rerank_summary)
+
+    run = tmp_path / "runs" / "smoke_crt_g_s0"
+    run.mkdir(parents=True)
+    shutil.copy(smoke_crt_run / "best.pt", run / "best.pt")
+    (run / "run.json").write_text(json.dumps({"profile": "smoke", "method": "crt", "condition": "g", "seed": 0}))
+    evaluation = load_or_train_listener(_profile_of(data), data, ListenerConfig(**TINY), out_dir=tmp_path / "eval")
+    path = tmp_path / "rerank.pt"
+    listener, meta = train_rerank_listener(data, ListenerConfig(seed=1, **TINY), out_path=path)
+    real = Scorer()
+    scorer = types.SimpleNamespace(score=lambda c, r: real.score(c, r, metrics=("BLEU4", "CIDEr-D")))
+    try:
+        with pytest.raises(ValueError, match="different seeds"):
+            rerank_run(run, data, (listener, {**meta, "seed": 0}, path), evaluation, scorer, ks=(2,),
+                       lambdas=(0.0, 1.0))
+        out = rerank_run(run, data, (listener, meta, path), evaluation, scorer, ks=(2, 3), lambdas=(0.0, 1.0))
+    finally:
+        real.close()
+    assert out["rerank"]["rerank_candidates"] in (2, 3, 4) and out["rerank"]["rerank_lambda"] in (0.0, 1.0)
+    assert len(out["valid_grid"]) == 1 + 2 * 2 and out["samples"] == sum(len(s.objects) for s in data.test)
+    assert out["listeners"]["reranking"]["seed"] == 1 and out["listeners"]["evaluation"]["seed"] == 0
+    assert out["listeners"]["reranking"]["splits_seen"] == ["train"]
+    assert out["sentences_per_s"] > 0 and out["plain_sentences_per_s"] > 0 and "CIDEr-D" in out
+    lines = (run / "rerank" / "predictions.jsonl").read_text().splitlines()
+    assert len(lines) == out["samples"] and {"prediction", "plain"} <= set(json.loads(lines[0]))
+    stamp = (run / "rerank" / "metrics.json").stat().st_mtime_ns
+    again = rerank_run(run, data, (listener, meta, path), evaluation, scorer=None, ks=(2, 3),
+                       lambdas=(0.0, 1.0))                                  # read back: no scoring
+    assert again == json.loads((run / "rerank" / "metrics.json").read_text())
+    assert (run / "rerank" / "metrics.json").stat().st_mtime_ns == stamp
+    df = load_rerank_results(tmp_path / "runs", "smoke")
+    assert list(df["run_id"]) == ["smoke_crt_g_s0"] and df["K"].iloc[0] == out["rerank"]["rerank_candidates"]
+    assert set(rerank_summary(df).columns) >= {"unique_id_share", "plain_unique_id", "slowdown"}
+    rows = rerank_rows(df, lambda name: [name], [], "SPICE off")
+    assert len(rows) == 1 and rows[0][0] == "CRT + listener reranking"
+    assert "sentences/s" in rerank_note(df)[0]
+    reranked, plain, seeds = pooled_identification_hits(tmp_path / "runs", "smoke")
+    claim = claim_rerank_rows(tmp_path / "runs", "smoke", n_boot=200)[0]
+    if out["unique_identification_gain"].get("hits"):
+        assert seeds == 1 and set(reranked) == set(plain) and claim.verdict in VERDICTS
+    else:
+        assert claim.verdict == "no data"
+    assert set(KS) == {3, 5, 8} and 0.0 in LAMBDAS

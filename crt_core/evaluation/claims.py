@@ -246,12 +246,36 @@ CLAIMS_HEADER = ["claim", "paper's statement", "metric", "paper a − b", "ours 
                  "verdict", "data"]
 
 
+def rerank_rows(results_dir: Path, profile: str | None, n_boot: int = N_BOOT, seed: int = 0) -> list[ClaimRow]:
+    """Beyond the paper's tables, its stated goal ("an unambiguous instruction sentence that can accurately
+    identify the target object"): listener reranking raises CRT's unique-identification share of look-alike
+    targets. Per test key the hit (0/100) is averaged over the reranked seeds, for both decodings; the paired
+    image bootstrap then tests reranked − plain (:mod:`crt_core.rerank_runs`)."""
+    from ..rerank_runs import pooled_identification_hits
+
+    row = ClaimRow("CRT + listener reranking above CRT", "goal: an unambiguous instruction (section I; beyond "
+                   "the tables)", "unique id. (look-alikes)", None)
+    if profile is None:
+        return []
+    reranked, plain, seeds = pooled_identification_hits(results_dir, profile, "crt")
+    if not seeds or not set(reranked) & set(plain):
+        row.detail = "no data: no reranked CRT run (crt_core.rerank_runs, notebook 07)"
+        return [row]
+    res = paired_image_bootstrap(reranked, plain, n_boot=n_boot, level=LEVEL, seed=seed)
+    row.ours, row.low, row.high = res["diff"], res["low"], res["high"]
+    row.verdict = verdict(None, res["low"], res["high"])
+    row.detail = f"{seeds} seed(s), {res['n_samples']} look-alike targets, {res['n_images']} images"
+    return [row]
+
+
 def claim_rows(results_dir: Path, df: pd.DataFrame, prov: dict[str, Any], sheet_csv: Path | None,
-               ratings_csv: Path | None, key_csv: Path | None, n_boot: int = N_BOOT) -> list[ClaimRow]:
+               ratings_csv: Path | None, key_csv: Path | None, n_boot: int = N_BOOT,
+               profile: str | None = None) -> list[ClaimRow]:
     from ..provenance import spice_line
 
     return [*metric_claim_rows(results_dir, df, n_boot=n_boot), spice_row(spice_line(prov)),
-            *mos_rows(ratings_csv, key_csv, n_boot=n_boot), *error_rows(sheet_csv, n_boot=n_boot)]
+            *mos_rows(ratings_csv, key_csv, n_boot=n_boot), *error_rows(sheet_csv, n_boot=n_boot),
+            *rerank_rows(results_dir, profile, n_boot=n_boot)]
 
 
 def verdict_counts(table: Table) -> dict[str, list[str]]:

@@ -35,6 +35,7 @@ from ..checkpoint import read_json
 from ..config import ABLATIONS, get_profile
 from ..experiments import PAPER_METRICS, aggregate, load_results
 from ..provenance import collect_provenance, spice_line
+from ..rerank_runs import load_rerank_results
 from .tables_methods import (EXTRA_METRICS, METHOD_NAMES, METHOD_ORDER, drop_stale_listener, lookup,  # noqa: F401
                              per_seed_table, table_ablations, table_methods)
 from .table_format import (CHECK, MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, latex_escape,  # noqa: F401
@@ -197,18 +198,20 @@ def build_tables(results_dir: str | Path, profile: str = "default", error_sheet:
     prov = collect_provenance(profile, results_dir)
     df = load_results(results_dir, profile) if results_dir.is_dir() else pd.DataFrame()
     df = drop_stale_listener(df, results_dir)
+    rerank = load_rerank_results(results_dir, profile) if results_dir.is_dir() else pd.DataFrame()
     sheet = Path(error_sheet) if error_sheet else paths["error_sheet"]
     ratings = Path(mos_ratings) if mos_ratings else paths["mos_ratings"]
     key = Path(mos_key) if mos_key else paths["mos_key"]
     tables = [table_parameters(results_dir, profile, prov),
-              table_methods(df, prov, paths["calibration"], paths["listener_report"]),
+              table_methods(df, prov, paths["calibration"], paths["listener_report"], rerank),
               per_seed_table(df, prov, "table2_methods_per_seed"),
-              table_ablations(df, prov, paths["listener_report"]),
+              table_ablations(df, prov, paths["listener_report"], rerank),
               per_seed_table(df, prov, "table3_ablations_per_seed"),
               table_mos(prov, ratings, key), table_errors(prov, sheet)]
     if claims:
         n_boot = n_boot or N_BOOT
-        tables.append(table_claims(claim_rows(results_dir, df, prov, sheet, ratings, key, n_boot=n_boot), prov,
+        tables.append(table_claims(claim_rows(results_dir, df, prov, sheet, ratings, key, n_boot=n_boot,
+                                              profile=profile), prov,
                                    n_boot=n_boot))
     return tables
 

@@ -156,8 +156,49 @@ def reference_row(lead: list[str], n_metrics: int, n_extras: int, df: pd.DataFra
 
 
 # ------------------------------------------------------------------------------------------------ Table II
+RERANK_LABEL = "{name} + listener reranking"
+
+
+def rerank_rows(rerank: pd.DataFrame | None, lead: Any, extras: list[str], reason: str,
+                methods: tuple[str, ...] = METHOD_ORDER) -> list[list[Cell]]:
+    """The "[ours] <method> + listener reranking" rows (``RUN/rerank/metrics.json``, :mod:`crt_core.rerank_runs`):
+    the same columns as the method's own row, mean ± std over its reranked seeds. ``lead(name)`` gives the
+    leading cells."""
+    if rerank is None or rerank.empty:
+        return []
+    cols = [c for c in (*PAPER_METRICS, *ID_COLUMNS, *extras) if c in rerank.columns]
+    agg = _aggregate(rerank, cols)
+    rows = []
+    for m in methods:
+        row = lookup(agg, m, "g")
+        if row is not None:
+            rows.append([*lead(RERANK_LABEL.format(name=METHOD_NAMES[m])),
+                         *(metric_cell(row, k, reason) for k in PAPER_METRICS), *_id_cells(row, reason),
+                         *(metric_cell(row, k, reason) for k in extras)])
+    return rows
+
+
+def rerank_note(rerank: pd.DataFrame | None) -> list[str]:
+    """What the reranking rows are, with their chosen K and λ and the decoding cost, from the numbers."""
+    if rerank is None or rerank.empty:
+        return []
+    parts = []
+    for m in METHOD_ORDER:
+        sub = rerank[(rerank["method"] == m) & (rerank["condition"] == "g")]
+        if sub.empty:
+            continue
+        ks = ", ".join(f"K {int(k)} λ {lam:g}" for k, lam in zip(sub["K"], sub["lambda"]))
+        parts.append(f"{METHOD_NAMES[m]} ({len(sub)} seed(s); {ks}): {sub['sentences_per_s'].mean():.0f} "
+                     f"sentences/s reranked against {sub['plain_sentences_per_s'].mean():.0f} for plain beam "
+                     f"search, measured in the same process ({sub['slowdown'].mean():.1f}× slower)")
+    return ["[ours] '+ listener reranking' rows (crt_core.rerank_runs): the run's beam candidates rescored by "
+            "log p_speaker + λ · log p_listener(target, destination); the reranking listener (seed 1) and the "
+            "evaluation listener that fills the listener columns (seed 0) are both trained on the train split "
+            "only; K and λ are chosen on the valid split per run. " + "; ".join(parts) + ". Not bolded."]
+
+
 def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path | None = None,
-                  listener_report: Path | None = None) -> Table:
+                  listener_report: Path | None = None, rerank: pd.DataFrame | None = None) -> Table:
     """Table II: the four methods, the paper's row and ours in both units; calibration and reference rows."""
     extras = extra_present(df)
     inst = [f"{m}{INSTRUCTION}" for m in PAPER_METRICS]
@@ -185,6 +226,8 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
                      *(Cell(MISSING if row is None else "see object unit") for _ in extras)])
     cols = list(range(3, 3 + len(PAPER_METRICS) + len(ID_COLUMNS) + len(extras)))
     bold_best(rows, cols, list(groups.values()))
+    rows += rerank_rows(rerank, lambda name: [Cell(f"[ours] {name}"), Cell("ours"), Cell(UNIT_OBJECT)], extras,
+                        reason)
     cal = load_calibration_rows(calibration_file)
     for name in CALIBRATION_ROWS:
         if isinstance(cal, str):
@@ -218,12 +261,14 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
         notes.append("[extra] columns: destination accuracy of the rule-based parser (crt_core.evaluation."
                      "destination), target category/colour checks against the synthetic metadata (crt_core."
                      "evaluation.target_check) and the listener's destination accuracy, ×100.")
+    notes += rerank_note(rerank)
     return Table("table2_methods", "Table II: comparison of the methods (BLEU4, ROUGE-L, METEOR, CIDEr-D, SPICE; "
                  "×100; object and instruction units)", header, rows, notes, prov)
 
 
 # ------------------------------------------------------------------------------------------------ Table III
-def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Path | None = None) -> Table:
+def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Path | None = None,
+                    rerank: pd.DataFrame | None = None) -> Table:
     """Table III: CRT under (a)-(g), with (X_cont, x_dest, x_targ) marks and the paper's five metrics."""
     crt = df[df["method"] == "crt"] if not df.empty else df
     extras = extra_present(crt) if not crt.empty else []
@@ -243,6 +288,9 @@ def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Pat
                      *(metric_cell(row, k, reason) for k in extras)])
     cols = list(range(5, len(header)))
     bold_best(rows, cols, [list(range(0, len(rows), 2)), list(range(1, len(rows), 2))])
+    marks_g = [CHECK if s in ABLATIONS["g"] else "" for s in ("context", "destination", "target")]
+    rows += rerank_rows(rerank, lambda name: [Cell("(g) + listener reranking"), *(Cell(t) for t in marks_g),
+                                              Cell("ours")], extras, reason, methods=("crt",))
     rows.append(reference_row(["[ours] test references", "", "", "", "ceiling"], len(PAPER_METRICS), len(extras),
                               crt, listener_report))
     notes = [seed_note(agg), "Scoring unit: object (one generated sentence per test (image, object), scored "
@@ -251,7 +299,8 @@ def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Pat
              f"SPICE: {spice_note(prov)}",
              "[ours] columns and the 'test references' row: as in Table II (unique identification of look-alike "
              "targets; the eval listener's target accuracy, with the references' values as the ceiling). "
-             + ID_MISSING_NOTE]
+             + ID_MISSING_NOTE, *rerank_note(rerank if rerank is None or rerank.empty
+                                             else rerank[rerank["method"] == "crt"])]
     return Table("table3_ablations", "Table III: ablation of CRT's input streams (X_cont, x_dest, x_targ; ×100; "
                  "object unit)", header, rows, notes, prov)
 

@@ -196,6 +196,27 @@ def augmentation_takeaways(effect: Mapping[str, float], alpha: float = ALPHA) ->
     return Takeaways(out, numbers=dict(effect))
 
 
+def rerank_takeaways(summary: Any) -> Takeaways:
+    """The reranking section: per method, the plain → reranked unique-identification share with the gain's
+    interval, what it cost on BLEU-4 / CIDEr-D and in speed; one sentence per method, from the numbers."""
+    out = []
+    if summary is None or len(summary) == 0:
+        return Takeaways(["No run was reranked, so nothing can be said about reranking."])
+    for prefix, name in (("crt", "CRT"), ("aben", "ABEN")):
+        sub = summary[summary["run_id"].str.contains(f"_{prefix}_g_s")]
+        if sub.empty:
+            continue
+        holds = sum(float(lo) > 0 for lo, _ in sub["gain_ci95"])
+        out.append(f"{name}, {len(sub)} seed(s): the reranked output {_compare(sub['unique_id_share'].mean(), sub['plain_unique_id'].mean())} "
+                   f"plain beam search on unique identification of look-alike targets "
+                   f"({_num(sub['plain_unique_id'].mean())} → {_num(sub['unique_id_share'].mean())}%; the gain's 95% "
+                   f"image-bootstrap interval excludes 0 in {holds} of {len(sub)} seed(s)), at BLEU-4 "
+                   f"{_num(sub['BLEU4'].mean())} and CIDEr-D {_num(sub['CIDEr-D'].mean())}, decoding "
+                   f"{_num(sub['slowdown'].mean())}× slower ({_num(sub['sentences_per_s'].mean(), 0)} against "
+                   f"{_num(sub['plain_sentences_per_s'].mean(), 0)} sentences/s).")
+    return Takeaways(out or ["No CRT or ABEN run was reranked."])
+
+
 # ---- tables -----------------------------------------------------------------------------------------------
 def tables_takeaways(tables: Mapping[str, Any], n_runs: int, n_files: int, missing: Sequence[str] = (),
                      listener_scored: int | None = None) -> Takeaways:
