@@ -132,7 +132,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_export_model(args: argparse.Namespace) -> int:
     from .export import MODEL_FILE, export_model
 
-    manifest = export_model(args.run_dir, args.out, checkpoint=args.checkpoint, data_dir=args.data)
+    manifest = export_model(args.run_dir, args.out, checkpoint=args.checkpoint, data_dir=args.data,
+                            weights_dtype=args.weights_dtype)
     print(f"wrote {Path(args.out) / MODEL_FILE} ({manifest['method']}, step {manifest['step']}, vocabulary "
           f"{manifest['vocab_size']}) with config.json, vocab.json, export.json and MODEL_CARD.md; try\n"
           f"  crt generate --checkpoint {Path(args.out) / MODEL_FILE} --image IMG --target X,Y,W,H --dest tr")
@@ -354,6 +355,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR", help="e.g. models/default/")
     p.add_argument("--checkpoint", default="best.pt", help="file name in RUN (default best.pt)")
     p.add_argument("--data", default=None, metavar="DIR", help="the run's dataset when not at its data_root")
+    p.add_argument("--weights-dtype", default="float16", choices=("float16", "float32"),
+                   help="how model.pt stores the weights (default float16: half the size, cast back to float32 on "
+                        "loading; export.json records the measured output parity)")
     p.set_defaults(func=cmd_export_model)
 
     p = sub.add_parser("generate", help="instruction(s) for your own image, target box and destination bin")

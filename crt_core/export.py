@@ -22,6 +22,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from .checkpoint import atomic_write_text, read_json, save_checkpoint
 from .paths import display_path
 from .model_folder import (CARD_FILE, CONFIG_FILE, EXPORT_FORMAT, MANIFEST_FILE, MODEL_FILE, VOCAB_FILE,  # noqa: F401
@@ -47,15 +49,61 @@ def _run_metrics(run_dir: Path) -> tuple[dict[str, Any] | None, str | None]:
     return None, None
 
 
+WEIGHT_DTYPES = {"float16": torch.float16, "float32": torch.float32}
+
+
+def cast_weights(state: dict[str, Any], dtype: str) -> dict[str, Any]:
+    """The state dict with every floating tensor stored as ``dtype`` (integer buffers untouched). Loading casts
+    back: ``load_state_dict`` copies into the model's float32 parameters."""
+    if dtype not in WEIGHT_DTYPES:
+        raise ExportError(f"weights dtype {dtype!r}: choose one of {sorted(WEIGHT_DTYPES)}")
+    return {k: v.to(WEIGHT_DTYPES[dtype]) if torch.is_tensor(v) and v.is_floating_point() else v
+            for k, v in state.items()}
+
+
+def storage_parity(ckpt_path: Path, stored_path: Path, profile: Any, data_dir: Path,
+                   max_queries: int = 2000) -> dict[str, Any]:
+    """Measured, not assumed: beam-search outputs of the run's float32 checkpoint and of the stored (possibly
+    float16) weights on the test split (at most ``max_queries`` objects), with the share that is identical.
+    ``{"status": "not measured: ..."}`` when the run's data or features cannot be loaded."""
+    import dataclasses
+
+    from .training import load_run_model, object_queries, prepare_run_data
+    from .training.validation import generate_sentences
+
+    try:
+        data = prepare_run_data(dataclasses.replace(profile, data=dataclasses.replace(
+            profile.data, data_root=str(data_dir))), progress=False)
+    except Exception as err:                     # no dataset here: say so, never guess
+        return {"status": f"not measured: the run's data could not be loaded ({type(err).__name__}: {err})"}
+    queries = object_queries(data.test)[:max_queries]
+    outs = []
+    for path in (ckpt_path, stored_path):
+        model, _, _ = load_run_model(path)
+        outs.append(generate_sentences(model, data.store, data.vocab, queries, profile.decode,
+                                       torch.device("cpu"), beam=True))
+    same = sum(outs[0][k] == outs[1][k] for k in outs[0])
+    return {"status": "ok", "split": "test", "queries": len(outs[0]), "identical": same,
+            "identical_share": round(100.0 * same / max(len(outs[0]), 1), 2),
+            "decode": f"beam {profile.decode.beam_size}, max_len {profile.decode.max_len}"}
+
+
 def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "best.pt",
-                 data_dir: str | Path | None = None) -> dict[str, Any]:
+                 data_dir: str | Path | None = None, weights_dtype: str = "float16") -> dict[str, Any]:
     """Write ``run_dir/checkpoint`` as a model folder ``out_dir`` (see the module docstring); returns the
     manifest. The vocabulary is rebuilt from the run's data (or ``data_dir``) and checked against the checkpoint
-    exactly as ``crt generate`` does, so a folder is only written for a model whose vocabulary is right."""
+    exactly as ``crt generate`` does, so a folder is only written for a model whose vocabulary is right.
+
+    ``weights_dtype`` "float16" (the default) stores the weights at half the size (the default CRT: 3.2 MB
+    instead of 6.4 MB, so the shipped model fits in git); they are cast back to float32 on loading, and
+    ``export.json``'s ``storage_parity`` records how many test-split beam outputs stay identical to the float32
+    checkpoint's (:func:`storage_parity`)."""
     from .generate import GenerateError, _vocabulary_for
     from .paths import resolve
     from .training import load_run_model
 
+    if weights_dtype not in WEIGHT_DTYPES:
+        raise ExportError(f"weights dtype {weights_dtype!r}: choose one of {sorted(WEIGHT_DTYPES)}")
     run_dir, out = Path(run_dir), Path(out_dir)
     ckpt_path = run_dir / checkpoint
     if not ckpt_path.is_file():
@@ -68,7 +116,10 @@ def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "be
         raise ExportError(str(err)) from None
     out.mkdir(parents=True, exist_ok=True)
     keep = ("config", "run_config", "model", "step", "selection_metric", "value", "scores")
-    save_checkpoint(out / MODEL_FILE, {k: ckpt[k] for k in keep if k in ckpt})
+    stored = {k: ckpt[k] for k in keep if k in ckpt}
+    stored["model"] = cast_weights(stored["model"], weights_dtype)
+    stored["weights_dtype"] = weights_dtype
+    save_checkpoint(out / MODEL_FILE, stored)
     vocab.save(out / VOCAB_FILE)
     atomic_write_text(out / CONFIG_FILE, json.dumps({"profile": ckpt["config"], "run_config": ckpt.get("run_config")},
                                                     indent=1, sort_keys=True, default=str))
@@ -78,7 +129,8 @@ def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "be
     manifest = {"format": EXPORT_FORMAT, "source_run": display_path(run_dir), "source_checkpoint": checkpoint,
                 "method": profile.model.method, "streams": list(profile.model.streams), "step": ckpt.get("step"),
                 "vocab_size": len(vocab), "vocab_sha256": vocab_sha256(vocab),
-                "metrics_file": metrics_file,
+                "metrics_file": metrics_file, "weights_dtype": weights_dtype,
+                "storage_parity": storage_parity(ckpt_path, out / MODEL_FILE, profile, Path(root)),
                 "files": {}}
     atomic_write_text(out / CARD_FILE, model_card(profile, ckpt, manifest, metrics, summary, run_config))
     for name in (MODEL_FILE, VOCAB_FILE, CONFIG_FILE, CARD_FILE):
@@ -93,6 +145,13 @@ def _fmt(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:.1f}"
     return str(value)
+
+
+def _parity_text(parity: dict[str, Any]) -> str:
+    if parity.get("status") != "ok":
+        return f"equality with the float32 checkpoint {parity.get('status', 'not measured')}."
+    return (f"measured at export: {parity['identical']} of {parity['queries']} {parity['split']}-split beam outputs "
+            f"({parity['identical_share']:.1f}%, {parity['decode']}) are identical to the float32 checkpoint's.")
 
 
 def model_card(profile: Any, ckpt: dict[str, Any], manifest: dict[str, Any], metrics: dict[str, Any] | None,
@@ -113,7 +172,9 @@ def model_card(profile: Any, ckpt: dict[str, Any], manifest: dict[str, Any], met
              f"{m.n_enc_layers}+{m.n_dec_layers} layers, vocabulary {manifest['vocab_size']} tokens, "
              f"{_fmt(summary.get('parameters'))} parameters.",
              f"- Features: {f.backbone} ({m.feat_dim}-d), {weights}; crops {f.crop_size} px, margin {f.crop_margin}.",
-             f"- Context: `{d.context}` (max {d.max_context} regions).", "",
+             f"- Context: `{d.context}` (max {d.max_context} regions).",
+             f"- Weights stored as {manifest.get('weights_dtype', 'float32')} and cast to float32 on loading; "
+             + _parity_text(manifest.get("storage_parity") or {}), "",
              "## Data",
              f"- {data_kind}; data_root `{d.data_root}`; split counts {json.dumps(counts, sort_keys=True) if counts else 'n/a'}.",
              "", "## Training",

@@ -72,3 +72,47 @@ def test_export_of_a_run_without_checkpoint_is_a_clear_error(tmp_path):
     with pytest.raises(ExportError, match="best.pt: checkpoint not found"):
         export_model(tmp_path, tmp_path / "out")
     assert main(["export-model", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+
+
+def test_float16_storage_halves_the_file_and_records_measured_parity(exported, tmp_path):
+    """The default export stores float16 weights (about half of float32's bytes), which load back into a float32
+    model; export.json says how many test beam outputs stayed identical, measured at export time."""
+    run, out = exported
+    manifest = json.loads((out / MANIFEST_FILE).read_text())
+    assert manifest["weights_dtype"] == "float16"
+    ckpt = torch.load(out / "model.pt", weights_only=True)
+    floats = [v for v in ckpt["model"].values() if v.is_floating_point()]
+    assert floats and all(v.dtype == torch.float16 for v in floats)
+    full = export_model(run, tmp_path / "fp32", weights_dtype="float32")
+    assert full["files"]["model.pt"]["bytes"] > 1.8 * manifest["files"]["model.pt"]["bytes"]
+    parity = manifest["storage_parity"]
+    assert parity["status"] == "ok" and 0 <= parity["identical"] <= parity["queries"] > 0
+    assert full["storage_parity"]["identical"] == full["storage_parity"]["queries"]     # float32: exactly equal
+    assert f"{parity['identical']} of {parity['queries']}" in (out / "MODEL_CARD.md").read_text()
+    from crt_core.training import load_run_model
+
+    model, _, _ = load_run_model(out / "model.pt")
+    assert all(p.dtype == torch.float32 for p in model.parameters())
+    with pytest.raises(ExportError, match="weights dtype"):
+        export_model(run, tmp_path / "bad", weights_dtype="int8")
+
+
+def test_the_shipped_default_model_generates_without_training(tmp_path, capsys):
+    """Right after `make setup`: the committed models/default/model.pt writes an instruction for an image in no
+    dataset (a 640×480 test card here), with no training and no data."""
+    import numpy as np
+    from PIL import Image
+
+    from crt_core.paths import resolve
+
+    shipped = resolve("models/default/model.pt")
+    if not shipped.is_file():
+        pytest.skip("models/default/model.pt is not in this checkout (make paper / crt export-model writes it)")
+    pixels = np.random.default_rng(0).integers(0, 255, size=(480, 640, 3), dtype=np.uint8)
+    pixels[200:300, 250:380] = (30, 90, 200)                   # a blue block as the target
+    Image.fromarray(pixels).save(tmp_path / "card.png")
+    code = main(["generate", "--checkpoint", str(shipped), "--image", str(tmp_path / "card.png"), "--target",
+                 "250,200,130,100", "--dest", "tr", "--threads", "1", "--json"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["sentences"] and all(s.strip() for s in out["sentences"])
