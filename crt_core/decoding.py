@@ -6,7 +6,9 @@ All three take a :class:`~crt_core.models.base.FeatureBatch` on the model's devi
 run and T ≤ max_len + 1; a sentence that never emitted EOS within them simply has none. Decoding stops early
 once every row has emitted EOS. The model is put in eval mode for the call and its mode restored after.
 
-Beam search (``beam_search``) flattens samples × beams into B·k rows: the encoder state is expanded once
+Beam search (``beam_search``) flattens samples × beams into B·k rows: the first step, where a sample's k beams
+are still the same BOS prefix, runs once per sample and the cache is then widened to the k beams by the first
+reorder (index (B·k,) into B rows); after it the encoder state is expanded once
 (``model.expand_state``: by default ``repeat_interleave``; CRT shares the encoder keys among a sample's rows) and
 the decoder cache follows the surviving beams every step (``model.reorder_cache``: by default ``index_select`` on
 dim 0; CRT reorders its preallocated cache into a spare buffer, ``models.kv_cache``). A finished beam keeps its
@@ -110,13 +112,13 @@ def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_le
     _check_args(max_len, beam_size=beam_size)
     k = beam_size
     with _inference(model):
-        state = model.encode(batch)
+        encoded = model.encode(batch)
         b = batch.batch_size
         device = batch.region_feats.device
         if use_cache:
-            state = model.expand_state(state, k)                                   # B*k decoder rows
+            state = model.expand_state(encoded, k)                                 # B*k decoder rows
         else:
-            state = map_state(state, lambda t: t.repeat_interleave(k, dim=0))     # (B*k, ...)
+            state = map_state(encoded, lambda t: t.repeat_interleave(k, dim=0))   # (B*k, ...)
         scores = torch.full((b, k), float("-inf"), device=device)
         scores[:, 0] = 0.0                                                          # only beam 0 is live at first
         finished = torch.zeros(b, k, dtype=torch.bool, device=device)
@@ -126,7 +128,10 @@ def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_le
         cache: Any = None
         pad_row: Tensor | None = None
         for step in range(max_len + 1):
-            if use_cache:
+            if use_cache and step == 0:        # a sample's k beams are still identical: one row per sample
+                logits, cache = model.decode_step(seqs[::k, -1], 0, encoded, None)  # (B, V)
+                logits = logits.repeat_interleave(k, dim=0)                         # (B*k, V)
+            elif use_cache:
                 logits, cache = model.decode_step(seqs[:, -1], step, state, cache)  # (B*k, V)
             else:
                 logits = model.decode_prefix(state, seqs)[:, -1]                   # (B*k, V)
@@ -150,8 +155,8 @@ def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_le
             finished = finished.gather(1, origin) | (tok == EOS_ID)
             flat = (row_base + origin).view(-1)                                     # (B*k,)
             seqs = torch.cat([seqs.index_select(0, flat), tok.view(-1, 1)], dim=1)
-            if use_cache:
-                cache = model.reorder_cache(cache, flat)
+            if use_cache:                      # after step 0 the cache has one row per sample: row flat // k
+                cache = model.reorder_cache(cache, flat // k if step == 0 else flat)
             if bool(finished.all()):
                 break
         final = scores / length_penalty_factor(lengths, length_penalty)            # (B, k)

@@ -83,11 +83,17 @@ def self_attention_step(q: Tensor, keys: Tensor, values: Tensor, p_drop: float =
 
 def reorder(cache: dict[str, Any], index: Tensor) -> dict[str, Any]:
     """Row i of the filled prefix ← row ``index[i]``: one copy per layer into the spare buffer, which then
-    becomes the live one (double buffering). In place; returns the cache."""
-    t = cache["length"]
+    becomes the live one (double buffering). ``index`` may be longer or shorter than the rows (beam search widens
+    its one-row-per-sample first step to k rows per sample): both buffers are then reallocated for the new row
+    count. In place; returns the cache."""
+    t, rows = cache["length"], index.shape[0]
+    if rows != cache["kv"][0].shape[2]:                   # the row count changes (beam search after step 0)
+        cache["spare"] = [buf.new_empty(buf.shape[0], 2, rows, *buf.shape[3:]) for buf in cache["kv"]]
     for buf, out in zip(cache["kv"], cache["spare"]):
         torch.index_select(buf[:t], 2, index, out=out[:t])
     cache["kv"], cache["spare"] = cache["spare"], cache["kv"]
+    if cache["spare"][0].shape[2] != rows:
+        cache["spare"] = [torch.empty_like(buf) for buf in cache["kv"]]
     if "attention" in cache:
         cache["attention"] = cache["attention"].index_select(0, index)
     return cache
