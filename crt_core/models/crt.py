@@ -172,12 +172,13 @@ class DecoderLayer(nn.Module):
         return x, (k, v), weights
 
     def step(self, x: Tensor, layer: int, cache: dict[str, Any], cross_keys_t: Tensor, cross_values: Tensor,
-             cross_bias: Tensor, has_keys: Tensor) -> tuple[Tensor, Tensor]:
-        """One new position: x (rows, d) → (rows, d), cross weights (rows, H, R).
+             cross_bias: Tensor | None, has_keys: Tensor | None, need_weights: bool = True
+             ) -> tuple[Tensor, Tensor | None]:
+        """One new position: x (rows, d) → (rows, d), cross weights (rows, H, R) (None unless ``need_weights``).
 
         The same computation as :meth:`forward` on that position, through the preallocated cache
         (``kv_cache``): its k, v are written at ``cache["length"]``; the cross keys (B, H, dk, R) may be shared by
-        rows // B rows per sample.
+        rows // B rows per sample; ``cross_bias`` / ``has_keys`` None: no padding / every sample has a key.
         """
         sa, ca = self.self_attn, self.cross_attn
         rows, d = x.shape
@@ -191,9 +192,10 @@ class DecoderLayer(nn.Module):
         x = x + self.dropout(sa.out(a.reshape(rows, d)))
         q = ca.q(self.norm2(x)).view(rows, h, d // h)
         c, weights = kv_cache.grouped_cross_attention(q, cross_keys_t, cross_values, cross_bias, has_keys, p_ca,
-                                                      self.training)
+                                                      self.training, need_weights)
         x = x + self.dropout(ca.out(c.reshape(rows, d)))
-        x = x + self.dropout(self.ffn(self.norm3(x)))
+        ffn = self.ffn                                  # FeedForward with the ReLU in place (no extra buffer)
+        x = x + self.dropout(ffn.fc2(ffn.dropout(torch.relu_(ffn.fc1(self.norm3(x))))))
         return x, weights
 
 
@@ -315,12 +317,17 @@ class CRTModel(CaptionModel):
                                                       c.d_model).to(self.token_embedding.weight.dtype)
         x = self.token_embedding(prev_tokens) * math.sqrt(c.d_model) + cache["positions"][step]
         x = self.embed_dropout(x)                                                  # (rows, d)
+        capture = bool(state.get("capture_attention", False))
+        if step == 0:   # a + 0 bias (no padding) and a · 1 (every sample has a key) change no bit: skip them
+            cache["cross_bias"] = state["memory_bias"] if bool(state["memory_bias"].any()) else None
+            has_keys = state["memory_has_keys"]
+            cache["has_keys"] = None if bool((has_keys == 1).all()) else has_keys
         weights = []
         for i, (layer, (_, v), kt) in enumerate(zip(self.decoder, state["cross_kv"], state["cross_keys_t"])):
-            x, w = layer.step(x, i, cache, kt, v, state["memory_bias"], state["memory_has_keys"])
+            x, w = layer.step(x, i, cache, kt, v, cache["cross_bias"], cache["has_keys"], capture)
             weights.append(w)                                                      # (rows, H, R)
         cache["length"] = step + 1
-        if state.get("capture_attention", False):
+        if capture:
             cache["attention"] = torch.stack(weights, dim=1)                       # (rows, L, H, R)
         logits = self.generate(x)                                                  # (rows, V)
         return logits, cache

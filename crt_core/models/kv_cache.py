@@ -99,13 +99,15 @@ def reorder(cache: dict[str, Any], index: Tensor) -> dict[str, Any]:
     return cache
 
 
-def grouped_cross_attention(q: Tensor, keys_t: Tensor, values: Tensor, bias: Tensor, has_keys: Tensor,
-                            p_drop: float = 0.0, training: bool = False) -> tuple[Tensor, Tensor]:
+def grouped_cross_attention(q: Tensor, keys_t: Tensor, values: Tensor, bias: Tensor | None,
+                            has_keys: Tensor | None, p_drop: float = 0.0, training: bool = False,
+                            need_weights: bool = True) -> tuple[Tensor, Tensor | None]:
     """Cross-attention of g = rows / B decoder rows per sample over that sample's keys, without repeating them.
 
     q (B·g, H, dk) with a sample's g rows adjacent; keys_t (B, H, dk, R) (transposed once per encode), values
     (B, H, R, dk); bias (B, 1, 1, R) (padding); has_keys (B, 1, 1, 1) (0 for a sample without any valid
-    region) → output (B·g, H, dk), weights (B·g, H, R).
+    region) → output (B·g, H, dk), weights (B·g, H, R) (None unless ``need_weights``). ``bias`` / ``has_keys``
+    None: no sample has padding / every sample has a key; skipping the + 0 and the · 1 leaves every bit as is.
     """
     rows, h, dk = q.shape
     b, _, _, r = keys_t.shape
@@ -113,8 +115,12 @@ def grouped_cross_attention(q: Tensor, keys_t: Tensor, values: Tensor, bias: Ten
         raise ValueError(f"grouped_cross_attention: {rows} query rows are not a multiple of {b} samples")
     g = rows // b
     qg = q.view(b, g, h, dk).transpose(1, 2).reshape(b * h, g, dk)               # (B·H, g, dk)
-    logits = torch.bmm(qg, keys_t.reshape(b * h, dk, r)).view(b, h, g, r) * (1.0 / math.sqrt(dk)) + bias
-    w = torch.softmax(logits, dim=-1) * has_keys                                   # (B, H, g, R)
+    logits = torch.bmm(qg, keys_t.reshape(b * h, dk, r)).view(b, h, g, r) * (1.0 / math.sqrt(dk))
+    if bias is not None:
+        logits = logits + bias
+    w = torch.softmax(logits, dim=-1)                                              # (B, H, g, R)
+    if has_keys is not None:
+        w = w * has_keys
     y = torch.bmm(F.dropout(w, p_drop, training).view(b * h, g, r), values.reshape(b * h, r, dk))
     y = y.view(b, h, g, dk).transpose(1, 2).reshape(rows, h, dk)                  # (B·g, H, dk)
-    return y, w.transpose(1, 2).reshape(rows, h, r)
+    return y, (w.transpose(1, 2).reshape(rows, h, r) if need_weights else None)
