@@ -127,6 +127,7 @@ def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_le
         row_base = (torch.arange(b, device=device) * k)[:, None]                  # (B, 1)
         cache: Any = None
         pad_row: Tensor | None = None
+        any_finished = False
         for step in range(max_len + 1):
             if use_cache and step == 0:        # a sample's k beams are still identical: one row per sample
                 logits, cache = model.decode_step(seqs[::k, -1], 0, encoded, None)  # (B, V)
@@ -139,12 +140,15 @@ def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_le
             logp = torch.log_softmax(logits.float(), dim=-1).view(b, k, vocab)
             if step < min_len:
                 logp[..., EOS_ID] = float("-inf")
-            if pad_row is None:
-                pad_row = torch.full((vocab,), float("-inf"), device=device)
-                pad_row[PAD_ID] = 0.0
-            logp = torch.where(finished[..., None], pad_row, logp)                  # finished: PAD at no cost
+            if any_finished:                    # (skipped while no beam has finished: the same values)
+                if pad_row is None:
+                    pad_row = torch.full((vocab,), float("-inf"), device=device)
+                    pad_row[PAD_ID] = 0.0
+                logp = torch.where(finished[..., None], pad_row, logp)              # finished: PAD at no cost
+                cand_len = torch.where(finished, lengths, torch.full_like(lengths, step + 1))
+            else:
+                cand_len = torch.full_like(lengths, step + 1)
             cand = scores[..., None] + logp                                         # (B, k, V)
-            cand_len = torch.where(finished, lengths, torch.full_like(lengths, step + 1))
             key = cand                                                              # ranking key: log p / lp
             if length_penalty != 0.0:
                 key = cand / length_penalty_factor(cand_len, length_penalty)[..., None]
@@ -157,7 +161,8 @@ def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_le
             seqs = torch.cat([seqs.index_select(0, flat), tok.view(-1, 1)], dim=1)
             if use_cache:                      # after step 0 the cache has one row per sample: row flat // k
                 cache = model.reorder_cache(cache, flat // k if step == 0 else flat)
-            if bool(finished.all()):
+            any_finished = bool(finished.any())
+            if any_finished and bool(finished.all()):
                 break
         final = scores / length_penalty_factor(lengths, length_penalty)            # (B, k)
         real = finished & torch.isfinite(scores)          # k > reachable hypotheses leaves -inf filler beams
