@@ -7,8 +7,12 @@
 2. ``bench_beam_cache``: cached batched beam search vs the full-prefix recompute, k = 3, 20 tokens, batch 64, on
    a medium CRT (d 256, 4 heads, 3 + 3 layers, d_ff 1024, vocabulary 1000, 32 regions); the two outputs are
    asserted identical. Target: speedup ≥ 5. The cached path is ``models.kv_cache`` (preallocated time-major
-   cache reordered into a spare buffer, encoder keys shared by a sample's beams); ``encode_s`` is the encoder
-   alone, the part both paths share.
+   cache reordered into a spare buffer, encoder keys shared by a sample's beams, the first step run once per
+   sample); ``encode_s`` is the encoder alone, the part both paths share. Measured on the shared 2-core CPU,
+   1 thread, side by side with the previous cached path: batch 64, 2 repeats 5.1-5.35× end to end (6.8-7.05×
+   decoder only; before 4.9-5.0×); batch 16 (``--quick``) 4.1-4.7× (5.1-6.0×; before 3.2-3.9×). Where the
+   cached time goes (batch 16): the decoder's Linear layers about 55 %, the shared encode 20-25 %, attention
+   bmm about 9 %, the cache reorder about 7 %.
 3. ``bench_greedy_throughput``: greedy sentences per second for the ``default`` and ``paper`` profile model
    sizes, untrained weights with EOS suppressed so every sentence runs the full max_len + 1 steps (worst case).
 4. ``crt_core.features.bench_feature_cache()`` when that module provides it.
