@@ -106,10 +106,14 @@ class Generator:
         if not path:
             raise GenerateError("--rerank: the reranking listener's checkpoint path is required")
         if path not in self.rerank_listeners:
-            if not Path(path).is_file():
+            from .paths import resolve
+
+            # relative to the working directory, else to the project root (what committed records hold)
+            found = Path(path) if Path(path).is_file() else resolve(path)
+            if not found.is_file():
                 raise GenerateError(f"--rerank: {path}: listener checkpoint not found")
             try:
-                self.rerank_listeners[path] = load_rerank_listener(path, self.vocab)
+                self.rerank_listeners[path] = load_rerank_listener(found, self.vocab)
             except (CheckpointError, KeyError, TypeError) as err:
                 raise GenerateError(f"--rerank: {path}: not a usable listener ({err})") from None
         return self.rerank_listeners[path][0]

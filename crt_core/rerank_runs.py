@@ -165,20 +165,49 @@ def rerank_run(run_dir: str | Path, data: Any, rerank: tuple[Any, dict[str, Any]
     return metrics
 
 
+_FORKED: dict[str, Any] = {}          # what forked workers of :func:`rerank_grid` read (no pickling)
+
+
+def _rerank_worker(run_dir: str) -> str:
+    """One :func:`rerank_run` in a forked worker, with that worker's own METEOR process."""
+    from .evaluation.metrics import Scorer
+
+    if "scorer" not in _FORKED:
+        _FORKED["scorer"] = Scorer()
+    rerank_run(run_dir, _FORKED["data"], _FORKED["rerank"], _FORKED["evaluation"], _FORKED["scorer"],
+               device=_FORKED["device"])
+    return run_dir
+
+
 def rerank_grid(profile: Any, data: Any, run_ids: Sequence[str], results_dir: str | Path,
                 rerank: tuple[Any, dict[str, Any], Path], evaluation: tuple[Any, dict[str, Any]],
-                device: str = "cpu") -> pd.DataFrame:
-    """:func:`rerank_run` for each run id (one METEOR start), then one summary row per run."""
+                device: str = "cpu", workers: int = 1) -> pd.DataFrame:
+    """:func:`rerank_run` for each run id, then one summary row per run. ``workers`` > 1 reranks that many runs
+    at once in forked processes (each with one METEOR process); every run's numbers are its own, whichever
+    worker made them, except the timing columns."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
     from .evaluation.metrics import Scorer
     from .paths import resolve
 
     results_dir = resolve(results_dir)
-    scorer = Scorer()
-    try:
-        for run_id in run_ids:
-            rerank_run(results_dir / run_id, data, rerank, evaluation, scorer, device=device)
-    finally:
-        scorer.close()
+    dirs = [str(results_dir / run_id) for run_id in run_ids]
+    if workers > 1 and len(dirs) > 1:
+        _FORKED.update(data=data, rerank=rerank, evaluation=evaluation, device=device)
+        try:
+            with ProcessPoolExecutor(max_workers=min(workers, len(dirs)),
+                                     mp_context=multiprocessing.get_context("fork")) as pool:
+                list(pool.map(_rerank_worker, dirs))
+        finally:
+            _FORKED.clear()
+    else:
+        scorer = Scorer()
+        try:
+            for run_dir in dirs:
+                rerank_run(run_dir, data, rerank, evaluation, scorer, device=device)
+        finally:
+            scorer.close()
     return rerank_summary(load_rerank_results(results_dir, profile.name))
 
 

@@ -134,3 +134,20 @@ def test_augmentation_experiment(data, smoke_dataset, tmp_path):
 def test_augmented_folder_without_generated_key_is_refused(smoke_dataset):
     with pytest.raises(ValueError, match="generated.source_object"):
         examples_from_augmented(smoke_dataset)
+
+
+def test_augmentation_experiment_arms_and_forked_workers_give_the_same_rows(data, smoke_dataset, tmp_path):
+    """Two augmented arms, trained by two forked workers, give exactly the sequential rows; effects compare
+    any two arms, paired over seeds."""
+    from crt_core.evaluation.augmentation_study import augmentation_effect
+
+    folder = _augmented_folder(tmp_path / "aug", data, smoke_dataset)
+    arms = {"train + CRT-augmented": folder, "train + reranked": folder}
+    one = augmentation_experiment(data, arms, seeds=(0, 1), cfg=TINY).drop(columns="seconds")
+    two = augmentation_experiment(data, arms, seeds=(0, 1), cfg=TINY, workers=2).drop(columns="seconds")
+    assert len(one) == 6 and one.equals(two)
+    effect = augmentation_effect(one, "train + reranked", against="train + CRT-augmented")
+    assert effect["arm"] == "train + reranked" and effect["paired seeds"] == 2
+    assert effect["test target accuracy difference"] == 0.0          # the same data: the same listeners
+    with pytest.raises(ValueError, match="name the arm"):
+        augmentation_effect(one)

@@ -12,12 +12,16 @@ from .listener import (ListenerConfig, examples_from_augmented, examples_from_sc
                        train_listener)
 
 # Sizes of the augmentation study per profile (notebook 07). ``max_images``: train images augmented (None = all);
-# ``num``: sentences sampled per (object, destination). Chosen so smoke runs in about a minute and default in
+# ``num``: sentences sampled per (object, destination); ``rerank_samples``: nucleus samples added to the K beams
+# of the reranked export (the best ``num`` by the reranking score are kept); ``workers``: listeners trained at once. Chosen so smoke runs in about a minute and default in
 # about 5 minutes on 2 cores (an estimate; the CRT run itself comes from the main grid).
 AUGMENTATION_STUDY: dict[str, dict[str, Any]] = {
-    "smoke": {"seeds": (0, 1), "num": 2, "top_p": 0.9, "max_images": None, "listener_epochs": 6},
-    "default": {"seeds": (0, 1, 2), "num": 2, "top_p": 0.9, "max_images": 40, "listener_epochs": 3},
-    "paper": {"seeds": (0, 1, 2, 3, 4), "num": 5, "top_p": 0.9, "max_images": None, "listener_epochs": 10},
+    "smoke": {"seeds": (0, 1), "num": 2, "top_p": 0.9, "max_images": None, "listener_epochs": 6,
+              "rerank_samples": 2, "workers": 2},
+    "default": {"seeds": (0, 1, 2), "num": 2, "top_p": 0.9, "max_images": 40, "listener_epochs": 3,
+                "rerank_samples": 4, "workers": 2},
+    "paper": {"seeds": (0, 1, 2, 3, 4), "num": 5, "top_p": 0.9, "max_images": None, "listener_epochs": 10,
+              "rerank_samples": 8, "workers": 2},
 }
 
 
@@ -31,30 +35,58 @@ def study_settings(profile_name: str) -> dict[str, Any]:
     return out
 
 
-def augmentation_experiment(data: Any, augmented_dir: str | Path, seeds: Sequence[int] = (0, 1, 2),
-                            cfg: ListenerConfig | None = None, progress: bool = False) -> Any:
-    """Does CRT augmentation help a listener? Per seed, train on (a) the train split's references and (b) those
-    plus the augmented instructions of the train images only; score both on the test references.
-    Returns one row per (training set, seed)."""
+PLAIN_ARM = "train + CRT-augmented"
+_FORKED: dict[str, Any] = {}          # what forked workers of :func:`augmentation_experiment` read (no pickling)
+
+
+def _train_and_score(job: tuple[str, int]) -> dict[str, Any]:
+    """One listener of the study: arm ``name`` trained with ``seed``, scored on the test references."""
     import dataclasses
+
+    name, seed = job
+    data, arms, test, cfg, progress = (_FORKED[k] for k in ("data", "arms", "test", "cfg", "progress"))
+    t0 = time.perf_counter()
+    listener, _ = train_listener(arms[name], data.store, data.vocab, dataclasses.replace(cfg, seed=seed),
+                                 progress=progress)
+    acc = listener_accuracy(listener, test, data.store, data.vocab)
+    return {"training set": name, "seed": seed, "train_examples": len(arms[name]),
+            "test target accuracy": acc["target_accuracy"], "test dest accuracy": acc["dest_accuracy"],
+            "test both accuracy": acc["both_accuracy"], "seconds": round(time.perf_counter() - t0, 2)}
+
+
+def augmentation_experiment(data: Any, augmented_dir: str | Path | dict[str, str | Path],
+                            seeds: Sequence[int] = (0, 1, 2), cfg: ListenerConfig | None = None,
+                            progress: bool = False, workers: int = 1) -> Any:
+    """Does CRT augmentation help a listener? Per seed, train on the train split's references alone and on
+    those plus each augmented export of the train images (``augmented_dir``: one folder, the arm
+    "train + CRT-augmented", or {arm name: folder}); score every listener on the test references.
+    Returns one row per (training set, seed).
+
+    ``workers`` > 1 trains that many listeners at once in forked processes (they inherit the feature store
+    instead of pickling it). Every listener seeds itself and trains with ``cfg.num_threads`` threads, so the rows
+    do not depend on ``workers`` (tested), only ``seconds`` does."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
 
     import pandas as pd
 
     cfg = cfg or ListenerConfig()
+    folders = augmented_dir if isinstance(augmented_dir, dict) else {PLAIN_ARM: augmented_dir}
     base = examples_from_scenes(data.train)
-    aug = examples_from_augmented(augmented_dir, images={s.image_file for s in data.train})
-    test = examples_from_scenes(data.test)
-    rows = []
-    for seed in seeds:
-        for name, train_ex in (("train", base), ("train + CRT-augmented", base + aug)):
-            t0 = time.perf_counter()
-            listener, _ = train_listener(train_ex, data.store, data.vocab, dataclasses.replace(cfg, seed=seed),
-                                         progress=progress)
-            acc = listener_accuracy(listener, test, data.store, data.vocab)
-            rows.append({"training set": name, "seed": seed, "train_examples": len(train_ex),
-                         "test target accuracy": acc["target_accuracy"], "test dest accuracy": acc["dest_accuracy"],
-                         "test both accuracy": acc["both_accuracy"],
-                         "seconds": round(time.perf_counter() - t0, 2)})
+    train_images = {s.image_file for s in data.train}
+    arms = {"train": base, **{name: base + examples_from_augmented(folder, images=train_images)
+                              for name, folder in folders.items()}}
+    _FORKED.update(data=data, arms=arms, test=examples_from_scenes(data.test), cfg=cfg, progress=progress)
+    jobs = [(name, seed) for seed in seeds for name in arms]
+    try:
+        if workers > 1 and len(jobs) > 1:
+            with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
+                                     mp_context=multiprocessing.get_context("fork")) as pool:
+                rows = list(pool.map(_train_and_score, jobs))
+        else:
+            rows = [_train_and_score(job) for job in jobs]
+    finally:
+        _FORKED.clear()
     return pd.DataFrame(rows)
 
 
@@ -70,20 +102,26 @@ def summarise_augmentation(df: Any) -> Any:
 
 
 
-def augmentation_effect(df: Any) -> dict[str, float]:
-    """Mean difference (augmented − train only) of the test accuracies over seeds, with a **paired** t-test
-    (``scipy.stats.ttest_rel``) and the Wilcoxon signed-rank p-value over the seeds both arms share: each seed is
-    one listener initialisation and data order trained on both sets, so the comparison is within seed. The p-values
-    are NaN with fewer than 2 shared seeds, or when every paired difference is 0."""
+def augmentation_effect(df: Any, arm: str | None = None, against: str = "train") -> dict[str, Any]:
+    """Mean difference (``arm`` − ``against``; default the one augmented arm − train only) of the test
+    accuracies over seeds, with a **paired** t-test (``scipy.stats.ttest_rel``) and the Wilcoxon signed-rank
+    p-value over the seeds both arms share: each seed is one listener initialisation and data order trained on
+    both sets, so the comparison is within seed. The p-values are NaN with fewer than 2 shared seeds, or when
+    every paired difference is 0."""
     import warnings
 
     import numpy as np
     from scipy import stats
 
-    base = df[df["training set"] == "train"].set_index("seed")
-    aug = df[df["training set"] != "train"].set_index("seed")
+    if arm is None:
+        others = [a for a in dict.fromkeys(df["training set"]) if a != against]
+        if len(others) != 1:
+            raise ValueError(f"augmentation_effect: name the arm to compare with {against!r}, one of {others}")
+        arm = others[0]
+    base = df[df["training set"] == against].set_index("seed")
+    aug = df[df["training set"] == arm].set_index("seed")
     shared = sorted(set(base.index) & set(aug.index))
-    out: dict[str, float] = {"paired seeds": float(len(shared))}
+    out: dict[str, Any] = {"arm": arm, "against": against, "paired seeds": float(len(shared))}
     for col in ("test target accuracy", "test dest accuracy"):
         a, b = aug.loc[shared, col].to_numpy(float), base.loc[shared, col].to_numpy(float)
         d = a - b

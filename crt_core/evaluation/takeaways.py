@@ -176,9 +176,12 @@ def error_takeaways(counts: Any, n_sampled: int) -> Takeaways:
 
 
 # ---- augmentation -----------------------------------------------------------------------------------------
-def augmentation_takeaways(effect: Mapping[str, float], alpha: float = ALPHA) -> Takeaways:
-    """The augmentation notebook: the paired difference per accuracy and the conclusion, either way."""
+def augmentation_takeaways(effect: Mapping[str, Any], alpha: float = ALPHA) -> Takeaways:
+    """The augmentation notebook: one comparison's paired difference per accuracy and the conclusion, either way
+    (``effect`` from ``augmentation_study.augmentation_effect``, which names its two arms)."""
     n = int(effect.get("paired seeds", 0))
+    what = (f"'{effect['arm']}' instead of '{effect['against']}'" if "arm" in effect
+            else "the augmented set instead of train alone")
     out = []
     for col, name in (("test target accuracy", "target"), ("test dest accuracy", "destination")):
         d, p = effect[f"{col} difference"], effect[f"{col} p"]
@@ -187,13 +190,14 @@ def augmentation_takeaways(effect: Mapping[str, float], alpha: float = ALPHA) ->
             verdict = (f"no paired test is possible ({n} paired seed{'s' * (n != 1)}, or identical results), so "
                        f"this is no evidence either way")
         elif p < alpha:
-            verdict = f"significant at α = {alpha} (paired t-test p = {p:.3g}): augmentation {direction} it"
+            verdict = f"significant at α = {alpha} (paired t-test p = {p:.3g})"
         else:
             verdict = (f"not significant at α = {alpha} (paired t-test p = {p:.3g}): these {n} seeds do not show "
-                       f"that augmentation changes it")
-        out.append(f"Augmentation {direction} the listener's {name} accuracy by {abs(d):.2f} points on average; "
-                   f"{verdict}.")
-    return Takeaways(out, numbers=dict(effect))
+                       f"a change")
+        change = (f"{direction} the listener's {name} accuracy by {abs(d):.2f} points on average" if d != 0
+                  else f"left the listener's {name} accuracy unchanged on average")
+        out.append(f"Training on {what} {change}; {verdict}.")
+    return Takeaways(out, numbers={k: v for k, v in effect.items() if isinstance(v, float)})
 
 
 def rerank_takeaways(summary: Any) -> Takeaways:
