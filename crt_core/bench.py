@@ -203,6 +203,9 @@ def _run_all(quick: bool, device: str, t0: float) -> dict[str, Any]:
         result["greedy_throughput"] = bench_greedy_throughput(device=device)
     result["paper_parameters"] = paper_parameter_count()
     result["feature_cache"] = bench_features()
+    from .features.cache_bench import bench_backbone_bf16
+
+    result["backbone_bf16"] = bench_backbone_bf16(n_crops=8 if quick else 16, repeats=1 if quick else 2)
     from .bench_train import bench_training_throughput
 
     result["training_throughput"] = bench_training_throughput(
@@ -241,6 +244,13 @@ def format_benchmarks(d: dict[str, Any]) -> str:
     else:
         lines.append("[4] feature cache: " + ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
                                                       for k, v in f.items()))
+    if "backbone_bf16" in d:
+        g = d["backbone_bf16"]
+        lines.append(f"[5] feature extraction, {g['backbone']}, {g['crops']} crops at {g['size']} px, "
+                     f"{g['threads']} threads: fp32 {g['fp32_crops_per_s']:.1f} crops/s, features.bf16 "
+                     f"(autocast + channels_last) {g['bf16_crops_per_s']:.1f} crops/s → {g['speedup']:.2f}× "
+                     f"(bf16 native: {g['bf16_native']}); features agree to cosine {g['mean_cosine']:.4f}, "
+                     f"max relative L2 {g['max_relative_l2']:.3f}")
     if "training_throughput" in d:
         from .bench_train import format_training_throughput
 

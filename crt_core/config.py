@@ -61,6 +61,8 @@ class FeatureConfig:
     grid_size: tuple[int, int] = (448, 448)  # whole-image input (W, H) for SAT/ABEN: 14x14 cells at stride 32 (Xu)
     batch_size: int = 32
     cache_dir: str = "cache/features"
+    bf16: bool = False                      # backbone under bf16 autocast, channels_last (AMX CPUs, GPUs); the
+    #                                         features then differ by bf16 rounding, so the cache key includes it
 
 
 @dataclass

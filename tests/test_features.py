@@ -290,3 +290,18 @@ def test_bench_feature_cache_reports_both_timings(tmp_path):
     assert out["extract_s"] > 0 and out["hit_s"] > 0 and math.isfinite(out["speedup"])
     assert out["speedup"] == pytest.approx(out["extract_s"] / out["hit_s"])
     assert 2 * (3 + 4) < out["n_crops"] <= 2 * (3 + 4 + 3)      # objects, bins and (detector mode) detections
+
+
+def test_bf16_extraction_is_close_to_fp32_recorded_and_keyed_apart(tmp_path):
+    """features.bf16 (autocast + channels_last) gives features within bf16 rounding of float32 ones, says so in
+    the provenance and gets its own cache key; a float32 key has no bf16 field (old caches stay valid)."""
+    scenes = write_scenes(tmp_path, n_images=1, boxes=BOXES[:3])
+    data = DataConfig(max_context=3, context="annotated_nearest")
+    fp32 = load_or_build_features(scenes, tmp_path, feat_cfg(tmp_path), data, progress=False)
+    bf16 = load_or_build_features(scenes, tmp_path, feat_cfg(tmp_path, bf16=True), data, progress=False)
+    assert bf16.provenance["cache_hit"] is False and bf16.provenance["cache_key"] != fp32.provenance["cache_key"]
+    assert (fp32.provenance["precision"], bf16.provenance["precision"]) == ("fp32", "bf16 autocast, channels_last")
+    a, b = fp32.images["1.png"].object_feats, bf16.images["1.png"].object_feats
+    assert b.dtype == torch.float32 and not torch.equal(a, b)
+    assert torch.nn.functional.cosine_similarity(a, b, dim=1).min() > 0.99
+    assert "bf16" not in cache_key_fields(scenes, tmp_path, feat_cfg(tmp_path), fp32.provenance)

@@ -307,6 +307,7 @@ def build_feature_store(scenes: Sequence[Scene], data_dir: str | Path, feat_cfg:
     provenance = dict(backbone.provenance)
     provenance.update(crop_margin=feat_cfg.crop_margin, crop_size=feat_cfg.crop_size,
                       grid_size=list(feat_cfg.grid_size), with_grid=with_grid,
+                      precision="bf16 autocast, channels_last" if feat_cfg.bf16 else "fp32",
                       context=_context_record(scenes, data_cfg, detections))
     return FeatureStore(images, scenes, data_cfg.max_context, provenance, context=data_cfg.context)
 
@@ -344,7 +345,8 @@ def cache_key_fields(scenes: Sequence[Scene], data_dir: str | Path, feat_cfg: Fe
             "crop_margin": float(feat_cfg.crop_margin), "crop_size": int(feat_cfg.crop_size),
             "grid_size": [int(v) for v in feat_cfg.grid_size], "with_grid": bool(with_grid),
             "bins": sha256_file(bins_file) if bins_file.is_file() else "quadrants",
-            "n_images": len(dataset), "dataset_sha256": dataset_sha}
+            "n_images": len(dataset), "dataset_sha256": dataset_sha,
+            **({"bf16": True} if feat_cfg.bf16 else {})}    # absent when off: fp32 caches keep their keys
 
 
 def cache_key(fields: dict[str, Any]) -> str:

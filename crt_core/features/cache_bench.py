@@ -6,6 +6,7 @@ from __future__ import annotations
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from ..config import DataConfig, FeatureConfig
 from ..data.records import DEST_CODES, BBox, Scene
@@ -70,3 +71,32 @@ def bench_feature_cache(n_images: int = 8, n_objects: int = 12, crop_size: int =
     extract_s, hit_s = t1 - t0, t2 - t1
     return {"extract_s": extract_s, "hit_s": hit_s, "speedup": extract_s / max(hit_s, 1e-9),
             "n_images": float(n_images), "n_crops": float(n_crops)}
+
+
+def bench_backbone_bf16(backbone: str = "resnet50", n_crops: int = 16, size: int = 224, repeats: int = 2
+                        ) -> dict[str, Any]:
+    """Feature extraction in float32 against ``FeatureConfig.bf16`` (bf16 autocast, channels_last), measured
+    side by side in one run on the same random-weight backbone and crops: crops/s of each, the speedup and how
+    close the bf16 features are (mean cosine similarity and the largest relative L2 difference per crop)."""
+    import torch
+
+    from ..timing import interleaved_times
+    from .backbones import extract_pooled, load_backbone
+    from ..training.precision import cpu_bf16_support
+
+    torch.manual_seed(0)
+    crops = torch.rand(n_crops, 3, size, size)
+    nets = {name: load_backbone(FeatureConfig(backbone=backbone, weights="random", allow_random_weights=True,
+                                              bf16=name == "bf16")) for name in ("fp32", "bf16")}
+    run = {name: (lambda net=net: extract_pooled(net, iter(crops), batch_size=n_crops, progress=False))
+           for name, net in nets.items()}
+    times = interleaved_times(run, repeats=repeats, warmup=1)
+    a, b = run["fp32"](), run["bf16"]()
+    cos = torch.nn.functional.cosine_similarity(a, b, dim=1)
+    rel = (a - b).norm(dim=1) / a.norm(dim=1).clamp_min(1e-12)
+    native, why = cpu_bf16_support()
+    return {"backbone": f"{backbone} (random weights)", "crops": n_crops, "size": size,
+            "threads": torch.get_num_threads(), "bf16_native": native, "bf16_support": why,
+            "fp32_crops_per_s": n_crops / times["fp32"], "bf16_crops_per_s": n_crops / times["bf16"],
+            "speedup": times["fp32"] / times["bf16"], "mean_cosine": float(cos.mean()),
+            "max_relative_l2": float(rel.max())}
