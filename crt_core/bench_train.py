@@ -75,7 +75,7 @@ def bench_training_throughput(profiles: tuple[str, ...] = ("default", "paper"),
 
 
 def format_training_throughput(d: dict[str, Any]) -> list[str]:
-    lines = [f"[5] training throughput, one Adam step, samples/s fp32 | bf16 autocast (native bf16: "
+    lines = [f"[6] training throughput, one Adam step, samples/s fp32 | bf16 autocast (native bf16: "
              f"{d['bf16_native']}, {d['bf16_support']}):"]
     for name, rows in d.items():
         if not isinstance(rows, dict):
