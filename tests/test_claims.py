@@ -151,7 +151,9 @@ def test_readme_paragraph_is_made_from_the_claims_table(runs: Path, tmp_path: Pa
     block = readme_block(readme)
     assert block == paragraph.strip()
     n = {v: sum(r.verdict == v for r in rows) for v in ("holds", "not shown", "contradicted")}
-    assert f"**{n['holds']} hold**" in block and f"**{n['contradicted']} are contradicted**" in block
+    verb = (lambda k: "is" if k == 1 else "are")
+    assert f"**{n['holds']} hold" in block
+    assert f"**{n['contradicted']} {verb(n['contradicted'])} contradicted**" in block
     bad = tmp_path / "no_markers.md"
     bad.write_text("nothing here")
     with pytest.raises(ValueError, match="no_markers.md"):
@@ -167,10 +169,11 @@ def test_repository_readme_matches_its_claims_table() -> None:
     if not claims_md.is_file():
         pytest.skip("paper_tables/default/claims.md not generated yet (the clean rerun writes it)")
     lines = [ln for ln in claims_md.read_text().splitlines() if ln.startswith("| ") and "**" in ln]
-    for verdict_word, phrase in (("holds", "hold**"), ("not shown", "are not shown**"),
-                                 ("contradicted", "are contradicted**")):
+    for verdict_word, phrase in (("holds", "{hold}**"), ("not shown", "{are} not shown**"),
+                                 ("contradicted", "{are} contradicted**")):
         n = sum(f"| **{verdict_word}** |" in ln for ln in lines)
-        assert f"**{n} {phrase}" in block
+        words = {"hold": "holds" if n == 1 else "hold", "are": "is" if n == 1 else "are"}
+        assert f"**{n} {phrase.format(**words)}" in block
 
 
 # ------------------------------------------------------------------------------------------------ Tables II, III

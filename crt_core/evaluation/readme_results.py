@@ -21,10 +21,12 @@ def results_paragraph(claims: Table, table_path: str = "paper_tables/default/cla
     by = verdict_counts(claims)
     tested = sum(len(by[v]) for v in ("holds", "not shown", "contradicted"))
     prov = claims.provenance
-    lines = [f"Of the paper's {tested} tested orderings (`{table_path}`: paired bootstrap over test images, "
-             f"all seeds, 95% interval; profile {prov.get('profile', '?')}, commit {prov.get('commit', '?')}), "
-             f"**{len(by['holds'])} hold**, **{len(by['not shown'])} are not shown** and "
-             f"**{len(by['contradicted'])} are contradicted**."]
+    are = (lambda n: f"{n} holds" if n == 1 else f"{n} hold")
+    lines = [f"Of {tested} tested claims (the paper's orderings and its stated goal of unambiguous instructions; "
+             f"`{table_path}`: paired bootstrap over test images, all seeds, 95% interval; profile "
+             f"{prov.get('profile', '?')}, commit {prov.get('commit', '?')}), **{are(len(by['holds']))}**, "
+             f"**{len(by['not shown'])} {'is' if len(by['not shown']) == 1 else 'are'} not shown** and "
+             f"**{len(by['contradicted'])} {'is' if len(by['contradicted']) == 1 else 'are'} contradicted**."]
     for verdict, word in (("contradicted", "Contradicted"), ("not shown", "Not shown")):
         if by[verdict]:
             lines.append(f"{word}: {'; '.join(by[verdict])}.")
