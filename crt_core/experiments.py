@@ -310,14 +310,42 @@ def _write_json(path: Path, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=True, default=str))
 
 
-def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scorer, progress: bool = True
-            ) -> dict[str, Any]:
-    """Train, then evaluate on the test split, one run; a finished run is read back instead."""
+def write_predictions(path: Path, predictions: dict[str, str], scenes: list[Scene],
+                      extra: dict[str, dict[str, str]] | None = None) -> None:
+    """``predictions.jsonl`` (read by :func:`load_predictions`), via a .tmp file: per key (sorted) its bin, the
+    sentence, ``extra`` columns ({column: {key: value}}) and the references."""
+    gold = destination_gold(scenes)
+    refs = {ref_key(s.image_file, i): o.instructions for s in scenes for i, o in enumerate(s.objects)}
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        for key, sentence in sorted(predictions.items()):
+            row = {"key": key, "dest_box": gold[key], "prediction": sentence,
+                   **{name: col[key] for name, col in (extra or {}).items()}, "references": refs[key]}
+            f.write(json.dumps(row, ensure_ascii=False) + "\n")
+    tmp.replace(path)
+
+
+def output_scores(predictions: dict[str, str], scenes: list[Scene], scorer) -> dict[str, Any]:
+    """What a run's ``metrics.json`` and a reranked run's ``rerank/metrics.json`` carry beside the object-unit
+    metrics: instruction unit, target checks, unique identification, destination parser, diagnostics."""
     from .evaluation.destination import destination_accuracy
-    from .evaluation.diagnostics import collapse_warning, output_diagnostics
+    from .evaluation.diagnostics import output_diagnostics
     from .evaluation.identification import identification_scores
     from .evaluation.target_check import target_check_scores
     from .evaluation.units import score_in_unit
+
+    refs = {ref_key(s.image_file, i): o.instructions for s in scenes for i, o in enumerate(s.objects)}
+    dest = destination_accuracy(predictions, destination_gold(scenes))
+    return {"instruction_unit": score_in_unit(predictions, refs, "instruction", scorer.score),
+            **target_check_scores(predictions, scenes), **identification_scores(predictions, scenes),
+            "dest_accuracy": 100.0 * dest["accuracy"], "dest_coverage": 100.0 * dest["coverage"],
+            **output_diagnostics(predictions)}
+
+
+def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scorer, progress: bool = True
+            ) -> dict[str, Any]:
+    """Train, then evaluate on the test split, one run; a finished run is read back instead."""
+    from .evaluation.diagnostics import collapse_warning
     from .training import evaluate_run, train_run
 
     run_dir = Path(results_dir) / spec.run_id(profile.name)
@@ -332,26 +360,15 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     train_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     ev = evaluate_run(run_dir, "test", data=data, score_fn=scorer.score, write=False)
-    gold = destination_gold(data.test)
-    dest = destination_accuracy(ev["predictions"], gold)
-    refs = {ref_key(s.image_file, i): o.instructions for s in data.test for i, o in enumerate(s.objects)}
-    with open(run_dir / "predictions.jsonl.tmp", "w", encoding="utf-8") as f:
-        for key, sentence in sorted(ev["predictions"].items()):
-            f.write(json.dumps({"key": key, "dest_box": gold[key], "prediction": sentence,
-                                "references": refs[key]}, ensure_ascii=False) + "\n")
-    (run_dir / "predictions.jsonl.tmp").replace(run_dir / "predictions.jsonl")
+    write_predictions(run_dir / "predictions.jsonl", ev["predictions"], data.test)
     metrics = dict(ev["metrics"], unit="object", samples=ev["samples"])
-    metrics["instruction_unit"] = score_in_unit(ev["predictions"], refs, "instruction", scorer.score)
-    metrics.update(target_check_scores(ev["predictions"], data.test))
-    metrics.update(identification_scores(ev["predictions"], data.test))
+    metrics.update(output_scores(ev["predictions"], data.test, scorer))
     metrics.update({"spice_status": ev["spice_status"], "selection_metric": ev.get("selection_metric"),
-                    "dest_accuracy": 100.0 * dest["accuracy"], "dest_coverage": 100.0 * dest["coverage"],
                     "best_step": ev.get("step"), "best_epoch": summary.get("best_epoch"),
                     "stop_reason": summary.get("stop_reason"), "validations": summary.get("validations"),
                     "inputs": summary.get("inputs"), "train_seconds": round(train_s, 2),
                     "eval_seconds": round(time.perf_counter() - t1, 2), "decode": ev["decode"],
                     "train_summary": {k: v for k, v in summary.items() if isinstance(v, (int, float, str))}})
-    metrics.update(output_diagnostics(ev["predictions"]))
     warning = collapse_warning(spec.run_id(profile.name), metrics)
     if warning:
         print(warning, flush=True)

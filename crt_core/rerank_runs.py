@@ -68,12 +68,6 @@ def load_or_train_rerank_listener(profile: Any, data: Any, cfg: Any) -> tuple[An
     return listener, meta, path
 
 
-def _sha256(path: Path) -> str:
-    from .features.backbones import sha256_file
-
-    return sha256_file(path)
-
-
 def _stale(out_file: Path, identity: dict[str, Any]) -> bool:
     """Whether ``RUN/rerank/metrics.json`` is missing or was made with another checkpoint, reranking listener,
     evaluation listener or valid grid."""
@@ -89,13 +83,8 @@ def rerank_run(run_dir: str | Path, data: Any, rerank: tuple[Any, dict[str, Any]
     """Tune on valid, decode and score test (module docstring); read back when done for this checkpoint and
     reranking listener. ``rerank`` = (listener, meta, path); ``evaluation`` = (listener, report)."""
     from .checkpoint import CheckpointError, atomic_write_text
-    from .data.records import ref_key
-    from .evaluation.destination import destination_accuracy
-    from .evaluation.diagnostics import output_diagnostics
-    from .evaluation.identification import identification_scores
-    from .evaluation.target_check import target_check_scores
-    from .evaluation.units import score_in_unit
-    from .experiments import destination_gold
+    from .experiments import output_scores, write_predictions
+    from .features.backbones import sha256_file
     from .paths import display_path
     from .rerank_study import compare_on_test, tune_rerank
     from .training import load_run_model
@@ -108,7 +97,7 @@ def rerank_run(run_dir: str | Path, data: Any, rerank: tuple[Any, dict[str, Any]
     r_listener, r_meta, r_path = rerank
     e_listener, e_report = evaluation
     check_listeners_independent(r_meta, e_report)
-    ckpt_sha, listener_sha = _sha256(ckpt_path), _sha256(r_path)
+    ckpt_sha, listener_sha = sha256_file(ckpt_path), sha256_file(r_path)
     identity = {"checkpoint_sha256": ckpt_sha, "rerank_listener_sha256": listener_sha,
                 "evaluation_listener": {"config": e_report.get("config"), "vocab_sha": e_report.get("vocab_sha"),
                                         "train_examples": e_report.get("train_examples")},
@@ -125,18 +114,11 @@ def rerank_run(run_dir: str | Path, data: Any, rerank: tuple[Any, dict[str, Any]
     cmp = compare_on_test(model, data, r_listener, e_listener, chosen, plain_beam=profile.decode.beam_size,
                           max_len=profile.decode.max_len, device=device, score_fn=scorer.score)
     preds = cmp["predictions"]["reranked"]
-    refs = {ref_key(s.image_file, i): o.instructions for s in data.test for i, o in enumerate(s.objects)}
-    gold = destination_gold(data.test)
     plain, reranked = cmp["plain beam"], cmp["reranked"]
     metrics: dict[str, Any] = {k: v for k, v in reranked.items() if k not in ("examples", "seconds")
                                and not k.startswith("eval_listener")}
     metrics.update(unit="object", samples=cmp["n"])
-    metrics["instruction_unit"] = score_in_unit(preds, refs, "instruction", scorer.score)
-    metrics.update(target_check_scores(preds, data.test))
-    metrics.update(identification_scores(preds, data.test))
-    dest = destination_accuracy(preds, gold)
-    metrics.update(dest_accuracy=100.0 * dest["accuracy"], dest_coverage=100.0 * dest["coverage"])
-    metrics.update(output_diagnostics(preds))
+    metrics.update(output_scores(preds, data.test, scorer))
     metrics.update(listener_target_accuracy=reranked["eval_listener_target_accuracy"],
                    listener_dest_accuracy=reranked["eval_listener_dest_accuracy"],
                    listener_both_accuracy=reranked["eval_listener_both_accuracy"])
@@ -158,9 +140,7 @@ def rerank_run(run_dir: str | Path, data: Any, rerank: tuple[Any, dict[str, Any]
     metrics = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in metrics.items()
                if v is not None or k == "SPICE"}
     out_dir.mkdir(parents=True, exist_ok=True)
-    lines = [json.dumps({"key": k, "dest_box": gold[k], "prediction": preds[k], "plain": cmp["predictions"]
-                         ["plain beam"][k], "references": refs[k]}, ensure_ascii=False) for k in sorted(preds)]
-    atomic_write_text(out_dir / "predictions.jsonl", "\n".join(lines) + "\n")
+    write_predictions(out_dir / "predictions.jsonl", preds, data.test, extra={"plain": cmp["predictions"]["plain beam"]})
     atomic_write_text(out_dir / "metrics.json", json.dumps(metrics, indent=1, sort_keys=True, default=str))
     return metrics
 
@@ -211,6 +191,16 @@ def rerank_grid(profile: Any, data: Any, run_ids: Sequence[str], results_dir: st
     return rerank_summary(load_rerank_results(results_dir, profile.name))
 
 
+def _run_of(metrics_file: Path) -> dict[str, Any]:
+    """The run.json beside a ``RUN/rerank/metrics.json`` (a clear error when it is missing)."""
+    from .experiments import read_json
+
+    run_file = metrics_file.parent.parent / "run.json"
+    if not run_file.is_file():
+        raise FileNotFoundError(f"{run_file}: missing beside {metrics_file}")
+    return read_json(run_file)
+
+
 def load_rerank_results(results_dir: str | Path, profile: str | None = None) -> pd.DataFrame:
     """One row per reranked run, shaped like :func:`.experiments.load_results` (method, condition, seed and every
     number of ``RUN/rerank/metrics.json``, ``<metric>@instruction`` columns included)."""
@@ -218,10 +208,14 @@ def load_rerank_results(results_dir: str | Path, profile: str | None = None) -> 
 
     rows = []
     for metrics_file in sorted(Path(results_dir).glob(f"*/{RERANK_DIR}/metrics.json")):
-        run = read_json(metrics_file.parent.parent / "run.json")
+        run = _run_of(metrics_file)
         if profile is not None and run.get("profile") != profile:
             continue
         metrics = read_json(metrics_file)
+        for field in ("rerank", "unique_identification_gain"):
+            if not isinstance(metrics.get(field), dict):
+                raise ValueError(f"{metrics_file}: field {field!r} is missing or not an object (written by "
+                                 f"rerank_runs.rerank_run; delete the folder to rerank the run)")
         row = {"run_id": metrics_file.parent.parent.name, "profile": run.get("profile"),
                "method": run.get("method"), "condition": run.get("condition"), "seed": run.get("seed"),
                "K": metrics["rerank"]["rerank_candidates"], "lambda": metrics["rerank"]["rerank_lambda"]}
@@ -254,7 +248,7 @@ def pooled_identification_hits(results_dir: str | Path, profile: str, method: st
     pla: dict[str, list[float]] = {}
     seeds = 0
     for metrics_file in sorted(Path(results_dir).glob(f"*/{RERANK_DIR}/metrics.json")):
-        run = read_json(metrics_file.parent.parent / "run.json")
+        run = _run_of(metrics_file)
         if run.get("profile") != profile or run.get("method") != method or run.get("condition") != "g":
             continue
         hits = (read_json(metrics_file).get("unique_identification_gain") or {}).get("hits")

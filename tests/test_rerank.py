@@ -222,3 +222,19 @@ def test_rerank_run_scores_writes_reads_back_and_fills_the_tables(smoke_crt_run,
     else:
         assert claim.verdict == "no data"
     assert set(KS) == {3, 5, 8} and 0.0 in LAMBDAS
+
+
+def test_load_rerank_results_names_the_file_and_field_of_bad_input(tmp_path):
+    import json
+
+    from crt_core.rerank_runs import load_rerank_results
+
+    folder = tmp_path / "smoke_crt_g_s0" / "rerank"
+    folder.mkdir(parents=True)
+    (folder / "metrics.json").write_text(json.dumps({"BLEU4": 1.0}))
+    with pytest.raises(FileNotFoundError, match="run.json: missing beside"):
+        load_rerank_results(tmp_path, "smoke")
+    (tmp_path / "smoke_crt_g_s0" / "run.json").write_text(json.dumps({"profile": "smoke", "method": "crt",
+                                                                       "condition": "g", "seed": 0}))
+    with pytest.raises(ValueError, match=r"metrics\.json: field 'rerank' is missing"):
+        load_rerank_results(tmp_path, "smoke")
