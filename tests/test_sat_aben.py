@@ -332,9 +332,11 @@ def _aben_reference_logits(model: ABEN, batch: FeatureBatch, tokens: torch.Tenso
 @pytest.mark.parametrize("box_inputs", [False, True])
 def test_aben_fast_path_equals_the_written_out_reference(box_inputs):
     """The fast attention branch (no (B, L, V) word maps) and the gain on the decoder's weights (no modulated
-    map) give the reference's logits, branch scores and gradients."""
+    map) give the reference's logits, branch scores and gradients, at every real (non-PAD) input position:
+    positions after a sentence's end predict nothing (AttentionLSTMCore.teacher_forced freezes their state)."""
     model = build("aben", aben_box_inputs=box_inputs)
     batch, tokens = make_batch(3), make_tokens(3, 7)
+    real = tokens != PAD_ID
     grads = []
     for path in ("fast", "reference"):
         model.zero_grad()
@@ -343,6 +345,7 @@ def test_aben_fast_path_equals_the_written_out_reference(box_inputs):
             logits, bow = model.decode_prefix(state, tokens), state["bow_logits"]
         else:
             logits, bow = _aben_reference_logits(model, batch, tokens)
+        logits = logits[real]
         (logits.square().mean() + bow.sigmoid().sum()).backward()
         grads.append({n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None})
         if path == "fast":
@@ -352,3 +355,47 @@ def test_aben_fast_path_equals_the_written_out_reference(box_inputs):
     assert grads[0].keys() == grads[1].keys()
     for name in grads[0]:
         assert torch.allclose(grads[0][name], grads[1][name], atol=1e-5, rtol=1e-4), name
+
+
+@pytest.mark.parametrize("method", ["sat", "aben"])
+@pytest.mark.parametrize("deep_output", [True, False])
+def test_teacher_forced_fast_path_equals_step_by_step_reference(method, deep_output):
+    """decode_prefix (AttentionLSTMCore.teacher_forced: hoisted input/output layers, rows sorted by length,
+    deferred weight gradients) == stepwise_prefix (AttentionLSTMCore.step at every position): the logits and α
+    at every real position, the caption + auxiliary loss and every parameter's gradient, in float64."""
+    from crt_core.models.lstm_attention import stepwise_prefix
+    from crt_core.training.objective import caption_loss
+
+    model = build(method, deep_output=deep_output).double()
+    batch, seq = make_batch(5, seed=3, dtype=torch.float64), make_tokens(5, 9, seed=3)
+    seq = seq[torch.tensor([2, 0, 4, 1, 3])]                 # lengths unsorted, so the sort and its undo matter
+    tokens_in, tokens_out = seq[:, :-1], seq[:, 1:]
+    real = tokens_in != PAD_ID
+    results = []
+    for fast in (True, False):
+        model.zero_grad()
+        state = model.encode(batch)
+        if fast:
+            logits = model.decode_prefix(state, tokens_in)
+            alphas = state["aux"]["alphas"] if method == "sat" else None
+        else:
+            extra = {"extra": state["target_code"], "cell_gain": state["cell_gain"]} if method == "aben" else {}
+            logits, alphas = stepwise_prefix(model.core, tokens_in, state["h0"], state["c0"], state["feats"],
+                                             state["feats_proj"], **extra)
+            if method == "sat":
+                state["aux"] = {"alphas": alphas, "step_mask": real}
+            else:
+                state["aux"] = {"bow_target": bag_of_words(tokens_in, VOCAB)}
+        loss = caption_loss(logits.double(), tokens_out) + model.aux_loss(state)
+        loss.backward()
+        grads = {name: p.grad.clone() for name, p in model.named_parameters() if p.grad is not None}
+        results.append((logits[real].detach(), None if alphas is None else alphas[real].detach(), loss.detach(), grads))
+    (fast_logits, fast_alpha, fast_loss, fast_grads), (ref_logits, ref_alpha, ref_loss, ref_grads) = results
+    torch.testing.assert_close(fast_logits, ref_logits, rtol=0, atol=1e-12)
+    if method == "sat":
+        torch.testing.assert_close(fast_alpha, ref_alpha, rtol=0, atol=1e-12)
+    # caption_loss computes its softmax in float32, so the loss and gradients agree to float32 rounding
+    torch.testing.assert_close(fast_loss, ref_loss, rtol=1e-6, atol=1e-6)
+    assert set(fast_grads) == set(ref_grads)
+    for name in ref_grads:
+        torch.testing.assert_close(fast_grads[name], ref_grads[name], rtol=1e-5, atol=1e-6, msg=name)

@@ -207,15 +207,13 @@ class ABEN(CaptionModel):
         return logits, {"h": h, "c": c, "attention": alpha}
 
     def decode_prefix(self, state: dict[str, Any], tokens: Tensor) -> Tensor:
-        """tokens (B, T) → logits (B, T, V); stores the bag-of-words target in ``state["aux"]``."""
+        """tokens (B, T) → logits (B, T, V) by the teacher-forced fast path (``AttentionLSTMCore.teacher_forced``,
+        equal to ``decode_step`` at every position); stores the bag-of-words target in ``state["aux"]``."""
         check_tokens(tokens, self.config.vocab_size)
-        cache = None
-        logits = []
-        for t in range(tokens.shape[1]):
-            step_logits, cache = self.decode_step(tokens[:, t], t, state, cache)
-            logits.append(step_logits)
+        logits, _ = self.core.teacher_forced(tokens, state["h0"], state["c0"], state["feats"], state["feats_proj"],
+                                             extra=state["target_code"], cell_gain=state["cell_gain"])
         state["aux"] = {"bow_target": bag_of_words(tokens, self.config.vocab_size)}
-        return torch.stack(logits, dim=1)
+        return logits
 
     def aux_loss(self, state: dict[str, Any]) -> Tensor:
         """The attention-branch loss (module docstring) for the last ``decode_prefix`` on this state."""

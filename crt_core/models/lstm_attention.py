@@ -21,6 +21,7 @@ the cached path (``decode_step``) and the reference path (``decode_prefix``) run
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..tokens import PAD_ID
@@ -139,6 +140,117 @@ class AttentionLSTMCore(nn.Module):
         return logits, h, c, alpha
 
 
+    def teacher_forced(self, tokens: Tensor, h0: Tensor, c0: Tensor, feats: Tensor, feats_proj: Tensor,
+                       extra: Tensor | None = None, cell_gain: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """The training fast path: every position of a teacher-forced batch at once, the same values as
+        :meth:`step` run over the positions (:func:`stepwise_prefix`, the reference; ``tests/test_sat_aben.py``
+        pins logits, α and gradients).
+
+        tokens (B, T) long, right-padded with PAD; the other arguments as in :meth:`step`. Returns logits
+        (B, T, V) and α (B, T, L). What it does differently, none of which changes a value that is read:
+
+        - Only the recurrence stays in the time loop. The embeddings, their share of the LSTM input projection
+          (and ABEN's constant target code's share) are computed for all positions before it, and the output
+          layer (eq. 7) for all positions after it, each as one large matrix product.
+        - Rows are sorted by length once, so that step t runs only the rows still inside their sentence, a
+          prefix slice. Positions after a row's last real token (trailing PAD inputs) predict nothing and the
+          loss ignores them: their state is frozen, their α is 0.
+        - The LSTM's context and recurrent weight gradients are summed by one matrix product over all steps
+          (:class:`DeferredWeightGrad`) instead of one small product per step.
+        """
+        b, t_len = tokens.shape
+        steps = ((tokens != PAD_ID).long() * torch.arange(1, t_len + 1, device=tokens.device)).amax(dim=1)  # (B,)
+        order = torch.argsort(steps, descending=True, stable=True)                 # (B,) longest first
+        active = [int(n) for n in (steps[order].unsqueeze(0) > torch.arange(t_len, device=tokens.device)
+                                  .unsqueeze(1)).sum(dim=1)]                       # rows still running, per t
+        tokens, h, c, feats, feats_proj = (x.index_select(0, order) for x in (tokens, h0, c0, feats, feats_proj))
+        extra = None if extra is None else extra.index_select(0, order)
+        cell_gain = None if cell_gain is None else cell_gain.index_select(0, order)
+        e_dim, d_dim = self.embed.embedding_dim, feats.shape[-1]
+        w_ih = self.lstm.weight_ih                                                 # (4H, E + D + X)
+        emb = self.embed(tokens)                                                   # (B, T, E)
+        gates_in = F.linear(emb, w_ih[:, :e_dim], self.lstm.bias_ih + self.lstm.bias_hh)  # (B, T, 4H)
+        if extra is not None:
+            gates_in = gates_in + F.linear(extra, w_ih[:, e_dim + d_dim:]).unsqueeze(1)
+        w_ctx = DeferredWeightGrad(w_ih[:, e_dim:e_dim + d_dim])                   # (4H, D)
+        w_hh = DeferredWeightGrad(self.lstm.weight_hh)                             # (4H, H)
+        hs, contexts, alphas = [], [], []
+        for t in range(t_len):
+            n = active[t]
+            if n == 0:                                                             # every row has ended
+                hs.append(h), contexts.append(feats.new_zeros(b, d_dim)), alphas.append(feats.new_zeros(b, feats.shape[1]))
+                continue
+            # a slice's backward zero-fills the whole (B, L, A) gradient: slice only once rows have ended
+            rows = (lambda x: x) if n == b else (lambda x: x[:n])
+            h_run, c_run = rows(h), rows(c)                                        # (n, H)
+            alpha = soft_attention(rows(feats_proj), self.att_hidden(h_run), self.att_score)  # (n, L)
+            beta = torch.sigmoid(self.gate(h_run))                                 # (n, 1)
+            weights = alpha if cell_gain is None else alpha * rows(cell_gain)
+            context = gated_context(rows(feats), weights, beta)                    # (n, D)
+            gates = gates_in[:n, t] + w_ctx(context) + w_hh(h_run)                 # (n, 4H), LSTMCell's i f g o
+            i, f, g, o = gates.chunk(4, dim=1)
+            c_new = torch.sigmoid(f) * c_run + torch.sigmoid(i) * torch.tanh(g)
+            h_new = torch.sigmoid(o) * torch.tanh(c_new)
+            h, c = (h_new, c_new) if n == b else (torch.cat([h_new, h[n:]]), torch.cat([c_new, c[n:]]))  # ended: frozen
+            hs.append(h)
+            contexts.append(F.pad(context, (0, 0, 0, b - n)))                      # (B, D)
+            alphas.append(F.pad(alpha, (0, 0, 0, b - n)))                          # (B, L)
+        h_all, context_all = torch.stack(hs, dim=1), torch.stack(contexts, dim=1)  # (B, T, H), (B, T, D)
+        if self.use_deep_output:
+            pre = deep_output(emb, self.out_hidden(h_all), self.out_context(context_all))  # (B, T, E)
+        else:
+            pre = h_all
+        logits = self.out_vocab(self.dropout(pre))                                 # (B, T, V)
+        restore = torch.argsort(order)
+        return logits.index_select(0, restore), torch.stack(alphas, dim=1).index_select(0, restore)
+
+
+class DeferredWeightGrad:
+    """``x @ W^T`` for the steps of a recurrence, with W's gradient summed once, as one (4H, Σn) × (Σn, D)
+    product when the first step's backward runs (the last to run: every later step depends on it), instead of
+    a small product and an accumulation per step. Inputs' gradients are as usual. Exact up to float rounding."""
+
+    def __init__(self, weight: Tensor) -> None:
+        self.weight, self.tape, self.calls = weight, [], 0
+
+    def __call__(self, x: Tensor) -> Tensor:
+        self.calls += 1
+        return _DeferredLinear.apply(x, self.weight, self, self.calls == 1)
+
+
+class _DeferredLinear(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x: Tensor, weight: Tensor, owner: DeferredWeightGrad, first: bool) -> Tensor:
+        ctx.save_for_backward(x, weight)
+        ctx.owner, ctx.first = owner, first
+        return x @ weight.t().to(x.dtype)
+
+    @staticmethod
+    def backward(ctx, grad_out: Tensor):
+        x, weight = ctx.saved_tensors
+        grad_x = (grad_out @ weight.to(grad_out.dtype)).to(x.dtype) if ctx.needs_input_grad[0] else None
+        ctx.owner.tape.append((grad_out, x))
+        grad_w = None
+        if ctx.first and ctx.needs_input_grad[1]:
+            grads, inputs = zip(*ctx.owner.tape)
+            grad_w = (torch.cat(grads).t().float() @ torch.cat(inputs).float()).to(weight.dtype)  # (4H, D)
+            ctx.owner.tape.clear()
+        return grad_x, grad_w, None, None
+
+
+def stepwise_prefix(core: AttentionLSTMCore, tokens: Tensor, h: Tensor, c: Tensor, feats: Tensor,
+                    feats_proj: Tensor, extra: Tensor | None = None,
+                    cell_gain: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    """The reference for :meth:`AttentionLSTMCore.teacher_forced`: :meth:`AttentionLSTMCore.step` at every
+    position, as decoding runs it. tokens (B, T) → logits (B, T, V), α (B, T, L)."""
+    logits, alphas = [], []
+    for t in range(tokens.shape[1]):
+        step_logits, h, c, alpha = core.step(tokens[:, t], h, c, feats, feats_proj, extra=extra, cell_gain=cell_gain)
+        logits.append(step_logits)
+        alphas.append(alpha)
+    return torch.stack(logits, dim=1), torch.stack(alphas, dim=1)
+
+
 def check_tokens(tokens: Tensor, vocab_size: int, name: str = "tokens") -> None:
     """Token ids must be a (B, T) long tensor within [0, V)."""
     if tokens.dim() != 2 or tokens.dtype != torch.long:
@@ -168,4 +280,4 @@ def masked_steps(tokens: Tensor) -> Tensor:
 
 
 __all__ = ["soft_attention", "gated_context", "deep_output", "doubly_stochastic_penalty", "InitialState",
-           "AttentionLSTMCore", "check_tokens", "check_grid", "masked_steps"]
+           "AttentionLSTMCore", "DeferredWeightGrad", "stepwise_prefix", "check_tokens", "check_grid", "masked_steps"]

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import torch
 from torch import Tensor
 
 from ..config import ModelConfig
@@ -58,16 +57,12 @@ class SAT(CaptionModel):
         return logits, {"h": h, "c": c, "attention": alpha}
 
     def decode_prefix(self, state: dict[str, Any], tokens: Tensor) -> Tensor:
-        """tokens (B, T) → logits (B, T, V); also stores α (B, T, L) and the step mask in ``state["aux"]``."""
+        """tokens (B, T) → logits (B, T, V) by the teacher-forced fast path (``AttentionLSTMCore.teacher_forced``,
+        equal to ``decode_step`` at every position); also stores α (B, T, L) and the step mask in ``state["aux"]``."""
         check_tokens(tokens, self.config.vocab_size)
-        cache = None
-        logits, alphas = [], []
-        for t in range(tokens.shape[1]):
-            step_logits, cache = self.decode_step(tokens[:, t], t, state, cache)
-            logits.append(step_logits)
-            alphas.append(cache["attention"])
-        state["aux"] = {"alphas": torch.stack(alphas, dim=1), "step_mask": masked_steps(tokens)}
-        return torch.stack(logits, dim=1)
+        logits, alphas = self.core.teacher_forced(tokens, state["h0"], state["c0"], state["feats"], state["feats_proj"])
+        state["aux"] = {"alphas": alphas, "step_mask": masked_steps(tokens)}
+        return logits
 
     def aux_loss(self, state: dict[str, Any]) -> Tensor:
         """λ mean_i (1 − Σ_t α_ti)^2 (Xu eq. 14, mean over cells) over the last ``decode_prefix`` on this state."""
