@@ -41,6 +41,7 @@ import torch
 from torch import Tensor
 from tqdm.auto import tqdm
 
+from ..allocator import pad_heap_top
 from ..config import DataConfig, FeatureConfig
 from ..data.bins import BINS_FILE, load_bin_layout
 from ..data.records import DEST_CODES, BBox, Sample, Scene
@@ -278,6 +279,7 @@ def build_feature_store(scenes: Sequence[Scene], data_dir: str | Path, feat_cfg:
     """Extract every image's features (no cache). ``detections``: :func:`scene_detections`, computed here when
     not given."""
     _check_unique(scenes)
+    pad_heap_top()                       # the batches' activations stay in the heap (crt_core.allocator)
     if detections is None:
         detections = scene_detections(scenes, data_dir, data_cfg)
     if backbone is None:
