@@ -210,6 +210,9 @@ def _run_all(quick: bool, device: str, t0: float) -> dict[str, Any]:
 
     result["training_throughput"] = bench_training_throughput(
         repeats={"default": 1, "paper": 1} if quick else {"default": 5, "paper": 2}, device=device)
+    from .bench_train import bench_lstm_fast_path
+
+    result["lstm_fast_path"] = bench_lstm_fast_path(repeats=1 if quick else 5, device=device)
     result["total_s"] = time.perf_counter() - t0
     return result
 
@@ -255,5 +258,9 @@ def format_benchmarks(d: dict[str, Any]) -> str:
         from .bench_train import format_training_throughput
 
         lines.extend(format_training_throughput(d["training_throughput"]))
+    if "lstm_fast_path" in d:
+        from .bench_train import format_lstm_fast_path
+
+        lines.extend(format_lstm_fast_path(d["lstm_fast_path"]))
     lines.append(f"total {d['total_s']:.1f} s")
     return "\n".join(lines)

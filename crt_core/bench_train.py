@@ -86,3 +86,57 @@ def format_training_throughput(d: dict[str, Any]) -> list[str]:
                          f"({r['fp32_ms_per_step']:.0f} | {r['bf16_ms_per_step']:.0f} ms/step, bf16 "
                          f"{r['bf16_speedup']:.2f}×)")
     return lines
+
+
+def bench_lstm_fast_path(methods: tuple[str, ...] = ("sat", "aben"), profile_name: str = "default",
+                         repeats: int = 5, device: str = "cpu", grid: tuple[int, int] = (14, 14),
+                         seq_len: int = 20) -> dict[str, Any]:
+    """SAT/ABEN training step (fwd + bwd + Adam) with ``decode_prefix``'s teacher-forced fast path beside the
+    step-by-step reference (``lstm_attention.stepwise_prefix``), interleaved in one run. Sentence lengths vary
+    from half to all of ``seq_len`` (trailing PAD), as batches of real instructions do."""
+    from .models.lstm_attention import stepwise_prefix
+    from .tokens import PAD_ID
+
+    dev = torch.device(device)
+    profile = get_profile(profile_name)
+    batch_size = profile.train.batch_size
+    rows: dict[str, Any] = {}
+    for method in methods:
+        config = dataclasses.replace(profile.model, method=method, vocab_size=VOCAB)
+        torch.manual_seed(0)
+        model = build_model(config).to(dev).train()
+        opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+        feats, tok_in, tok_out = _batch(batch_size, config.max_regions, config.feat_dim, grid, dev, seq_len)
+        lengths = torch.linspace(seq_len // 2, seq_len, batch_size).long()            # (B,)
+        pad = torch.arange(seq_len)[None, :] >= lengths[:, None]                        # (B, T)
+        tok_in, tok_out = tok_in.masked_fill(pad.to(dev), PAD_ID), tok_out.masked_fill(pad.to(dev), PAD_ID)
+
+        def step(fast: bool) -> None:
+            state = model.encode(feats)
+            if fast:
+                logits = model.decode_prefix(state, tok_in)
+            else:
+                extra = ({"extra": state["target_code"], "cell_gain": state["cell_gain"]} if method == "aben"
+                         else {})
+                logits, _ = stepwise_prefix(model.core, tok_in, state["h0"], state["c0"], state["feats"],
+                                            state["feats_proj"], **extra)
+            loss = caption_loss(logits, tok_out)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+
+        times = interleaved_times({"fast": lambda: step(True), "reference": lambda: step(False)},
+                                  repeats=repeats, warmup=1)
+        rows[method] = {"batch": batch_size, "fast_ms_per_step": 1e3 * times["fast"],
+                        "reference_ms_per_step": 1e3 * times["reference"],
+                        "speedup": times["reference"] / times["fast"]}
+    return {"profile": profile_name, "seq_len": seq_len, "rows": rows}
+
+
+def format_lstm_fast_path(d: dict[str, Any]) -> list[str]:
+    lines = [f"[7] SAT/ABEN teacher-forced fast path vs step-by-step reference, one Adam step, {d['profile']} "
+             f"size, sentences of {d['seq_len'] // 2}-{d['seq_len']} tokens (caption loss only):"]
+    for method, r in d["rows"].items():
+        lines.append(f"    {method:4s} batch {r['batch']}: fast {r['fast_ms_per_step']:.0f} ms, reference "
+                     f"{r['reference_ms_per_step']:.0f} ms → {r['speedup']:.2f}×")
+    return lines
