@@ -148,9 +148,16 @@ class Profile:
 #   ABEN climbs to epoch 4.75 (1, 32, 65, 85 at epochs 1-4). Both are capped at 3 epochs by the 60-minute budget
 #   of `make paper` on 2 cores (issue 10), not by a plateau: their runs stop on the cap (stop_reason "epoch_cap"),
 #   about 15% below CRT's 8-epoch validation score. A machine with more time sets train.epochs higher.
-DEFAULT_CAPS = {"crt": 3, "ort": 2, "sat": 2, "aben": 3}   # epoch caps
-DEFAULT_EVALS_PER_EPOCH = 4.0
-DEFAULT_PATIENCE = 6                                       # validations (1.5 epochs) without a new best
+# - Session 2026-12-17 (results/curves_issue10/session_2026-12-17/, 8 validations per epoch): at the 3-epoch cap
+#   the committed test outputs of ABEN (41-47%) and CRT (c) (42-55%), (e) s1 (49.9%) had fewer than 50% distinct
+#   sentences per test object. Trained longer, CRT (c) s2 reaches 57.0% at a 4-epoch cap (75.7% at 6), (e) s1
+#   70.7% at 6, ABEN s0 65.1% at epoch 3.9: caps 4 for CRT and ABEN. SAT/ABEN pay for it with the teacher-
+#   forced fast path (crt bench [7], 1.3-1.5x per step).
+# - Validating 8x per epoch (the first at epoch 0.125) moves the best checkpoint of every run that picked its first
+#   of 4-per-epoch validations (CRT (a) s0, (b) s0, ORT s1, s2) to a later one: step 183, 183, 183 and 122.
+DEFAULT_CAPS = {"crt": 4, "ort": 2, "sat": 2, "aben": 4}   # epoch caps
+DEFAULT_EVALS_PER_EPOCH = 8.0
+DEFAULT_PATIENCE = 12                                      # validations (1.5 epochs) without a new best
 
 
 def _smoke() -> Profile:

@@ -21,6 +21,8 @@ What a run does (the paper's section V-A and Table I unless said otherwise):
   data order and the position within it, best-so-far, the curves and the partial loss window.
 - Curves go to ``RUN/curves/loss.jsonl`` and ``RUN/curves/valid.jsonl``, rewritten at every checkpoint (so they
   always agree with ``last.pt``); ``RUN/config.json`` says how the run was made, ``RUN/summary.json`` what came out.
+  A validation record holds the step, epoch, selection metric and value, the scores, ``distinct`` (distinct
+  greedy sentences over the valid objects: 1-3 says the checkpoint ignores its input) and the seconds it took.
 
 Devices: ``TrainConfig.device="auto"`` picks CUDA when available, else the CPU. ``TrainConfig.bf16`` turns on
 bf16 autocast (:mod:`.precision`: ``"auto"`` = where the device has native bf16; the run records what was used). On the CPU
@@ -322,7 +324,7 @@ class _Run:
                 raise FloatingPointError(f"validation at step {state.step}: {metric} is {value}")
             record = {"step": state.step, "epoch": round(self.batches.progress(), 6), "samples": state.samples_seen,
                       "selection_metric": metric, "value": value, "scores": finite_scores(result),
-                      "seconds": round(time.perf_counter() - t0, 3)}
+                      "distinct": len(set(candidates.values())), "seconds": round(time.perf_counter() - t0, 3)}
             if value > state.best_value:
                 state.best_value, state.best_step = value, state.step
                 state.best_epoch, state.evals_since_best = record["epoch"], 0
