@@ -4,10 +4,11 @@ By default glibc gives a large freed block at the top of the heap back to the ke
 activations fault the same pages in again, zeroed: the time goes to the kernel, not to the convolutions. With
 ``M_TOP_PAD`` glibc keeps that much spare memory at the heap top instead (``mallopt(3)``).
 
-Measured on this project's 2-core AMD EPYC CPU (AVX2), EfficientNet-Lite0 crops and grid of 3 default images,
-one thread, in one session: default wall 56.5 s (user 10.1 s, sys 24.7 s); 64 MiB 44.3 s (sys 19.9 s); 256 MiB
-34.7 s (sys 15.4 s); **1 GiB 12.1 s (sys 1.1 s)**. The features are bit-identical: only where freed memory goes
-changes. The cost is up to ``top_pad`` bytes of memory that stays with the process after extraction. A
+Measured on this project's 2-core AMD EPYC CPU (AVX2), ``build_feature_store`` on 3 default images (crops and
+grid, EfficientNet-Lite0, one thread), twice each: glibc's default 31.7 / 28.6 s wall (sys 10.9 / 9.6 s), 1 GiB
+**12.4 / 11.6 s (sys 1.4 / 1.0 s)**, bit-identical features (only where freed memory goes changes). Smaller pads,
+set through ``MALLOC_TOP_PAD_`` in an earlier, more loaded run of the same images: 64 MiB 44.3 s (sys 19.9 s),
+256 MiB 34.7 s (sys 15.4 s), 1 GiB 12.1 s (sys 1.1 s). The cost is up to ``top_pad`` bytes of memory that stays with the process after extraction. A
 training step does not gain (SAT and CRT default steps measured within noise of each other, both settings
 interleaved in one process), so only :func:`crt_core.features.cache.build_feature_store` calls it.
 

@@ -94,7 +94,7 @@ def bench_lstm_fast_path(methods: tuple[str, ...] = ("sat", "aben"), profile_nam
     """SAT/ABEN training step (fwd + bwd + Adam) with ``decode_prefix``'s teacher-forced fast path beside the
     step-by-step reference (``lstm_attention.stepwise_prefix``), interleaved in one run. Sentence lengths vary
     from half to all of ``seq_len`` (trailing PAD), as batches of real instructions do."""
-    from .models.lstm_attention import stepwise_prefix
+    from .models.lstm_attention import prefix_inputs, stepwise_prefix
     from .tokens import PAD_ID
 
     dev = torch.device(device)
@@ -116,10 +116,7 @@ def bench_lstm_fast_path(methods: tuple[str, ...] = ("sat", "aben"), profile_nam
             if fast:
                 logits = model.decode_prefix(state, tok_in)
             else:
-                extra = ({"extra": state["target_code"], "cell_gain": state["cell_gain"]} if method == "aben"
-                         else {})
-                logits, _ = stepwise_prefix(model.core, tok_in, state["h0"], state["c0"], state["feats"],
-                                            state["feats_proj"], **extra)
+                logits, _ = stepwise_prefix(model.core, tok_in, **prefix_inputs(state))
             loss = caption_loss(logits, tok_out)
             opt.zero_grad(set_to_none=True)
             loss.backward()

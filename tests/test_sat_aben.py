@@ -363,7 +363,7 @@ def test_teacher_forced_fast_path_equals_step_by_step_reference(method, deep_out
     """decode_prefix (AttentionLSTMCore.teacher_forced: hoisted input/output layers, rows sorted by length,
     deferred weight gradients) == stepwise_prefix (AttentionLSTMCore.step at every position): the logits and α
     at every real position, the caption + auxiliary loss and every parameter's gradient, in float64."""
-    from crt_core.models.lstm_attention import stepwise_prefix
+    from crt_core.models.lstm_attention import prefix_inputs, stepwise_prefix
     from crt_core.training.objective import caption_loss
 
     model = build(method, deep_output=deep_output).double()
@@ -379,9 +379,7 @@ def test_teacher_forced_fast_path_equals_step_by_step_reference(method, deep_out
             logits = model.decode_prefix(state, tokens_in)
             alphas = state["aux"]["alphas"] if method == "sat" else None
         else:
-            extra = {"extra": state["target_code"], "cell_gain": state["cell_gain"]} if method == "aben" else {}
-            logits, alphas = stepwise_prefix(model.core, tokens_in, state["h0"], state["c0"], state["feats"],
-                                             state["feats_proj"], **extra)
+            logits, alphas = stepwise_prefix(model.core, tokens_in, **prefix_inputs(state))
             if method == "sat":
                 state["aux"] = {"alphas": alphas, "step_mask": real}
             else:

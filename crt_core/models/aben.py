@@ -59,7 +59,7 @@ from torch import Tensor, nn
 from ..config import ModelConfig
 from ..tokens import SPECIALS
 from .base import CaptionModel, FeatureBatch
-from .lstm_attention import AttentionLSTMCore, InitialState, check_grid, check_tokens
+from .lstm_attention import AttentionLSTMCore, InitialState, check_grid, check_tokens, prefix_inputs
 
 BOW_BIAS_INIT = -4.0
 
@@ -210,8 +210,7 @@ class ABEN(CaptionModel):
         """tokens (B, T) → logits (B, T, V) by the teacher-forced fast path (``AttentionLSTMCore.teacher_forced``,
         equal to ``decode_step`` at every position); stores the bag-of-words target in ``state["aux"]``."""
         check_tokens(tokens, self.config.vocab_size)
-        logits, _ = self.core.teacher_forced(tokens, state["h0"], state["c0"], state["feats"], state["feats_proj"],
-                                             extra=state["target_code"], cell_gain=state["cell_gain"])
+        logits, _ = self.core.teacher_forced(tokens, **prefix_inputs(state))
         state["aux"] = {"bow_target": bag_of_words(tokens, self.config.vocab_size)}
         return logits
 

@@ -159,10 +159,10 @@ class AttentionLSTMCore(nn.Module):
           (:class:`DeferredWeightGrad`) instead of one small product per step.
         """
         b, t_len = tokens.shape
-        steps = ((tokens != PAD_ID).long() * torch.arange(1, t_len + 1, device=tokens.device)).amax(dim=1)  # (B,)
+        positions = torch.arange(t_len, device=tokens.device)                      # (T,)
+        steps = ((tokens != PAD_ID).long() * (positions + 1)).amax(dim=1)          # (B,) last real position + 1
         order = torch.argsort(steps, descending=True, stable=True)                 # (B,) longest first
-        active = [int(n) for n in (steps[order].unsqueeze(0) > torch.arange(t_len, device=tokens.device)
-                                  .unsqueeze(1)).sum(dim=1)]                       # rows still running, per t
+        active = (steps[order][None, :] > positions[:, None]).sum(dim=1).tolist()  # rows still running, per t
         tokens, h, c, feats, feats_proj = (x.index_select(0, order) for x in (tokens, h0, c0, feats, feats_proj))
         extra = None if extra is None else extra.index_select(0, order)
         cell_gain = None if cell_gain is None else cell_gain.index_select(0, order)
@@ -178,7 +178,9 @@ class AttentionLSTMCore(nn.Module):
         for t in range(t_len):
             n = active[t]
             if n == 0:                                                             # every row has ended
-                hs.append(h), contexts.append(feats.new_zeros(b, d_dim)), alphas.append(feats.new_zeros(b, feats.shape[1]))
+                hs.append(h)
+                contexts.append(feats.new_zeros(b, d_dim))
+                alphas.append(feats.new_zeros(b, feats.shape[1]))
                 continue
             # a slice's backward zero-fills the whole (B, L, A) gradient: slice only once rows have ended
             rows = (lambda x: x) if n == b else (lambda x: x[:n])
@@ -233,16 +235,25 @@ class _DeferredLinear(torch.autograd.Function):
         grad_w = None
         if ctx.first and ctx.needs_input_grad[1]:
             grads, inputs = zip(*ctx.owner.tape)
-            grad_w = (torch.cat(grads).t().float() @ torch.cat(inputs).float()).to(weight.dtype)  # (4H, D)
+            acc = torch.promote_types(grad_out.dtype, torch.float32)              # bf16 sums in float32
+            grad_w = (torch.cat(grads).t().to(acc) @ torch.cat(inputs).to(acc)).to(weight.dtype)  # (4H, D)
             ctx.owner.tape.clear()
         return grad_x, grad_w, None, None
 
 
-def stepwise_prefix(core: AttentionLSTMCore, tokens: Tensor, h: Tensor, c: Tensor, feats: Tensor,
+def prefix_inputs(state: dict) -> dict[str, Tensor]:
+    """The keyword arguments of :meth:`AttentionLSTMCore.teacher_forced` and :func:`stepwise_prefix` from a SAT or
+    ABEN ``encode`` state: h0, c0, feats, feats_proj, plus ABEN's ``target_code`` (as ``extra``) and ``cell_gain``."""
+    return {"h0": state["h0"], "c0": state["c0"], "feats": state["feats"], "feats_proj": state["feats_proj"],
+            "extra": state.get("target_code"), "cell_gain": state.get("cell_gain")}
+
+
+def stepwise_prefix(core: AttentionLSTMCore, tokens: Tensor, h0: Tensor, c0: Tensor, feats: Tensor,
                     feats_proj: Tensor, extra: Tensor | None = None,
                     cell_gain: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """The reference for :meth:`AttentionLSTMCore.teacher_forced`: :meth:`AttentionLSTMCore.step` at every
     position, as decoding runs it. tokens (B, T) → logits (B, T, V), α (B, T, L)."""
+    h, c = h0, c0
     logits, alphas = [], []
     for t in range(tokens.shape[1]):
         step_logits, h, c, alpha = core.step(tokens[:, t], h, c, feats, feats_proj, extra=extra, cell_gain=cell_gain)
@@ -280,4 +291,4 @@ def masked_steps(tokens: Tensor) -> Tensor:
 
 
 __all__ = ["soft_attention", "gated_context", "deep_output", "doubly_stochastic_penalty", "InitialState",
-           "AttentionLSTMCore", "DeferredWeightGrad", "stepwise_prefix", "check_tokens", "check_grid", "masked_steps"]
+           "AttentionLSTMCore", "DeferredWeightGrad", "prefix_inputs", "stepwise_prefix", "check_tokens", "check_grid", "masked_steps"]

@@ -27,7 +27,7 @@ from torch import Tensor
 from ..config import ModelConfig
 from .base import CaptionModel, FeatureBatch
 from .lstm_attention import (AttentionLSTMCore, InitialState, check_grid, check_tokens,
-                             doubly_stochastic_penalty, masked_steps)
+                             doubly_stochastic_penalty, masked_steps, prefix_inputs)
 
 
 class SAT(CaptionModel):
@@ -60,7 +60,7 @@ class SAT(CaptionModel):
         """tokens (B, T) → logits (B, T, V) by the teacher-forced fast path (``AttentionLSTMCore.teacher_forced``,
         equal to ``decode_step`` at every position); also stores α (B, T, L) and the step mask in ``state["aux"]``."""
         check_tokens(tokens, self.config.vocab_size)
-        logits, alphas = self.core.teacher_forced(tokens, state["h0"], state["c0"], state["feats"], state["feats_proj"])
+        logits, alphas = self.core.teacher_forced(tokens, **prefix_inputs(state))
         state["aux"] = {"alphas": alphas, "step_mask": masked_steps(tokens)}
         return logits
 
