@@ -19,8 +19,10 @@ $(STAMP): environment.lock pyproject.toml
 	$(VPY) -m ipykernel install --sys-prefix --name python3 --display-name "Python 3 (crt)" >/dev/null
 	touch $(STAMP)
 
-paper: setup
-	$(VENV)/bin/crt reproduce --profile $(PROFILE)
+# The job times itself from before its setup (results/notebooks/timing.json, the README's timing paragraph).
+paper:
+	@started=$$(date +%s.%N); $(MAKE) --no-print-directory setup && \
+	$(VENV)/bin/crt reproduce --profile $(PROFILE) --job-started $$started
 
 test: setup
 	$(VPY) -m pytest -q tests

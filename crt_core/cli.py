@@ -126,7 +126,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         print(f"# scale report written to {Path(args.report_dir) / 'scale_report.json'} and .md")
         return EXIT_OK
 
-    return run_notebooks(profile=args.profile, only=args.only, out_dir=args.out)
+    return run_notebooks(profile=args.profile, only=args.only, out_dir=args.out, job_started=args.job_started)
 
 
 def cmd_export_model(args: argparse.Namespace) -> int:
@@ -338,6 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
     _profile_arg(p)
     p.add_argument("--only", action="append", default=None, help="run only notebooks whose name contains this")
     p.add_argument("--out", default="results/notebooks", help="where executed copies go")
+    p.add_argument("--job-started", type=float, default=None, metavar="UNIX_TIME",
+                   help="when the whole job started, before its setup (make paper passes it); timing.json and the "
+                        "README then give the setup and the total")
     p.add_argument("--dry-run", action="store_true",
                    help="paper profile only: every stage on synthetic PFN-PIC-sized data, --steps steps a run, "
                         "random ResNet-50 weights; writes a scale report (crt_core/scale.py)")

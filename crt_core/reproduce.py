@@ -64,8 +64,14 @@ def _relative_papermill_paths(path: Path) -> None:
 
 
 def run_notebooks(profile: str = "default", only: list[str] | None = None,
-                  out_dir: str = "results/notebooks", kernel: str = "python3") -> int:
+                  out_dir: str = "results/notebooks", kernel: str = "python3", job_started: float | None = None) -> int:
+    """Run the notebooks in order. The whole job (no ``only``) then exports the default model and writes
+    ``out_dir/timing.json`` (:mod:`crt_core.job_timing`; ``job_started`` is the Unix time before setup, as
+    ``make paper`` passes it); for the default profile into the project's ``results/notebooks`` it also rewrites
+    the README's timing paragraph."""
     import papermill as pm
+
+    from . import job_timing
 
     notebooks = notebook_paths()
     if only:
@@ -75,6 +81,7 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
         return 2
     out = resolve(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    runs_before = job_timing.finished_runs(resolve("results/runs"), profile)
     t_all = time.perf_counter()
     for k, nb in enumerate(notebooks, 1):
         target = out / nb.name
@@ -95,4 +102,12 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
         from .export import export_default_model
 
         export_default_model(profile)
+        from .provenance import git_commit
+
+        timing = job_timing.write_job_timing(out, profile, job_started, time.time(), runs_before, git_commit())
+        print(f"timing: {timing}")
+        if profile == "default" and out.resolve() == (project_root() / "results" / "notebooks").resolve():
+            import json
+
+            job_timing.update_readme_timing(project_root() / "README.md", json.loads(timing.read_text()))
     return 0

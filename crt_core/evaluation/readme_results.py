@@ -66,16 +66,17 @@ def methods_summary(results_dir: str | Path, profile: str) -> str:
     return "\n".join(lines)
 
 
-def update_readme(readme: str | Path, paragraph: str) -> bool:
-    """Replace the text between :data:`BEGIN` and :data:`END` in ``readme`` with ``paragraph``; True when the
-    file changed. ValueError naming the file when the markers are missing or out of order."""
+def update_readme(readme: str | Path, paragraph: str, begin: str = BEGIN, end: str = END) -> bool:
+    """Replace the text between the markers ``begin`` and ``end`` (default :data:`BEGIN`, :data:`END`) in
+    ``readme`` with ``paragraph``; True when the file changed. ValueError naming the file when the markers are
+    missing or out of order."""
     readme = Path(readme)
     text = readme.read_text(encoding="utf-8")
-    start, end = text.find(BEGIN), text.find(END)
-    if start < 0 or end < 0 or end < start:
-        raise ValueError(f"{readme}: needs the markers {BEGIN} and {END} (in this order) around the results "
+    start, stop = text.find(begin), text.find(end)
+    if start < 0 or stop < 0 or stop < start:
+        raise ValueError(f"{readme}: needs the markers {begin} and {end} (in this order) around the generated "
                          "paragraph")
-    new = text[:start + len(BEGIN)] + "\n" + paragraph.strip() + "\n" + text[end:]
+    new = text[:start + len(begin)] + "\n" + paragraph.strip() + "\n" + text[stop:]
     if new == text:
         return False
     tmp = readme.with_name(readme.name + ".tmp")
@@ -84,10 +85,10 @@ def update_readme(readme: str | Path, paragraph: str) -> bool:
     return True
 
 
-def readme_block(readme: str | Path) -> str:
-    """The text now between the markers (stripped), for checking that it matches the claims table."""
+def readme_block(readme: str | Path, begin: str = BEGIN, end: str = END) -> str:
+    """The text now between the markers (stripped), for checking that it matches what generated it."""
     text = Path(readme).read_text(encoding="utf-8")
-    start, end = text.find(BEGIN), text.find(END)
-    if start < 0 or end < start:
-        raise ValueError(f"{readme}: no {BEGIN} ... {END} block")
-    return text[start + len(BEGIN):end].strip()
+    start, stop = text.find(begin), text.find(end)
+    if start < 0 or stop < start:
+        raise ValueError(f"{readme}: no {begin} ... {end} block")
+    return text[start + len(begin):stop].strip()

@@ -1,0 +1,81 @@
+"""The main job's own timing record (crt_core.job_timing) and the README paragraph generated from it."""
+from datetime import datetime, timezone
+
+import nbformat
+import pytest
+
+from crt_core import job_timing
+
+
+def _executed(path, start: float, seconds: float, exception=None):
+    nb = nbformat.v4.new_notebook()
+    iso = lambda t: datetime.fromtimestamp(t, timezone.utc).isoformat()  # noqa: E731
+    nb.metadata["papermill"] = {"duration": seconds, "start_time": iso(start), "end_time": iso(start + seconds),
+                                "exception": exception}
+    nbformat.write(nb, path)
+
+
+def _job(tmp_path, durations=(100.0, 50.0), t0=1_000_000.0, setup=30.0):
+    start = t0 + setup
+    for k, seconds in enumerate(durations, 1):
+        _executed(tmp_path / f"0{k}_nb.ipynb", start, seconds)
+        start += seconds
+    return t0, start          # job start, last notebook's end
+
+
+def test_record_splits_the_job_into_setup_notebooks_and_export(tmp_path):
+    t0, last_end = _job(tmp_path)
+    rec = job_timing.job_timing(tmp_path, "default", job_started=t0, finished=last_end + 5.0, runs_before=0,
+                                commit="abc1234")
+    assert rec["notebooks_seconds"] == 150.0
+    assert rec["setup_seconds"] == 30.0 and rec["export_seconds"] == 5.0 and rec["total_seconds"] == 185.0
+    assert list(rec["notebooks"]) == ["01_nb.ipynb", "02_nb.ipynb"]
+    assert rec["parallel_runs"] == 2 and rec["threads_per_run"] == 1       # the default profile's setting
+    assert rec["machine"]["logical_cores"] >= 1 and rec["machine"]["torch_cpu_capability"]
+
+
+def test_paragraph_says_within_or_over_the_budget_and_whether_runs_were_reused(tmp_path):
+    t0, last_end = _job(tmp_path)
+    rec = job_timing.job_timing(tmp_path, "default", t0, last_end + 5.0, 0, "abc1234")
+    text = job_timing.timing_paragraph(rec)
+    assert "**3.1 min**" in text and "185 s" in text and "setup 30 s" in text and "01 100 s, 02 50 s" in text
+    assert "within the 60-minute budget" in text and "every run trained during the job" in text
+    assert "commit abc1234" in text and "2 runs trained at once, 1 thread each" in text
+
+    over = dict(rec, total_seconds=3600.0 + 390.0, runs_finished_before_start=4)
+    text = job_timing.timing_paragraph(over)
+    assert "**6.5 min over** the 60-minute budget" in text and "4 runs were already finished" in text
+
+
+def test_without_a_job_start_only_the_notebooks_are_timed(tmp_path):
+    _, last_end = _job(tmp_path)
+    rec = job_timing.job_timing(tmp_path, "default", None, last_end, 0, "abc1234")
+    assert rec["total_seconds"] is None and rec["setup_seconds"] is None
+    text = job_timing.timing_paragraph(rec)
+    assert "notebooks of `make paper` took **2.5 min**" in text and "--job-started" in text
+    assert "budget" not in text, "no verdict on the budget without the whole job's time"
+
+
+def test_an_unfinished_notebook_is_an_error_naming_the_file(tmp_path):
+    _executed(tmp_path / "01_ok.ipynb", 0.0, 10.0)
+    _executed(tmp_path / "02_failed.ipynb", 10.0, 3.0, exception=True)
+    with pytest.raises(ValueError, match=r"02_failed\.ipynb.*metadata\.papermill\.duration"):
+        job_timing.notebook_durations(tmp_path)
+    nbformat.write(nbformat.v4.new_notebook(), tmp_path / "02_failed.ipynb")     # never run by papermill
+    with pytest.raises(ValueError, match=r"02_failed\.ipynb"):
+        job_timing.notebook_durations(tmp_path)
+
+
+def test_readme_block_is_rewritten_in_place_and_only_there(tmp_path):
+    t0, last_end = _job(tmp_path)
+    rec = job_timing.job_timing(tmp_path, "default", t0, last_end, 0, "abc1234")
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# T\n\nbefore\n{job_timing.BEGIN}\nold typed text\n{job_timing.END}\nafter\n")
+    assert job_timing.update_readme_timing(readme, rec) is True
+    text = readme.read_text()
+    assert "old typed text" not in text and text.startswith("# T\n\nbefore\n") and text.endswith("after\n")
+    assert job_timing.update_readme_timing(readme, rec) is False, "a second update changes nothing"
+    readme.write_text("# no markers\n")
+    with pytest.raises(ValueError, match="README.md: needs the markers <!-- timing:begin -->"):
+        job_timing.update_readme_timing(readme, rec)
+
