@@ -77,9 +77,10 @@ def _iso(ts: str | None) -> datetime | None:
 
 
 def job_timing(notebooks_dir: str | Path, profile: str, job_started: float | None, finished: float,
-               runs_before: int | None, commit: str) -> dict[str, Any]:
+               runs_before: int | None, commit: str, measured_by: str = "the job itself") -> dict[str, Any]:
     """The record :func:`write_job_timing` saves. ``job_started`` / ``finished`` are Unix times (``job_started``
-    None: not measured, so no setup and no total); ``runs_before`` the finished runs at the job's start."""
+    None: not measured, so no setup and no total); ``runs_before`` the finished runs at the job's start;
+    ``measured_by`` says who took the times (``crt reproduce`` itself, unless a record is assembled afterwards)."""
     from .config import get_profile
 
     notebooks = notebook_durations(notebooks_dir)
@@ -87,7 +88,7 @@ def job_timing(notebooks_dir: str | Path, profile: str, job_started: float | Non
         raise ValueError(f"{notebooks_dir}: no executed notebooks (NN_*.ipynb) to time")
     train = get_profile(profile).train
     record: dict[str, Any] = {
-        "profile": profile, "commit": commit, "notebooks": notebooks,
+        "profile": profile, "commit": commit, "measured_by": measured_by, "notebooks": notebooks,
         "notebooks_seconds": round(sum(n["seconds"] for n in notebooks.values()), 1),
         "setup_seconds": None, "export_seconds": None, "total_seconds": None,
         "runs_finished_before_start": runs_before, "parallel_runs": train.parallel_runs,
@@ -104,9 +105,9 @@ def job_timing(notebooks_dir: str | Path, profile: str, job_started: float | Non
 
 
 def write_job_timing(notebooks_dir: str | Path, profile: str, job_started: float | None, finished: float,
-                     runs_before: int | None, commit: str) -> Path:
+                     runs_before: int | None, commit: str, measured_by: str = "the job itself") -> Path:
     """Save :func:`job_timing` as ``notebooks_dir/timing.json``; returns the path."""
-    record = job_timing(notebooks_dir, profile, job_started, finished, runs_before, commit)
+    record = job_timing(notebooks_dir, profile, job_started, finished, runs_before, commit, measured_by)
     path = Path(notebooks_dir) / TIMING_FILE
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n", encoding="utf-8")
@@ -140,7 +141,8 @@ def timing_paragraph(record: dict[str, Any]) -> str:
              f"notebooks {nbs}",
              f"model export {record['export_seconds']:,.0f} s" if record.get("export_seconds") is not None else None]
     return (f"`make paper` took **{total / 60:.1f} min** ({total:,.0f} s: "
-            f"{'; '.join(p for p in parts if p)}), measured by the job itself ({where}; {runs}; {reused}). "
+            f"{'; '.join(p for p in parts if p)}), measured by {record.get('measured_by', 'the job itself')} "
+            f"({where}; {runs}; {reused}). "
             f"{verdict}")
 
 

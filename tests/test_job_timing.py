@@ -41,6 +41,7 @@ def test_paragraph_says_within_or_over_the_budget_and_whether_runs_were_reused(t
     assert "**3.1 min**" in text and "185 s" in text and "setup 30 s" in text and "01 100 s, 02 50 s" in text
     assert "within the 60-minute budget" in text and "every run trained during the job" in text
     assert "commit abc1234" in text and "2 runs trained at once, 1 thread each" in text
+    assert "measured by the job itself" in text
 
     over = dict(rec, total_seconds=3600.0 + 390.0, runs_finished_before_start=4)
     text = job_timing.timing_paragraph(over)
