@@ -1,10 +1,12 @@
 """The main job's own timing record (crt_core.job_timing) and the README paragraph generated from it."""
+import json
 from datetime import datetime, timezone
 
 import nbformat
 import pytest
 
 from crt_core import job_timing
+from crt_core.paths import project_root
 
 
 def _executed(path, start: float, seconds: float, exception=None):
@@ -80,3 +82,13 @@ def test_readme_block_is_rewritten_in_place_and_only_there(tmp_path):
     with pytest.raises(ValueError, match="README.md: needs the markers <!-- timing:begin -->"):
         job_timing.update_readme_timing(readme, rec)
 
+
+def test_committed_readme_timing_is_generated_from_the_committed_timing_record():
+    """The README's timing sentence is the paragraph of results/notebooks/timing.json, never typed."""
+    from crt_core.evaluation.readme_results import readme_block
+
+    readme = project_root() / "README.md"
+    if job_timing.BEGIN not in readme.read_text(encoding="utf-8"):
+        pytest.fail("README.md has no generated timing block")
+    record = json.loads((project_root() / "results" / "notebooks" / job_timing.TIMING_FILE).read_text())
+    assert readme_block(readme, job_timing.BEGIN, job_timing.END) == job_timing.timing_paragraph(record)
