@@ -25,7 +25,7 @@ paper:
 	$(VENV)/bin/crt reproduce --profile $(PROFILE) --job-started $$started
 
 test: setup
-	$(VPY) -m pytest -q tests
+	$(VPY) -m pytest -q -n auto --dist loadfile tests
 	$(VPY) -m pytest -q --nbval-lax --nbval-current-env -p no:cacheprovider notebooks/ --nbval-kernel-name python3
 
 lab: setup

@@ -1,4 +1,5 @@
 """Shared fixtures: one smoke-profile synthetic dataset per test session (seconds to generate)."""
+import os
 from pathlib import Path
 
 import pytest
@@ -6,6 +7,20 @@ import torch
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_REFERENCE = REPO.parent / "shared" / "reference"
+
+
+def pytest_configure(config):
+    """Under pytest-xdist (``make test`` runs ``-n auto``) every worker is one process per core: one torch
+    thread each, so that workers do not contend for the cores (two threads on one core are many times slower)."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        torch.set_num_threads(1)
+    elif getattr(config.option, "numprocesses", None):
+        # the controller, before any worker starts: the project's smoke dataset (data/synthetic-smoke), which
+        # tests in several files use, is generated once here instead of by two workers at the same time
+        from crt_core.config import get_profile
+        from crt_core.data.prepare import ensure_dataset
+
+        ensure_dataset(get_profile("smoke").data, progress=False)
 
 
 @pytest.fixture(scope="session")
