@@ -18,6 +18,7 @@ so that no timing sentence there is typed by hand.
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 from datetime import datetime
@@ -32,17 +33,28 @@ END = "<!-- timing:end -->"
 
 def notebook_durations(notebooks_dir: str | Path) -> dict[str, dict[str, Any]]:
     """{notebook name: {"seconds", "start", "end"}} from the papermill metadata of the executed copies in
-    ``notebooks_dir``, in name order. ValueError naming the file when a copy has no papermill duration (it
-    was not executed by papermill, or it failed)."""
+    ``notebooks_dir``, in name order. ValueError naming the file and the field when a copy is not a readable
+    notebook, has no finite papermill duration (it was not executed by papermill, or it failed) or an
+    unreadable start or end time."""
     import nbformat
 
     out: dict[str, dict[str, Any]] = {}
     for path in sorted(Path(notebooks_dir).glob("[0-9][0-9]_*.ipynb")):
-        meta = nbformat.read(path, as_version=4).metadata.get("papermill", {})
+        try:
+            meta = nbformat.read(path, as_version=4).metadata.get("papermill", {})
+        except Exception as err:                       # nbformat's NotJSONError, a validation error, ...
+            raise ValueError(f"{path}: not a readable notebook ({type(err).__name__}: {err})") from None
         seconds = meta.get("duration")
-        if not isinstance(seconds, (int, float)) or meta.get("exception"):
-            raise ValueError(f"{path}: field 'metadata.papermill.duration' is missing or the run failed "
-                             f"(exception={meta.get('exception')!r}): not a finished papermill execution")
+        if (isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not math.isfinite(seconds)
+                or seconds < 0 or meta.get("exception")):
+            raise ValueError(f"{path}: field 'metadata.papermill.duration' is {seconds!r} and the run "
+                             f"exception={meta.get('exception')!r}: not a finished papermill execution")
+        for field in ("start_time", "end_time"):
+            try:
+                _iso(meta.get(field))
+            except (TypeError, ValueError):
+                raise ValueError(f"{path}: field 'metadata.papermill.{field}' is {meta.get(field)!r}, not an "
+                                 "ISO time") from None
         out[path.name] = {"seconds": round(float(seconds), 1), "start": meta.get("start_time"),
                           "end": meta.get("end_time")}
     return out
@@ -69,7 +81,7 @@ def finished_runs(results_dir: str | Path, profile: str) -> int:
     """How many of ``profile``'s runs under ``results_dir`` are finished now (``provenance.run_dirs``)."""
     from .provenance import run_dirs
 
-    return len(run_dirs(results_dir, profile)) if Path(results_dir).is_dir() else 0
+    return len(run_dirs(results_dir, profile))
 
 
 def _iso(ts: str | None) -> datetime | None:
@@ -78,7 +90,7 @@ def _iso(ts: str | None) -> datetime | None:
 
 def job_timing(notebooks_dir: str | Path, profile: str, job_started: float | None, finished: float,
                runs_before: int | None, commit: str, measured_by: str = "the job itself") -> dict[str, Any]:
-    """The record :func:`write_job_timing` saves. ``job_started`` / ``finished`` are Unix times (``job_started``
+    """The record that :func:`write_job_timing` saves. ``job_started`` / ``finished`` are Unix times (``job_started``
     None: not measured, so no setup and no total); ``runs_before`` the finished runs at the job's start;
     ``measured_by`` says who took the times (``crt reproduce`` itself, unless a record is assembled afterwards)."""
     from .config import get_profile
@@ -104,14 +116,12 @@ def job_timing(notebooks_dir: str | Path, profile: str, job_started: float | Non
     return record
 
 
-def write_job_timing(notebooks_dir: str | Path, profile: str, job_started: float | None, finished: float,
-                     runs_before: int | None, commit: str, measured_by: str = "the job itself") -> Path:
-    """Save :func:`job_timing` as ``notebooks_dir/timing.json``; returns the path."""
-    record = job_timing(notebooks_dir, profile, job_started, finished, runs_before, commit, measured_by)
+def write_job_timing(notebooks_dir: str | Path, record: dict[str, Any]) -> Path:
+    """Save a :func:`job_timing` record as ``notebooks_dir/timing.json`` (atomically); returns the path."""
+    from .checkpoint import atomic_write_text
+
     path = Path(notebooks_dir) / TIMING_FILE
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    tmp.replace(path)
+    atomic_write_text(path, json.dumps(record, indent=1, sort_keys=True) + "\n")
     return path
 
 
@@ -119,16 +129,17 @@ def timing_paragraph(record: dict[str, Any]) -> str:
     """The README's timing paragraph from a ``timing.json`` record."""
     nbs = ", ".join(f"{name[:2]} {n['seconds']:,.0f} s" for name, n in record["notebooks"].items())
     m = record["machine"]
-    where = (f"commit {record['commit']}, {m['cpu']}, {m['logical_cores']} logical cores, torch "
-             f"{m['torch']} (CPU capability {m['torch_cpu_capability']})" + (f", GPU {m['cuda']}" if m.get("cuda")
-                                                                              else ""))
+    gpu = f", GPU {m['cuda']}" if m.get("cuda") else ""
+    where = (f"commit {record['commit']}, {m['cpu']}, {m['logical_cores']} logical cores, torch {m['torch']} "
+             f"(CPU capability {m['torch_cpu_capability']}){gpu}")
     threads = record.get("threads_per_run")
     per_run = "torch's default threads" if threads is None else f"{threads} thread" + ("s" if threads != 1 else "")
     runs = f"{record['parallel_runs']} runs trained at once, {per_run} each"
     before = record.get("runs_finished_before_start")
     reused = ("every run trained during the job" if before == 0 else
               "finished runs before the start: unknown" if before is None else
-              f"{before} runs were already finished before the start and were reused, so this is not a fresh-clone time")
+              f"{before} runs were already finished before the start and were reused, so this is not a "
+              "fresh-clone time")
     total = record.get("total_seconds")
     if total is None:
         return (f"The notebooks of `make paper` took **{record['notebooks_seconds'] / 60:.1f} min** "
@@ -142,8 +153,7 @@ def timing_paragraph(record: dict[str, Any]) -> str:
              f"model export {record['export_seconds']:,.0f} s" if record.get("export_seconds") is not None else None]
     return (f"`make paper` took **{total / 60:.1f} min** ({total:,.0f} s: "
             f"{'; '.join(p for p in parts if p)}), measured by {record.get('measured_by', 'the job itself')} "
-            f"({where}; {runs}; {reused}). "
-            f"{verdict}")
+            f"({where}; {runs}; {reused}). {verdict}")
 
 
 def update_readme_timing(readme: str | Path, record: dict[str, Any]) -> bool:

@@ -104,10 +104,8 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
         export_default_model(profile)
         from .provenance import git_commit
 
-        timing = job_timing.write_job_timing(out, profile, job_started, time.time(), runs_before, git_commit())
-        print(f"timing: {timing}")
+        record = job_timing.job_timing(out, profile, job_started, time.time(), runs_before, git_commit())
+        print(f"timing: {job_timing.write_job_timing(out, record)}")
         if profile == "default" and out.resolve() == (project_root() / "results" / "notebooks").resolve():
-            import json
-
-            job_timing.update_readme_timing(project_root() / "README.md", json.loads(timing.read_text()))
+            job_timing.update_readme_timing(project_root() / "README.md", record)
     return 0

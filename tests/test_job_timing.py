@@ -67,6 +67,27 @@ def test_an_unfinished_notebook_is_an_error_naming_the_file(tmp_path):
     nbformat.write(nbformat.v4.new_notebook(), tmp_path / "02_failed.ipynb")     # never run by papermill
     with pytest.raises(ValueError, match=r"02_failed\.ipynb"):
         job_timing.notebook_durations(tmp_path)
+    raw = json.loads((tmp_path / "01_ok.ipynb").read_text())
+    raw["metadata"]["papermill"]["duration"] = float("nan")                   # json writes NaN, nbformat would not
+    (tmp_path / "02_failed.ipynb").write_text(json.dumps(raw))                # no NaN reaches the record
+    with pytest.raises(ValueError, match=r"02_failed\.ipynb: field 'metadata\.papermill\.duration' is nan"):
+        job_timing.notebook_durations(tmp_path)
+    _executed(tmp_path / "02_failed.ipynb", 10.0, 3.0)
+    nb = nbformat.read(tmp_path / "02_failed.ipynb", as_version=4)
+    nb.metadata["papermill"]["start_time"] = "yesterday"
+    nbformat.write(nb, tmp_path / "02_failed.ipynb")
+    with pytest.raises(ValueError, match=r"02_failed\.ipynb: field 'metadata\.papermill\.start_time' is 'yesterday'"):
+        job_timing.notebook_durations(tmp_path)
+    (tmp_path / "02_failed.ipynb").write_text("{ torn")
+    with pytest.raises(ValueError, match=r"02_failed\.ipynb: not a readable notebook"):
+        job_timing.notebook_durations(tmp_path)
+
+
+def test_the_record_is_written_and_read_back_unchanged(tmp_path):
+    t0, last_end = _job(tmp_path)
+    rec = job_timing.job_timing(tmp_path, "default", t0, last_end, 0, "abc1234")
+    path = job_timing.write_job_timing(tmp_path, rec)
+    assert path == tmp_path / job_timing.TIMING_FILE and json.loads(path.read_text()) == rec
 
 
 def test_readme_block_is_rewritten_in_place_and_only_there(tmp_path):

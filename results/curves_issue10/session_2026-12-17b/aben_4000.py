@@ -9,6 +9,7 @@ from pathlib import Path
 import torch
 
 from crt_core.config import get_profile
+from crt_core.evaluation.diagnostics import output_diagnostics
 from crt_core.training import evaluate_run, prepare_run_data, train_run
 
 out_dir, seed = Path(sys.argv[1]), int(sys.argv[2])
@@ -21,13 +22,13 @@ t0 = time.perf_counter()
 summary = train_run(profile, "aben", None, seed, run_dir, data=data, progress=False, device="cpu")
 train_s = time.perf_counter() - t0
 result = evaluate_run(run_dir, "test", data=data, device="cpu", write=False)
-preds = result["predictions"]
+diag = output_diagnostics(result["predictions"])
 record = {"seed": seed, "train_seconds": round(train_s, 1), "steps": summary["steps"],
           "train_samples": summary["train_samples"], "best_step": summary["best_step"],
           "best_epoch": summary["best_epoch"], "stop_reason": summary["stop_reason"],
-          "validations": summary["validations"], "test_objects": len(preds),
-          "distinct_sentences": len(set(preds.values())),
-          "distinct_per_object": round(100.0 * len(set(preds.values())) / len(preds), 1),
+          "validations": summary["validations"], "test_objects": diag["test_objects"],
+          "distinct_sentences": diag["distinct_sentences"],
+          "distinct_per_object": round(diag["distinct_per_object"], 1),
           "test_metrics": {k: result["metrics"][k] for k in ("BLEU4", "CIDEr-D", "METEOR", "ROUGE-L")}}
 (out_dir / f"aben4000_s{seed}.json").write_text(json.dumps(record, indent=1) + "\n")
 print(json.dumps(record))
