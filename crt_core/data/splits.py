@@ -120,8 +120,9 @@ def build_splits(data_dir: str | Path, data_cfg: DataConfig, out_dir: str | Path
     }
     out = Path(out_dir) if out_dir is not None else splits_cache_dir(data_dir, data_cfg)
     out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "manifest.json.tmp"
-    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True), encoding="utf-8")
-    tmp.replace(out / "manifest.json")
+    # two run workers may build the same split at once (crt_core.parallel_runs): a temp file of its own each
+    from ..checkpoint import atomic_write_text
+
+    atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=1, sort_keys=True))
     vocab.save(out / "vocab.json")
     return Splits(train=train, valid=valid, test=test, vocab=vocab, manifest=manifest, data_dir=data_dir)

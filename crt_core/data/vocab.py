@@ -98,8 +98,11 @@ class Vocabulary:
         return {"sentences": n, "tokens": n_tok, "oov_rate": n_unk / max(n_tok, 1), "truncated": n_trunc}
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps({"itos": self.itos, "min_freq": self.min_freq, "max_len": self.max_len,
-                                          "counts": self.counts}, indent=0, sort_keys=True), encoding="utf-8")
+        """Atomically (a reader in another process never sees a half-written file)."""
+        from ..checkpoint import atomic_write_text
+
+        atomic_write_text(path, json.dumps({"itos": self.itos, "min_freq": self.min_freq, "max_len": self.max_len,
+                                            "counts": self.counts}, indent=0, sort_keys=True))
 
     @classmethod
     def load(cls, path: str | Path) -> "Vocabulary":
