@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import types
+import typing
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -116,7 +118,7 @@ class TrainConfig:
     checkpoint_every_minutes: float | None = None   # ... and/or every M minutes of training, whichever comes first
     max_steps: int | None = None          # hard cap on optimiser steps (dry runs and GPU checks; None: no cap)
     threads: int | None = None            # torch CPU threads per run (None: torch's default); results depend on it
-    parallel_runs: int = 1                # runs of a grid trained at once, one process each (crt_core.parallel_runs)
+    parallel_runs: int = 1                # runs of a grid trained at once, one process each (crt_core.experiments.parallel_runs)
 
 
 @dataclass
@@ -179,7 +181,7 @@ def _default() -> Profile:
     """The main job on a 2-core CPU. The paper's 59M models do not fit the CPU budget (DESIGN section 2), so the
     models are small; validation 4x per epoch (>= 8 points per run), stop after ``patience`` validations without
     a new best, at most ``epochs[method]`` epochs (DEFAULT_CAPS above, from the committed curves and the budget).
-    Two runs train at once, one torch thread each (crt_core.parallel_runs)."""
+    Two runs train at once, one torch thread each (crt_core.experiments.parallel_runs)."""
     return Profile(
         name="default",
         data=DataConfig(),
@@ -241,15 +243,12 @@ def get_profile(name: str) -> Profile:
 
 def _coerce(item: str, key: str, value: Any, current: Any, hint: Any) -> Any:
     """``value`` (parsed from ``--set``) as the field's type, or ValueError naming the option and the type."""
-    import typing
-
     args = typing.get_args(hint)
     optional = type(None) in args or current is None
     if value is None:
         if optional:
             return None
         raise ValueError(f"--set {item!r}: {key} cannot be null")
-    import types
 
     is_union = typing.get_origin(hint) in (typing.Union, types.UnionType)   # not tuple[int, ...]'s args
     choices = tuple(typing.get_origin(a) or a for a in args if a is not type(None)) if is_union else ()
@@ -292,8 +291,6 @@ def apply_overrides(obj: Any, overrides: list[str]) -> Any:
     fit the field's type (``train.lr=abc`` and ``train.batch_size=1.5`` are errors naming the option); a profile
     is then checked by :func:`validate_profile`.
     """
-    import typing
-
     for item in overrides:
         if "=" not in item:
             raise ValueError(f"--set {item!r}: expected key=value")

@@ -2,7 +2,9 @@
 notebooks (which run inside ``notebooks/``) all see the same ``data/``, ``cache/`` and ``results/``."""
 from __future__ import annotations
 
+import json
 import os
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -64,3 +66,59 @@ def shared_reference_dir() -> Path | None:
     """``../shared/reference`` beside the checkout (developers and CI only), or None."""
     ref = project_root().parent / "shared" / "reference"
     return ref if ref.is_dir() else None
+
+
+def _fsync_dir(folder: Path) -> None:
+    """fsync a directory so the rename itself is durable (no-op where the OS does not allow it)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically: temp file in the same folder, fsync, ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        os.chmod(tmp, 0o644)   # mkstemp makes 0600; a checkpoint is an ordinary file
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    _fsync_dir(path.parent)
+
+
+def read_json(path: str | Path) -> Any:
+    """A JSON file's content; a missing, truncated or non-JSON file raises ValueError naming the file and the
+    line and column (``metrics.json: not valid JSON at line 3, column 1 ...``)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ValueError(f"{path}: file not found") from None
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{path}: not UTF-8 text ({err})") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: line {err.lineno}, column {err.colno}: not valid JSON ({err.msg}); the file is "
+                         f"truncated or corrupt: delete it (and rerun what wrote it)") from None
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))

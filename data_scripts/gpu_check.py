@@ -12,7 +12,7 @@ What runs is the library's own training loop (:func:`crt_core.training.train_run
 under torchrun) on the ``paper`` profile with the synthetic data at 1245 x 982 px
 (:func:`crt_core.config.paper_scale_data`; ``--images`` fewer than 1,180 to keep data generation short: step time
 does not depend on the number of images) and a random-weights ResNet-50 (recorded in the features' provenance).
-The projection uses crt_core.scale's rule (steps per epoch at full size x the method's epoch cap x the measured
+The projection uses crt_core.jobs.scale's rule (steps per epoch at full size x the method's epoch cap x the measured
 seconds per step); it leaves out validation and test decoding, so it is marked "GPU-measured, training only".
 Without torchrun (one GPU) it runs in this process.
 """
@@ -65,8 +65,8 @@ def run_check(args: argparse.Namespace, n_gpus: int) -> int:
     import torch
 
     from crt_core.config import METHODS
-    from crt_core.experiments import RunSpec
-    from crt_core.scale import dry_run_profile, grid_hours, project_run
+    from crt_core.experiments.grid import RunSpec
+    from crt_core.jobs.scale import dry_run_profile, grid_hours, project_run
     from crt_core.training import prepare_run_data, train_run
 
     rank, world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))

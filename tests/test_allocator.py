@@ -1,11 +1,11 @@
-"""crt_core.allocator: the glibc heap top padding that keeps feature extraction out of the kernel."""
+"""crt_core.features.allocator: the glibc heap top padding that keeps feature extraction out of the kernel."""
 from __future__ import annotations
 
 import sys
 
 import pytest
 
-from crt_core import allocator
+from crt_core.features import allocator
 
 
 @pytest.fixture

@@ -11,17 +11,17 @@ import numpy as np
 import pytest
 import torch
 
-from crt_core.evaluation.attention_viz import (Pick, SampleVerdict, encoder_attention, encoder_attention_figure,
-                                               load_predictions, per_sample_cider, pick_examples,
-                                               qualitative_figure, region_labels, token_attention,
-                                               token_attention_figure, verdicts)
-from crt_core.evaluation.explorer import explorer, render_query, sample_batch
-from crt_core.experiments import PredictionsError
+from crt_core.report.attention_viz import (Pick, SampleVerdict, encoder_attention, encoder_attention_figure,
+                                           load_predictions, per_sample_cider, pick_examples, qualitative_figure,
+                                           region_labels, token_attention, token_attention_figure, verdicts)
+from crt_core.report.explorer import explorer, render_query, sample_batch
+from crt_core.evaluation.predictions import PredictionsError
 from crt_core.config import get_profile
 from crt_core.data.bins import quadrant_bins
 from crt_core.data.records import ref_key
 from crt_core.data.vocab import Vocabulary
-from crt_core.features import FeatureStore, ImageFeatures, make_synthetic_scenes
+from crt_core.bench.feature_cache import make_synthetic_scenes
+from crt_core.features import FeatureStore, ImageFeatures
 from crt_core.models import build_model
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET
 

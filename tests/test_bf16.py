@@ -104,7 +104,7 @@ def test_crt_fp32_bf16_loss_parity(streams):
 @pytest.mark.parametrize("method", ["crt", "ort", "sat", "aben"])
 def test_decoding_under_bf16_autocast(method):
     """Validation decodes under the same autocast (train.generate_sentences): greedy and beam must run."""
-    from crt_core.decoding import beam_search, greedy_decode
+    from crt_core.decoding.search import beam_search, greedy_decode
 
     torch.manual_seed(0)
     model = build_model(tiny_config(method)).eval()

@@ -13,12 +13,12 @@ import pandas as pd
 import pytest
 
 from crt_core.evaluation.bootstrap import paired_seeds_bootstrap
-from crt_core.evaluation.claims import claim_rows, metric_claims, table_claims, verdict, verdict_counts
+from crt_core.report.claims import claim_rows, metric_claims, table_claims, verdict, verdict_counts
 from crt_core.evaluation.object_scores import (CACHE_VERSION, OBJECT_SCORES_FILE, bleu_statistics, corpus_bleu4,
                                                metric_statistic, object_vectors, run_object_scores)
-from crt_core.evaluation.readme_results import BEGIN, END, readme_block, results_paragraph, update_readme
-from crt_core.evaluation.table_format import to_latex, to_markdown
-from crt_core.evaluation.tables_methods import per_seed_table, table_ablations, table_methods
+from crt_core.report.readme_results import BEGIN, END, readme_block, results_paragraph, update_readme
+from crt_core.report.table_format import to_latex, to_markdown
+from crt_core.report.tables_methods import per_seed_table, table_ablations, table_methods
 
 CANDS = {"1.png#0": "move the red can to the top left box", "1.png#1": "put the blue cup in the box",
          "2.png#0": "take the white and white bottle", "2.png#1": "a", "3.png#0": "the green marker to the right bin"}
@@ -102,7 +102,7 @@ def runs(tmp_path: Path) -> Path:
 
 
 def _claims(runs: Path):
-    from crt_core.experiments import load_results
+    from crt_core.experiments.results import load_results
 
     df = load_results(runs, "fake")
     prov = {"profile": "default", "commit": "abc1234"}
@@ -234,7 +234,7 @@ def test_table3_and_per_seed_tables() -> None:
 
 
 def test_write_all_tables_rewrites_the_readme_only_for_default(tmp_path: Path) -> None:
-    from crt_core.evaluation.tables import write_all_tables
+    from crt_core.report.tables import write_all_tables
 
     readme = tmp_path / "README.md"
     readme.write_text(f"{BEGIN}\nhand-written\n{END}\n")
@@ -251,8 +251,8 @@ def test_write_all_tables_rewrites_the_readme_only_for_default(tmp_path: Path) -
 
 def test_a_stale_listener_score_is_dropped(runs: Path) -> None:
     from crt_core.evaluation.object_scores import predictions_sha256
-    from crt_core.evaluation.tables_methods import drop_stale_listener
-    from crt_core.experiments import load_results
+    from crt_core.report.tables_methods import drop_stale_listener
+    from crt_core.experiments.results import load_results
 
     fresh, stale = runs / "fake_crt_g_s0", runs / "fake_crt_g_s1"
     for run in (fresh, stale):

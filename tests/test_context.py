@@ -11,8 +11,9 @@ import torch
 
 from crt_core.config import DataConfig, FeatureConfig
 from crt_core.data.records import BBox, Sample
+from crt_core.bench.feature_cache import make_synthetic_scenes
 from crt_core.features import (context_order, features_for_query, load_backbone, load_or_build_features,
-                               make_synthetic_scenes, query_context, reading_order, simulate_detections)
+                               query_context, reading_order, simulate_detections)
 from crt_core.features.cache import cache_key_fields, scene_detections
 from crt_core.features.detector import box_iou, jitter_sigma
 from crt_core.models.base import ROLE_CONTEXT
@@ -197,7 +198,7 @@ def test_bad_context_settings_name_the_field():
 def test_viz_sample_crops_follow_the_context_mode(stores):
     from crt_core.data.bins import quadrant_bins
     from crt_core.features import load_image
-    from crt_core.viz import sample_crops
+    from crt_core.report.viz import sample_crops
 
     _, scenes, det, _ = stores
     scene = scenes[0]

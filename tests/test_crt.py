@@ -8,7 +8,7 @@ import torch.nn.functional as F
 
 from crt_core.config import ModelConfig, get_profile
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID
-from crt_core.decoding import greedy_decode
+from crt_core.decoding.search import greedy_decode
 from crt_core.models import build_model
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, FeatureBatch
 from crt_core.models.crt import CRTModel
@@ -202,7 +202,7 @@ def test_paper_profile_parameter_count():
         model = CRTModel(config)
     n = sum(p.numel() for p in model.parameters())
     assert n == expected_parameters(config)
-    assert 45e6 < n < 59e6            # the paper reports 59M; see crt_core.bench for the difference
+    assert 45e6 < n < 59e6            # the paper reports 59M; see crt_core.bench.suite for the difference
 
 
 @pytest.mark.parametrize("streams", [("target",), ("destination", "target"), ("context", "destination", "target")])

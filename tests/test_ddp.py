@@ -9,7 +9,7 @@ import sys
 
 import torch
 
-from crt_core.checkpoint import load_checkpoint, seed_everything
+from crt_core.training.checkpoint import load_checkpoint, seed_everything
 from crt_core.models import build_model
 from crt_core.training import profile_from_dict
 

@@ -8,7 +8,7 @@ import torch
 
 from crt_core.config import ModelConfig
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID
-from crt_core.decoding import beam_search, greedy_decode, length_penalty_factor, sample_decode
+from crt_core.decoding.search import beam_search, greedy_decode, length_penalty_factor, sample_decode
 from crt_core.models import build_model
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, FeatureBatch
 

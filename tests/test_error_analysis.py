@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from crt_core.data.records import BBox, Scene, SceneObject
-from crt_core.evaluation.error_analysis import error_counts, error_sheet, read_sheet, write_sheet
+from crt_core.report.error_analysis import error_counts, error_sheet, read_sheet, write_sheet
 
 
 def _obj(dest, meta):
@@ -91,7 +91,7 @@ def test_bad_label_names_file_line_and_field(tmp_path):
 
 
 def test_save_sheet_never_overwrites_human_labels(tmp_path):
-    from crt_core.evaluation.error_analysis import save_sheet
+    from crt_core.report.error_analysis import save_sheet
 
     sheet = error_sheet(PREDS, SCENES)
     path, status = save_sheet(sheet, tmp_path / "s.csv")
@@ -112,7 +112,7 @@ def test_save_sheet_never_overwrites_human_labels(tmp_path):
 
 
 def test_error_table_has_the_papers_categories_and_numbers(tmp_path):
-    from crt_core.evaluation.tables import PAPER_ERRORS, table_errors, to_markdown
+    from crt_core.report.tables import PAPER_ERRORS, table_errors, to_markdown
 
     path = write_sheet(error_sheet(PREDS, SCENES), tmp_path / "sheet.csv")
     table = table_errors({}, path)

@@ -5,8 +5,9 @@ import pandas as pd
 import pytest
 
 from crt_core.config import ABLATIONS, METHODS, get_profile
-from crt_core.experiments import (RunSpec, aggregate, bootstrap_ci, format_mean_std, grid, is_finished,
-                                  load_results, parse_shard, take_shard)
+from crt_core.experiments.grid import RunSpec, grid, is_finished, parse_shard, take_shard
+from crt_core.experiments.results import aggregate, format_mean_std, load_results
+from crt_core.evaluation.bootstrap import bootstrap_ci
 
 
 def test_grid_is_the_papers_tables_with_shared_condition_g():
@@ -72,7 +73,7 @@ def test_load_results_names_a_run_without_run_json(tmp_path):
 
 
 def test_load_predictions_names_file_line_and_field(tmp_path):
-    from crt_core.experiments import PredictionsError, load_predictions
+    from crt_core.evaluation.predictions import PredictionsError, load_predictions
 
     good = {"key": "1.png#0", "dest_box": "tl", "prediction": "move it", "references": ["move it"]}
     path = tmp_path / "predictions.jsonl"

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from crt_core.cli import main
-from crt_core.export import MANIFEST_FILE, ExportError, export_model, shipped_vocabulary
+from crt_core.experiments.export import MANIFEST_FILE, ExportError, export_model
+from crt_core.experiments.model_folder import shipped_vocabulary
 from tests.conftest import trained_smoke_run
 
 
@@ -38,7 +39,7 @@ def test_export_writes_weights_only_checkpoint_vocab_config_and_card(exported):
 
 def test_generate_from_export_needs_no_dataset(exported, tmp_path, monkeypatch, capsys, smoke_dataset):
     _, out = exported
-    import crt_core.generate as generate
+    import crt_core.experiments.generate as generate
 
     def no_rebuild(*args, **kwargs):
         raise AssertionError("the vocabulary must come from the model folder, not the dataset")

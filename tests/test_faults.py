@@ -116,12 +116,12 @@ class _Payload:
 def _malicious_checkpoint(tmp_path: Path) -> tuple[Path, Path]:
     marker = tmp_path / "pwned"
     path = tmp_path / "evil.pt"
-    torch.save({"format": "crt_core.checkpoint/1", "config": {}, "model": _Payload(marker)}, path)
+    torch.save({"format": "crt_core.training.checkpoint/1", "config": {}, "model": _Payload(marker)}, path)
     return path, marker
 
 
 def test_malicious_checkpoint_runs_nothing_through_load_checkpoint(tmp_path):
-    from crt_core.checkpoint import CheckpointError, load_checkpoint
+    from crt_core.training.checkpoint import CheckpointError, load_checkpoint
 
     path, marker = _malicious_checkpoint(tmp_path)
     with pytest.raises(CheckpointError, match="Nothing in it was run"):
@@ -145,7 +145,7 @@ def test_malicious_checkpoint_runs_nothing_through_crt_generate(tmp_path):
 def test_checkpoint_round_trip_is_weights_only(tmp_path):
     import numpy as np
 
-    from crt_core.checkpoint import capture_rng_states, load_checkpoint, restore_rng_states, save_checkpoint
+    from crt_core.training.checkpoint import capture_rng_states, load_checkpoint, restore_rng_states, save_checkpoint
 
     np.random.seed(5)
     states = capture_rng_states()
@@ -177,7 +177,7 @@ def _fake_java(tmp_path: Path, body: str) -> Path:
 
 
 def test_hung_ptb_tokenizer_is_killed_with_a_clear_error(tmp_path, monkeypatch):
-    from crt_core.environment import JavaError
+    from crt_core.errors import JavaError
     from crt_core.evaluation.java import ptb_tokenize
 
     java = _fake_java(tmp_path, "exec sleep 60")
@@ -187,7 +187,7 @@ def test_hung_ptb_tokenizer_is_killed_with_a_clear_error(tmp_path, monkeypatch):
 
 
 def test_hung_meteor_is_killed_with_a_clear_error(tmp_path, monkeypatch):
-    from crt_core.environment import JavaError
+    from crt_core.errors import JavaError
     from crt_core.evaluation.java import Meteor
 
     java = _fake_java(tmp_path, "exec sleep 60")
@@ -218,7 +218,7 @@ def test_java_missing_or_hung_through_the_cli_exits_3_without_traceback(smoke_cr
 def test_second_train_into_a_locked_run_folder_refuses_with_exit_2(smoke_dataset, tmp_path):
     run_dir = tmp_path / "run"
     holder = subprocess.Popen([sys.executable, "-c",
-                               "import sys, time; from crt_core.runlock import acquire; acquire(sys.argv[1]); "
+                               "import sys, time; from crt_core.training.runlock import acquire; acquire(sys.argv[1]); "
                                "print('locked', flush=True); time.sleep(120)", str(run_dir)],
                               stdout=subprocess.PIPE, text=True, cwd=REPO)
     try:
@@ -234,7 +234,7 @@ def test_second_train_into_a_locked_run_folder_refuses_with_exit_2(smoke_dataset
 
 
 def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path):
-    from crt_core.runlock import LOCK_NAME, acquire, release
+    from crt_core.training.runlock import LOCK_NAME, acquire, release
 
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()

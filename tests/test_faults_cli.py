@@ -38,7 +38,7 @@ def _finished_run(results: Path, profile, spec, epochs: dict) -> Path:
 
 def test_grid_refuses_a_finished_run_made_with_other_settings(tmp_path):
     from crt_core.config import get_profile
-    from crt_core.experiments import RunSpec, run_grid
+    from crt_core.experiments.grid import RunSpec, run_grid
 
     profile, spec = get_profile("smoke"), RunSpec("crt", "g", 0)
     _finished_run(tmp_path, profile, spec, {**profile.train.epochs, "crt": 1})
@@ -48,7 +48,7 @@ def test_grid_refuses_a_finished_run_made_with_other_settings(tmp_path):
 
 def test_grid_reuses_a_finished_run_with_the_same_settings(tmp_path):
     from crt_core.config import get_profile
-    from crt_core.experiments import RunSpec, run_grid
+    from crt_core.experiments.grid import RunSpec, run_grid
 
     profile, spec = get_profile("smoke"), RunSpec("crt", "g", 0)
     _finished_run(tmp_path, profile, spec, dict(profile.train.epochs))
@@ -59,7 +59,7 @@ def test_grid_reuses_a_finished_run_with_the_same_settings(tmp_path):
 def test_grid_refuses_a_finished_run_trained_on_other_data(tmp_path):
     """A run finished before the dataset was regenerated (another generator version, say) is stale."""
     from crt_core.config import get_profile
-    from crt_core.experiments import RunSpec, run_grid
+    from crt_core.experiments.grid import RunSpec, run_grid
 
     profile, spec = get_profile("smoke"), RunSpec("crt", "g", 0)
     run_dir = _finished_run(tmp_path, profile, spec, dict(profile.train.epochs))
@@ -110,7 +110,7 @@ def test_truncated_checkpoint_of_a_real_run_exits_2(smoke_crt_run, tmp_path, cap
 
 
 def test_truncated_metrics_json_is_named(tmp_path, capsys):
-    from crt_core.experiments import load_results
+    from crt_core.experiments.results import load_results
 
     run = tmp_path / "default_crt_g_s0"
     run.mkdir()
@@ -134,7 +134,7 @@ def test_debug_shows_the_traceback(tmp_path, capsys):
 def test_disk_full_is_an_environment_failure_exit_3(tmp_path, capsys, monkeypatch):
     import errno
 
-    from crt_core import cli
+    from crt_core.cli import commands as cli
 
     def full(args):
         raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "last.pt"))
@@ -147,7 +147,7 @@ def test_disk_full_is_an_environment_failure_exit_3(tmp_path, capsys, monkeypatc
 
 def test_unknown_prediction_keys_and_object_indices_exit_2(smoke_dataset, capsys, monkeypatch):
     """Predictions for an image or an object index the scenes lack: one line naming the keys, exit 2."""
-    from crt_core import cli
+    from crt_core.cli import commands as cli
     from crt_core.data.loading import load_scenes
     from crt_core.evaluation.target_check import target_check_scores
 
@@ -172,7 +172,7 @@ def test_beam_zero_and_num_without_sample_are_rejected(smoke_crt_run, capsys):
 
 def test_wide_beam_never_prints_an_empty_sentence(smoke_crt_run, smoke_dataset):
     from crt_core.data.loading import load_scenes
-    from crt_core.generate import Decoding, generate_for_image, load_generator
+    from crt_core.experiments.generate import Decoding, generate_for_image, load_generator
 
     gen = load_generator(smoke_crt_run / "best.pt")
     scene = load_scenes(smoke_dataset, "validation")[0]
@@ -185,7 +185,7 @@ def test_wide_beam_never_prints_an_empty_sentence(smoke_crt_run, smoke_dataset):
 
 
 def test_grid_condition_a_does_not_run_g(capsys, monkeypatch):
-    from crt_core import experiments
+    from crt_core.experiments.grid import grid as experiments
 
     seen = []
     monkeypatch.setattr(experiments, "run_grid", lambda profile, specs, **kw: seen.extend(specs) or
@@ -278,7 +278,7 @@ def test_tokenizer_keeps_accented_words_like_the_ptb_tokenizer():
 
 # ------------------------------------------------------------------------------- 10. checkpoint interval
 def test_checkpoint_interval_is_a_config_field_and_a_kill_loses_at_most_it(smoke_dataset, tmp_path_factory):
-    from crt_core.checkpoint import load_checkpoint
+    from crt_core.training.checkpoint import load_checkpoint
     from crt_core.config import apply_overrides, get_profile
     from crt_core.training import prepare_run_data, train_run
 
@@ -307,7 +307,7 @@ def test_grid_reuses_its_own_finished_baseline_runs(tmp_path, smoke_dataset):
     """ORT trains on its own recipe (Noam, ORT's displacement, context only): the finished run must be recognised
     as this grid's, not refused as "other settings" against the bare profile."""
     from crt_core.config import get_profile
-    from crt_core.experiments import RunSpec, finished_config_mismatch, run_grid
+    from crt_core.experiments.grid import RunSpec, finished_config_mismatch, run_grid
     from crt_core.training import prepare_run_data
 
     profile = get_profile("smoke")

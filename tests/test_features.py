@@ -12,7 +12,8 @@ from PIL import Image, ImageDraw
 
 from crt_core.config import DataConfig, FeatureConfig
 from crt_core.data.records import DEST_CODES, BBox, Sample, Scene, SceneObject
-from crt_core.features import (bench_feature_cache, cache_path, context_order, crop_region, features_for_query,
+from crt_core.bench.feature_cache import bench_feature_cache
+from crt_core.features import (cache_path, context_order, crop_region, features_for_query,
                                load_backbone, load_or_build_features, margin_box, read_payload)
 from crt_core.features.cache import FeatureCacheError, cache_key, cache_key_fields
 from crt_core.features.regions import load_image

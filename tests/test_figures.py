@@ -4,8 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from crt_core.evaluation.figures import (ablation_curves_figure, attention_on_scene_figure, role_names,
-                                         top_keys)
+from crt_core.report.figures import ablation_curves_figure, attention_on_scene_figure, role_names, top_keys
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET
 
 

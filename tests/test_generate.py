@@ -11,8 +11,8 @@ import torch
 from crt_core.cli import main
 from crt_core.data.loading import load_scenes
 from crt_core.data.records import BBox
-from crt_core.generate import (Decoding, GenerateError, generate_for_image, load_context_boxes, load_generator,
-                               parse_box)
+from crt_core.experiments.generate import (Decoding, GenerateError, generate_for_image, load_context_boxes,
+                                           load_generator, parse_box)
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -76,7 +76,7 @@ def test_dataset_image_uses_the_other_annotated_objects_as_context(gen, smoke_da
 
 def test_generate_matches_the_dataset_pipeline(gen, smoke_dataset, scene, run_dir):
     """A dataset image through the single-image path gives the same greedy sentence as the feature store."""
-    from crt_core.decoding import greedy_decode
+    from crt_core.decoding.search import greedy_decode
     from crt_core.features import load_or_build_features
     from crt_core.data.records import Sample
 
@@ -139,7 +139,7 @@ def _cli(args: list[str]) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def bad_checkpoints(run_dir, tmp_path_factory):
     """Copies of best.pt claiming another vocabulary and another feature size."""
-    from crt_core.checkpoint import load_checkpoint, save_checkpoint
+    from crt_core.training.checkpoint import load_checkpoint, save_checkpoint
 
     out = tmp_path_factory.mktemp("bad-ckpt")
     ckpt = load_checkpoint(run_dir / "best.pt")

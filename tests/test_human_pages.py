@@ -14,8 +14,8 @@ import pytest
 from crt_core.cli import main
 from crt_core.data.loading import load_scenes
 from crt_core.data.records import DEST_NAMES, ref_key
-from crt_core.evaluation.human_import import SheetError, import_study
-from crt_core.evaluation.human_pages import ERROR_DEFINITIONS, MOS_SCALE, build_error_study, build_mos_study
+from crt_core.report.human_import import SheetError, import_study
+from crt_core.report.human_pages import ERROR_DEFINITIONS, MOS_SCALE, build_error_study, build_mos_study
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 

@@ -78,7 +78,7 @@ def test_agrees_with_the_generators_record_of_unique_references():
 
 
 def test_reranking_gain_is_measured_on_look_alike_targets_with_a_paired_interval(scene):
-    from crt_core.rerank_study import unique_identification_gain
+    from crt_core.experiments.rerank_study import unique_identification_gain
 
     plain = {f"1.png#{i}": "move the red can to the top right box" for i in range(4)}
     reranked = dict(plain, **{"1.png#0": "move the left red can in the bottom left box to the top right box"})

@@ -6,12 +6,14 @@ from pathlib import Path
 import pytest
 import torch
 
-from crt_core.checkpoint import CheckpointError
+from crt_core.training.checkpoint import CheckpointError
 from crt_core.data.vocab import Vocabulary
-from crt_core.evaluation.augmentation_study import augmentation_experiment, summarise_augmentation
-from crt_core.evaluation.listener import (ListenerConfig, examples_from_augmented, examples_from_predictions,
-                                          examples_from_scenes, listener_accuracy, listener_table, load_listener,
-                                          save_listener, score_run_with_listener, train_listener)
+from crt_core.experiments.augmentation_study import augmentation_experiment, summarise_augmentation
+from crt_core.models.listener import ListenerConfig
+from crt_core.training.listener import (examples_from_augmented, listener_accuracy, load_listener, save_listener,
+                                        train_listener)
+from crt_core.experiments.listener_runs import examples_from_predictions, listener_table, score_run_with_listener
+from crt_core.features.listener_batch import examples_from_scenes
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -139,7 +141,7 @@ def test_augmented_folder_without_generated_key_is_refused(smoke_dataset):
 def test_augmentation_experiment_arms_and_forked_workers_give_the_same_rows(data, smoke_dataset, tmp_path):
     """Two augmented arms, trained by two forked workers, give exactly the sequential rows; effects compare
     any two arms, paired over seeds."""
-    from crt_core.evaluation.augmentation_study import augmentation_effect
+    from crt_core.experiments.augmentation_study import augmentation_effect
 
     folder = _augmented_folder(tmp_path / "aug", data, smoke_dataset)
     arms = {"train + CRT-augmented": folder, "train + reranked": folder}

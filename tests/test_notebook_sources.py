@@ -38,11 +38,11 @@ def test_every_notebook_takes_the_same_parameters(path):
     assert set(PARAMETERS) <= names, f"{path.name}: parameters {sorted(set(PARAMETERS) - names)} missing"
     rest = "".join("".join(c["source"]) for c in _cells(path) if c["cell_type"] == "code")
     assert "notebook_profile(profile, data_root=data_root, seeds=seeds, device=device" in rest, \
-        f"{path.name}: the parameters must reach the profile (crt_core.notebook_params.notebook_profile)"
+        f"{path.name}: the parameters must reach the profile (crt_core.experiments.notebook_params.notebook_profile)"
 
 
 def test_notebook_profile_applies_the_parameters(tmp_path):
-    from crt_core.notebook_params import notebook_profile
+    from crt_core.experiments.notebook_params import notebook_profile
 
     cfg, overrides = notebook_profile("smoke", data_root=str(tmp_path), seeds=[3, 4], device="cpu")
     assert cfg.data.data_root == str(tmp_path) and tuple(cfg.seeds) == (3, 4) and cfg.train.device == "cpu"

@@ -1,12 +1,12 @@
-"""Two worker processes train a grid to the same results as one process (crt_core.parallel_runs)."""
+"""Two worker processes train a grid to the same results as one process (crt_core.experiments.parallel_runs)."""
 import dataclasses
 import json
 
 import pytest
 
 from crt_core.config import get_profile
-from crt_core.experiments import RunSpec, run_grid
-from crt_core.parallel_runs import expected_cost
+from crt_core.experiments.grid import RunSpec, run_grid
+from crt_core.experiments.parallel_runs import expected_cost
 
 KEYS = ("BLEU4", "ROUGE-L", "CIDEr-D", "best_step", "stop_reason", "validations")
 

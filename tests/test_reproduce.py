@@ -3,7 +3,7 @@ import json
 import nbformat
 from nbformat.v4 import new_code_cell, new_notebook
 
-from crt_core import reproduce
+from crt_core.jobs import reproduce
 
 
 def _nb(path, *sources, tag_params=True):
@@ -39,7 +39,7 @@ def test_executed_notebooks_keep_repo_relative_papermill_paths(tmp_path):
     import nbformat
 
     from crt_core.paths import project_root
-    from crt_core.reproduce import _relative_papermill_paths
+    from crt_core.jobs.reproduce import _relative_papermill_paths
 
     nb = nbformat.v4.new_notebook()
     nb.metadata["papermill"] = {"input_path": str(project_root() / "notebooks" / "01_data_split.ipynb"),

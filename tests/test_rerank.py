@@ -4,11 +4,13 @@ import pytest
 import torch
 
 from crt_core.data.vocab import EOS_ID
-from crt_core.decoding import beam_search
-from crt_core.evaluation.listener import ListenerConfig, load_or_train_listener
-from crt_core.rerank import (Query, RerankConfig, check_listeners_independent, images_sha, load_rerank_listener,
-                             make_candidates, rerank_decode, rerank_select, speaker_logprob, train_rerank_listener,
-                             valid_candidates)
+from crt_core.decoding.search import beam_search
+from crt_core.models.listener import ListenerConfig
+from crt_core.experiments.listener_runs import load_or_train_listener
+from crt_core.decoding.rerank import (Query, RerankConfig, make_candidates, rerank_decode, rerank_select,
+                                      speaker_logprob, valid_candidates)
+from crt_core.training.listener import (check_listeners_independent, images_sha, load_rerank_listener,
+                                        train_rerank_listener)
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 TINY = dict(d_model=32, n_heads=2, d_ff=64, dropout=0.0, epochs=1, batch_size=32)
@@ -41,7 +43,7 @@ def model(data):
 
 
 def _queries(data, n=6):
-    from crt_core.rerank_study import queries_of
+    from crt_core.experiments.rerank_study import queries_of
 
     samples, queries = queries_of(data.test)
     return data.store.batch(samples[:n]), queries[:n]
@@ -175,11 +177,11 @@ def test_rerank_run_scores_writes_reads_back_and_fills_the_tables(smoke_crt_run,
     import shutil
     import types
 
-    from crt_core.evaluation.claims import VERDICTS, rerank_rows as claim_rerank_rows
+    from crt_core.report.claims import VERDICTS, rerank_rows as claim_rerank_rows
     from crt_core.evaluation.metrics import Scorer
-    from crt_core.evaluation.tables_methods import rerank_note, rerank_rows
-    from crt_core.rerank_runs import (KS, LAMBDAS, load_rerank_results, pooled_identification_hits, rerank_run,
-                                      rerank_summary)
+    from crt_core.report.tables_methods import rerank_note, rerank_rows
+    from crt_core.experiments.rerank_runs import (KS, LAMBDAS, load_rerank_results, pooled_identification_hits,
+                                                  rerank_run, rerank_summary)
 
     run = tmp_path / "runs" / "smoke_crt_g_s0"
     run.mkdir(parents=True)
@@ -227,7 +229,7 @@ def test_rerank_run_scores_writes_reads_back_and_fills_the_tables(smoke_crt_run,
 def test_load_rerank_results_names_the_file_and_field_of_bad_input(tmp_path):
     import json
 
-    from crt_core.rerank_runs import load_rerank_results
+    from crt_core.experiments.rerank_runs import load_rerank_results
 
     folder = tmp_path / "smoke_crt_g_s0" / "rerank"
     folder.mkdir(parents=True)

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from crt_core.checkpoint import CheckpointError, load_checkpoint
+from crt_core.training.checkpoint import CheckpointError, load_checkpoint
 from crt_core.training import train_run
 from crt_core.training.tiny import tiny_job, tiny_score
 

@@ -264,7 +264,7 @@ def overfit_set(method: str) -> tuple[FeatureBatch, torch.Tensor]:
 
 
 def train_until_greedy_reproduces(model, batch, tokens, steps: int = 400) -> bool:
-    from crt_core.decoding import greedy_decode
+    from crt_core.decoding.search import greedy_decode
 
     targets = [words_of(row) for row in tokens]
     opt = torch.optim.Adam(model.parameters(), lr=1e-2)
@@ -287,7 +287,7 @@ def train_until_greedy_reproduces(model, batch, tokens, steps: int = 400) -> boo
 
 @pytest.mark.parametrize("method", ["sat", "aben"])
 def test_overfits_four_samples_and_beam1_equals_greedy(method):
-    from crt_core.decoding import beam_search, greedy_decode
+    from crt_core.decoding.search import beam_search, greedy_decode
 
     model = build(method, seed=0)
     batch, tokens = overfit_set(method)

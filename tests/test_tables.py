@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 
 from crt_core.config import get_profile
-from crt_core.provenance import PROVENANCE_KEYS, collect_provenance
-from crt_core.evaluation.tables import build_tables, to_latex, to_markdown, write_all_tables
+from crt_core.report.provenance import PROVENANCE_KEYS, collect_provenance
+from crt_core.report.tables import build_tables, to_latex, to_markdown, write_all_tables
 
 FIXTURE = Path(__file__).parent / "fixtures" / "mos"
 

@@ -8,7 +8,8 @@ import math
 import pytest
 import torch
 
-from crt_core.checkpoint import CheckpointError, atomic_write_bytes, load_checkpoint, save_checkpoint
+from crt_core.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from crt_core.paths import atomic_write_bytes
 from crt_core.config import TrainConfig
 from crt_core.data.records import Sample
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID

@@ -6,7 +6,7 @@ import pytest
 from crt_core.cli import main
 from crt_core.evaluation.metrics import MetricsInputError, cider_d
 from crt_core.evaluation.units import UNITS, score_in_unit, unit_samples
-from crt_core.experiments import load_results
+from crt_core.experiments.results import load_results
 from crt_core.training.tiny import tiny_score
 
 REFS = {

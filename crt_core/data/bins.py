@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .records import DEST_CODES, BBox
+from crt_core.data.records import DEST_CODES, BBox
 
 BINS_FILE = "bins.json"
 

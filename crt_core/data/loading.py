@@ -6,13 +6,21 @@ problem of a folder, images included) → this module (the loader that training,
 from __future__ import annotations
 
 import errno
-
 import warnings
 from pathlib import Path
 
-from .pfnpic import FILE_FIELD, IMAGE_DIR, SPLITS, DataError, DataWarning, _warn_all, missing_file_problem, split_path
-from .records import Scene
-from .validate import check_split_file, first_lines, mark_cross_split_duplicates
+from crt_core.data.pfnpic import (
+    FILE_FIELD,
+    IMAGE_DIR,
+    SPLITS,
+    DataError,
+    DataWarning,
+    _warn_all,
+    missing_file_problem,
+    split_path,
+)
+from crt_core.data.records import Scene
+from crt_core.data.validate import check_split_file, first_lines, mark_cross_split_duplicates
 
 
 def load_scenes(data_dir: str | Path, name: str, clip_partial: bool = True, lang: str = "en",

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any, Iterator
 
-from .records import DEST_CODES, BBox, Scene, SceneObject
+from crt_core.data.records import DEST_CODES, BBox, Scene, SceneObject
 
 SPLITS = ("train", "validation")
 LANGS = ("en", "ja")

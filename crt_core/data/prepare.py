@@ -5,8 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..config import DataConfig
-from ..paths import resolve
+from crt_core.config import DataConfig
+from crt_core.data.ownership import check_generation_target
+from crt_core.data.synth import generate_dataset, synth_stamp
+from crt_core.paths import resolve
 
 STAMP = "synthetic_config.json"      # written by synth.generate_dataset (synth.STAMP_FILE) when a folder is complete
 
@@ -16,8 +18,6 @@ class DatasetMissing(FileNotFoundError):
 
 
 def _synth_stamp(cfg: DataConfig, seed: int) -> dict:
-    from .synth import synth_stamp
-
     return synth_stamp(cfg, seed)
 
 
@@ -45,8 +45,6 @@ def ensure_dataset(cfg: DataConfig, seed: int = 0, progress: bool = True) -> Pat
                 return root
         except (json.JSONDecodeError, UnicodeDecodeError):
             pass
-    from .ownership import check_generation_target
-    from .synth import generate_dataset
 
     check_generation_target(root)
     generate_dataset(root, cfg, seed=seed, progress=progress)     # writes the stamp last

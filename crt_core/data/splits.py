@@ -13,9 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import DataConfig
-from .records import Sample, Scene, ref_key
-from .vocab import Vocabulary
+from crt_core.config import DataConfig
+from crt_core.data.loading import load_scenes
+from crt_core.data.records import Sample, Scene, ref_key
+from crt_core.data.vocab import Vocabulary
+from crt_core.paths import atomic_write_text, resolve
 
 SPLIT_NAMES = ("train", "valid", "test")
 
@@ -80,8 +82,6 @@ class Splits:
 def splits_cache_dir(data_dir: str | Path, data_cfg: DataConfig, cache_root: str | Path | None = None) -> Path:
     """Where the derived split files of ``data_dir`` go: ``CACHE/splits/<folder name>-<path hash>/seed<N>``
     (``CACHE`` = ``cache_root``, default the project's ``cache/``)."""
-    from ..paths import resolve
-
     data_dir = Path(data_dir).resolve()
     root = Path(cache_root) if cache_root is not None else resolve("cache")
     key = hashlib.sha256(str(data_dir).encode("utf-8")).hexdigest()[:12]
@@ -93,8 +93,6 @@ def build_splits(data_dir: str | Path, data_cfg: DataConfig, out_dir: str | Path
     """Read en.train/en.validation, split en.train by image, build the vocabulary on train and write
     ``manifest.json`` and ``vocab.json`` into ``out_dir`` (default :func:`splits_cache_dir`: under the cache, never
     into the dataset folder, which is read-only to the tool)."""
-    from .loading import load_scenes
-
     data_dir = Path(data_dir)
     train_all = load_scenes(data_dir, "train", lang=lang)
     test = load_scenes(data_dir, "validation", lang=lang)
@@ -120,8 +118,7 @@ def build_splits(data_dir: str | Path, data_cfg: DataConfig, out_dir: str | Path
     }
     out = Path(out_dir) if out_dir is not None else splits_cache_dir(data_dir, data_cfg)
     out.mkdir(parents=True, exist_ok=True)
-    # two run workers may build the same split at once (crt_core.parallel_runs): a temp file of its own each
-    from ..checkpoint import atomic_write_text
+    # two run workers may build the same split at once (crt_core.experiments.parallel_runs): a temp file of its own each
 
     atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=1, sort_keys=True))
     vocab.save(out / "vocab.json")

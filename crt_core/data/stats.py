@@ -18,8 +18,8 @@ from typing import Any
 
 import pandas as pd
 
-from .records import DEST_CODES, Scene
-from .vocab import tokenize
+from crt_core.data.records import DEST_CODES, Scene
+from crt_core.data.vocab import tokenize
 
 SPATIAL_PATTERN = re.compile(
     r"\b(next to|near|nearest|beside|besides|close to|closest to|by the|left of|right of|above|below|behind|"

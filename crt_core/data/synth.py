@@ -22,16 +22,40 @@ from typing import Any
 
 import numpy as np
 from PIL import Image
+from tqdm import tqdm
 
-from ..config import DataConfig
-from .bins import BINS_FILE
-from .records import DEST_CODES, BBox, Scene, SceneObject
-from .synth_language import (INSTRUCTIONS_PER_OBJECT, NOISE_RATES, STYLES, SceneItem, language_settings,
-                             lookalikes, referring_options, write_scene_instructions)
-from .synth_objects import PATTERNS, SCALE_RANGE
-from .synth_scene import (CATEGORIES, COLOURS, MAX_OBJECTS, MIN_OBJECTS, BinLayout, ObjectSpec, assign_bins,
-                          compose_scene, default_bin_layout, place_objects, render_sprite, sample_colours,
-                          sample_object_types, sprite_bbox)
+from crt_core.config import DataConfig
+from crt_core.data.bins import BINS_FILE
+from crt_core.data.ownership import check_generation_target, mark_as_ours
+from crt_core.data.records import DEST_CODES, BBox, Scene, SceneObject
+from crt_core.data.stats import dataset_statistics
+from crt_core.data.synth_language import (
+    INSTRUCTIONS_PER_OBJECT,
+    NOISE_RATES,
+    STYLES,
+    SceneItem,
+    language_settings,
+    lookalikes,
+    referring_options,
+    write_scene_instructions,
+)
+from crt_core.data.synth_objects import PATTERNS, SCALE_RANGE
+from crt_core.data.synth_scene import (
+    CATEGORIES,
+    COLOURS,
+    MAX_OBJECTS,
+    MIN_OBJECTS,
+    BinLayout,
+    ObjectSpec,
+    assign_bins,
+    compose_scene,
+    default_bin_layout,
+    place_objects,
+    render_sprite,
+    sample_colours,
+    sample_object_types,
+    sprite_bbox,
+)
 
 TRAIN_FILE, TEST_FILE, IMAGE_DIR, STATS_FILE = "en.train.jsonl", "en.validation.jsonl", "image_file", \
     "synthetic_stats.json"
@@ -139,9 +163,6 @@ def generate_dataset(out_dir: str | Path, data_cfg: DataConfig, seed: int, progr
     ``out_dir`` must be absent, empty or made by this generator (:mod:`.ownership`), else
     :class:`~.ownership.NotOurFolder`. Numbered PNGs in ``out_dir/image_file`` beyond this dataset's images (left by an earlier, larger run) are
     removed so the folder holds exactly this dataset."""
-    from .stats import dataset_statistics
-
-    from .ownership import check_generation_target, mark_as_ours
 
     _check_config(data_cfg)
     out = Path(out_dir)
@@ -155,7 +176,6 @@ def generate_dataset(out_dir: str | Path, data_cfg: DataConfig, seed: int, progr
     scenes: list[Scene] = []
     numbers = range(1, total + 1)
     if progress:
-        from tqdm import tqdm
         numbers = tqdm(numbers, desc="synthetic PFN-PIC", unit="img")
     for k in numbers:
         rng = np.random.default_rng(np.random.SeedSequence([seed, k]))

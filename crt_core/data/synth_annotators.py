@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .synth_lexicon import BIN_TEMPLATES, CONTAINER_NOUNS, FRAMES
+from crt_core.data.synth_lexicon import BIN_TEMPLATES, CONTAINER_NOUNS, FRAMES
 
 
 @dataclass(frozen=True)

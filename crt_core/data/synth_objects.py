@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .records import BBox
+from crt_core.data.records import BBox
 
 RGB = tuple[int, int, int]
 

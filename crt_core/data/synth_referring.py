@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from .records import BBox
+from crt_core.data.records import BBox
 
 # Margins that make a spatial expression unmistakable (fractions of the target's smaller box side / radii).
 POSITION_MARGIN = 0.35          # the target's centre must beat every look-alike's by this much along the axis

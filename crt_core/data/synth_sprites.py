@@ -10,7 +10,7 @@ from typing import Callable
 import numpy as np
 from PIL import Image, ImageDraw
 
-from .synth_objects import CATEGORIES, PALETTE, RGB, ObjectSpec, weighted_choice
+from crt_core.data.synth_objects import CATEGORIES, PALETTE, RGB, ObjectSpec, weighted_choice
 
 SUPERSAMPLE = 2                 # sprites are drawn at 2x and box-reduced
 

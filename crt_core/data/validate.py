@@ -9,7 +9,6 @@ into training). ``validate_command`` is ``crt data validate DIR``: one line per 
 from __future__ import annotations
 
 import errno
-
 import os
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -19,9 +18,20 @@ from typing import TextIO
 
 from PIL import Image
 
-from .pfnpic import (ERROR, FILE_FIELD, IMAGE_DIR, LANGS, SPLITS, WARNING, ParsedLine, Problem,
-                     iter_parsed_lines, missing_file_problem, split_path)
-from .records import BBox
+from crt_core.data.pfnpic import (
+    ERROR,
+    FILE_FIELD,
+    IMAGE_DIR,
+    LANGS,
+    SPLITS,
+    WARNING,
+    ParsedLine,
+    Problem,
+    iter_parsed_lines,
+    missing_file_problem,
+    split_path,
+)
+from crt_core.data.records import BBox
 
 # ---------------------------------------------------------------------------------------------------------------
 # Images and boxes

@@ -11,9 +11,13 @@ import re
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Sequence
 
-from ..tokens import BOS, BOS_ID, EOS, EOS_ID, PAD, PAD_ID, SPECIALS, UNK, UNK_ID  # noqa: F401 (re-exported)
+import torch
+from torch import Tensor
+
+from crt_core.paths import atomic_write_text
+from crt_core.tokens import BOS, BOS_ID, EOS, EOS_ID, PAD, PAD_ID, SPECIALS, UNK, UNK_ID  # noqa: F401 (re-exported)
 
 # Punctuation tokens that pycocoevalcap's PTBTokenizer removes after tokenising.
 PTB_PUNCTUATION = {"''", "'", "``", "`", "-lrb-", "-rrb-", "-lcb-", "-rcb-", ".", "?", "!", ",", ":", "-", "--",
@@ -99,8 +103,6 @@ class Vocabulary:
 
     def save(self, path: str | Path) -> None:
         """Atomically (a reader in another process never sees a half-written file)."""
-        from ..checkpoint import atomic_write_text
-
         atomic_write_text(path, json.dumps({"itos": self.itos, "min_freq": self.min_freq, "max_len": self.max_len,
                                             "counts": self.counts}, indent=0, sort_keys=True))
 
@@ -108,3 +110,14 @@ class Vocabulary:
     def load(cls, path: str | Path) -> "Vocabulary":
         d = json.loads(Path(path).read_text(encoding="utf-8"))
         return cls(d["itos"], min_freq=d["min_freq"], max_len=d["max_len"], counts=d.get("counts", {}))
+
+
+def encode_instructions(vocab: Vocabulary, sentences: Sequence[str]) -> Tensor:
+    """Sentences → (N, L) long ids ``BOS w_1..w_n EOS`` right-padded with PAD_ID to the longest (L ≥ 2)."""
+    if not sentences:
+        raise ValueError("encode_instructions: no sentences")
+    encoded = [vocab.encode(s)[0] for s in sentences]
+    out = torch.full((len(encoded), max(len(e) for e in encoded)), PAD_ID, dtype=torch.long)
+    for i, ids in enumerate(encoded):
+        out[i, : len(ids)] = torch.tensor(ids, dtype=torch.long)
+    return out

@@ -92,3 +92,15 @@ def paired_seeds_bootstrap(a: Sequence[Mapping[str, np.ndarray]], b: Sequence[Ma
     lo, hi = np.quantile(ba - bb, [(1 - level) / 2, 1 - (1 - level) / 2])
     return {"diff": pa - pb, "a": pa, "b": pb, "low": float(lo), "high": float(hi), "n_samples": len(keys),
             "n_images": len(images), "n_boot": n_boot}
+
+
+def bootstrap_ci(values: np.ndarray, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap CI of the mean. NaN when there are no finite values."""
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if len(values) == 0:
+        return (float("nan"), float("nan"))
+    rng = np.random.default_rng(seed)
+    means = rng.choice(values, size=(n_boot, len(values)), replace=True).mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return float(lo), float(hi)

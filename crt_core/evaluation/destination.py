@@ -41,7 +41,7 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from ..data.records import DEST_CODES
+from crt_core.data.records import DEST_CODES
 
 VERTICAL = {"top": "t", "upper": "t", "up": "t", "bottom": "b", "lower": "b", "down": "b"}
 HORIZONTAL = {"left": "l", "right": "r"}

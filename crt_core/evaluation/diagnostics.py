@@ -1,6 +1,6 @@
 """Output diagnostics of a run: does it say different things for different inputs, and how.
 
-:func:`output_diagnostics` (written into every run's metrics.json by :func:`crt_core.experiments.run_one`):
+:func:`output_diagnostics` (written into every run's metrics.json by :func:`crt_core.experiments.grid.run_one`):
 
 - ``distinct_sentences``: distinct generated sentences over the test queries (one per (image, object));
 - ``distinct_per_object`` = distinct / objects, ``distinct_per_image`` = distinct / images (×100 both);
@@ -91,7 +91,7 @@ DIAGNOSTIC_COLUMNS = ("distinct_sentences", "distinct_per_object", "distinct_per
 
 
 def diagnostics_table(df: Any) -> Any:
-    """The diagnostics columns of :func:`crt_core.experiments.load_results` rows, one row per run, and the
+    """The diagnostics columns of :func:`crt_core.experiments.results.load_results` rows, one row per run, and the
     collapse warnings printed (what notebooks 03 and 04 show)."""
     cols = ["run_id"] + [c for c in DIAGNOSTIC_COLUMNS if c in df.columns]
     table = df[cols].set_index("run_id")

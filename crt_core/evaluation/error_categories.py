@@ -41,12 +41,12 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from ..data.records import Scene
-from ..data.synth_lexicon import SHAPE_WORDS
-from ..data.synth_objects import CATEGORIES as OBJECT_CATEGORIES
-from .destination import parse_destination
-from .identification import false_spatial_expressions
-from .target_check import COLOUR_SYNONYMS, check_target, synthetic_meta, tokens_of
+from crt_core.data.records import Scene
+from crt_core.data.synth_lexicon import SHAPE_WORDS
+from crt_core.data.synth_objects import CATEGORIES as OBJECT_CATEGORIES
+from crt_core.evaluation.destination import parse_destination
+from crt_core.evaluation.identification import false_spatial_expressions
+from crt_core.evaluation.target_check import COLOUR_SYNONYMS, check_target, synthetic_meta, tokens_of
 
 CATEGORIES = ("STE", "MTE", "DE", "SE", "O")
 PRIORITY = ("STE", "DE", "SE", "MTE", "O")          # after "empty → O"; see the module docstring

@@ -8,18 +8,41 @@ and protocol are pycocoevalcap's own (see :mod:`.metrics` for the whole pipeline
 from __future__ import annotations
 
 import contextlib
+import os
 import re
 import shutil
 import subprocess
 import tempfile
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ..environment import JAVA_TIMEOUT_ENV, JavaError, java_timeout
+import pycocoevalcap
+from pycocoevalcap.tokenizer.ptbtokenizer import PUNCTUATIONS, STANFORD_CORENLP_3_4_1_JAR
+
+from crt_core.errors import JavaError
+
+JAVA_TIMEOUT_ENV = "CRT_JAVA_TIMEOUT"
+DEFAULT_JAVA_TIMEOUT_S = 600.0
 
 _FIX = (f"install Java 17 (e.g. apt-get install openjdk-17-jre-headless) or put a working `java` first on "
         f"PATH; raise ${JAVA_TIMEOUT_ENV} (seconds) if the machine is just slow")
+
+
+def java_timeout() -> float:
+    """Seconds one Java call may take: ``$CRT_JAVA_TIMEOUT`` (default 600; a METEOR call covers one whole
+    scoring request, a PTB call one tokenisation of all sentences)."""
+    raw = os.environ.get(JAVA_TIMEOUT_ENV)
+    if raw is None or raw.strip() == "":
+        return DEFAULT_JAVA_TIMEOUT_S
+    try:
+        value = float(raw)
+    except ValueError:
+        raise ValueError(f"${JAVA_TIMEOUT_ENV}={raw!r}: must be a number of seconds") from None
+    if not value > 0:
+        raise ValueError(f"${JAVA_TIMEOUT_ENV}={raw!r}: must be > 0")
+    return value
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -27,8 +50,6 @@ _FIX = (f"install Java 17 (e.g. apt-get install openjdk-17-jre-headless) or put 
 
 
 def _pycocoevalcap_dir() -> Path:
-    import pycocoevalcap   # a namespace package (no __init__.py), so use __path__
-
     return Path(next(iter(pycocoevalcap.__path__))).resolve()
 
 
@@ -72,8 +93,6 @@ def ptb_tokenize(sentences: Sequence[str], java: str = "java") -> list[str]:
     Same jar (CoreNLP 3.4.1 from pycocoevalcap), flags and punctuation list as pycocoevalcap's PTBTokenizer;
     input goes through stdin, one sentence a line, and the output must have exactly one line per sentence.
     """
-    from pycocoevalcap.tokenizer.ptbtokenizer import PUNCTUATIONS, STANFORD_CORENLP_3_4_1_JAR
-
     if not sentences:
         return []
     java_path = require_java(java)
@@ -171,8 +190,6 @@ class Meteor:
         def clean(text: str) -> str:
             return " ".join(text.replace("|||", " ").split())
 
-        import threading
-
         watchdog = threading.Timer(java_timeout(), self._kill_hung)   # a hung JVM: kill it, readline returns b""
         watchdog.daemon = True
         watchdog.start()
@@ -219,3 +236,4 @@ class Meteor:
     def __del__(self) -> None:
         with contextlib.suppress(Exception):
             self.close()
+

@@ -40,9 +40,24 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from .java import Meteor, java_major_version, parse_java_version, ptb_tokenize, require_java  # noqa: F401
-from .spice import (CORENLP_JARS, FETCH_HINT, SPICE_ADD_OPENS, SPICE_JAR, SPICE_LIB_ENV,  # noqa: F401
-                    SPICE_MAIN_CLASS, run_spice, spice_command, spice_lib_dir, spice_status)
+from pycocoevalcap.bleu.bleu import Bleu
+from pycocoevalcap.cider.cider import Cider
+from pycocoevalcap.rouge.rouge import Rouge
+
+from crt_core.data.vocab import tokenize
+from crt_core.evaluation.java import Meteor, java_major_version, parse_java_version, ptb_tokenize, require_java  # noqa: F401
+from crt_core.evaluation.spice import (  # noqa: F401
+    CORENLP_JARS,
+    FETCH_HINT,
+    SPICE_ADD_OPENS,
+    SPICE_JAR,
+    SPICE_LIB_ENV,
+    SPICE_MAIN_CLASS,
+    run_spice,
+    spice_command,
+    spice_lib_dir,
+    spice_status,
+)
 
 METRIC_KEYS: tuple[str, ...] = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE")
 SCALE = 100.0   # the paper reports every metric ×100
@@ -150,8 +165,6 @@ def validate_inputs(candidates: Any, references: Any) -> None:
 
 def bleu4(candidates: Mapping[str, str], references: Mapping[str, list[str]]) -> tuple[float, list[float]]:
     """Corpus BLEU-4 ("closest" reference length) and the per-sample sentence BLEU-4, from pycocoevalcap."""
-    from pycocoevalcap.bleu.bleu import Bleu
-
     gts = {k: list(references[k]) for k in candidates}
     res = {k: [candidates[k]] for k in candidates}
     with contextlib.redirect_stdout(io.StringIO()):
@@ -161,8 +174,6 @@ def bleu4(candidates: Mapping[str, str], references: Mapping[str, list[str]]) ->
 
 def rouge_l(candidates: Mapping[str, str], references: Mapping[str, list[str]]) -> tuple[float, list[float]]:
     """Mean ROUGE-L (LCS F-measure, β = 1.2) and per-sample values, from pycocoevalcap."""
-    from pycocoevalcap.rouge.rouge import Rouge
-
     gts = {k: list(references[k]) for k in candidates}
     res = {k: [candidates[k]] for k in candidates}
     mean, per = Rouge().compute_score(gts, res)
@@ -177,8 +188,6 @@ def cider_d(candidates: Mapping[str, str], references: Mapping[str, list[str]],
     penalty with ``sigma``, mean over n, divided by the number of references, ×10. Document frequencies are
     taken from these references (the scored split), see the module docstring.
     """
-    from pycocoevalcap.cider.cider import Cider
-
     gts = {k: list(references[k]) for k in candidates}
     res = {k: [candidates[k]] for k in candidates}
     mean, per = Cider(sigma=sigma).compute_score(gts, res)
@@ -189,8 +198,6 @@ def fast_cider_d(candidates: Mapping[str, str], references: Mapping[str, list[st
     """CIDEr-D ×100 without any Java start: tokens from :func:`crt_core.data.vocab.tokenize`, which follows the
     PTB tokenizer's conventions (lower case, clitics split, punctuation dropped). For periodic validation, where
     only the ranking of checkpoints matters; reported test scores always use :func:`score`."""
-    from ..data.vocab import tokenize
-
     validate_inputs(candidates, references)
     cand = {k: " ".join(tokenize(v)) for k, v in candidates.items()}
     refs = {k: [" ".join(tokenize(r)) for r in references[k]] for k in candidates}

@@ -28,6 +28,10 @@ from typing import Any
 
 import numpy as np
 
+from crt_core.evaluation.metrics import Scorer
+from crt_core.evaluation.predictions import load_predictions
+from crt_core.paths import atomic_write_text
+
 OBJECT_SCORES_FILE = "object_scores.json"
 MEAN_METRICS = ("ROUGE-L", "METEOR", "CIDEr-D")   # corpus value = mean of per-object values (METEOR: approx.)
 BLEU_FIELDS = ("testlen", "reflen", "guess1", "guess2", "guess3", "guess4",
@@ -81,8 +85,6 @@ def score_objects(candidates: Mapping[str, str], references: Mapping[str, Sequen
     """``{"keys", "bleu_stats" (n, 10), "ROUGE-L", "METEOR", "CIDEr-D" (n,), "corpus"}`` of one set of outputs,
     ×100, through :class:`crt_core.evaluation.metrics.Scorer` (one PTB-tokenizer and one METEOR start unless a
     ``scorer`` is given). ``corpus`` holds the scorer's own corpus values, for checking the recomputed ones."""
-    from .metrics import Scorer
-
     own = scorer is None
     scorer = Scorer(spice="off") if own else scorer
     try:
@@ -104,9 +106,6 @@ def run_object_scores(run_dir: str | Path, scorer: Any = None, write: bool = Tru
     """The per-object scores of one run (see the module docstring), from ``RUN/object_scores.json`` when it
     matches the current ``predictions.jsonl`` (by SHA-256), else computed from it (and written unless
     ``write`` is False)."""
-    from ..checkpoint import atomic_write_text
-    from ..experiments import load_predictions
-
     run_dir = Path(run_dir)
     pred_path = run_dir / "predictions.jsonl"
     sha = predictions_sha256(pred_path) if pred_path.is_file() else None

@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..paths import display_path
-from .java import _pycocoevalcap_dir, java_major_version, require_java
+from crt_core.errors import JavaError
+from crt_core.evaluation.java import _pycocoevalcap_dir, java_major_version, java_timeout, require_java
+from crt_core.paths import display_path
 
 CORENLP_JARS: tuple[str, ...] = ("stanford-corenlp-3.6.0.jar", "stanford-corenlp-3.6.0-models.jar")
 SPICE_JAR = "spice-1.0.jar"
@@ -105,7 +106,6 @@ def run_spice(candidates: Mapping[str, str], references: Mapping[str, list[str]]
                                        for k in ids]), encoding="utf-8")
         cmd = spice_command(spice_jar, lib, in_file, out_file, java=require_java(java),
                             java_major=java_major_version(java))
-        from ..environment import JavaError, java_timeout
 
         timeout = java_timeout() if timeout is None else timeout
         try:

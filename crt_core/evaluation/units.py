@@ -14,7 +14,7 @@ The unit changes the scores, not only their spread: CIDEr-D averages over the re
 document frequencies from the scored samples, and BLEU-4 / METEOR / SPICE match against the pooled references,
 so a sentence equal to one instruction scores higher on that instruction alone than against all of them.
 :func:`score_in_unit` is the one entry point; ``crt evaluate --unit`` and
-:func:`crt_core.experiments.run_one` both call it.
+:func:`crt_core.experiments.grid.run_one` both call it.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from .metrics import METRIC_KEYS, MetricsInputError
+from crt_core.evaluation.metrics import METRIC_KEYS, MetricsInputError
 
 UNITS: tuple[str, ...] = ("object", "instruction")
 INSTRUCTION_SEPARATOR = "@"

@@ -7,25 +7,55 @@
 - :mod:`.regions`: crops, context order, assembly into a FeatureBatch, features for a user image
 - :mod:`.cache`: the per-split FeatureStore and its on-disk cache
 """
-from .backbones import (BACKBONES, RANDOM_WEIGHTS, Backbone, BackboneSpec, BackboneWeightsError, describe_weights,
-                        extract_grid, extract_pooled, get_spec, load_backbone, resnet50_weights_path, sha256_file)
-from .cache import (FeatureStore, ImageFeatures, build_feature_store, cache_key, cache_key_fields, cache_path,
-                    image_path_of, load_or_build_features)
-from .cache_bench import bench_feature_cache, make_synthetic_scenes
-from .cache_file import FeatureCacheError, read_payload, save_store
-from .detector import CONTEXT_MODES, Detections, reading_order, simulate_detections
-from .efficientnet import EfficientNetLite0
-from .regions import (assemble_regions, context_order, crop_region, features_for_query, image_to_tensor,
-                      load_image, margin_box, normalised_box, query_context, resize_whole, scene_context_boxes,
-                      stack_batch)
-from .resnet import ResNet50
+from crt_core.features.backbones import (
+                        BACKBONES,
+                        RANDOM_WEIGHTS,
+                        Backbone,
+                        BackboneSpec,
+                        BackboneWeightsError,
+                        describe_weights,
+                        extract_grid,
+                        extract_pooled,
+                        get_spec,
+                        load_backbone,
+                        resnet50_weights_path,
+                        sha256_file,
+)
+from crt_core.features.cache import (
+                        FeatureStore,
+                        ImageFeatures,
+                        build_feature_store,
+                        cache_key,
+                        cache_key_fields,
+                        cache_path,
+                        image_path_of,
+                        load_or_build_features,
+)
+from crt_core.features.cache_file import FeatureCacheError, read_payload, save_store
+from crt_core.features.detector import CONTEXT_MODES, Detections, reading_order, simulate_detections
+from crt_core.features.efficientnet import EfficientNetLite0
+from crt_core.features.regions import (
+                        assemble_regions,
+                        context_order,
+                        crop_region,
+                        features_for_query,
+                        image_to_tensor,
+                        load_image,
+                        margin_box,
+                        normalised_box,
+                        query_context,
+                        resize_whole,
+                        scene_context_boxes,
+                        stack_batch,
+)
+from crt_core.features.resnet import ResNet50
 
 __all__ = [
     "BACKBONES", "RANDOM_WEIGHTS", "Backbone", "BackboneSpec", "BackboneWeightsError", "describe_weights",
     "extract_grid", "extract_pooled", "get_spec", "load_backbone", "resnet50_weights_path", "sha256_file",
-    "FeatureCacheError", "FeatureStore", "ImageFeatures", "bench_feature_cache", "build_feature_store",
+    "FeatureCacheError", "FeatureStore", "ImageFeatures", "build_feature_store",
     "cache_key", "cache_key_fields", "cache_path", "image_path_of", "load_or_build_features",
-    "make_synthetic_scenes", "read_payload", "save_store", "EfficientNetLite0", "assemble_regions",
+    "read_payload", "save_store", "EfficientNetLite0", "assemble_regions",
     "context_order", "crop_region", "features_for_query", "image_to_tensor", "load_image", "margin_box",
     "normalised_box", "resize_whole", "stack_batch", "ResNet50", "CONTEXT_MODES", "Detections",
     "reading_order", "simulate_detections", "query_context", "scene_context_boxes",

@@ -38,23 +38,50 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import torch
+from PIL import Image
 from torch import Tensor
 from tqdm.auto import tqdm
 
-from ..allocator import pad_heap_top
-from ..config import DataConfig, FeatureConfig
-from ..data.bins import BINS_FILE, load_bin_layout
-from ..data.records import DEST_CODES, BBox, Sample, Scene
-from ..models.base import FeatureBatch
-from ..paths import resolve
-from .backbones import (Backbone, describe_weights, extract_grid, extract_pooled, load_backbone,
-                        sha256_file)
-from .cache_file import (CACHE_FORMAT, CACHE_SUFFIX, HEADER_BYTES, MAGIC,  # noqa: F401 (re-exported)
-                         FeatureCacheError, read_payload, save_store)
-from .detector import (Detections, check_context_config, context_provenance, detection_stats,
-                       simulate_detections)
-from .regions import (assemble_regions, context_order, crop_region, load_image, margin_box, normalised_box,
-                      resize_whole, stack_batch)
+from crt_core.config import DataConfig, FeatureConfig
+from crt_core.data.bins import BINS_FILE, load_bin_layout
+from crt_core.data.records import DEST_CODES, BBox, Sample, Scene
+from crt_core.features.allocator import pad_heap_top
+from crt_core.features.backbones import (
+    Backbone,
+    describe_weights,
+    extract_grid,
+    extract_pooled,
+    load_backbone,
+    sha256_file,
+)
+from crt_core.features.cache_file import (  # noqa: F401 (re-exported)
+    CACHE_FORMAT,
+    CACHE_SUFFIX,
+    HEADER_BYTES,
+    MAGIC,
+    FeatureCacheError,
+    read_payload,
+    save_store,
+)
+from crt_core.features.detector import (
+    Detections,
+    check_context_config,
+    context_provenance,
+    detection_stats,
+    simulate_detections,
+)
+from crt_core.features.regions import (
+    assemble_regions,
+    context_order,
+    crop_region,
+    load_image,
+    margin_box,
+    normalised_box,
+    resize_whole,
+    stack_batch,
+)
+from crt_core.models.base import FeatureBatch
+from crt_core.paths import resolve
 
 IMAGE_DIR = "image_file"   # PFN-PIC keeps its images in dataset/image_file/
 
@@ -240,8 +267,6 @@ def _check_unique(scenes: Sequence[Scene]) -> None:
 
 def image_size_of(scene: Scene, data_dir: str | Path) -> tuple[int, int]:
     """(width, height) of a scene's image, read from the file header only."""
-    from PIL import Image
-
     path = image_path_of(scene, data_dir)
     try:
         with Image.open(path) as im:
@@ -279,7 +304,7 @@ def build_feature_store(scenes: Sequence[Scene], data_dir: str | Path, feat_cfg:
     """Extract every image's features (no cache). ``detections``: :func:`scene_detections`, computed here when
     not given."""
     _check_unique(scenes)
-    pad_heap_top()                       # the batches' activations stay in the heap (crt_core.allocator)
+    pad_heap_top()                       # the batches' activations stay in the heap (crt_core.features.allocator)
     if detections is None:
         detections = scene_detections(scenes, data_dir, data_cfg)
     if backbone is None:

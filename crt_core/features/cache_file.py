@@ -15,7 +15,7 @@ from typing import Any
 
 import torch
 
-from ..checkpoint import atomic_write_bytes
+from crt_core.paths import atomic_write_bytes
 
 CACHE_FORMAT = 1
 MAGIC = b"CRTFEAT1\n"

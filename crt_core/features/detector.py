@@ -28,8 +28,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ..config import DataConfig
-from ..data.records import BBox
+from crt_core.config import DataConfig
+from crt_core.data.records import BBox
 
 CONTEXT_MODES = ("detector", "annotated_nearest")
 DETECTOR_VERSION = 1          # bump when the simulation changes: it is part of the feature cache key

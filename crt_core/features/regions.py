@@ -30,12 +30,12 @@ import torch.nn.functional as F
 from PIL import Image
 from torch import Tensor
 
-from ..config import DataConfig, FeatureConfig
-from ..data.bins import load_bin_layout, quadrant_bins
-from ..data.records import DEST_CODES, BBox
-from ..models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET, FeatureBatch
-from .backbones import Backbone, extract_grid, extract_pooled
-from .detector import check_context_config, reading_order, simulate_detections
+from crt_core.config import DataConfig, FeatureConfig
+from crt_core.data.bins import load_bin_layout, quadrant_bins
+from crt_core.data.records import DEST_CODES, BBox
+from crt_core.features.backbones import Backbone, extract_grid, extract_pooled
+from crt_core.features.detector import check_context_config, reading_order, simulate_detections
+from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET, FeatureBatch
 
 
 def image_to_tensor(image: Image.Image) -> Tensor:

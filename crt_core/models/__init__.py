@@ -3,8 +3,10 @@ from __future__ import annotations
 
 import dataclasses
 
-from ..config import METHODS, ModelConfig
-from .base import CaptionModel
+from crt_core.config import METHODS, ModelConfig
+from crt_core.models import aben, sat
+from crt_core.models.base import CaptionModel
+from crt_core.models.crt import CRTModel
 
 
 def build_model(config: ModelConfig) -> CaptionModel:
@@ -16,16 +18,12 @@ def build_model(config: ModelConfig) -> CaptionModel:
     """
     method = config.method
     if method == "crt":
-        from .crt import CRTModel
         return CRTModel(config)
     if method == "ort":
-        from .crt import CRTModel
         return CRTModel(dataclasses.replace(config, streams=("context",)))
     if method == "sat":
-        from . import sat
         return _model_class(sat, "SATModel", "SAT")(config)
     if method == "aben":
-        from . import aben
         return _model_class(aben, "ABENModel", "ABEN")(config)
     raise ValueError(f"model.method: unknown method {method!r}; choose one of {METHODS}")
 

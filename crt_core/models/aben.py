@@ -56,10 +56,10 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from ..config import ModelConfig
-from ..tokens import SPECIALS
-from .base import CaptionModel, FeatureBatch
-from .lstm_attention import AttentionLSTMCore, InitialState, check_grid, check_tokens, prefix_inputs
+from crt_core.config import ModelConfig
+from crt_core.models.base import CaptionModel, FeatureBatch
+from crt_core.models.lstm_attention import AttentionLSTMCore, InitialState, check_grid, check_tokens, prefix_inputs
+from crt_core.tokens import SPECIALS
 
 BOW_BIAS_INIT = -4.0
 

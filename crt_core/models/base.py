@@ -25,7 +25,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from ..config import ModelConfig
+from crt_core.config import ModelConfig
 
 # Region roles in the CRB order [targ, dest, cont...] (DESIGN section 1). 0 marks padding.
 ROLE_PAD, ROLE_TARGET, ROLE_DESTINATION, ROLE_CONTEXT = 0, 1, 2, 3

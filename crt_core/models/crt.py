@@ -28,13 +28,19 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from ..config import STREAMS, ModelConfig
-from ..tokens import PAD_ID
-from ..geometry import displacement, sinusoidal_embedding
-from . import kv_cache
-from .attention import (AttentionCapture, BoxEncoderLayer, FeedForward, MultiHeadAttention, merge_heads,
-                        padding_bias, query_has_keys, split_heads)
-from .base import ROLE_OF_STREAM, ROLE_PAD, CaptionModel, FeatureBatch
+from crt_core.config import STREAMS, ModelConfig
+from crt_core.geometry import displacement, sinusoidal_embedding
+from crt_core.models import kv_cache
+from crt_core.models.attention import (
+    AttentionCapture,
+    BoxEncoderLayer,
+    FeedForward,
+    MultiHeadAttention,
+    padding_bias,
+    query_has_keys,
+)
+from crt_core.models.base import ROLE_OF_STREAM, ROLE_PAD, CaptionModel, FeatureBatch
+from crt_core.tokens import PAD_ID
 
 
 def _check_config(config: ModelConfig) -> None:

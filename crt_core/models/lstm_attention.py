@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from ..tokens import PAD_ID
+from crt_core.tokens import PAD_ID
 
 
 def soft_attention(feats_proj: Tensor, hidden_proj: Tensor, score_weight: Tensor) -> Tensor:

@@ -15,13 +15,22 @@ The package, one concept a module:
     :mod:`.distributed`  devices, DDP (torchrun; gloo on CPU, nccl on GPU) and autocast
     :mod:`.tiny`         a seconds-sized in-memory job for tests and benchmarks
 """
-from .evaluate import evaluate_run, load_run_model
-from .feeder import (FeatureSource, RunData, TrainingData, encode_instructions, epochs_for, instructions_of,
-                     max_train_samples, prepare_run_data, subset_samples)
-from .loop import RunState, train_run
-from .objective import SCHEDULES, caption_loss, learning_rate, noam_factor, schedule_record
-from .run_config import data_fingerprint, profile_from_dict, run_fingerprint, run_model_config
-from .validation import ScoreFn, generate_sentences, object_queries
+from crt_core.data.vocab import encode_instructions
+from crt_core.training.evaluate import evaluate_run, load_run_model
+from crt_core.training.feeder import (
+                                      FeatureSource,
+                                      RunData,
+                                      TrainingData,
+                                      epochs_for,
+                                      instructions_of,
+                                      max_train_samples,
+                                      prepare_run_data,
+                                      subset_samples,
+)
+from crt_core.training.loop import RunState, train_run
+from crt_core.training.objective import SCHEDULES, caption_loss, learning_rate, noam_factor, schedule_record
+from crt_core.training.run_config import data_fingerprint, profile_from_dict, run_fingerprint, run_model_config
+from crt_core.training.validation import ScoreFn, generate_sentences, object_queries
 
 __all__ = ["FeatureSource", "RunData", "RunState", "SCHEDULES", "ScoreFn", "TrainingData", "caption_loss",
            "data_fingerprint", "encode_instructions", "epochs_for", "evaluate_run", "generate_sentences",

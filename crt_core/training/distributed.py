@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
+import torch.distributed as dist
 
 
 def resolve_device(name: str, local_rank: int = 0) -> torch.device:
@@ -53,8 +54,6 @@ def init_distributed(device_name: str) -> DistContext:
 
     Backend: nccl when the run trains on CUDA, gloo on CPU. A single process returns a no-op context.
     """
-    import torch.distributed as dist
-
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world <= 1:
         return DistContext()
@@ -72,7 +71,6 @@ def init_distributed(device_name: str) -> DistContext:
 def gather_objects(ctx: DistContext, obj: Any) -> list[Any]:
     if not ctx.enabled:
         return [obj]
-    import torch.distributed as dist
 
     out: list[Any] = [None] * ctx.world_size
     dist.all_gather_object(out, obj)
@@ -83,7 +81,6 @@ def broadcast_object(ctx: DistContext, obj: Any) -> Any:
     """Rank 0's ``obj`` on every rank (``obj`` itself without DDP)."""
     if not ctx.enabled:
         return obj
-    import torch.distributed as dist
 
     box = [obj]
     dist.broadcast_object_list(box, src=0)
@@ -92,15 +89,12 @@ def broadcast_object(ctx: DistContext, obj: Any) -> Any:
 
 def barrier(ctx: DistContext) -> None:
     if ctx.enabled:
-        import torch.distributed as dist
-
         dist.barrier()
 
 
 def mean_over_ranks(ctx: DistContext, values: list[float]) -> list[float]:
     if not ctx.enabled:
         return values
-    import torch.distributed as dist
 
     t = torch.tensor(values, dtype=torch.float64, device="cuda" if dist.get_backend() == "nccl" else "cpu")
     dist.all_reduce(t)

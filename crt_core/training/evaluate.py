@@ -10,19 +10,21 @@ from typing import Any
 
 import torch
 
-from ..checkpoint import CheckpointError, atomic_write_text, load_checkpoint
-from ..config import DecodeConfig, Profile
-from ..models.base import CaptionModel
-from .distributed import resolve_device
-from .feeder import RunData, prepare_run_data
-from .run_config import profile_from_dict
-from .validation import ScoreFn, generate_sentences, object_queries
+from crt_core.config import DecodeConfig, Profile
+from crt_core.data.splits import references_of
+from crt_core.evaluation.units import check_unit, score_in_unit
+from crt_core.models import build_model
+from crt_core.models.base import CaptionModel
+from crt_core.paths import atomic_write_text, display_path
+from crt_core.training.checkpoint import CheckpointError, load_checkpoint
+from crt_core.training.distributed import resolve_device
+from crt_core.training.feeder import RunData, prepare_run_data
+from crt_core.training.run_config import profile_from_dict
+from crt_core.training.validation import ScoreFn, generate_sentences, object_queries
 
 
 def load_run_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[CaptionModel, Profile, dict]:
     """A model restored from ``best.pt``/``last.pt`` → (model in eval mode, run profile, checkpoint)."""
-    from ..models import build_model
-
     ckpt = load_checkpoint(path, map_location="cpu")
     profile = profile_from_dict(ckpt["config"], where=f"{path}: field 'config'")
     model = build_model(profile.model)
@@ -46,9 +48,6 @@ def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None 
     unit) in ``out_dir`` (default: the checkpoint's folder, so ``checkpoint`` from another run never writes into
     ``run_dir``). ``score_fn`` defaults to every metric of ``crt_core.evaluation.metrics.score``.
     """
-    from ..data.splits import references_of
-    from ..evaluation.units import check_unit, score_in_unit
-
     run_dir = Path(run_dir)
     check_unit(unit)
     dev = resolve_device(device or "auto")
@@ -64,10 +63,9 @@ def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None 
                                      autocast_bf16=bool(profile.train.bf16 and dev.type == "cuda"))
     references = references_of(scenes)
     if score_fn is None:
-        from ..evaluation.metrics import score as score_fn
+        pass
     scored = score_in_unit(predictions, references, unit, score_fn)
     samples, spice_status = scored.pop("samples"), scored.pop("spice_status")
-    from ..paths import display_path
 
     out = {"run_dir": display_path(run_dir), "split": split, "checkpoint": checkpoint, "step": ckpt.get("step"),
            "decode": asdict(decode), "predictions": predictions, "unit": unit, "samples": samples,

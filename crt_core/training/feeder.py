@@ -15,12 +15,16 @@ from typing import Any, Mapping, Protocol, Sequence
 import torch
 from torch import Tensor
 
-from ..checkpoint import CheckpointError
-from ..config import Profile, TrainConfig
-from ..data.records import Sample, Scene
-from ..data.vocab import Vocabulary
-from ..models.base import FeatureBatch
-from ..tokens import PAD_ID
+from crt_core.config import Profile, TrainConfig
+from crt_core.data.prepare import ensure_dataset
+from crt_core.data.records import Sample, Scene
+from crt_core.data.splits import build_splits, splits_cache_dir
+from crt_core.data.vocab import Vocabulary, encode_instructions
+from crt_core.features import load_or_build_features
+from crt_core.models.base import FeatureBatch
+from crt_core.paths import resolve
+from crt_core.tokens import PAD_ID
+from crt_core.training.checkpoint import CheckpointError
 
 
 class FeatureSource(Protocol):
@@ -49,12 +53,7 @@ class RunData:
 def run_splits(profile: Profile, data_dir: str | Path | None = None) -> tuple[Path, Any]:
     """(data folder, splits) of ``profile.data``: the train/valid/test scenes and the vocabulary, no features
     (the synthetic data is generated on first use; splits/ go beside the feature cache, not into the data)."""
-    from ..data.splits import build_splits, splits_cache_dir
-    from ..paths import resolve
-
     if data_dir is None:
-        from ..data.prepare import ensure_dataset
-
         root = ensure_dataset(profile.data)
     else:
         root = resolve(data_dir)
@@ -66,8 +65,6 @@ def prepare_run_data(profile: Profile, data_dir: str | Path | None = None, devic
                      progress: bool = True) -> RunData:
     """Splits, vocabulary and cached features of ``profile.data`` (built on first use; ``progress`` shows the
     feature extraction's bar)."""
-    from ..features import load_or_build_features
-
     root, splits = run_splits(profile, data_dir)
     scenes = splits.train + splits.valid + splits.test
     store = load_or_build_features(scenes, root, profile.features, profile.data, device=device, progress=progress)
@@ -89,15 +86,6 @@ def store_batch(store: FeatureSource, samples: Sequence[Sample], with_grid: bool
     return store.batch(samples)
 
 
-def encode_instructions(vocab: Vocabulary, sentences: Sequence[str]) -> Tensor:
-    """Sentences → (N, L) long ids ``BOS w_1..w_n EOS`` right-padded with PAD_ID to the longest (L ≥ 2)."""
-    if not sentences:
-        raise ValueError("encode_instructions: no sentences")
-    encoded = [vocab.encode(s)[0] for s in sentences]
-    out = torch.full((len(encoded), max(len(e) for e in encoded)), PAD_ID, dtype=torch.long)
-    for i, ids in enumerate(encoded):
-        out[i, : len(ids)] = torch.tensor(ids, dtype=torch.long)
-    return out
 
 
 def instructions_of(scenes: Sequence[Scene], samples: Sequence[Sample]) -> list[str]:

@@ -40,24 +40,62 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel as DDP
+from tqdm.auto import tqdm
 
-from ..paths import display_path, display_paths
-from ..checkpoint import (CheckpointError, atomic_write_text, read_json, capture_rng_states, load_checkpoint,
-                          restore_rng_states, save_checkpoint, seed_everything)
-from ..config import Profile
-from ..models.base import CaptionModel
-from ..runlock import run_lock
-from .distributed import (DistContext, autocast_context, barrier, broadcast_object, gather_objects,
-                          init_distributed, mean_over_ranks, resolve_device)
-from .feeder import (GRID_METHODS, RunData, TrainingData, epochs_for, max_train_samples, prepare_run_data,
-                     subset_samples)
-from .evaluate import remove_stale_outputs
-from .objective import caption_loss, learning_rate, schedule_record
-from .plateau import check_plateau_config, eval_interval, patience_exhausted, run_train_config
-from .precision import resolve_bf16
-from .run_config import check_same_run, data_fingerprint, model_inputs, run_fingerprint, run_model_config
-from .validation import (ScoreFn, choose_selection_metric, default_validation_scorer, finite_scores,
-                         generate_sentences, object_queries)
+from crt_core.config import Profile
+from crt_core.data.splits import references_of, samples_of
+from crt_core.models import build_model
+from crt_core.models.base import CaptionModel
+from crt_core.paths import atomic_write_text, display_path, display_paths, read_json
+from crt_core.training.checkpoint import (
+    CheckpointError,
+    capture_rng_states,
+    load_checkpoint,
+    restore_rng_states,
+    save_checkpoint,
+    seed_everything,
+)
+from crt_core.training.distributed import (
+    DistContext,
+    autocast_context,
+    barrier,
+    broadcast_object,
+    gather_objects,
+    init_distributed,
+    mean_over_ranks,
+    resolve_device,
+)
+from crt_core.training.evaluate import remove_stale_outputs
+from crt_core.training.feeder import (
+    GRID_METHODS,
+    RunData,
+    TrainingData,
+    epochs_for,
+    max_train_samples,
+    prepare_run_data,
+    subset_samples,
+)
+from crt_core.training.objective import caption_loss, learning_rate, schedule_record
+from crt_core.training.plateau import check_plateau_config, eval_interval, patience_exhausted, run_train_config
+from crt_core.training.precision import resolve_bf16
+from crt_core.training.run_config import (
+    check_same_run,
+    data_fingerprint,
+    model_inputs,
+    run_fingerprint,
+    run_model_config,
+)
+from crt_core.training.runlock import run_lock
+from crt_core.training.validation import (
+    ScoreFn,
+    choose_selection_metric,
+    default_validation_scorer,
+    finite_scores,
+    generate_sentences,
+    object_queries,
+)
 
 StepHook = Callable[[int, CaptionModel], None]
 
@@ -111,7 +149,7 @@ def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed
         raise ValueError(f"checkpoint_every and log_every must be >= 1, got {checkpoint_every}, {log_every}")
     ctx = init_distributed(device or profile.train.device)
     dev = resolve_device(device or profile.train.device, ctx.local_rank)
-    with run_lock(run_dir, enabled=ctx.is_main):      # one process per run folder (crt_core.runlock)
+    with run_lock(run_dir, enabled=ctx.is_main):      # one process per run folder (crt_core.training.runlock)
         if data is None:
             data = prepare_run_data(profile, device=str(dev))
         if not data.valid:
@@ -133,8 +171,6 @@ def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed
             torch.use_deterministic_algorithms(previous_det)
             torch.set_num_threads(previous_threads)
             if ctx.owns_group:
-                import torch.distributed as dist
-
                 dist.destroy_process_group()
 
 
@@ -145,9 +181,6 @@ class _Run:
     def __init__(self, profile: Profile, method: str, streams: Sequence[str] | None, seed: int, run_dir: Path,
                  data: RunData, dev: torch.device, ctx: DistContext, score_fn: ScoreFn | None,
                  eval_batch_size: int) -> None:
-        from ..data.splits import references_of, samples_of
-        from ..models import build_model
-
         self.profile, self.method, self.seed, self.run_dir = profile, method, seed, run_dir
         self.data, self.dev, self.ctx, self.eval_batch_size = data, dev, ctx, eval_batch_size
         check_plateau_config(profile.train)
@@ -216,8 +249,6 @@ class _Run:
     # ------------------------------------------------------------------------------------------------ train
     def train(self, checkpoint_every: int, log_every: int, progress: bool,
               step_hook: StepHook | None) -> dict[str, Any]:
-        from tqdm.auto import tqdm
-
         if self.resumed_from is None and self.ctx.is_main:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             described = {**self.fingerprint, "device": str(self.dev), "bf16": self.bf16,
@@ -226,8 +257,6 @@ class _Run:
                               json.dumps(described, indent=1, sort_keys=True, default=str))
         net: torch.nn.Module = self.model
         if self.ctx.enabled:
-            from torch.nn.parallel import DistributedDataParallel as DDP
-
             net = DDP(self.model, device_ids=[self.dev.index] if self.dev.type == "cuda" else None,
                       find_unused_parameters=True)
         state, batches, train_cfg = self.state, self.batches, self.train_cfg

@@ -11,8 +11,8 @@ from typing import Any
 import torch.nn.functional as F
 from torch import Tensor
 
-from ..config import TrainConfig
-from ..tokens import PAD_ID
+from crt_core.config import TrainConfig
+from crt_core.tokens import PAD_ID
 
 SCHEDULES = ("constant", "noam")
 

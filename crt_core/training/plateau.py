@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from ..config import TrainConfig
+from crt_core.config import TrainConfig
 
 STOP_REASONS = ("patience", "epoch_cap")
 

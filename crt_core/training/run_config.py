@@ -9,11 +9,11 @@ import json
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from ..checkpoint import CheckpointError
-from ..config import DataConfig, DecodeConfig, FeatureConfig, ModelConfig, Profile, TrainConfig
-from ..data.records import Sample
-from ..data.vocab import Vocabulary
-from .feeder import RunData
+from crt_core.config import DataConfig, DecodeConfig, FeatureConfig, ModelConfig, Profile, TrainConfig
+from crt_core.data.records import Sample
+from crt_core.data.vocab import Vocabulary
+from crt_core.training.checkpoint import CheckpointError
+from crt_core.training.feeder import RunData
 
 
 def json_normal(obj: Any) -> Any:

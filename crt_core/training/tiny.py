@@ -17,12 +17,13 @@ from typing import Mapping, Sequence
 import torch
 from torch import Tensor
 
-from ..config import DecodeConfig, Profile, get_profile
-from ..data.records import BBox, Sample, Scene, SceneObject
-from ..data.vocab import Vocabulary
-from ..models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET, CaptionModel, FeatureBatch
-from .feeder import RunData
-from .loop import train_run
+from crt_core.config import DecodeConfig, Profile, get_profile
+from crt_core.data.records import BBox, Sample, Scene, SceneObject
+from crt_core.data.vocab import Vocabulary
+from crt_core.evaluation.metrics import cider_d
+from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET, CaptionModel, FeatureBatch
+from crt_core.training.feeder import RunData
+from crt_core.training.loop import train_run
 
 
 class InMemoryFeatureStore:
@@ -102,8 +103,6 @@ def tiny_job(seed: int = 0, images: int = 8, objects: int = 4, feat_dim: int = 1
 
 def tiny_score(candidates: Mapping[str, str], references: Mapping[str, list[str]]) -> dict[str, float]:
     """CIDEr-D ×100 on lower-cased whitespace tokens, in pure Python (no Java): for tests and the tiny job."""
-    from ..evaluation.metrics import cider_d
-
     cand = {k: " ".join(v.lower().split()) for k, v in candidates.items()}
     refs = {k: [" ".join(r.lower().split()) for r in references[k]] for k in candidates}
     return {"CIDEr-D": 100.0 * cider_d(cand, refs)[0]}

@@ -7,12 +7,15 @@ from typing import Callable, Mapping, Sequence
 
 import torch
 
-from ..config import DecodeConfig
-from ..data.records import Sample, Scene
-from ..data.vocab import Vocabulary
-from ..models.base import CaptionModel
-from .distributed import autocast_context
-from .feeder import GRID_METHODS, FeatureSource, store_batch
+from crt_core.config import DecodeConfig
+from crt_core.data.records import Sample, Scene
+from crt_core.data.vocab import Vocabulary
+from crt_core.decoding.search import beam_search, greedy_decode
+from crt_core.evaluation import metrics
+from crt_core.evaluation.metrics import selection_metric
+from crt_core.models.base import CaptionModel
+from crt_core.training.distributed import autocast_context
+from crt_core.training.feeder import GRID_METHODS, FeatureSource, store_batch
 
 ScoreFn = Callable[[Mapping[str, str], Mapping[str, list[str]]], Mapping[str, float]]
 
@@ -28,8 +31,6 @@ def generate_sentences(model: CaptionModel, store: FeatureSource, vocab: Vocabul
                        beam: bool = True, autocast_bf16: bool = False) -> dict[str, str]:
     """Decode one sentence per query → {ref_key: sentence}. Greedy when ``beam`` is False or beam_size == 1.
     The grid is stacked only for the methods that read it (:data:`.feeder.GRID_METHODS`)."""
-    from ..decoding import beam_search, greedy_decode
-
     was_training = model.training
     model.eval()
     out: dict[str, str] = {}
@@ -58,8 +59,6 @@ def default_validation_scorer() -> tuple[ScoreFn, tuple[str, ...], str]:
 
     Returns (score function, metrics scored, SPICE status: "ok: ..." or why it is unavailable).
     """
-    from ..evaluation import metrics
-
     spice_ok, status = metrics.spice_status()
     if spice_ok:
         wanted = ("SPICE", "CIDEr-D")
@@ -68,8 +67,6 @@ def default_validation_scorer() -> tuple[ScoreFn, tuple[str, ...], str]:
 
 
 def choose_selection_metric(result: Mapping[str, float]) -> str:
-    from ..evaluation.metrics import selection_metric
-
     return selection_metric(result)
 
 

@@ -1,0 +1,106 @@
+"""``crt train``, ``crt evaluate`` and ``crt grid``: one run, or the experiment grid, from the command line.
+
+Configuration is a profile plus ``--set section.key=value`` overrides (``--set model.d_model=64``); the
+notebooks and the grid call the same functions (:mod:`crt_core.training`, :mod:`crt_core.experiments.grid`).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from crt_core.config import ABLATIONS, METHODS, apply_overrides, get_profile
+from crt_core.evaluation.units import UNITS
+from crt_core.experiments.grid import RunSpec, grid, parse_shard, run_grid, take_shard
+from crt_core.training import evaluate_run, train_run
+from crt_core.training.evaluate import metrics_file_name
+
+
+def _profile(args: argparse.Namespace):
+    return apply_overrides(get_profile(args.profile), args.set)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    profile = _profile(args)
+    spec = RunSpec(args.method, args.condition, args.seed)
+    run_dir = Path(args.run_dir) if args.run_dir else Path("results/runs") / spec.run_id(profile.name)
+    streams = spec.streams if args.method == "crt" else None
+    summary = train_run(profile, args.method, streams, args.seed, run_dir, progress=not args.quiet,
+                        resume=not args.restart, device=args.device)
+    print(json.dumps({k: summary[k] for k in ("run_dir", "steps", "best_step", "best_value", "selection_metric")
+                      if k in summary}, indent=1))
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    run_dir = Path(args.run_dir)
+    if not run_dir.is_dir():
+        raise ValueError(f"{run_dir}: run folder not found")
+    ckpt = run_dir / args.checkpoint
+    if not ckpt.is_file():
+        raise ValueError(f"{ckpt}: checkpoint not found (checkpoints are not committed; train the run with "
+                         f"`crt train`, or pass --checkpoint)")
+    out_dir = Path(args.out) if args.out else ckpt.parent
+    out = evaluate_run(run_dir, split=args.split, checkpoint=args.checkpoint, device=args.device, out_dir=out_dir,
+                       unit=args.unit)
+    print(f"# {args.unit} unit ({out['samples']} samples): metrics written to "
+          f"{out_dir / metrics_file_name(args.split, args.unit)}")
+    print(json.dumps({k: out[k] for k in ("split", "unit", "samples", "checkpoint", "step", "metrics",
+                                          "spice_status")}, indent=1))
+    return 0
+
+
+def cmd_grid(args: argparse.Namespace) -> int:
+    profile = _profile(args)
+    specs = grid(profile, methods=tuple(args.method or METHODS), conditions=tuple(args.condition or ABLATIONS))
+    if args.condition:      # restrict: (g) only when asked for
+        specs = [s for s in specs if s.condition in args.condition]
+    if args.shard:
+        specs = take_shard(specs, *parse_shard(args.shard))
+    print(f"{len(specs)} runs in this shard")
+    df = run_grid(profile, specs, results_dir=args.results, progress=not args.quiet)
+    print(df.to_string(max_cols=12))
+    return 0
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", default="default", choices=["smoke", "default", "paper"])
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="config override, e.g. train.lr=1e-4 or model.d_model=64 (repeatable)")
+
+
+def add_run_commands(sub) -> None:
+    p = sub.add_parser("train", help="train one run (method × ablation condition × seed); resumes if interrupted")
+    _common(p)
+    p.add_argument("--method", default="crt", choices=list(METHODS))
+    p.add_argument("--condition", default="g", choices=list(ABLATIONS), help="ablation (a)-(g); CRT only")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--run-dir", default=None, help="default results/runs/<profile>_<method>_<condition>_s<seed>")
+    p.add_argument("--device", default=None, help="cpu, cuda, cuda:1 … (default: the profile's, auto)")
+    p.add_argument("--restart", action="store_true", help="ignore an existing last.pt (default: resume from it)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="decode a split with a run's checkpoint and score it")
+    p.add_argument("run_dir")
+    p.add_argument("--split", default="test", choices=["train", "valid", "test"])
+    p.add_argument("--checkpoint", default="best.pt",
+                   help="file name in RUN_DIR, or a path to another run's checkpoint (then the metrics are written "
+                        "beside that checkpoint, not into RUN_DIR, unless --out)")
+    p.add_argument("--out", default=None, metavar="DIR", help="where metrics_<split>.json and predictions go "
+                                                              "(default: the checkpoint's folder)")
+    p.add_argument("--device", default=None)
+    p.add_argument("--unit", default="object", choices=list(UNITS),
+                   help="scoring unit: object = one sentence per test object against all its instructions "
+                        "(default); instruction = one sample per test instruction, scored against it alone")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("grid", help="the experiment grid (method × condition × seed); finished runs are skipped")
+    _common(p)
+    p.add_argument("--method", action="append", choices=list(METHODS), help="restrict (repeatable)")
+    p.add_argument("--condition", action="append", choices=list(ABLATIONS),
+                   help="restrict to these conditions (repeatable); (g) runs only when named")
+    p.add_argument("--shard", default=None, metavar="I/N", help="run every N-th spec starting at I (1-based)")
+    p.add_argument("--results", default="results/runs")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_grid)

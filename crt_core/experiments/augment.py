@@ -1,0 +1,259 @@
+"""Dataset augmentation (``crt augment``), the paper's stated purpose (Kambara & Sugiura 2021, section I:
+"augment the dataset"): N generated instructions per (object, possible destination), as a PFN-PIC dataset.
+
+**Augmentation** (:func:`augment_dataset`). For every object of a split and every *possible* destination (every
+bin but the one the object lies in), N instructions are drawn (nucleus sampling by default), deduplicated, and
+filtered: a sentence whose parsed destination (``destination.parse_destination``) is another bin, or none, is
+dropped and counted. The object's bin is the synthetic metadata's ``bin`` when present; the real PFN-PIC has no
+such field, so there it is every bin whose box contains the object's centre (no bin is excluded when none does).
+
+The output folder is a complete PFN-PIC dataset that ``crt data validate`` accepts:
+
+- ``OUT/en.train.jsonl``: one line per image; each object is repeated once per destination, with ``dest_box``
+  set, the same ``bbox`` and the kept sentences as ``instructions``, plus an extra key the reader ignores:
+  ``"generated": {"model", "checkpoint", "checkpoint_sha256", "decoding", "source_object", "dropped"}``;
+- ``OUT/en.validation.jsonl``: a copy of the source test file; ``OUT/image_file``: a link to the source images;
+  ``OUT/bins.json``: a copy when the source has one; ``OUT/augment.json``: the summary (counts, drops, speed).
+
+It is resumable: lines are appended to ``OUT/en.train.jsonl.partial`` one image at a time (flushed and fsynced),
+images already there are skipped on restart, and the finished file is moved into place with ``os.replace``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import torch
+from torch import Tensor
+from tqdm.auto import tqdm
+
+from crt_core.data.bins import load_bin_layout
+from crt_core.data.loading import load_scenes
+from crt_core.data.records import DEST_CODES, BBox, Scene
+from crt_core.data.splits import sha256_file
+from crt_core.decoding.rerank import Query
+from crt_core.evaluation.destination import parse_destination
+from crt_core.experiments.generate import PARTIAL_SUFFIX, Decoding, GenerateError, Generator, decode_batch
+from crt_core.features import assemble_regions, load_or_build_features, stack_batch
+from crt_core.features.cache import image_path_of
+from crt_core.paths import atomic_write_text, display_path
+
+
+def source_bins(scene: Scene, object_index: int, bins: dict[str, BBox]) -> set[str]:
+    """The bin(s) an object lies in: the synthetic metadata's ``bin`` when present, else every bin whose box
+    contains the object's centre (empty when none does: then all four destinations are possible)."""
+    obj = scene.objects[object_index]
+    meta = obj.extra.get("synthetic")
+    if isinstance(meta, dict) and meta.get("bin") in DEST_CODES:
+        return {meta["bin"]}
+    cx, cy = obj.bbox.center
+    return {c for c, b in bins.items() if b.x <= cx < b.x + b.width and b.y <= cy < b.y + b.height}
+
+
+def possible_destinations(scene: Scene, object_index: int, bins: dict[str, BBox]) -> list[str]:
+    """Every bin but the one(s) the object lies in, in ``DEST_CODES`` order."""
+    here = source_bins(scene, object_index, bins)
+    return [c for c in DEST_CODES if c not in here]
+
+
+def query_batch(store: Any, image_file: str, object_index: int, dest: str) -> tuple[Tensor, Tensor, Tensor]:
+    """One query's regions (feats (R, D), boxes (R, 4), roles (R,)) for *any* destination (the store's
+    ``sample_regions`` uses the annotated one)."""
+    f = store.images[image_file]
+    d = DEST_CODES.index(dest)
+    ctx_feats, ctx_boxes = store.context_regions(image_file, object_index)
+    return assemble_regions(f.object_feats[object_index], f.object_boxes[object_index], f.bin_feats[d],
+                            f.bin_boxes[d], ctx_feats, ctx_boxes, store.num_regions)
+
+
+def filter_sentences(sentences: Sequence[str], dest: str) -> tuple[list[str], int, int]:
+    """Dedupe (keeping order) and drop sentences whose parsed destination is not ``dest`` →
+    (kept, duplicates, dropped for the destination)."""
+    kept, seen, dup, bad = [], set(), 0, 0
+    for s in sentences:
+        norm = " ".join(s.split())
+        if not norm or norm in seen:
+            dup += 1
+            continue
+        seen.add(norm)
+        if parse_destination(norm) != dest:
+            bad += 1
+            continue
+        kept.append(norm)
+    return kept, dup, bad
+
+
+def _done_images(partial: Path) -> set[str]:
+    """Image files already written to a partial export; a torn last line (a crash mid-write) is cut off."""
+    if not partial.is_file():
+        return set()
+    done, good_bytes = set(), 0
+    with open(partial, "rb") as f:
+        for raw in f:
+            try:
+                done.add(json.loads(raw.decode("utf-8"))["image_file"])
+            except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError):
+                break
+            good_bytes += len(raw)
+    if good_bytes != partial.stat().st_size:
+        with open(partial, "r+b") as f:
+            f.truncate(good_bytes)
+    return done
+
+
+def _check_same_export(out_dir: Path, partial: Path, meta: dict[str, Any]) -> None:
+    """A partial export may only be resumed with the checkpoint and decoding that began it."""
+    if not partial.is_file():
+        return
+    with open(partial, encoding="utf-8") as f:
+        for n, raw in enumerate(f, 1):
+            try:
+                objects = json.loads(raw).get("objects") or []
+            except (json.JSONDecodeError, AttributeError):
+                return
+            for obj in objects:
+                g = obj.get("generated", {}) if isinstance(obj, dict) else {}
+                if (g.get("checkpoint_sha256"), g.get("decoding")) != (meta["checkpoint_sha256"], meta["decoding"]):
+                    raise GenerateError(f"{partial}: line {n}: field 'generated': begun with another checkpoint "
+                                        f"or decoding; use another --out or delete {partial}")
+                return
+
+
+def copy_verified(src: Path, dst: Path) -> None:
+    """``dst`` becomes a complete copy of ``src``: copied to a temporary name, fsync'ed, then renamed (a kill or a
+    full disk leaves no truncated ``dst``); an existing ``dst`` whose bytes differ (a truncated copy left by an
+    older version) is replaced."""
+    if dst.is_file() and dst.stat().st_size == src.stat().st_size and sha256_file(dst) == sha256_file(src):
+        return
+    tmp = dst.with_name(f".{dst.name}.partial")
+    try:
+        with open(src, "rb") as fin, open(tmp, "wb") as fout:
+            shutil.copyfileobj(fin, fout, 1 << 20)
+            fout.flush()
+            os.fsync(fout.fileno())
+        shutil.copystat(src, tmp)
+        os.replace(tmp, dst)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _link_or_copy(src: Path, dst: Path) -> None:
+    if dst.exists() or dst.is_symlink():
+        return
+    try:
+        os.symlink(src.resolve(), dst, target_is_directory=src.is_dir())
+    except OSError:
+        (shutil.copytree if src.is_dir() else shutil.copy2)(src, dst)
+
+
+def augment_dataset(gen: Generator, data_dir: str | Path, out_dir: str | Path, num: int = 5,
+                    decoding: Decoding | None = None, split: str = "train", batch_size: int = 32,
+                    progress: bool = True, max_images: int | None = None,
+                    only_images: set[str] | None = None) -> dict[str, Any]:
+    """Write the augmented dataset folder (see the module docstring) and return its summary.
+
+    ``decoding`` defaults to nucleus sampling (top-p 0.9) with ``num`` samples per query; greedy and beam give
+    one sentence each. The sampling RNG is seeded per image (``decoding.seed`` and the image's position), so a
+    resumed export draws what an uninterrupted one would. ``only_images`` keeps just those image files (e.g. the
+    train split, not valid) and ``max_images`` the first N of them.
+    """
+
+
+    if split not in ("train", "validation"):
+        raise GenerateError(f"--split: {split!r} is not one of train|validation")
+    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    src_file = data_dir / f"en.{split}.jsonl"
+    if not src_file.is_file():
+        raise GenerateError(f"--data: {src_file} not found (a PFN-PIC-format folder has en.train.jsonl, "
+                            f"en.validation.jsonl and image_file/)")
+    decoding = decoding or Decoding(method="sample", num=num, max_len=gen.profile.decode.max_len)
+    if decoding.method == "sample":
+        decoding.num = num
+    scenes = load_scenes(data_dir, split)
+    other = load_scenes(data_dir, "validation" if split == "train" else "train")
+    store = load_or_build_features(scenes + other, data_dir, gen.profile.features, gen.profile.data,
+                                   device=str(gen.device), with_grid=True,
+                                   progress=progress)
+    if only_images is not None:
+        scenes = [s for s in scenes if s.image_file in only_images]
+    if max_images is not None:
+        scenes = scenes[:max_images]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    final = out_dir / f"en.{split}.jsonl"
+    partial = out_dir / (final.name + PARTIAL_SUFFIX)
+    if final.is_file() and not partial.is_file() and (out_dir / "augment.json").is_file():
+        previous = json.loads((out_dir / "augment.json").read_text(encoding="utf-8"))
+        if (previous.get("checkpoint_sha256"), previous.get("decoding")) != (gen.checkpoint_sha256,
+                                                                              decoding.record()):
+            raise GenerateError(f"{out_dir / 'augment.json'}: field 'checkpoint_sha256'/'decoding': {out_dir} "
+                                f"holds an export from another checkpoint or decoding; use another --out")
+        return previous
+    generated_meta = {"model": gen.method, "checkpoint": display_path(gen.checkpoint),
+                      "checkpoint_sha256": gen.checkpoint_sha256, "decoding": decoding.record()}
+    _check_same_export(out_dir, partial, generated_meta)
+    done = _done_images(partial)
+    totals = {"queries": 0, "generated": 0, "kept": 0, "duplicates": 0, "dropped_destination": 0,
+              "empty_queries": 0}
+    t0, n_new = time.perf_counter(), 0
+    with open(partial, "a", encoding="utf-8") as f, \
+            tqdm(total=len(scenes), initial=len(done), desc="augment", unit="image", disable=not progress) as bar:
+        for k, scene in enumerate(scenes):
+            if scene.image_file in done:
+                continue
+            w, h = store.images[scene.image_file].width, store.images[scene.image_file].height
+            bins = load_bin_layout(data_dir, w, h)
+            queries = [(i, d) for i in range(len(scene.objects)) for d in possible_destinations(scene, i, bins)]
+            rng = torch.Generator(device=gen.device).manual_seed(decoding.seed * 1_000_003 + k)
+            sentences: list[list[str]] = []
+            for start in range(0, len(queries), batch_size):
+                chunk = queries[start: start + batch_size]
+                rows = [query_batch(store, scene.image_file, i, d) for i, d in chunk]
+                grids = [store.images[scene.image_file].grid] * len(rows) if gen.needs_grid else None
+                sentences += decode_batch(gen, stack_batch(rows, grids), decoding, generator=rng, scenes=store,
+                                          queries=[Query(scene.image_file, i, d) for i, d in chunk])
+            objects = []
+            for (i, d), sents in zip(queries, sentences):
+                kept, dup, bad = filter_sentences(sents, d)
+                totals["queries"] += 1
+                totals["generated"] += len(sents)
+                totals["kept"] += len(kept)
+                totals["duplicates"] += dup
+                totals["dropped_destination"] += bad
+                if not kept:
+                    totals["empty_queries"] += 1
+                    continue
+                src = scene.objects[i]
+                objects.append({"dest_box": d, "bbox": src.bbox.to_json(), "instructions": kept,
+                                "generated": {**generated_meta, "source_object": i,
+                                              "dropped_destination": bad, "duplicates": dup}})
+            line: dict[str, Any] = {"image_file": scene.image_file}
+            if scene.pcd_file is not None:
+                line["pcd_file"] = scene.pcd_file
+            line["objects"] = objects
+            f.write(json.dumps(line, ensure_ascii=False) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+            n_new += 1
+            bar.update(1)
+    seconds = time.perf_counter() - t0
+    os.replace(partial, final)
+    other_name = f"en.{'validation' if split == 'train' else 'train'}.jsonl"
+    copy_verified(data_dir / other_name, out_dir / other_name)
+    img_src = image_path_of(scenes[0], data_dir).parent if scenes else data_dir / "image_file"
+    _link_or_copy(img_src, out_dir / "image_file")
+    if (data_dir / "bins.json").is_file():
+        copy_verified(data_dir / "bins.json", out_dir / "bins.json")
+    summary = {"source": display_path(data_dir), "split": split, "out": display_path(out_dir), "images": len(scenes),
+               "images_this_process": n_new, "resumed_images": len(done), **totals,
+               "dropped_share": totals["dropped_destination"] / max(totals["generated"], 1),
+               "sentences_per_second_this_process": (round(totals["generated"] / seconds, 2)
+                                                     if seconds > 0 and totals["generated"] else None),
+               **generated_meta,
+               "note": "counts cover the images generated by this process; resumed images were written before"}
+    atomic_write_text(out_dir / "augment.json", json.dumps(summary, indent=1, sort_keys=True))
+    return summary

@@ -1,0 +1,128 @@
+"""TODO docstring for crt_core.experiments.listener_runs."""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from crt_core.config import get_profile
+from crt_core.evaluation.object_scores import predictions_sha256
+from crt_core.evaluation.predictions import load_predictions
+from crt_core.experiments.results import aggregate, load_results
+from crt_core.features.listener_batch import ListenerExample, examples_from_scenes
+from crt_core.models.listener import Listener, ListenerConfig
+from crt_core.paths import atomic_write_text, resolve
+from crt_core.training import prepare_run_data
+from crt_core.training.checkpoint import CheckpointError
+from crt_core.training.listener import (
+    chance_accuracy,
+    listener_accuracy,
+    load_listener,
+    save_listener,
+    train_listener,
+    vocab_hash,
+)
+
+
+def examples_from_predictions(path: str | Path) -> list[ListenerExample]:
+    """A run's ``predictions.jsonl`` (``{"key": "<image>#<object>", "dest_box", "prediction"}`` per line), read
+    and checked by :func:`crt_core.evaluation.predictions.load_predictions`."""
+    out = []
+    for key, row in load_predictions(path, required=("dest_box", "prediction")).items():
+        image_file, obj = key.rsplit("#", 1)
+        out.append(ListenerExample(image_file, int(obj), row["dest_box"], row["prediction"]))
+    return out
+
+
+def listener_dir(profile_name: str, root: str | Path = "results/listener") -> Path:
+    return resolve(root) / profile_name
+
+
+def load_or_train_listener(profile: Any, data: Any = None, cfg: ListenerConfig | None = None,
+                           out_dir: str | Path | None = None, progress: bool = False
+                           ) -> tuple[Listener, dict[str, Any]]:
+    """The profile's listener: loaded from ``out_dir`` (default ``results/listener/<profile>``) when it was
+    trained with this config and vocabulary, else trained on the train split and saved with a report of its
+    accuracy on the valid and test references (the ceiling) and chance."""
+
+    cfg = cfg or ListenerConfig()
+    data = data if data is not None else prepare_run_data(profile)
+    out = Path(out_dir) if out_dir is not None else listener_dir(profile.name)
+    ckpt_path, report_path = out / "listener.pt", out / "report.json"
+    if ckpt_path.is_file() and report_path.is_file():
+        report = json.loads(report_path.read_text(encoding="utf-8"))
+        if report.get("config") == asdict(cfg) and report.get("vocab_sha") == vocab_hash(data.vocab):
+            try:
+                return load_listener(ckpt_path, data.vocab), report
+            except CheckpointError:
+                pass
+    t0 = time.perf_counter()
+    train_ex = examples_from_scenes(data.train)
+    listener, losses = train_listener(train_ex, data.store, data.vocab, cfg, progress=progress)
+    test_ex = examples_from_scenes(data.test)
+    report = {"profile": profile.name, "config": asdict(cfg), "vocab_sha": vocab_hash(data.vocab),
+              "trained_on": "train split reference instructions", "train_examples": len(train_ex),
+              "train_seconds": round(time.perf_counter() - t0, 2), "epoch_losses": [round(v, 4) for v in losses],
+              "train": listener_accuracy(listener, train_ex, data.store, data.vocab),
+              "valid": listener_accuracy(listener, examples_from_scenes(data.valid), data.store, data.vocab),
+              "test_references": listener_accuracy(listener, test_ex, data.store, data.vocab),
+              "chance_test": chance_accuracy(test_ex, data.store),
+              "note": "test_references is the ceiling for scoring generated sentences"}
+    out.mkdir(parents=True, exist_ok=True)
+    save_listener(ckpt_path, listener, data.vocab, {"report": "report.json"})
+    atomic_write_text(report_path, json.dumps(report, indent=1, sort_keys=True))
+    return listener, report
+
+
+def score_run_with_listener(run_dir: str | Path, listener: Listener, data: Any) -> dict[str, Any]:
+    """Listener accuracy on one run's generated test sentences (``predictions.jsonl``): is each sentence
+    specific enough to pick its target and its bin? ×100."""
+    run_dir = Path(run_dir)
+    path = run_dir / "predictions.jsonl"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: not found (the run has not been evaluated)")
+
+    result = listener_accuracy(listener, examples_from_predictions(path), data.store, data.vocab)
+    return {"run_id": run_dir.name, "predictions_sha256": predictions_sha256(path),     # a later change is seen
+            **{f"listener_{k}" if k != "n" else k: v for k, v in result.items()}}
+
+
+def listener_table(results_dir: str | Path, profile: Any, data: Any = None, listener: Listener | None = None,
+                   cfg: ListenerConfig | None = None) -> Any:
+    """Listener accuracies per method and condition (mean ± std over seeds, ddof 1), kept apart from the
+    paper's metrics, with the listener's test-reference ceiling and chance as extra rows. Each run's numbers
+    are also written to ``RUN/listener.json``."""
+
+
+    profile = get_profile(profile) if isinstance(profile, str) else profile
+    results_dir = resolve(results_dir)
+    runs = load_results(results_dir, profile.name)
+    if runs.empty:
+        return pd.DataFrame()
+    data = data if data is not None else prepare_run_data(profile)
+    report: dict[str, Any] = {}
+    if listener is None:
+        listener, report = load_or_train_listener(profile, data, cfg)
+    rows = []
+    for _, run in runs.iterrows():
+        scored = score_run_with_listener(results_dir / run["run_id"], listener, data)
+        atomic_write_text(results_dir / run["run_id"] / "listener.json", json.dumps(scored, indent=1))
+        rows.append({"method": run["method"], "condition": run["condition"], "seed": run["seed"], **scored})
+    metrics = ("listener_target_accuracy", "listener_dest_accuracy", "listener_both_accuracy")
+    table = aggregate(pd.DataFrame(rows), metrics)
+    keep = ["method", "condition", "n"] + [f"{m} {s}" for m in metrics for s in ("mean", "std")]
+    table = table[keep]
+    extra = []
+    if "test_references" in report:
+        ref = report["test_references"]
+        extra.append({"method": "reference (ceiling)", "condition": "-", "n": 1,
+                      **{f"listener_{k}_accuracy mean": ref[f"{k}_accuracy"] for k in ("target", "dest", "both")}})
+        ch = report["chance_test"]
+        extra.append({"method": "chance", "condition": "-", "n": 1,
+                      "listener_target_accuracy mean": ch["target_accuracy"],
+                      "listener_dest_accuracy mean": ch["dest_accuracy"]})
+    return pd.concat([table, pd.DataFrame(extra)], ignore_index=True) if extra else table

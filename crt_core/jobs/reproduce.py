@@ -1,0 +1,107 @@
+"""The main job: execute the ordered notebooks headless with papermill, injecting the profile.
+
+Executed copies go to ``results/notebooks/``. A failing cell stops the run with exit code 1, keeps the partial
+notebook and names the failing cell.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import nbformat
+import papermill as pm
+
+from crt_core.experiments.export import export_default_model
+from crt_core.jobs import job_timing
+from crt_core.paths import display_path, project_root, resolve
+from crt_core.report.provenance import git_commit
+
+
+def notebook_paths(root: Path | None = None) -> list[Path]:
+    """notebooks/NN_*.ipynb in order."""
+    folder = (root or project_root()) / "notebooks"
+    return sorted(p for p in folder.glob("[0-9][0-9]_*.ipynb"))
+
+
+def _failing_cell(path: Path) -> str:
+    nb = nbformat.read(path, as_version=4)
+    for i, cell in enumerate(nb.cells):
+        for out in cell.get("outputs", []):
+            if out.get("output_type") == "error":
+                first = cell.source.strip().splitlines()[:1]
+                return (f"cell {i} ({first[0][:60] if first else 'empty'}): "
+                        f"{out.get('ename')}: {out.get('evalue')}")
+    return "unknown cell"
+
+
+@contextmanager
+def _headless_kernels():
+    """``CRT_HEADLESS=1`` while a notebook runs; its kernel inherits it, so no interactive widget (and no widget
+    state) ends up in an executed copy that gets committed (``evaluation.explorer``)."""
+    previous = os.environ.get("CRT_HEADLESS")
+    os.environ["CRT_HEADLESS"] = "1"
+    try:
+        yield
+    finally:
+        if previous is None:
+            os.environ.pop("CRT_HEADLESS", None)
+        else:
+            os.environ["CRT_HEADLESS"] = previous
+
+
+def _relative_papermill_paths(path: Path) -> None:
+    """papermill records the input and output paths in the notebook's metadata; keep them repo-relative (no
+    machine's absolute path in an executed notebook that gets committed)."""
+
+    nb = nbformat.read(path, as_version=4)
+    meta = nb.metadata.get("papermill", {})
+    for key in ("input_path", "output_path"):
+        if meta.get(key):
+            meta[key] = display_path(meta[key])
+    nbformat.write(nb, path)
+
+
+def run_notebooks(profile: str = "default", only: list[str] | None = None,
+                  out_dir: str = "results/notebooks", kernel: str = "python3", job_started: float | None = None) -> int:
+    """Run the notebooks in order. The whole job (no ``only``) then exports the default model and writes
+    ``out_dir/timing.json`` (:mod:`crt_core.jobs.job_timing`; ``job_started`` is the Unix time before setup, as
+    ``make paper`` passes it); for the default profile into the project's ``results/notebooks`` it also rewrites
+    the README's timing paragraph."""
+
+    notebooks = notebook_paths()
+    if only:
+        notebooks = [p for p in notebooks if any(o in p.name for o in only)]
+    if not notebooks:
+        print("crt reproduce: no notebooks found under notebooks/", file=sys.stderr)
+        return 2
+    out = resolve(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    runs_before = job_timing.finished_runs(resolve("results/runs"), profile)
+    t_all = time.perf_counter()
+    for k, nb in enumerate(notebooks, 1):
+        target = out / nb.name
+        print(f"[{k}/{len(notebooks)}] {nb.name} (profile={profile}) ...", flush=True)
+        t0 = time.perf_counter()
+        try:
+            with _headless_kernels():
+                pm.execute_notebook(str(nb), str(target), parameters={"profile": profile}, kernel_name=kernel,
+                                    cwd=str(nb.parent), progress_bar=False, log_output=False)
+        except pm.PapermillExecutionError as err:
+            print(f"[{k}/{len(notebooks)}] {nb.name} FAILED in {_failing_cell(target)}\n"
+                  f"  partial notebook kept at {target}\n  {err.ename}: {err.evalue}", file=sys.stderr)
+            return 1
+        _relative_papermill_paths(target)
+        print(f"[{k}/{len(notebooks)}] {nb.name} done in {time.perf_counter() - t0:.1f} s -> {target}", flush=True)
+    print(f"all {len(notebooks)} notebooks done in {time.perf_counter() - t_all:.1f} s")
+    if not only:      # the whole job: ship its CRT (g) seed-0 model (crt_core.experiments.export)
+
+        export_default_model(profile)
+
+        record = job_timing.job_timing(out, profile, job_started, time.time(), runs_before, git_commit())
+        print(f"timing: {job_timing.write_job_timing(out, record)}")
+        if profile == "default" and out.resolve() == (project_root() / "results" / "notebooks").resolve():
+            job_timing.update_readme_timing(project_root() / "README.md", record)
+    return 0

@@ -1,0 +1,437 @@
+"""Attention and qualitative figures (notebook 05): the paper's Fig. 5, per-token cross-attention drawn on the
+image and the encoder's ω_G and ω as region × region heatmaps (the interactive explorer is in
+:mod:`.explorer`).
+
+Choices (documented here once, cited by the notebook):
+
+- **Qualitative picks** (:func:`pick_examples`). Every test (image, object) of the CRT run gets its per-sample
+  CIDEr-D against all of that object's references (pycocoevalcap's CIDEr-D on PTB-style tokens, document
+  frequencies from the test references, ×100) and the destination parser's verdict on the CRT sentence. A
+  *success* is a sample whose parsed destination is right and whose CIDEr-D is at least ``success_min``
+  (default: the test set's median per-sample CIDEr-D, and above 0). The two successes are of two kinds: one
+  whose target has no look-alike in its scene, and one whose target has (from the synthetic metadata's
+  ``ambiguous`` flag) *and* whose sentence identifies it uniquely in the scene
+  (:func:`.identification.identifies_target`). When look-alike targets exist but no output identifies one, that
+  panel shows the best look-alike sample labelled "look-alike: no output identifies its target uniquely"; on data
+  without look-alikes the second success is simply the next best one. Among candidates the
+  highest CIDEr-D wins, ties by key. The *failure* is the lowest-CIDEr-D sample whose parsed destination is
+  wrong (or missing); if the destination is right everywhere, the lowest-CIDEr-D sample. Picks come from three
+  different images when possible. When no sample qualifies as a success (an under-trained smoke model), the
+  slot is filled with the best remaining sample and labelled "best available, not a success": a label never
+  claims more than the rule found.
+- **Per-token cross-attention** (:func:`token_attention`). Each generated token's cross-attention over the
+  regions, from the **last decoder layer, averaged over its heads** (the last layer feeds the generator
+  directly; single heads are noisier and specialise). Each panel of :func:`token_attention_figure` fills every
+  region's box with an alpha proportional to its weight, scaled so the panel's largest weight has alpha 0.75.
+- **Encoder** (:func:`encoder_attention_figure`). For every encoder layer, the geometric weight ω_G (eq. 3,
+  before normalisation) and the combined weight ω (eq. 6, the normalised weight the layer applies), each
+  **averaged over heads** by default, or one head with ``head=``. Rows are queries, columns keys; padding is
+  dropped. Labels are ``targ``, ``dest``, ``c1``.. in the CRB order.
+"""
+from __future__ import annotations
+
+import textwrap
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import torch
+from matplotlib.patches import Rectangle
+from torch import Tensor
+
+from crt_core.data.bins import load_bin_layout
+from crt_core.data.records import BBox, Scene, ref_key
+from crt_core.data.vocab import EOS_ID, PAD_ID, Vocabulary, tokenize
+from crt_core.decoding.search import greedy_decode
+from crt_core.evaluation.destination import parse_destination
+from crt_core.evaluation.identification import identifies_target
+from crt_core.evaluation.metrics import cider_d
+from crt_core.evaluation.predictions import PREDICTION_FIELDS, load_predictions as _load_predictions
+from crt_core.features import image_path_of, load_image
+from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, CaptionModel, FeatureBatch
+from crt_core.report.viz import CONTEXT_COLOUR, DESTINATION_COLOUR, TARGET_COLOUR, draw_scene, heatmap
+
+ROLE_COLOURS = {ROLE_TARGET: TARGET_COLOUR, ROLE_DESTINATION: DESTINATION_COLOUR, ROLE_CONTEXT: CONTEXT_COLOUR}
+MAX_ALPHA = 0.75
+
+
+# ================================================================================================================
+# predictions and the pick rule
+
+
+def load_predictions(path: str | Path) -> dict[str, dict[str, Any]]:
+    """A run's ``predictions.jsonl`` → {key: {"key", "dest_box", "prediction", "references"}}
+    (:func:`crt_core.evaluation.predictions.load_predictions`, every field required)."""
+    return _load_predictions(path, PREDICTION_FIELDS)
+
+
+def per_sample_cider(predictions: Mapping[str, str], references: Mapping[str, Sequence[str]]) -> dict[str, float]:
+    """Per-sample CIDEr-D ×100 (:func:`crt_core.evaluation.metrics.cider_d`) on PTB-style tokens (``vocab.tokenize``,
+    the tokenisation the scorer applies), without starting Java."""
+    keys = sorted(predictions)
+    missing = [k for k in keys if k not in references]
+    if missing:
+        raise KeyError(f"per_sample_cider: no references for {missing[:3]}")
+    cand = {k: " ".join(tokenize(predictions[k])) for k in keys}
+    refs = {k: [" ".join(tokenize(r)) for r in references[k]] for k in keys}
+    _, per = cider_d(cand, refs)
+    return {k: 100.0 * v for k, v in zip(keys, per)}
+
+
+@dataclass
+class SampleVerdict:
+    """What the pick rule knows about one test (image, object)."""
+
+    key: str
+    cider: float
+    dest_gold: str
+    dest_parsed: str | None
+    ambiguous: bool
+    identifies: bool | None = None    # does the sentence pick out the target alone? None: not checked
+
+    @property
+    def dest_ok(self) -> bool:
+        return self.dest_parsed == self.dest_gold
+
+    @property
+    def image_file(self) -> str:
+        return self.key.rsplit("#", 1)[0]
+
+
+@dataclass
+class Pick:
+    """One scene of the qualitative figure."""
+
+    key: str
+    kind: str                 # "success (no look-alike)" | "success (look-alike)" | "look-alike, not identified"
+    #                           | "best available" | "failure"
+    is_success: bool | None   # True/False for what the rule found; None for a "best available" fill-in
+    label: str                # the caption shown above the panel
+    cider: float
+    dest_gold: str
+    dest_parsed: str | None
+
+    @property
+    def image_file(self) -> str:
+        return self.key.rsplit("#", 1)[0]
+
+    @property
+    def object_index(self) -> int:
+        return int(self.key.rsplit("#", 1)[1])
+
+
+def verdicts(predictions: Mapping[str, dict[str, Any]], scenes: Sequence[Scene] | None = None,
+             cider: Mapping[str, float] | None = None) -> list[SampleVerdict]:
+    """Per-sample verdicts of one run's predictions (``load_predictions`` rows). ``ambiguous`` comes from the
+    scenes' synthetic metadata when given, and for look-alike targets ``identifies`` from
+    :func:`.identification.identifies_target`; ``cider`` defaults to :func:`per_sample_cider`."""
+    if cider is None:
+        cider = per_sample_cider({k: r["prediction"] for k, r in predictions.items()},
+                                 {k: r["references"] for k, r in predictions.items()})
+    ambiguous: dict[str, bool] = {}
+    where: dict[str, tuple[Scene, int]] = {}
+    for s in scenes or ():
+        for i, o in enumerate(s.objects):
+            ambiguous[ref_key(s.image_file, i)] = bool(o.extra.get("synthetic", {}).get("ambiguous", False))
+            where[ref_key(s.image_file, i)] = (s, i)
+    return [SampleVerdict(k, float(cider[k]), r["dest_box"], parse_destination(r["prediction"]),
+                          ambiguous.get(k, False),
+                          identifies_target(r["prediction"], *where[k]) if ambiguous.get(k) else None)
+            for k, r in sorted(predictions.items())]
+
+
+def pick_examples(items: Sequence[SampleVerdict], success_min: float | None = None) -> list[Pick]:
+    """The rule of the module docstring: [success without look-alike, success with look-alike, failure]."""
+    if len(items) == 0:
+        raise ValueError("pick_examples: no samples")
+    for v in items:
+        if not np.isfinite(v.cider):
+            raise ValueError(f"pick_examples: sample {v.key!r} has a non-finite CIDEr-D ({v.cider})")
+    if success_min is None:
+        success_min = float(np.median([v.cider for v in items]))
+    best_first = sorted(items, key=lambda v: (-v.cider, v.key))
+    used_keys: set[str] = set()
+    used_images: set[str] = set()
+
+    def take(candidates: list[SampleVerdict]) -> SampleVerdict | None:
+        fresh = [v for v in candidates if v.key not in used_keys]
+        chosen = next((v for v in fresh if v.image_file not in used_images), fresh[0] if fresh else None)
+        if chosen is not None:
+            used_keys.add(chosen.key)
+            used_images.add(chosen.image_file)
+        return chosen
+
+    def describe(v: SampleVerdict) -> str:
+        return f"CIDEr-D {v.cider:.1f}, destination {v.dest_parsed or 'none'} (asked {v.dest_gold})"
+
+    successes = [v for v in best_first if v.dest_ok and v.cider >= success_min and v.cider > 0]
+    failures = [v for v in reversed(best_first) if not v.dest_ok]
+    picks: list[Pick] = []
+    lookalikes = [v for v in best_first if v.ambiguous]
+    for want_ambiguous in (False, True):
+        preferred = [v for v in successes if v.ambiguous == want_ambiguous
+                     and (not want_ambiguous or v.identifies is True)]
+        if want_ambiguous and lookalikes and not preferred:
+            chosen = take(lookalikes)
+            if chosen is not None:
+                picks.append(Pick(chosen.key, "look-alike, not identified", False,
+                                  "look-alike: no output identifies its target uniquely; best look-alike sample: "
+                                  + describe(chosen), chosen.cider, chosen.dest_gold, chosen.dest_parsed))
+                continue
+        chosen = take(preferred) or (None if want_ambiguous and lookalikes else take(successes))
+        if chosen is not None:
+            kind = "success (look-alike)" if chosen.ambiguous else "success (no look-alike)"
+            unique = ", identifies the target uniquely" if chosen.ambiguous else ""
+            picks.append(Pick(chosen.key, kind, True, f"{kind}: {describe(chosen)}{unique}", chosen.cider,
+                              chosen.dest_gold, chosen.dest_parsed))
+            continue
+        chosen = take(best_first)
+        if chosen is None:    # fewer samples than picks
+            continue
+        picks.append(Pick(chosen.key, "best available", None, f"best available, not a success: {describe(chosen)}",
+                          chosen.cider, chosen.dest_gold, chosen.dest_parsed))
+    failure = take(failures)
+    failure_found = failure is not None
+    if failure is None:
+        failure = take(list(reversed(best_first)))
+    if failure is not None:
+        label = (f"failure: {describe(failure)}" if failure_found
+                 else f"lowest CIDEr-D (no destination error found): {describe(failure)}")
+        picks.append(Pick(failure.key, "failure", False if failure_found else None, label, failure.cider,
+                          failure.dest_gold, failure.dest_parsed))
+    return picks
+
+
+# ================================================================================================================
+# the paper's Fig. 5
+
+
+def scene_image(scene: Scene, data_dir: str | Path | None) -> np.ndarray:
+    """The scene's image as an (H, W, 3) array in [0, 1]."""
+    path = Path(scene.image_path) if scene.image_path else None
+    if path is None or not path.is_file():
+        if data_dir is None:
+            where = f"{scene.source}: line {scene.line}: " if scene.source else ""
+            raise FileNotFoundError(f"{where}field 'image_file': {scene.image_file!r} has no image_path; pass "
+                                    f"data_dir")
+        path = image_path_of(scene, data_dir)
+    return load_image(path).permute(1, 2, 0).numpy()
+
+
+def scene_bins(scene: Scene, data_dir: str | Path) -> dict[str, BBox]:
+    """The dataset's bin boxes (``bins.json`` or the quadrants) at the size of ``scene``'s image."""
+    image = scene_image(scene, data_dir)
+    return load_bin_layout(data_dir, image.shape[1], image.shape[0])
+
+
+def _scene_by_key(scenes: Sequence[Scene], key: str) -> tuple[Scene, int]:
+    image_file, index = key.rsplit("#", 1)
+    for s in scenes:
+        if s.image_file == image_file:
+            if not 0 <= int(index) < len(s.objects):
+                raise IndexError(f"key {key!r}: object {index} out of range ({len(s.objects)} objects)")
+            return s, int(index)
+    raise KeyError(f"key {key!r}: image {image_file!r} is not among the scenes")
+
+
+def _wrap(label: str, text: str, width: int) -> str:
+    return textwrap.fill(f"{label}: {text}", width=width, subsequent_indent="    ")
+
+
+def qualitative_figure(scenes: Sequence[Scene], picks: Sequence[Pick],
+                       predictions_by_method: Mapping[str, Mapping[str, dict[str, Any] | str]],
+                       bins: Mapping[str, BBox], data_dir: str | Path | None = None, wrap: int = 44):
+    """The paper's Fig. 5: one panel per pick, the target box light blue and the destination bin red, and
+    under it the first reference and each method's sentence (``predictions_by_method``: {"ABEN": {key: row or
+    sentence}, "CRT": ...}). Returns the figure (one axes per pick)."""
+    if not picks:
+        raise ValueError("qualitative_figure: no picks")
+    fig, axes = plt.subplots(1, len(picks), figsize=(4.6 * len(picks), 5.4), squeeze=False)
+    for ax, pick in zip(axes[0], picks):
+        scene, index = _scene_by_key(scenes, pick.key)
+        draw_scene(scene, scene_image(scene, data_dir), target_index=index, bins=dict(bins), show_context=False,
+                   ax=ax)
+        ax.set_title(textwrap.fill(f"{pick.key} — {pick.label}", width=wrap + 12), fontsize=8)
+        lines = [_wrap("Reference", scene.objects[index].instructions[0], wrap)]
+        for method, preds in predictions_by_method.items():
+            if pick.key not in preds:
+                raise KeyError(f"qualitative_figure: method {method!r} has no prediction for {pick.key!r}")
+            row = preds[pick.key]
+            lines.append(_wrap(method, row["prediction"] if isinstance(row, dict) else str(row), wrap))
+        ax.text(0.0, -0.03, "\n".join(lines), transform=ax.transAxes, va="top", ha="left", fontsize=8,
+                family="monospace")
+    fig.subplots_adjust(left=0.02, right=0.98, top=0.9, bottom=0.2, wspace=0.06)
+    return fig
+
+
+# ================================================================================================================
+# per-token cross-attention
+
+
+@dataclass
+class TokenAttention:
+    """A greedy sentence and each step's cross-attention over the valid regions.
+
+    ``weights`` (T, R_valid): decoder layer ``layer`` (1-based), mean over heads (``head`` None) or one head;
+    ``tokens`` the T emitted tokens (EOS included when emitted); ``boxes`` (R_valid, 4) normalised xyxy;
+    ``roles`` (R_valid,); ``labels`` targ, dest, c1...
+    """
+
+    tokens: list[str]
+    weights: np.ndarray
+    boxes: np.ndarray
+    roles: np.ndarray
+    labels: list[str]
+    sentence: str
+    layer: int = 1
+    head: int | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def shares(self):
+        """A DataFrame: per token, the attention mass on the target, the destination and all context."""
+        cols = {"target": ROLE_TARGET, "destination": ROLE_DESTINATION, "context": ROLE_CONTEXT}
+        data = {name: self.weights[:, self.roles == role].sum(axis=1) for name, role in cols.items()}
+        return pd.DataFrame(data, index=pd.Index(self.tokens, name="token")).round(3)
+
+
+def region_labels(roles: Sequence[int]) -> list[str]:
+    """CRB-order labels of the non-padding regions: targ, dest, c1, c2, ..."""
+    labels, k = [], 0
+    for r in roles:
+        r = int(r)
+        if r == ROLE_TARGET:
+            labels.append("targ")
+        elif r == ROLE_DESTINATION:
+            labels.append("dest")
+        elif r == ROLE_CONTEXT:
+            k += 1
+            labels.append(f"c{k}")
+        elif r != ROLE_PAD:
+            raise ValueError(f"unknown region role {r}")
+    return labels
+
+
+def token_attention(model: CaptionModel, batch: FeatureBatch, vocab: Vocabulary, max_len: int,
+                    layer: int = -1, head: int | None = None) -> TokenAttention:
+    """Greedy-decode one sample with ``return_attention=True`` and keep, per emitted token, the decoder's
+    cross-attention over the regions: layer ``layer`` (default the last), mean over heads or head ``head``."""
+    if batch.batch_size != 1:
+        raise ValueError(f"token_attention: expected a one-sample batch, got {batch.batch_size}")
+    tokens, att = greedy_decode(model, batch, max_len=max_len, return_attention=True)  # (1, T), (1, T, L, H, R)
+    if att.dim() != 5:
+        raise ValueError(f"expected cross-attention (B, T, L, H, R), got shape {tuple(att.shape)}")
+    ids = tokens[0].tolist()
+    n = next((t + 1 for t, i in enumerate(ids) if i == EOS_ID), len(ids))         # keep EOS
+    ids = ids[:n]
+    if any(i == PAD_ID for i in ids):
+        raise ValueError("token_attention: PAD inside the decoded sentence")
+    n_layers = att.shape[2]
+    if not -n_layers <= layer < n_layers:
+        raise IndexError(f"layer {layer} out of range for {n_layers} decoder layers")
+    layer = layer % n_layers + 1                                                 # 1-based, for the record
+    per_layer = att[0, :n, layer - 1].float()                                    # (T, H, R)
+    w = per_layer.mean(dim=1) if head is None else per_layer[:, head]            # (T, R)
+    roles = batch.region_roles[0]
+    valid = roles != ROLE_PAD
+    if not bool(valid.any()):
+        raise ValueError("token_attention: the sample has no regions")
+    words = [vocab.itos[i] if 0 <= i < len(vocab) else "<unk>" for i in ids]
+    return TokenAttention(tokens=words, weights=w[:, valid].cpu().numpy(),
+                          boxes=batch.region_boxes[0][valid].cpu().numpy(),
+                          roles=roles[valid].cpu().numpy(), labels=region_labels(roles[valid].tolist()),
+                          sentence=vocab.decode(ids), layer=layer, head=head)
+
+
+def draw_attention_boxes(ax, image: np.ndarray, boxes: np.ndarray, roles: np.ndarray, weights: np.ndarray,
+                         title: str | None = None) -> None:
+    """The image, dimmed, with each region's box filled by its role colour at alpha ∝ its weight (the largest
+    weight at alpha 0.75) and outlined in that colour."""
+    h, w = image.shape[:2]
+    ax.imshow(np.clip(image, 0, 1) * 0.55)
+    top = float(np.max(weights)) if len(weights) else 0.0
+    order = np.argsort(weights)      # heaviest drawn last, on top
+    for k in order:
+        x0, y0, x1, y1 = (boxes[k] * np.array([w, h, w, h])).tolist()
+        colour = ROLE_COLOURS.get(int(roles[k]), CONTEXT_COLOUR)
+        alpha = MAX_ALPHA * float(weights[k]) / top if top > 0 else 0.0
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=colour, alpha=alpha, edgecolor="none"))
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, edgecolor=colour,
+                               linewidth=1.6 if int(roles[k]) != ROLE_CONTEXT else 0.6))
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title, fontsize=8)
+
+
+def token_attention_figure(image: np.ndarray, att: TokenAttention, columns: int = 6):
+    """Small multiples: one panel per generated token, its cross-attention drawn on the image, titled with the
+    token and its most attended region. Returns the figure (one axes per token; unused grid cells removed)."""
+    n = len(att.tokens)
+    if n == 0:
+        raise ValueError("token_attention_figure: no tokens")
+    columns = max(1, min(columns, n))
+    rows = (n + columns - 1) // columns
+    hw = image.shape[0] / image.shape[1]
+    fig, axes = plt.subplots(rows, columns, figsize=(2.4 * columns, 2.4 * hw * rows + 0.6), squeeze=False)
+    for k, ax in enumerate(axes.flat):
+        if k >= n:
+            fig.delaxes(ax)
+            continue
+        top = int(np.argmax(att.weights[k]))
+        draw_attention_boxes(ax, image, att.boxes, att.roles, att.weights[k],
+                             title=f"{k + 1}. '{att.tokens[k]}' → {att.labels[top]} {att.weights[k, top]:.2f}")
+    which = "mean over heads" if att.head is None else f"head {att.head}"
+    fig.suptitle(textwrap.fill(f"“{att.sentence}” — cross-attention, decoder layer {att.layer} ({which})", 110),
+                 fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+# ================================================================================================================
+# the encoder: ω_G and ω
+
+
+def encoder_attention(model: CaptionModel, batch: FeatureBatch) -> list[dict[str, np.ndarray]]:
+    """Per encoder layer {"geo": ω_G, "weights": ω}, each (H, R_valid, R_valid), of a one-sample batch, plus
+    "labels" (the region labels)."""
+    if batch.batch_size != 1:
+        raise ValueError(f"encoder_attention: expected a one-sample batch, got {batch.batch_size}")
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            state = model.encode(batch, capture_attention=True)
+    finally:
+        model.train(was_training)
+    if "encoder_attention" not in state:
+        raise ValueError(f"{type(model).__name__} does not capture encoder attention (a CRT/ORT model does)")
+    roles = batch.region_roles[0]
+    valid = (roles != ROLE_PAD).nonzero().flatten()
+    labels = region_labels(roles[valid].tolist())
+    out = []
+    for layer in state["encoder_attention"]:
+        item: dict[str, Any] = {"labels": labels}
+        for name in ("geo", "weights"):
+            t: Tensor = layer[name][0].float()                                   # (H, R, R)
+            item[name] = t.index_select(1, valid).index_select(2, valid).cpu().numpy()
+        out.append(item)
+    return out
+
+
+def encoder_attention_figure(layers: Sequence[Mapping[str, Any]], head: int | None = None):
+    """For every encoder layer, ω_G (eq. 3) and ω (eq. 6) as heatmaps (rows: queries, columns: keys),
+    averaged over heads, or head ``head``. Returns the figure: 2 heatmap axes per layer (plus colour bars)."""
+    if not layers:
+        raise ValueError("encoder_attention_figure: no layers")
+    labels = list(layers[0]["labels"])
+    size = 0.24 * len(labels) + 2.0
+    fig, axes = plt.subplots(len(layers), 2, figsize=(2 * size + 1.0, size * len(layers)), squeeze=False)
+    which = "mean over heads" if head is None else f"head {head}"
+    for i, layer in enumerate(layers):
+        for j, (name, symbol) in enumerate((("geo", "ω_G"), ("weights", "ω"))):
+            m = layer[name]
+            m = m.mean(axis=0) if head is None else m[head]
+            heatmap(m, labels, labels, f"layer {i + 1}: {symbol}, {which}", ax=axes[i, j])
+    return fig

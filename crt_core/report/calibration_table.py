@@ -1,0 +1,19 @@
+"""TODO docstring for crt_core.report.calibration_table."""
+from __future__ import annotations
+
+import pandas as pd
+
+from crt_core.experiments.calibration import CALIBRATION_METRICS, Calibration
+from crt_core.report.paper_numbers import PAPER_TABLE_II
+
+PAPER_ROWS = ("ort", "crt")     # printed beside ours (DESIGN section 1, Table II)
+
+
+def calibration_table(cal: Calibration) -> pd.DataFrame:
+    """Our rows, then the paper's ORT and CRT rows (Table II means, real PFN-PIC)."""
+    data = {f"ours: {name}": row for name, row in cal.rows.items()}
+    for m in PAPER_ROWS:
+        data[f"paper: {m.upper()} (real PFN-PIC)"] = {k: PAPER_TABLE_II[m][k][0] for k in CALIBRATION_METRICS}
+    frame = pd.DataFrame(data).T[list(CALIBRATION_METRICS)]
+    frame.index.name = "row"
+    return frame

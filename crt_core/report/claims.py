@@ -1,0 +1,302 @@
+"""The paper's claims, one row each, tested on our runs: does each ordering of Tables II and III hold here?
+
+A claim compares side *a* with side *b* on one metric ("CRT above SAT on CIDEr-D"). Per row:
+
+- **paper**: the paper's difference a − b (Tables II/III, MOS, error analysis; :mod:`.paper_numbers`); its sign
+  is the paper's direction (a difference of 0.0 in the paper, e.g. (g) vs (f) on BLEU-4, keeps the claim's own
+  direction "a above b" and is marked "tie in the paper");
+- **ours**: a − b, each side the mean over its seeds of the corpus metric (test split, object unit);
+- **95% CI**: a paired bootstrap over **test images** (:func:`.bootstrap.paired_seeds_bootstrap`): draw the
+  test images with replacement, take every object of each drawn image for every run of both sides, recompute
+  each run's corpus metric on the draw (BLEU-4 exactly from per-object n-gram statistics; ROUGE-L and CIDEr-D as
+  the means of pycocoevalcap's per-object scores, which their corpus values are; METEOR as the mean of its
+  per-sentence scores, an approximation of the jar's corpus score), average over seeds, take a − b;
+- **verdict**: *holds* when the interval lies entirely on the paper's side of 0, *contradicted* when it lies
+  entirely on the other side, *not shown* when it contains 0; "no data (reason)" or "n/a (reason)" otherwise.
+
+Per-object scores come from each run's ``predictions.jsonl`` (:func:`.object_scores.run_object_scores`, cached
+in ``RUN/object_scores.json``). SPICE claims are n/a while SPICE is (DESIGN section 2). MOS claims need
+collected ratings; error-analysis claims need the annotation sheet's columns filled (per-sample shares ×100,
+bootstrapped over the sheet's images).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from crt_core.evaluation.bootstrap import image_of, paired_image_bootstrap, paired_seeds_bootstrap
+from crt_core.evaluation.metrics import Scorer
+from crt_core.evaluation.object_scores import metric_statistic, object_vectors, run_object_scores
+from crt_core.experiments.rerank_runs import pooled_identification_hits
+from crt_core.report.error_analysis import read_sheet
+from crt_core.report.mos import KEY_COLUMNS, _read_csv, parse_ratings, ratings_collected
+from crt_core.report.paper_numbers import PAPER_ERRORS, PAPER_MOS, PAPER_TABLE_II, PAPER_TABLE_III
+from crt_core.report.provenance import spice_line
+from crt_core.report.table_format import Cell, Table
+
+CLAIM_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D")
+VERDICTS = ("holds", "not shown", "contradicted")
+N_BOOT = 2000
+LEVEL = 0.95
+NAMES = {"sat": "SAT", "aben": "ABEN", "ort": "ORT", "crt": "CRT"}
+Side = tuple[str, str]          # (method, condition)
+
+
+@dataclass
+class ClaimRow:
+    claim: str                  # "CRT above SAT"
+    group: str                  # which statement of the paper it tests
+    metric: str
+    paper: float | None         # the paper's a − b
+    ours: float | None = None   # our a − b (mean over seeds)
+    low: float | None = None
+    high: float | None = None
+    verdict: str = "no data"
+    detail: str = ""            # seeds / samples / images, or the reason for no data
+
+    def cells(self) -> list[Cell]:
+        num = (lambda v: Cell(f"{v:+.1f}", value=v) if v is not None else Cell("—"))
+        ci = Cell(f"[{self.low:+.1f}, {self.high:+.1f}]") if self.low is not None else Cell("—")
+        return [Cell(self.claim), Cell(self.group), Cell(self.metric), num(self.paper), num(self.ours), ci,
+                Cell(self.verdict, bold=self.verdict in VERDICTS), Cell(self.detail)]
+
+
+def verdict(paper: float | None, low: float, high: float) -> str:
+    """holds / not shown / contradicted: the interval against 0 in the paper's direction (a tie: a above b)."""
+    sign = -1.0 if paper is not None and paper < 0 else 1.0
+    lo, hi = sorted((sign * low, sign * high))
+    return "holds" if lo > 0 else "contradicted" if hi < 0 else "not shown"
+
+
+def _paper(side: Side, metric: str) -> float:
+    method, cond = side
+    return (PAPER_TABLE_II[method] if cond == "g" and method != "crt" else PAPER_TABLE_III[cond])[metric][0]
+
+
+def metric_claims() -> list[tuple[Side, Side, str, str]]:
+    """(a, b, claim text, group) of every ordering the paper's Tables II and III state, each pair once."""
+    out: dict[tuple[Side, Side], list[str]] = {}
+    for base in ("sat", "aben", "ort"):
+        out.setdefault((("crt", "g"), (base, "g")), []).append("CRT above the baselines (Table II)")
+    for cond in "abcdef":
+        out.setdefault((("crt", "g"), ("crt", cond)), []).append("all streams best (Table III)")
+    for cond in "ce":
+        out.setdefault((("crt", "f"), ("crt", cond)), []).append("destination helps")
+    for a, b in (("e", "c"), ("g", "f")):
+        out.setdefault((("crt", a), ("crt", b)), []).append("context helps")
+    rows = []
+    for (a, b), groups in out.items():
+        la = "CRT (g)" if a == ("crt", "g") and b[0] == "crt" else ("CRT" if a == ("crt", "g") else f"({a[1]})")
+        lb = NAMES[b[0]] if b[0] != "crt" else f"({b[1]})"
+        rows.append((a, b, f"{la} above {lb}", "; ".join(groups)))
+    return rows
+
+
+# ------------------------------------------------------------------------------------------------ the rows
+class _LazyScorer:
+    """One :class:`~.metrics.Scorer` (one METEOR start), made only when a run has no cached object scores."""
+
+    def __init__(self) -> None:
+        self._scorer = None
+
+    def score(self, *args: Any, **kwargs: Any) -> Any:
+        if self._scorer is None:
+            self._scorer = Scorer(spice="off")
+        return self._scorer.score(*args, **kwargs)
+
+    def close(self) -> None:
+        if self._scorer is not None:
+            self._scorer.close()
+
+
+def _runs_of(df: pd.DataFrame, side: Side) -> list[str]:
+    if df.empty:
+        return []
+    hit = df[(df["method"] == side[0]) & (df["condition"] == side[1])]
+    return sorted(hit["run_id"])
+
+
+def metric_claim_rows(results_dir: Path, df: pd.DataFrame, n_boot: int = N_BOOT, seed: int = 0,
+                      scorer: Any = None) -> list[ClaimRow]:
+    """Every :func:`metric_claims` pair on every metric of :data:`CLAIM_METRICS`, from the runs in ``df``."""
+    own = scorer is None
+    scorer = _LazyScorer() if own else scorer
+    cache: dict[str, dict[str, Any] | str] = {}
+
+    def scores(run_id: str) -> dict[str, Any] | str:
+        if run_id not in cache:
+            run_dir = results_dir / run_id
+            if not (run_dir / "predictions.jsonl").is_file():
+                cache[run_id] = f"{run_id} has no predictions.jsonl"
+            else:
+                cache[run_id] = run_object_scores(run_dir, scorer=scorer)
+        return cache[run_id]
+
+    rows = []
+    try:
+        for a, b, claim, group in metric_claims():
+            ra, rb = _runs_of(df, a), _runs_of(df, b)
+            for metric in CLAIM_METRICS:
+                row = ClaimRow(claim, group, metric, round(_paper(a, metric) - _paper(b, metric), 1))
+                if not ra or not rb:
+                    row.detail = "no data: no finished run of " + " or ".join(
+                        _side_text(s) for s, r in ((a, ra), (b, rb)) if not r)
+                    rows.append(row)
+                    continue
+                got = [scores(r) for r in ra + rb]
+                problems = [g for g in got if isinstance(g, str)]
+                if problems:
+                    row.detail = f"no data: {problems[0]}"
+                    rows.append(row)
+                    continue
+                res = paired_seeds_bootstrap([object_vectors(g, metric) for g in got[:len(ra)]],
+                                             [object_vectors(g, metric) for g in got[len(ra):]],
+                                             metric_statistic(metric), n_boot=n_boot, level=LEVEL, seed=seed)
+                row.ours, row.low, row.high = res["diff"], res["low"], res["high"]
+                row.verdict = verdict(row.paper, res["low"], res["high"])
+                row.detail = (f"seeds {len(ra)}/{len(rb)}, {res['n_samples']} objects, {res['n_images']} images"
+                              + ("; tie in the paper" if row.paper == 0 else "")
+                              + (f"; the paper has {_side_text(b)} ahead, so its direction is b above a"
+                                 if row.paper < 0 else ""))
+                rows.append(row)
+    finally:
+        if own:
+            scorer.close()
+    return rows
+
+
+def _side_text(side: Side) -> str:
+    return f"{NAMES[side[0]]} ({side[1]})"
+
+
+def spice_row(spice_reason: str) -> ClaimRow:
+    return ClaimRow("every claim above", "Tables II and III", "SPICE", None, verdict="n/a",
+                    detail=f"n/a: SPICE is not computed here ({spice_reason[:90]})")
+
+
+def mos_rows(ratings_csv: Path | None, key_csv: Path | None, n_boot: int = N_BOOT, seed: int = 0
+             ) -> list[ClaimRow]:
+    """CRT above ABEN and the references above CRT on the MOS, paired by test object, bootstrapped over images."""
+    specs = [("CRT above ABEN", "crt", "aben"), ("references above CRT", "reference", "crt")]
+    rows = [ClaimRow(c, "MOS (intelligibility, 1-5)", "MOS",
+                     round(PAPER_MOS[a][0] - PAPER_MOS[b][0], 1)) for c, a, b in specs]
+    if ratings_csv is None or key_csv is None or not ratings_csv.is_file() or not key_csv.is_file() \
+            or not ratings_collected(ratings_csv):
+        for r in rows:
+            r.detail = "no data: no human ratings collected (crt human mos, notebook 06)"
+        return rows
+    ratings = parse_ratings(ratings_csv)
+    key = _read_csv(key_csv, KEY_COLUMNS)
+    joined = ratings[["row_id", "rating"]].merge(key[list(KEY_COLUMNS)], on="row_id", how="left")
+    joined = joined[joined["rating"].notna()]
+    per = joined.groupby(["system", "key"])["rating"].mean()
+    for row, (_, a, b) in zip(rows, specs):
+        sa = {k: float(v) for k, v in per.get(a, pd.Series(dtype=float)).items()}
+        sb = {k: float(v) for k, v in per.get(b, pd.Series(dtype=float)).items()}
+        if not set(sa) & set(sb):
+            row.detail = f"no data: no test object rated for both {a} and {b}"
+            continue
+        res = paired_image_bootstrap(sa, sb, n_boot=n_boot, level=LEVEL, seed=seed)
+        row.ours, row.low, row.high = res["diff"], res["low"], res["high"]
+        row.verdict = verdict(row.paper, res["low"], res["high"])
+        row.detail = f"{res['n_samples']} rated objects, {res['n_images']} images"
+    return rows
+
+
+ERROR_CLAIMS = (("serious target errors outnumber minor ones", ("STE",), ("MTE",)),
+                ("target errors outnumber destination errors", ("STE", "MTE"), ("DE",)),
+                ("serious target errors outnumber spatial-expression errors", ("STE",), ("SE",)))
+
+
+def error_rows(sheet_csv: Path | None, n_boot: int = N_BOOT, seed: int = 0) -> list[ClaimRow]:
+    """The error analysis's orderings as per-sample shares (×100) of the annotation sheet, bootstrapped over its
+    images; a category nobody labelled gives "no data"."""
+    rows = []
+    sheet = read_sheet(sheet_csv) if sheet_csv is not None and sheet_csv.is_file() else None
+    for claim, a, b in ERROR_CLAIMS:
+        paper = float(sum(PAPER_ERRORS[c] for c in a) - sum(PAPER_ERRORS[c] for c in b))
+        row = ClaimRow(claim, "error analysis (per 100 samples)", f"{'+'.join(a)} − {'+'.join(b)}", paper)
+        rows.append(row)
+        if sheet is None:
+            row.detail = "no data: no annotation sheet (error_analysis.make_error_sheet, notebook 06)"
+            continue
+        blank = [c for c in (*a, *b) if pd.to_numeric(sheet[c], errors="coerce").isna().any()]
+        if blank:
+            row.detail = f"no data: column(s) {', '.join(blank)} not (fully) labelled in {sheet_csv.name}"
+            continue
+        keys = list(sheet["key"])
+        share = {c: dict(zip(keys, 100.0 * pd.to_numeric(sheet[c]).to_numpy(dtype=float))) for c in (*a, *b)}
+        sa = {k: sum(share[c][k] for c in a) for k in keys}
+        sb = {k: sum(share[c][k] for c in b) for k in keys}
+        res = paired_image_bootstrap(sa, sb, n_boot=n_boot, level=LEVEL, seed=seed)
+        row.ours, row.low, row.high = res["diff"], res["low"], res["high"]
+        row.verdict = verdict(row.paper, res["low"], res["high"])
+        row.detail = f"{res['n_samples']} sampled outputs, {len({image_of(k) for k in keys})} images"
+    return rows
+
+
+# ------------------------------------------------------------------------------------------------ the table
+CLAIMS_HEADER = ["claim", "paper's statement", "metric", "paper a − b", "ours a − b", "95% CI (images)",
+                 "verdict", "data"]
+
+
+def rerank_rows(results_dir: Path, profile: str | None, n_boot: int = N_BOOT, seed: int = 0) -> list[ClaimRow]:
+    """Beyond the paper's tables, its stated goal ("an unambiguous instruction sentence that can accurately
+    identify the target object"): listener reranking raises CRT's unique-identification share of look-alike
+    targets. Per test key the hit (0/100) is averaged over the reranked seeds, for both decodings; the paired
+    image bootstrap then tests reranked − plain (:mod:`crt_core.experiments.rerank_runs`)."""
+    row = ClaimRow("CRT + listener reranking above CRT", "goal: an unambiguous instruction (section I; beyond "
+                   "the tables)", "unique id. (look-alikes)", None)
+    if profile is None:
+        return []
+    reranked, plain, seeds = pooled_identification_hits(results_dir, profile, "crt")
+    if not seeds or not set(reranked) & set(plain):
+        row.detail = "no data: no reranked CRT run (crt_core.experiments.rerank_runs, notebook 07)"
+        return [row]
+    res = paired_image_bootstrap(reranked, plain, n_boot=n_boot, level=LEVEL, seed=seed)
+    row.ours, row.low, row.high = res["diff"], res["low"], res["high"]
+    row.verdict = verdict(None, res["low"], res["high"])
+    row.detail = f"{seeds} seed(s), {res['n_samples']} look-alike targets, {res['n_images']} images"
+    return [row]
+
+
+def claim_rows(results_dir: Path, df: pd.DataFrame, prov: dict[str, Any], sheet_csv: Path | None,
+               ratings_csv: Path | None, key_csv: Path | None, n_boot: int = N_BOOT,
+               profile: str | None = None) -> list[ClaimRow]:
+    return [*metric_claim_rows(results_dir, df, n_boot=n_boot), spice_row(spice_line(prov)),
+            *mos_rows(ratings_csv, key_csv, n_boot=n_boot), *error_rows(sheet_csv, n_boot=n_boot),
+            *rerank_rows(results_dir, profile, n_boot=n_boot)]
+
+
+def verdict_counts(table: Table) -> dict[str, list[str]]:
+    """{verdict: ["claim on metric", ...]} read back from a claims :class:`Table`'s cells."""
+    col = {h: i for i, h in enumerate(table.header)}
+    out: dict[str, list[str]] = {v: [] for v in (*VERDICTS, "no data", "n/a")}
+    for row in table.rows:
+        v = row[col["verdict"]].text
+        out.setdefault(v, []).append(f"{row[col['claim']].text} on {row[col['metric']].text}")
+    return out
+
+
+def table_claims(rows: Sequence[ClaimRow], prov: dict[str, Any], n_boot: int = N_BOOT) -> Table:
+    counts = {v: sum(r.verdict == v for r in rows) for v in VERDICTS}
+    notes = [
+        f"Verdicts: {counts['holds']} hold, {counts['not shown']} not shown, {counts['contradicted']} contradicted "
+        f"of {sum(counts.values())} tested claims.",
+        "Scoring unit: object (one generated sentence per test (image, object), scored against all its "
+        "instructions). Ours: a − b, each side the mean over its seeds of the corpus metric on the test split (×100).",
+        f"95% CI: paired percentile bootstrap over test images ({n_boot} resamples, seed 0): the same drawn images "
+        "for every run of both sides, each run's metric recomputed on the draw, then averaged over seeds.",
+        "BLEU-4 is recomputed exactly per resample from per-object n-gram statistics (pycocoevalcap's corpus "
+        "formula); corpus CIDEr-D and ROUGE-L are the means of per-object scores; METEOR's corpus score is "
+        "approximated by the mean of its per-sentence scores.",
+        "Verdict: holds = the interval lies entirely on the paper's side of 0; contradicted = entirely on the other "
+        "side; not shown = it contains 0. A paper difference of +0.0 (a tie) is tested as 'a above b'.",
+        "MOS and error claims are per test object / sampled output (×100 shares for errors), bootstrapped over images.",
+    ]
+    return Table("claims", "The paper's claims, tested on our runs (paired image bootstrap)", CLAIMS_HEADER,
+                 [r.cells() for r in rows], notes, prov)

@@ -1,0 +1,213 @@
+"""``crt human import DIR/*.csv``: check the CSVs exported by the study pages and make the MOS / error tables.
+
+Every CSV is checked against the study's hidden key (``DIR/key.csv``, :mod:`crt_core.report.human_pages`) before any
+number is computed; the first problems found are reported together, each naming the file, the line (with its
+row id) and the field, and the command exits 2:
+
+- a missing column, a study id from another study ("a sheet from another key"), an unknown or repeated row id,
+  an item id that is not the key's for that row;
+- MOS: a rating that is not an integer 1-5, an empty rating (an item not rated); errors: a label that is not 0
+  or 1, a row with no category and no "no error" mark, or with both;
+- rows of the key missing from a sheet; a rater id that is empty, changes within a file, or appears in two files.
+
+Then the existing analysis does the rest: MOS sheets are stacked into ``DIR/ratings.csv`` and go through
+:func:`crt_core.report.mos.analyse_mos` and :func:`crt_core.report.tables.table_mos` (mean ± std per system, the Wilcoxon
+signed-rank test of CRT vs ABEN, raters and items); error sheets are merged into ``DIR/annotations.csv`` in
+:data:`crt_core.report.error_analysis.SHEET_COLUMNS` form (a label is 1 when at least half the annotators set it) and
+go through :func:`crt_core.report.tables.table_errors`. The tables are written as ``DIR/table_mos.md`` /
+``DIR/table_errors.md`` and returned.
+"""
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from crt_core.paths import resolve
+from crt_core.report.error_analysis import SHEET_COLUMNS, error_counts, read_sheet
+from crt_core.report.human_pages import KEY_FILE, STUDY_FILE
+from crt_core.report.mos import analyse_mos
+from crt_core.report.provenance import collect_provenance
+from crt_core.report.tables import table_errors, table_mos, to_markdown
+
+MAX_PROBLEMS = 12
+MOS_COLUMNS = ("study", "rater", "row_id", "item_id", "rating")
+ERROR_LABELS = ("STE", "MTE", "DE", "SE", "O")
+ERROR_COLUMNS = ("study", "rater", "row_id", *ERROR_LABELS, "no_error")
+
+
+class SheetError(ValueError):
+    """One or more problems in the imported CSVs; each line of the message names file, line and field."""
+
+
+def find_study(csvs: Sequence[Path], study_dir: str | Path | None = None) -> Path:
+    """The study folder: ``study_dir``, else the one folder holding the CSVs (it must hold study.json)."""
+    if study_dir is not None:
+        folder = Path(study_dir)
+    else:
+        folders = {p.resolve().parent for p in csvs}
+        if len(folders) != 1:
+            raise SheetError(f"the CSVs lie in {len(folders)} folders; pass --study DIR (the folder with "
+                             f"{STUDY_FILE} and {KEY_FILE})")
+        folder = folders.pop()
+    if not (folder / STUDY_FILE).is_file() or not (folder / KEY_FILE).is_file():
+        raise SheetError(f"{folder}: no {STUDY_FILE} / {KEY_FILE} here; pass --study DIR (written by "
+                         "`crt human mos` or `crt human errors`)")
+    return folder
+
+
+def _read(path: Path) -> pd.DataFrame:
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: not found")
+    try:
+        return pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (pd.errors.ParserError, UnicodeDecodeError) as err:
+        raise SheetError(f"{path}: not a readable CSV ({err})") from None
+
+
+def check_sheets(csvs: Sequence[Path], study: dict[str, Any], key: pd.DataFrame) -> list[pd.DataFrame]:
+    """The CSVs as DataFrames (with a ``source`` column), or :class:`SheetError` listing what is wrong."""
+    mos = study["kind"] == "mos"
+    columns = MOS_COLUMNS if mos else ERROR_COLUMNS
+    key_items = dict(zip(key["row_id"], key["item_id"])) if mos else {r: r for r in key["row_id"]}
+    problems: list[str] = []
+    raters: dict[str, Path] = {}
+    sheets = []
+    for path in csvs:
+        table = _read(path)
+        missing = [c for c in columns if c not in table.columns]
+        if missing:
+            problems.append(f"{path}: line 1: missing column(s) {missing} (expected {list(columns)})")
+            continue
+        seen: dict[str, int] = {}
+        file_rater = None
+        for i, row in enumerate(table.to_dict("records")):
+            at = f"{path}: line {i + 2} (row {row['row_id'] or '?'})"
+            if row["study"] != study["id"]:
+                problems.append(f"{at}: field 'study': {row['study']!r} is another study's sheet (this key is "
+                                f"{study['id']!r})")
+                break
+            rater = row["rater"].strip()
+            if not rater:
+                problems.append(f"{at}: field 'rater': empty")
+            elif file_rater is None:
+                file_rater = rater
+            elif rater != file_rater:
+                problems.append(f"{at}: field 'rater': {rater!r}, but this file is rater {file_rater!r}'s")
+            rid = row["row_id"]
+            if rid not in key_items:
+                problems.append(f"{at}: field 'row_id': {rid!r} is not in the key")
+                continue
+            if rid in seen:
+                problems.append(f"{at}: field 'row_id': {rid!r} already on line {seen[rid]}")
+                continue
+            seen[rid] = i + 2
+            if mos:
+                if row["item_id"] != key_items[rid]:
+                    problems.append(f"{at}: field 'item_id': {row['item_id']!r}, the key says {key_items[rid]!r}")
+                text = row["rating"].strip()
+                if text == "":
+                    problems.append(f"{at}: field 'rating': empty (item not rated)")
+                elif text not in ("1", "2", "3", "4", "5"):
+                    problems.append(f"{at}: field 'rating': expected an integer 1-5, got {row['rating']!r}")
+            else:
+                labels = {c: row[c].strip() for c in (*ERROR_LABELS, "no_error")}
+                bad = [c for c, v in labels.items() if v not in ("0", "1")]
+                for c in bad:
+                    problems.append(f"{at}: field {c!r}: expected 0 or 1, got {row[c]!r}"
+                                    + (" (item not annotated)" if row[c].strip() == "" else ""))
+                if not bad:
+                    n_err = sum(labels[c] == "1" for c in ERROR_LABELS)
+                    if n_err == 0 and labels["no_error"] != "1":
+                        problems.append(f"{at}: field 'no_error': 0 with no category marked (item not annotated)")
+                    elif n_err and labels["no_error"] == "1":
+                        problems.append(f"{at}: field 'no_error': 1 but {n_err} error categor(ies) marked")
+        else:
+            absent = [r for r in key_items if r not in seen]
+            if absent:
+                problems.append(f"{path}: field 'row_id': {len(absent)} of the key's {len(key_items)} rows are "
+                                f"missing ({', '.join(absent[:5])}{', …' if len(absent) > 5 else ''})")
+            if file_rater is not None:
+                if file_rater in raters:
+                    problems.append(f"{path}: line 2: field 'rater': rater {file_rater!r} is also in "
+                                    f"{raters[file_rater]} (a rater twice)")
+                raters.setdefault(file_rater, path)
+        table["source"] = str(path)
+        sheets.append(table)
+        if len(problems) >= MAX_PROBLEMS:
+            break
+    if problems:
+        more = " (first problems only)" if len(problems) >= MAX_PROBLEMS else ""
+        raise SheetError(f"{len(problems)} problem(s) in the imported CSVs{more}:\n  " +
+                         "\n  ".join(problems[:MAX_PROBLEMS]))
+    return sheets
+
+
+def blank_sheet(study_dir: str | Path, rater: str) -> pd.DataFrame:
+    """The CSV a rater's page exports, with every answer empty: for raters who prefer a spreadsheet (fill the
+    ``rating`` column, or the 0/1 columns), and for demonstrations."""
+    folder = Path(study_dir)
+    study = json.loads((folder / STUDY_FILE).read_text(encoding="utf-8"))
+    key = pd.read_csv(folder / KEY_FILE, dtype=str, keep_default_na=False)
+    if study["kind"] == "mos":
+        return pd.DataFrame({"study": study["id"], "rater": rater, "row_id": key["row_id"],
+                             "item_id": key["item_id"], "rating": ""})
+    return pd.DataFrame({"study": study["id"], "rater": rater, "row_id": key["row_id"],
+                         **{c: "" for c in (*ERROR_LABELS, "no_error")}})
+
+
+def _provenance(study: dict[str, Any]) -> dict[str, Any]:
+    return collect_provenance(study.get("profile") or "unknown", resolve(study.get("results_dir") or "results/runs"))
+
+
+def merge_error_labels(sheets: Sequence[pd.DataFrame], key: pd.DataFrame) -> pd.DataFrame:
+    """The key's error sheet with each category 1 when at least half the annotators set it, else 0; the
+    automatic labels are replaced (``auto_labels`` empty: every count is a human's)."""
+    stacked = pd.concat(sheets, ignore_index=True)
+    out = key.copy()
+    n = len(sheets)
+    for c in ERROR_LABELS:
+        votes = stacked.assign(v=stacked[c].astype(int)).groupby("row_id")["v"].sum()
+        out[c] = [str(int(2 * votes[r] >= n)) for r in out["row_id"]]
+    out["auto_labels"] = out["auto_cause"] = ""
+    out["auto_reasons"] = out["auto_reasons"] if "auto_reasons" in out.columns else ""
+    out["notes"] = f"{n} annotator(s): " + ", ".join(sorted(s["rater"].iloc[0] for s in sheets))
+    return out[list(SHEET_COLUMNS)]
+
+
+def import_study(csvs: Sequence[str | Path], study_dir: str | Path | None = None) -> dict[str, Any]:
+    """Check the CSVs (:func:`check_sheets`) and write the stacked answers and the table; returns
+    ``{"kind", "table" (a crt_core.report.tables.Table), "markdown", "written": [paths], "analysis"}``."""
+    study_folder = find_study([Path(p) for p in csvs], study_dir)
+    key_path = study_folder / KEY_FILE
+    paths = [Path(p) for p in csvs if Path(p).resolve() != key_path.resolve()]   # DIR/*.csv holds the key too
+    paths = [p for p in paths if p.name not in ("ratings.csv", "annotations.csv")
+             or p.resolve().parent != study_folder.resolve()]                    # nor our own outputs
+    if not paths:
+        raise SheetError(f"no rater CSV given (only the study's own files in {study_folder})")
+    study = json.loads((study_folder / STUDY_FILE).read_text(encoding="utf-8"))
+    key = pd.read_csv(key_path, dtype=str, keep_default_na=False)
+    sheets = check_sheets(paths, study, key)
+    prov = _provenance(study)
+    if study["kind"] == "mos":
+        ratings = pd.concat(sheets, ignore_index=True)[["row_id", "item_id", "rater", "rating"]]
+        out = study_folder / "ratings.csv"
+        ratings.to_csv(out, index=False)
+        analysis = analyse_mos(out, key_path)
+        table = table_mos(prov, out, key_path)
+    else:
+        merged = merge_error_labels(sheets, key)
+        out = study_folder / "annotations.csv"
+        merged.to_csv(out, index=False)
+
+        analysis = {"counts": error_counts(read_sheet(out)), "annotators": len(sheets)}
+        table = table_errors(prov, out)
+        table.notes.append(f"Annotators: {len(sheets)}; a category counts when at least half of them marked it.")
+    markdown = to_markdown(table)
+    md_path = study_folder / f"{table.key}.md"
+    md_path.write_text(markdown, encoding="utf-8")
+    return {"kind": study["kind"], "table": table, "markdown": markdown, "written": [out, md_path],
+            "analysis": analysis}
