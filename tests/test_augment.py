@@ -114,7 +114,7 @@ def test_kill_during_the_copy_leaves_no_truncated_file_and_a_rerun_repairs_it(ge
     (by a kill or a full disk in an older version) is detected by its hash and replaced on the rerun."""
     import shutil
 
-    from crt_core.experiments.grid import augment as augment_module
+    from crt_core.experiments import augment as augment_module
 
     out = tmp_path / "out"
     dec = dict(num=1, decoding=Decoding("beam", beam_size=2), max_images=1, progress=False)

@@ -148,7 +148,7 @@ def test_nucleus_sampling():
 
 def test_no_hard_coded_cuda():
     root = Path(__file__).resolve().parents[1] / "crt_core"
-    for rel in ("decoding.py", "geometry.py", "models/attention.py", "models/crt.py"):
+    for rel in ("decoding/search.py", "decoding/rerank.py", "geometry.py", "models/attention.py", "models/crt.py"):
         assert "cuda" not in (root / rel).read_text(), rel
 
 

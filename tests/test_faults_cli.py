@@ -185,7 +185,7 @@ def test_wide_beam_never_prints_an_empty_sentence(smoke_crt_run, smoke_dataset):
 
 
 def test_grid_condition_a_does_not_run_g(capsys, monkeypatch):
-    from crt_core.experiments.grid import grid as experiments
+    from crt_core.cli import runs as experiments   # the grid command's own binding of run_grid
 
     seen = []
     monkeypatch.setattr(experiments, "run_grid", lambda profile, specs, **kw: seen.extend(specs) or

@@ -34,12 +34,8 @@ from torch import nn
 from crt_core.bench.feature_cache import bench_feature_cache
 from crt_core.bench.feature_cache import bench_backbone_bf16
 from crt_core.bench.timing import best_time, interleaved_times, random_feature_batch
-from crt_core.bench.training import (
-    bench_lstm_fast_path,
-    bench_training_throughput,
-    format_lstm_fast_path,
-    format_training_throughput,
-)
+from crt_core.bench.training import (bench_lstm_fast_path, bench_training_throughput, format_lstm_fast_path,
+                                     format_training_throughput)
 from crt_core.config import ModelConfig, get_profile
 from crt_core.decoding.search import beam_search, greedy_decode
 from crt_core.geometry import displacement, sinusoidal_embedding

@@ -9,16 +9,8 @@ import errno
 import warnings
 from pathlib import Path
 
-from crt_core.data.pfnpic import (
-    FILE_FIELD,
-    IMAGE_DIR,
-    SPLITS,
-    DataError,
-    DataWarning,
-    _warn_all,
-    missing_file_problem,
-    split_path,
-)
+from crt_core.data.pfnpic import (FILE_FIELD, IMAGE_DIR, SPLITS, DataError, DataWarning, _warn_all,
+                                  missing_file_problem, split_path)
 from crt_core.data.records import Scene
 from crt_core.data.validate import check_split_file, first_lines, mark_cross_split_duplicates
 

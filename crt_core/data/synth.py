@@ -29,33 +29,12 @@ from crt_core.data.bins import BINS_FILE
 from crt_core.data.ownership import check_generation_target, mark_as_ours
 from crt_core.data.records import DEST_CODES, BBox, Scene, SceneObject
 from crt_core.data.stats import dataset_statistics
-from crt_core.data.synth_language import (
-    INSTRUCTIONS_PER_OBJECT,
-    NOISE_RATES,
-    STYLES,
-    SceneItem,
-    language_settings,
-    lookalikes,
-    referring_options,
-    write_scene_instructions,
-)
+from crt_core.data.synth_language import (INSTRUCTIONS_PER_OBJECT, NOISE_RATES, STYLES, SceneItem, language_settings,
+                                          lookalikes, referring_options, write_scene_instructions)
 from crt_core.data.synth_objects import PATTERNS, SCALE_RANGE
-from crt_core.data.synth_scene import (
-    CATEGORIES,
-    COLOURS,
-    MAX_OBJECTS,
-    MIN_OBJECTS,
-    BinLayout,
-    ObjectSpec,
-    assign_bins,
-    compose_scene,
-    default_bin_layout,
-    place_objects,
-    render_sprite,
-    sample_colours,
-    sample_object_types,
-    sprite_bbox,
-)
+from crt_core.data.synth_scene import (CATEGORIES, COLOURS, MAX_OBJECTS, MIN_OBJECTS, BinLayout, ObjectSpec,
+                                       assign_bins, compose_scene, default_bin_layout, place_objects, render_sprite,
+                                       sample_colours, sample_object_types, sprite_bbox)
 
 TRAIN_FILE, TEST_FILE, IMAGE_DIR, STATS_FILE = "en.train.jsonl", "en.validation.jsonl", "image_file", \
     "synthetic_stats.json"

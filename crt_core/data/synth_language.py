@@ -27,50 +27,16 @@ from typing import Any
 import numpy as np
 
 from crt_core.data.records import DEST_CODES
-from crt_core.data.synth_annotators import (  # noqa: F401
-    ARCHETYPES,
-    N_STYLES,
-    NOISE_RATES,
-    STYLE_BY_ID,
-    STYLE_SEED,
-    STYLES,
-    AnnotatorStyle,
-    make_style,
-    make_styles,
-)
-from crt_core.data.synth_lexicon import (  # noqa: F401
-    CATEGORY_WORDS,
-    COLOUR_ALIASES,
-    CORNER_TEMPLATES,
-    FILLER_AFTER,
-    FILLER_BEFORE,
-    FRAMES,
-    FROM_FRAMES,
-    FUNCTION_WORDS,
-    LABEL_PHRASES,
-    MATERIALS,
-    PATTERN_WITH,
-    PATTERN_WORDS,
-    PLURALS,
-    SHAPE_WORDS,
-    SHINE_WORDS,
-    SIZE_WORDS,
-    THING_WORDS,
-    destination_phrasings,
-)
+from crt_core.data.synth_annotators import (ARCHETYPES, N_STYLES, NOISE_RATES, STYLE_BY_ID, STYLE_SEED,  # noqa: F401
+                                            STYLES, AnnotatorStyle, make_style, make_styles)
+from crt_core.data.synth_lexicon import (CATEGORY_WORDS, COLOUR_ALIASES, CORNER_TEMPLATES, FILLER_AFTER,  # noqa: F401
+                                         FILLER_BEFORE, FRAMES, FROM_FRAMES, FUNCTION_WORDS, LABEL_PHRASES, MATERIALS,
+                                         PATTERN_WITH, PATTERN_WORDS, PLURALS, SHAPE_WORDS, SHINE_WORDS, SIZE_WORDS,
+                                         THING_WORDS, destination_phrasings)
 from crt_core.data.synth_objects import CATEGORIES, COLOURS
-from crt_core.data.synth_referring import (  # noqa: F401
-    DIRECTIONAL_RATIO,
-    NEIGHBOUR_EXCLUSIVITY,
-    NEIGHBOUR_REACH,
-    POSITION_MARGIN,
-    RefOption,
-    SceneItem,
-    extreme_directions,
-    find_neighbour,
-    lookalikes,
-    referring_options,
-)
+from crt_core.data.synth_referring import (DIRECTIONAL_RATIO, NEIGHBOUR_EXCLUSIVITY, NEIGHBOUR_REACH,  # noqa: F401
+                                           POSITION_MARGIN, RefOption, SceneItem, extreme_directions, find_neighbour,
+                                           lookalikes, referring_options)
 
 # Noise on references of ambiguous targets: P(no spatial expression at all) and, of the spatial expressions
 # used, P(one that is false: the opposite direction or another bin).

@@ -20,19 +20,8 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFilter
 
 from crt_core.data.records import DEST_CODES, BBox
-from crt_core.data.synth_objects import (  # noqa: F401
-    CATEGORIES,
-    COLOURS,
-    PALETTE,
-    PATTERNS,
-    SCALE_RANGE,
-    Category,
-    ObjectSpec,
-    sample_colours,
-    sample_object_types,
-    sample_type,
-    weighted_choice,
-)
+from crt_core.data.synth_objects import (CATEGORIES, COLOURS, PALETTE, PATTERNS, SCALE_RANGE, Category,  # noqa: F401
+                                         ObjectSpec, sample_colours, sample_object_types, sample_type, weighted_choice)
 from crt_core.data.synth_sprites import SUPERSAMPLE, render_sprite  # noqa: F401
 
 MIN_OBJECTS, MAX_OBJECTS = 16, 30   # per image, like PFN-PIC (en.train averages 24, en.validation 17.6)

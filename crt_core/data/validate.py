@@ -18,19 +18,8 @@ from typing import TextIO
 
 from PIL import Image
 
-from crt_core.data.pfnpic import (
-    ERROR,
-    FILE_FIELD,
-    IMAGE_DIR,
-    LANGS,
-    SPLITS,
-    WARNING,
-    ParsedLine,
-    Problem,
-    iter_parsed_lines,
-    missing_file_problem,
-    split_path,
-)
+from crt_core.data.pfnpic import (ERROR, FILE_FIELD, IMAGE_DIR, LANGS, SPLITS, WARNING, ParsedLine, Problem,
+                                  iter_parsed_lines, missing_file_problem, split_path)
 from crt_core.data.records import BBox
 
 # ---------------------------------------------------------------------------------------------------------------

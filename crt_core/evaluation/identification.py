@@ -30,13 +30,8 @@ from typing import Any
 from crt_core.data.records import BBox, Scene, ref_key
 from crt_core.data.synth_lexicon import PATTERN_WORDS, SHINE_WORDS, SIZE_WORDS
 from crt_core.evaluation.destination import find_locations, parse_destination
-from crt_core.evaluation.target_check import (
-    COLOUR_SYNONYMS,
-    colours_before,
-    find_target_noun,
-    synthetic_meta,
-    tokens_of,
-)
+from crt_core.evaluation.target_check import (COLOUR_SYNONYMS, colours_before, find_target_noun, synthetic_meta,
+                                              tokens_of)
 
 DIRECTION_WORDS: dict[str, str] = {
     "left": "left", "leftmost": "left", "right": "right", "rightmost": "right", "top": "top", "topmost": "top",

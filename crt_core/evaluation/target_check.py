@@ -27,17 +27,8 @@ from typing import Any
 
 from crt_core.data.records import Scene, ref_key
 from crt_core.data.synth_language import ADJ_OF_MANY, ADJ_OF_TWO, CATEGORY_WORDS, pluralise
-from crt_core.data.synth_lexicon import (
-    COLOUR_ALIASES,
-    CONTAINER_NOUNS,
-    FUNCTION_WORDS,
-    MATERIALS,
-    PATTERN_WORDS,
-    SHAPE_WORDS,
-    SHINE_WORDS,
-    SIZE_WORDS,
-    THING_WORDS,
-)
+from crt_core.data.synth_lexicon import (COLOUR_ALIASES, CONTAINER_NOUNS, FUNCTION_WORDS, MATERIALS, PATTERN_WORDS,
+                                         SHAPE_WORDS, SHINE_WORDS, SIZE_WORDS, THING_WORDS)
 from crt_core.data.synth_scene import COLOURS
 
 

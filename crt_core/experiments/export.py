@@ -26,16 +26,8 @@ from typing import Any
 import torch
 
 from crt_core.experiments.generate import GenerateError, _vocabulary_for
-from crt_core.experiments.model_folder import (
-    CARD_FILE,
-    CONFIG_FILE,
-    EXPORT_FORMAT,
-    MANIFEST_FILE,
-    MODEL_FILE,
-    VOCAB_FILE,
-    ExportError,
-    vocab_sha256,
-)
+from crt_core.experiments.model_folder import (CARD_FILE, CONFIG_FILE, EXPORT_FORMAT, MANIFEST_FILE, MODEL_FILE,
+                                               VOCAB_FILE, ExportError, vocab_sha256)
 from crt_core.paths import atomic_write_text, display_path, read_json, resolve
 from crt_core.training import load_run_model, object_queries, prepare_run_data
 from crt_core.training.checkpoint import save_checkpoint

@@ -50,14 +50,8 @@ from crt_core.evaluation.units import score_in_unit
 from crt_core.experiments.parallel_runs import run_parallel
 from crt_core.experiments.results import load_results
 from crt_core.paths import atomic_write_text, read_json, resolve
-from crt_core.training import (
-    data_fingerprint,
-    evaluate_run,
-    max_train_samples,
-    prepare_run_data,
-    subset_samples,
-    train_run,
-)
+from crt_core.training import (data_fingerprint, evaluate_run, max_train_samples, prepare_run_data, subset_samples,
+                               train_run)
 from crt_core.training.feeder import run_splits
 from crt_core.training.run_config import method_recipe, run_fingerprint
 

@@ -18,14 +18,8 @@ from crt_core.models.listener import Listener, ListenerConfig
 from crt_core.paths import atomic_write_text, resolve
 from crt_core.training import prepare_run_data
 from crt_core.training.checkpoint import CheckpointError
-from crt_core.training.listener import (
-    chance_accuracy,
-    listener_accuracy,
-    load_listener,
-    save_listener,
-    train_listener,
-    vocab_hash,
-)
+from crt_core.training.listener import (chance_accuracy, listener_accuracy, load_listener, save_listener,
+                                        train_listener, vocab_hash)
 
 
 def examples_from_predictions(path: str | Path) -> list[ListenerExample]:

@@ -12,7 +12,7 @@ from crt_core.paths import read_json
 
 MODEL_FILE, VOCAB_FILE, CONFIG_FILE, MANIFEST_FILE, CARD_FILE = ("model.pt", "vocab.json", "config.json",
                                                                  "export.json", "MODEL_CARD.md")
-EXPORT_FORMAT = "crt_core.experiments.export/1"
+EXPORT_FORMAT = "crt_core.export/1"
 
 
 class ExportError(ValueError):

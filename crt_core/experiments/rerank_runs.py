@@ -41,13 +41,8 @@ from crt_core.features.backbones import sha256_file
 from crt_core.paths import atomic_write_text, display_path, resolve
 from crt_core.training import load_run_model
 from crt_core.training.checkpoint import CheckpointError
-from crt_core.training.listener import (
-    RERANK_LISTENER_SEED,
-    check_listeners_independent,
-    load_rerank_listener,
-    save_listener,
-    train_rerank_listener,
-)
+from crt_core.training.listener import (RERANK_LISTENER_SEED, check_listeners_independent, load_rerank_listener,
+                                        save_listener, train_rerank_listener)
 
 RERANK_DIR = "rerank"                               # RUN/rerank/{metrics.json, predictions.jsonl}
 KS = (3, 5, 8)                                      # the valid-split grid of :func:`rerank_run`

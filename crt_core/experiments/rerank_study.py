@@ -17,15 +17,8 @@ import torch
 
 from crt_core.data.records import ref_key
 from crt_core.data.splits import references_of
-from crt_core.decoding.rerank import (
-    Query,
-    RerankConfig,
-    listener_logprob,
-    make_candidates,
-    rerank_decode,
-    rerank_select,
-    valid_candidates,
-)
+from crt_core.decoding.rerank import (Query, RerankConfig, listener_logprob, make_candidates, rerank_decode,
+                                      rerank_select, valid_candidates)
 from crt_core.decoding.search import beam_search
 from crt_core.evaluation.bootstrap import paired_image_bootstrap
 from crt_core.evaluation.identification import identification_scores, identifies_target

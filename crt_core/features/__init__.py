@@ -7,47 +7,17 @@
 - :mod:`.regions`: crops, context order, assembly into a FeatureBatch, features for a user image
 - :mod:`.cache`: the per-split FeatureStore and its on-disk cache
 """
-from crt_core.features.backbones import (
-                        BACKBONES,
-                        RANDOM_WEIGHTS,
-                        Backbone,
-                        BackboneSpec,
-                        BackboneWeightsError,
-                        describe_weights,
-                        extract_grid,
-                        extract_pooled,
-                        get_spec,
-                        load_backbone,
-                        resnet50_weights_path,
-                        sha256_file,
-)
-from crt_core.features.cache import (
-                        FeatureStore,
-                        ImageFeatures,
-                        build_feature_store,
-                        cache_key,
-                        cache_key_fields,
-                        cache_path,
-                        image_path_of,
-                        load_or_build_features,
-)
+from crt_core.features.backbones import (BACKBONES, RANDOM_WEIGHTS, Backbone, BackboneSpec, BackboneWeightsError,
+                                         describe_weights, extract_grid, extract_pooled, get_spec, load_backbone,
+                                         resnet50_weights_path, sha256_file)
+from crt_core.features.cache import (FeatureStore, ImageFeatures, build_feature_store, cache_key, cache_key_fields,
+                                     cache_path, image_path_of, load_or_build_features)
 from crt_core.features.cache_file import FeatureCacheError, read_payload, save_store
 from crt_core.features.detector import CONTEXT_MODES, Detections, reading_order, simulate_detections
 from crt_core.features.efficientnet import EfficientNetLite0
-from crt_core.features.regions import (
-                        assemble_regions,
-                        context_order,
-                        crop_region,
-                        features_for_query,
-                        image_to_tensor,
-                        load_image,
-                        margin_box,
-                        normalised_box,
-                        query_context,
-                        resize_whole,
-                        scene_context_boxes,
-                        stack_batch,
-)
+from crt_core.features.regions import (assemble_regions, context_order, crop_region, features_for_query,
+                                       image_to_tensor, load_image, margin_box, normalised_box, query_context,
+                                       resize_whole, scene_context_boxes, stack_batch)
 from crt_core.features.resnet import ResNet50
 
 __all__ = [

@@ -34,14 +34,8 @@ from tqdm.auto import tqdm
 
 from crt_core.config import FeatureConfig
 from crt_core.features.efficientnet import LITE0_FEAT_DIM, LITE0_MEAN, LITE0_STD, EfficientNetLite0
-from crt_core.features.resnet import (
-    IMAGENET_MEAN,
-    IMAGENET_STD,
-    RESNET50_FEAT_DIM,
-    RESNET50_FILE,
-    RESNET50_URL,
-    ResNet50,
-)
+from crt_core.features.resnet import (IMAGENET_MEAN, IMAGENET_STD, RESNET50_FEAT_DIM, RESNET50_FILE, RESNET50_URL,
+                                      ResNet50)
 
 RANDOM_WEIGHTS = "random"
 RANDOM_SEED = 0

@@ -31,14 +31,8 @@ from torch import Tensor, nn
 from crt_core.config import STREAMS, ModelConfig
 from crt_core.geometry import displacement, sinusoidal_embedding
 from crt_core.models import kv_cache
-from crt_core.models.attention import (
-    AttentionCapture,
-    BoxEncoderLayer,
-    FeedForward,
-    MultiHeadAttention,
-    padding_bias,
-    query_has_keys,
-)
+from crt_core.models.attention import (AttentionCapture, BoxEncoderLayer, FeedForward, MultiHeadAttention, padding_bias,
+                                       query_has_keys)
 from crt_core.models.base import ROLE_OF_STREAM, ROLE_PAD, CaptionModel, FeatureBatch
 from crt_core.tokens import PAD_ID
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from crt_core.data.vocab import PAD_ID
+from crt_core.tokens import PAD_ID
 
 
 @dataclass

@@ -26,15 +26,8 @@ from torch import Tensor
 
 from crt_core.config import ModelConfig
 from crt_core.models.base import CaptionModel, FeatureBatch
-from crt_core.models.lstm_attention import (
-    AttentionLSTMCore,
-    InitialState,
-    check_grid,
-    check_tokens,
-    doubly_stochastic_penalty,
-    masked_steps,
-    prefix_inputs,
-)
+from crt_core.models.lstm_attention import (AttentionLSTMCore, InitialState, check_grid, check_tokens,
+                                            doubly_stochastic_penalty, masked_steps, prefix_inputs)
 
 
 class SAT(CaptionModel):

@@ -41,37 +41,14 @@ from crt_core.paths import display_path, project_root, read_json, resolve
 from crt_core.report.claims import N_BOOT, claim_rows, table_claims
 from crt_core.report.error_analysis import MEANINGS as meaning, error_counts, read_sheet
 from crt_core.report.mos import analyse_mos, ratings_collected
-from crt_core.report.paper_numbers import (
-    PAPER_ERROR_TOTALS,
-    PAPER_ERRORS,
-    PAPER_MOS,
-    PAPER_MOS_P,
-    PAPER_TABLE_I,
-    PAPER_TABLE_II,
-)
+from crt_core.report.paper_numbers import (PAPER_ERROR_TOTALS, PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P, PAPER_TABLE_I,
+                                           PAPER_TABLE_II)
 from crt_core.report.provenance import collect_provenance
 from crt_core.report.readme_results import methods_summary, results_paragraph, update_readme
-from crt_core.report.table_format import (
-    MISSING,
-    NOT_GIVEN,
-    Cell,
-    Table,
-    bold_best,
-    is_number,
-    number_cell,
-    paper_cell,
-    to_latex,
-    to_markdown,
-)
-from crt_core.report.tables_methods import (
-    METHOD_NAMES,
-    METHOD_ORDER,
-    drop_stale_listener,
-    lookup,
-    per_seed_table,
-    table_ablations,
-    table_methods,
-)
+from crt_core.report.table_format import (MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
+                                          paper_cell, to_latex, to_markdown)
+from crt_core.report.tables_methods import (METHOD_NAMES, METHOD_ORDER, drop_stale_listener, lookup, per_seed_table,
+                                            table_ablations, table_methods)
 
 ERROR_CATEGORIES = ("STE", "MTE", "DE", "SE", "O")
 

@@ -26,18 +26,8 @@ from crt_core.evaluation.object_scores import predictions_sha256
 from crt_core.experiments.results import PAPER_METRICS, aggregate
 from crt_core.report.paper_numbers import PAPER_TABLE_II, PAPER_TABLE_III
 from crt_core.report.provenance import spice_line
-from crt_core.report.table_format import (
-    CHECK,
-    MISSING,
-    NOT_GIVEN,
-    Cell,
-    Table,
-    bold_best,
-    is_number,
-    number_cell,
-    paper_cell,
-    short_spice_reason,
-)
+from crt_core.report.table_format import (CHECK, MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
+                                          paper_cell, short_spice_reason)
 
 METHOD_NAMES = {"sat": "SAT", "aben": "ABEN", "ort": "ORT", "crt": "CRT"}
 METHOD_ORDER = ("sat", "aben", "ort", "crt")

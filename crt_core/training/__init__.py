@@ -17,16 +17,8 @@ The package, one concept a module:
 """
 from crt_core.data.vocab import encode_instructions
 from crt_core.training.evaluate import evaluate_run, load_run_model
-from crt_core.training.feeder import (
-                                      FeatureSource,
-                                      RunData,
-                                      TrainingData,
-                                      epochs_for,
-                                      instructions_of,
-                                      max_train_samples,
-                                      prepare_run_data,
-                                      subset_samples,
-)
+from crt_core.training.feeder import (FeatureSource, RunData, TrainingData, epochs_for, instructions_of,
+                                      max_train_samples, prepare_run_data, subset_samples)
 from crt_core.training.loop import RunState, train_run
 from crt_core.training.objective import SCHEDULES, caption_loss, learning_rate, noam_factor, schedule_record
 from crt_core.training.run_config import data_fingerprint, profile_from_dict, run_fingerprint, run_model_config

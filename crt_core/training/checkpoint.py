@@ -27,7 +27,7 @@ import torch
 
 from crt_core.paths import atomic_write_bytes
 
-CHECKPOINT_FORMAT = "crt_core.training.checkpoint/1"
+CHECKPOINT_FORMAT = "crt_core.checkpoint/1"
 REQUIRED_KEYS = ("format", "config", "model")
 
 

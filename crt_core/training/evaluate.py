@@ -12,6 +12,7 @@ import torch
 
 from crt_core.config import DecodeConfig, Profile
 from crt_core.data.splits import references_of
+from crt_core.evaluation.metrics import score
 from crt_core.evaluation.units import check_unit, score_in_unit
 from crt_core.models import build_model
 from crt_core.models.base import CaptionModel
@@ -63,7 +64,7 @@ def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None 
                                      autocast_bf16=bool(profile.train.bf16 and dev.type == "cuda"))
     references = references_of(scenes)
     if score_fn is None:
-        pass
+        score_fn = score
     scored = score_in_unit(predictions, references, unit, score_fn)
     samples, spice_status = scored.pop("samples"), scored.pop("spice_status")
 

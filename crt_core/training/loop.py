@@ -49,53 +49,21 @@ from crt_core.data.splits import references_of, samples_of
 from crt_core.models import build_model
 from crt_core.models.base import CaptionModel
 from crt_core.paths import atomic_write_text, display_path, display_paths, read_json
-from crt_core.training.checkpoint import (
-    CheckpointError,
-    capture_rng_states,
-    load_checkpoint,
-    restore_rng_states,
-    save_checkpoint,
-    seed_everything,
-)
-from crt_core.training.distributed import (
-    DistContext,
-    autocast_context,
-    barrier,
-    broadcast_object,
-    gather_objects,
-    init_distributed,
-    mean_over_ranks,
-    resolve_device,
-)
+from crt_core.training.checkpoint import (CheckpointError, capture_rng_states, load_checkpoint, restore_rng_states,
+                                          save_checkpoint, seed_everything)
+from crt_core.training.distributed import (DistContext, autocast_context, barrier, broadcast_object, gather_objects,
+                                           init_distributed, mean_over_ranks, resolve_device)
 from crt_core.training.evaluate import remove_stale_outputs
-from crt_core.training.feeder import (
-    GRID_METHODS,
-    RunData,
-    TrainingData,
-    epochs_for,
-    max_train_samples,
-    prepare_run_data,
-    subset_samples,
-)
+from crt_core.training.feeder import (GRID_METHODS, RunData, TrainingData, epochs_for, max_train_samples,
+                                      prepare_run_data, subset_samples)
 from crt_core.training.objective import caption_loss, learning_rate, schedule_record
 from crt_core.training.plateau import check_plateau_config, eval_interval, patience_exhausted, run_train_config
 from crt_core.training.precision import resolve_bf16
-from crt_core.training.run_config import (
-    check_same_run,
-    data_fingerprint,
-    model_inputs,
-    run_fingerprint,
-    run_model_config,
-)
+from crt_core.training.run_config import (check_same_run, data_fingerprint, model_inputs, run_fingerprint,
+                                          run_model_config)
 from crt_core.training.runlock import run_lock
-from crt_core.training.validation import (
-    ScoreFn,
-    choose_selection_metric,
-    default_validation_scorer,
-    finite_scores,
-    generate_sentences,
-    object_queries,
-)
+from crt_core.training.validation import (ScoreFn, choose_selection_metric, default_validation_scorer, finite_scores,
+                                          generate_sentences, object_queries)
 
 StepHook = Callable[[int, CaptionModel], None]
 
