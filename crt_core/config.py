@@ -1,7 +1,7 @@
 """Dataclass configs and the named profiles.
 
 A config is saved with every checkpoint and every run (``asdict``), so a result always says how it was made.
-Profiles (DESIGN section 3):
+Profiles (docs/design.md §3):
 
 - ``smoke``: CI and nbval; tiny data and models, seconds to minutes.
 - ``default``: the main job (``make paper``) on a 2-core CPU, at most 60 minutes for all notebooks and the 30 runs.
@@ -178,7 +178,7 @@ def _smoke() -> Profile:
 
 
 def _default() -> Profile:
-    """The main job on a 2-core CPU. The paper's 59M models do not fit the CPU budget (DESIGN section 2), so the
+    """The main job on a 2-core CPU. The paper's 59M models do not fit the CPU budget (docs/design.md §2), so the
     models are small; validation 4x per epoch (>= 8 points per run), stop after ``patience`` validations without
     a new best, at most ``epochs[method]`` epochs (DEFAULT_CAPS above, from the committed curves and the budget).
     Two runs train at once, one torch thread each (crt_core.experiments.parallel_runs)."""
@@ -213,7 +213,7 @@ def _paper() -> Profile:
 
 PROFILES = {"smoke": _smoke, "default": _default, "paper": _paper}
 
-# PFN-PIC's size (DESIGN section 2): 1,180 images, en.train 1,160 (split 90/10 into train/valid by image) and
+# PFN-PIC's size (docs/design.md §2): 1,180 images, en.train 1,160 (split 90/10 into train/valid by image) and
 # en.validation 20 (the test set); 1,245 x 982 px as in the one real scene we have (reference/).
 PAPER_SCALE = {"images": 1180, "test_images": 20, "width": 1245, "height": 982}
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Build the synthetic PFN-PIC (DESIGN section 4) and print its statistics beside the real dataset's.
+"""Build the synthetic PFN-PIC (docs/design.md §4) and print its statistics beside the real dataset's.
 
     python data_scripts/build_synthetic.py --out data/synthetic-default --profile default --seed 0
 

@@ -1,4 +1,6 @@
-"""The package's shape, as the import statements show it: no circle, models know tensors only, small modules."""
+"""The package's shape, as the import statements show it: one-way layers, no circle, models know tensors only,
+no import hidden in a function body (but a short allow-list), small modules. The layers and why each arrow is
+allowed are in docs/architecture.md."""
 from __future__ import annotations
 
 import ast
@@ -47,6 +49,54 @@ def _graph() -> dict[str, set[str]]:
     return {name: {m for m in _imports(path) if m in modules} for name, path in modules.items()}
 
 
+# The layers, top of the pipeline first. A module may import its own package and any layer above its own, never one
+# below (docs/architecture.md). The foundations import nothing of ours but each other.
+FOUNDATIONS = ("config", "tokens", "paths", "geometry", "errors")
+LAYERS = ("foundations", "data", "models", "features", "decoding", "evaluation", "training", "experiments", "report",
+          "jobs", "bench", "cli")
+
+# Imports that stay inside a function, each with its reason (at most 15). Anything else is imported at the top of
+# its module, so the import statements at the top show every dependency a module has.
+FUNCTION_IMPORTS_ALLOWED = {
+    ("crt_core.report.explorer", "ipywidgets"): "the explorer widget runs only inside Jupyter; importing ipywidgets "
+                                                "elsewhere (the CLI, the tests) would load the widget stack for nothing",
+    ("crt_core.report.explorer", "IPython.display"): "same: display() exists only in a notebook kernel",
+}
+
+
+def _layer(module: str) -> str:
+    part = module.split(".")[1] if "." in module else ""
+    return "foundations" if part in FOUNDATIONS else part
+
+
+def upward_arrows(graph: dict[str, set[str]]) -> list[str]:
+    """Every edge whose target lies in a lower layer than its source (LAYERS order), or outside the layers."""
+    bad = []
+    for src, dsts in sorted(graph.items()):
+        for dst in sorted(dsts):
+            a, b = _layer(src), _layer(dst)
+            if a not in LAYERS or b not in LAYERS:
+                bad.append(f"{src} -> {dst}: outside the layers")
+            elif LAYERS.index(b) > LAYERS.index(a):
+                bad.append(f"{src} ({a}) -> {dst} ({b}): points down the list")
+    return bad
+
+
+def function_level_imports() -> dict[tuple[str, str], int]:
+    """(module, imported module) -> line, for every import statement inside a function body of crt_core."""
+    found = {}
+    for path in PACKAGE.rglob("*.py"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for fn in ast.walk(tree):
+            if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                for node in ast.walk(fn):
+                    if isinstance(node, ast.Import):
+                        found.update({(_module_name(path), a.name): node.lineno for a in node.names})
+                    elif isinstance(node, ast.ImportFrom):
+                        found[(_module_name(path), "." * node.level + (node.module or ""))] = node.lineno
+    return found
+
+
 def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     found, state = [], {}
 
@@ -74,6 +124,40 @@ def test_no_circle_of_imports() -> None:
     graph = _graph()
     assert "crt_core.data.validate" in graph["crt_core.data.loading"]   # the graph sees real edges
     assert _cycles(graph) == []
+
+
+def test_layer_check_finds_a_planted_upward_arrow() -> None:
+    assert upward_arrows({"crt_core.data.splits": {"crt_core.training.feeder"}}) == [
+        "crt_core.data.splits (data) -> crt_core.training.feeder (training): points down the list"]
+    assert upward_arrows({"crt_core.cli.commands": {"crt_core.data.splits", "crt_core.paths"}}) == []
+    assert upward_arrows({"crt_core.loose": {"crt_core.paths"}}) == ["crt_core.loose -> crt_core.paths: outside the layers"]
+
+
+def test_every_arrow_points_one_way_with_function_level_imports_counted() -> None:
+    graph = _graph()
+    assert "crt_core.evaluation.metrics" in graph["crt_core.training.validation"]     # the graph sees real edges
+    assert upward_arrows(graph) == []
+
+
+def test_the_top_level_holds_only_the_foundations_and_the_layers() -> None:
+    modules = {p.stem for p in PACKAGE.glob("*.py")} - {"__init__"}
+    packages = {p.parent.name for p in PACKAGE.glob("*/__init__.py")}
+    assert modules == set(FOUNDATIONS)
+    assert packages == set(LAYERS) - {"foundations"}
+
+
+def test_imports_inside_functions_are_only_the_allowed_ones() -> None:
+    assert len(FUNCTION_IMPORTS_ALLOWED) <= 15 and all(FUNCTION_IMPORTS_ALLOWED.values())
+    hidden = sorted(f"{m} imports {d} inside a function (line {line})"
+                    for (m, d), line in function_level_imports().items() if (m, d) not in FUNCTION_IMPORTS_ALLOWED)
+    assert hidden == []
+
+
+def test_no_docstring_cites_a_document_users_do_not_have() -> None:
+    cited = {str(p.relative_to(PACKAGE)): n + 1 for p in PACKAGE.rglob("*.py")
+             for n, line in enumerate(p.read_text(encoding="utf-8").splitlines()) if "DESIGN" in line}
+    assert cited == {}
+    assert (PACKAGE.parent / "docs" / "architecture.md").is_file()
 
 
 def test_models_import_nothing_from_data() -> None:

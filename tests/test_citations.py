@@ -1,4 +1,4 @@
-"""Equation citations use the paper's numbering (DESIGN section 1), and each equation is one cited function.
+"""Equation citations use the paper's numbering (docs/design.md §1), and each equation is one cited function.
 
 Kambara & Sugiura (2021) as printed: Λ and the CRB are unnumbered, ω_G is (3), the projections (4), ω_A (5),
 ω (6), one head (7), multi-head (8), the FFN (9), the decoder (10)-(11), the generator (12) and the loss (13).

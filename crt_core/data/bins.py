@@ -1,6 +1,6 @@
 """The four destination bins.
 
-The destination region x_dest is the bin's box (DESIGN section 5). By default the bins are the four quadrants of
+The destination region x_dest is the bin's box (docs/design.md §5). By default the bins are the four quadrants of
 the *bin area*, which is the whole image unless the dataset says otherwise. A dataset may override it with an
 optional ``bins.json`` beside its jsonl files, either ``{"bin_area": [x0, y0, x1, y1]}`` in pixels or
 ``{"bins": {"tl": {"x":..,"y":..,"width":..,"height":..}, ...}}``. The synthetic generator writes one; the

@@ -1,4 +1,4 @@
-"""PFN-PIC reader: the official jsonl files (DESIGN section 2) into the typed records of ``records.py``.
+"""PFN-PIC reader: the official jsonl files (docs/design.md §2) into the typed records of ``records.py``.
 
 A dataset folder holds ``<lang>.<split>.jsonl`` (lang ``en`` or ``ja``, split ``train`` or ``validation``) and the
 images under ``image_file/``. Each line is one image::

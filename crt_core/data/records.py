@@ -1,6 +1,6 @@
 """Typed records for PFN-PIC scenes.
 
-The on-disk format (one JSON line per image) is the official PFN-PIC release's, see DESIGN section 2::
+The on-disk format (one JSON line per image) is the official PFN-PIC release's, see docs/design.md §2::
 
     {"image_file": "1.png", "pcd_file": "1.pcd",
      "objects": [{"dest_box": "tl",

@@ -27,7 +27,7 @@ SPATIAL_PATTERN = re.compile(
     r"(left|right|upper|lower|top|bottom) one|on the (far )?(left|right)\b(?! (box|bin|container|corner|side))|"
     r"at the (top|bottom)\b(?![ -](left|right))|the one)\b")
 
-# The real PFN-PIC's published numbers (DESIGN section 2).
+# The real PFN-PIC's published numbers (docs/design.md §2).
 PUBLISHED_COUNTS: dict[str, Any] = {
     "paper": {  # Kambara & Sugiura 2021, section V-A
         "train_samples": 81087, "valid_samples": 8774,

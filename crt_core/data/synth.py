@@ -1,4 +1,4 @@
-"""The synthetic PFN-PIC: the embedded default dataset, in exactly the official layout (DESIGN section 4)::
+"""The synthetic PFN-PIC: the embedded default dataset, in exactly the official layout (docs/design.md §4)::
 
     out_dir/en.train.jsonl        data_cfg.train_images images
     out_dir/en.validation.jsonl   data_cfg.test_images images (20 in the default profile, like PFN-PIC)

@@ -1,4 +1,4 @@
-"""Instruction writing for the synthetic PFN-PIC (DESIGN section 4).
+"""Instruction writing for the synthetic PFN-PIC (docs/design.md §4).
 
 Each object gets about three instructions, each written by a different simulated annotator
 (:data:`STYLES`): an annotator has habits (favourite verbs and frames, "top" or "upper", "box" or "bin",

@@ -1,4 +1,4 @@
-"""The words of the synthetic PFN-PIC's annotators (DESIGN section 4): names, synonyms and brand-like or
+"""The words of the synthetic PFN-PIC's annotators (docs/design.md §4): names, synonyms and brand-like or
 functional wording for each category, colour and shape words, pattern/size/shine/label phrases, sentence frames,
 destination phrasings and politeness fillers. Every word here is a real English word or a plausible crowd-worker
 phrase; weights are Zipf-like so that a few words are common and many are rare, as in crowd-sourced text.

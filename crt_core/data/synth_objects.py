@@ -1,5 +1,5 @@
 """What the synthetic PFN-PIC's objects are: colours, 26 everyday categories and the visible attributes an
-instance can have (DESIGN section 4).
+instance can have (docs/design.md §4).
 
 An instance has a category, its colour words (main, or main + second), and attributes a person can see and
 name: a **pattern** in the second colour (striped, dotted, checked) or a plain two-tone split, a white

@@ -1,4 +1,4 @@
-"""Synthetic PFN-PIC scenes: the bin layout, object placement and PIL rendering (DESIGN section 4).
+"""Synthetic PFN-PIC scenes: the bin layout, object placement and PIL rendering (docs/design.md §4).
 
 A scene imitates the real PFN-PIC photographs (``../shared/reference/pfn-pic-example-scene.png`` beside the checkout): a top view of
 four translucent plastic bins in a 2x2 layout on a dark carpet, each bin floor covered by a sheet of white paper,

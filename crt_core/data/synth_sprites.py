@@ -1,4 +1,4 @@
-"""Top-view sprites of the synthetic PFN-PIC's objects (DESIGN section 4): one drawer per category, then the
+"""Top-view sprites of the synthetic PFN-PIC's objects (docs/design.md §4): one drawer per category, then the
 instance's pattern (stripes, dots or checks painted in the second colour over the main-colour area), a shiny
 metal highlight, rotation, 2x box reduction and directional shading. Randomness comes only from the
 ``numpy.random.Generator`` passed in."""

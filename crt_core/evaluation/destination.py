@@ -1,4 +1,4 @@
-"""A rule-based parser for the destination bin of a fetching instruction (DESIGN section 6).
+"""A rule-based parser for the destination bin of a fetching instruction (docs/design.md §6).
 
 ``parse_destination("move the red can in the top left box to the lower right bin") == "br"``: it finds the
 DESTINATION phrase, not the source location. Its accuracy on reference sentences is reported as its own check,

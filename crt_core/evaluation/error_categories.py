@@ -1,4 +1,4 @@
-"""The paper's error categories, decided automatically for one generated sentence (section V-D; DESIGN section 1).
+"""The paper's error categories, decided automatically for one generated sentence (section V-D; docs/design.md §1).
 
 Kambara & Sugiura (2021) put each erroneous output in one category by its main cause. Here every category has a
 rule, judged against the scene (synthetic metadata where a rule needs it):

@@ -1,7 +1,7 @@
 """Unique identification: does a sentence pick its target out of the scene, look-alikes included?
 
 The paper's central claim is that CRT names the target *unambiguously*, with a spatial referring expression
-where look-alikes exist (DESIGN section 6). On synthetic data every object's category, colours, pattern, size,
+where look-alikes exist (docs/design.md §6). On synthetic data every object's category, colours, pattern, size,
 shine and bin are known (``SceneObject.extra["synthetic"]``), so a sentence can be *executed* against the scene:
 
 1. **Description.** The target phrase of :func:`crt_core.evaluation.target_check.find_target_noun` gives the

@@ -1,6 +1,6 @@
 """Caption metrics on the paper's ×100 scale: BLEU4, ROUGE-L, METEOR, CIDEr-D and SPICE.
 
-One call scores one generated sentence per sample id against all that id's references (DESIGN section 1: an id
+One call scores one generated sentence per sample id against all that id's references (docs/design.md §1: an id
 is one (image, object), its references are all the object's instructions)::
 
     result = score({"1.png#0": "move the red can to the top left box"},
@@ -26,7 +26,7 @@ The pipeline is coco-caption's (``pycocoevalcap``), so the numbers are comparabl
    it against hand-computed values, clipping and penalty included.
 6. SPICE: real or absent. pycocoevalcap's ``spice-1.0.jar`` runs only when the two Stanford CoreNLP 3.6.0 jars
    are present (see :func:`spice_status`); on Java ≥ 9 it is started with ``--add-opens`` flags and without
-   ``-cache`` (DESIGN section 2). Otherwise SPICE is NaN and ``result.spice_status`` says why. It is never 0 and
+   ``-cache`` (docs/design.md §2). Otherwise SPICE is NaN and ``result.spice_status`` says why. It is never 0 and
    never replaced by another metric; :func:`selection_metric` falls back to CIDEr-D explicitly.
 
 The Java drivers for PTBTokenizer and METEOR are in :mod:`.java`, SPICE's in :mod:`.spice`; their names are

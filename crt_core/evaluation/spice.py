@@ -1,6 +1,6 @@
 """SPICE, real or absent: it runs only when the two Stanford CoreNLP 3.6.0 jars are present.
 
-On Java ≥ 9 spice-1.0.jar is started with ``--add-opens`` flags and without ``-cache`` (DESIGN section 2).
+On Java ≥ 9 spice-1.0.jar is started with ``--add-opens`` flags and without ``-cache`` (docs/design.md §2).
 When it cannot run, :func:`spice_status` says why and :mod:`.metrics` reports SPICE as NaN with that reason:
 never 0, never another metric in its place.
 """

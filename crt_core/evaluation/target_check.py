@@ -1,4 +1,4 @@
-"""Target checks on synthetic data: does a sentence name the right category and colours (DESIGN section 6)?
+"""Target checks on synthetic data: does a sentence name the right category and colours (docs/design.md §6)?
 
 The synthetic generator records each object's ``category`` and ``colours`` under ``SceneObject.extra
 ["synthetic"]``. Here a sentence's **target description** is found and compared with that metadata:

@@ -1,4 +1,4 @@
-"""Scoring units: which generated sentence is scored against which references (DESIGN section 1, "Scoring unit").
+"""Scoring units: which generated sentence is scored against which references (docs/design.md §1, "Scoring unit").
 
 The paper speaks of "generated sentences for 898 samples of the test set" but does not say whether a sentence
 was scored against its own instruction or against all of its object's instructions, so both units exist:

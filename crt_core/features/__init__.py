@@ -1,4 +1,4 @@
-"""Backbones, region features and the cached feature store (DESIGN sections 2 and 5).
+"""Backbones, region features and the cached feature store (docs/design.md §2 and §5).
 
 - :mod:`.efficientnet`: EfficientNet-Lite0 (the default backbone; packaged ImageNet weights, 1280-d)
 - :mod:`.resnet`: ResNet-50 (the paper's; torchvision-compatible keys, 2048-d)

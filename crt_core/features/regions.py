@@ -1,6 +1,6 @@
 """Region crops, context selection and the assembly of model inputs into a :class:`FeatureBatch`.
 
-Each region x_i = (x_V, x_G) (DESIGN section 1):
+Each region x_i = (x_V, x_G) (docs/design.md §1):
 
 - x_V: the box cropped with a margin (``FeatureConfig.crop_margin`` of the box size on each side, clipped at the
   image border), resized to ``crop_size`` x ``crop_size`` with ``F.interpolate`` (bilinear, antialias; no

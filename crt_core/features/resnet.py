@@ -4,7 +4,7 @@ Key layout (so that torchvision's ``resnet50`` ImageNet files load with a strict
 stages ``layer1..layer4`` of Bottleneck blocks (3, 4, 6, 3 of them) with ``conv1/bn1`` (1x1), ``conv2/bn2``
 (3x3, carrying the stride: the "ResNet v1.5" placement torchvision uses), ``conv3/bn3`` (1x1, 4x expansion) and
 ``downsample.0`` (1x1 conv) / ``downsample.1`` (BN) on the first block of each stage, then ``fc`` (1000, 2048).
-torchvision itself cannot be imported beside torch 2.13 here (DESIGN section 2), hence this module.
+torchvision itself cannot be imported beside torch 2.13 here (docs/design.md §2), hence this module.
 
 Input normalisation: the ImageNet mean/std in the [0, 1] scale, as torchvision's weights expect.
 """

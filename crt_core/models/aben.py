@@ -4,7 +4,7 @@ No code was released; this is a re-implementation from the published description
 style of ABN, Fukui et al. CVPR 2019, that produces a visual attention map modulating the image feature map, is
 trained with its own loss and feeds an LSTM decoder). Every choice below is ours unless marked as published.
 
-Inputs (DESIGN section 5), as published: the target crop's pooled feature ``batch.target_feat`` (B, D) and the
+Inputs (docs/design.md §5), as published: the target crop's pooled feature ``batch.target_feat`` (B, D) and the
 whole image's grid ``batch.grid`` (B, Hg, Wg, D). **No destination input** (published: ABEN does not see the
 destination). ``ModelConfig.aben_box_inputs`` (default False, not published) adds the target's normalised box
 ``batch.target_box`` (B, 4) xyxy to the target code and the box-coverage map to the branch; runs record which

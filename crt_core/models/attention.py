@@ -1,6 +1,6 @@
 """Box multi-head attention (paper eqs. 3-9, after ORT) and a plain multi-head attention with a KV cache.
 
-Box attention, per head (DESIGN section 1):
+Box attention, per head (docs/design.md §1):
 
 - projections        Q_E, K_E, V_E = W_qe h, W_ke h, W_ve h   eq. (4)    (:meth:`BoxMultiHeadAttention.project`)
 - visual logits      ω_A = Q Kᵀ / √d_k                        eq. (5)    (:func:`visual_logits`)

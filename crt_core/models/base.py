@@ -27,7 +27,7 @@ from torch import Tensor, nn
 
 from crt_core.config import ModelConfig
 
-# Region roles in the CRB order [targ, dest, cont...] (DESIGN section 1). 0 marks padding.
+# Region roles in the CRB order [targ, dest, cont...] (docs/design.md §1). 0 marks padding.
 ROLE_PAD, ROLE_TARGET, ROLE_DESTINATION, ROLE_CONTEXT = 0, 1, 2, 3
 ROLE_OF_STREAM = {"target": ROLE_TARGET, "destination": ROLE_DESTINATION, "context": ROLE_CONTEXT}
 

@@ -1,7 +1,7 @@
 """The Case Relation Transformer (CRT) and ORT, which is CRT over the context regions only.
 
 CRT = Case Relation Block → N box-attention encoder layers → a standard Transformer decoder → generator
-(DESIGN sections 1 and 5):
+(docs/design.md §1 and §5):
 
 - **CRB**: one ``Linear → ReLU → Dropout`` projection per role (target, destination, context; the ReLU and
   dropout follow ORT's ``att_embed``) plus a learned role embedding, over regions already ordered

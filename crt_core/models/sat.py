@@ -1,7 +1,7 @@
 """SAT: Show, Attend and Tell (Xu et al., ICML 2015), the paper's first baseline.
 
 Input is the whole image's backbone grid ``batch.grid`` (B, Hg, Wg, D) only: no target box, no destination
-(DESIGN section 5). The Hg·Wg grid cells are the annotation vectors a_i.
+(docs/design.md §5). The Hg·Wg grid cells are the annotation vectors a_i.
 
 - h_0, c_0: two tanh MLPs over the mean annotation vector (Xu sec. 3.1.2).
 - Soft attention with a tanh MLP, e_ti = w^T tanh(W_a a_i + W_h h_{t-1}) (Xu et al. eq. 4-5).

@@ -15,7 +15,7 @@ A claim compares side *a* with side *b* on one metric ("CRT above SAT on CIDEr-D
   entirely on the other side, *not shown* when it contains 0; "no data (reason)" or "n/a (reason)" otherwise.
 
 Per-object scores come from each run's ``predictions.jsonl`` (:func:`.object_scores.run_object_scores`, cached
-in ``RUN/object_scores.json``). SPICE claims are n/a while SPICE is (DESIGN section 2). MOS claims need
+in ``RUN/object_scores.json``). SPICE claims are n/a while SPICE is (docs/design.md §2). MOS claims need
 collected ratings; error-analysis claims need the annotation sheet's columns filled (per-sample shares ×100,
 bootstrapped over the sheet's images).
 """

@@ -11,7 +11,7 @@ Give raters the ``page/`` folder (a USB stick will do); they open ``index.html``
 keyboard and press *Export CSV*; collect the CSVs into DIR and run ``crt human import DIR/*.csv``
 (:mod:`crt_core.report.human_import`).
 
-**The paper's design** (DESIGN section 1, section V-C/V-D of the paper). MOS: 50 test images at random, the
+**The paper's design** (docs/design.md §1, section V-C/V-D of the paper). MOS: 50 test images at random, the
 reference, ABEN and CRT sentences in random order, each rated for intelligibility on 1 Very bad, 2 Bad,
 3 Normal, 4 Good, 5 Very good. The sample and the blinded key come from :func:`crt_core.report.mos.mos_sheet` (rows
 anonymised as ``r0001``…, shuffled together). Error analysis: 100 random CRT outputs, each error put in one of
@@ -45,7 +45,7 @@ from crt_core.report.mos import mos_sheet
 from crt_core.report.viz import draw_scene
 
 MOS_SCALE = ((1, "Very bad"), (2, "Bad"), (3, "Normal"), (4, "Good"), (5, "Very good"))
-# The paper's error categories with its definitions and examples (section V-D; DESIGN section 1).
+# The paper's error categories with its definitions and examples (section V-D; docs/design.md §1).
 ERROR_DEFINITIONS = (
     ("STE", "Serious target object error",
      "a serious error in the target's colour and/or shape (\"white gloves\" described as \"white and green box\")"),

@@ -1,5 +1,5 @@
 """The paper's published numbers (Kambara & Sugiura 2021, Tables I-III, the MOS and the error analysis), as
-DESIGN section 1 lists them. Every table and the claims table read them from here; nothing else types them."""
+docs/design.md §1 lists them. Every table and the claims table read them from here; nothing else types them."""
 from __future__ import annotations
 
 PAPER_TABLE_I: dict[str, str] = {

@@ -2,7 +2,7 @@
 with its parameters), one sentence scored by hand (BLEU-4's clipped n-gram matches and brevity penalty, CIDEr-D's
 TF-IDF weights and its ×10 scale), and one scene decoded greedily, by beam search and by nucleus sampling.
 
-Equation numbers are the paper's as printed (DESIGN section 1): the CRB and Λ are unnumbered, ω_G is (3), the
+Equation numbers are the paper's as printed (docs/design.md §1): the CRB and Λ are unnumbered, ω_G is (3), the
 projections (4), the heads (7), multi-head (8), the FFN (9), the decoder (10)-(11) and the generator (12).
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Where a table's numbers come from: the provenance footer of every paper table (DESIGN section 6).
+"""Where a table's numbers come from: the provenance footer of every paper table (docs/design.md §6).
 
 :func:`collect_provenance` reads the run folders of one profile (``results/runs/<run-id>/config.json`` as written
 by :func:`crt_core.training.train_run`, ``run.json`` and ``metrics.json``) and says:

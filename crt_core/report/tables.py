@@ -1,4 +1,4 @@
-"""Results → the paper's tables, as Markdown and LaTeX, beside the paper's published numbers (DESIGN section 1).
+"""Results → the paper's tables, as Markdown and LaTeX, beside the paper's published numbers (docs/design.md §1).
 
 :func:`write_all_tables` reads the run folders of one profile (:func:`crt_core.experiments.results.load_results`,
 aggregated by :func:`crt_core.experiments.results.aggregate`: mean ± sample std over seeds) and writes into

@@ -46,7 +46,7 @@ INSTRUCTION = "@instruction"
 UNIT_OBJECT = "object"
 UNIT_INSTRUCTION = "instruction"
 UNIT_NOTE = ("Scoring units: object = one generated sentence per test (image, object), scored against all that "
-             "object's instructions (DESIGN section 1); instruction = one sentence per test instruction, scored "
+             "object's instructions (docs/design.md §1); instruction = one sentence per test instruction, scored "
              "against that instruction alone (the literal reading of the paper's '898 samples'). The paper does "
              "not state its unit.")
 CALIBRATION_ROWS = ("constant sentence", "nearest-neighbour copy", "human leave-one-out")

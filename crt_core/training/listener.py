@@ -1,5 +1,5 @@
 """A listener (comprehension model): given a scene and an instruction, pick the target among the annotated
-objects and the destination among the four bins (DESIGN section 6, "target checks").
+objects and the destination among the four bins (docs/design.md §6, "target checks").
 
 It answers what BLEU and CIDEr cannot: *is a generated instruction unambiguous?* The paper's stated desired
 behaviour is an instruction that identifies the target among look-alikes and names the bin (Kambara & Sugiura
