@@ -16,6 +16,8 @@ import typing
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from crt_core.errors import UserError
+
 METHODS = ("crt", "ort", "sat", "aben")
 STREAMS = ("target", "destination", "context")
 
@@ -224,9 +226,9 @@ def paper_scale_data(images: int = PAPER_SCALE["images"], width: int = PAPER_SCA
     them the test split (fewer when ``images`` < 40: a quarter), the rest en.train; the paper profile's
     ``min_freq`` 1. ``data_root`` defaults to ``data/synthetic-paper-scale-<images>``."""
     if images < 3:
-        raise ValueError(f"--images: need at least 3 images (train, valid and test), got {images}")
+        raise UserError(f"--images: need at least 3 images (train, valid and test), got {images}")
     if width < 64 or height < 64:
-        raise ValueError(f"--width/--height: images of at least 64 x 64 px, got {width} x {height}")
+        raise UserError(f"--width/--height: images of at least 64 x 64 px, got {width} x {height}")
     test = PAPER_SCALE["test_images"] if images >= 40 else max(1, images // 4)
     root = data_root or f"data/synthetic-paper-scale-{images}"
     return DataConfig(data_root=root, train_images=images - test, test_images=test, image_width=width,
@@ -238,7 +240,7 @@ def get_profile(name: str) -> Profile:
     try:
         return PROFILES[name]()
     except KeyError:
-        raise ValueError(f"unknown profile {name!r}; choose one of {sorted(PROFILES)}") from None
+        raise UserError(f"unknown profile {name!r}; choose one of {sorted(PROFILES)}") from None
 
 
 def _coerce(item: str, key: str, value: Any, current: Any, hint: Any) -> Any:
@@ -248,28 +250,28 @@ def _coerce(item: str, key: str, value: Any, current: Any, hint: Any) -> Any:
     if value is None:
         if optional:
             return None
-        raise ValueError(f"--set {item!r}: {key} cannot be null")
+        raise UserError(f"--set {item!r}: {key} cannot be null")
 
     is_union = typing.get_origin(hint) in (typing.Union, types.UnionType)   # not tuple[int, ...]'s args
     choices = tuple(typing.get_origin(a) or a for a in args if a is not type(None)) if is_union else ()
     if len(choices) > 1:     # a union such as ``bool | str``: any of its types; validate_profile checks the value
         if not isinstance(value, choices):
-            raise ValueError(f"--set {item!r}: {key} must be one of the types {[c.__name__ for c in choices]}, "
+            raise UserError(f"--set {item!r}: {key} must be one of the types {[c.__name__ for c in choices]}, "
                              f"got {value!r}")
         return value
     base = type(current) if current is not None else next((a for a in args if a is not type(None)), str)
     base = typing.get_origin(base) or base
     if base is bool:
         if not isinstance(value, bool):
-            raise ValueError(f"--set {item!r}: {key} must be true or false, got {value!r}")
+            raise UserError(f"--set {item!r}: {key} must be true or false, got {value!r}")
         return value
     if base is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"--set {item!r}: {key} must be an integer, got {value!r}")
+            raise UserError(f"--set {item!r}: {key} must be an integer, got {value!r}")
         return value
     if base is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"--set {item!r}: {key} must be a number, got {value!r}")
+            raise UserError(f"--set {item!r}: {key} must be a number, got {value!r}")
         return float(value)
     if base is str:
         if not isinstance(value, str):
@@ -277,10 +279,10 @@ def _coerce(item: str, key: str, value: Any, current: Any, hint: Any) -> Any:
         return value
     if base is tuple:
         if not isinstance(value, list):
-            raise ValueError(f"--set {item!r}: {key} must be a JSON list, got {value!r}")
+            raise UserError(f"--set {item!r}: {key} must be a JSON list, got {value!r}")
         return tuple(value)
     if base is dict and not isinstance(value, dict):
-        raise ValueError(f"--set {item!r}: {key} must be a JSON object, got {value!r}")
+        raise UserError(f"--set {item!r}: {key} must be a JSON object, got {value!r}")
     return value
 
 
@@ -293,7 +295,7 @@ def apply_overrides(obj: Any, overrides: list[str]) -> Any:
     """
     for item in overrides:
         if "=" not in item:
-            raise ValueError(f"--set {item!r}: expected key=value")
+            raise UserError(f"--set {item!r}: expected key=value")
         key, raw = item.split("=", 1)
         try:
             value = json.loads(raw)
@@ -303,11 +305,11 @@ def apply_overrides(obj: Any, overrides: list[str]) -> Any:
         parts = key.split(".")
         for part in parts[:-1]:
             if not hasattr(target, part):
-                raise ValueError(f"--set {item!r}: unknown section {part!r}")
+                raise UserError(f"--set {item!r}: unknown section {part!r}")
             target = getattr(target, part)
         leaf = parts[-1]
         if not dataclasses.is_dataclass(target) or leaf not in {f.name for f in dataclasses.fields(target)}:
-            raise ValueError(f"--set {item!r}: unknown field {key!r}")
+            raise UserError(f"--set {item!r}: unknown field {key!r}")
         hint = typing.get_type_hints(type(target)).get(leaf)
         setattr(target, leaf, _coerce(item, key, value, getattr(target, leaf), hint))
     if isinstance(obj, Profile):
@@ -362,5 +364,5 @@ def validate_profile(profile: Profile) -> Profile:
     need(dec.beam_size >= 1, "decode.beam_size", dec.beam_size, ">= 1 (1 is greedy)")
     need(dec.max_len >= 1, "decode.max_len", dec.max_len, ">= 1")
     if problems:
-        raise ValueError(f"profile {profile.name!r}: " + "; ".join(problems))
+        raise UserError(f"profile {profile.name!r}: " + "; ".join(problems))
     return profile

@@ -1,20 +1,35 @@
-"""Failures of the environment rather than of the user's input: the CLI exits 3 for them (2 is bad input).
+"""The two kinds of failure the ``crt`` command reports without a traceback; anything else is a bug.
 
-- :class:`EnvironmentFailure`: the base (a ``RuntimeError``, so callers that degrade gracefully, such as SPICE's
-  "n/a with the reason", still catch it).
-- :class:`JavaError`: Java is missing, fails to start, or a Java process (PTB tokenizer, METEOR, SPICE) hung
-  past :func:`java_timeout`.
+- :class:`UserError`: the user's input is wrong (a data file, a checkpoint, an option, a sheet). Validators and
+  option checks raise it (or one of its subclasses, which name the file, line and field); the CLI exits 2. It is
+  a ``ValueError``, so callers that catch ``ValueError`` keep working.
+- :class:`EnvironmentFailure`: something the machine lacks or did wrong (Java missing or hung, disk full); the CLI
+  exits 3. It is a ``RuntimeError``, so callers that degrade gracefully (SPICE's "n/a with the reason") still
+  catch it. :class:`JavaError` is Java missing, failing, or a Java process (PTB tokenizer, METEOR, SPICE) hung past
+  :func:`crt_core.evaluation.java.java_timeout`.
 
-Disk full (``OSError`` with ``ENOSPC``/``EDQUOT``) is classified in :func:`crt_core.cli.commands.main` directly.
+Any other exception is a bug in the library: the CLI exits 1 and says to rerun with ``--debug`` for the traceback
+(:func:`crt_core.cli.commands.main`; disk full, an ``OSError`` with ``ENOSPC``/``EDQUOT``, is classified there).
 """
 from __future__ import annotations
 
 
+class UserError(ValueError):
+    """The user's input is wrong: printed without a traceback, exit code 2."""
+
+
+class InputNotFound(UserError, FileNotFoundError):
+    """A file or folder the user named does not exist (also a ``FileNotFoundError``)."""
+
+
+class UnknownKey(UserError, KeyError):
+    """A key the user's file names (a prediction's "<image>#<object>", a run id) is not in the data (also a
+    ``KeyError``)."""
+
+
 class EnvironmentFailure(RuntimeError):
-    """Something the machine lacks or did wrong (not the user's input)."""
+    """Something the machine lacks or did wrong (not the user's input): exit code 3."""
 
 
 class JavaError(EnvironmentFailure):
     """Java missing, failing or hung."""
-
-

@@ -104,4 +104,3 @@ def box_area(boxes: Tensor) -> Tensor:
 def box_centers(boxes: Tensor) -> Tensor:
     """Centres (..., 2) of boxes (..., 4) xyxy."""
     return torch.stack([(boxes[..., 0] + boxes[..., 2]) * 0.5, (boxes[..., 1] + boxes[..., 3]) * 0.5], dim=-1)
-

@@ -54,7 +54,7 @@ def test_bad_unit_and_mismatched_keys_are_clear_errors():
 
 
 def test_cli_unit_flag_reaches_evaluate_and_rejects_bad_values(tmp_path, capsys, monkeypatch):
-    import crt_core.training
+    import crt_core.cli.runs as cli_runs      # the evaluate command's own binding of evaluate_run
 
     run = tmp_path / "run"
     run.mkdir()
@@ -69,7 +69,7 @@ def test_cli_unit_flag_reaches_evaluate_and_rejects_bad_values(tmp_path, capsys,
         return {"split": split, "unit": unit, "samples": 6, "checkpoint": checkpoint, "step": 1,
                 "metrics": {"CIDEr-D": 1.0}, "spice_status": "n/a"}
 
-    monkeypatch.setattr(crt_core.training, "evaluate_run", fake_evaluate)
+    monkeypatch.setattr(cli_runs, "evaluate_run", fake_evaluate)
     assert main(["evaluate", str(run), "--unit", "instruction"]) == 0
     out = capsys.readouterr().out
     assert seen["unit"] == "instruction" and "instruction unit (6 samples)" in out

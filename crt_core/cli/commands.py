@@ -24,7 +24,7 @@ from crt_core.data.stats import dataset_statistics, statistics_table
 from crt_core.data.synth import generate_dataset
 from crt_core.data.validate import validate_command
 from crt_core.decoding.rerank import RerankConfig
-from crt_core.errors import EnvironmentFailure
+from crt_core.errors import EnvironmentFailure, UserError
 from crt_core.experiments.augment import augment_dataset
 from crt_core.experiments.calibration import calibrate_dataset
 from crt_core.report.calibration_table import calibration_table
@@ -39,23 +39,20 @@ from crt_core.training import prepare_run_data
 from crt_core.training.checkpoint import CheckpointError
 from crt_core.training.distributed import resolve_device
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_ENVIRONMENT = 0, 2, 3
-
-
-class UserError(Exception):
-    """An error caused by the user's input: printed without a traceback, exit code 2."""
+EXIT_OK, EXIT_BUG, EXIT_BAD_INPUT, EXIT_ENVIRONMENT = 0, 1, 2, 3
+DEBUG_HINT = "this is a bug in crt_core, not in your input: rerun with --debug for the traceback and report it"
 
 
 def _classify(err: BaseException) -> tuple[int, str] | None:
-    """(exit code, one-line message) of an error that is the user's input or the environment; None for a bug."""
-
+    """(exit code, one-line message) of a user error (2) or an environment failure (3); None for anything else,
+    which is a bug of the library (crt_core.errors says which is which)."""
     if isinstance(err, EnvironmentFailure):
         return EXIT_ENVIRONMENT, str(err)
     if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EDQUOT):
         where = f"{err.filename}: " if err.filename else ""
         return EXIT_ENVIRONMENT, (f"{where}disk full ({err.strerror or err}): free space (or point the run/cache "
                                   f"folder elsewhere) and rerun; finished work is kept and runs resume")
-    if isinstance(err, (UserError, ValueError, KeyError, CheckpointError, OSError)):
+    if isinstance(err, UserError):
         text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
         if isinstance(err, OSError) and err.filename and str(err.filename) not in text:
             text = f"{err.filename}: {text}"
@@ -386,8 +383,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """One error path: a user error exits 2, an environment failure 3, each with one line and no traceback
-    (``--debug`` anywhere on the command line shows it); anything else is a bug and keeps its traceback."""
+    """One error path: a user error exits 2, an environment failure 3, each with one line and no traceback; any
+    other exception is a bug of the library and exits 1 with a one-line hint. ``--debug`` anywhere on the command
+    line prints the traceback of any of them."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
@@ -401,13 +399,13 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted", file=sys.stderr)
         return 130
     except Exception as err:
-        verdict = _classify(err)
-        if verdict is None or debug:
-            if verdict is None:
-                raise
-
+        if debug:
             traceback.print_exc()
+        verdict = _classify(err)
+        if verdict is None:
+            print(f"crt: internal error: {type(err).__name__}: {err}", file=sys.stderr)
+            print(f"crt: {DEBUG_HINT}", file=sys.stderr)
+            return EXIT_BUG
         code, message = verdict
         print(f"crt: error: {message}", file=sys.stderr)
         return code
-

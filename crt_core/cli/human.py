@@ -1,5 +1,5 @@
 """``crt human mos``, ``crt human errors`` and ``crt human import``: the human-evaluation pages and their import
-(:mod:`crt_core.human_pages`, :mod:`crt_core.human_import`)."""
+(:mod:`crt_core.report.human_pages`, :mod:`crt_core.report.human_import`)."""
 from __future__ import annotations
 
 import argparse

@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 from crt_core.config import ABLATIONS, METHODS, apply_overrides, get_profile
+from crt_core.errors import InputNotFound
 from crt_core.evaluation.units import UNITS
 from crt_core.experiments.grid import RunSpec, grid, parse_shard, run_grid, take_shard
 from crt_core.training import evaluate_run, train_run
@@ -38,7 +39,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise ValueError(f"{run_dir}: run folder not found")
     ckpt = run_dir / args.checkpoint
     if not ckpt.is_file():
-        raise ValueError(f"{ckpt}: checkpoint not found (checkpoints are not committed; train the run with "
+        raise InputNotFound(f"{ckpt}: checkpoint not found (checkpoints are not committed; train the run with "
                          f"`crt train`, or pass --checkpoint)")
     out_dir = Path(args.out) if args.out else ckpt.parent
     out = evaluate_run(run_dir, split=args.split, checkpoint=args.checkpoint, device=args.device, out_dir=out_dir,

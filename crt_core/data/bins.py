@@ -12,11 +12,12 @@ import json
 from pathlib import Path
 
 from crt_core.data.records import DEST_CODES, BBox
+from crt_core.errors import UserError
 
 BINS_FILE = "bins.json"
 
 
-class BinLayoutError(ValueError):
+class BinLayoutError(UserError):
     pass
 
 

@@ -11,12 +11,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from crt_core.errors import UserError
+
 MARKER = ".crt-synthetic"
 # Files only the synthetic generator writes (folders generated before MARKER existed carry these).
 OUR_STAMPS = ("synthetic_config.json", "synthetic_stats.json")
 
 
-class NotOurFolder(ValueError):
+class NotOurFolder(UserError):
     """A folder the generator was asked to write into holds data it did not make."""
 
 

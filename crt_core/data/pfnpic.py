@@ -27,6 +27,7 @@ from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any, Iterator
 
 from crt_core.data.records import DEST_CODES, BBox, Scene, SceneObject
+from crt_core.errors import UserError
 
 SPLITS = ("train", "validation")
 LANGS = ("en", "ja")
@@ -58,7 +59,7 @@ class Problem:
         return DataError(self.file, self.line, self.field, self.message)
 
 
-class DataError(ValueError):
+class DataError(UserError):
     """Bad input data; ``str()`` is ``FILE:LINE: field 'FIELD': message``."""
 
     def __init__(self, file: str | Path, line: int, field: str, message: str) -> None:

@@ -8,12 +8,13 @@ from pathlib import Path
 from crt_core.config import DataConfig
 from crt_core.data.ownership import check_generation_target
 from crt_core.data.synth import generate_dataset, synth_stamp
+from crt_core.errors import InputNotFound
 from crt_core.paths import resolve
 
 STAMP = "synthetic_config.json"      # written by synth.generate_dataset (synth.STAMP_FILE) when a folder is complete
 
 
-class DatasetMissing(FileNotFoundError):
+class DatasetMissing(InputNotFound):
     pass
 
 

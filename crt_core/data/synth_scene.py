@@ -67,7 +67,6 @@ def default_bin_layout(width: int, height: int) -> BinLayout:
     return BinLayout(width, height, outer, paper)
 
 
-
 def assign_bins(rng: np.random.Generator, n: int) -> list[str]:
     """Spread ``n`` objects over the four bins, roughly evenly with some imbalance, at most MAX_PER_BIN each."""
     if n > 4 * MAX_PER_BIN:
@@ -150,7 +149,6 @@ def place_objects(rng: np.random.Generator, layout: BinLayout, specs: list[Objec
                 s.length, s.width, s.scale = s.length * 0.9, s.width * 0.9, s.scale * 0.9
             else:
                 raise RuntimeError(f"could not place a {s.category} in bin {code} after 40 shrinks")
-
 
 
 # ----------------------------------------------------------------------------------------------- background

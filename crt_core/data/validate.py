@@ -162,7 +162,6 @@ def first_lines(path: Path) -> dict[str, tuple[str, int]]:
     return seen
 
 
-
 @dataclass
 class ValidationReport(_BySeverity):
     """All problems of a dataset folder, in file and line order, plus what was checked."""

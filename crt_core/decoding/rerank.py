@@ -3,7 +3,7 @@
 Beam search returns the most probable, often shortest sentence ("move the green tube to the upper left box")
 even when two green tubes lie side by side. Speaker-listener reranking (Andreas & Klein 2016, "Reasoning about
 pragmatics with neural listeners and speakers"; Cohn-Gordon et al. 2018; the discriminability objective of
-Luo et al. 2018) keeps the speaker but re-scores its candidates with a listener (``crt_core.training.listener``):
+Luo et al. 2018) keeps the speaker but re-scores its candidates with a listener (:mod:`crt_core.models.listener`):
 
     score(y) = log p_speaker(y | x) / lp(|y|)  +  λ · log p_listener(target, destination | y, scene)
     (unnumbered, speaker-listener reranking; lp is beam search's GNMT length penalty, 1 at α = 0)
@@ -18,8 +18,9 @@ Luo et al. 2018) keeps the speaker but re-scores its candidates with a listener 
 It works for every method through :class:`~crt_core.models.base.CaptionModel` (CRT, ORT, SAT, ABEN).
 
 **Two listeners.** The reranking listener is trained on the *train split only*, with a seed different from the
-evaluation listener's (``listener.load_or_train_listener``, seed 0 by default), so that scoring reranked output
-with the evaluation listener is not self-confirming; :func:`check_listeners_independent` enforces both and the
+evaluation listener's (:func:`crt_core.experiments.listener_runs.load_or_train_listener`, seed 0 by default), so
+that scoring reranked output with the evaluation listener is not self-confirming;
+:func:`crt_core.training.listener.check_listeners_independent` enforces both and the
 provenance of every result says which listener did what. λ and K are chosen on the *valid* split
 (``crt_core.experiments.rerank_study.tune_rerank``).
 """
@@ -204,13 +205,3 @@ def rerank_decode(model: CaptionModel, batch: FeatureBatch, queries: Sequence[Qu
                  "valid": bool(valid[i, j]), "chosen": j in picks} for j, s in enumerate(row)]
         out.append(entry)
     return out
-
-
-# ----------------------------------------------------------------------------------------------- the reranking listener
-
-
-
-
-
-
-

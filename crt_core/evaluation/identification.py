@@ -29,6 +29,7 @@ from typing import Any
 
 from crt_core.data.records import BBox, Scene, ref_key
 from crt_core.data.synth_lexicon import PATTERN_WORDS, SHINE_WORDS, SIZE_WORDS
+from crt_core.errors import UnknownKey
 from crt_core.evaluation.destination import find_locations, parse_destination
 from crt_core.evaluation.target_check import (COLOUR_SYNONYMS, colours_before, find_target_noun, synthetic_meta,
                                               tokens_of)
@@ -240,7 +241,7 @@ def identification_scores(predictions: Mapping[str, str], scenes: Sequence[Scene
     by_key = {ref_key(s.image_file, i): (s, i) for s in scenes for i in range(len(s.objects))}
     missing = [k for k in predictions if k not in by_key]
     if missing:
-        raise KeyError(f"predictions for (image, object) keys not in the scenes: {missing[:5]}")
+        raise UnknownKey(f"predictions for (image, object) keys not in the scenes: {missing[:5]}")
     outputs, refs = [], []
     for key, sentence in predictions.items():
         scene, i = by_key[key]

@@ -236,4 +236,3 @@ class Meteor:
     def __del__(self) -> None:
         with contextlib.suppress(Exception):
             self.close()
-

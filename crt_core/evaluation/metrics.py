@@ -45,6 +45,7 @@ from pycocoevalcap.cider.cider import Cider
 from pycocoevalcap.rouge.rouge import Rouge
 
 from crt_core.data.vocab import tokenize
+from crt_core.errors import UserError
 from crt_core.evaluation.java import Meteor, java_major_version, parse_java_version, ptb_tokenize, require_java  # noqa: F401
 from crt_core.evaluation.spice import (CORENLP_JARS, FETCH_HINT, SPICE_ADD_OPENS, SPICE_JAR,  # noqa: F401
                                        SPICE_LIB_ENV, SPICE_MAIN_CLASS, run_spice, spice_command, spice_lib_dir,
@@ -53,7 +54,7 @@ from crt_core.evaluation.spice import (CORENLP_JARS, FETCH_HINT, SPICE_ADD_OPENS
 METRIC_KEYS: tuple[str, ...] = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE")
 SCALE = 100.0   # the paper reports every metric ×100
 
-class MetricsInputError(ValueError):
+class MetricsInputError(UserError):
     """Candidates or references are malformed; the message names the offending sample id and field."""
 
 

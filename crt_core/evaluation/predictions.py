@@ -1,4 +1,6 @@
-"""TODO docstring for crt_core.evaluation.predictions."""
+"""A run's ``predictions.jsonl``: one line per test (image, object), ``{"key", "dest_box", "prediction",
+"references"}`` (plus optional columns), written by :func:`write_predictions` and read back, every line checked, by
+:func:`load_predictions`. Every scorer that works from a run folder reads it through here."""
 from __future__ import annotations
 
 import json
@@ -6,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from crt_core.data.records import DEST_CODES, Scene, ref_key
+from crt_core.errors import UserError
 
 
 def destination_gold(scenes: list[Scene]) -> dict[str, str]:
@@ -16,7 +19,7 @@ def destination_gold(scenes: list[Scene]) -> dict[str, str]:
 PREDICTION_FIELDS = ("key", "dest_box", "prediction", "references")
 
 
-class PredictionsError(ValueError):
+class PredictionsError(UserError):
     """A predictions.jsonl line that cannot be used; the message names the file, line and field."""
 
 

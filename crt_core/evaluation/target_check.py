@@ -30,6 +30,7 @@ from crt_core.data.synth_language import ADJ_OF_MANY, ADJ_OF_TWO, CATEGORY_WORDS
 from crt_core.data.synth_lexicon import (COLOUR_ALIASES, CONTAINER_NOUNS, FUNCTION_WORDS, MATERIALS, PATTERN_WORDS,
                                          SHAPE_WORDS, SHINE_WORDS, SIZE_WORDS, THING_WORDS)
 from crt_core.data.synth_scene import COLOURS
+from crt_core.errors import UnknownKey
 
 
 def _words(*tables: Any) -> set[str]:
@@ -189,7 +190,7 @@ def target_check_scores(predictions: Mapping[str, str], scenes: Sequence[Scene])
     metas = object_metadata(scenes)
     missing = [k for k in predictions if k not in metas]
     if missing:
-        raise KeyError(f"predictions for (image, object) keys not in the scenes: {missing[:5]}")
+        raise UnknownKey(f"predictions for (image, object) keys not in the scenes: {missing[:5]}")
     checked = [check_target(sentence, metas[key]) for key, sentence in predictions.items()
                if metas[key] is not None]
     if not checked:

@@ -22,6 +22,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+from crt_core.errors import UserError
 from crt_core.evaluation.metrics import METRIC_KEYS, MetricsInputError
 
 UNITS: tuple[str, ...] = ("object", "instruction")
@@ -31,7 +32,7 @@ ScoreFn = Callable[[Mapping[str, str], Mapping[str, Sequence[str]]], Mapping[str
 
 def check_unit(unit: str) -> str:
     if unit not in UNITS:
-        raise ValueError(f"scoring unit must be one of {UNITS}, got {unit!r}")
+        raise UserError(f"scoring unit must be one of {UNITS}, got {unit!r}")
     return unit
 
 

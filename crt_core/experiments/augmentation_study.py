@@ -103,7 +103,6 @@ def summarise_augmentation(df: Any) -> Any:
     return out.reset_index()
 
 
-
 def augmentation_effect(df: Any, arm: str | None = None, against: str = "train") -> dict[str, Any]:
     """Mean difference (``arm`` − ``against``; default the one augmented arm − train only) of the test
     accuracies over seeds, with a **paired** t-test (``scipy.stats.ttest_rel``) and the Wilcoxon signed-rank

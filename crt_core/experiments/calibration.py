@@ -200,7 +200,6 @@ class Calibration:
                 "constant_train_cider_d": round(self.constant_train_cider, 3), "details": self.details}
 
 
-
 def calibrate(train: Sequence[Scene], test: Sequence[Scene], store: Any | None = None,
               scorer: Any | None = None, k: int = CONSTANT_CANDIDATES) -> Calibration:
     """The three rows on ``test`` (the constant chosen on ``train``). Without a feature ``store`` the
@@ -233,8 +232,6 @@ def calibrate(train: Sequence[Scene], test: Sequence[Scene], store: Any | None =
         if own:
             scorer.close()
     return Calibration(rows=rows, constant=constant, constant_train_cider=train_cider, details=details)
-
-
 
 
 CALIBRATION_DIR = "results/calibration"

@@ -13,7 +13,7 @@ the paper's stated purpose (``crt augment``) builds on it in :mod:`crt_core.expe
   (``features.regions.query_context``). The result says which (``context_source``, ``context_mode``).
 
 **Vocabulary check.** A checkpoint stores its config and a data fingerprint (the sha256 of the training samples
-and the vocabulary's tokens, ``train.data_fingerprint``) but not the vocabulary itself. We rebuild the vocabulary
+and the vocabulary's tokens, :func:`crt_core.training.run_config.data_fingerprint`) but not the vocabulary itself. We rebuild the vocabulary
 from the checkpoint's ``data_root`` (or ``--data``) with the run's split settings and refuse the checkpoint when
 the size or the fingerprint differs: decoding with another vocabulary would print fluent nonsense. An exported
 model folder (``crt export-model``, :mod:`crt_core.experiments.model_folder`) ships ``vocab.json`` beside the checkpoint, checked
@@ -41,6 +41,7 @@ from crt_core.data.splits import build_splits, samples_of, sha256_file
 from crt_core.data.vocab import Vocabulary
 from crt_core.decoding.rerank import Query, rerank_decode
 from crt_core.decoding.search import beam_search, greedy_decode, sample_decode
+from crt_core.errors import UserError
 from crt_core.experiments.model_folder import ExportError, shipped_vocabulary
 from crt_core.features import features_for_query, load_backbone, load_image
 from crt_core.features.cache import extract_image_features
@@ -55,7 +56,7 @@ DECODING_METHODS = ("greedy", "beam", "sample")
 PARTIAL_SUFFIX = ".partial"
 
 
-class GenerateError(ValueError):
+class GenerateError(UserError):
     """Bad input to ``crt generate`` / ``crt augment``: the message names the file and field."""
 
 

@@ -169,18 +169,8 @@ def check_finished_run(run_dir: Path, profile: Profile, spec: RunSpec, data: Any
                          f"It is not reused; delete the folder to rerun it, or give another --results folder")
 
 
-
-
-
-
-
-
-
-
 # ---------------------------------------------------------------------------------------------------------------
 # running the grid
-
-
 
 
 def reference_destination_accuracy(scenes: list[Scene]) -> dict[str, Any]:
@@ -194,16 +184,8 @@ def reference_destination_accuracy(scenes: list[Scene]) -> dict[str, Any]:
     return destination_accuracy(sentences, gold)
 
 
-
-
-
-
-
-
 def _write_json(path: Path, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=True, default=str))
-
-
 
 
 def output_scores(predictions: dict[str, str], scenes: list[Scene], scorer) -> dict[str, Any]:
@@ -280,8 +262,6 @@ def run_grid(profile: Profile, specs: list[RunSpec], results_dir: str | Path = "
         finally:
             torch.set_num_threads(previous_threads)
     return load_results(results_dir, profile.name)
-
-
 
 
 def ensure_runs(profile_name: str, methods: tuple[str, ...] = METHODS, conditions: tuple[str, ...] = ("g",),

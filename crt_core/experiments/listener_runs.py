@@ -1,4 +1,7 @@
-"""TODO docstring for crt_core.experiments.listener_runs."""
+"""The evaluation listener over the runs: trained once per profile on the train split's references
+(``results/listener/<profile>/listener.pt`` and ``report.json``), then used to score every run's test predictions
+(its own ``listener.json`` per run and its own table, kept apart from the paper's metrics). Its accuracy on the test
+references is its ceiling: a generated sentence cannot be expected to do better."""
 from __future__ import annotations
 
 import json

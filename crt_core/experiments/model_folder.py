@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from crt_core.data.vocab import Vocabulary
+from crt_core.errors import UserError
 from crt_core.paths import read_json
 
 MODEL_FILE, VOCAB_FILE, CONFIG_FILE, MANIFEST_FILE, CARD_FILE = ("model.pt", "vocab.json", "config.json",
@@ -15,7 +16,7 @@ MODEL_FILE, VOCAB_FILE, CONFIG_FILE, MANIFEST_FILE, CARD_FILE = ("model.pt", "vo
 EXPORT_FORMAT = "crt_core.export/1"
 
 
-class ExportError(ValueError):
+class ExportError(UserError):
     """A run that cannot be exported, or an exported folder that does not check out (names the file)."""
 
 

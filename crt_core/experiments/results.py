@@ -1,4 +1,7 @@
-"""TODO docstring for crt_core.experiments.results."""
+"""The results store: every finished run's ``metrics.json`` as one table row (:func:`load_results`), and the
+mean ± std over seeds (**ddof = 1**, the sample standard deviation, as is usual for "mean ± std of 5 runs") with
+a percentile bootstrap interval of the mean (:func:`aggregate`). The layout of a run folder is described in
+:mod:`crt_core.experiments.grid`."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,9 +12,6 @@ import pandas as pd
 
 from crt_core.evaluation.bootstrap import bootstrap_ci
 from crt_core.paths import read_json
-
-PAPER_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE")
-
 
 def unit_columns(metrics: dict[str, Any]) -> dict[str, Any]:
     """The instruction-unit scores of a metrics.json as flat columns: ``{"BLEU4@instruction": ...,

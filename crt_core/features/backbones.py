@@ -33,6 +33,7 @@ from torch import Tensor, nn
 from tqdm.auto import tqdm
 
 from crt_core.config import FeatureConfig
+from crt_core.errors import UserError
 from crt_core.features.efficientnet import LITE0_FEAT_DIM, LITE0_MEAN, LITE0_STD, EfficientNetLite0
 from crt_core.features.resnet import (IMAGENET_MEAN, IMAGENET_STD, RESNET50_FEAT_DIM, RESNET50_FILE, RESNET50_URL,
                                       ResNet50)
@@ -45,7 +46,7 @@ OFFLINE_ENV = "CRT_OFFLINE"
 WEIGHTS_DIR_ENV = "CRT_WEIGHTS_DIR"
 
 
-class BackboneWeightsError(RuntimeError):
+class BackboneWeightsError(UserError, RuntimeError):
     """The requested weights cannot be had (missing file, offline download, key mismatch)."""
 
 

@@ -389,5 +389,3 @@ def load_or_build_features(scenes: Sequence[Scene], data_dir: str | Path, feat_c
     save_store(store, path, key, fields)
     store.provenance.update(cache_file=str(path), cache_key=key, cache_hit=False)
     return store
-
-

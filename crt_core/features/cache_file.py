@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 
+from crt_core.errors import UserError
 from crt_core.paths import atomic_write_bytes
 
 CACHE_FORMAT = 1
@@ -22,7 +23,7 @@ MAGIC = b"CRTFEAT1\n"
 CACHE_SUFFIX = ".crtfeat"
 
 
-class FeatureCacheError(ValueError):
+class FeatureCacheError(UserError):
     """A cache file that cannot be used (bad header, checksum, payload or key)."""
 
 

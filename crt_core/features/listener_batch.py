@@ -1,4 +1,6 @@
-"""TODO docstring for crt_core.features.listener_batch."""
+"""The listener's input: one instruction about one (image, object), and a batch of them as padded tensors
+from the feature store (every annotated object's pooled crop and box, the four bins' crops and boxes, the
+instruction's tokens). Used by the listener's training, by reranked decoding and by the evaluation listener."""
 from __future__ import annotations
 
 from dataclasses import dataclass

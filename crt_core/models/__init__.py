@@ -1,12 +1,21 @@
-"""The four methods behind one interface (``base.CaptionModel``)."""
+"""The four methods behind one interface (``base.CaptionModel``), and the listener's network.
+
+- :mod:`.base`: the model input (a batch of regions with roles, eq. 1) and the interface every method implements
+- :mod:`.attention`: box multi-head attention, eqs. (3)-(9), and the decoder's multi-head attention
+- :mod:`.crt`: CRT (and ORT, its context-only recipe with a shared region embedding)
+- :mod:`.kv_cache`: preallocated keys and values for incremental decoding
+- :mod:`.lstm_attention`, :mod:`.sat`, :mod:`.aben`: Show, Attend and Tell and ABEN
+- :mod:`.listener`: the comprehension model that picks the target and the bin from a sentence and the scene
+"""
 from __future__ import annotations
 
 import dataclasses
 
 from crt_core.config import METHODS, ModelConfig
-from crt_core.models import aben, sat
+from crt_core.models.aben import ABEN
 from crt_core.models.base import CaptionModel
 from crt_core.models.crt import CRTModel
+from crt_core.models.sat import SAT
 
 
 def build_model(config: ModelConfig) -> CaptionModel:
@@ -14,7 +23,7 @@ def build_model(config: ModelConfig) -> CaptionModel:
 
     ORT is CRT's encoder-decoder over the context regions only with ORT's shared region embedding
     (``crt.SharedRegionEmbedding``); its streams are forced to ("context",) (on a copy of the config; the
-    caller's config is not changed). SAT and ABEN are imported lazily.
+    caller's config is not changed).
     """
     method = config.method
     if method == "crt":
@@ -22,18 +31,10 @@ def build_model(config: ModelConfig) -> CaptionModel:
     if method == "ort":
         return CRTModel(dataclasses.replace(config, streams=("context",)))
     if method == "sat":
-        return _model_class(sat, "SATModel", "SAT")(config)
+        return SAT(config)
     if method == "aben":
-        return _model_class(aben, "ABENModel", "ABEN")(config)
+        return ABEN(config)
     raise ValueError(f"model.method: unknown method {method!r}; choose one of {METHODS}")
-
-
-def _model_class(module, *names: str) -> type[CaptionModel]:
-    for name in names:
-        cls = getattr(module, name, None)
-        if cls is not None:
-            return cls
-    raise ImportError(f"{module.__name__} defines none of {names}")
 
 
 __all__ = ["CaptionModel", "build_model"]

@@ -1,4 +1,18 @@
-"""TODO docstring for crt_core.models.listener."""
+"""The listener's network (a comprehension model): given a scene and an instruction, score each annotated object
+as the target and each bin as the destination.
+
+Small on purpose (d = 128 by default):
+
+- instruction: word embeddings → bidirectional GRU → masked mean over the words → s (B, d);
+- objects: x_V (the pooled crop) and x_G (normalised xyxy) projected and summed, then one Transformer encoder
+  layer over the scene's objects (so "the one next to the yellow bottle" can be resolved) → o (B, N, d); bins
+  likewise from the four bin crops and boxes → b (B, 4, d), no relation layer;
+- scores: logit_i = w·tanh(W [o_i; s; o_i ⊙ s]) for the target (masked at padding) and a separate head of the same
+  form for the destination.
+
+Its training and loading are in :mod:`crt_core.training.listener`, its input batch in
+:mod:`crt_core.features.listener_batch`.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -1,4 +1,5 @@
-"""TODO docstring for crt_core.report.calibration_table."""
+"""The calibration rows of a dataset (:mod:`crt_core.experiments.calibration`) as a table, beside the paper's
+ORT and CRT rows of Table II (real PFN-PIC), read from :mod:`crt_core.report.paper_numbers`."""
 from __future__ import annotations
 
 import pandas as pd

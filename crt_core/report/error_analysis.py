@@ -30,6 +30,7 @@ from crt_core.config import get_profile
 from crt_core.data.loading import load_scenes
 from crt_core.data.prepare import ensure_dataset
 from crt_core.data.records import DEST_NAMES, Scene, ref_key
+from crt_core.errors import UnknownKey
 from crt_core.evaluation.error_categories import CATEGORIES, classify_output
 from crt_core.evaluation.predictions import load_predictions
 from crt_core.evaluation.target_check import synthetic_meta
@@ -85,7 +86,7 @@ def error_sheet(predictions: str | Path | Mapping[str, str], scenes: Sequence[Sc
     objects = {ref_key(s.image_file, i): (s, i) for s in scenes for i in range(len(s.objects))}
     unknown = [k for k in preds if k not in objects]
     if unknown:
-        raise KeyError(f"predictions for (image, object) keys not in the scenes: {unknown[:5]}")
+        raise UnknownKey(f"predictions for (image, object) keys not in the scenes: {unknown[:5]}")
     if n <= 0:
         raise ValueError(f"n must be positive, got {n}")
     keys = sorted(preds)

@@ -26,6 +26,7 @@ from typing import Any
 
 import pandas as pd
 
+from crt_core.errors import UserError
 from crt_core.paths import resolve
 from crt_core.report.error_analysis import SHEET_COLUMNS, error_counts, read_sheet
 from crt_core.report.human_pages import KEY_FILE, STUDY_FILE
@@ -39,7 +40,7 @@ ERROR_LABELS = ("STE", "MTE", "DE", "SE", "O")
 ERROR_COLUMNS = ("study", "rater", "row_id", *ERROR_LABELS, "no_error")
 
 
-class SheetError(ValueError):
+class SheetError(UserError):
     """One or more problems in the imported CSVs; each line of the message names file, line and field."""
 
 

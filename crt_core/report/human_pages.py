@@ -37,6 +37,7 @@ from crt_core.config import get_profile
 from crt_core.data.loading import load_scenes
 from crt_core.data.prepare import ensure_dataset
 from crt_core.data.records import Scene, ref_key
+from crt_core.errors import UserError
 from crt_core.paths import display_paths, resolve
 from crt_core.report.attention_viz import scene_bins, scene_image
 from crt_core.report.error_analysis import REFERENCE_SEPARATOR, error_sheet, read_predictions
@@ -62,7 +63,7 @@ ERROR_DEFINITIONS = (
 PAGE_DIR, IMAGE_DIR, KEY_FILE, STUDY_FILE = "page", "images", "key.csv", "study.json"
 
 
-class StudyExists(FileExistsError):
+class StudyExists(UserError, FileExistsError):
     """The output folder already holds a study whose ratings may have been collected."""
 
 
@@ -194,7 +195,7 @@ def build_mos_study(run_dirs: Sequence[str | Path], out_dir: str | Path, n: int 
                              "CRT run")
         by_method[method] = r
     if set(by_method) != {"aben", "crt"}:
-        raise ValueError(f"--run: the MOS study compares the reference, ABEN and CRT (the paper's design); got "
+        raise UserError(f"--run: the MOS study compares the reference, ABEN and CRT (the paper's design); got "
                          f"method(s) {sorted(by_method)} from {[str(r) for r in runs]}")
     data_dir = run_data_dir(by_method["crt"], data)
     scenes = test_scenes(data_dir)

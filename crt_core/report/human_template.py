@@ -1,6 +1,6 @@
-"""The single-file page of :mod:`crt_core.human_pages`: HTML, CSS and JavaScript, no external resource.
+"""The single-file page of :mod:`crt_core.report.human_pages`: HTML, CSS and JavaScript, no external resource.
 
-``__TITLE__`` and ``__STUDY_JSON__`` are replaced by :func:`crt_core.human_pages.page_html`. The study JSON
+``__TITLE__`` and ``__STUDY_JSON__`` are replaced by :func:`crt_core.report.human_pages.page_html`. The study JSON
 holds ``id``, ``kind`` ("mos" | "errors"), ``seed``, ``items`` [{row, item, image, sentence, references?}] and
 ``scale`` (MOS) or ``categories`` (errors). Answers live in the browser's localStorage under
 ``crt-human/<study id>/<rater>``; the order of the items is a seeded shuffle of (study seed, rater id).

@@ -45,8 +45,6 @@ def _read_json(path: Path) -> dict[str, Any]:
         raise ValueError(f"{path}: line {err.lineno}: not valid JSON ({err.msg})") from None
 
 
-
-
 def _distinct(values: list[Any]) -> list[Any]:
     seen: list[Any] = []
     for v in values:

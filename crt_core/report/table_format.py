@@ -148,5 +148,3 @@ def to_latex(table: Table) -> str:
                                                            for k, v in provenance_lines(table.provenance)))
     lines.append(r"\end{table}")
     return "\n".join(lines) + "\n"
-
-

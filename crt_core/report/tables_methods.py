@@ -23,7 +23,7 @@ import pandas as pd
 
 from crt_core.config import ABLATIONS
 from crt_core.evaluation.object_scores import predictions_sha256
-from crt_core.experiments.results import PAPER_METRICS, aggregate
+from crt_core.experiments.results import aggregate
 from crt_core.report.paper_numbers import PAPER_TABLE_II, PAPER_TABLE_III
 from crt_core.report.provenance import spice_line
 from crt_core.report.table_format import (CHECK, MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
@@ -165,14 +165,14 @@ def rerank_rows(rerank: pd.DataFrame | None, lead: Any, extras: list[str], reaso
     leading cells."""
     if rerank is None or rerank.empty:
         return []
-    cols = [c for c in (*PAPER_METRICS, *ID_COLUMNS, *extras) if c in rerank.columns]
+    cols = [c for c in (*METRIC_KEYS, *ID_COLUMNS, *extras) if c in rerank.columns]
     agg = _aggregate(rerank, cols)
     rows = []
     for m in methods:
         row = lookup(agg, m, "g")
         if row is not None:
             rows.append([*lead(RERANK_LABEL.format(name=METHOD_NAMES[m])),
-                         *(metric_cell(row, k, reason) for k in PAPER_METRICS), *_id_cells(row, reason),
+                         *(metric_cell(row, k, reason) for k in METRIC_KEYS), *_id_cells(row, reason),
                          *(metric_cell(row, k, reason) for k in extras)])
     return rows
 
@@ -200,10 +200,10 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
                   listener_report: Path | None = None, rerank: pd.DataFrame | None = None) -> Table:
     """Table II: the four methods, the paper's row and ours in both units; calibration and reference rows."""
     extras = extra_present(df)
-    inst = [f"{m}{INSTRUCTION}" for m in PAPER_METRICS]
-    agg = _aggregate(df, [*PAPER_METRICS, *inst, *ID_COLUMNS, *extras])
+    inst = [f"{m}{INSTRUCTION}" for m in METRIC_KEYS]
+    agg = _aggregate(df, [*METRIC_KEYS, *inst, *ID_COLUMNS, *extras])
     reason = spice_line(prov)
-    header = ["method", "values", "unit", *PAPER_METRICS, *ID_COLUMNS.values(),
+    header = ["method", "values", "unit", *METRIC_KEYS, *ID_COLUMNS.values(),
               *(f"[extra] {EXTRA_METRICS[m]}" for m in extras)]
     rows: list[list[Cell]] = []
     groups: dict[str, list[int]] = {"paper": [], UNIT_OBJECT: [], UNIT_INSTRUCTION: []}
@@ -211,11 +211,11 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
         name = METHOD_NAMES[m]
         groups["paper"].append(len(rows))
         rows.append([Cell(name), Cell("paper"), Cell("not stated (898 samples)"),
-                     *(paper_cell(PAPER_TABLE_II[m][k]) for k in PAPER_METRICS),
+                     *(paper_cell(PAPER_TABLE_II[m][k]) for k in METRIC_KEYS),
                      *(Cell(NOT_GIVEN) for _ in (*ID_COLUMNS, *extras))])
         row = lookup(agg, m, "g")
         groups[UNIT_OBJECT].append(len(rows))
-        rows.append([Cell(name), Cell("ours"), Cell(UNIT_OBJECT), *(metric_cell(row, k, reason) for k in PAPER_METRICS),
+        rows.append([Cell(name), Cell("ours"), Cell(UNIT_OBJECT), *(metric_cell(row, k, reason) for k in METRIC_KEYS),
                      *_id_cells(row, reason), *(metric_cell(row, k, reason) for k in extras)])
         groups[UNIT_INSTRUCTION].append(len(rows))
         rows.append([Cell(name), Cell("ours"), Cell(UNIT_INSTRUCTION),
@@ -223,23 +223,23 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
                        for k in inst),
                      *(Cell(MISSING if row is None else "see object unit") for _ in ID_COLUMNS),
                      *(Cell(MISSING if row is None else "see object unit") for _ in extras)])
-    cols = list(range(3, 3 + len(PAPER_METRICS) + len(ID_COLUMNS) + len(extras)))
+    cols = list(range(3, 3 + len(METRIC_KEYS) + len(ID_COLUMNS) + len(extras)))
     bold_best(rows, cols, list(groups.values()))
     rows += rerank_rows(rerank, lambda name: [Cell(f"[ours] {name}"), Cell("ours"), Cell(UNIT_OBJECT)], extras,
                         reason)
     cal = load_calibration_rows(calibration_file)
     for name in CALIBRATION_ROWS:
         if isinstance(cal, str):
-            cells = [Cell(cal) for _ in PAPER_METRICS]
+            cells = [Cell(cal) for _ in METRIC_KEYS]
         elif name in cal:
             cells = [Cell(f"{cal[name][k]:.1f}") if is_number(cal[name].get(k)) else Cell("n/a (not scored)")
-                     for k in PAPER_METRICS]
+                     for k in METRIC_KEYS]
         else:
-            cells = [Cell("missing (not in the calibration: no feature store)") for _ in PAPER_METRICS]
+            cells = [Cell("missing (not in the calibration: no feature store)") for _ in METRIC_KEYS]
         unit = "reference vs its object's other references" if name == "human leave-one-out" else UNIT_OBJECT
         rows.append([Cell(f"[ours] {name}"), Cell("calibration"), Cell(unit), *cells,
                      *(Cell(NOT_GIVEN) for _ in (*ID_COLUMNS, *extras))])
-    rows.append(reference_row(["[ours] test references", "ceiling", UNIT_OBJECT], len(PAPER_METRICS), len(extras),
+    rows.append(reference_row(["[ours] test references", "ceiling", UNIT_OBJECT], len(METRIC_KEYS), len(extras),
                               df, listener_report))
     notes = [seed_note(agg), UNIT_NOTE,
              "Bold: the best per column within the paper's rows, within ours (object unit) and within ours "
@@ -271,26 +271,26 @@ def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Pat
     """Table III: CRT under (a)-(g), with (X_cont, x_dest, x_targ) marks and the paper's five metrics."""
     crt = df[df["method"] == "crt"] if not df.empty else df
     extras = extra_present(crt) if not crt.empty else []
-    agg = _aggregate(crt, [*PAPER_METRICS, *ID_COLUMNS, *extras])
+    agg = _aggregate(crt, [*METRIC_KEYS, *ID_COLUMNS, *extras])
     reason = spice_line(prov)
-    header = ["cond.", "X_cont", "x_dest", "x_targ", "values", *PAPER_METRICS, *ID_COLUMNS.values(),
+    header = ["cond.", "X_cont", "x_dest", "x_targ", "values", *METRIC_KEYS, *ID_COLUMNS.values(),
               *(f"[extra] {EXTRA_METRICS[m]}" for m in extras)]
     rows: list[list[Cell]] = []
     for cond, streams in ABLATIONS.items():
         marks = [CHECK if s in streams else "" for s in ("context", "destination", "target")]
         rows.append([Cell(f"({cond})"), *(Cell(t) for t in marks), Cell("paper"),
-                     *(paper_cell(PAPER_TABLE_III[cond][k]) for k in PAPER_METRICS),
+                     *(paper_cell(PAPER_TABLE_III[cond][k]) for k in METRIC_KEYS),
                      *(Cell(NOT_GIVEN) for _ in (*ID_COLUMNS, *extras))])
         row = lookup(agg, "crt", cond)
         rows.append([Cell(f"({cond})"), *(Cell(t) for t in marks), Cell("ours"),
-                     *(metric_cell(row, k, reason) for k in PAPER_METRICS), *_id_cells(row, reason),
+                     *(metric_cell(row, k, reason) for k in METRIC_KEYS), *_id_cells(row, reason),
                      *(metric_cell(row, k, reason) for k in extras)])
     cols = list(range(5, len(header)))
     bold_best(rows, cols, [list(range(0, len(rows), 2)), list(range(1, len(rows), 2))])
     marks_g = [CHECK if s in ABLATIONS["g"] else "" for s in ("context", "destination", "target")]
     rows += rerank_rows(rerank, lambda name: [Cell("(g) + listener reranking"), *(Cell(t) for t in marks_g),
                                               Cell("ours")], extras, reason, methods=("crt",))
-    rows.append(reference_row(["[ours] test references", "", "", "", "ceiling"], len(PAPER_METRICS), len(extras),
+    rows.append(reference_row(["[ours] test references", "", "", "", "ceiling"], len(METRIC_KEYS), len(extras),
                               crt, listener_report))
     notes = [seed_note(agg), "Scoring unit: object (one generated sentence per test (image, object), scored "
              "against all that object's instructions); the paper does not state its unit.",
@@ -313,9 +313,9 @@ def _seed_value(run: pd.Series, metric: str) -> Cell:
 def per_seed_table(df: pd.DataFrame, prov: dict[str, Any], key: str) -> Table:
     """Every run's own values (``key``: "table2_methods_per_seed" or "table3_ablations_per_seed")."""
     methods = key.startswith("table2")
-    inst = [f"{m}{INSTRUCTION}" for m in PAPER_METRICS if f"{m}{INSTRUCTION}" in df.columns]
-    metrics = [*PAPER_METRICS, *inst, *ID_COLUMNS]
-    header = ["method" if methods else "cond.", "seed", "run", *PAPER_METRICS,
+    inst = [f"{m}{INSTRUCTION}" for m in METRIC_KEYS if f"{m}{INSTRUCTION}" in df.columns]
+    metrics = [*METRIC_KEYS, *inst, *ID_COLUMNS]
+    header = ["method" if methods else "cond.", "seed", "run", *METRIC_KEYS,
               *(f"{m.split('@')[0]} ({UNIT_INSTRUCTION})" for m in inst), *ID_COLUMNS.values()]
     rows: list[list[Cell]] = []
     if not df.empty:

@@ -25,22 +25,15 @@ from typing import Any
 import numpy as np
 import torch
 
+from crt_core.errors import UserError
 from crt_core.paths import atomic_write_bytes
 
 CHECKPOINT_FORMAT = "crt_core.checkpoint/1"
 REQUIRED_KEYS = ("format", "config", "model")
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(UserError, RuntimeError):
     """A checkpoint file is unreadable, of another format, or inconsistent with the run asked for."""
-
-
-
-
-
-
-
-
 
 
 def to_plain(obj: Any, where: str = "payload") -> Any:

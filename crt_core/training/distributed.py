@@ -13,6 +13,8 @@ from typing import Any
 import torch
 import torch.distributed as dist
 
+from crt_core.errors import UserError
+
 
 def resolve_device(name: str, local_rank: int = 0) -> torch.device:
     """``auto`` → ``cuda:<local_rank>`` when CUDA is available, else ``cpu``; ``cuda`` without CUDA raises."""
@@ -21,10 +23,10 @@ def resolve_device(name: str, local_rank: int = 0) -> torch.device:
     try:
         device = torch.device(name)
     except (RuntimeError, TypeError) as err:
-        raise ValueError(f"--device/train.device {name!r}: not a device ({err}); use auto, cpu, cuda or "
+        raise UserError(f"--device/train.device {name!r}: not a device ({err}); use auto, cpu, cuda or "
                          f"cuda:N") from None
     if device.type not in ("cpu", "cuda"):
-        raise ValueError(f"--device/train.device {name!r}: only auto, cpu, cuda and cuda:N are supported")
+        raise UserError(f"--device/train.device {name!r}: only auto, cpu, cuda and cuda:N are supported")
     if device.type == "cuda":
         if not torch.cuda.is_available():
             raise ValueError(f"train.device={name!r} but CUDA is not available; use 'auto' or 'cpu'")

@@ -86,8 +86,6 @@ def store_batch(store: FeatureSource, samples: Sequence[Sample], with_grid: bool
     return store.batch(samples)
 
 
-
-
 def instructions_of(scenes: Sequence[Scene], samples: Sequence[Sample]) -> list[str]:
     """The instruction text of each sample; a sample that points outside its scene raises, naming it."""
     by_image = {s.image_file: s for s in scenes}

@@ -1,25 +1,19 @@
-"""A listener (comprehension model): given a scene and an instruction, pick the target among the annotated
-objects and the destination among the four bins (docs/design.md §6, "target checks").
+"""Training, scoring and loading the listeners (comprehension models, :mod:`crt_core.models.listener`).
 
-It answers what BLEU and CIDEr cannot: *is a generated instruction unambiguous?* The paper's stated desired
-behaviour is an instruction that identifies the target among look-alikes and names the bin (Kambara & Sugiura
-2021, section I). Its numbers are kept apart from the paper's metrics (their own ``listener.json`` per run and
-their own table).
+A listener answers what BLEU and CIDEr cannot: *is a generated instruction unambiguous?* The paper's stated
+desired behaviour is an instruction that identifies the target among look-alikes and names the bin (Kambara &
+Sugiura 2021, section I). The loss is the sum of the target's and the destination's cross-entropies; training is
+seeded Adam on reference instructions (every (image, object, instruction)).
 
-Model (small on purpose, d = 128 by default):
+Two listeners are trained here, and kept apart:
 
-- instruction: word embeddings → bidirectional GRU → masked mean over the words → s (B, d);
-- objects: x_V (the FeatureStore's pooled crop) and x_G (normalised xyxy) projected and summed, then one
-  Transformer encoder layer over the scene's objects (so "the one next to the yellow bottle" can be resolved)
-  → o (B, N, d); bins likewise from the four bin crops and boxes → b (B, 4, d), no relation layer;
-- scores: logit_i = w·tanh(W [o_i; s; o_i ⊙ s]) for the target (masked at padding) and a separate head of the
-  same form for the destination; the loss is the sum of the two cross-entropies.
+- the **evaluation** listener (seed 0; :mod:`crt_core.experiments.listener_runs` trains it once per profile and
+  scores every run with it);
+- the **reranking** listener used inside decoding (:mod:`crt_core.decoding.rerank`): train split only, another
+  seed (:data:`RERANK_LISTENER_SEED`), so that scoring reranked output with the evaluation listener is not
+  self-confirming; :func:`check_listeners_independent` enforces both.
 
-Trained on the train split's reference instructions (every (image, object, instruction)), seeded, Adam. Its
-accuracy on the test references is its **ceiling**: a generated sentence cannot be expected to do better.
-
-Files: ``results/listener/<profile>/listener.pt`` (weights, config, the vocabulary's tokens) and
-``report.json`` (accuracies; seeds; what it was trained on).
+Files: ``listener.pt`` (weights, config, the vocabulary's tokens, meta) beside a ``report.json``.
 """
 from __future__ import annotations
 
@@ -43,17 +37,6 @@ from crt_core.features.listener_batch import ListenerExample, collate, examples_
 from crt_core.models.listener import Listener, ListenerConfig
 from crt_core.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
-# ----------------------------------------------------------------------------------------------- the model
-
-
-
-
-
-# ----------------------------------------------------------------------------------------------- data
-
-
-
-
 
 def examples_from_augmented(data_dir: str | Path, images: set[str] | None = None,
                             split: str = "train") -> list[ListenerExample]:
@@ -75,10 +58,6 @@ def examples_from_augmented(data_dir: str | Path, images: set[str] | None = None
             out += [ListenerExample(scene.image_file, meta["source_object"], obj.dest_box, t)
                     for t in obj.instructions]
     return out
-
-
-
-
 
 
 # ----------------------------------------------------------------------------------------------- train / score

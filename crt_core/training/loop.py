@@ -85,7 +85,7 @@ class RunState:
     last_eval_step: int = -1
     best_epoch: float | None = None            # fractional epoch of the best checkpoint
     evals_since_best: int = 0                  # validations since the last new best (the patience counter)
-    stop_reason: str | None = None             # "patience" | "epoch_cap" once the run has stopped
+    stop_reason: str | None = None             # "patience" | "epoch_cap" | "max_steps" once the run has stopped
 
 
 def write_curves(run_dir: Path, state: RunState) -> None:

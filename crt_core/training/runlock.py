@@ -20,10 +20,12 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
+from crt_core.errors import UserError
+
 LOCK_NAME = ".lock"
 
 
-class RunLocked(ValueError):
+class RunLocked(UserError):
     """Another live process holds the run folder's lock."""
 
 
