@@ -33,6 +33,11 @@ ABLATIONS: dict[str, tuple[str, ...]] = {
 }
 
 
+# The one place of two defaults that data, decoding, generation and the CLI share.
+MAX_LEN = 24      # most tokens of an instruction, without BOS/EOS (vocabulary, training and every decoder)
+BEAM_SIZE = 3     # beam search's default width (evaluation, ``crt generate``, the primers)
+
+
 @dataclass
 class DataConfig:
     source: str = "synthetic"          # "synthetic" (embedded default) or "pfnpic" (real data under data_root)
@@ -44,7 +49,7 @@ class DataConfig:
     valid_fraction: float = 0.1
     split_seed: int = 0
     min_freq: int = 2
-    max_len: int = 24                  # tokens per instruction, without BOS/EOS
+    max_len: int = MAX_LEN             # tokens per instruction, without BOS/EOS
     max_context: int = 30              # N in the paper
     # Context regions (crt_core/features/detector.py): "detector" = all objects of the image, the target among
     # them, as a simulated detector finds them (jittered boxes, misses), top-to-bottom/left-to-right, the same for
@@ -125,8 +130,8 @@ class TrainConfig:
 
 @dataclass
 class DecodeConfig:
-    beam_size: int = 3
-    max_len: int = 24
+    beam_size: int = BEAM_SIZE
+    max_len: int = MAX_LEN
     length_penalty: float = 0.0
 
 

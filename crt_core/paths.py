@@ -1,10 +1,17 @@
-"""Where things live. Relative paths in configs are taken from the project root, so the CLI, the tests and the
-notebooks (which run inside ``notebooks/``) all see the same ``data/``, ``cache/`` and ``results/``."""
+"""Where things live, and how a file is written, read and hashed safely.
+
+Relative paths in configs are taken from the project root, so the CLI, the tests and the notebooks (which run
+inside ``notebooks/``) all see the same ``data/``, ``cache/`` and ``results/``. Writes are atomic (a temporary file
+in the same folder, fsync'ed, then ``os.replace``), so a process killed at any moment leaves the old file or the
+new one, never half of one. A JSON file that cannot be read names the file, line and column.
+"""
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -122,3 +129,25 @@ def read_json(path: str | Path) -> Any:
 
 def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def sha256_file(path: str | Path) -> str:
+    """sha256 of a file's bytes, hex (memoised on path, size and mtime: the feature cache hashes every image on each
+    key, and an unchanged file is not read twice)."""
+    p = Path(path).resolve()
+    st = p.stat()
+    return _sha256_cached(str(p), st.st_size, st.st_mtime_ns)
+
+
+@lru_cache(maxsize=256)
+def _sha256_cached(path: str, size: int, mtime_ns: int) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def clear_hash_memo() -> None:
+    """Forget the memoised file hashes (so the next :func:`sha256_file` re-reads every file)."""
+    _sha256_cached.cache_clear()

@@ -131,6 +131,30 @@ def test_debug_shows_the_traceback(tmp_path, capsys):
     assert "Traceback" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("bug", [KeyError("objects"), ValueError("math domain error"), OSError("bad file descriptor")])
+def test_a_library_bug_deep_in_a_command_exits_1_not_bad_input(bug, smoke_dataset, capsys, monkeypatch):
+    """A KeyError (or a ValueError, an OSError) raised inside the library is a bug, not the user's input: exit 1,
+    one line naming the error and the --debug hint, no traceback; --debug shows the traceback."""
+    import crt_core.data.stats as stats
+
+    def broken(text):
+        raise bug
+
+    monkeypatch.setattr(stats, "tokenize", broken)          # two calls below `crt data stats`
+    assert main(["data", "stats", str(smoke_dataset)]) == 1
+    err = _no_traceback(capsys)
+    assert "internal error" in err and "--debug" in err and "crt: error:" not in err
+    assert main(["--debug", "data", "stats", str(smoke_dataset)]) == 1
+    assert "Traceback" in capsys.readouterr().err
+
+
+def test_a_user_error_still_exits_2(tmp_path, capsys):
+    (tmp_path / "en.train.jsonl").write_text("{not json\n", encoding="utf-8")
+    (tmp_path / "en.validation.jsonl").write_text("", encoding="utf-8")
+    assert main(["data", "stats", str(tmp_path)]) == 2
+    assert "en.train.jsonl" in _no_traceback(capsys)
+
+
 def test_disk_full_is_an_environment_failure_exit_3(tmp_path, capsys, monkeypatch):
     import errno
 

@@ -15,8 +15,9 @@ from PIL import Image, ImageDraw
 from crt_core.bench.timing import interleaved_times
 from crt_core.config import DataConfig, FeatureConfig
 from crt_core.data.records import DEST_CODES, BBox, Scene, SceneObject
-from crt_core.features.backbones import clear_hash_memo, extract_pooled, load_backbone
+from crt_core.features.backbones import extract_pooled, load_backbone
 from crt_core.features.cache import IMAGE_DIR, load_or_build_features
+from crt_core.paths import clear_hash_memo
 from crt_core.training.precision import cpu_bf16_support
 
 # ----------------------------------------------------------------------------------------------- benchmark

@@ -31,12 +31,11 @@ from typing import Any
 import torch
 from torch import nn
 
-from crt_core.bench.feature_cache import bench_feature_cache
-from crt_core.bench.feature_cache import bench_backbone_bf16
+from crt_core.bench.feature_cache import bench_backbone_bf16, bench_feature_cache
 from crt_core.bench.timing import best_time, interleaved_times, random_feature_batch
 from crt_core.bench.training import (bench_lstm_fast_path, bench_training_throughput, format_lstm_fast_path,
                                      format_training_throughput)
-from crt_core.config import ModelConfig, get_profile
+from crt_core.config import BEAM_SIZE, ModelConfig, get_profile
 from crt_core.decoding.search import beam_search, greedy_decode
 from crt_core.geometry import displacement, sinusoidal_embedding
 from crt_core.models.attention import BoxEncoderLayer
@@ -99,7 +98,7 @@ def _peaked_untrained(config: ModelConfig, device: str, suppress_eos: bool = Fal
     return model
 
 
-def bench_beam_cache(batch_size: int = 64, beam_size: int = 3, length: int = 20, n_regions: int = 32,
+def bench_beam_cache(batch_size: int = 64, beam_size: int = BEAM_SIZE, length: int = 20, n_regions: int = 32,
                      repeats: int = 3, device: str = "cpu") -> dict[str, Any]:
     """Cached batched beam search vs full-prefix recompute on the medium CRT; outputs asserted identical."""
     config = medium_config()

@@ -16,7 +16,7 @@ import torch
 from crt_core.bench.suite import format_benchmarks, run_benchmarks
 from crt_core.cli.human import add_human_commands
 from crt_core.cli.runs import add_run_commands
-from crt_core.config import PAPER_SCALE, apply_overrides, get_profile, paper_scale_data
+from crt_core.config import BEAM_SIZE, MAX_LEN, PAPER_SCALE, apply_overrides, get_profile, paper_scale_data
 from crt_core.data.loading import load_scenes
 from crt_core.data.records import DEST_CODES
 from crt_core.data.splits import build_splits
@@ -27,7 +27,6 @@ from crt_core.decoding.rerank import RerankConfig
 from crt_core.errors import EnvironmentFailure, UserError
 from crt_core.experiments.augment import augment_dataset
 from crt_core.experiments.calibration import calibrate_dataset
-from crt_core.report.calibration_table import calibration_table
 from crt_core.experiments.export import MODEL_FILE, export_model
 from crt_core.experiments.generate import (Decoding, GenerateError, generate_for_image, load_context_boxes,
                                            load_generator, parse_box)
@@ -35,8 +34,8 @@ from crt_core.experiments.listener_runs import listener_table, load_or_train_lis
 from crt_core.jobs.reproduce import run_notebooks
 from crt_core.jobs.scale import report_markdown, run_dry_run
 from crt_core.models.listener import ListenerConfig
+from crt_core.report.calibration_table import calibration_table
 from crt_core.training import prepare_run_data
-from crt_core.training.checkpoint import CheckpointError
 from crt_core.training.distributed import resolve_device
 
 EXIT_OK, EXIT_BUG, EXIT_BAD_INPUT, EXIT_ENVIRONMENT = 0, 1, 2, 3
@@ -156,7 +155,7 @@ def _decoding_from_args(args: argparse.Namespace, default: str) -> "Any":
                                   seed=args.seed, rerank_listener=args.rerank)
         except ValueError as err:
             raise UserError(f"--rerank: {err}") from None
-    return Decoding(method=method, beam_size=args.beam if args.beam is not None else 3, top_p=args.top_p, num=getattr(args, "num", 1),
+    return Decoding(method=method, beam_size=args.beam if args.beam is not None else BEAM_SIZE, top_p=args.top_p, num=getattr(args, "num", 1),
                     max_len=args.max_len, seed=args.seed, rerank=rerank)
 
 
@@ -230,7 +229,7 @@ def _decoding_args(p: argparse.ArgumentParser, num: bool) -> None:
     p.add_argument("--top-p", type=float, default=0.9, help="nucleus mass for --sample (default 0.9)")
     if num:
         p.add_argument("--num", type=int, default=1, help="sentences to sample with --sample (default 1)")
-    p.add_argument("--max-len", type=int, default=24, help="most words per sentence (default 24)")
+    p.add_argument("--max-len", type=int, default=MAX_LEN, help=f"most words per sentence (default {MAX_LEN})")
     p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
     p.add_argument("--rerank", default=None, metavar="LISTENER.pt",
                    help="listener-reranked decoding with this reranking listener (crt_core.decoding.rerank): the best of "

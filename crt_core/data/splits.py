@@ -17,17 +17,9 @@ from crt_core.config import DataConfig
 from crt_core.data.loading import load_scenes
 from crt_core.data.records import Sample, Scene, ref_key
 from crt_core.data.vocab import Vocabulary
-from crt_core.paths import atomic_write_text, resolve
+from crt_core.paths import atomic_write_text, resolve, sha256_file
 
 SPLIT_NAMES = ("train", "valid", "test")
-
-
-def sha256_file(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def split_by_image(scenes: list[Scene], valid_fraction: float, seed: int) -> tuple[list[Scene], list[Scene]]:

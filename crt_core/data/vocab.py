@@ -16,6 +16,7 @@ from typing import Iterable, Sequence
 import torch
 from torch import Tensor
 
+from crt_core.config import MAX_LEN
 from crt_core.paths import atomic_write_text
 from crt_core.tokens import BOS, BOS_ID, EOS, EOS_ID, PAD, PAD_ID, SPECIALS, UNK, UNK_ID  # noqa: F401 (re-exported)
 
@@ -54,7 +55,7 @@ class Vocabulary:
 
     itos: list[str]
     min_freq: int = 1
-    max_len: int = 24
+    max_len: int = MAX_LEN
     counts: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -66,7 +67,7 @@ class Vocabulary:
         return len(self.itos)
 
     @classmethod
-    def build(cls, sentences: Iterable[str], min_freq: int = 1, max_len: int = 24) -> "Vocabulary":
+    def build(cls, sentences: Iterable[str], min_freq: int = 1, max_len: int = MAX_LEN) -> "Vocabulary":
         counts = Counter(tok for s in sentences for tok in tokenize(s))
         words = sorted((w for w, c in counts.items() if c >= min_freq), key=lambda w: (-counts[w], w))
         return cls(list(SPECIALS) + words, min_freq=min_freq, max_len=max_len, counts=dict(counts))

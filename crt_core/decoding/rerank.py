@@ -32,6 +32,7 @@ from typing import Any, Sequence
 import torch
 from torch import Tensor
 
+from crt_core.config import MAX_LEN
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID, Vocabulary
 from crt_core.decoding.search import beam_search, length_penalty_factor, sample_decode
 from crt_core.features.listener_batch import ListenerExample, collate, listener_inputs
@@ -47,7 +48,7 @@ class RerankConfig:
     rerank_samples: int = 0            # nucleus samples added to the candidates
     top_p: float = 0.9
     length_penalty: float = 0.0        # α of lp(len), as the beam uses it
-    max_len: int = 24
+    max_len: int = MAX_LEN
     seed: int = 0                      # sampling seed
     rerank_listener: str | None = None  # path of the reranking listener checkpoint
 

@@ -28,7 +28,7 @@ cross-attention over regions, (B, T, L, H, R).
 from __future__ import annotations
 
 import contextlib
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import torch
 import torch.nn.functional as F
@@ -64,38 +64,44 @@ def length_penalty_factor(lengths: Tensor, alpha: float) -> Tensor:
     return ((5.0 + lengths.to(torch.float32)) / 6.0) ** alpha
 
 
+def _token_by_token(model: CaptionModel, state: Any, rows: int, device: torch.device, max_len: int,
+                    choose: Callable[[Tensor], Tensor], capture_attention: bool = False
+                    ) -> tuple[Tensor, Tensor | None]:
+    """The decoding loop greedy search and sampling share: from BOS, ``choose`` picks each next token (rows,) from
+    the logits (rows, V) of the model's cached step; a finished row emits PAD; stop when every row has ended or
+    after ``max_len`` words plus EOS → tokens (rows, T) [, attention (rows, T, ...) with 0 after a row ended]."""
+    prev = torch.full((rows,), BOS_ID, dtype=torch.long, device=device)
+    finished = torch.zeros(rows, dtype=torch.bool, device=device)
+    tokens: list[Tensor] = []
+    attention: list[Tensor] = []
+    cache: Any = None
+    for step in range(max_len + 1):
+        logits, cache = model.decode_step(prev, step, state, cache)
+        nxt = choose(logits).masked_fill(finished, PAD_ID)
+        tokens.append(nxt)
+        if capture_attention:
+            if not isinstance(cache, dict) or "attention" not in cache:
+                raise ValueError(f"{type(model).__name__} does not expose attention in its decoder cache")
+            att = cache["attention"]
+            keep = (~finished).to(att.dtype).view(rows, *([1] * (att.dim() - 1)))
+            attention.append(att * keep)
+        finished = finished | (nxt == EOS_ID)
+        prev = nxt
+        if bool(finished.all()):
+            break
+    return torch.stack(tokens, dim=1), (torch.stack(attention, dim=1) if capture_attention else None)
+
+
 def greedy_decode(model: CaptionModel, batch: FeatureBatch, max_len: int,
                   return_attention: bool = False) -> Tensor | tuple[Tensor, Tensor]:
     """Argmax decoding with the model's cache → tokens (B, T) [, attention (B, T, ...)]."""
     _check_args(max_len)
     with _inference(model):
         state = model.encode(batch, capture_attention=return_attention)
-        b = batch.batch_size
-        device = batch.region_feats.device
-        prev = torch.full((b,), BOS_ID, dtype=torch.long, device=device)
-        finished = torch.zeros(b, dtype=torch.bool, device=device)
-        tokens: list[Tensor] = []
-        attention: list[Tensor] = []
-        cache: Any = None
-        for step in range(max_len + 1):
-            logits, cache = model.decode_step(prev, step, state, cache)
-            nxt = torch.log_softmax(logits.float(), dim=-1).argmax(dim=-1)
-            nxt = nxt.masked_fill(finished, PAD_ID)
-            tokens.append(nxt)
-            if return_attention:
-                if not isinstance(cache, dict) or "attention" not in cache:
-                    raise ValueError(f"{type(model).__name__} does not expose attention in its decoder cache")
-                att = cache["attention"]
-                keep = (~finished).to(att.dtype).view(b, *([1] * (att.dim() - 1)))
-                attention.append(att * keep)
-            finished = finished | (nxt == EOS_ID)
-            prev = nxt
-            if bool(finished.all()):
-                break
-        out = torch.stack(tokens, dim=1)                                           # (B, T)
-        if return_attention:
-            return out, torch.stack(attention, dim=1)                              # (B, T, ...)
-        return out
+        out, attention = _token_by_token(model, state, batch.batch_size, batch.region_feats.device, max_len,
+                                         lambda logits: torch.log_softmax(logits.float(), dim=-1).argmax(dim=-1),
+                                         capture_attention=return_attention)
+        return (out, attention) if return_attention else out                      # (B, T) [, (B, T, ...)]
 
 
 def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_len: int,
@@ -201,22 +207,12 @@ def sample_decode(model: CaptionModel, batch: FeatureBatch, max_len: int, top_p:
         raise ValueError(f"top_p must be in (0, 1], got {top_p}")
     if temperature <= 0.0:
         raise ValueError(f"temperature must be > 0, got {temperature}")
+
+    def choose(logits: Tensor) -> Tensor:
+        probs = _nucleus_filter(F.softmax(logits.float() / temperature, dim=-1), top_p)
+        return torch.multinomial(probs, 1, generator=generator)[:, 0]
+
     with _inference(model):
         state = model.expand_state(model.encode(batch), num)                        # B*num decoder rows
-        rows = batch.batch_size * num
-        device = batch.region_feats.device
-        prev = torch.full((rows,), BOS_ID, dtype=torch.long, device=device)
-        finished = torch.zeros(rows, dtype=torch.bool, device=device)
-        tokens: list[Tensor] = []
-        cache: Any = None
-        for step in range(max_len + 1):
-            logits, cache = model.decode_step(prev, step, state, cache)
-            probs = _nucleus_filter(F.softmax(logits.float() / temperature, dim=-1), top_p)
-            nxt = torch.multinomial(probs, 1, generator=generator)[:, 0]
-            nxt = nxt.masked_fill(finished, PAD_ID)
-            tokens.append(nxt)
-            finished = finished | (nxt == EOS_ID)
-            prev = nxt
-            if bool(finished.all()):
-                break
-        return torch.stack(tokens, dim=1).view(batch.batch_size, num, -1)
+        out, _ = _token_by_token(model, state, batch.batch_size * num, batch.region_feats.device, max_len, choose)
+        return out.view(batch.batch_size, num, -1)                                  # (B, num, T)

@@ -34,13 +34,12 @@ from tqdm.auto import tqdm
 from crt_core.data.bins import load_bin_layout
 from crt_core.data.loading import load_scenes
 from crt_core.data.records import DEST_CODES, BBox, Scene
-from crt_core.data.splits import sha256_file
 from crt_core.decoding.rerank import Query
 from crt_core.evaluation.destination import parse_destination
 from crt_core.experiments.generate import PARTIAL_SUFFIX, Decoding, GenerateError, Generator, decode_batch
 from crt_core.features import assemble_regions, load_or_build_features, stack_batch
 from crt_core.features.cache import image_path_of
-from crt_core.paths import atomic_write_text, display_path
+from crt_core.paths import atomic_write_text, display_path, sha256_file
 
 
 def source_bins(scene: Scene, object_index: int, bins: dict[str, BBox]) -> set[str]:

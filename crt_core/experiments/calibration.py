@@ -26,7 +26,6 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
-import pandas as pd
 
 from crt_core.data.records import Scene, ref_key
 from crt_core.data.splits import build_splits

@@ -18,7 +18,6 @@ Nothing here trains or scores: the model card's numbers are those the run wrote 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -28,20 +27,12 @@ import torch
 from crt_core.experiments.generate import GenerateError, _vocabulary_for
 from crt_core.experiments.model_folder import (CARD_FILE, CONFIG_FILE, EXPORT_FORMAT, MANIFEST_FILE, MODEL_FILE,
                                                VOCAB_FILE, ExportError, vocab_sha256)
-from crt_core.paths import atomic_write_text, display_path, read_json, resolve
+from crt_core.paths import atomic_write_text, display_path, read_json, resolve, sha256_file
 from crt_core.training import load_run_model, object_queries, prepare_run_data
 from crt_core.training.checkpoint import save_checkpoint
 from crt_core.training.validation import generate_sentences
 
 CARD_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE", "dest_accuracy", "target_both_accuracy")
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _run_metrics(run_dir: Path) -> tuple[dict[str, Any] | None, str | None]:
@@ -131,7 +122,7 @@ def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "be
                 "files": {}}
     atomic_write_text(out / CARD_FILE, model_card(profile, ckpt, manifest, metrics, summary, run_config))
     for name in (MODEL_FILE, VOCAB_FILE, CONFIG_FILE, CARD_FILE):
-        manifest["files"][name] = {"sha256": _sha256(out / name), "bytes": (out / name).stat().st_size}
+        manifest["files"][name] = {"sha256": sha256_file(out / name), "bytes": (out / name).stat().st_size}
     atomic_write_text(out / MANIFEST_FILE, json.dumps(manifest, indent=1, sort_keys=True))
     return manifest
 

@@ -33,11 +33,11 @@ from typing import Any, Sequence
 
 import torch
 
-from crt_core.config import Profile
+from crt_core.config import BEAM_SIZE, MAX_LEN, Profile
 from crt_core.data.bins import load_bin_layout, quadrant_bins
 from crt_core.data.pfnpic import read_jsonl
 from crt_core.data.records import DEST_CODES, BBox, Scene
-from crt_core.data.splits import build_splits, samples_of, sha256_file
+from crt_core.data.splits import build_splits, samples_of
 from crt_core.data.vocab import Vocabulary
 from crt_core.decoding.rerank import Query, rerank_decode
 from crt_core.decoding.search import beam_search, greedy_decode, sample_decode
@@ -47,7 +47,7 @@ from crt_core.features import features_for_query, load_backbone, load_image
 from crt_core.features.cache import extract_image_features
 from crt_core.features.detector import simulate_detections
 from crt_core.models.base import ROLE_CONTEXT, CaptionModel, FeatureBatch
-from crt_core.paths import resolve
+from crt_core.paths import resolve, sha256_file
 from crt_core.training import data_fingerprint, load_run_model, max_train_samples, subset_samples
 from crt_core.training.checkpoint import CheckpointError
 from crt_core.training.listener import load_rerank_listener
@@ -65,10 +65,10 @@ class Decoding:
     """How sentences are decoded: greedy, beam search (``beam_size``) or nucleus sampling (``top_p``, ``num``)."""
 
     method: str = "greedy"
-    beam_size: int = 3
+    beam_size: int = BEAM_SIZE
     top_p: float = 0.9
     num: int = 1
-    max_len: int = 24
+    max_len: int = MAX_LEN
     length_penalty: float = 0.0
     seed: int = 0
     rerank: Any = None     # a rerank.RerankConfig: listener-reranked candidates instead of ``method``'s output

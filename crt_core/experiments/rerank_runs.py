@@ -37,8 +37,7 @@ from crt_core.experiments.grid import output_scores, read_json
 from crt_core.experiments.listener_runs import listener_dir
 from crt_core.experiments.rerank_study import compare_on_test, tune_rerank
 from crt_core.experiments.results import unit_columns
-from crt_core.features.backbones import sha256_file
-from crt_core.paths import atomic_write_text, display_path, resolve
+from crt_core.paths import atomic_write_text, display_path, resolve, sha256_file
 from crt_core.training import load_run_model
 from crt_core.training.checkpoint import CheckpointError
 from crt_core.training.listener import (RERANK_LISTENER_SEED, check_listeners_independent, load_rerank_listener,

@@ -15,6 +15,7 @@ from typing import Any, Sequence
 
 import torch
 
+from crt_core.config import BEAM_SIZE, MAX_LEN
 from crt_core.data.records import ref_key
 from crt_core.data.splits import references_of
 from crt_core.decoding.rerank import (Query, RerankConfig, listener_logprob, make_candidates, rerank_decode,
@@ -118,7 +119,7 @@ def unique_identification_gain(reranked: dict[str, str], plain: dict[str, str], 
 
 
 def compare_on_test(model: Any, data: Any, rerank_listener: Any, eval_listener: Any, cfg: RerankConfig,
-                    plain_beam: int = 3, max_len: int = 24, device: str = "cpu", batch_size: int = 64,
+                    plain_beam: int = BEAM_SIZE, max_len: int = MAX_LEN, device: str = "cpu", batch_size: int = 64,
                     spice: str = "off", score_fn: Any = None) -> dict[str, Any]:
     """Plain beam search vs reranked decoding on the test split, timed in the same run: per decoding the
     evaluation listener's accuracies, BLEU-4 and CIDEr-D (``metrics.score``; every metric of ``score_fn``

@@ -13,6 +13,7 @@ import pandas as pd
 from crt_core.evaluation.bootstrap import bootstrap_ci
 from crt_core.paths import read_json
 
+
 def unit_columns(metrics: dict[str, Any]) -> dict[str, Any]:
     """The instruction-unit scores of a metrics.json as flat columns: ``{"BLEU4@instruction": ...,
     "samples@instruction": N, ...}`` (empty for a run made before the instruction unit was scored)."""

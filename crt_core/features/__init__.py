@@ -9,7 +9,7 @@
 """
 from crt_core.features.backbones import (BACKBONES, RANDOM_WEIGHTS, Backbone, BackboneSpec, BackboneWeightsError,
                                          describe_weights, extract_grid, extract_pooled, get_spec, load_backbone,
-                                         resnet50_weights_path, sha256_file)
+                                         resnet50_weights_path)
 from crt_core.features.cache import (FeatureStore, ImageFeatures, build_feature_store, cache_key, cache_key_fields,
                                      cache_path, image_path_of, load_or_build_features)
 from crt_core.features.cache_file import FeatureCacheError, read_payload, save_store
@@ -22,7 +22,7 @@ from crt_core.features.resnet import ResNet50
 
 __all__ = [
     "BACKBONES", "RANDOM_WEIGHTS", "Backbone", "BackboneSpec", "BackboneWeightsError", "describe_weights",
-    "extract_grid", "extract_pooled", "get_spec", "load_backbone", "resnet50_weights_path", "sha256_file",
+    "extract_grid", "extract_pooled", "get_spec", "load_backbone", "resnet50_weights_path",
     "FeatureCacheError", "FeatureStore", "ImageFeatures", "build_feature_store",
     "cache_key", "cache_key_fields", "cache_path", "image_path_of", "load_or_build_features",
     "read_payload", "save_store", "EfficientNetLite0", "assemble_regions",

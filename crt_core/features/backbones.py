@@ -15,14 +15,12 @@ Every :class:`Backbone` carries a ``provenance`` dict: backbone, weights file, i
 """
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import tempfile
 import urllib.request
 import warnings
 from dataclasses import dataclass
-from functools import lru_cache
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -37,6 +35,7 @@ from crt_core.errors import UserError
 from crt_core.features.efficientnet import LITE0_FEAT_DIM, LITE0_MEAN, LITE0_STD, EfficientNetLite0
 from crt_core.features.resnet import (IMAGENET_MEAN, IMAGENET_STD, RESNET50_FEAT_DIM, RESNET50_FILE, RESNET50_URL,
                                       ResNet50)
+from crt_core.paths import sha256_file
 
 RANDOM_WEIGHTS = "random"
 RANDOM_SEED = 0
@@ -84,27 +83,6 @@ def get_spec(name: str) -> BackboneSpec:
         return BACKBONES[name]
     except KeyError:
         raise ValueError(f"features.backbone: unknown backbone {name!r}; choose one of {sorted(BACKBONES)}") from None
-
-
-def sha256_file(path: str | Path) -> str:
-    """sha256 of a file's bytes (memoised on path, size and mtime)."""
-    p = Path(path).resolve()
-    st = p.stat()
-    return _sha256_cached(str(p), st.st_size, st.st_mtime_ns)
-
-
-@lru_cache(maxsize=256)
-def _sha256_cached(path: str, size: int, mtime_ns: int) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def clear_hash_memo() -> None:
-    """Forget the memoised file hashes (so the next :func:`sha256_file` re-reads every file)."""
-    _sha256_cached.cache_clear()
 
 
 def weights_dir() -> Path:

@@ -46,8 +46,7 @@ from crt_core.config import DataConfig, FeatureConfig
 from crt_core.data.bins import BINS_FILE, load_bin_layout
 from crt_core.data.records import DEST_CODES, BBox, Sample, Scene
 from crt_core.features.allocator import pad_heap_top
-from crt_core.features.backbones import (Backbone, describe_weights, extract_grid, extract_pooled, load_backbone,
-                                         sha256_file)
+from crt_core.features.backbones import Backbone, describe_weights, extract_grid, extract_pooled, load_backbone
 from crt_core.features.cache_file import (CACHE_FORMAT, CACHE_SUFFIX, HEADER_BYTES, MAGIC,  # noqa: F401 (re-exported)
                                           FeatureCacheError, read_payload, save_store)
 from crt_core.features.detector import (Detections, check_context_config, context_provenance, detection_stats,
@@ -55,7 +54,7 @@ from crt_core.features.detector import (Detections, check_context_config, contex
 from crt_core.features.regions import (assemble_regions, context_order, crop_region, load_image, margin_box,
                                        normalised_box, resize_whole, stack_batch)
 from crt_core.models.base import FeatureBatch
-from crt_core.paths import resolve
+from crt_core.paths import resolve, sha256_file
 
 IMAGE_DIR = "image_file"   # PFN-PIC keeps its images in dataset/image_file/
 

@@ -16,6 +16,7 @@ from typing import Any
 import pandas as pd
 import torch
 
+from crt_core.config import BEAM_SIZE
 from crt_core.data.vocab import tokenize
 from crt_core.decoding.search import beam_search, greedy_decode, sample_decode
 
@@ -153,7 +154,7 @@ def repeated_ngrams(sentence: str, n: int = 2) -> list[str]:
     return [" ".join(g) for g, c in _grams(toks, n).items() if c > 1]
 
 
-def decoding_comparison(model: Any, batch: Any, vocab: Any, max_len: int, beam_size: int = 3,
+def decoding_comparison(model: Any, batch: Any, vocab: Any, max_len: int, beam_size: int = BEAM_SIZE,
                         top_p: float = 0.9, num: int = 3, seed: int = 0) -> Any:
     """One sample decoded three ways: greedy (the most probable next word each step), beam search (the
     ``beam_size`` best partial sentences kept, by total log-probability) and nucleus sampling (``num`` draws from

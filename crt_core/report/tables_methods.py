@@ -22,6 +22,7 @@ from typing import Any
 import pandas as pd
 
 from crt_core.config import ABLATIONS
+from crt_core.evaluation.metrics import METRIC_KEYS
 from crt_core.evaluation.object_scores import predictions_sha256
 from crt_core.experiments.results import aggregate
 from crt_core.report.paper_numbers import PAPER_TABLE_II, PAPER_TABLE_III
