@@ -125,7 +125,8 @@ class TrainConfig:
     checkpoint_every_minutes: float | None = None   # ... and/or every M minutes of training, whichever comes first
     max_steps: int | None = None          # hard cap on optimiser steps (dry runs and GPU checks; None: no cap)
     threads: int | None = None            # torch CPU threads per run (None: torch's default); results depend on it
-    parallel_runs: int = 1                # runs of a grid trained at once, one process each (crt_core.experiments.parallel_runs)
+    parallel_runs: int = 1                # runs of a grid trained at once, one process each
+                                          # (crt_core.experiments.parallel_runs)
 
 
 @dataclass

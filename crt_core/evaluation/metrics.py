@@ -46,7 +46,8 @@ from pycocoevalcap.rouge.rouge import Rouge
 
 from crt_core.data.vocab import tokenize
 from crt_core.errors import UserError
-from crt_core.evaluation.java import Meteor, java_major_version, parse_java_version, ptb_tokenize, require_java  # noqa: F401
+from crt_core.evaluation.java import (Meteor, java_major_version, parse_java_version, ptb_tokenize,  # noqa: F401
+                                      require_java)
 from crt_core.evaluation.spice import (CORENLP_JARS, FETCH_HINT, SPICE_ADD_OPENS, SPICE_JAR,  # noqa: F401
                                        SPICE_LIB_ENV, SPICE_MAIN_CLASS, run_spice, spice_command, spice_lib_dir,
                                        spice_status)

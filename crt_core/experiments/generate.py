@@ -71,7 +71,7 @@ class Decoding:
     max_len: int = MAX_LEN
     length_penalty: float = 0.0
     seed: int = 0
-    rerank: Any = None     # a rerank.RerankConfig: listener-reranked candidates instead of ``method``'s output
+    rerank: Any = None     # a decoding.rerank.RerankConfig: listener-reranked candidates instead of ``method``'s output
 
     def __post_init__(self) -> None:
         if self.method not in DECODING_METHODS:
@@ -194,7 +194,7 @@ def decode_batch(gen: Generator, batch: FeatureBatch, decoding: Decoding,
                  scenes: Any = None) -> list[list[str]]:
     """A batch of B queries → B lists of sentences (1 for greedy/beam, ``num`` for sampling; with
     ``decoding.rerank`` the best 1 (``num`` for sampling) by the reranking score, which needs the
-    ``rerank.Query`` of each row and the ``scenes`` (a FeatureStore) the listener reads)."""
+    ``decoding.rerank.Query`` of each row and the ``scenes`` (a FeatureStore) the listener reads)."""
     batch = batch.to(gen.device)
     if decoding.rerank is not None:
         if queries is None or scenes is None:

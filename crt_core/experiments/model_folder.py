@@ -1,5 +1,5 @@
-"""The files of an exported model folder (:mod:`crt_core.experiments.export`) and the check of its shipped vocabulary, which
-``crt generate`` uses (kept apart from the export so that generating does not import the exporter).
+"""The files of an exported model folder (:mod:`crt_core.experiments.export`) and the check of its shipped
+vocabulary, which ``crt generate`` uses (kept apart from the export so that generating does not import the exporter).
 """
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ Every notebook under ``notebooks/`` starts with the same four parameters::
 
 :func:`notebook_profile` applies them to the named profile through the same ``section.key=value`` overrides as
 ``crt ... --set`` (so a bad value is the same clear error), and returns the overrides too, for the functions
-that take a profile name plus overrides (``experiments.ensure_runs``).
+that take a profile name plus overrides (:func:`crt_core.experiments.grid.ensure_runs`).
 """
 from __future__ import annotations
 

@@ -13,8 +13,9 @@ For each finished run it is asked for (notebook 07: CRT (g) and ABEN, every seed
 4. writes ``RUN/rerank/metrics.json`` and ``RUN/rerank/predictions.jsonl`` (the run's own files stay as they are).
 
 The two listeners: the reranking one (``results/listener/<profile>/rerank.pt``, seed
-``rerank.RERANK_LISTENER_SEED``) and the evaluation one (``listener.load_or_train_listener``, seed 0) are both
-trained on the train split only; :func:`.rerank.check_listeners_independent` is enforced before anything is
+:data:`crt_core.training.listener.RERANK_LISTENER_SEED`) and the evaluation one
+(:func:`crt_core.experiments.listener_runs.load_or_train_listener`, seed 0) are both trained on the train split
+only; :func:`crt_core.training.listener.check_listeners_independent` is enforced before anything is
 decoded, and both are named in the provenance of every result.
 """
 from __future__ import annotations

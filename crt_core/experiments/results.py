@@ -36,7 +36,7 @@ def load_results(results_dir: str | Path, profile: str | None = None) -> pd.Data
         if profile is not None and run.get("profile") != profile:
             continue
         metrics = read_json(metrics_file)
-        listener_file = metrics_file.parent / "listener.json"     # written by crt_core.experiments.listener_runs.listener_table
+        listener_file = metrics_file.parent / "listener.json"     # written by listener_runs.listener_table
         if listener_file.is_file():
             metrics.update({k: v for k, v in read_json(listener_file).items()
                             if k.startswith("listener_")})

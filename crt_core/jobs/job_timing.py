@@ -82,7 +82,8 @@ def machine_facts() -> dict[str, Any]:
 
 
 def finished_runs(results_dir: str | Path, profile: str) -> int:
-    """How many of ``profile``'s runs under ``results_dir`` are finished now (``provenance.run_dirs``)."""
+    """How many of ``profile``'s runs under ``results_dir`` are finished now
+    (:func:`crt_core.experiments.results.run_dirs`)."""
     return len(run_dirs(results_dir, profile))
 
 

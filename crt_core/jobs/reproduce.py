@@ -40,7 +40,7 @@ def _failing_cell(path: Path) -> str:
 @contextmanager
 def _headless_kernels():
     """``CRT_HEADLESS=1`` while a notebook runs; its kernel inherits it, so no interactive widget (and no widget
-    state) ends up in an executed copy that gets committed (``evaluation.explorer``)."""
+    state) ends up in an executed copy that gets committed (:mod:`crt_core.report.explorer`)."""
     previous = os.environ.get("CRT_HEADLESS")
     os.environ["CRT_HEADLESS"] = "1"
     try:

@@ -11,8 +11,8 @@ row id) and the field, and the command exits 2:
 - rows of the key missing from a sheet; a rater id that is empty, changes within a file, or appears in two files.
 
 Then the existing analysis does the rest: MOS sheets are stacked into ``DIR/ratings.csv`` and go through
-:func:`crt_core.report.mos.analyse_mos` and :func:`crt_core.report.tables.table_mos` (mean ± std per system, the Wilcoxon
-signed-rank test of CRT vs ABEN, raters and items); error sheets are merged into ``DIR/annotations.csv`` in
+:func:`crt_core.report.mos.analyse_mos` and :func:`crt_core.report.tables.table_mos` (mean ± std per system, the
+Wilcoxon signed-rank test of CRT vs ABEN, raters and items); error sheets are merged into ``DIR/annotations.csv`` in
 :data:`crt_core.report.error_analysis.SHEET_COLUMNS` form (a label is 1 when at least half the annotators set it) and
 go through :func:`crt_core.report.tables.table_errors`. The tables are written as ``DIR/table_mos.md`` /
 ``DIR/table_errors.md`` and returned.
