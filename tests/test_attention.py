@@ -4,8 +4,10 @@ import os
 import pytest
 import torch
 
+from crt_core.models import kv_cache
 from crt_core.models.attention import (BoxEncoderLayer, BoxMultiHeadAttention, MultiHeadAttention,
-                                       box_attention_weights, box_attention_weights_product, geometric_weights)
+                                       box_attention_weights, box_attention_weights_product, geometric_weights,
+                                       padding_bias, query_has_keys)
 
 DEVICE = torch.device(os.environ.get("CRT_TEST_DEVICE", "cpu"))
 
@@ -91,3 +93,38 @@ def test_plain_mha_cached_equals_causal_and_capture():
     torch.testing.assert_close(torch.cat(steps, 1), full, rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError):
         mha(x, k, v, key_mask=torch.ones(2, 5, dtype=torch.bool, device=DEVICE), causal=True)
+
+
+def test_plain_mha_step_methods_equal_the_full_prefix_path():
+    """self_attention_step over the preallocated cache (grown past its capacity) and cross_attention_step with a
+    sample's rows sharing its keys give forward's outputs, weights, padding and an all-padded sample included."""
+    torch.manual_seed(3)
+    mha = MultiHeadAttention(16, 4, dropout=0.0).to(DEVICE).eval()
+    x = torch.randn(2, 5, 16, device=DEVICE)
+    k, v = mha.project_kv(x)                                                     # (2, 4, 5, 4)
+    full, _ = mha(x, k, v, causal=True)
+    cache = kv_cache.new_cache(1, 2, 4, 4, capacity=2, like=x)
+    steps = []
+    for t in range(5):
+        steps.append(mha.self_attention_step(x[:, t], cache, 0))                # (2, 16)
+        cache["length"] = t + 1
+    torch.testing.assert_close(torch.stack(steps, 1), full, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(cache["kv"][0][:5, 0].permute(1, 2, 0, 3), k)     # the cache holds k, v
+    torch.testing.assert_close(cache["kv"][0][:5, 1].permute(1, 2, 0, 3), v)
+
+    memory = torch.randn(3, 6, 16, device=DEVICE)
+    mask = torch.ones(3, 6, dtype=torch.bool, device=DEVICE)
+    mask[1, 4:] = False
+    mask[2] = False                                                              # no valid key at all
+    mk, mv = mha.project_kv(memory)                                              # (3, 4, 6, 4)
+    g = 2
+    q_in = torch.randn(3 * g, 16, device=DEVICE)                                 # a sample's g rows adjacent
+    rep = lambda t: t.repeat_interleave(g, dim=0)  # noqa: E731
+    ref, ref_w = mha(q_in[:, None], rep(mk), rep(mv), key_mask=rep(mask), capture=True)
+    out, w = mha.cross_attention_step(q_in, mk.transpose(-2, -1).contiguous(), mv.contiguous(),
+                                      padding_bias(mask, q_in.dtype), query_has_keys(mask).to(q_in.dtype))
+    torch.testing.assert_close(out, ref[:, 0], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(w, ref_w[:, :, 0], rtol=1e-5, atol=1e-6)
+    assert torch.all(w[2 * g:] == 0) and torch.all(w[g:2 * g, :, 4:] == 0)
+    assert mha.cross_attention_step(q_in, mk.transpose(-2, -1).contiguous(), mv.contiguous(), None, None,
+                                    need_weights=False)[1] is None

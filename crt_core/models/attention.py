@@ -1,6 +1,6 @@
 """Box multi-head attention (paper eqs. 3-9, after ORT) and a plain multi-head attention with a KV cache.
 
-Box attention, per head (DESIGN section 1):
+Box attention, per head:
 
 - projections        Q_E, K_E, V_E = W_qe h, W_ke h, W_ve h   eq. (4)    (:meth:`BoxMultiHeadAttention.project`)
 - visual logits      ω_A = Q Kᵀ / √d_k                        eq. (5)    (:func:`visual_logits`)
@@ -22,11 +22,15 @@ query row with no valid key at all gets all-zero weights (and a zero output), ne
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+from . import kv_cache
 
 GEO_FLOOR = 1e-6   # ω_G is clamped at this before the log, as in ORT's released code
 
@@ -172,7 +176,9 @@ class FeedForward(nn.Module):
         self.dropout = nn.Dropout(dropout)
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.fc2(self.dropout(F.relu(self.fc1(x))))
+        """x (..., d) → (..., d); the ReLU runs in place on fc1's output (no extra buffer; same values and
+        gradients as out of place)."""
+        return self.fc2(self.dropout(torch.relu_(self.fc1(x))))
 
 
 class BoxEncoderLayer(nn.Module):
@@ -198,11 +204,46 @@ class BoxEncoderLayer(nn.Module):
         return x, cap
 
 
+def prefix_attention(q: Tensor, k: Tensor, v: Tensor, key_mask: Tensor | None, causal: bool, capture: bool,
+                     p_drop: float, training: bool) -> tuple[Tensor, Tensor | None]:
+    """softmax(Q Kᵀ/√dk + mask) V for whole sequences (the decoder's attention, eqs. (10)-(11)): q (B, H, N, dk),
+    k/v (B, H, S, dk), key_mask (B, S) bool → (B, H, N, dk), weights (B, H, N, S) (None unless ``capture``).
+
+    ``causal`` masks key s > query n (used with N == S, the full-prefix path); a row without any valid key gets a
+    zero output.
+    """
+    n, s = q.shape[2], k.shape[2]
+    bias = None
+    if key_mask is not None:
+        bias = padding_bias(key_mask, q.dtype)                          # (B, 1, 1, S)
+    elif causal:
+        future = torch.ones(n, s, dtype=torch.bool, device=q.device).triu(1 + s - n)
+        bias = torch.zeros(n, s, dtype=q.dtype, device=q.device).masked_fill(future, _mask_value(q.dtype))
+    weights = None
+    if capture:
+        logits = visual_logits(q, k) if bias is None else visual_logits(q, k) + bias
+        w = torch.softmax(logits, dim=-1)                               # (B, H, N, S)
+        if key_mask is not None:
+            w = w * query_has_keys(key_mask).to(w.dtype)
+        y = F.dropout(w, p_drop, training) @ v
+        weights = w.detach()
+    elif causal and n == s:
+        y = F.scaled_dot_product_attention(q, k, v, is_causal=True, dropout_p=p_drop)
+    else:
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=bias, dropout_p=p_drop)
+    if key_mask is not None:
+        y = y * query_has_keys(key_mask).to(y.dtype)
+    return y, weights
+
+
 class MultiHeadAttention(nn.Module):
     """Plain multi-head attention whose keys/values are projected separately, so a decoder can cache them.
 
-    ``project_kv(src)`` gives (k, v), each (B, H, S, dk); ``forward(x, k, v, ...)`` attends from x (B, N, d).
-    For incremental self-attention the caller concatenates the cached and new (k, v) along dim 2.
+    ``project_kv(src)`` gives (k, v), each (B, H, S, dk); ``forward(x, k, v, ...)`` attends from x (B, N, d). The
+    incremental decoder attends from one new position per row through :meth:`self_attention_step` (its keys and
+    values written in place into the preallocated buffers of :mod:`.kv_cache`, never concatenated) and
+    :meth:`cross_attention_step`. Every path is :meth:`_attend`: W_Q x, an attention over the heads, then W^O
+    over the concatenated heads, so the projections exist once.
     """
 
     def __init__(self, d_model: int, n_heads: int, dropout: float = 0.1) -> None:
@@ -215,7 +256,21 @@ class MultiHeadAttention(nn.Module):
         self.out = nn.Linear(d_model, d_model)
         self.dropout = dropout
 
+    def _p_drop(self) -> float:
+        return self.dropout if self.training else 0.0
+
+    def _attend(self, x: Tensor, attend: Callable[[Tensor], tuple[Tensor, Tensor | None]]
+                ) -> tuple[Tensor, Tensor | None]:
+        """x (..., d) → W^O [head_1 … head_H] (..., d) and the weights ``attend`` returned.
+
+        ``attend`` maps the queries W_Q x (..., d) to the concatenated heads (..., d); it splits the heads in the
+        layout its attention reads (each path's own reshapes, so neither pays for a generic one).
+        """
+        y, weights = attend(self.q(x))
+        return self.out(y), weights
+
     def project_kv(self, src: Tensor) -> tuple[Tensor, Tensor]:
+        """src (B, S, d) → k, v, each (B, H, S, dk)."""
         k, v = self.kv(src).chunk(2, dim=-1)
         return split_heads(k, self.n_heads), split_heads(v, self.n_heads)
 
@@ -227,27 +282,42 @@ class MultiHeadAttention(nn.Module):
         """
         if causal and key_mask is not None:
             raise ValueError("causal attention takes no key_mask (decoder prefixes are never padded on the left)")
-        q = split_heads(self.q(x), self.n_heads)                        # (B, H, N, dk)
-        p_drop = self.dropout if self.training else 0.0
-        n, s = q.shape[2], k.shape[2]
-        bias = None
-        if key_mask is not None:
-            bias = padding_bias(key_mask, q.dtype)                      # (B, 1, 1, S)
-        elif causal:
-            future = torch.ones(n, s, dtype=torch.bool, device=q.device).triu(1 + s - n)
-            bias = torch.zeros(n, s, dtype=q.dtype, device=q.device).masked_fill(future, _mask_value(q.dtype))
-        weights = None
-        if capture:
-            logits = visual_logits(q, k) if bias is None else visual_logits(q, k) + bias
-            w = torch.softmax(logits, dim=-1)
-            if key_mask is not None:
-                w = w * query_has_keys(key_mask).to(w.dtype)
-            y = F.dropout(w, p_drop, self.training) @ v
-            weights = w.detach()
-        elif causal and n == s:
-            y = F.scaled_dot_product_attention(q, k, v, is_causal=True, dropout_p=p_drop)
-        else:
-            y = F.scaled_dot_product_attention(q, k, v, attn_mask=bias, dropout_p=p_drop)
-        if key_mask is not None:
-            y = y * query_has_keys(key_mask).to(y.dtype)
-        return self.out(merge_heads(y)), weights
+
+        def attend(q: Tensor) -> tuple[Tensor, Tensor | None]:                 # q (B, N, d)
+            y, weights = prefix_attention(split_heads(q, self.n_heads), k, v, key_mask, causal, capture,
+                                          self._p_drop(), self.training)       # (B, H, N, dk)
+            return merge_heads(y), weights
+
+        return self._attend(x, attend)
+
+    def self_attention_step(self, x: Tensor, cache: dict[str, Any], layer: int) -> Tensor:
+        """Causal self-attention of one new position per row: x (rows, d) → (rows, d).
+
+        Its keys/values are written at ``cache["length"]`` of ``layer``'s preallocated buffer; it then attends
+        over all the positions so far (:func:`.kv_cache.self_attention_step`).
+        """
+        rows, d = x.shape
+        h = self.n_heads
+        kv = self.kv(x).view(rows, 2, h, d // h)                                # (rows, 2, H, dk)
+        keys, values = kv_cache.write_position(cache, layer, kv)               # (t+1, rows, H, dk) each
+
+        def attend(q: Tensor) -> tuple[Tensor, None]:                           # q (rows, d)
+            y = kv_cache.self_attention_step(q.view(rows, h, d // h), keys, values, self._p_drop(), self.training)
+            return y.reshape(rows, d), None                                     # y (rows, H, dk)
+
+        return self._attend(x, attend)[0]
+
+    def cross_attention_step(self, x: Tensor, keys_t: Tensor, values: Tensor, bias: Tensor | None,
+                             has_keys: Tensor | None, need_weights: bool = True) -> tuple[Tensor, Tensor | None]:
+        """Attention of one new position per row over the encoder output: x (rows, d), keys_t (B, H, dk, R),
+        values (B, H, R, dk) shared by the rows // B rows of a sample → (rows, d), weights (rows, H, R) or None
+        (:func:`.kv_cache.grouped_cross_attention`)."""
+        rows, d = x.shape
+        h = self.n_heads
+
+        def attend(q: Tensor) -> tuple[Tensor, Tensor | None]:                 # q (rows, d)
+            y, weights = kv_cache.grouped_cross_attention(q.view(rows, h, d // h), keys_t, values, bias, has_keys,
+                                                          self._p_drop(), self.training, need_weights)
+            return y.reshape(rows, d), weights                                  # y (rows, H, dk)
+
+        return self._attend(x, attend)

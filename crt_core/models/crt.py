@@ -1,7 +1,7 @@
 """The Case Relation Transformer (CRT) and ORT, which is CRT over the context regions only.
 
-CRT = Case Relation Block → N box-attention encoder layers → a standard Transformer decoder → generator
-(DESIGN sections 1 and 5):
+CRT = Case Relation Block → N box-attention encoder layers → a standard Transformer decoder (eqs. (10)-(11))
+→ generator (eq. (12)):
 
 - **CRB**: one ``Linear → ReLU → Dropout`` projection per role (target, destination, context; the ReLU and
   dropout follow ORT's ``att_embed``) plus a learned role embedding, over regions already ordered
@@ -23,6 +23,7 @@ displacement variant. Ablation (a) stays CRT with only the context stream: CRB p
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -32,8 +33,8 @@ from ..config import STREAMS, ModelConfig
 from ..tokens import PAD_ID
 from ..geometry import displacement, sinusoidal_embedding
 from . import kv_cache
-from .attention import (AttentionCapture, BoxEncoderLayer, FeedForward, MultiHeadAttention, merge_heads,
-                        padding_bias, query_has_keys, split_heads)
+from .attention import (AttentionCapture, BoxEncoderLayer, FeedForward, MultiHeadAttention, padding_bias,
+                        query_has_keys)
 from .base import ROLE_OF_STREAM, ROLE_PAD, CaptionModel, FeatureBatch
 
 
@@ -157,46 +158,48 @@ class DecoderLayer(nn.Module):
         self.ffn = FeedForward(d_model, d_ff, dropout)
         self.dropout = nn.Dropout(dropout)
 
+    def _sublayers(self, x: Tensor, self_attend: Callable[[Tensor], Tensor],
+                   cross_attend: Callable[[Tensor], tuple[Tensor, Tensor | None]]) -> tuple[Tensor, Tensor | None]:
+        """The layer's residual structure, the same for the whole prefix and for one cached step: x (..., d) →
+        (..., d) and the cross-attention weights ``cross_attend`` returned.
+
+        Pre-norm residual branches x + Dropout(f(LayerNorm(x))) for f = masked self-attention over y_1:k (10),
+        the cross-attention Q_D, K_D, V_D over the encoder output (11), then the FFN.
+        """
+        x = x + self.dropout(self_attend(self.norm1(x)))
+        c, weights = cross_attend(self.norm2(x))
+        x = x + self.dropout(c)
+        x = x + self.dropout(self.ffn(self.norm3(x)))
+        return x, weights
+
     def forward(self, x: Tensor, cross_kv: tuple[Tensor, Tensor], memory_mask: Tensor, capture: bool = False
                 ) -> tuple[Tensor, tuple[Tensor, Tensor], Tensor | None]:
         """The whole prefix x (B, T, d), attending causally → (B, T, d), its self-attention (k, v), cross weights
         (B, H, T, R) or None. Incremental decoding uses :meth:`step`."""
-        hx = self.norm1(x)
-        k, v = self.self_attn.project_kv(hx)                                     # (B, H, T, dk)
-        a, _ = self.self_attn(hx, k, v, causal=True)
-        x = x + self.dropout(a)
-        c, weights = self.cross_attn(self.norm2(x), cross_kv[0], cross_kv[1], key_mask=memory_mask,
-                                     capture=capture)
-        x = x + self.dropout(c)
-        x = x + self.dropout(self.ffn(self.norm3(x)))
-        return x, (k, v), weights
+        self_kv: list[tuple[Tensor, Tensor]] = []
+
+        def self_attend(hx: Tensor) -> Tensor:                                    # hx (B, T, d)
+            k, v = self.self_attn.project_kv(hx)                                 # (B, H, T, dk)
+            self_kv.append((k, v))
+            return self.self_attn(hx, k, v, causal=True)[0]
+
+        x, weights = self._sublayers(x, self_attend, lambda hx: self.cross_attn(
+            hx, cross_kv[0], cross_kv[1], key_mask=memory_mask, capture=capture))
+        return x, self_kv[0], weights
 
     def step(self, x: Tensor, layer: int, cache: dict[str, Any], cross_keys_t: Tensor, cross_values: Tensor,
              cross_bias: Tensor | None, has_keys: Tensor | None, need_weights: bool = True
              ) -> tuple[Tensor, Tensor | None]:
         """One new position: x (rows, d) → (rows, d), cross weights (rows, H, R) (None unless ``need_weights``).
 
-        The same computation as :meth:`forward` on that position, through the preallocated cache
-        (``kv_cache``): its k, v are written at ``cache["length"]``; the cross keys (B, H, dk, R) may be shared by
-        rows // B rows per sample; ``cross_bias`` / ``has_keys`` None: no padding / every sample has a key.
+        :meth:`forward`'s residual structure on that position, through the preallocated cache (``kv_cache``):
+        its k, v are written at ``cache["length"]``; the cross keys (B, H, dk, R) may be shared by rows // B rows
+        per sample; ``cross_bias`` / ``has_keys`` None: no padding / every sample has a key.
         """
-        sa, ca = self.self_attn, self.cross_attn
-        rows, d = x.shape
-        h = sa.n_heads
-        p_sa = sa.dropout if self.training else 0.0
-        p_ca = ca.dropout if self.training else 0.0
-        hx = self.norm1(x)
-        kv = sa.kv(hx).view(rows, 2, h, d // h)                                    # (rows, 2, H, dk)
-        keys, values = kv_cache.write_position(cache, layer, kv)                  # (t+1, rows, H, dk) each
-        a = kv_cache.self_attention_step(sa.q(hx).view(rows, h, d // h), keys, values, p_sa, self.training)
-        x = x + self.dropout(sa.out(a.reshape(rows, d)))
-        q = ca.q(self.norm2(x)).view(rows, h, d // h)
-        c, weights = kv_cache.grouped_cross_attention(q, cross_keys_t, cross_values, cross_bias, has_keys, p_ca,
-                                                      self.training, need_weights)
-        x = x + self.dropout(ca.out(c.reshape(rows, d)))
-        ffn = self.ffn                                  # FeedForward with the ReLU in place (no extra buffer)
-        x = x + self.dropout(ffn.fc2(ffn.dropout(torch.relu_(ffn.fc1(self.norm3(x))))))
-        return x, weights
+        return self._sublayers(
+            x, lambda hx: self.self_attn.self_attention_step(hx, cache, layer),
+            lambda hx: self.cross_attn.cross_attention_step(hx, cross_keys_t, cross_values, cross_bias, has_keys,
+                                                            need_weights))
 
 
 class CRTModel(CaptionModel):

@@ -15,7 +15,9 @@ little as possible:
 
 The attention of the new position is written out (q·Kᵀ/√dk, softmax, ·V) rather than handed to
 ``F.scaled_dot_product_attention``, whose CPU kernel is tuned for long queries; the result is the same
-softmax(q Kᵀ/√dk + bias) V the full-prefix path computes (up to float rounding).
+softmax(q Kᵀ/√dk + bias) V the full-prefix path computes (up to float rounding). These functions are only the
+attention between the projections: ``MultiHeadAttention.self_attention_step`` / ``cross_attention_step``
+(:mod:`.attention`) wrap them in the same W_Q and W^O as the full-prefix forward.
 """
 from __future__ import annotations
 
