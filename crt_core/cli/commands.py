@@ -253,14 +253,16 @@ def _set_threads(args: argparse.Namespace) -> None:
         torch.set_num_threads(threads)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="crt", description=__doc__)
-    parser.add_argument("--debug", action="store_true", help="show the traceback of an error (anywhere on the line)")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_data_commands(sub: Any) -> None:
+    """``crt data``: its subcommands synth, validate, split, stats and calibrate."""
     data = sub.add_parser("data", help="dataset tools: synth, validate, split, stats, calibrate")
     dsub = data.add_subparsers(dest="data_command", required=True)
+    _add_data_synth_command(dsub)
+    _add_data_check_commands(dsub)
 
+
+def _add_data_synth_command(dsub: Any) -> None:
+    """``crt data synth``."""
     p = dsub.add_parser("synth", help="write the synthetic PFN-PIC (same files and schema as the real one)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--profile", default="default", choices=["smoke", "default", "paper", "paper-scale"],
@@ -274,25 +276,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_data_synth)
 
+
+def _add_data_check_commands(dsub: Any) -> None:
+    """``crt data validate``, ``split``, ``stats`` and ``calibrate``."""
     p = dsub.add_parser("validate", help="check every line and image of a PFN-PIC folder; exit 0 clean, 2 not")
     p.add_argument("dir", help="folder with en.train.jsonl, en.validation.jsonl and image_file/")
     p.add_argument("--lang", action="append", default=None, choices=["en", "ja"],
                    help="languages to check (repeatable; default en)")
     p.set_defaults(func=cmd_data_validate)
-
     p = dsub.add_parser("split", help="split en.train by image into train/valid; write manifest and vocabulary")
     p.add_argument("dir")
     _profile_arg(p)
     p.add_argument("--out", default=None, help="where manifest.json and vocab.json go (default cache/splits/<DIR name>-<hash>/seedN; the dataset folder is never written)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.set_defaults(func=cmd_data_split)
-
     p = dsub.add_parser("stats", help="dataset statistics beside the real PFN-PIC's published counts")
     p.add_argument("dir")
     p.add_argument("--lang", default="en", choices=["en", "ja"])
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_data_stats)
-
     p = dsub.add_parser("calibrate", help="constant sentence, nearest-neighbour copy and human leave-one-out on "
                                           "the test split, beside the paper's ORT and CRT rows")
     p.add_argument("dir")
@@ -303,15 +305,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_data_calibrate)
 
-    add_run_commands(sub)
 
-    add_human_commands(sub)
-
+def _add_bench_command(sub: Any) -> None:
+    """``crt bench``."""
     p = sub.add_parser("bench", help="speed benchmarks, measured side by side in one run")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     p.set_defaults(func=cmd_bench)
 
+
+def _add_reproduce_command(sub: Any) -> None:
+    """``crt reproduce`` (and its ``--dry-run`` scale check)."""
     p = sub.add_parser("reproduce", help="the main job: run the notebooks in order with papermill")
     _profile_arg(p)
     p.add_argument("--only", action="append", default=None, help="run only notebooks whose name contains this")
@@ -330,6 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="--dry-run: config override")
     p.set_defaults(func=cmd_reproduce)
 
+
+def _add_export_command(sub: Any) -> None:
+    """``crt export-model``."""
     p = sub.add_parser("export-model", help="a run's checkpoint as a self-contained model folder (weights, "
                                             "config, vocabulary, model card) that `crt generate` uses without data")
     p.add_argument("run_dir", metavar="RUN")
@@ -341,6 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "loading; export.json records the measured output parity)")
     p.set_defaults(func=cmd_export_model)
 
+
+def _add_generate_command(sub: Any) -> None:
+    """``crt generate``."""
     p = sub.add_parser("generate", help="instruction(s) for your own image, target box and destination bin")
     p.add_argument("--checkpoint", required=True, help="a run's best.pt")
     p.add_argument("--image", required=True, help="image file (top view; PNG/JPEG)")
@@ -358,6 +368,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--attention", action="store_true", help="include the cross-attention over regions (CRT/ORT)")
     p.set_defaults(func=cmd_generate)
 
+
+def _add_augment_command(sub: Any) -> None:
+    """``crt augment``."""
     p = sub.add_parser("augment", help="export N generated instructions per (object, possible destination) as a "
                                        "PFN-PIC-format dataset folder")
     p.add_argument("--checkpoint", required=True, help="a run's best.pt")
@@ -371,6 +384,9 @@ def build_parser() -> argparse.ArgumentParser:
     _decoding_args(p, num=False)
     p.set_defaults(func=cmd_augment)
 
+
+def _add_listener_command(sub: Any) -> None:
+    """``crt listener``."""
     p = sub.add_parser("listener", help="train (or load) the listener; print its ceiling and score runs")
     _profile_arg(p)
     p.add_argument("--epochs", type=int, default=10)
@@ -378,6 +394,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default=None, metavar="RUNS_DIR", help="score every finished run in RUNS_DIR")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.set_defaults(func=cmd_listener)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``crt`` parser: one builder per command group, in the order ``crt --help`` lists them."""
+    parser = argparse.ArgumentParser(prog="crt", description=__doc__)
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error (anywhere on the line)")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_data_commands(sub)
+    add_run_commands(sub)
+    add_human_commands(sub)
+    _add_bench_command(sub)
+    _add_reproduce_command(sub)
+    _add_export_command(sub)
+    _add_generate_command(sub)
+    _add_augment_command(sub)
+    _add_listener_command(sub)
     return parser
 
 
