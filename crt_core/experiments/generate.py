@@ -306,34 +306,10 @@ def _same_box(a: BBox, b: BBox, tol: float = 1.0) -> bool:
     return all(abs(u - v) <= tol for u, v in zip(a.xyxy, b.xyxy))
 
 
-def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: str,
-                       context: Sequence[BBox] | None = None, decoding: Decoding | None = None,
-                       data_dir: str | Path | None = None, with_attention: bool = False) -> dict[str, Any]:
-    """Instruction(s) for one image, target box and destination bin.
-
-    ``context=None`` takes the image's context as training did when the image is in a PFN-PIC-format dataset
-    (``data_dir``, else the checkpoint's): with ``data.context = "detector"`` the image's simulated detections
-    (the target among them); with ``"annotated_nearest"`` the other annotated objects (an annotated box within
-    1 px of the target is the target itself and is left out, so a box that matches none makes every annotated
-    object context). Else no context, or in detector mode the target box alone. ``context=[]`` forces none. Given
-    boxes are ordered and capped by the checkpoint's rule (``features.regions.query_context``: in detector mode
-    the target box joins them). Returns a dict with
-    ``sentences``, ``context_source``, ``n_context``, ``bins_source``, ``decoding``, ``seconds`` and, with
-    ``with_attention``, ``attention`` (CRT/ORT only).
-    """
-
-    decoding = decoding or Decoding(max_len=gen.profile.decode.max_len)
-    if dest not in DEST_CODES:
-        raise GenerateError(f"--dest: {dest!r} is not one of {'|'.join(DEST_CODES)}")
-    try:
-        img = load_image(image)                                                     # (3, H, W)
-    except (FileNotFoundError, ValueError) as err:
-        raise GenerateError(f"--image: {err}") from None
-    _, h, w = img.shape
-    check_box_in_image(target, w, h, f"--target ({image})")
-    dirs = [Path(data_dir)] if data_dir is not None else []
-    dirs.append(gen.data_dir)
-    found = find_scene(image, dirs)
+def _query_context(gen: Generator, found: tuple[Scene, Path] | None, context: Sequence[BBox] | None,
+                   target: BBox, w: int, h: int) -> tuple[list[BBox], bool, str]:
+    """The query's context boxes (see :func:`generate_for_image`) → (boxes, whether they already include the
+    target, where they came from)."""
     detector = gen.profile.data.context == "detector"
     includes_target = False
     if context is not None:
@@ -355,39 +331,73 @@ def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: st
     else:
         ctx = []
         context_source = "none: the image is not in a PFN-PIC-format dataset and no --context was given"
+    return ctx, includes_target, context_source
+
+
+def _query_bins(found: tuple[Scene, Path] | None, w: int, h: int) -> tuple[dict[str, BBox], str]:
+    """The bins of the image (its dataset's ``bins.json``, else its quadrants) → (bins, where they came from)."""
     if found is not None and (found[1] / "bins.json").is_file():
-        bins = load_bin_layout(found[1], w, h)
-        bins_source = f"{found[1] / 'bins.json'}"
-    else:
-        bins = quadrant_bins(0.0, 0.0, float(w), float(h))
-        bins_source = "the image's quadrants"
+        return load_bin_layout(found[1], w, h), f"{found[1] / 'bins.json'}"
+    return quadrant_bins(0.0, 0.0, float(w), float(h)), "the image's quadrants"
+
+
+def _decode_query(gen: Generator, img: torch.Tensor, batch: FeatureBatch, target: BBox, ctx: list[BBox],
+                  bins: dict[str, BBox], dest: str, decoding: Decoding) -> tuple[list[str], dict[str, Any] | None]:
+    """One query's sentences (img (3, H, W), batch of 1) → (sentences, the rerank record or None)."""
+    rng = torch.Generator(device=gen.device).manual_seed(decoding.seed)
+    if decoding.rerank is None:
+        return decode_batch(gen, batch, decoding, generator=rng)[0], None
+    # the listener reads the whole scene: the target (object 0), the context objects, the four bins
+    scene = extract_image_features(img, [target, *ctx], bins, gen.backbone, gen.profile.features,
+                                   with_grid=False)
+    cfg = dataclasses.replace(decoding.rerank, max_len=decoding.max_len)
+    entry = rerank_decode(gen.model, batch.to(gen.device), [Query("query", 0, dest)],
+                          SimpleNamespace(images={"query": scene}), gen.vocab,
+                          gen.rerank_listener(cfg.rerank_listener), cfg, generator=rng,
+                          top_n=decoding.num if decoding.method == "sample" else 1, keep_candidates=True)[0]
+    rerank_info = {"listener": cfg.rerank_listener,
+                   "listener_meta": gen.rerank_listeners[cfg.rerank_listener][1],
+                   "candidates": entry["candidates"]}
+    return entry["sentences"], rerank_info
+
+
+def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: str,
+                       context: Sequence[BBox] | None = None, decoding: Decoding | None = None,
+                       data_dir: str | Path | None = None, with_attention: bool = False) -> dict[str, Any]:
+    """Instruction(s) for one image, target box and destination bin.
+
+    ``context=None`` takes the image's context as training did when the image is in a PFN-PIC-format dataset
+    (``data_dir``, else the checkpoint's): with ``data.context = "detector"`` the image's simulated detections
+    (the target among them); with ``"annotated_nearest"`` the other annotated objects (an annotated box within
+    1 px of the target is the target itself and is left out, so a box that matches none makes every annotated
+    object context). Else no context, or in detector mode the target box alone. ``context=[]`` forces none. Given
+    boxes are ordered and capped by the checkpoint's rule (``features.regions.query_context``: in detector mode
+    the target box joins them). Returns a dict with
+    ``sentences``, ``context_source``, ``n_context``, ``bins_source``, ``decoding``, ``seconds`` and, with
+    ``with_attention``, ``attention`` (CRT/ORT only).
+    """
+    decoding = decoding or Decoding(max_len=gen.profile.decode.max_len)
+    if dest not in DEST_CODES:
+        raise GenerateError(f"--dest: {dest!r} is not one of {'|'.join(DEST_CODES)}")
+    try:
+        img = load_image(image)                                                     # (3, H, W)
+    except (FileNotFoundError, ValueError) as err:
+        raise GenerateError(f"--image: {err}") from None
+    _, h, w = img.shape
+    check_box_in_image(target, w, h, f"--target ({image})")
+    found = find_scene(image, ([Path(data_dir)] if data_dir is not None else []) + [gen.data_dir])
+    ctx, includes_target, context_source = _query_context(gen, found, context, target, w, h)
+    bins, bins_source = _query_bins(found, w, h)
     t0 = time.perf_counter()
     batch = features_for_query(img, target, dest, ctx, gen.backbone, gen.profile.features, gen.profile.data,
                                bins=bins, with_grid=gen.needs_grid, context_includes_target=includes_target)
     n_context = int((batch.region_roles[0] == ROLE_CONTEXT).sum())
-    rng = torch.Generator(device=gen.device).manual_seed(decoding.seed)
-    rerank_info = None
-    if decoding.rerank is None:
-        sentences = decode_batch(gen, batch, decoding, generator=rng)[0]
-    else:   # the listener reads the whole scene: the target (object 0), the context objects, the four bins
-
-        scene = extract_image_features(img, [target, *ctx], bins, gen.backbone, gen.profile.features,
-                                       with_grid=False)
-        cfg = dataclasses.replace(decoding.rerank, max_len=decoding.max_len)
-        entry = rerank_decode(gen.model, batch.to(gen.device), [Query("query", 0, dest)],
-                              SimpleNamespace(images={"query": scene}), gen.vocab,
-                              gen.rerank_listener(cfg.rerank_listener), cfg, generator=rng,
-                              top_n=decoding.num if decoding.method == "sample" else 1, keep_candidates=True)[0]
-        sentences = entry["sentences"]
-        rerank_info = {"listener": cfg.rerank_listener,
-                       "listener_meta": gen.rerank_listeners[cfg.rerank_listener][1],
-                       "candidates": entry["candidates"]}
+    sentences, rerank_info = _decode_query(gen, img, batch, target, ctx, bins, dest, decoding)
     out: dict[str, Any] = {
         "image": str(image), "image_size": [w, h], "target": target.to_json(), "dest": dest,
         "sentences": sentences, "method": gen.method, "checkpoint": str(gen.checkpoint),
         "checkpoint_sha256": gen.checkpoint_sha256, "decoding": decoding.record(),
-        "context_source": context_source, "n_context": n_context,
-        "context_mode": gen.profile.data.context,
+        "context_source": context_source, "n_context": n_context, "context_mode": gen.profile.data.context,
         "bins_source": bins_source, "seconds": round(time.perf_counter() - t0, 4),
     }
     if rerank_info is not None:
