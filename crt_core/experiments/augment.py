@@ -24,6 +24,7 @@ import json
 import os
 import shutil
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -150,6 +151,146 @@ def _link_or_copy(src: Path, dst: Path) -> None:
         (shutil.copytree if src.is_dir() else shutil.copy2)(src, dst)
 
 
+def _check_source(split: str, data_dir: str | Path, out_dir: str | Path) -> tuple[Path, Path]:
+    """``split`` is train or validation and ``data_dir`` holds its file → (data_dir, out_dir) as paths."""
+    if split not in ("train", "validation"):
+        raise GenerateError(f"--split: {split!r} is not one of train|validation")
+    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    src_file = data_dir / f"en.{split}.jsonl"
+    if not src_file.is_file():
+        raise GenerateError(f"--data: {src_file} not found (a PFN-PIC-format folder has en.train.jsonl, "
+                            f"en.validation.jsonl and image_file/)")
+    return data_dir, out_dir
+
+
+def _source_scenes(gen: Generator, data_dir: Path, split: str, progress: bool, only_images: set[str] | None,
+                   max_images: int | None) -> tuple[list[Scene], Any]:
+    """The split's scenes to augment (``only_images``, then the first ``max_images``) and the feature store of
+    both splits."""
+    scenes = load_scenes(data_dir, split)
+    other = load_scenes(data_dir, "validation" if split == "train" else "train")
+    store = load_or_build_features(scenes + other, data_dir, gen.profile.features, gen.profile.data,
+                                   device=str(gen.device), with_grid=True,
+                                   progress=progress)
+    if only_images is not None:
+        scenes = [s for s in scenes if s.image_file in only_images]
+    if max_images is not None:
+        scenes = scenes[:max_images]
+    return scenes, store
+
+
+def _finished_export(out_dir: Path, final: Path, partial: Path, gen: Generator,
+                     decoding: Decoding) -> dict[str, Any] | None:
+    """The summary of a finished export in ``out_dir`` (refused when from another checkpoint or decoding); None
+    when there is none."""
+    if final.is_file() and not partial.is_file() and (out_dir / "augment.json").is_file():
+        previous = json.loads((out_dir / "augment.json").read_text(encoding="utf-8"))
+        if (previous.get("checkpoint_sha256"), previous.get("decoding")) != (gen.checkpoint_sha256,
+                                                                              decoding.record()):
+            raise GenerateError(f"{out_dir / 'augment.json'}: field 'checkpoint_sha256'/'decoding': {out_dir} "
+                                f"holds an export from another checkpoint or decoding; use another --out")
+        return previous
+    return None
+
+
+@dataclass
+class _Export:
+    """What every image of one export shares: generator, features, source folder, decoding and the counts."""
+
+    gen: Generator
+    store: Any
+    data_dir: Path
+    decoding: Decoding
+    batch_size: int
+    meta: dict[str, Any]          # the ``generated`` key's model, checkpoint and decoding
+    totals: dict[str, int] = field(default_factory=lambda: {
+        "queries": 0, "generated": 0, "kept": 0, "duplicates": 0, "dropped_destination": 0, "empty_queries": 0})
+
+    def image_line(self, scene: Scene, k: int) -> dict[str, Any]:
+        """The output line of the ``k``-th image: its objects, once per possible destination, with the kept
+        sentences (the counts are added to ``totals``)."""
+        w, h = self.store.images[scene.image_file].width, self.store.images[scene.image_file].height
+        bins = load_bin_layout(self.data_dir, w, h)
+        queries = [(i, d) for i in range(len(scene.objects)) for d in possible_destinations(scene, i, bins)]
+        rng = torch.Generator(device=self.gen.device).manual_seed(self.decoding.seed * 1_000_003 + k)
+        sentences = self._decode(scene, queries, rng)
+        line: dict[str, Any] = {"image_file": scene.image_file}
+        if scene.pcd_file is not None:
+            line["pcd_file"] = scene.pcd_file
+        line["objects"] = self._objects(scene, queries, sentences)
+        return line
+
+    def _decode(self, scene: Scene, queries: list[tuple[int, str]], rng: torch.Generator) -> list[list[str]]:
+        """Sentences for each (object, destination) query of one image, ``batch_size`` queries at a time."""
+        sentences: list[list[str]] = []
+        for start in range(0, len(queries), self.batch_size):
+            chunk = queries[start: start + self.batch_size]
+            rows = [query_batch(self.store, scene.image_file, i, d) for i, d in chunk]
+            grids = [self.store.images[scene.image_file].grid] * len(rows) if self.gen.needs_grid else None
+            sentences += decode_batch(self.gen, stack_batch(rows, grids), self.decoding, generator=rng,
+                                      scenes=self.store, queries=[Query(scene.image_file, i, d) for i, d in chunk])
+        return sentences
+
+    def _objects(self, scene: Scene, queries: list[tuple[int, str]],
+                 sentences: list[list[str]]) -> list[dict[str, Any]]:
+        """The output objects of the queries that kept a sentence; every query is counted in ``totals``."""
+        objects = []
+        for (i, d), sents in zip(queries, sentences):
+            kept, dup, bad = filter_sentences(sents, d)
+            self.totals["queries"] += 1
+            self.totals["generated"] += len(sents)
+            self.totals["kept"] += len(kept)
+            self.totals["duplicates"] += dup
+            self.totals["dropped_destination"] += bad
+            if not kept:
+                self.totals["empty_queries"] += 1
+                continue
+            src = scene.objects[i]
+            objects.append({"dest_box": d, "bbox": src.bbox.to_json(), "instructions": kept,
+                            "generated": {**self.meta, "source_object": i,
+                                          "dropped_destination": bad, "duplicates": dup}})
+        return objects
+
+
+def _write_lines(export: _Export, scenes: list[Scene], done: set[str], partial: Path, progress: bool) -> int:
+    """Append the line of every image not yet ``done`` to ``partial`` (flushed and fsynced each) → lines written."""
+    n_new = 0
+    with open(partial, "a", encoding="utf-8") as f, \
+            tqdm(total=len(scenes), initial=len(done), desc="augment", unit="image", disable=not progress) as bar:
+        for k, scene in enumerate(scenes):
+            if scene.image_file in done:
+                continue
+            f.write(json.dumps(export.image_line(scene, k), ensure_ascii=False) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+            n_new += 1
+            bar.update(1)
+    return n_new
+
+
+def _complete_folder(data_dir: Path, out_dir: Path, split: str, scenes: list[Scene]) -> None:
+    """The rest of the dataset folder: the other split copied, the images linked, ``bins.json`` copied."""
+    other_name = f"en.{'validation' if split == 'train' else 'train'}.jsonl"
+    copy_verified(data_dir / other_name, out_dir / other_name)
+    img_src = image_path_of(scenes[0], data_dir).parent if scenes else data_dir / "image_file"
+    _link_or_copy(img_src, out_dir / "image_file")
+    if (data_dir / "bins.json").is_file():
+        copy_verified(data_dir / "bins.json", out_dir / "bins.json")
+
+
+def _summary(export: _Export, out_dir: Path, split: str, scenes: list[Scene], n_new: int, resumed: int,
+             seconds: float) -> dict[str, Any]:
+    """What ``augment.json`` records (and :func:`augment_dataset` returns)."""
+    totals = export.totals
+    return {"source": display_path(export.data_dir), "split": split, "out": display_path(out_dir),
+            "images": len(scenes), "images_this_process": n_new, "resumed_images": resumed, **totals,
+            "dropped_share": totals["dropped_destination"] / max(totals["generated"], 1),
+            "sentences_per_second_this_process": (round(totals["generated"] / seconds, 2)
+                                                  if seconds > 0 and totals["generated"] else None),
+            **export.meta,
+            "note": "counts cover the images generated by this process; resumed images were written before"}
+
+
 def augment_dataset(gen: Generator, data_dir: str | Path, out_dir: str | Path, num: int = 5,
                     decoding: Decoding | None = None, split: str = "train", batch_size: int = 32,
                     progress: bool = True, max_images: int | None = None,
@@ -161,98 +302,27 @@ def augment_dataset(gen: Generator, data_dir: str | Path, out_dir: str | Path, n
     resumed export draws what an uninterrupted one would. ``only_images`` keeps just those image files (e.g. the
     train split, not valid) and ``max_images`` the first N of them.
     """
-
-
-    if split not in ("train", "validation"):
-        raise GenerateError(f"--split: {split!r} is not one of train|validation")
-    data_dir, out_dir = Path(data_dir), Path(out_dir)
-    src_file = data_dir / f"en.{split}.jsonl"
-    if not src_file.is_file():
-        raise GenerateError(f"--data: {src_file} not found (a PFN-PIC-format folder has en.train.jsonl, "
-                            f"en.validation.jsonl and image_file/)")
+    data_dir, out_dir = _check_source(split, data_dir, out_dir)
     decoding = decoding or Decoding(method="sample", num=num, max_len=gen.profile.decode.max_len)
     if decoding.method == "sample":
         decoding.num = num
-    scenes = load_scenes(data_dir, split)
-    other = load_scenes(data_dir, "validation" if split == "train" else "train")
-    store = load_or_build_features(scenes + other, data_dir, gen.profile.features, gen.profile.data,
-                                   device=str(gen.device), with_grid=True,
-                                   progress=progress)
-    if only_images is not None:
-        scenes = [s for s in scenes if s.image_file in only_images]
-    if max_images is not None:
-        scenes = scenes[:max_images]
+    scenes, store = _source_scenes(gen, data_dir, split, progress, only_images, max_images)
     out_dir.mkdir(parents=True, exist_ok=True)
     final = out_dir / f"en.{split}.jsonl"
     partial = out_dir / (final.name + PARTIAL_SUFFIX)
-    if final.is_file() and not partial.is_file() and (out_dir / "augment.json").is_file():
-        previous = json.loads((out_dir / "augment.json").read_text(encoding="utf-8"))
-        if (previous.get("checkpoint_sha256"), previous.get("decoding")) != (gen.checkpoint_sha256,
-                                                                              decoding.record()):
-            raise GenerateError(f"{out_dir / 'augment.json'}: field 'checkpoint_sha256'/'decoding': {out_dir} "
-                                f"holds an export from another checkpoint or decoding; use another --out")
+    previous = _finished_export(out_dir, final, partial, gen, decoding)
+    if previous is not None:
         return previous
     generated_meta = {"model": gen.method, "checkpoint": display_path(gen.checkpoint),
                       "checkpoint_sha256": gen.checkpoint_sha256, "decoding": decoding.record()}
     _check_same_export(out_dir, partial, generated_meta)
     done = _done_images(partial)
-    totals = {"queries": 0, "generated": 0, "kept": 0, "duplicates": 0, "dropped_destination": 0,
-              "empty_queries": 0}
-    t0, n_new = time.perf_counter(), 0
-    with open(partial, "a", encoding="utf-8") as f, \
-            tqdm(total=len(scenes), initial=len(done), desc="augment", unit="image", disable=not progress) as bar:
-        for k, scene in enumerate(scenes):
-            if scene.image_file in done:
-                continue
-            w, h = store.images[scene.image_file].width, store.images[scene.image_file].height
-            bins = load_bin_layout(data_dir, w, h)
-            queries = [(i, d) for i in range(len(scene.objects)) for d in possible_destinations(scene, i, bins)]
-            rng = torch.Generator(device=gen.device).manual_seed(decoding.seed * 1_000_003 + k)
-            sentences: list[list[str]] = []
-            for start in range(0, len(queries), batch_size):
-                chunk = queries[start: start + batch_size]
-                rows = [query_batch(store, scene.image_file, i, d) for i, d in chunk]
-                grids = [store.images[scene.image_file].grid] * len(rows) if gen.needs_grid else None
-                sentences += decode_batch(gen, stack_batch(rows, grids), decoding, generator=rng, scenes=store,
-                                          queries=[Query(scene.image_file, i, d) for i, d in chunk])
-            objects = []
-            for (i, d), sents in zip(queries, sentences):
-                kept, dup, bad = filter_sentences(sents, d)
-                totals["queries"] += 1
-                totals["generated"] += len(sents)
-                totals["kept"] += len(kept)
-                totals["duplicates"] += dup
-                totals["dropped_destination"] += bad
-                if not kept:
-                    totals["empty_queries"] += 1
-                    continue
-                src = scene.objects[i]
-                objects.append({"dest_box": d, "bbox": src.bbox.to_json(), "instructions": kept,
-                                "generated": {**generated_meta, "source_object": i,
-                                              "dropped_destination": bad, "duplicates": dup}})
-            line: dict[str, Any] = {"image_file": scene.image_file}
-            if scene.pcd_file is not None:
-                line["pcd_file"] = scene.pcd_file
-            line["objects"] = objects
-            f.write(json.dumps(line, ensure_ascii=False) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-            n_new += 1
-            bar.update(1)
+    export = _Export(gen, store, data_dir, decoding, batch_size, generated_meta)
+    t0 = time.perf_counter()
+    n_new = _write_lines(export, scenes, done, partial, progress)
     seconds = time.perf_counter() - t0
     os.replace(partial, final)
-    other_name = f"en.{'validation' if split == 'train' else 'train'}.jsonl"
-    copy_verified(data_dir / other_name, out_dir / other_name)
-    img_src = image_path_of(scenes[0], data_dir).parent if scenes else data_dir / "image_file"
-    _link_or_copy(img_src, out_dir / "image_file")
-    if (data_dir / "bins.json").is_file():
-        copy_verified(data_dir / "bins.json", out_dir / "bins.json")
-    summary = {"source": display_path(data_dir), "split": split, "out": display_path(out_dir), "images": len(scenes),
-               "images_this_process": n_new, "resumed_images": len(done), **totals,
-               "dropped_share": totals["dropped_destination"] / max(totals["generated"], 1),
-               "sentences_per_second_this_process": (round(totals["generated"] / seconds, 2)
-                                                     if seconds > 0 and totals["generated"] else None),
-               **generated_meta,
-               "note": "counts cover the images generated by this process; resumed images were written before"}
+    _complete_folder(data_dir, out_dir, split, scenes)
+    summary = _summary(export, out_dir, split, scenes, n_new, len(done), seconds)
     atomic_write_text(out_dir / "augment.json", json.dumps(summary, indent=1, sort_keys=True))
     return summary
