@@ -173,23 +173,17 @@ def _shown(path: Path, work: Path) -> str:
         return display_path(path)
 
 
-def run_dry_run(images: int = PAPER_SCALE["images"], steps: int = 20, work_dir: str | Path = "cache/scale",
-                report_dir: str | Path = "results/scale", methods: tuple[str, ...] = METHODS,
-                width: int = PAPER_SCALE["width"], height: int = PAPER_SCALE["height"],
-                overrides: list[str] | None = None, tracemalloc: bool = False, progress: bool = True,
-                data_root: str | None = None) -> dict[str, Any]:
-    """Run every stage (module docstring) and write ``report_dir/scale_report.json`` and ``.md``; return the
-    report."""
-
-
-    work, report_dir = resolve(work_dir), resolve(report_dir)
-    profile = dry_run_profile(images, steps, work, width, height, overrides, data_root)
-    meter = StageMeter(tracemalloc=tracemalloc)
-    runs_dir = work / "runs"
+def _data_stage(meter: StageMeter, profile: Profile, images: int, work: Path, progress: bool) -> None:
+    """Stage: generate the synthetic paper-scale dataset (or find it)."""
     with meter.stage("data: synthetic paper-scale generation") as info:
         root = ensure_dataset(profile.data, progress=progress)
         info.update(images=images, width=profile.data.image_width, height=profile.data.image_height,
                     data_bytes=folder_bytes(root), data_dir=_shown(root, work))
+
+
+def _feature_stages(meter: StageMeter, profile: Profile, work: Path) -> tuple[Any, dict[str, Any], dict[str, Any]]:
+    """Stages: extract the features and write the cache, then load them again (a cache hit) → (the run data,
+    the features' provenance, the extraction stage's info)."""
     with meter.stage("features: extract + cache write (ResNet-50, random weights)") as info:
         data = prepare_run_data(profile)
         prov = data.store.provenance
@@ -205,9 +199,19 @@ def run_dry_run(images: int = PAPER_SCALE["images"], steps: int = 20, work_dir: 
     with meter.stage("features: cache hit (load)") as info:
         data = prepare_run_data(profile)
         info.update(cache_hit=data.store.provenance.get("cache_hit"))
-    counts = {s: {"images": len(data.scenes(s)), "objects": sum(len(x.objects) for x in data.scenes(s)),
-                  "samples": sum(len(o.instructions) for x in data.scenes(s) for o in x.objects)}
-              for s in ("train", "valid", "test")}
+    return data, prov, feature_info
+
+
+def _split_counts(data: Any) -> dict[str, dict[str, int]]:
+    """Images, objects and samples per split."""
+    return {s: {"images": len(data.scenes(s)), "objects": sum(len(x.objects) for x in data.scenes(s)),
+                "samples": sum(len(o.instructions) for x in data.scenes(s) for o in x.objects)}
+            for s in ("train", "valid", "test")}
+
+
+def _run_stages(meter: StageMeter, profile: Profile, methods: tuple[str, ...], runs_dir: Path, data: Any,
+                counts: dict[str, dict[str, int]], steps: int, progress: bool) -> dict[str, dict[str, Any]]:
+    """Stages: one bounded run per method (train, validation, test beam search) → each method's projection."""
     samples_per_image = counts["train"]["samples"] / max(counts["train"]["images"], 1)
     projections: dict[str, dict[str, Any]] = {}
     with Scorer() as scorer:
@@ -227,6 +231,12 @@ def run_dry_run(images: int = PAPER_SCALE["images"], steps: int = 20, work_dir: 
                             **{k: metrics.get(k) for k in ("CIDEr-D", "BLEU4")})
             projections[method] = project_run(profile, method, metrics, samples_per_image, counts["valid"]["images"],
                                               info["validation_seconds"])
+    return projections
+
+
+def _table_and_export_stages(meter: StageMeter, profile: Profile, methods: tuple[str, ...], runs_dir: Path,
+                             work: Path) -> None:
+    """Stages: the paper's tables, then (with CRT among the methods) the model export."""
     with meter.stage("tables") as info:
         written = write_all_tables(runs_dir, out_dir=work / "paper_tables", profile=profile.name)
         info.update(files=len(written))
@@ -234,7 +244,43 @@ def run_dry_run(images: int = PAPER_SCALE["images"], steps: int = 20, work_dir: 
         with meter.stage("export model (CRT g seed 0)") as info:
             manifest = export_model(runs_dir / RunSpec("crt", "g", 0).run_id(profile.name), work / "model")
             info.update(model_bytes=manifest["files"]["model.pt"]["bytes"])
+
+
+def _machine() -> dict[str, Any]:
+    """The machine the dry run measured on."""
+    return {"platform": platform.platform(), "cpus": os.cpu_count(), "torch": torch.__version__,
+            "torch_threads": torch.get_num_threads(), "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
+            "cuda": torch.cuda.is_available()}
+
+
+def _full_size_estimates(meter: StageMeter, feature_info: dict[str, Any], images: int) -> dict[str, Any]:
+    """Feature extraction time, cache and data size at PFN-PIC's 1,180 images (linear in the images)."""
     scale = PAPER_SCALE["images"] / images
+    return {
+        "images": PAPER_SCALE["images"],
+        "feature_extraction_hours": round(meter.stages[1].seconds * scale / 3600, 2),
+        "cache_gb": round(feature_info["cache_bytes"] * scale / 1e9, 2),
+        "data_gb": round(meter.stages[0].info["data_bytes"] * scale / 1e9, 2),
+        "note": "linear in the number of images (per-image work); CPU-measured",
+    }
+
+
+def run_dry_run(images: int = PAPER_SCALE["images"], steps: int = 20, work_dir: str | Path = "cache/scale",
+                report_dir: str | Path = "results/scale", methods: tuple[str, ...] = METHODS,
+                width: int = PAPER_SCALE["width"], height: int = PAPER_SCALE["height"],
+                overrides: list[str] | None = None, tracemalloc: bool = False, progress: bool = True,
+                data_root: str | None = None) -> dict[str, Any]:
+    """Run every stage (module docstring) and write ``report_dir/scale_report.json`` and ``.md``; return the
+    report."""
+    work, report_dir = resolve(work_dir), resolve(report_dir)
+    profile = dry_run_profile(images, steps, work, width, height, overrides, data_root)
+    meter = StageMeter(tracemalloc=tracemalloc)
+    runs_dir = work / "runs"
+    _data_stage(meter, profile, images, work, progress)
+    data, prov, feature_info = _feature_stages(meter, profile, work)
+    counts = _split_counts(data)
+    projections = _run_stages(meter, profile, methods, runs_dir, data, counts, steps, progress)
+    _table_and_export_stages(meter, profile, methods, runs_dir, work)
     report = {
         "what": "crt reproduce --profile paper --dry-run: every stage of the paper profile on synthetic "
                 "paper-scale data, a bounded number of steps per run",
@@ -242,19 +288,11 @@ def run_dry_run(images: int = PAPER_SCALE["images"], steps: int = 20, work_dir: 
                       "steps_per_run": steps,
                       "methods": list(methods), "overrides": list(overrides or [])},
         "split_counts": counts,
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "torch": torch.__version__,
-                    "torch_threads": torch.get_num_threads(), "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
-                    "cuda": torch.cuda.is_available()},
+        "machine": _machine(),
         "features_provenance": {k: prov.get(k) for k in ("backbone", "random", "random_seed", "weights_source",
                                                          "feat_dim", "crop_size", "grid_size")},
         "stages": [vars(s) for s in meter.stages],
-        "full_size_estimates": {
-            "images": PAPER_SCALE["images"],
-            "feature_extraction_hours": round(meter.stages[1].seconds * scale / 3600, 2),
-            "cache_gb": round(feature_info["cache_bytes"] * scale / 1e9, 2),
-            "data_gb": round(meter.stages[0].info["data_bytes"] * scale / 1e9, 2),
-            "note": "linear in the number of images (per-image work); CPU-measured",
-        },
+        "full_size_estimates": _full_size_estimates(meter, feature_info, images),
         "projected_full_runs": projections,
         "projected_grid": grid_hours(projections),
     }
