@@ -54,7 +54,7 @@ def one_torch_thread():
 def trained_smoke_run(tmp_path_factory, smoke_dataset) -> Path:
     """A smoke CRT run trained once per test session (shared through the session's base temp folder)."""
     from crt_core.config import get_profile
-    from crt_core.training import prepare_run_data, train_run
+    from crt_core.training import TrainOptions, prepare_run_data, train_run
 
     base = tmp_path_factory.getbasetemp()
     run_dir = base / "crt-smoke-run"
@@ -67,7 +67,7 @@ def trained_smoke_run(tmp_path_factory, smoke_dataset) -> Path:
         torch.set_num_threads(1)
         try:
             data = prepare_run_data(profile)
-            train_run(profile, "crt", None, 0, run_dir, data=data, progress=False, device="cpu")
+            train_run(profile, "crt", None, 0, run_dir, data=data, options=TrainOptions(progress=False, device="cpu"))
         finally:
             torch.set_num_threads(threads)
     return run_dir

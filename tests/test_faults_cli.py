@@ -304,7 +304,7 @@ def test_tokenizer_keeps_accented_words_like_the_ptb_tokenizer():
 def test_checkpoint_interval_is_a_config_field_and_a_kill_loses_at_most_it(smoke_dataset, tmp_path_factory):
     from crt_core.training.checkpoint import load_checkpoint
     from crt_core.config import apply_overrides, get_profile
-    from crt_core.training import prepare_run_data, train_run
+    from crt_core.training import TrainOptions, prepare_run_data, train_run
 
     profile = apply_overrides(get_profile("smoke"), [f"data.data_root={smoke_dataset}",
                                                      "train.checkpoint_every_steps=2"])
@@ -320,8 +320,9 @@ def test_checkpoint_interval_is_a_config_field_and_a_kill_loses_at_most_it(smoke
             raise Killed
 
     with pytest.raises(Killed):
-        train_run(profile, "crt", None, 0, run_dir, data=data, progress=False, device="cpu",
-                  score_fn=lambda c, r: {"CIDEr-D": 1.0}, step_hook=kill_at)
+        train_run(profile, "crt", None, 0, run_dir, data=data,
+                  options=TrainOptions(progress=False, device="cpu", score_fn=lambda c, r: {"CIDEr-D": 1.0},
+                                       step_hook=kill_at))
     saved = load_checkpoint(run_dir / "last.pt")["run_state"]["step"]
     assert saved == 4 and 5 - saved <= profile.train.checkpoint_every_steps
     assert not (run_dir / ".lock").exists()          # the lock is released on the way out

@@ -13,7 +13,7 @@ from crt_core.evaluation.diagnostics import (collapse_warning, has_spatial_expre
                                              output_diagnostics)
 from crt_core.data.splits import samples_of
 from crt_core.models import build_model
-from crt_core.training import train_run
+from crt_core.training import TrainOptions, train_run
 from crt_core.training.plateau import eval_interval, patience_exhausted, run_train_config
 from crt_core.training.precision import resolve_bf16
 from crt_core.training.tiny import tiny_job, tiny_score
@@ -58,8 +58,8 @@ def test_profiles_state_caps_patience_and_eval_frequency():
 
 def test_run_stops_on_patience_and_records_why(tmp_path):
     profile, data = _plateau_profile()
-    summary = train_run(profile, "crt", None, 0, tmp_path / "run", data, checkpoint_every=5, log_every=3,
-                        score_fn=constant_score, progress=False)
+    summary = train_run(profile, "crt", None, 0, tmp_path / "run", data,
+                        options=TrainOptions(checkpoint_every=5, log_every=3, score_fn=constant_score, progress=False))
     curve = [json.loads(x) for x in (tmp_path / "run" / "curves" / "valid.jsonl").read_text().splitlines()]
     assert summary["stop_reason"] == "patience"
     assert summary["validations"] == len(curve) == 3           # first is best; 2 more without improvement
@@ -69,8 +69,8 @@ def test_run_stops_on_patience_and_records_why(tmp_path):
 
 def test_run_without_patience_stops_at_the_cap(tmp_path):
     profile, data = _plateau_profile(patience=None, cap=2)
-    summary = train_run(profile, "crt", None, 0, tmp_path / "run", data, log_every=3, score_fn=tiny_score,
-                        progress=False)
+    summary = train_run(profile, "crt", None, 0, tmp_path / "run", data,
+                        options=TrainOptions(log_every=3, score_fn=tiny_score, progress=False))
     assert summary["stop_reason"] == "epoch_cap" and summary["steps"] == 2 * 12
     assert summary["validations"] >= 4 and summary["inputs"] == ["target region", "destination region",
                                                                  "context region"]
@@ -78,8 +78,8 @@ def test_run_without_patience_stops_at_the_cap(tmp_path):
 
 def test_resume_after_crash_stops_at_the_same_step(tmp_path):
     profile, data = _plateau_profile(patience=2, min_evals=4, cap=4)
-    ref = train_run(profile, "crt", None, 0, tmp_path / "ref", data, checkpoint_every=4, log_every=3,
-                    score_fn=constant_score, progress=False)
+    opts = TrainOptions(checkpoint_every=4, log_every=3, score_fn=constant_score, progress=False)
+    ref = train_run(profile, "crt", None, 0, tmp_path / "ref", data, options=opts)
 
     class Crash(Exception):
         pass
@@ -89,10 +89,8 @@ def test_resume_after_crash_stops_at_the_same_step(tmp_path):
             raise Crash
 
     with pytest.raises(Crash):
-        train_run(profile, "crt", None, 0, tmp_path / "run", data, checkpoint_every=4, log_every=3,
-                  score_fn=constant_score, progress=False, step_hook=hook)
-    got = train_run(profile, "crt", None, 0, tmp_path / "run", data, checkpoint_every=4, log_every=3,
-                    score_fn=constant_score, progress=False)
+        train_run(profile, "crt", None, 0, tmp_path / "run", data, options=dataclasses.replace(opts, step_hook=hook))
+    got = train_run(profile, "crt", None, 0, tmp_path / "run", data, options=opts)
     assert got["resumed_from_step"] == 8
     for key in ("steps", "stop_reason", "best_step", "best_epoch", "validations", "final_valid"):
         assert got[key] == ref[key], key

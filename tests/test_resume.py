@@ -6,6 +6,7 @@ data order and position, and the python/numpy/torch RNG states (dropout is on in
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -18,7 +19,7 @@ import pytest
 import torch
 
 from crt_core.training.checkpoint import CheckpointError, load_checkpoint
-from crt_core.training import train_run
+from crt_core.training import TrainOptions, train_run
 from crt_core.training.tiny import tiny_job, tiny_score
 
 EPOCHS = 3
@@ -101,8 +102,8 @@ def test_in_process_crash_at_every_kind_of_point_resumes_identically(tmp_path):
     profile, data = tiny_job(seed=0)
     profile.train.epochs = {m: 2 for m in profile.train.epochs}
     ref_dir = tmp_path / "ref"
-    train_run(profile, "crt", None, 0, ref_dir, data, checkpoint_every=3, log_every=3, score_fn=tiny_score,
-              progress=False)
+    opts = TrainOptions(checkpoint_every=3, log_every=3, score_fn=tiny_score, progress=False)
+    train_run(profile, "crt", None, 0, ref_dir, data, options=opts)
 
     class Crash(Exception):
         pass
@@ -115,9 +116,7 @@ def test_in_process_crash_at_every_kind_of_point_resumes_identically(tmp_path):
                 raise Crash
 
         with pytest.raises(Crash):
-            train_run(profile, "crt", None, 0, run_dir, data, checkpoint_every=3, log_every=3,
-                      score_fn=tiny_score, progress=False, step_hook=hook)
-        summary = train_run(profile, "crt", None, 0, run_dir, data, checkpoint_every=3, log_every=3,
-                            score_fn=tiny_score, progress=False)
+            train_run(profile, "crt", None, 0, run_dir, data, options=dataclasses.replace(opts, step_hook=hook))
+        summary = train_run(profile, "crt", None, 0, run_dir, data, options=opts)
         assert summary["resumed_from_step"] == crash_step // 3 * 3
         _assert_same_outcome(ref_dir, run_dir)

@@ -13,7 +13,7 @@ from crt_core.paths import atomic_write_bytes
 from crt_core.config import TrainConfig
 from crt_core.data.records import Sample
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID
-from crt_core.training import (TrainingData, caption_loss, epochs_for, evaluate_run, learning_rate,
+from crt_core.training import (TrainingData, TrainOptions, caption_loss, epochs_for, evaluate_run, learning_rate,
                                max_train_samples, noam_factor, profile_from_dict, schedule_record, subset_samples,
                                train_run)
 from crt_core.training.distributed import resolve_device
@@ -201,8 +201,9 @@ def tiny_run(tmp_path_factory):
     profile, data = tiny_job(seed=0)
     run_dir = tmp_path_factory.mktemp("tiny") / "run"
     steps = []
-    summary = train_run(profile, "crt", None, 0, run_dir, data, checkpoint_every=5, log_every=2,
-                        score_fn=tiny_score, progress=False, step_hook=lambda step, model: steps.append(step))
+    summary = train_run(profile, "crt", None, 0, run_dir, data,
+                        options=TrainOptions(checkpoint_every=5, log_every=2, score_fn=tiny_score, progress=False,
+                                             step_hook=lambda step, model: steps.append(step)))
     return profile, data, run_dir, summary, steps
 
 
@@ -235,8 +236,9 @@ def test_finished_run_returns_its_summary_without_training(tiny_run):
     calls = []
     # a longer seed list or another device does not make it another run
     profile = dataclasses.replace(profile, seeds=(0, 1, 2, 3), train=dataclasses.replace(profile.train, device="auto"))
-    again = train_run(profile, "crt", None, 0, run_dir, data, score_fn=tiny_score, progress=False,
-                      step_hook=lambda step, model: calls.append(step))
+    again = train_run(profile, "crt", None, 0, run_dir, data,
+                      options=TrainOptions(score_fn=tiny_score, progress=False,
+                                           step_hook=lambda step, model: calls.append(step)))
     assert calls == [] and again["best_value"] == summary["best_value"]
 
 
@@ -244,9 +246,9 @@ def test_resume_refuses_a_different_configuration(tiny_run):
     profile, data, run_dir, _, _ = tiny_run
     other = dataclasses.replace(profile, train=dataclasses.replace(profile.train, lr=1e-3))
     with pytest.raises(CheckpointError, match=r"last\.pt.*different configuration.*profile"):
-        train_run(other, "crt", None, 0, run_dir, data, score_fn=tiny_score, progress=False)
+        train_run(other, "crt", None, 0, run_dir, data, options=TrainOptions(score_fn=tiny_score, progress=False))
     with pytest.raises(CheckpointError, match="seed"):
-        train_run(profile, "crt", None, 1, run_dir, data, score_fn=tiny_score, progress=False)
+        train_run(profile, "crt", None, 1, run_dir, data, options=TrainOptions(score_fn=tiny_score, progress=False))
 
 
 def test_corrupt_last_checkpoint_is_an_error_not_a_restart(tiny_run, tmp_path):
@@ -256,7 +258,7 @@ def test_corrupt_last_checkpoint_is_an_error_not_a_restart(tiny_run, tmp_path):
     raw = (run_dir / "last.pt").read_bytes()
     (broken / "last.pt").write_bytes(raw[:1000])
     with pytest.raises(CheckpointError, match=r"broken/last\.pt.*corrupt or truncated"):
-        train_run(profile, "crt", None, 0, broken, data, score_fn=tiny_score, progress=False)
+        train_run(profile, "crt", None, 0, broken, data, options=TrainOptions(score_fn=tiny_score, progress=False))
 
 
 def test_evaluate_run_decodes_each_test_object_and_records_decoding(tiny_run):
@@ -283,8 +285,8 @@ def test_noam_schedule_clipping_and_smoothing_in_a_run(tmp_path):
     profile.train = dataclasses.replace(profile.train, schedule="noam", warmup=3, warmup_fraction=None,
                                         grad_clip=0.5,
                                         label_smoothing=0.1, epochs={"crt": 1})
-    summary = train_run(profile, "crt", None, 0, tmp_path / "noam", data, log_every=1, score_fn=tiny_score,
-                        progress=False)
+    summary = train_run(profile, "crt", None, 0, tmp_path / "noam", data,
+                        options=TrainOptions(log_every=1, score_fn=tiny_score, progress=False))
     loss = [json.loads(line) for line in (tmp_path / "noam" / "curves" / "loss.jsonl").read_text().splitlines()]
     assert [r["lr"] for r in loss] == [learning_rate(profile.train, r["step"]) for r in loss]
     assert max(r["lr"] for r in loss) == pytest.approx(profile.train.lr) and len(loss) == summary["steps"] == 6
@@ -315,7 +317,8 @@ def test_nan_loss_raises_with_the_step(tmp_path):
 
     data.store = NaNStore()
     with pytest.raises(FloatingPointError, match="step 1"):
-        train_run(profile, "crt", None, 0, tmp_path / "nan", data, score_fn=tiny_score, progress=False)
+        train_run(profile, "crt", None, 0, tmp_path / "nan", data,
+                  options=TrainOptions(score_fn=tiny_score, progress=False))
 
 
 def test_resolve_device():

@@ -13,7 +13,7 @@ from crt_core.config import ABLATIONS, METHODS, apply_overrides, get_profile
 from crt_core.errors import InputNotFound
 from crt_core.evaluation.units import UNITS
 from crt_core.experiments.grid import RunSpec, grid, parse_shard, run_grid, take_shard
-from crt_core.training import evaluate_run, train_run
+from crt_core.training import TrainOptions, evaluate_run, train_run
 from crt_core.training.evaluate import metrics_file_name
 
 
@@ -26,8 +26,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     spec = RunSpec(args.method, args.condition, args.seed)
     run_dir = Path(args.run_dir) if args.run_dir else Path("results/runs") / spec.run_id(profile.name)
     streams = spec.streams if args.method == "crt" else None
-    summary = train_run(profile, args.method, streams, args.seed, run_dir, progress=not args.quiet,
-                        resume=not args.restart, device=args.device)
+    summary = train_run(profile, args.method, streams, args.seed, run_dir,
+                        options=TrainOptions(progress=not args.quiet, resume=not args.restart, device=args.device))
     print(json.dumps({k: summary[k] for k in ("run_dir", "steps", "best_step", "best_value", "selection_metric")
                       if k in summary}, indent=1))
     return 0

@@ -50,8 +50,8 @@ from crt_core.evaluation.units import score_in_unit
 from crt_core.experiments.parallel_runs import run_parallel
 from crt_core.experiments.results import load_results
 from crt_core.paths import atomic_write_text, read_json, resolve
-from crt_core.training import (data_fingerprint, evaluate_run, max_train_samples, prepare_run_data, subset_samples,
-                               train_run)
+from crt_core.training import (TrainOptions, data_fingerprint, evaluate_run, max_train_samples, prepare_run_data,
+                               subset_samples, train_run)
 from crt_core.training.feeder import run_splits
 from crt_core.training.run_config import method_recipe, run_fingerprint
 
@@ -211,7 +211,8 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     _write_json(run_dir / "run.json", {"profile": profile.name, **asdict(spec), "streams": list(run_streams(spec))})
     t0 = time.perf_counter()
     streams = spec.streams if spec.method == "crt" else None
-    summary = train_run(profile, spec.method, streams, spec.seed, run_dir, data=data, progress=progress)
+    summary = train_run(profile, spec.method, streams, spec.seed, run_dir, data=data,
+                        options=TrainOptions(progress=progress))
     train_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     ev = evaluate_run(run_dir, "test", data=data, score_fn=scorer.score, write=False)

@@ -9,6 +9,7 @@ The package, one concept a module:
     :mod:`.feeder`       the run's data (splits, vocabulary, cached features) and its seeded, shardable batches
     :mod:`.objective`    the loss, eq. (13), and the learning-rate schedules (constant, noam)
     :mod:`.loop`         the loop: steps, periodic validation, best/last checkpoints, exact resume
+    :mod:`.options`      how one call runs (``TrainOptions``: device, cadence, scorer, resume, determinism, hook)
     :mod:`.validation`   decoding one sentence per (image, object) and scoring it
     :mod:`.evaluate`     a finished run's checkpoint on a split
     :mod:`.run_config`   the profile round trip and the fingerprints that resuming compares
@@ -21,11 +22,12 @@ from crt_core.training.feeder import (FeatureSource, RunData, TrainingData, epoc
                                       max_train_samples, prepare_run_data, subset_samples)
 from crt_core.training.loop import RunState, train_run
 from crt_core.training.objective import SCHEDULES, caption_loss, learning_rate, noam_factor, schedule_record
+from crt_core.training.options import StepHook, TrainOptions
 from crt_core.training.run_config import data_fingerprint, profile_from_dict, run_fingerprint, run_model_config
 from crt_core.training.validation import ScoreFn, generate_sentences, object_queries
 
-__all__ = ["FeatureSource", "RunData", "RunState", "SCHEDULES", "ScoreFn", "TrainingData", "caption_loss",
-           "data_fingerprint", "encode_instructions", "epochs_for", "evaluate_run", "generate_sentences",
-           "instructions_of", "learning_rate", "load_run_model", "max_train_samples", "noam_factor",
-           "object_queries", "prepare_run_data", "profile_from_dict", "run_fingerprint", "run_model_config",
-           "schedule_record", "subset_samples", "train_run"]
+__all__ = ["FeatureSource", "RunData", "RunState", "SCHEDULES", "ScoreFn", "StepHook", "TrainOptions", "TrainingData",
+           "caption_loss", "data_fingerprint", "encode_instructions", "epochs_for", "evaluate_run",
+           "generate_sentences", "instructions_of", "learning_rate", "load_run_model", "max_train_samples",
+           "noam_factor", "object_queries", "prepare_run_data", "profile_from_dict", "run_fingerprint",
+           "run_model_config", "schedule_record", "subset_samples", "train_run"]

@@ -37,7 +37,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import torch
 import torch.distributed as dist
@@ -47,7 +47,6 @@ from tqdm.auto import tqdm
 from crt_core.config import Profile
 from crt_core.data.splits import references_of, samples_of
 from crt_core.models import build_model
-from crt_core.models.base import CaptionModel
 from crt_core.paths import atomic_write_text, display_path, display_paths, read_json
 from crt_core.training.checkpoint import (CheckpointError, capture_rng_states, load_checkpoint, restore_rng_states,
                                           save_checkpoint, seed_everything)
@@ -57,15 +56,14 @@ from crt_core.training.evaluate import remove_stale_outputs
 from crt_core.training.feeder import (GRID_METHODS, RunData, TrainingData, epochs_for, max_train_samples,
                                       prepare_run_data, subset_samples)
 from crt_core.training.objective import caption_loss, learning_rate, schedule_record
+from crt_core.training.options import StepHook, TrainOptions
 from crt_core.training.plateau import check_plateau_config, eval_interval, patience_exhausted, run_train_config
 from crt_core.training.precision import resolve_bf16
 from crt_core.training.run_config import (check_same_run, data_fingerprint, model_inputs, run_fingerprint,
                                           run_model_config)
 from crt_core.training.runlock import run_lock
-from crt_core.training.validation import (ScoreFn, choose_selection_metric, default_validation_scorer, finite_scores,
+from crt_core.training.validation import (choose_selection_metric, default_validation_scorer, finite_scores,
                                           generate_sentences, object_queries)
-
-StepHook = Callable[[int, CaptionModel], None]
 
 
 @dataclass
@@ -96,45 +94,45 @@ def write_curves(run_dir: Path, state: RunState) -> None:
 
 
 def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed: int, run_dir: str | Path,
-              data: RunData | None = None, *, device: str | None = None, checkpoint_every: int | None = None,
-              log_every: int = 10, score_fn: ScoreFn | None = None, progress: bool = True, resume: bool = True,
-              eval_batch_size: int = 64, deterministic: bool | None = None,
-              step_hook: StepHook | None = None) -> dict[str, Any]:
+              data: RunData | None = None, *, options: TrainOptions | None = None) -> dict[str, Any]:
     """Train ``method`` with ``streams`` (None = the profile's) and ``seed`` into ``run_dir``; return the summary.
 
-    ``data`` defaults to :func:`prepare_run_data` of the profile. ``score_fn(candidates, references)`` scores
-    validation (default :func:`default_validation_scorer`). With ``resume`` (default) an existing
+    ``data`` defaults to :func:`prepare_run_data` of the profile; ``options`` (:class:`TrainOptions`, default
+    all defaults) says how the run runs. ``options.score_fn(candidates, references)`` scores
+    validation (default :func:`default_validation_scorer`). With ``options.resume`` (default) an existing
     ``run_dir/last.pt`` is continued, after checking it was made by the same configuration (else
-    :class:`CheckpointError`); a finished run returns its summary without training. ``deterministic`` (default:
-    on CPU) turns on ``torch.use_deterministic_algorithms`` for the run. ``step_hook(step)`` is called after
-    each step's checkpointing, on every rank, with the (unwrapped) model (tests use it to slow a run down and to
-    read each rank's weights).
+    :class:`CheckpointError`); a finished run returns its summary without training. ``options.deterministic``
+    (default: on CPU) turns on ``torch.use_deterministic_algorithms`` for the run. ``options.step_hook(step)`` is
+    called after each step's checkpointing, on every rank, with the (unwrapped) model (tests use it to slow a run
+    down and to read each rank's weights).
     """
+    opts = options or TrainOptions()
     run_dir = Path(run_dir)
+    checkpoint_every, log_every = opts.checkpoint_every, opts.log_every
     if checkpoint_every is None:
         checkpoint_every = profile.train.checkpoint_every_steps
     if checkpoint_every < 1 or log_every < 1:
         raise ValueError(f"checkpoint_every and log_every must be >= 1, got {checkpoint_every}, {log_every}")
-    ctx = init_distributed(device or profile.train.device)
-    dev = resolve_device(device or profile.train.device, ctx.local_rank)
+    ctx = init_distributed(opts.device or profile.train.device)
+    dev = resolve_device(opts.device or profile.train.device, ctx.local_rank)
     with run_lock(run_dir, enabled=ctx.is_main):      # one process per run folder (crt_core.training.runlock)
         if data is None:
             data = prepare_run_data(profile, device=str(dev))
         if not data.valid:
             raise ValueError("the valid split is empty: nothing to select a checkpoint on")
-        deterministic = dev.type == "cpu" if deterministic is None else deterministic
+        deterministic = dev.type == "cpu" if opts.deterministic is None else opts.deterministic
         previous_det, previous_threads = torch.are_deterministic_algorithms_enabled(), torch.get_num_threads()
         torch.use_deterministic_algorithms(deterministic)
         if profile.train.threads and dev.type == "cpu":     # part of the fingerprint: reductions depend on it
             torch.set_num_threads(profile.train.threads)
         try:
-            run = _Run(profile, method, streams, seed, run_dir, data, dev, ctx, score_fn, eval_batch_size)
-            if not resume and ctx.is_main:
+            run = _Run(profile, method, streams, seed, run_dir, data, dev, ctx, opts)
+            if not opts.resume and ctx.is_main:
                 remove_stale_outputs(run_dir)        # --restart: no metrics of the previous run survive
-            finished = run.restore() if resume else None
+            finished = run.restore() if opts.resume else None
             if finished is not None:
                 return finished
-            return run.train(checkpoint_every, log_every, progress and ctx.is_main, step_hook)
+            return run.train(checkpoint_every, log_every, opts.progress and ctx.is_main, opts.step_hook)
         finally:
             torch.use_deterministic_algorithms(previous_det)
             torch.set_num_threads(previous_threads)
@@ -147,10 +145,9 @@ class _Run:
     restore, step, validate and checkpoint."""
 
     def __init__(self, profile: Profile, method: str, streams: Sequence[str] | None, seed: int, run_dir: Path,
-                 data: RunData, dev: torch.device, ctx: DistContext, score_fn: ScoreFn | None,
-                 eval_batch_size: int) -> None:
+                 data: RunData, dev: torch.device, ctx: DistContext, options: TrainOptions) -> None:
         self.profile, self.method, self.seed, self.run_dir = profile, method, seed, run_dir
-        self.data, self.dev, self.ctx, self.eval_batch_size = data, dev, ctx, eval_batch_size
+        self.data, self.dev, self.ctx, self.eval_batch_size = data, dev, ctx, options.eval_batch_size
         check_plateau_config(profile.train)
         self.model_cfg = run_model_config(profile, method, streams, data)
         self.epochs = epochs_for(profile.train, method)
@@ -185,8 +182,8 @@ class _Run:
         self.last_path, self.best_path = run_dir / "last.pt", run_dir / "best.pt"
         self.resumed_from: int | None = None
         self.last_written_at = time.monotonic()
-        self.score_fn, self.scorer_note = score_fn, None
-        if score_fn is None and ctx.is_main:
+        self.score_fn, self.scorer_note = options.score_fn, None
+        if options.score_fn is None and ctx.is_main:
             self.score_fn, _, self.scorer_note = default_validation_scorer()
         self.queries, self.references = object_queries(data.valid), references_of(data.valid)
 

@@ -24,6 +24,7 @@ from crt_core.evaluation.metrics import cider_d
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET, CaptionModel, FeatureBatch
 from crt_core.training.feeder import RunData
 from crt_core.training.loop import train_run
+from crt_core.training.options import TrainOptions
 
 
 class InMemoryFeatureStore:
@@ -130,9 +131,9 @@ def _main(argv: list[str] | None = None) -> int:
         if args.dump_weights:   # keep the latest weights of this rank (the last call holds the final ones)
             final.update({k: v.detach().clone() for k, v in model.state_dict().items()})
 
-    summary = train_run(profile, "crt", None, args.seed, args.tiny_test, data, device="cpu",
-                        checkpoint_every=args.checkpoint_every, log_every=3, score_fn=tiny_score, progress=False,
-                        step_hook=hook)
+    summary = train_run(profile, "crt", None, args.seed, args.tiny_test, data,
+                        options=TrainOptions(device="cpu", checkpoint_every=args.checkpoint_every, log_every=3,
+                                             score_fn=tiny_score, progress=False, step_hook=hook))
     if args.dump_weights:
         rank = int(os.environ.get("RANK", "0"))
         Path(args.dump_weights).mkdir(parents=True, exist_ok=True)
