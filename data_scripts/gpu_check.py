@@ -67,7 +67,7 @@ def run_check(args: argparse.Namespace, n_gpus: int) -> int:
     from crt_core.config import METHODS
     from crt_core.experiments.grid import RunSpec
     from crt_core.jobs.scale import dry_run_profile, grid_hours, project_run
-    from crt_core.training import prepare_run_data, train_run
+    from crt_core.training import TrainOptions, prepare_run_data, train_run
 
     rank, world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
     work = (REPO / args.work).resolve()
@@ -96,7 +96,8 @@ def run_check(args: argparse.Namespace, n_gpus: int) -> int:
             if world > 1:
                 torch.distributed.barrier()
             t0 = time.perf_counter()
-            summary = train_run(profile, method, None, 0, run_dir, data=data, progress=False, resume=False)
+            summary = train_run(profile, method, None, 0, run_dir, data=data,
+                                options=TrainOptions(progress=False, resume=False))
             seconds = time.perf_counter() - t0
             sps = summary["seconds_per_step_this_process"]
             peak = torch.cuda.max_memory_allocated() / 2**30
