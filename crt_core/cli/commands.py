@@ -155,7 +155,8 @@ def _decoding_from_args(args: argparse.Namespace, default: str) -> "Any":
                                   seed=args.seed, rerank_listener=args.rerank)
         except ValueError as err:
             raise UserError(f"--rerank: {err}") from None
-    return Decoding(method=method, beam_size=args.beam if args.beam is not None else BEAM_SIZE, top_p=args.top_p, num=getattr(args, "num", 1),
+    beam_size = args.beam if args.beam is not None else BEAM_SIZE
+    return Decoding(method=method, beam_size=beam_size, top_p=args.top_p, num=getattr(args, "num", 1),
                     max_len=args.max_len, seed=args.seed, rerank=rerank)
 
 
@@ -232,8 +233,9 @@ def _decoding_args(p: argparse.ArgumentParser, num: bool) -> None:
     p.add_argument("--max-len", type=int, default=MAX_LEN, help=f"most words per sentence (default {MAX_LEN})")
     p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
     p.add_argument("--rerank", default=None, metavar="LISTENER.pt",
-                   help="listener-reranked decoding with this reranking listener (crt_core.decoding.rerank): the best of "
-                        "--rerank-k beams and --rerank-samples nucleus samples by log p + λ log p_listener")
+                   help="listener-reranked decoding with this reranking listener (crt_core.decoding.rerank): "
+                        "the best of --rerank-k beams and --rerank-samples nucleus samples by log p + "
+                        "λ log p_listener")
     p.add_argument("--rerank-lambda", type=float, default=1.0, help="λ of the listener term (default 1)")
     p.add_argument("--rerank-k", type=int, default=5, help="beam candidates for --rerank (default 5)")
     p.add_argument("--rerank-samples", type=int, default=0, help="nucleus-sample candidates for --rerank (default 0)")

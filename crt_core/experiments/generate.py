@@ -13,11 +13,11 @@ the paper's stated purpose (``crt augment``) builds on it in :mod:`crt_core.expe
   (``features.regions.query_context``). The result says which (``context_source``, ``context_mode``).
 
 **Vocabulary check.** A checkpoint stores its config and a data fingerprint (the sha256 of the training samples
-and the vocabulary's tokens, :func:`crt_core.training.run_config.data_fingerprint`) but not the vocabulary itself. We rebuild the vocabulary
-from the checkpoint's ``data_root`` (or ``--data``) with the run's split settings and refuse the checkpoint when
-the size or the fingerprint differs: decoding with another vocabulary would print fluent nonsense. An exported
-model folder (``crt export-model``, :mod:`crt_core.experiments.model_folder`) ships ``vocab.json`` beside the checkpoint, checked
-against it, so it needs no dataset.
+and the vocabulary's tokens, :func:`crt_core.training.run_config.data_fingerprint`) but not the vocabulary
+itself. We rebuild the vocabulary from the checkpoint's ``data_root`` (or ``--data``) with the run's split
+settings and refuse the checkpoint when the size or the fingerprint differs: decoding with another vocabulary would
+print fluent nonsense. An exported model folder (``crt export-model``, :mod:`crt_core.experiments.model_folder`)
+ships ``vocab.json`` beside the checkpoint, checked against it, so it needs no dataset.
 
 **Augmentation** (``crt augment``) is in :mod:`crt_core.experiments.augment`.
 """

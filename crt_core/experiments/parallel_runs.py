@@ -64,7 +64,8 @@ def _train_in_worker(run_one: Callable[..., Any], profile: Profile, spec: Any, r
 def run_parallel(run_one: Callable[..., Any], profile: Profile, specs: list[Any], results_dir: Path,
                  data_dir: str | None, workers: int, threads: int | None, progress: bool = True) -> None:
     """``run_one(profile, spec, results_dir, data, scorer, progress=False)``
-    (:func:`crt_core.experiments.grid.run_one`, passed in by reference) for each of ``specs`` (none finished) in ``workers`` spawned processes, longest first."""
+    (:func:`crt_core.experiments.grid.run_one`, passed in by reference) for each of ``specs`` (none finished) in
+    ``workers`` spawned processes, longest first."""
     queue = sorted(specs, key=lambda s: -expected_cost(profile, s))
     context = multiprocessing.get_context("spawn")      # no forked torch/Java state; works in a Jupyter kernel
     t_all = time.perf_counter()

@@ -162,8 +162,8 @@ RERANK_LABEL = "{name} + listener reranking"
 def rerank_rows(rerank: pd.DataFrame | None, lead: Any, extras: list[str], reason: str,
                 methods: tuple[str, ...] = METHOD_ORDER) -> list[list[Cell]]:
     """The "[ours] <method> + listener reranking" rows (``RUN/rerank/metrics.json``,
-    :mod:`crt_core.experiments.rerank_runs`): the same columns as the method's own row, mean ± std over its reranked seeds. ``lead(name)`` gives the
-    leading cells."""
+    :mod:`crt_core.experiments.rerank_runs`): the same columns as the method's own row, mean ± std over its
+    reranked seeds. ``lead(name)`` gives the leading cells."""
     if rerank is None or rerank.empty:
         return []
     cols = [c for c in (*METRIC_KEYS, *ID_COLUMNS, *extras) if c in rerank.columns]
@@ -192,8 +192,8 @@ def rerank_note(rerank: pd.DataFrame | None) -> list[str]:
                      f"sentences/s reranked against {sub['plain_sentences_per_s'].mean():.0f} for plain beam "
                      f"search, measured in the same process ({sub['slowdown'].mean():.1f}× slower)")
     return ["[ours] '+ listener reranking' rows (crt_core.experiments.rerank_runs): the run's beam candidates "
-            "rescored by log p_speaker + λ · log p_listener(target, destination); the reranking listener (seed 1) and the "
-            "evaluation listener that fills the listener columns (seed 0) are both trained on the train split "
+            "rescored by log p_speaker + λ · log p_listener(target, destination); the reranking listener (seed 1) "
+            "and the evaluation listener that fills the listener columns (seed 0) are both trained on the train split "
             "only; K and λ are chosen on the valid split per run. " + "; ".join(parts) + ". Not bolded."]
 
 
