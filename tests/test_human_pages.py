@@ -170,6 +170,13 @@ def _browser():
     return sync_playwright
 
 
+def _expect():
+    """Playwright's auto-waiting assertions (they poll until the page shows the state, up to their timeout)."""
+    from playwright.sync_api import expect
+
+    return expect
+
+
 LAUNCH_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
                "--disable-sync", "--no-first-run", "--disable-quic"]
 
@@ -216,9 +223,11 @@ def test_rate_in_chromium_reload_export_import(tmp_path, runs):
             assert page.text_content("#progress") == f"{n_rows - 1} / {n_rows}"
             page.keyboard.press("ArrowRight")
             page.reload()                            # answers and position survive a reload
-            assert page.text_content("#who") == "rater: tester"
-            assert page.text_content("#progress") == f"{n_rows} / {n_rows}"
-            assert f"{n_rows - 1} of {n_rows} answered" in page.text_content("#notice")
+            # wait for the state the page's script restores (reading at once raced it: '' == 'rater: tester')
+            expect = _expect()
+            expect(page.locator("#who")).to_have_text("rater: tester")
+            expect(page.locator("#progress")).to_have_text(f"{n_rows} / {n_rows}")
+            expect(page.locator("#notice")).to_contain_text(f"{n_rows - 1} of {n_rows} answered")
             row = page.get_attribute("#work", "data-row")
             typed[row] = rating_for(row)
             page.keyboard.press(str(typed[row]))
