@@ -296,3 +296,48 @@ def test_annotate_errors_in_chromium(tmp_path, runs):
     assert got.loc[rows[1], "no_error"] == "1" and got.loc[rows[2], ["STE", "no_error"]].tolist() == ["0", "1"]
     counts = import_study([csv_path])["analysis"]["counts"].set_index("category")
     assert counts.loc["STE", "count"] == 1 and counts.loc["SE", "count"] == 2 and counts.loc["MTE", "count"] == 0
+
+
+# ------------------------------------------------------------------------------------------------ import messages
+
+@pytest.fixture
+def fresh_mos_study(tmp_path, runs):
+    out = tmp_path / "mos"
+    build_mos_study([runs["aben"], runs["crt"]], out, n=4, seed=2)
+    return out
+
+
+def test_an_empty_csv_a_folder_and_a_missing_file_exit_2_naming_the_file(fresh_mos_study, capsys):
+    empty = fresh_mos_study / "empty.csv"
+    empty.write_text("", encoding="utf-8")
+    assert main(["human", "import", str(empty)]) == 2
+    assert f"{empty}: empty file" in capsys.readouterr().err
+    assert main(["human", "import", str(fresh_mos_study)]) == 2
+    assert f"{fresh_mos_study}: is a folder, not a CSV" in capsys.readouterr().err
+    gone = fresh_mos_study / "gone.csv"
+    assert main(["human", "import", str(gone)]) == 2
+    assert f"{gone}: not found" in capsys.readouterr().err
+
+
+def test_an_import_of_fewer_raters_does_not_silently_replace_the_table(fresh_mos_study, capsys):
+    a = _write_mos_csv(fresh_mos_study, "alice", lambda r: "4")
+    b = _write_mos_csv(fresh_mos_study, "bob", lambda r: "2")
+    assert import_study([a, b])["analysis"]["raters"] == 2
+    table = (fresh_mos_study / "table_mos.md").read_text()
+    with pytest.raises(SheetError, match=r"imported.json: the study's current table holds rater\(s\) \['bob'\]"):
+        import_study([a])
+    assert (fresh_mos_study / "table_mos.md").read_text() == table          # kept
+    assert import_study([a, b])["analysis"]["raters"] == 2                   # the same sheets again: fine
+    assert main(["human", "import", str(a), "--replace"]) == 0              # asked for: replaced
+    assert "1 rater(s)" in (fresh_mos_study / "table_mos.md").read_text()
+
+
+def test_fewer_than_five_raters_warn_and_five_do_not(fresh_mos_study, capsys):
+    one = _write_mos_csv(fresh_mos_study, "solo", lambda r: "3")
+    res = import_study([one])
+    assert res["warnings"] and "only 1 rater(s); the paper's MOS had 5" in res["warnings"][0]
+    assert main(["human", "import", str(one)]) == 0
+    assert "crt: warning: only 1 rater(s)" in capsys.readouterr().err
+    five = [_write_mos_csv(fresh_mos_study, f"r{i}", lambda r, i=i: str(1 + (i + len(r.row_id)) % 5))
+            for i in range(5)]
+    assert import_study(five, replace=True)["warnings"] == []

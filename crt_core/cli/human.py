@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from crt_core.report.human_import import import_study
@@ -31,7 +32,9 @@ def cmd_human_errors(args: argparse.Namespace) -> int:
 
 
 def cmd_human_import(args: argparse.Namespace) -> int:
-    result = import_study(args.csv, study_dir=args.study)
+    result = import_study(args.csv, study_dir=args.study, replace=args.replace)
+    for warning in result["warnings"]:
+        print(f"crt: warning: {warning}", file=sys.stderr)
     print(result["markdown"])
     print("wrote " + ", ".join(str(p) for p in result["written"]))
     return 0
@@ -56,4 +59,6 @@ def add_human_commands(sub) -> None:
     p = hsub.add_parser("import", help="check the exported CSVs and write the MOS or error table")
     p.add_argument("csv", nargs="+", type=Path, help="the raters' exported CSVs (DIR/*.csv; key.csv is skipped)")
     p.add_argument("--study", default=None, metavar="DIR", help="the study folder (default: the CSVs' folder)")
+    p.add_argument("--replace", action="store_true",
+                   help="replace the study's current table even if these CSVs lack raters it holds")
     p.set_defaults(func=cmd_human_import)

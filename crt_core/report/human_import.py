@@ -26,8 +26,8 @@ from typing import Any
 
 import pandas as pd
 
-from crt_core.errors import UserError
-from crt_core.paths import resolve
+from crt_core.errors import InputNotFound, UserError
+from crt_core.paths import atomic_write_text, resolve
 from crt_core.report.error_analysis import SHEET_COLUMNS, error_counts, read_sheet
 from crt_core.report.human_pages import KEY_FILE, STUDY_FILE
 from crt_core.report.mos import analyse_mos
@@ -35,6 +35,8 @@ from crt_core.report.provenance import collect_provenance
 from crt_core.report.tables import table_errors, table_mos, to_markdown
 
 MAX_PROBLEMS = 12
+PAPER_RATERS = 5                 # the paper's MOS had 5 subjects (Kambara & Sugiura 2021, section V-C)
+IMPORT_RECORD = "imported.json"  # which raters the study's current table holds
 MOS_COLUMNS = ("study", "rater", "row_id", "item_id", "rating")
 ERROR_LABELS = ("STE", "MTE", "DE", "SE", "O")
 ERROR_COLUMNS = ("study", "rater", "row_id", *ERROR_LABELS, "no_error")
@@ -61,10 +63,15 @@ def find_study(csvs: Sequence[Path], study_dir: str | Path | None = None) -> Pat
 
 
 def _read(path: Path) -> pd.DataFrame:
+    if path.is_dir():
+        raise SheetError(f"{path}: is a folder, not a CSV; pass the exported sheets (e.g. {path}/*.csv)")
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: not found")
+        raise InputNotFound(f"{path}: not found")
     try:
         return pd.read_csv(path, dtype=str, keep_default_na=False)
+    except pd.errors.EmptyDataError:
+        raise SheetError(f"{path}: empty file (not even a header line); export the sheet again from the study "
+                         f"page") from None
     except (pd.errors.ParserError, UnicodeDecodeError) as err:
         raise SheetError(f"{path}: not a readable CSV ({err})") from None
 
@@ -179,9 +186,40 @@ def merge_error_labels(sheets: Sequence[pd.DataFrame], key: pd.DataFrame) -> pd.
     return out[list(SHEET_COLUMNS)]
 
 
-def import_study(csvs: Sequence[str | Path], study_dir: str | Path | None = None) -> dict[str, Any]:
-    """Check the CSVs (:func:`check_sheets`) and write the stacked answers and the table; returns
-    ``{"kind", "table" (a crt_core.report.tables.Table), "markdown", "written": [paths], "analysis"}``."""
+def _raters(sheets: Sequence[pd.DataFrame]) -> list[str]:
+    return sorted(s["rater"].iloc[0].strip() for s in sheets)
+
+
+def check_replacement(study_folder: Path, raters: Sequence[str], replace: bool) -> None:
+    """Refuse (:class:`SheetError`) an import that would silently drop raters an earlier import of this study
+    holds (``DIR/imported.json``), unless ``replace``. Re-importing the same sheets, or adding raters, is fine."""
+    record = study_folder / IMPORT_RECORD
+    if replace or not record.is_file():
+        return
+    earlier = json.loads(record.read_text(encoding="utf-8")).get("raters", [])
+    dropped = sorted(set(earlier) - set(raters))
+    if dropped:
+        raise SheetError(f"{record}: the study's current table holds rater(s) {dropped} that these CSVs lack; "
+                         f"import every sheet together (crt human import {study_folder}/*.csv) or pass "
+                         f"--replace to replace that table")
+
+
+def rater_warnings(kind: str, raters: Sequence[str]) -> list[str]:
+    """A warning when a MOS study has fewer raters than the paper's five."""
+    if kind == "mos" and len(raters) < PAPER_RATERS:
+        return [f"only {len(raters)} rater(s); the paper's MOS had {PAPER_RATERS} subjects, and a mean over fewer "
+                f"raters says more about them than about the systems"]
+    return []
+
+
+def import_study(csvs: Sequence[str | Path], study_dir: str | Path | None = None,
+                 replace: bool = False) -> dict[str, Any]:
+    """Check the CSVs (:func:`check_sheets`, :func:`check_replacement`) and write the stacked answers and the
+    table; returns ``{"kind", "table" (a crt_core.report.tables.Table), "markdown", "written": [paths],
+    "analysis", "warnings"}``."""
+    for path in map(Path, csvs):
+        if path.is_dir():
+            raise SheetError(f"{path}: is a folder, not a CSV; pass the exported sheets (e.g. {path}/*.csv)")
     study_folder = find_study([Path(p) for p in csvs], study_dir)
     key_path = study_folder / KEY_FILE
     paths = [Path(p) for p in csvs if Path(p).resolve() != key_path.resolve()]   # DIR/*.csv holds the key too
@@ -192,6 +230,8 @@ def import_study(csvs: Sequence[str | Path], study_dir: str | Path | None = None
     study = json.loads((study_folder / STUDY_FILE).read_text(encoding="utf-8"))
     key = pd.read_csv(key_path, dtype=str, keep_default_na=False)
     sheets = check_sheets(paths, study, key)
+    raters = _raters(sheets)
+    check_replacement(study_folder, raters, replace)
     prov = _provenance(study)
     if study["kind"] == "mos":
         ratings = pd.concat(sheets, ignore_index=True)[["row_id", "item_id", "rater", "rating"]]
@@ -210,5 +250,7 @@ def import_study(csvs: Sequence[str | Path], study_dir: str | Path | None = None
     markdown = to_markdown(table)
     md_path = study_folder / f"{table.key}.md"
     md_path.write_text(markdown, encoding="utf-8")
-    return {"kind": study["kind"], "table": table, "markdown": markdown, "written": [out, md_path],
-            "analysis": analysis}
+    record = study_folder / IMPORT_RECORD
+    atomic_write_text(record, json.dumps({"raters": raters, "sheets": sorted(p.name for p in paths)}, indent=1))
+    return {"kind": study["kind"], "table": table, "markdown": markdown, "written": [out, md_path, record],
+            "analysis": analysis, "warnings": rater_warnings(study["kind"], raters)}
