@@ -203,7 +203,7 @@ def test_rate_in_chromium_reload_export_import(tmp_path, runs):
             page.goto((study_dir / "page" / "index.html").resolve().as_uri())
             page.fill("#rater", "tester")
             page.keyboard.press("Enter")
-            assert page.text_content("#progress") == f"1 / {n_rows}"
+            assert page.text_content("#progress") == f"item 1 of {n_rows} · 0 answered"
             page.wait_for_function("document.getElementById('scene').complete && "
                                    "document.getElementById('scene').naturalWidth > 0")
             shot = tmp_path / "mos_item.png"
@@ -218,15 +218,15 @@ def test_rate_in_chromium_reload_export_import(tmp_path, runs):
                 row = page.get_attribute("#work", "data-row")
                 typed[row] = rating_for(row)
                 page.keyboard.press(str(typed[row]))
-                assert page.text_content("#progress") == f"{k + 2} / {n_rows}"
+                assert page.text_content("#progress") == f"item {k + 2} of {n_rows} · {k + 1} answered"
             page.keyboard.press("ArrowLeft")          # back one, then forward again
-            assert page.text_content("#progress") == f"{n_rows - 1} / {n_rows}"
+            assert page.text_content("#progress") == f"item {n_rows - 1} of {n_rows} · {n_rows - 1} answered"
             page.keyboard.press("ArrowRight")
             page.reload()                            # answers and position survive a reload
             # wait for the state the page's script restores (reading at once raced it: '' == 'rater: tester')
             expect = _expect()
             expect(page.locator("#who")).to_have_text("rater: tester")
-            expect(page.locator("#progress")).to_have_text(f"{n_rows} / {n_rows}")
+            expect(page.locator("#progress")).to_have_text(f"item {n_rows} of {n_rows} · {n_rows - 1} answered")
             expect(page.locator("#notice")).to_contain_text(f"{n_rows - 1} of {n_rows} answered")
             row = page.get_attribute("#work", "data-row")
             typed[row] = rating_for(row)
@@ -274,7 +274,7 @@ def test_annotate_errors_in_chromium(tmp_path, runs):
             assert "Spatial referring expression error" in page.inner_text("#instructions")
             page.fill("#rater", "annotator1")
             page.keyboard.press("Enter")              # starts; does not also move on to the second item
-            assert page.text_content("#progress") == "1 / 4"
+            assert page.text_content("#progress") == "item 1 of 4 · 0 answered"
             page.wait_for_function("document.getElementById('scene').naturalWidth > 0")
             page.screenshot(path=str(tmp_path / "errors_item.png"))
             for sel in ("#scene", "#sentence", ".choice[data-v='STE']", ".choice[data-v='none']"):
@@ -341,3 +341,42 @@ def test_fewer_than_five_raters_warn_and_five_do_not(fresh_mos_study, capsys):
     five = [_write_mos_csv(fresh_mos_study, f"r{i}", lambda r, i=i: str(1 + (i + len(r.row_id)) % 5))
             for i in range(5)]
     assert import_study(five, replace=True)["warnings"] == []
+
+
+def test_a_click_leaves_no_focus_that_rates_an_unseen_item_and_gaps_can_be_found(fresh_mos_study):
+    """The silent mis-rating: after a mouse click the focus stayed on the clicked choice, so a later Space or Enter
+    rated the next item unseen. Also: aria-pressed on the choices, and a skipped item is named and reachable."""
+    sync_playwright = _browser()
+    expect = _expect()
+    n_rows = len(pd.read_csv(fresh_mos_study / "key.csv", dtype=str))
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS)
+        try:
+            page = browser.new_context(viewport={"width": 1366, "height": 768}).new_page()
+            page.goto((fresh_mos_study / "page" / "index.html").resolve().as_uri())
+            page.fill("#rater", "clicker")
+            page.keyboard.press("Enter")
+            expect(page.locator("#progress")).to_have_text(f"item 1 of {n_rows} · 0 answered")
+            page.click(".choice[data-v='3']")                   # rates item 1, shows item 2
+            expect(page.locator("#progress")).to_have_text(f"item 2 of {n_rows} · 1 answered")
+            page.keyboard.press(" ")
+            page.keyboard.press("Enter")
+            expect(page.locator("#progress")).to_have_text(f"item 2 of {n_rows} · 1 answered")   # nothing rated
+            page.keyboard.press("ArrowLeft")
+            assert page.get_attribute(".choice[data-v='3']", "aria-pressed") == "true"
+            assert page.get_attribute(".choice[data-v='4']", "aria-pressed") == "false"
+            page.keyboard.press("ArrowRight")
+            page.keyboard.press("ArrowRight")                   # skip item 2
+            for k in range(3, n_rows + 1):
+                page.keyboard.press("4")
+            expect(page.locator("#notice")).to_contain_text(f"{n_rows - 1} of {n_rows} answered; not yet: item 2 ")
+            expect(page.locator("#gap")).to_be_visible()
+            page.click("#gap")
+            expect(page.locator("#progress")).to_have_text(f"item 2 of {n_rows} · {n_rows - 1} answered")
+            page.keyboard.press("5")
+            expect(page.locator("#notice")).to_contain_text(f"All {n_rows} answered")
+            expect(page.locator("#gap")).to_be_hidden()
+            assert page.get_attribute("#progress", "aria-live") == "polite"
+            assert "four bins" in page.get_attribute("#scene", "alt")
+        finally:
+            browser.close()

@@ -60,7 +60,7 @@ PAGE_TEMPLATE = r"""<!DOCTYPE html>
   <strong>__TITLE__</strong>
   <span id="who"></span>
   <span class="grow"></span>
-  <span id="progress"></span>
+  <span id="progress" role="status" aria-live="polite"></span>
   <button id="change" class="hidden" title="Start as another rater">Change rater</button>
   <button id="export" class="hidden primary" title="Save your answers as a CSV file">Export CSV</button>
 </header>
@@ -76,8 +76,8 @@ PAGE_TEMPLATE = r"""<!DOCTYPE html>
 </section>
 
 <main id="work" class="hidden">
-  <figure><img id="scene" alt="scene: the target object is in the light blue box, the destination in the red box"></figure>
-  <section id="panel">
+  <figure><img id="scene" alt="A top view of a table with four bins and everyday objects; the target object is outlined in light blue, the destination bin in red"></figure>
+  <section id="panel" tabindex="-1" aria-label="the instruction to judge">
     <div class="legend"><span class="swatch" style="border-color:#4fc3f7"></span> target object
       &nbsp; <span class="swatch" style="border-color:#e53935"></span> destination</div>
     <p class="sentence" id="sentence"></p>
@@ -85,9 +85,10 @@ PAGE_TEMPLATE = r"""<!DOCTYPE html>
     <p class="question" id="question"></p>
     <div class="choices" id="choices"></div>
     <div class="nav"><button id="prev">&larr; Previous</button><button id="next">Next &rarr;</button>
+      <button id="gap" class="hidden" title="Go to the first item you have not answered yet">Next unanswered</button>
       <span class="grow"></span></div>
     <div class="hint" id="keys"></div>
-    <div id="notice"></div>
+    <div id="notice" aria-live="polite"></div>
   </section>
 </main>
 
@@ -148,18 +149,28 @@ function render() {
   $("scene").src = it.image;
   $("sentence").textContent = it.sentence;
   $("work").dataset.row = it.row;
-  $("progress").textContent = (pos + 1) + " / " + S.items.length;
-  $("progress").title = nDone() + " of " + S.items.length + " answered";
+  $("progress").textContent = "item " + (pos + 1) + " of " + S.items.length + " · " + nDone() + " answered";
   const v = answers[it.row];
   document.querySelectorAll(".choice").forEach(b => {
     const d = b.dataset.v;
     const on = MOS ? (String(v) === d) : (v !== undefined && (d === "none" ? v.none : v.cats.indexOf(d) >= 0));
     b.classList.toggle("on", !!on);
+    b.setAttribute("aria-pressed", on ? "true" : "false");
   });
+  const left = unanswered();
+  $("gap").classList.toggle("hidden", left.length === 0);
   if (!MOS) { const refs = it.references || []; $("refs").classList.toggle("hidden", refs.length === 0);
     $("reflist").innerHTML = ""; refs.forEach(r => { const li = document.createElement("li"); li.textContent = r; $("reflist").appendChild(li); }); }
-  $("notice").textContent = nDone() === S.items.length ? "All " + S.items.length + " answered: press Export CSV." : nDone() + " of " + S.items.length + " answered.";
+  $("notice").textContent = left.length === 0 ? "All " + S.items.length + " answered: press Export CSV." :
+    nDone() + " of " + S.items.length + " answered; not yet: item" + (left.length > 1 ? "s " : " ") +
+    left.slice(0, 10).map(i => i + 1).join(", ") + (left.length > 10 ? " …" : "") + " (press Next unanswered).";
 }
+
+// positions (in this rater's order) of the items without an answer
+function unanswered() { return order.map((k, i) => i).filter(i => !isDone(answers[S.items[order[i]].row])); }
+function goToGap() { const left = unanswered(); if (left.length) { pos = left.find(i => i > pos) ?? left[0]; save(); render(); } }
+// after a click the focus leaves the button, so a later Space or Enter cannot press it on an item not yet seen
+function settle() { $("panel").focus({preventScroll: true}); }
 
 function go(delta) { pos = Math.max(0, Math.min(S.items.length - 1, pos + delta)); save(); render(); }
 
@@ -179,7 +190,7 @@ function begin(r) {
   $("start").classList.add("hidden"); $("work").classList.remove("hidden");
   ["change", "export"].forEach(id => $(id).classList.remove("hidden"));
   $("who").textContent = "rater: " + r;
-  save(); render();
+  save(); render(); settle();
 }
 
 // ---- export
@@ -212,9 +223,10 @@ $("choices").innerHTML = choicesHtml();
 $("question").textContent = MOS ? "How intelligible is this instruction?" : "Which error(s) does this instruction make?";
 $("keys").innerHTML = MOS ? "Keys: <b>1</b>-<b>5</b> rate and go on &middot; <b>&larr;</b> <b>&rarr;</b> move" :
   "Keys: <b>1</b>-<b>5</b> toggle a category &middot; <b>0</b> no error &middot; <b>&rarr;</b>/Enter next &middot; <b>&larr;</b> previous";
-document.querySelectorAll(".choice").forEach(b => b.addEventListener("click", () => answer(b.dataset.v)));
-$("prev").addEventListener("click", () => go(-1));
-$("next").addEventListener("click", () => go(1));
+document.querySelectorAll(".choice").forEach(b => b.addEventListener("click", () => { answer(b.dataset.v); settle(); }));
+$("prev").addEventListener("click", () => { go(-1); settle(); });
+$("next").addEventListener("click", () => { go(1); settle(); });
+$("gap").addEventListener("click", () => { goToGap(); settle(); });
 $("export").addEventListener("click", exportCsv);
 $("change").addEventListener("click", () => { localStorage.removeItem(PREFIX + "last-rater"); location.reload(); });
 $("begin").addEventListener("click", () => {
