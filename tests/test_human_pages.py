@@ -354,6 +354,10 @@ def test_a_click_leaves_no_focus_that_rates_an_unseen_item_and_gaps_can_be_found
         try:
             page = browser.new_context(viewport={"width": 1366, "height": 768}).new_page()
             page.goto((fresh_mos_study / "page" / "index.html").resolve().as_uri())
+            instructions = page.text_content("#instructions")
+            assert "intelligibility" in instructions and "1 Very bad: cannot be understood" in instructions
+            assert f"about {max(1, round(n_rows * 10 / 60))} minutes" in instructions
+            assert "fetch the right object" not in instructions and "Below it" not in instructions
             page.fill("#rater", "clicker")
             page.keyboard.press("Enter")
             expect(page.locator("#progress")).to_have_text(f"item 1 of {n_rows} · 0 answered")

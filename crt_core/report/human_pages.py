@@ -46,6 +46,12 @@ from crt_core.report.mos import mos_sheet
 from crt_core.report.viz import draw_scene
 
 MOS_SCALE = ((1, "Very bad"), (2, "Bad"), (3, "Normal"), (4, "Good"), (5, "Very good"))
+# One line per level for the raters. The paper gives the labels only; these readings of intelligibility (how clear
+# the instruction is to read, not whether it is correct) are ours.
+MOS_LEVEL_HINTS = {1: "cannot be understood", 2: "hard to understand: much of it is unclear",
+                   3: "understandable with some effort", 4: "clear, with small flaws",
+                   5: "perfectly clear and natural"}
+SECONDS_PER_ITEM = 10   # the page's time estimate per sentence (an assumption, stated on the page as such)
 # The paper's error categories with its definitions and examples (section V-D; docs/design.md §1).
 ERROR_DEFINITIONS = (
     ("STE", "Serious target object error",
@@ -166,9 +172,9 @@ def _write_study(out: Path, kind: str, key: pd.DataFrame, items: list[dict[str, 
                  runs: Sequence[Path], extra: dict[str, Any]) -> dict[str, Path]:
     sid = study_id(key)
     key.to_csv(out / KEY_FILE, index=False)
-    study = {"id": sid, "kind": kind, "seed": seed, "items": items}
+    study = {"id": sid, "kind": kind, "seed": seed, "items": items, "seconds_per_item": SECONDS_PER_ITEM}
     if kind == "mos":
-        study["scale"] = [{"value": v, "label": label} for v, label in MOS_SCALE]
+        study["scale"] = [{"value": v, "label": label, "hint": MOS_LEVEL_HINTS[v]} for v, label in MOS_SCALE]
     else:
         study["categories"] = [{"code": c, "name": n, "definition": d} for c, n, d in ERROR_DEFINITIONS]
     page = out / PAGE_DIR / "index.html"

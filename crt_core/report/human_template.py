@@ -1,8 +1,8 @@
 """The single-file page of :mod:`crt_core.report.human_pages`: HTML, CSS and JavaScript, no external resource.
 
 ``__TITLE__`` and ``__STUDY_JSON__`` are replaced by :func:`crt_core.report.human_pages.page_html`. The study JSON
-holds ``id``, ``kind`` ("mos" | "errors"), ``seed``, ``items`` [{row, item, image, sentence, references?}] and
-``scale`` (MOS) or ``categories`` (errors). Answers live in the browser's localStorage under
+holds ``id``, ``kind`` ("mos" | "errors"), ``seed``, ``seconds_per_item`` (the time estimate), ``items`` [{row,
+item, image, sentence, references?}] and ``scale`` [{value, label, hint}] (MOS) or ``categories`` (errors). Answers live in the browser's localStorage under
 ``crt-human/<study id>/<rater>``; the order of the items is a seeded shuffle of (study seed, rater id).
 """
 
@@ -120,17 +120,19 @@ function load(r) { try { return JSON.parse(localStorage.getItem(PREFIX + r)) || 
 function instructionsHtml() {
   if (MOS) {
     return "<p>Each screen shows a scene photographed from above. The <b>target object</b> is in the <b style='color:#0288d1'>light blue</b> box " +
-      "and the <b>destination</b> is the <b style='color:#c62828'>red</b> box. Below it is an instruction asking a robot to move the target to the destination.</p>" +
-      "<p>Rate how <b>intelligible</b> the instruction is: could a person follow it to fetch the right object and put it in the right place?</p><ul>" +
-      S.scale.map(s => "<li><b>" + s.value + "</b> " + s.label + "</li>").join("") + "</ul>" +
-      "<p>Keys: <b>1</b>-<b>5</b> rate and go to the next sentence; <b>&larr;</b> / <b>&rarr;</b> move back and forth. " + S.items.length + " sentences in all.</p>";
+      "and the <b>destination</b> is the <b style='color:#c62828'>red</b> box. Beside the scene (below it on a narrow screen) is an instruction asking a robot to move the target to the destination.</p>" +
+      "<p>Rate the <b>intelligibility</b> of the instruction: how clear and understandable it is to read.</p><ul>" +
+      S.scale.map(s => "<li><b>" + s.value + " " + s.label + "</b>" + (s.hint ? ": " + s.hint : "") + "</li>").join("") + "</ul>" +
+      "<p>Keys: <b>1</b>-<b>5</b> rate and go to the next sentence; <b>&larr;</b> / <b>&rarr;</b> move back and forth. " + S.items.length +
+      " sentences in all: about " + minutes() + " minutes at roughly " + (S.seconds_per_item || 10) + " seconds a sentence.</p>";
   }
   return "<p>Each screen shows a scene (target object in the <b style='color:#0288d1'>light blue</b> box, destination in the <b style='color:#c62828'>red</b> box) " +
     "and a generated instruction. Mark the error(s) it makes, each by its main cause, or mark it as having none:</p><ul>" +
     S.categories.map(c => "<li><b>" + c.code + "</b> " + c.name + ": " + c.definition + "</li>").join("") + "</ul>" +
     "<p>Keys: <b>1</b>-<b>5</b> toggle " + S.categories.map(c => c.code).join(" / ") + "; <b>0</b> no error; <b>&rarr;</b> or Enter next, <b>&larr;</b> previous. " +
-    S.items.length + " sentences in all.</p>";
+    S.items.length + " sentences in all: about " + minutes() + " minutes at roughly " + (S.seconds_per_item || 10) + " seconds a sentence.</p>";
 }
+function minutes() { return Math.max(1, Math.round(S.items.length * (S.seconds_per_item || 10) / 60)); }
 
 // ---- answers
 function isDone(v) { return MOS ? (v >= 1 && v <= 5) : (v !== undefined && (v.none || v.cats.length > 0)); }
