@@ -384,3 +384,37 @@ def test_a_click_leaves_no_focus_that_rates_an_unseen_item_and_gaps_can_be_found
             assert "four bins" in page.get_attribute("#scene", "alt")
         finally:
             browser.close()
+
+
+# (width, height, device scale) in CSS pixels; 683 x 384 at scale 2 is a 1366 x 768 desktop at 200% zoom
+SCREENS = {"1366x768": (1366, 768, 1), "1280x720": (1280, 720, 1), "phone 412x915": (412, 915, 1),
+           "200% zoom": (683, 384, 2)}
+
+
+@pytest.mark.parametrize("screen", list(SCREENS))
+def test_the_page_fits_every_screen_with_the_scene_shown(screen, fresh_mos_study, tmp_path):
+    """The scene has a real width, nothing overflows sideways, and the sentence and every choice can be reached."""
+    sync_playwright = _browser()
+    expect = _expect()
+    width, height, scale = SCREENS[screen]
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS)
+        try:
+            page = browser.new_context(viewport={"width": width, "height": height},
+                                       device_scale_factor=scale).new_page()
+            page.goto((fresh_mos_study / "page" / "index.html").resolve().as_uri())
+            page.fill("#rater", "viewer")
+            page.keyboard.press("Enter")
+            expect(page.locator("#sentence")).not_to_be_empty()
+            page.wait_for_function("document.getElementById('scene').complete && "
+                                   "document.getElementById('scene').naturalWidth > 0")
+            page.screenshot(path=str(tmp_path / f"{screen.replace(' ', '_')}.png"), full_page=True)
+            assert page.evaluate("document.documentElement.scrollWidth") <= width
+            scene = page.locator("#scene").bounding_box()
+            assert scene is not None and scene["width"] >= min(300, 0.6 * width), scene
+            for sel in ("#scene", "#sentence", ".choice[data-v='1']", ".choice[data-v='5']", "#next"):
+                page.locator(sel).scroll_into_view_if_needed()
+                box = page.locator(sel).bounding_box()
+                assert box is not None and box["width"] > 0 and 0 <= box["x"] and box["x"] + box["width"] <= width, sel
+        finally:
+            browser.close()

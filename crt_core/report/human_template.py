@@ -35,6 +35,7 @@ PAGE_TEMPLATE = r"""<!DOCTYPE html>
   figure { height: calc(100vh - 66px); }
   figure img { width: 100%; height: 100%; object-fit: contain; object-position: center top; }
   #panel { display: flex; flex-direction: column; gap: 10px; min-height: 0; overflow-y: auto; }
+  #panel:focus { outline: none; }   /* it takes the focus after a click only so that no button keeps it */
   .legend { font-size: 13px; color: #455a64; }
   .swatch { display: inline-block; width: 14px; height: 10px; border: 2px solid; vertical-align: middle; }
   .sentence { font-size: 21px; line-height: 1.35; background: #fff; padding: 12px 14px; border-radius: 8px;
@@ -53,6 +54,14 @@ PAGE_TEMPLATE = r"""<!DOCTYPE html>
   details.refs { font-size: 13px; color: #37474f; }
   #notice { font-size: 13px; color: #2e7d32; min-height: 1em; }
   .hidden { display: none !important; }
+  /* narrow screens (phones, or a desktop at 200% zoom): the scene above the text, never narrower than the screen */
+  @media (max-width: 900px) {
+    header { height: auto; min-height: 46px; flex-wrap: wrap; gap: 8px; padding: 6px 10px; }
+    main { grid-template-columns: minmax(0, 1fr); height: auto; padding: 8px; }
+    figure { height: auto; }
+    figure img { height: auto; max-height: 70vh; }
+    #panel { overflow-y: visible; }
+  }
 </style>
 </head>
 <body>
