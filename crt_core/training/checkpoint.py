@@ -1,9 +1,10 @@
-"""Checkpoint I/O: atomic writes, clear errors on corrupt files, and the capture/restore of every RNG state.
+"""Checkpoint I/O: safe saving and loading, clear errors on corrupt files, and the capture/restore of every RNG
+state.
 
-A checkpoint is one ``torch.save`` dict (see :func:`crt_core.training.train_run` for what it holds). Writes are
-atomic: the bytes go to a temporary file in the same folder, which is flushed and fsync'ed and then moved over
-the target with ``os.replace`` (and the folder is fsync'ed), so a run killed at any moment (SIGKILL included)
-leaves either the old file or the new one, never half of one.
+A checkpoint is one ``torch.save`` dict (see :func:`crt_core.training.train_run` for what it holds). Writes go
+through :func:`crt_core.paths.atomic_write_bytes`: the bytes go to a temporary file in the same folder, which is
+flushed and fsync'ed and then moved over the target with ``os.replace`` (and the folder is fsync'ed), so a run
+killed at any moment (SIGKILL included) leaves either the old file or the new one, never half of one.
 
 **Loading runs no code**: files are read with ``torch.load(weights_only=True)``, PyTorch's restricted unpickler
 that builds only tensors and plain containers (dict, list, tuple, str, numbers, None). So a checkpoint stores
