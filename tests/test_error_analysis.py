@@ -120,6 +120,28 @@ def test_error_table_has_the_papers_categories_and_numbers(tmp_path):
     assert frame.loc["SE", "meaning"] == "spatial referring expression error"
     assert frame.loc["STE", "meaning"].startswith("serious target object error")
     assert [frame.loc[c, "paper"] for c in PAPER_ERRORS] == ["22", "12", "0", "7", "2"]
-    assert frame.loc["total", "paper"] == "43 (42 / 100)" and frame.loc["total", "ours"] == "4 (4 / 5)"
+    assert frame.loc["errors", "paper"] == "43" and frame.loc["errors", "ours"] == "4 (4 / 5)"
+    assert frame.loc["samples with an error", "paper"] == "42 / 100"
+    assert frame.loc["samples with an error", "ours"] == "4 / 5"
     text = to_markdown(table)
     assert "syntax" not in text.lower() and "main cause (priority STE, DE, SE, MTE, O" in text
+    assert "Multi-label rule: a sample counts once in every category marked for it" in text
+
+
+def test_several_categories_of_one_sample_count_as_errors_not_samples(tmp_path):
+    """A person marked STE and SE on one sample and DE on another: 3 errors in 2 samples, stated so."""
+    from crt_core.report.tables import table_errors, to_markdown
+
+    sheet = error_sheet(PREDS, SCENES)
+    for c in ("STE", "MTE", "DE", "SE", "O"):
+        sheet[c] = "0"
+    sheet.loc[0, ["STE", "SE"]] = "1"
+    sheet.loc[1, "DE"] = "1"
+    sheet["auto_labels"] = sheet["auto_cause"] = ""
+    path = write_sheet(sheet, tmp_path / "human.csv")
+    counts = error_counts(read_sheet(path)).set_index("category")
+    assert counts.loc["total", "count"] == 3 and counts.loc["samples with an error", "count"] == 2
+    assert counts.loc["samples with an error", "labelled by"] == "1 with more than one category"
+    text = to_markdown(table_errors({}, path))
+    assert "add up to the errors (3), not to the samples with an error (2); 1 with more than one category" in text
+    assert "'automatic' labels" not in text and "not annotated" not in text   # human labels, every column filled

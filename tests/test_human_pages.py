@@ -177,6 +177,16 @@ def _expect():
     return expect
 
 
+def _past_practice(page, n_items: int, keys: tuple[str, ...] = ("3",)) -> None:
+    """The page opens on the practice item (not scored); answer it with ``keys`` and go on to item 1."""
+    expect = _expect()
+    expect(page.locator("#progress")).to_have_text(f"practice item (not scored) · then {n_items} items")
+    expect(page.locator("#practice-banner")).to_be_visible()
+    for key in keys:
+        page.keyboard.press(key)
+    expect(page.locator("#progress")).to_have_text(f"item 1 of {n_items} · 0 answered")
+
+
 LAUNCH_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
                "--disable-sync", "--no-first-run", "--disable-quic"]
 
@@ -203,7 +213,7 @@ def test_rate_in_chromium_reload_export_import(tmp_path, runs):
             page.goto((study_dir / "page" / "index.html").resolve().as_uri())
             page.fill("#rater", "tester")
             page.keyboard.press("Enter")
-            assert page.text_content("#progress") == f"item 1 of {n_rows} · 0 answered"
+            _past_practice(page, n_rows)
             page.wait_for_function("document.getElementById('scene').complete && "
                                    "document.getElementById('scene').naturalWidth > 0")
             shot = tmp_path / "mos_item.png"
@@ -240,6 +250,7 @@ def test_rate_in_chromium_reload_export_import(tmp_path, runs):
             page.click("#change")
             page.fill("#rater", "tester2")
             page.keyboard.press("Enter")
+            _past_practice(page, n_rows, ("ArrowRight",))          # a new rater gets the practice item too
             order2 = []
             for _ in range(n_rows):
                 order2.append(page.get_attribute("#work", "data-row"))
@@ -273,8 +284,8 @@ def test_annotate_errors_in_chromium(tmp_path, runs):
             page.goto((study_dir / "page" / "index.html").resolve().as_uri())
             assert "Spatial referring expression error" in page.inner_text("#instructions")
             page.fill("#rater", "annotator1")
-            page.keyboard.press("Enter")              # starts; does not also move on to the second item
-            assert page.text_content("#progress") == "item 1 of 4 · 0 answered"
+            page.keyboard.press("Enter")              # starts; does not also move on to the practice's end
+            _past_practice(page, 4, ("1", "0", "Enter"))   # toggles in practice; Enter goes on to item 1
             page.wait_for_function("document.getElementById('scene').naturalWidth > 0")
             page.screenshot(path=str(tmp_path / "errors_item.png"))
             for sel in ("#scene", "#sentence", ".choice[data-v='STE']", ".choice[data-v='none']"):
@@ -360,6 +371,10 @@ def test_a_click_leaves_no_focus_that_rates_an_unseen_item_and_gaps_can_be_found
             assert "fetch the right object" not in instructions and "Below it" not in instructions
             page.fill("#rater", "clicker")
             page.keyboard.press("Enter")
+            expect(page.locator("#progress")).to_contain_text("practice item")
+            page.click(".choice[data-v='2']")                   # practice done by a click
+            expect(page.locator("#progress")).to_have_text(f"item 1 of {n_rows} · 0 answered")
+            page.keyboard.press("Enter")                        # the click left no focused choice behind
             expect(page.locator("#progress")).to_have_text(f"item 1 of {n_rows} · 0 answered")
             page.click(".choice[data-v='3']")                   # rates item 1, shows item 2
             expect(page.locator("#progress")).to_have_text(f"item 2 of {n_rows} · 1 answered")
@@ -418,3 +433,48 @@ def test_the_page_fits_every_screen_with_the_scene_shown(screen, fresh_mos_study
                 assert box is not None and box["width"] > 0 and 0 <= box["x"] and box["x"] + box["width"] <= width, sel
         finally:
             browser.close()
+
+
+def test_the_practice_item_comes_first_and_is_never_scored(fresh_mos_study, tmp_path):
+    """One practice item (an object outside the sample) opens the study: its rating counts nowhere, the export
+    holds only the study's rows, and after a reload the rater is not sent back to it."""
+    sync_playwright = _browser()
+    expect = _expect()
+    study = _page_study(fresh_mos_study / "page" / "index.html")
+    meta = json.loads((fresh_mos_study / "study.json").read_text())
+    key = pd.read_csv(fresh_mos_study / "key.csv", dtype=str)
+    assert meta["practice"] not in set(key["key"]) and study["practice"]["image"] == "images/practice.jpg"
+    assert (fresh_mos_study / "page" / "images" / "practice.jpg").is_file()
+    assert meta["practice"] not in (fresh_mos_study / "page" / "index.html").read_text()    # still blinded
+    n_rows = len(key)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS)
+        try:
+            page = browser.new_context(viewport={"width": 1366, "height": 768}, accept_downloads=True).new_page()
+            page.goto((fresh_mos_study / "page" / "index.html").resolve().as_uri())
+            assert "one practice item, which is not scored" in page.text_content("#instructions")
+            page.fill("#rater", "learner")
+            page.keyboard.press("Enter")
+            expect(page.locator("#sentence")).to_have_text(study["practice"]["sentence"])
+            assert page.get_attribute("#work", "data-row") == "practice"
+            expect(page.locator("#gap")).to_be_hidden()
+            page.keyboard.press("ArrowLeft")                   # nothing before the practice
+            expect(page.locator("#progress")).to_contain_text("practice item")
+            page.keyboard.press("5")
+            expect(page.locator("#notice")).to_contain_text(f"Practice done (not scored): item 1 of {n_rows}")
+            expect(page.locator("#progress")).to_have_text(f"item 1 of {n_rows} · 0 answered")
+            expect(page.locator("#practice-banner")).to_be_hidden()
+            assert page.get_attribute(".choice[data-v='5']", "aria-pressed") == "false"
+            page.keyboard.press("2")
+            expect(page.locator("#progress")).to_have_text(f"item 2 of {n_rows} · 1 answered")
+            page.reload()
+            expect(page.locator("#progress")).to_have_text(f"item 2 of {n_rows} · 1 answered")
+            with page.expect_download() as info:
+                page.click("#export")
+            csv_path = tmp_path / info.value.suggested_filename
+            info.value.save_as(csv_path)
+        finally:
+            browser.close()
+    exported = pd.read_csv(csv_path, dtype=str, keep_default_na=False)
+    assert list(exported["row_id"]) == list(key["row_id"]) and (exported["rating"] != "").sum() == 1
+    assert set(exported["rating"]) == {"", "2"}

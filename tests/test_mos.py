@@ -6,8 +6,8 @@ import pandas as pd
 import pytest
 
 from crt_core.data.records import BBox, Scene, SceneObject
-from crt_core.report.mos import (analyse_mos, mos_sheet, parse_ratings, rank_biserial, ratings_collected,
-                                 write_mos_files)
+from crt_core.evaluation.rating_study import rank_biserial
+from crt_core.report.mos import analyse_mos, mos_sheet, parse_ratings, ratings_collected, write_mos_files
 
 FIXTURE = Path(__file__).parent / "fixtures" / "mos"
 

@@ -93,7 +93,7 @@ def test_table1_mos_and_errors(results, tmp_path):
     assert t1.loc["trainable parameters (CRT)", "ours"] == "1.23M"
     mos = tabs["table_mos"].frame()
     assert (mos["ours MOS"] == "not collected").all()
-    assert list(tabs["table_errors"].frame()["ours"]) == ["missing"] * 6
+    assert list(tabs["table_errors"].frame()["ours"]) == ["missing"] * 7      # 5 categories, errors, samples
     # with the fixture ratings the MOS table has numbers and says which test
     t = {t.key: t for t in build_tables(results, "fake", mos_ratings=FIXTURE / "ratings.csv",
                                         mos_key=FIXTURE / "key.csv", claims=False)}["table_mos"]

@@ -44,6 +44,7 @@ MEANINGS = {"STE": "serious target object error (colour and/or shape)",
 SHEET_COLUMNS = ("sample", "key", "image", "target", "dest_box", "references", "generated", *CATEGORIES,
                  "auto_labels", "auto_cause", "auto_reasons", "notes")
 REFERENCE_SEPARATOR = " || "
+SAMPLES_ROW = "samples with an error"   # the error_counts row of samples with at least one error
 
 
 def read_predictions(run_dir: str | Path) -> dict[str, str]:
@@ -135,8 +136,9 @@ def read_sheet(path: str | Path) -> pd.DataFrame:
 
 def error_counts(sheet: pd.DataFrame) -> pd.DataFrame:
     """Per category: ``count`` of errors (None when nobody annotated it), ``annotated`` rows, ``labelled by``
-    (automatic | human | automatic + human | not annotated) and the display text ``ours``; then a ``total`` row:
-    errors, and samples with at least one error."""
+    (automatic | human | automatic + human | not annotated) and the display text ``ours``; then a ``total`` row
+    (errors: a sample counts once in every category marked for it) and a :data:`SAMPLES_ROW` row (samples with at
+    least one error; its ``labelled by`` says how many carry more than one category)."""
     n = len(sheet)
     rows = []
     counted = []
@@ -157,11 +159,14 @@ def error_counts(sheet: pd.DataFrame) -> pd.DataFrame:
         rows.append({"category": c, "count": count, "annotated": k, "labelled by": by, "ours": text})
     flags = sheet[counted].apply(lambda col: col.astype(str).str.strip() == "1") if counted else pd.DataFrame()
     errors = int(flags.to_numpy().sum()) if counted else 0
-    with_error = int(flags.any(axis=1).sum()) if counted else 0
+    per_sample = flags.sum(axis=1) if counted else pd.Series(dtype=int)
+    with_error, several = int((per_sample >= 1).sum()), int((per_sample >= 2).sum())
     left = [c for c in CATEGORIES if c not in counted]
     text = f"{errors} ({with_error} / {n})" + (f"; {', '.join(left)} not annotated" if left else "")
     rows.append({"category": "total", "count": errors, "annotated": n, "labelled by":
                  "categories " + ", ".join(counted) if counted else "none", "ours": text})
+    rows.append({"category": SAMPLES_ROW, "count": with_error, "annotated": n,
+                 "labelled by": f"{several} with more than one category", "ours": f"{with_error} / {n}"})
     return pd.DataFrame(rows).astype({"count": "Int64"})
 
 

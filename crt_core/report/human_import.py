@@ -11,11 +11,14 @@ row id) and the field, and the command exits 2:
 - rows of the key missing from a sheet; a rater id that is empty, changes within a file, or appears in two files.
 
 Then the existing analysis does the rest: MOS sheets are stacked into ``DIR/ratings.csv`` and go through
-:func:`crt_core.report.mos.analyse_mos` and :func:`crt_core.report.tables.table_mos` (mean ± std per system, the
-Wilcoxon signed-rank test of CRT vs ABEN, raters and items); error sheets are merged into ``DIR/annotations.csv`` in
-:data:`crt_core.report.error_analysis.SHEET_COLUMNS` form (a label is 1 when at least half the annotators set it) and
-go through :func:`crt_core.report.tables.table_errors`. The tables are written as ``DIR/table_mos.md`` /
-``DIR/table_errors.md`` and returned.
+:func:`crt_core.report.mos.analyse_mos` and :func:`crt_core.report.tables.table_mos` (mean ± std per system with a
+95% interval over items, the Wilcoxon signed-rank test over items of CRT vs ABEN, Krippendorff's alpha, raters and
+items); error sheets are merged into ``DIR/annotations.csv`` in :data:`crt_core.report.error_analysis.SHEET_COLUMNS`
+form (an annotator may mark several categories for one sample; a label is 1 when at least half the annotators set
+it) and go through :func:`crt_core.report.tables.table_errors`. The tables are written as ``DIR/table_mos.md`` /
+``DIR/table_errors.md`` and returned; their provenance footer describes the study itself (its id, runs, items and
+the raters imported, :func:`crt_core.report.provenance.study_provenance`), and a MOS study with fewer than the
+paper's five raters returns a warning.
 """
 from __future__ import annotations
 
@@ -31,7 +34,7 @@ from crt_core.paths import atomic_write_text, resolve
 from crt_core.report.error_analysis import SHEET_COLUMNS, error_counts, read_sheet
 from crt_core.report.human_pages import KEY_FILE, STUDY_FILE
 from crt_core.report.mos import analyse_mos
-from crt_core.report.provenance import collect_provenance
+from crt_core.report.provenance import study_provenance
 from crt_core.report.tables import table_errors, table_mos, to_markdown
 
 MAX_PROBLEMS = 12
@@ -167,8 +170,14 @@ def blank_sheet(study_dir: str | Path, rater: str) -> pd.DataFrame:
                          **{c: "" for c in (*ERROR_LABELS, "no_error")}})
 
 
-def _provenance(study: dict[str, Any]) -> dict[str, Any]:
-    return collect_provenance(study.get("profile") or "unknown", resolve(study.get("results_dir") or "results/runs"))
+def _provenance(study: dict[str, Any], key: pd.DataFrame, raters: list[str]) -> dict[str, Any]:
+    """The table's footer from the study itself: its runs, its items and the imported raters."""
+    if study["kind"] == "mos":
+        n_items = key["item_id"].nunique()
+        items = f"{n_items} items × {len(key) // max(n_items, 1)} sentences = {len(key)} rated rows"
+    else:
+        items = f"{len(key)} sampled outputs"
+    return study_provenance(study, [resolve(r) for r in study.get("runs", [])], raters, items)
 
 
 def merge_error_labels(sheets: Sequence[pd.DataFrame], key: pd.DataFrame) -> pd.DataFrame:
@@ -232,7 +241,7 @@ def import_study(csvs: Sequence[str | Path], study_dir: str | Path | None = None
     sheets = check_sheets(paths, study, key)
     raters = _raters(sheets)
     check_replacement(study_folder, raters, replace)
-    prov = _provenance(study)
+    prov = _provenance(study, key, raters)
     if study["kind"] == "mos":
         ratings = pd.concat(sheets, ignore_index=True)[["row_id", "item_id", "rater", "rating"]]
         out = study_folder / "ratings.csv"
@@ -246,7 +255,8 @@ def import_study(csvs: Sequence[str | Path], study_dir: str | Path | None = None
 
         analysis = {"counts": error_counts(read_sheet(out)), "annotators": len(sheets)}
         table = table_errors(prov, out)
-        table.notes.append(f"Annotators: {len(sheets)}; a category counts when at least half of them marked it.")
+        table.notes.append(f"Annotators: {len(sheets)}; each may mark several categories for one sample, and a "
+                           "category counts for a sample when at least half of the annotators marked it.")
     markdown = to_markdown(table)
     md_path = study_folder / f"{table.key}.md"
     md_path.write_text(markdown, encoding="utf-8")

@@ -5,7 +5,7 @@
     DIR/page/index.html      the page (HTML, CSS, JavaScript and the items inline; no server, no network)
     DIR/page/images/*.jpg    one picture per item: the scene, the target box light blue, the destination red
     DIR/key.csv              the hidden key (which system wrote which row); never copied into the page
-    DIR/study.json           study id, seed, runs, profile (for the importer)
+    DIR/study.json           study id, seed, runs, profile, the practice item's key (for the importer)
 
 Give raters the ``page/`` folder (a USB stick will do); they open ``index.html``, type a rater id, rate with the
 keyboard and press *Export CSV*; collect the CSVs into DIR and run ``crt human import DIR/*.csv``
@@ -16,6 +16,11 @@ reference, ABEN and CRT sentences in random order, each rated for intelligibilit
 3 Normal, 4 Good, 5 Very good. The sample and the blinded key come from :func:`crt_core.report.mos.mos_sheet` (rows
 anonymised as ``r0001``…, shuffled together). Error analysis: 100 random CRT outputs, each error put in one of
 STE / MTE / DE / SE / O by its main cause; the sample comes from :func:`crt_core.report.error_analysis.error_sheet`.
+
+**Practice.** Each page opens with one practice item that is not scored: an (image, object) of the test split
+outside the sample (:func:`pick_practice`, seeded), with a reference instruction (MOS) or the run's output (errors).
+The rater answers it like any other; the answer is never exported, and the page says so. Its key is in
+``study.json``, never in the page.
 
 **Blinding.** The page holds only anonymous row ids, the picture and the sentence: no system name, and the
 rows' order is shuffled again *per rater* in the browser (a seeded PRNG of the study seed and the rater id), so
@@ -31,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pandas as pd
 
 from crt_core.config import get_profile
@@ -168,11 +174,32 @@ def _prepare_out(out: Path, overwrite: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
+def pick_practice(candidates: Sequence[str], used: set[str], seed: int) -> str | None:
+    """The practice item's (image, object) key: one of ``candidates`` outside the study's sample (seeded), so no
+    rater sees a study item twice; None when the sample used every candidate (the page then has no practice)."""
+    free = sorted(set(candidates) - used)
+    if not free:
+        return None
+    return free[int(np.random.default_rng([seed, 1]).integers(len(free)))]
+
+
+def _practice_page_item(scenes: Sequence[Scene], practice: tuple[str, str, list[str]] | None, data_dir: Path,
+                        out: Path, with_references: bool) -> dict[str, Any] | None:
+    """The page's practice entry (its image rendered as ``images/practice.jpg``) from (key, sentence, refs)."""
+    if practice is None:
+        return None
+    key, sentence, refs = practice
+    image = render_item_images(scenes, [key], ["practice"], data_dir, out / PAGE_DIR / IMAGE_DIR)["practice"]
+    return {"image": image, "sentence": sentence, **({"references": refs} if with_references else {})}
+
+
 def _write_study(out: Path, kind: str, key: pd.DataFrame, items: list[dict[str, Any]], seed: int,
-                 runs: Sequence[Path], extra: dict[str, Any]) -> dict[str, Path]:
+                 runs: Sequence[Path], extra: dict[str, Any], practice: dict[str, Any] | None = None
+                 ) -> dict[str, Path]:
     sid = study_id(key)
     key.to_csv(out / KEY_FILE, index=False)
-    study = {"id": sid, "kind": kind, "seed": seed, "items": items, "seconds_per_item": SECONDS_PER_ITEM}
+    study = {"id": sid, "kind": kind, "seed": seed, "items": items, "practice": practice,
+             "seconds_per_item": SECONDS_PER_ITEM}
     if kind == "mos":
         study["scale"] = [{"value": v, "label": label, "hint": MOS_LEVEL_HINTS[v]} for v, label in MOS_SCALE]
     else:
@@ -215,8 +242,15 @@ def build_mos_study(run_dirs: Sequence[str | Path], out_dir: str | Path, n: int 
                                 out / PAGE_DIR / IMAGE_DIR)
     items = [{"row": r.row_id, "item": r.item_id, "image": images[r.item_id], "sentence": r.sentence}
              for r in sheet.itertuples()]
+    practice_key = pick_practice(list(refs), set(key["key"]), seed)
+    practice = None
+    if practice_key is not None:                  # a reference instruction of an object outside the sample
+        choices = refs[practice_key]
+        practice = (practice_key, choices[int(np.random.default_rng([seed, 2]).integers(len(choices)))], [])
     return _write_study(out, "mos", key, items, seed, [by_method["aben"], by_method["crt"]],
-                        {"data_dir": str(data_dir), "n_items": int(key["item_id"].nunique())})
+                        {"data_dir": str(data_dir), "n_items": int(key["item_id"].nunique()),
+                         "practice": practice_key},
+                        _practice_page_item(scenes, practice, data_dir, out, with_references=False))
 
 
 def build_error_study(run_dir: str | Path, out_dir: str | Path, n: int = 100, seed: int = 0,
@@ -237,4 +271,10 @@ def build_error_study(run_dir: str | Path, out_dir: str | Path, n: int = 100, se
 
     items = [{"row": r.row_id, "item": r.row_id, "image": images[r.row_id], "sentence": r.generated,
               "references": r.references.split(REFERENCE_SEPARATOR)} for r in sheet.itertuples()]
-    return _write_study(out, "errors", sheet, items, seed, [run], {"data_dir": str(data_dir)})
+    predictions = read_predictions(run)
+    refs = {ref_key(s.image_file, i): list(o.instructions) for s in scenes for i, o in enumerate(s.objects)}
+    practice_key = pick_practice([k for k in predictions if k in refs], set(sheet["key"]), seed)
+    practice = None if practice_key is None else (practice_key, predictions[practice_key], refs[practice_key])
+    return _write_study(out, "errors", sheet, items, seed, [run], {"data_dir": str(data_dir),
+                                                                   "practice": practice_key},
+                        _practice_page_item(scenes, practice, data_dir, out, with_references=True))

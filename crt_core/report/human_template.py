@@ -2,8 +2,10 @@
 
 ``__TITLE__`` and ``__STUDY_JSON__`` are replaced by :func:`crt_core.report.human_pages.page_html`. The study JSON
 holds ``id``, ``kind`` ("mos" | "errors"), ``seed``, ``seconds_per_item`` (the time estimate), ``items`` [{row,
-item, image, sentence, references?}] and ``scale`` [{value, label, hint}] (MOS) or ``categories`` (errors). Answers live in the browser's localStorage under
-``crt-human/<study id>/<rater>``; the order of the items is a seeded shuffle of (study seed, rater id).
+item, image, sentence, references?}], ``practice`` ({image, sentence, references?} or null: one item shown first,
+answered like the others and never exported or scored) and ``scale`` [{value, label, hint}] (MOS) or
+``categories`` (errors). Answers live in the browser's localStorage under ``crt-human/<study id>/<rater>``; the
+order of the items is a seeded shuffle of (study seed, rater id).
 """
 
 PAGE_TEMPLATE = r"""<!DOCTYPE html>
@@ -53,6 +55,8 @@ PAGE_TEMPLATE = r"""<!DOCTYPE html>
   .hint { font-size: 12px; color: #607d8b; }
   details.refs { font-size: 13px; color: #37474f; }
   #notice { font-size: 13px; color: #2e7d32; min-height: 1em; }
+  #practice-banner { background: #fff8e1; border: 1px solid #ffb300; border-radius: 6px; padding: 6px 10px;
+                     font-size: 14px; }
   .hidden { display: none !important; }
   /* narrow screens (phones, or a desktop at 200% zoom): the scene above the text, never narrower than the screen */
   @media (max-width: 900px) {
@@ -89,6 +93,8 @@ PAGE_TEMPLATE = r"""<!DOCTYPE html>
   <section id="panel" tabindex="-1" aria-label="the instruction to judge">
     <div class="legend"><span class="swatch" style="border-color:#4fc3f7"></span> target object
       &nbsp; <span class="swatch" style="border-color:#e53935"></span> destination</div>
+    <div id="practice-banner" class="hidden"><b>Practice item: not scored.</b> Try the keys on it; the study's
+      items follow.</div>
     <p class="sentence" id="sentence"></p>
     <details class="refs hidden" id="refs"><summary>Human reference instructions</summary><ul id="reflist"></ul></details>
     <p class="question" id="question"></p>
@@ -109,6 +115,7 @@ const MOS = S.kind === "mos";
 const $ = (id) => document.getElementById(id);
 const PREFIX = "crt-human/" + S.id + "/";
 let rater = null, order = [], pos = 0, answers = {};
+let practicing = false, practiced = false, practiceAnswer = undefined, message = "";
 
 // ---- seeded per-rater order: FNV-1a hash of "seed:rater" seeds mulberry32, then Fisher-Yates
 function hash32(text) { let h = 0x811c9dc5; for (let i = 0; i < text.length; i++) { h ^= text.charCodeAt(i);
@@ -121,7 +128,7 @@ function raterOrder(r) { const idx = S.items.map((_, i) => i); const rand = mulb
   return idx; }
 
 // ---- storage
-function save() { localStorage.setItem(PREFIX + rater, JSON.stringify({answers: answers, pos: pos}));
+function save() { localStorage.setItem(PREFIX + rater, JSON.stringify({answers: answers, pos: pos, practiced: practiced}));
   localStorage.setItem(PREFIX + "last-rater", rater); }
 function load(r) { try { return JSON.parse(localStorage.getItem(PREFIX + r)) || {}; } catch (e) { return {}; } }
 
@@ -133,20 +140,21 @@ function instructionsHtml() {
       "<p>Rate the <b>intelligibility</b> of the instruction: how clear and understandable it is to read.</p><ul>" +
       S.scale.map(s => "<li><b>" + s.value + " " + s.label + "</b>" + (s.hint ? ": " + s.hint : "") + "</li>").join("") + "</ul>" +
       "<p>Keys: <b>1</b>-<b>5</b> rate and go to the next sentence; <b>&larr;</b> / <b>&rarr;</b> move back and forth. " + S.items.length +
-      " sentences in all: about " + minutes() + " minutes at roughly " + (S.seconds_per_item || 10) + " seconds a sentence.</p>";
+      " sentences in all: about " + minutes() + " minutes at roughly " + (S.seconds_per_item || 10) + " seconds a sentence." + practiceLine() + "</p>";
   }
   return "<p>Each screen shows a scene (target object in the <b style='color:#0288d1'>light blue</b> box, destination in the <b style='color:#c62828'>red</b> box) " +
     "and a generated instruction. Mark the error(s) it makes, each by its main cause, or mark it as having none:</p><ul>" +
     S.categories.map(c => "<li><b>" + c.code + "</b> " + c.name + ": " + c.definition + "</li>").join("") + "</ul>" +
     "<p>Keys: <b>1</b>-<b>5</b> toggle " + S.categories.map(c => c.code).join(" / ") + "; <b>0</b> no error; <b>&rarr;</b> or Enter next, <b>&larr;</b> previous. " +
-    S.items.length + " sentences in all: about " + minutes() + " minutes at roughly " + (S.seconds_per_item || 10) + " seconds a sentence.</p>";
+    S.items.length + " sentences in all: about " + minutes() + " minutes at roughly " + (S.seconds_per_item || 10) + " seconds a sentence." + practiceLine() + "</p>";
 }
+function practiceLine() { return S.practice ? " First comes one <b>practice item</b>, which is not scored." : ""; }
 function minutes() { return Math.max(1, Math.round(S.items.length * (S.seconds_per_item || 10) / 60)); }
 
 // ---- answers
 function isDone(v) { return MOS ? (v >= 1 && v <= 5) : (v !== undefined && (v.none || v.cats.length > 0)); }
 function nDone() { return S.items.filter(it => isDone(answers[it.row])).length; }
-function current() { return S.items[order[pos]]; }
+function current() { return practicing ? S.practice : S.items[order[pos]]; }
 
 function choicesHtml() {
   if (MOS) return S.scale.map(s => "<button class='choice' data-v='" + s.value + "'><span class='k'>" + s.value + "</span>" + s.label + "</button>").join("");
@@ -159,9 +167,11 @@ function render() {
   const it = current();
   $("scene").src = it.image;
   $("sentence").textContent = it.sentence;
-  $("work").dataset.row = it.row;
-  $("progress").textContent = "item " + (pos + 1) + " of " + S.items.length + " · " + nDone() + " answered";
-  const v = answers[it.row];
+  $("work").dataset.row = practicing ? "practice" : it.row;
+  $("practice-banner").classList.toggle("hidden", !practicing);
+  $("progress").textContent = practicing ? "practice item (not scored) · then " + S.items.length + " items" :
+    "item " + (pos + 1) + " of " + S.items.length + " · " + nDone() + " answered";
+  const v = practicing ? practiceAnswer : answers[it.row];
   document.querySelectorAll(".choice").forEach(b => {
     const d = b.dataset.v;
     const on = MOS ? (String(v) === d) : (v !== undefined && (d === "none" ? v.none : v.cats.indexOf(d) >= 0));
@@ -169,9 +179,12 @@ function render() {
     b.setAttribute("aria-pressed", on ? "true" : "false");
   });
   const left = unanswered();
-  $("gap").classList.toggle("hidden", left.length === 0);
+  $("gap").classList.toggle("hidden", left.length === 0 || practicing);
   if (!MOS) { const refs = it.references || []; $("refs").classList.toggle("hidden", refs.length === 0);
     $("reflist").innerHTML = ""; refs.forEach(r => { const li = document.createElement("li"); li.textContent = r; $("reflist").appendChild(li); }); }
+  if (practicing) { $("notice").textContent = MOS ? "Rate this practice sentence to go on to the study." :
+    "Mark this practice sentence, then press Next (or Enter) to go on to the study."; return; }
+  if (message) { $("notice").textContent = message; message = ""; return; }
   $("notice").textContent = left.length === 0 ? "All " + S.items.length + " answered: press Export CSV." :
     nDone() + " of " + S.items.length + " answered; not yet: item" + (left.length > 1 ? "s " : " ") +
     left.slice(0, 10).map(i => i + 1).join(", ") + (left.length > 10 ? " …" : "") + " (press Next unanswered).";
@@ -183,9 +196,19 @@ function goToGap() { const left = unanswered(); if (left.length) { pos = left.fi
 // after a click the focus leaves the button, so a later Space or Enter cannot press it on an item not yet seen
 function settle() { $("panel").focus({preventScroll: true}); }
 
-function go(delta) { pos = Math.max(0, Math.min(S.items.length - 1, pos + delta)); save(); render(); }
+function endPractice() { practicing = false; practiced = true; message = "Practice done (not scored): item 1 of " +
+  S.items.length + " follows."; save(); render(); }
+function go(delta) { if (practicing) { if (delta > 0) endPractice(); return; }
+  pos = Math.max(0, Math.min(S.items.length - 1, pos + delta)); save(); render(); }
 
 function answer(d) {
+  if (practicing) {
+    if (MOS) { practiceAnswer = Number(d); endPractice(); return; }
+    let v = practiceAnswer || {cats: [], none: false};
+    if (d === "none") v = {cats: [], none: !v.none};
+    else v = {cats: v.cats.indexOf(d) >= 0 ? v.cats.filter(c => c !== d) : v.cats.concat([d]), none: false};
+    practiceAnswer = v; render(); return;
+  }
   const row = current().row;
   if (MOS) { answers[row] = Number(d); save(); if (pos < S.items.length - 1) go(1); else render(); return; }
   let v = answers[row] || {cats: [], none: false};
@@ -198,6 +221,7 @@ function answer(d) {
 function begin(r) {
   rater = r; order = raterOrder(r);
   const st = load(r); answers = st.answers || {}; pos = Math.min(st.pos || 0, S.items.length - 1);
+  practiced = !!st.practiced || !S.practice; practicing = !practiced; practiceAnswer = undefined;
   $("start").classList.add("hidden"); $("work").classList.remove("hidden");
   ["change", "export"].forEach(id => $(id).classList.remove("hidden"));
   $("who").textContent = "rater: " + r;

@@ -8,14 +8,16 @@ The paper (section V-C) had people rate the reference, ABEN and CRT sentences on
   Raters see only anonymous ``row_id``/``item_id``, the image, the target box, the requested destination and the
   sentence, with an empty ``rating`` column; which system wrote a row is in the separate **key** file.
 - Raters fill ``rating`` with an integer 1-5 (several raters: stack their copies and add a ``rater`` column).
-- :func:`analyse_mos` joins ratings and key and gives mean ± sample std (ddof = 1) per system and the test.
+- :func:`analyse_mos` joins ratings and key and analyses them by items (:mod:`crt_core.evaluation.rating_study`):
+  per system the mean ± sample std (ddof = 1) of all ratings, as the paper reports it, with a 95% bootstrap
+  interval that resamples items; CRT against ABEN by the two-sided **Wilcoxon signed-rank test over items** on
+  the per-item mean ratings (over raters), with the matched-pairs rank-biserial correlation (Kerby 2014) as the
+  effect size; and Krippendorff's alpha (ordinal) for the raters' agreement.
 
-**The test.** Every rater rated CRT's and ABEN's sentence for the same item, so the data are paired. We use the
-two-sided **Wilcoxon signed-rank test** (``scipy.stats.wilcoxon``) on the (rater, item) pairs of CRT minus ABEN
-ratings: ordinal 1-5 scores do not suit a t-test, and an unpaired Mann-Whitney U would ignore that items differ
-in difficulty. Its effect size is the **matched-pairs rank-biserial correlation** r = (W+ − W−) / (W+ + W−)
-(Kerby 2014), in [-1, 1], positive when CRT is rated higher; zero differences are dropped ("wilcox" rule). The
-paper does not say which test gave its p; ours is stated wherever it is reported.
+**Why items.** Every rater rated CRT's and ABEN's sentence for the same item, so the data are paired; ordinal 1-5
+scores suit a rank test, and pairing removes how hard an item is. The five ratings of one item are not five
+independent observations, so the test runs over items, never over rater × item pairs. With one rater the two
+coincide. The paper does not say which test gave its p; ours is stated wherever it is reported.
 """
 from __future__ import annotations
 
@@ -25,12 +27,12 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from crt_core.config import get_profile
 from crt_core.data.loading import load_scenes
 from crt_core.data.prepare import ensure_dataset
 from crt_core.data.records import DEST_NAMES, Scene, ref_key
+from crt_core.evaluation.rating_study import item_means, paired_item_test, rater_agreement, system_summary
 from crt_core.experiments.grid import RunSpec
 from crt_core.paths import resolve
 from crt_core.report.error_analysis import read_predictions
@@ -133,36 +135,14 @@ def ratings_collected(path: str | Path) -> bool:
     return bool(parse_ratings(path)["rating"].notna().any())
 
 
-def rank_biserial(differences: np.ndarray) -> float:
-    """Matched-pairs rank-biserial correlation of paired differences (zeros dropped); NaN with no non-zero."""
-    d = np.asarray(differences, dtype=float)
-    d = d[d != 0]
-    if len(d) == 0:
-        return float("nan")
-    ranks = stats.rankdata(np.abs(d))
-    w_plus, w_minus = ranks[d > 0].sum(), ranks[d < 0].sum()
-    return float((w_plus - w_minus) / (w_plus + w_minus))
+def analyse_mos(ratings_csv: str | Path, key_csv: str | Path, n_boot: int = 2000) -> dict[str, Any]:
+    """Join the ratings with the hidden key and analyse them by items (:mod:`crt_core.evaluation.rating_study`).
 
-
-def paired_test(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:
-    """Two-sided Wilcoxon signed-rank test of a − b with the rank-biserial effect size."""
-    diff = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
-    out: dict[str, Any] = {"name": "Wilcoxon signed-rank (two-sided, paired by rater and item)",
-                           "n_pairs": int(len(diff)), "n_nonzero": int((diff != 0).sum()),
-                           "effect_size_name": "rank-biserial r", "effect_size": rank_biserial(diff),
-                           "median_difference": float(np.median(diff)) if len(diff) else float("nan")}
-    if out["n_nonzero"] == 0:
-        out.update(statistic=float("nan"), p=float("nan"), note="no non-zero differences: the test is undefined")
-        return out
-    res = stats.wilcoxon(diff, zero_method="wilcox", alternative="two-sided")
-    out.update(statistic=float(res.statistic), p=float(res.pvalue))
-    return out
-
-
-def analyse_mos(ratings_csv: str | Path, key_csv: str | Path) -> dict[str, Any]:
-    """Join the ratings with the hidden key. Returns ``systems`` {system: {mean, std, n}}, ``test`` (CRT vs
-    ABEN, :func:`paired_test`), ``raters``, ``items`` (rated), ``unrated`` (rows still empty, reported, not silently dropped) and
-    ``table``, a DataFrame of system, mean, std, n."""
+    Returns ``systems`` {system: {mean, std, n, items, low, high}} (mean ± sample std of the ratings, the paper's
+    form, and a 95% bootstrap interval over items), ``test`` (CRT vs ABEN over per-item means,
+    :func:`~crt_core.evaluation.rating_study.paired_item_test`), ``agreement`` (Krippendorff's alpha),
+    ``raters``, ``items`` (rated), ``unrated`` (rows still empty, reported, not silently dropped) and ``table``,
+    a DataFrame of system, mean, std, n, low, high."""
     ratings = parse_ratings(ratings_csv)
     key = _read_csv(key_csv, KEY_COLUMNS)
     bad_systems = sorted(set(key["system"]) - set(SYSTEMS))
@@ -175,23 +155,13 @@ def analyse_mos(ratings_csv: str | Path, key_csv: str | Path) -> dict[str, Any]:
     joined = ratings[["row_id", "rater", "rating"]].merge(key[list(KEY_COLUMNS)], on="row_id", how="left")
     unrated = int(joined["rating"].isna().sum())
     rated = joined[joined["rating"].notna()]
-    systems: dict[str, dict[str, Any]] = {}
-    for system in SYSTEMS:
-        vals = rated.loc[rated["system"] == system, "rating"].to_numpy(dtype=float)
-        if len(vals):
-            systems[system] = {"mean": float(vals.mean()),
-                               "std": float(vals.std(ddof=1)) if len(vals) > 1 else float("nan"),
-                               "n": int(len(vals))}
-    wide = rated.pivot_table(index=["rater", "item_id"], columns="system", values="rating", aggfunc="mean")
-    if {"crt", "aben"} <= set(wide.columns):
-        pairs = wide[["crt", "aben"]].dropna()
-        test = paired_test(pairs["crt"].to_numpy(), pairs["aben"].to_numpy())
-    else:
-        test = {"name": "Wilcoxon signed-rank", "n_pairs": 0, "p": float("nan"), "effect_size": float("nan"),
-                "effect_size_name": "rank-biserial r", "note": "no item has both a CRT and an ABEN rating"}
-    table = pd.DataFrame([{"system": s, **systems[s]} for s in SYSTEMS if s in systems])
-    return {"systems": systems, "test": test, "raters": int(rated["rater"].nunique()),
-            "items": int(rated["item_id"].nunique()), "unrated": unrated, "table": table}
+    systems = system_summary(rated, SYSTEMS, n_boot=n_boot)
+    test = paired_item_test(item_means(rated), "crt", "aben", n_boot=n_boot)
+    table = pd.DataFrame([{"system": s, **{k: systems[s][k] for k in ("mean", "std", "n", "low", "high")}}
+                          for s in SYSTEMS if s in systems])
+    return {"systems": systems, "test": test, "agreement": rater_agreement(rated),
+            "raters": int(rated["rater"].nunique()), "items": int(rated["item_id"].nunique()),
+            "unrated": unrated, "table": table}
 
 
 def make_mos_sheet(profile: Any, results_dir: str | Path = "results/runs", out_dir: str | Path = "results/mos",

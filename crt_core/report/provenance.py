@@ -24,6 +24,8 @@ from crt_core.experiments.results import run_dirs
 
 PROVENANCE_KEYS = ("data source", "data counts", "backbone", "weights", "SPICE", "selection metric", "seeds",
                    "profile", "runs", "commit", "date")
+# the footer of a human study's table: what the study itself holds (crt_core.report.human_import)
+STUDY_PROVENANCE_KEYS = ("study", "profile", "data", "runs", "items", "raters", "commit", "date")
 
 
 def git_commit(cwd: str | Path | None = None) -> str:
@@ -143,3 +145,24 @@ def spice_line(prov: dict[str, Any]) -> str:
     reason = recorded if isinstance(recorded, str) and recorded != "not recorded" else spice.get("reason now")
     chosen = prov.get("selection metric")
     return f"n/a ({reason}); checkpoints were selected by {chosen}"
+
+
+def describe_run(run_dir: Path) -> str:
+    """"default_crt_g_s0 (crt, condition g, seed 0)" from the run folder's ``run.json`` ("run.json missing"
+    when the folder is gone: a study keeps its runs' names even after they are deleted)."""
+    run_file = run_dir / "run.json"
+    if not run_file.is_file():
+        return f"{run_dir.name} (run.json missing)"
+    run = _read_json(run_file)
+    return f"{run_dir.name} ({run.get('method', '?')}, condition {run.get('condition', '?')}, seed {run.get('seed', '?')})"
+
+
+def study_provenance(study: dict[str, Any], runs: list[Path], raters: list[str], items: str) -> dict[str, Any]:
+    """The footer fields (:data:`STUDY_PROVENANCE_KEYS`) of a human study's table, from the study itself: its id
+    and kind, the runs its sentences came from, its items (``items``, e.g. "50 items × 3 sentences") and the
+    raters whose sheets were imported."""
+    return {"study": f"{study.get('id', '?')} ({study.get('kind', '?')}, sample seed {study.get('seed', '?')})",
+            "profile": study.get("profile") or "unknown", "data": study.get("data_dir") or "unknown",
+            "runs": [describe_run(r) for r in runs], "items": items,
+            "raters": f"{len(raters)}: " + ", ".join(raters), "commit": git_commit(),
+            "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}

@@ -10,7 +10,7 @@ from typing import Any
 
 import pandas as pd
 
-from crt_core.report.provenance import PROVENANCE_KEYS, spice_line
+from crt_core.report.provenance import PROVENANCE_KEYS, STUDY_PROVENANCE_KEYS, spice_line
 
 NOT_GIVEN = "—"        # the paper's value is not given here
 MISSING = "missing"    # no finished run
@@ -94,9 +94,10 @@ def _md_escape(text: str) -> str:
 
 
 def provenance_lines(prov: dict[str, Any]) -> list[tuple[str, str]]:
-    """(key, text) pairs in :data:`PROVENANCE_KEYS` order."""
+    """(key, text) pairs in :data:`PROVENANCE_KEYS` order (:data:`STUDY_PROVENANCE_KEYS` for a human study's
+    footer, which has a "study" field)."""
     out = []
-    for key in PROVENANCE_KEYS:
+    for key in STUDY_PROVENANCE_KEYS if "study" in prov else PROVENANCE_KEYS:
         value = prov.get(key, MISSING)
         if key == "SPICE":
             text = spice_line(prov)

@@ -39,7 +39,7 @@ from crt_core.experiments.rerank_runs import load_rerank_results
 from crt_core.experiments.results import aggregate, load_results, run_dirs
 from crt_core.paths import display_path, project_root, read_json, resolve
 from crt_core.report.claims import N_BOOT, claim_rows, table_claims
-from crt_core.report.error_analysis import MEANINGS as meaning, error_counts, read_sheet
+from crt_core.report.error_analysis import MEANINGS as meaning, SAMPLES_ROW, error_counts, read_sheet
 from crt_core.report.mos import analyse_mos, ratings_collected
 from crt_core.report.paper_numbers import (PAPER_ERROR_TOTALS, PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P, PAPER_TABLE_I,
                                            PAPER_TABLE_II)
@@ -104,9 +104,15 @@ def table_parameters(results_dir: Path, profile: str, prov: dict[str, Any]) -> T
                  ["parameter", "paper", "ours"], rows, notes, prov)
 
 
+def _interval_text(low: Any, high: Any, digits: int = 2) -> str:
+    return f"[{low:.{digits}f}, {high:.{digits}f}]" if is_number(low) and is_number(high) else "n/a"
+
+
 def table_mos(prov: dict[str, Any], ratings_csv: Path | None, key_csv: Path | None) -> Table:
-    """The MOS table: "not collected" until a ratings CSV with at least one rating exists."""
-    header = ["system", "paper MOS", "ours MOS", "ratings"]
+    """The MOS table: "not collected" until a ratings CSV with at least one rating exists. Mean ± std of the
+    ratings as the paper gives them, a 95% interval over items, the test over items and the raters' agreement
+    (:func:`crt_core.report.mos.analyse_mos`)."""
+    header = ["system", "paper MOS", "ours MOS", "95% interval (items)", "ratings"]
     systems = ("reference", "aben", "crt")
     names = {"reference": "reference", "aben": "ABEN", "crt": "CRT"}
     collected = ratings_csv is not None and key_csv is not None and ratings_csv.is_file() and key_csv.is_file() \
@@ -117,19 +123,32 @@ def table_mos(prov: dict[str, Any], ratings_csv: Path | None, key_csv: Path | No
         per = res["systems"]
         rows = [[Cell(names[s]), paper_cell(PAPER_MOS[s]),
                  number_cell(per[s]["mean"], per[s]["std"]) if s in per else Cell(MISSING),
+                 Cell(_interval_text(per[s]["low"], per[s]["high"]) if s in per else MISSING),
                  Cell(str(per[s]["n"]) if s in per else "0")] for s in systems]
-        test = res["test"]
-        rows.append([Cell("CRT vs ABEN p"), Cell(f"{PAPER_MOS_P:.1e}"),
+        test, agree = res["test"], res["agreement"]
+        rows.append([Cell("CRT vs ABEN p (interval: CRT − ABEN)"), Cell(f"{PAPER_MOS_P:.1e}"),
                      Cell(f"{test['p']:.1e}" if is_number(test.get("p")) else "n/a"),
-                     Cell(f"{test['n_pairs']} pairs")])
-        notes.append(f"Test: {test['name']}; effect size {test['effect_size_name']} = "
-                     f"{test['effect_size']:.2f}." if is_number(test.get("effect_size")) else
-                     f"Test: {test['name']}; effect size n/a.")
+                     Cell(_interval_text(test.get("low"), test.get("high"))),
+                     Cell(f"{test['n_pairs']} items")])
+        rows.append([Cell("rater agreement (α)"), Cell(NOT_GIVEN),
+                     Cell(f"{agree['alpha']:.2f}" if is_number(agree.get("alpha")) else "n/a"), Cell(""),
+                     Cell(f"{agree['raters']} raters")])
+        effect = (f"effect size {test['effect_size_name']} = {test['effect_size']:.2f}"
+                  if is_number(test.get("effect_size")) else "effect size n/a")
+        diff = (f"; mean CRT − ABEN difference per item {test['mean_difference']:+.2f} (its 95% interval in the "
+                f"row)" if is_number(test.get("mean_difference")) else "")
+        notes.append(f"Test: {test['name']}, n = {test['n_pairs']} items; {effect}{diff}.")
+        notes.append("Each 'ours MOS' is the mean ± sample std of all the system's ratings (the paper's form); the "
+                     "interval is a 95% percentile bootstrap that resamples items (an item brings all its ratings), "
+                     "since the ratings of one item are not independent.")
+        notes.append(f"Agreement: {agree['name']} over {agree['raters']} rater(s) × {agree['units']} rated "
+                     "sentences" + (f" ({agree['note']})" if agree.get("note") else "") + "; the paper gives none.")
         notes.append(f"Ratings: {ratings_csv.name}; key: {key_csv.name}; {res['raters']} rater(s), "
                      f"{res['items']} item(s).")
     else:
-        rows = [[Cell(names[s]), paper_cell(PAPER_MOS[s]), Cell("not collected"), Cell("0")] for s in systems]
-        rows.append([Cell("CRT vs ABEN p"), Cell(f"{PAPER_MOS_P:.1e}"), Cell("not collected"), Cell("")])
+        rows = [[Cell(names[s]), paper_cell(PAPER_MOS[s]), Cell("not collected"), Cell(""), Cell("0")]
+                for s in systems]
+        rows.append([Cell("CRT vs ABEN p"), Cell(f"{PAPER_MOS_P:.1e}"), Cell("not collected"), Cell(""), Cell("")])
         notes.append("No human ratings have been collected for this profile: write the blinded rating page with "
                      "`crt human mos` (notebook 06), have people rate it, check their CSVs with `crt human "
                      "import`, and save the stacked ratings as "
@@ -140,32 +159,46 @@ def table_mos(prov: dict[str, Any], ratings_csv: Path | None, key_csv: Path | No
 
 
 def table_errors(prov: dict[str, Any], sheet_csv: Path | None) -> Table:
-    """The error analysis: counts per category from the annotation sheet, beside the paper's."""
+    """The error analysis: counts per category from the annotation sheet, beside the paper's; then the errors
+    (a sample counts once in every category marked for it) and the samples with at least one error."""
 
     header = ["category", "meaning", "paper", "ours", "labelled by"]
-    notes = ["Paper: 100 random CRT outputs, 43 errors in 42 samples, each error in one category by its main cause."]
+    notes = [f"Paper: {PAPER_ERROR_TOTALS['samples']} random CRT outputs, {PAPER_ERROR_TOTALS['errors']} errors in "
+             f"{PAPER_ERROR_TOTALS['samples with errors']} samples, each error in one category by its main cause."]
+    paper_totals = [Cell(str(PAPER_ERROR_TOTALS["errors"])),
+                    Cell(f"{PAPER_ERROR_TOTALS['samples with errors']} / {PAPER_ERROR_TOTALS['samples']}")]
+    total_names = [Cell("errors"), Cell("samples with an error")]
+    total_meanings = [Cell("all categories: a sample counts once in each category marked for it"),
+                      Cell("samples with at least one error / samples")]
     if sheet_csv is not None and sheet_csv.is_file():
         sheet = read_sheet(sheet_csv)
         counts = error_counts(sheet).set_index("category")
         rows = [[Cell(c), Cell(meaning[c]), Cell(str(PAPER_ERRORS[c])), Cell(counts.loc[c, "ours"]),
                  Cell(counts.loc[c, "labelled by"])] for c in ERROR_CATEGORIES]
-        tot = counts.loc["total"]
-        rows.append([Cell("total"), Cell("errors (samples with errors / samples)"),
-                     Cell(f"{PAPER_ERROR_TOTALS['errors']} ({PAPER_ERROR_TOTALS['samples with errors']} / "
-                          f"{PAPER_ERROR_TOTALS['samples']})"), Cell(tot["ours"]), Cell(tot["labelled by"])])
-        notes.append(f"Ours: {sheet_csv.name}, {len(sheet)} sampled CRT test outputs, each in one category by its "
-                     f"main cause (priority {', '.join(PRIORITY)}; an empty output is O). 'automatic' labels come "
-                     "from crt_core.evaluation.error_categories: STE/MTE from the target's colour and shape "
-                     "against the synthetic metadata (serious: the description fits another object; minor: one "
-                     "wrong colour or a category of the same shape), DE from the destination parser, SE from "
-                     "spatial expressions false in the scene, O from repetitions, broken grammar and empty "
-                     "outputs; 'not annotated' means a human has not filled that column.")
+        tot, samples = counts.loc["total"], counts.loc[SAMPLES_ROW]
+        rows.append([total_names[0], total_meanings[0], paper_totals[0], Cell(tot["ours"]), Cell(tot["labelled by"])])
+        rows.append([total_names[1], total_meanings[1], paper_totals[1], Cell(samples["ours"]),
+                     Cell(samples["labelled by"])])
+        by = set(counts.loc[list(ERROR_CATEGORIES), "labelled by"])
+        notes.append(f"Ours: {sheet_csv.name}, {len(sheet)} sampled CRT test outputs. Multi-label rule: a sample "
+                     f"counts once in every category marked for it, so the categories add up to the errors "
+                     f"({tot['count']}), not to the samples with an error ({samples['count']}); "
+                     f"{samples['labelled by']}.")
+        if any("automatic" in b for b in by):
+            notes.append(f"'automatic' labels put each sample in at most one category, by its main cause (priority "
+                         f"{', '.join(PRIORITY)}; an empty output is O); they come from "
+                         "crt_core.evaluation.error_categories: STE/MTE from the target's colour and shape "
+                         "against the synthetic metadata (serious: the description fits another object; minor: one "
+                         "wrong colour or a category of the same shape), DE from the destination parser, SE from "
+                         "spatial expressions false in the scene, O from repetitions, broken grammar and empty "
+                         "outputs.")
+        if "not annotated" in by:
+            notes.append("'not annotated' means a human has not filled that column.")
     else:
         rows = [[Cell(c), Cell(meaning[c]), Cell(str(PAPER_ERRORS[c])), Cell(MISSING), Cell("")]
                 for c in ERROR_CATEGORIES]
-        rows.append([Cell("total"), Cell("errors (samples with errors / samples)"),
-                     Cell(f"{PAPER_ERROR_TOTALS['errors']} ({PAPER_ERROR_TOTALS['samples with errors']} / "
-                          f"{PAPER_ERROR_TOTALS['samples']})"), Cell(MISSING), Cell("")])
+        rows += [[name, m, paper, Cell(MISSING), Cell("")]
+                 for name, m, paper in zip(total_names, total_meanings, paper_totals)]
         notes.append("No annotation sheet yet: make it with crt_core.report.error_analysis.error_sheet (notebook 06).")
     return Table("table_errors", "Error analysis of sampled CRT outputs", header, rows, notes, prov)
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from typing import Any
 
+from crt_core.evaluation.error_categories import CATEGORIES
 from crt_core.report.provenance import collect_provenance, git_commit
 
 ALPHA = 0.05   # the significance level the paired tests are read at
@@ -167,9 +168,9 @@ def attention_takeaways(shares: Any, picks: Sequence[Any], sentence: str) -> Tak
 def error_takeaways(counts: Any, n_sampled: int) -> Takeaways:
     """The error-analysis notebook: automatic counts per category, and what still needs a person."""
     rows = {r["category"]: r for _, r in counts.iterrows()}
-    done = [f"{c} {int(r['count'])}" for c, r in rows.items() if c != "total" and r["count"] is not None
+    done = [f"{c} {int(r['count'])}" for c, r in rows.items() if c in CATEGORIES and r["count"] is not None
             and str(r["count"]) != "<NA>"]
-    open_ = [c for c, r in rows.items() if c != "total" and r["labelled by"] == "not annotated"]
+    open_ = [c for c, r in rows.items() if c in CATEGORIES and r["labelled by"] == "not annotated"]
     out = [f"Of {n_sampled} sampled CRT outputs, the labelled categories count " + (", ".join(done) or "nothing")
            + "."]
     if open_:
