@@ -88,7 +88,8 @@ class ModelConfig:
     geo_dim: int = 64                  # sinusoidal embedding size of Λ (ORT)
     geo_wave_len: float = 1000.0
     geo_scale: float = 100.0
-    displacement_variant: str = "paper"  # "paper" (unnumbered, Λ) or "ort" (ORT's released code)
+    displacement_variant: str = "paper"  # "paper" (unnumbered, Λ), "ort" (ORT's released code) or "signed" (ours)
+    position_in_crb: bool = False      # ours, not the paper's: each region's box x_G (eq. 2) projected into h_V
     max_regions: int = 32              # N + 2
     lstm_hidden: int = 256             # SAT / ABEN decoder
     att_dim: int = 256                 # SAT / ABEN soft attention MLP
@@ -340,6 +341,9 @@ def validate_profile(profile: Profile) -> Profile:
     if m.d_model >= 1 and m.n_heads >= 1:
         need(m.d_model % m.n_heads == 0, "model.d_model", m.d_model, f"a multiple of model.n_heads={m.n_heads}")
     need(0.0 <= m.dropout < 1.0, "model.dropout", m.dropout, "in [0, 1)")
+    need(m.displacement_variant in ("paper", "ort", "signed"), "model.displacement_variant", m.displacement_variant,
+         "'paper', 'ort' or 'signed'")
+    need(isinstance(m.position_in_crb, bool), "model.position_in_crb", m.position_in_crb, "true or false")
     need(t.lr > 0 and t.lr == t.lr, "train.lr", t.lr, "> 0")
     need(t.batch_size >= 1, "train.batch_size", t.batch_size, ">= 1")
     need(len(t.betas) == 2 and all(0 <= b < 1 for b in t.betas), "train.betas", t.betas, "two numbers in [0, 1)")

@@ -4,7 +4,7 @@ Boxes are normalised ``xyxy`` (x_G = [xmin/W, ymin/H, xmax/W, ymax/H], paper sec
 pair of regions (m, n) the encoder sees a 4-vector Λ(m, n) of log-ratios, which box attention turns into the
 geometric weight ω_G = ReLU(f_em(Λ) W_G) (eq. 3, see ``crt_core.models.attention.geometric_weights``).
 
-Two variants:
+Three variants (the first two are the published ones; the third is this repository's extension):
 
 - ``"paper"``: the paper's text (unnumbered, Λ), δw = |xmin_m − xmin_n|, δh = |ymin_m − ymin_n|::
 
@@ -14,6 +14,18 @@ Two variants:
   to widths and heights, |δ|/w clamped at 1e-3 before the log, and the size ratios as that code computes them,
   w_m / w_n (the code divides the row box by the column box; the paper writes w_n / w_m). Note that with
   normalised boxes the +1 makes the size terms nearly 0; this is the released behaviour and is kept as is.
+
+- ``"signed"`` (not in the paper): the paper's Λ with the sign of the offsets kept, so that a region to the left
+  and its mirror image to the right differ. The paper's |xmin_m − xmin_n| makes Λ(target, left neighbour) equal
+  Λ(target, mirrored right neighbour), and nothing else in its encoder says where a region is, so a model with the
+  paper's geometry cannot tell left from right. With δx = xmin_n − xmin_m and δy = ymin_n − ymin_m (positive when
+  the key box n lies right of / below the query box m)::
+
+      Λ_signed(m, n) = (slog(δx / w_m), slog(δy / h_m), log(w_n / w_m), log(h_n / h_m)),
+      slog(u) = sign(u) · log(1 + |u|)
+
+  ``slog`` is odd, monotone and finite at 0, so it needs no RATIO_EPS; it grows like the paper's log for large
+  offsets. The 4-vector is embedded by the same f_em as the paper's Λ.
 
 Numerical guards (both variants give finite values for identical, zero-size and degenerate boxes):
 
@@ -29,7 +41,7 @@ from torch import Tensor
 
 SIZE_EPS = 1e-4    # minimum width/height (normalised units) before dividing
 RATIO_EPS = 1e-3   # minimum |δ|/w before the log, as in ORT's released code
-VARIANTS = ("paper", "ort")
+VARIANTS = ("paper", "ort", "signed")
 
 
 def _check_boxes(boxes: Tensor) -> None:
@@ -44,13 +56,16 @@ def _check_boxes(boxes: Tensor) -> None:
 def displacement(boxes: Tensor, variant: str = "paper") -> Tensor:
     """(unnumbered, Λ): the pairwise displacement Λ(m, n) of boxes (..., N, 4) normalised xyxy → (..., N, N, 4).
 
-    Row m is the query box, column n the key box. ``variant`` is ``"paper"`` (the paper's
-    unnumbered Λ as its text defines δw, δh) or ``"ort"`` (ORT's released code); see the module docstring for both and for the epsilons.
+    Row m is the query box, column n the key box. ``variant`` is ``"paper"`` (the paper's unnumbered Λ as its
+    text defines δw, δh), ``"ort"`` (ORT's released code) or ``"signed"`` (the paper's with signed offsets, this
+    repository's extension); see the module docstring for all three and for the epsilons.
     """
     _check_boxes(boxes)
     if variant not in VARIANTS:
         raise ValueError(f"unknown displacement variant {variant!r}; choose one of {VARIANTS}")
     x0, y0, x1, y1 = boxes.unbind(-1)                          # each (..., N)
+    if variant == "signed":
+        return signed_displacement(boxes)
     if variant == "paper":
         w = (x1 - x0).clamp(min=SIZE_EPS)
         h = (y1 - y0).clamp(min=SIZE_EPS)
@@ -75,6 +90,25 @@ def displacement(boxes: Tensor, variant: str = "paper") -> Tensor:
         torch.log(size_h),
     ], dim=-1)                                                  # (..., N, N, 4)
     return lam
+
+
+def signed_log(u: Tensor) -> Tensor:
+    """slog(u) = sign(u) · log(1 + |u|): odd, monotone, 0 at 0."""
+    return torch.sign(u) * torch.log1p(u.abs())
+
+
+def signed_displacement(boxes: Tensor) -> Tensor:
+    """Λ_signed (not in the paper; see the module docstring): boxes (..., N, 4) → (..., N, N, 4), whose first two
+    components change sign when the key box is mirrored about the query box's left/top edge."""
+    x0, y0, x1, y1 = boxes.unbind(-1)                          # each (..., N)
+    w = (x1 - x0).clamp(min=SIZE_EPS)
+    h = (y1 - y0).clamp(min=SIZE_EPS)
+    dx = x0.unsqueeze(-2) - x0.unsqueeze(-1)                    # (..., N, N) xmin_n - xmin_m: > 0 when n is right of m
+    dy = y0.unsqueeze(-2) - y0.unsqueeze(-1)                    # > 0 when n is below m (image y grows downwards)
+    w_m, h_m = w.unsqueeze(-1), h.unsqueeze(-1)                 # (..., N, 1) row box
+    w_n, h_n = w.unsqueeze(-2), h.unsqueeze(-2)                 # (..., 1, N) column box
+    return torch.stack([signed_log(dx / w_m), signed_log(dy / h_m), torch.log(w_n / w_m), torch.log(h_n / h_m)],
+                       dim=-1)                                  # (..., N, N, 4)
 
 
 def sinusoidal_embedding(lam: Tensor, dim: int = 64, wave_len: float = 1000.0, scale: float = 100.0) -> Tensor:

@@ -222,3 +222,47 @@ def test_dropping_unused_slots_changes_nothing(streams):
     h = torch.zeros(2, 3, 4)
     _, _, valid = drop_empty_slots(h, torch.zeros(2, 3, 4), torch.zeros(2, 3, dtype=torch.bool))
     assert valid.shape == (2, 1), "a batch without any valid slot keeps one masked slot"
+
+
+# ---- where a region is: the paper's geometry against the signed one and the position path (ours) ----------------
+def _mirror_batch(side: str) -> FeatureBatch:
+    """Target, destination and one context region with the target's own features, left or right of the target by
+    the same |δx|: the look-alike case the paper's Λ cannot tell apart."""
+    g = torch.Generator().manual_seed(3)
+    feats = torch.randn(1, 3, FEAT, generator=g)
+    feats[0, 2] = feats[0, 0]
+    ctx = [0.125, 0.4375, 0.25, 0.5625] if side == "left" else [0.625, 0.4375, 0.75, 0.5625]   # dyadic: exact
+    boxes = torch.tensor([[[0.375, 0.375, 0.5, 0.5], [0.75, 0.75, 0.875, 0.875], ctx]])
+    roles = torch.tensor([[ROLE_TARGET, ROLE_DESTINATION, ROLE_CONTEXT]])
+    return FeatureBatch(feats, boxes, roles).to(DEVICE)
+
+
+@pytest.mark.parametrize("variant, tells", [("paper", False), ("signed", True)])
+def test_only_the_signed_geometry_tells_a_look_alike_on_the_left_from_one_on_the_right(variant, tells):
+    """Streams target + context only: the destination's box is not mirrored with the context region, so its
+    offsets to it would tell the two scenes apart under any geometry."""
+    model = model_for(tiny_config(displacement_variant=variant, streams=("target", "context")))
+    with torch.no_grad():
+        left = model.encode(_mirror_batch("left"))["memory"]
+        right = model.encode(_mirror_batch("right"))["memory"]
+    assert torch.allclose(left, right, atol=1e-6) is not tells
+
+
+def test_the_position_path_is_used_and_sees_a_shift_that_leaves_the_displacement_unchanged():
+    batch = make_batch(b=2)
+    shifted = FeatureBatch(batch.region_feats, batch.region_boxes + torch.tensor([0.1, 0.05, 0.1, 0.05]),
+                           batch.region_roles)
+    tok = tokens_for(2)
+    plain = model_for(tiny_config())
+    with torch.no_grad():                         # Λ is invariant to moving every box together: no change
+        assert torch.allclose(plain(batch, tok).logits, plain(shifted, tok).logits, atol=1e-5)
+    model = model_for(tiny_config(position_in_crb=True))
+    with torch.no_grad():
+        assert not torch.allclose(model(batch, tok).logits, model(shifted, tok).logits, atol=1e-3)
+    model.train()
+    loss = F.cross_entropy(model(batch, tok[:, :-1]).logits.flatten(0, 1), tok[:, 1:].flatten())
+    loss.backward()
+    grad = model.crb.position.weight.grad                               # (d, 4)
+    assert grad is not None and grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="position_in_crb"):
+        model_for(tiny_config(method="ort", position_in_crb=True))

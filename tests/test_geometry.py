@@ -73,3 +73,29 @@ def test_sinusoidal_embedding_values():
     assert sinusoidal_embedding(torch.zeros(2, 3, 3, 4), dim=16).shape == (2, 3, 3, 16)
     with pytest.raises(ValueError):
         sinusoidal_embedding(torch.zeros(2, 4), dim=12)
+
+
+# ---- the signed displacement (not in the paper): left and right differ ------------------------------------------
+# dyadic coordinates, so that the mirror images are exact in floating point
+TARGET = [0.375, 0.375, 0.5, 0.5]
+LEFT = [0.125, 0.4375, 0.25, 0.5625]    # a neighbour to the target's left ...
+RIGHT = [0.625, 0.4375, 0.75, 0.5625]   # ... and its mirror image about the target's left edge: |δx| = 0.25 both
+
+
+def test_the_papers_displacement_cannot_tell_a_left_neighbour_from_its_mirror_image():
+    left = displacement(torch.tensor([TARGET, LEFT], dtype=torch.float64))
+    right = displacement(torch.tensor([TARGET, RIGHT], dtype=torch.float64))
+    assert torch.equal(left, right)                                   # every entry, both directions of the pair
+
+
+def test_the_signed_displacement_tells_them_apart_by_the_sign_only():
+    left = displacement(torch.tensor([TARGET, LEFT], dtype=torch.float64), variant="signed")
+    right = displacement(torch.tensor([TARGET, RIGHT], dtype=torch.float64), variant="signed")
+    assert left[0, 1, 0] < 0 < right[0, 1, 0]                         # the neighbour is left (−) / right (+)
+    assert left[0, 1, 0] == pytest.approx(-right[0, 1, 0].item())
+    assert torch.equal(left[0, 1, 1:], right[0, 1, 1:])              # same vertical offset and sizes
+    assert left[0, 1, 1] > 0                                          # the neighbour's top edge is lower (y down)
+    assert left[0, 1, 0] == pytest.approx(-math.log1p(0.25 / 0.125))    # slog(δx / w_m) by hand
+    assert torch.equal(left[0, 0], torch.zeros(4, dtype=torch.float64))   # Λ(m, m) = 0: finite, no epsilon
+    deg = displacement(torch.tensor([[0.1, 0.1, 0.1, 0.1], [0.3, 0.2, 0.2, 0.1]]), variant="signed")
+    assert torch.isfinite(deg).all()

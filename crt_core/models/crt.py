@@ -8,6 +8,9 @@ CRT = Case Relation Block → N box-attention encoder layers → a standard Tran
   [targ, dest, cont...]. Without the per-role projection or the role embedding the target would be
   indistinguishable from its copy among the context regions. Regions of roles not in ``config.streams`` are
   masked out entirely (ablations a-g): they are never a key of any attention, so they cannot change the output.
+  With ``position_in_crb`` (this repository's extension, not the paper's) each valid region also adds a linear
+  projection of its own box x_G (eq. 2) to h_V, so the encoder knows where in the image a region is; the paper's
+  x_G feeds only Λ.
 - **Encoder**: box multi-head attention (eqs. 3-9) with the pairwise displacement Λ of the region boxes,
   pre-norm layers as in ORT's code, and a final LayerNorm. There is no positional encoding: the encoder is
   permutation-equivariant over regions, and only the role embedding tells the target from the context.
@@ -46,6 +49,9 @@ def _check_config(config: ModelConfig) -> None:
         raise ValueError(f"model.streams must be a non-empty subset of {STREAMS}, got {config.streams}")
     if config.d_model % config.n_heads != 0:
         raise ValueError(f"model.d_model {config.d_model} must be divisible by model.n_heads {config.n_heads}")
+    if config.position_in_crb and config.method == "ort":
+        raise ValueError("model.position_in_crb: ORT's shared region embedding has no position path; it is a CRT "
+                         "option")
 
 
 def sinusoidal_positions(positions: Tensor, d_model: int) -> Tensor:
@@ -77,7 +83,8 @@ def drop_empty_slots(h: Tensor, boxes: Tensor, valid: Tensor) -> tuple[Tensor, T
 
 class CaseRelationBlock(nn.Module):
     """(unnumbered, CRB): per-role projection plus role embedding, h_V = {f_FC(x_V^targ), f_FC(x_V^dest),
-    f_FC(x_V^cont)} in this order; (B, R, D) features → h_V (B, R, d) and the valid mask."""
+    f_FC(x_V^cont)} in this order; (B, R, D) features → h_V (B, R, d) and the valid mask. With
+    ``config.position_in_crb`` (ours), h_V also gets W_pos x_G for each valid region."""
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
@@ -86,9 +93,11 @@ class CaseRelationBlock(nn.Module):
                                                     nn.Dropout(config.dropout)) for s in self.streams})
         self.role_embedding = nn.Embedding(len(ROLE_OF_STREAM) + 1, config.d_model, padding_idx=ROLE_PAD)
         self.active_roles = tuple(ROLE_OF_STREAM[s] for s in self.streams)
+        self.position = nn.Linear(4, config.d_model) if config.position_in_crb else None
 
-    def forward(self, feats: Tensor, roles: Tensor) -> tuple[Tensor, Tensor]:
-        """feats (B, R, D), roles (B, R) long → h (B, R, d), valid (B, R) bool (active, non-padding roles)."""
+    def forward(self, feats: Tensor, roles: Tensor, boxes: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """feats (B, R, D), roles (B, R) long, boxes (B, R, 4) normalised xyxy (needed with ``position_in_crb``)
+        → h (B, R, d), valid (B, R) bool (active, non-padding roles)."""
         b, r, _ = feats.shape
         d = self.role_embedding.embedding_dim
         h = feats.new_zeros(b, r, d)
@@ -100,6 +109,10 @@ class CaseRelationBlock(nn.Module):
             h = h.to(proj.dtype).masked_scatter(is_role[..., None], proj)
             valid = valid | is_role
         h = h + self.role_embedding(roles.masked_fill(~valid, ROLE_PAD))
+        if self.position is not None:
+            if boxes is None:
+                raise ValueError("model.position_in_crb needs the region boxes")
+            h = h + self.position(boxes.to(h.dtype)) * valid[..., None].to(h.dtype)   # (B, R, d)
         return h, valid
 
 
@@ -111,7 +124,7 @@ class SharedRegionEmbedding(nn.Module):
         super().__init__()
         self.proj = nn.Sequential(nn.Linear(config.feat_dim, config.d_model), nn.ReLU(), nn.Dropout(config.dropout))
 
-    def forward(self, feats: Tensor, roles: Tensor) -> tuple[Tensor, Tensor]:
+    def forward(self, feats: Tensor, roles: Tensor, boxes: Tensor | None = None) -> tuple[Tensor, Tensor]:
         valid = roles == ROLE_OF_STREAM["context"]                              # (B, R)
         h = self.proj(feats) * valid[..., None].to(feats.dtype)                # (B, R, d), padding rows 0
         return h, valid
@@ -245,7 +258,7 @@ class CRTModel(CaptionModel):
                              f"{tuple(boxes.shape)}, region_roles {tuple(roles.shape)}")
         if feats.shape[-1] != self.config.feat_dim:
             raise ValueError(f"region_feats has D={feats.shape[-1]}, model.feat_dim is {self.config.feat_dim}")
-        h, valid = self.crb(feats, roles)                                          # (B, R, d), (B, R)
+        h, valid = self.crb(feats, roles, boxes)                                   # (B, R, d), (B, R)
         if not capture_attention:       # figures index attention by region slot, so they keep all R slots
             h, boxes, valid = drop_empty_slots(h, boxes, valid)                    # (B, R', ...), R' <= R
         memory, captures = self.encoder(h, boxes, valid, capture_attention)
