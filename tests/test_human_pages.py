@@ -187,6 +187,29 @@ def _past_practice(page, n_items: int, keys: tuple[str, ...] = ("3",)) -> None:
     expect(page.locator("#progress")).to_have_text(f"item 1 of {n_items} · 0 answered")
 
 
+def _wait_until_stored(context, folder: Path, study_id: str, rater: str, pos: int, answered: int) -> None:
+    """Wait until the browser itself holds the page's saved state (rater, position, answers) before a reload.
+
+    The page writes localStorage synchronously, but Chromium hands each write to its browser process
+    asynchronously, and a reloaded document reads from there: on a loaded machine a reload could overtake the
+    writes (seen once in 20 runs: the page came back on its start screen). A second page of the same file://
+    origin sees the writes only once the browser has them, so the test waits for that state, never for a time."""
+    probe_file = folder / "probe.html"
+    probe_file.write_text("<!DOCTYPE html><title>probe</title>", encoding="utf-8")
+    probe = context.new_page()
+    try:
+        probe.goto(probe_file.resolve().as_uri())
+        key = f"crt-human/{study_id}/"
+        probe.wait_for_function(
+            """([key, rater, pos, answered]) => {
+                 if (localStorage.getItem(key + "last-rater") !== rater) return false;
+                 const st = JSON.parse(localStorage.getItem(key + rater) || "{}");
+                 return st.pos === pos && Object.keys(st.answers || {}).length === answered; }""",
+            arg=[key, rater, pos, answered])
+    finally:
+        probe.close()
+
+
 LAUNCH_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
                "--disable-sync", "--no-first-run", "--disable-quic"]
 
@@ -232,6 +255,8 @@ def test_rate_in_chromium_reload_export_import(tmp_path, runs):
             page.keyboard.press("ArrowLeft")          # back one, then forward again
             assert page.text_content("#progress") == f"item {n_rows - 1} of {n_rows} · {n_rows - 1} answered"
             page.keyboard.press("ArrowRight")
+            sid = json.loads((study_dir / "study.json").read_text())["id"]
+            _wait_until_stored(context, tmp_path, sid, "tester", pos=n_rows - 1, answered=n_rows - 1)
             page.reload()                            # answers and position survive a reload
             # wait for the state the page's script restores (reading at once raced it: '' == 'rater: tester')
             expect = _expect()
@@ -450,7 +475,8 @@ def test_the_practice_item_comes_first_and_is_never_scored(fresh_mos_study, tmp_
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS)
         try:
-            page = browser.new_context(viewport={"width": 1366, "height": 768}, accept_downloads=True).new_page()
+            context = browser.new_context(viewport={"width": 1366, "height": 768}, accept_downloads=True)
+            page = context.new_page()
             page.goto((fresh_mos_study / "page" / "index.html").resolve().as_uri())
             assert "one practice item, which is not scored" in page.text_content("#instructions")
             page.fill("#rater", "learner")
@@ -467,6 +493,7 @@ def test_the_practice_item_comes_first_and_is_never_scored(fresh_mos_study, tmp_
             assert page.get_attribute(".choice[data-v='5']", "aria-pressed") == "false"
             page.keyboard.press("2")
             expect(page.locator("#progress")).to_have_text(f"item 2 of {n_rows} · 1 answered")
+            _wait_until_stored(context, tmp_path, meta["id"], "learner", pos=1, answered=1)
             page.reload()
             expect(page.locator("#progress")).to_have_text(f"item 2 of {n_rows} · 1 answered")
             with page.expect_download() as info:

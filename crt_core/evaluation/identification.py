@@ -227,6 +227,37 @@ def false_spatial_expressions(sentence: str, metas: Sequence[Mapping[str, Any]],
     return false
 
 
+def spatial_expression_kinds(sentence: str, metas: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The kinds of spatial referring expression ``sentence`` uses for its target, in rule order: "source bin"
+    (rule 2), "position" (rule 3: a direction word outside bin names) and "neighbour" (rule 4: a relation word
+    followed by a description). Empty when it names no target or uses none."""
+    tokens = tokens_of(sentence)
+    described = _describe(tokens, 0)
+    if described is None:
+        return []
+    _, _, p0, p1 = described
+    kinds = []
+    if _source_bin(sentence) is not None:
+        kinds.append("source bin")
+    if _target_directions(tokens, p0, p1):
+        kinds.append("position")
+    if _relation_anchors(tokens, p1, metas) is not None:
+        kinds.append("neighbour")
+    return kinds
+
+
+def describes_target(sentence: str, metas: Sequence[Mapping[str, Any]], target: int) -> bool:
+    """Whether the sentence's target description (category if named, colours, pattern/size/shine words) fits the
+    target object itself; False when it names nothing ("the thing")."""
+    described = _describe(tokens_of(sentence), 0)
+    if described is None:
+        return False
+    category, colours, p0, p1 = described
+    if category is None and not colours:
+        return False
+    return _fits(metas[target], category, colours, tokens_of(sentence)[p0:p1])
+
+
 def identifies_target(sentence: str, scene: Scene, object_index: int) -> bool | None:
     """True when ``sentence`` leaves exactly the target; None on data without synthetic metadata."""
     metas = [synthetic_meta(o.extra) for o in scene.objects]

@@ -42,6 +42,7 @@ from crt_core.data.records import Scene, ref_key
 from crt_core.data.splits import samples_of
 from crt_core.evaluation.destination import destination_accuracy
 from crt_core.evaluation.diagnostics import collapse_warning, output_diagnostics
+from crt_core.evaluation.disambiguation import disambiguation_scores
 from crt_core.evaluation.identification import identification_scores
 from crt_core.evaluation.metrics import Scorer
 from crt_core.evaluation.predictions import destination_gold, write_predictions
@@ -190,12 +191,14 @@ def _write_json(path: Path, obj: Any) -> None:
 
 def output_scores(predictions: dict[str, str], scenes: list[Scene], scorer) -> dict[str, Any]:
     """What a run's ``metrics.json`` and a reranked run's ``rerank/metrics.json`` carry beside the object-unit
-    metrics: instruction unit, target checks, unique identification, destination parser, diagnostics."""
+    metrics: instruction unit, target checks, unique identification and the disambiguation diagnostics,
+    destination parser, diagnostics."""
 
     refs = {ref_key(s.image_file, i): o.instructions for s in scenes for i, o in enumerate(s.objects)}
     dest = destination_accuracy(predictions, destination_gold(scenes))
     return {"instruction_unit": score_in_unit(predictions, refs, "instruction", scorer.score),
             **target_check_scores(predictions, scenes), **identification_scores(predictions, scenes),
+            **disambiguation_scores(predictions, scenes),
             "dest_accuracy": 100.0 * dest["accuracy"], "dest_coverage": 100.0 * dest["coverage"],
             **output_diagnostics(predictions)}
 

@@ -1,0 +1,77 @@
+"""Disambiguation diagnostics on hand-made scenes: spatial shares for look-alike and other targets, the kinds of
+expression, whether they are true, and whether the description fits the target."""
+from __future__ import annotations
+
+import pytest
+
+from crt_core.data.records import BBox, Scene, SceneObject
+from crt_core.evaluation.disambiguation import disambiguation_scores
+from crt_core.evaluation.identification import describes_target, spatial_expression_kinds
+
+
+def _obj(x: float, y: float, category: str, colours: list[str], bin_code: str, ambiguous: bool) -> SceneObject:
+    meta = {"category": category, "colours": colours, "bin": bin_code, "ambiguous": ambiguous}
+    return SceneObject(BBox(x, y, 40, 40), "tr", [f"move the {colours[0]} {category} to the top right box"],
+                       extra={"synthetic": meta})
+
+
+@pytest.fixture()
+def scene() -> Scene:
+    # 0, 1: two red cans side by side in the bottom left bin (look-alikes); 2: a yellow bottle right of can 1;
+    # 3: a green cup alone in the top left bin
+    return Scene("1.png", [_obj(100, 400, "can", ["red"], "bl", True), _obj(200, 400, "can", ["red"], "bl", True),
+                           _obj(250, 400, "bottle", ["yellow"], "bl", False),
+                           _obj(100, 100, "cup", ["green"], "tl", False)])
+
+
+def _metas(scene):
+    return [o.extra["synthetic"] for o in scene.objects]
+
+
+@pytest.mark.parametrize("sentence, kinds", [
+    ("move the red can to the top right box", []),
+    ("move the left red can to the top right box", ["position"]),
+    ("move the red can next to the yellow bottle to the top right box", ["neighbour"]),
+    ("move the red can in the bottom left box to the top right box", ["source bin"]),
+    ("move the thing to the top right box", []),
+])
+def test_kinds_of_spatial_expression(scene, sentence, kinds):
+    assert spatial_expression_kinds(sentence, _metas(scene)) == kinds
+
+
+def test_the_description_fits_the_target_or_not(scene):
+    metas = _metas(scene)
+    assert describes_target("move the red can to the top right box", metas, 0)
+    assert not describes_target("move the blue can to the top right box", metas, 0)
+    assert not describes_target("move the red cup to the top right box", metas, 0)
+    assert not describes_target("move the thing to the top right box", metas, 0)
+
+
+def test_shares_kinds_and_truth_over_a_run(scene):
+    preds = {"1.png#0": "move the left red can to the top right box",                  # true position
+             "1.png#1": "move the red can next to the yellow bottle to the top right box",   # true neighbour
+             "1.png#2": "move the yellow bottle next to the blue can to the top right box",   # no such neighbour
+             "1.png#3": "move the green cup to the top right box"}
+    out = disambiguation_scores(preds, [scene])
+    assert out["lookalike_targets"] == 2 and out["other_targets"] == 2
+    assert out["spatial_share_lookalike"] == 100.0 and out["spatial_share_other"] == 50.0
+    assert out["spatial_ratio"] == 2.0
+    assert (out["spatial_kind_source_bin"], out["spatial_kind_position"], out["spatial_kind_neighbour"]) == (0, 1, 1)
+    assert out["spatial_true_share"] == pytest.approx(200 / 3)          # 2 of the 3 checkable are true
+    assert out["description_fits_lookalike"] == 100.0
+    preds["1.png#1"] = "move the right red can to the top right box"                   # a true direction too
+    preds["1.png#0"] = "move the right blue can to the top right box"                  # wrong colour, wrong side
+    out = disambiguation_scores(preds, [scene])
+    assert out["description_fits_lookalike"] == 50.0                  # "blue can" fits no red can
+    assert out["spatial_true_share"] == pytest.approx(100 / 3)         # "right" picks can 1, not can 0
+
+
+def test_without_metadata_or_look_alikes_nothing_is_guessed(scene):
+    plain = Scene("2.png", [SceneObject(BBox(0, 0, 10, 10), "tl", ["move the red can to the top left box"])])
+    out = disambiguation_scores({"2.png#0": "move the red can to the top left box"}, [plain])
+    assert out["spatial_share_lookalike"] is None and out["disambiguation_status"].startswith("n/a")
+    out = disambiguation_scores({"1.png#3": "move the green cup to the top right box"}, [scene])
+    assert out["spatial_share_lookalike"] is None and out["spatial_share_other"] == 0.0
+    assert out["spatial_ratio"] is None and out["disambiguation_status"] == "n/a: no look-alike targets"
+    with pytest.raises(KeyError, match="9.png#0"):
+        disambiguation_scores({"9.png#0": "x"}, [scene])
