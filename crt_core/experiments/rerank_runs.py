@@ -2,7 +2,8 @@
 
 For each finished run it is asked for (notebook 07: CRT (g) and ABEN, every seed), :func:`rerank_run`
 
-1. chooses K and λ on the **valid** split with the *reranking* listener (:func:`.rerank_study.tune_rerank`;
+1. draws the candidates from the K final beams and :data:`RERANK_SAMPLES` nucleus samples per query, and
+   chooses K and λ on the **valid** split with the *reranking* listener (:func:`.rerank_study.tune_rerank`;
    the grid and the chosen pair are recorded);
 2. decodes the **test** split twice in one process, plain beam search (the run's own beam size) and reranked,
    timing both (sentences/s side by side);
@@ -47,6 +48,10 @@ from crt_core.training.listener import (RERANK_LISTENER_SEED, check_listeners_in
 RERANK_DIR = "rerank"                               # RUN/rerank/{metrics.json, predictions.jsonl}
 KS = (3, 5, 8)                                      # the valid-split grid of :func:`rerank_run`
 LAMBDAS = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0)
+# Nucleus samples added to the K beams. Beam search alone almost never writes a spatial expression (0 of 97
+# look-alike test targets for CRT (g)), while among ten samples per target one identifies it for about 18%:
+# a reranker can only choose a candidate it is given.
+RERANK_SAMPLES = 10
 
 
 def rerank_listener_path(profile_name: str, root: str | Path = "results/listener") -> Path:
@@ -102,11 +107,13 @@ def rerank_run(run_dir: str | Path, data: Any, rerank: tuple[Any, dict[str, Any]
     identity = {"checkpoint_sha256": ckpt_sha, "rerank_listener_sha256": listener_sha,
                 "evaluation_listener": {"config": e_report.get("config"), "vocab_sha": e_report.get("vocab_sha"),
                                         "train_examples": e_report.get("train_examples")},
-                "grid": {"ks": [int(k) for k in ks], "lambdas": [float(v) for v in lambdas]}}
+                "grid": {"ks": [int(k) for k in ks], "lambdas": [float(v) for v in lambdas]},
+                "rerank_samples": RERANK_SAMPLES}
     if not _stale(out_dir / "metrics.json", json.loads(json.dumps(identity))):
         return json.loads((out_dir / "metrics.json").read_text(encoding="utf-8"))
     model, profile, _ = load_run_model(ckpt_path, device=device)
     base = RerankConfig(length_penalty=profile.decode.length_penalty, max_len=profile.decode.max_len, seed=0,
+                        rerank_samples=RERANK_SAMPLES,
                         rerank_listener=display_path(r_path))
     t0 = time.perf_counter()
     chosen, grid = tune_rerank(model, data, r_listener, base, ks=ks, lambdas=lambdas,

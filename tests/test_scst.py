@@ -1,0 +1,126 @@
+"""Self-critical training: the loss pushes toward samples above the greedy baseline, the teacher-forced
+log-probability equals the cached decoder's step by step, and the reward on a hand-made batch."""
+from types import SimpleNamespace
+
+import pytest
+import torch
+from torch import nn
+
+from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID, Vocabulary, tokenize
+from crt_core.decoding.rerank import Query
+from crt_core.evaluation.cider_reward import CiderReward
+from crt_core.training.scst import (ScstConfig, ScstReward, repeat_rows, scst_loss, scst_step, sequence_logprob)
+
+from test_crt import make_batch, model_for, tiny_config
+
+REFS = {"1.png#0": ["move the red can to the top left box"], "1.png#1": ["move the blue cup to the bottom box"]}
+
+
+def test_the_loss_raises_samples_above_the_baseline_and_lowers_those_below():
+    logprob = torch.zeros(1, 2, requires_grad=True)                     # two samples of one object
+    loss = scst_loss(logprob, torch.tensor([[2.0, 0.5]]), torch.tensor([1.0]))
+    loss.backward()
+    assert logprob.grad[0, 0] < 0 < logprob.grad[0, 1]                  # descent: up for r > b, down for r < b
+    assert loss.item() == pytest.approx(0.0)
+    same = torch.zeros(1, 2, requires_grad=True)
+    scst_loss(same, torch.tensor([[1.0, 1.0]]), torch.tensor([1.0])).backward()
+    assert torch.equal(same.grad, torch.zeros(1, 2))                    # no advantage, no gradient
+
+
+def test_teacher_forced_logprob_equals_the_cached_decoder_step_by_step():
+    model = model_for(tiny_config())
+    batch = make_batch(b=2)
+    tokens = torch.tensor([[5, 6, 7, EOS_ID, PAD_ID], [8, EOS_ID, PAD_ID, PAD_ID, PAD_ID]])
+    with torch.no_grad():
+        fast = sequence_logprob(model, batch, tokens)
+        state, cache = model.encode(batch), None
+        prev = torch.full((2,), BOS_ID)
+        slow = torch.zeros(2)
+        for t in range(tokens.shape[1]):
+            logits, cache = model.decode_step(prev, t, state, cache)
+            step = torch.log_softmax(logits, -1).gather(1, tokens[:, t:t + 1])[:, 0]
+            slow += step * (tokens[:, t] != PAD_ID)
+            prev = tokens[:, t]
+    assert torch.allclose(fast, slow, atol=1e-5)
+    rep = repeat_rows(batch, 3)
+    assert rep.batch_size == 6 and torch.equal(rep.region_feats[3], batch.region_feats[1])
+
+
+class FixedListener(nn.Module):
+    """Gives object 0 of every scene the logit 0 and object 1 the logit log 3: p(1) = 0.75."""
+
+    def forward(self, tokens, obj_feats, obj_boxes, obj_mask, bin_feats, bin_boxes):
+        b = tokens.shape[0]
+        return torch.log(torch.tensor([[1.0, 3.0]])).expand(b, 2), torch.zeros(b, 4)
+
+
+def _store():
+    image = SimpleNamespace(object_feats=torch.zeros(2, 3), object_boxes=torch.zeros(2, 4),
+                            bin_feats=torch.zeros(4, 3), bin_boxes=torch.zeros(4, 4))
+    return SimpleNamespace(images={"1.png": image})
+
+
+def test_the_reward_is_cider_d_plus_the_weighted_listener_probability():
+    vocab = Vocabulary.build([r for refs in REFS.values() for r in refs])
+    cider = CiderReward({k: [tokenize(r) for r in v] for k, v in REFS.items()})
+    keys = ["1.png#0", "1.png#1"]
+    queries = [Query("1.png", 0, "tl"), Query("1.png", 1, "br")]
+    sentences = ["move the red can to the top left box", "move the red can to the top left box"]
+    plain = ScstReward(cider, REFS)(keys, queries, sentences)
+    expected = [cider.score(tokenize(s), [tokenize(r) for r in REFS[k]]) for k, s in zip(keys, sentences)]
+    assert plain.tolist() == pytest.approx(expected) and plain[0] > plain[1]
+    with_listener = ScstReward(cider, REFS, FixedListener(), _store(), vocab, weight=2.0)(keys, queries, sentences)
+    assert (with_listener - plain).tolist() == pytest.approx([2.0 * 0.25, 2.0 * 0.75])
+    with pytest.raises(ValueError, match="listener"):
+        ScstReward(cider, REFS, weight=1.0)
+    with pytest.raises(ValueError, match="reward listener"):
+        ScstConfig(listener_weight=1.0)
+
+
+def test_one_step_on_a_tiny_model_gives_a_finite_loss_and_a_gradient():
+    vocab = Vocabulary.build([r for refs in REFS.values() for r in refs])
+    model = model_for(tiny_config(vocab_size=len(vocab)))
+    model.train()
+    batch = make_batch(b=2)
+    cfg = ScstConfig(samples=3, max_len=6)
+    reward = ScstReward(CiderReward({k: [tokenize(r) for r in v] for k, v in REFS.items()}), REFS)
+    loss, record = scst_step(model, batch, list(REFS), [Query("1.png", 0, "tl"), Query("1.png", 1, "br")], vocab,
+                             reward, cfg, torch.Generator().manual_seed(0))
+    loss.backward()
+    assert torch.isfinite(loss) and set(record) == {"reward_sample", "reward_greedy"}
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.parameters())
+
+
+def test_training_keeps_a_curve_and_resumes_at_the_next_epoch(tmp_path, smoke_dataset):
+    """Two SCST epochs on the smoke data with a tiny CRT; stopped after one, resumed, the curve is the same as an
+    uninterrupted run's."""
+    import dataclasses
+
+    from crt_core.config import get_profile
+    from crt_core.data.splits import references_of
+    from crt_core.models import build_model
+    from crt_core.training import prepare_run_data
+    from crt_core.training.run_config import run_model_config
+    from crt_core.training.scst import scst_train
+
+    profile = get_profile("smoke")
+    full = prepare_run_data(profile, smoke_dataset, progress=False)
+    data = dataclasses.replace(full, train=full.train[:2], valid=full.valid[:1])   # a few scenes keep it fast
+    config = dataclasses.replace(run_model_config(profile, "crt", None, data), dropout=0.0)
+    assert 10 < sum(len(s.objects) for s in data.train) < 100
+    train_refs = references_of(data.train)
+    reward = ScstReward(CiderReward({k: [tokenize(r) for r in v] for k, v in train_refs.items()}),
+                        {**train_refs, **references_of(data.valid)})      # idf from train; valid scored too
+    cfg = ScstConfig(epochs=2, samples=2, batch_size=32, max_len=8)
+
+    def fresh():
+        torch.manual_seed(0)
+        return build_model(config)
+
+    whole = scst_train(fresh(), data, cfg, reward, torch.device("cpu"))
+    last = tmp_path / "last.pt"
+    scst_train(fresh(), data, dataclasses.replace(cfg, epochs=1), reward, torch.device("cpu"), last_path=last)
+    resumed = scst_train(fresh(), data, cfg, reward, torch.device("cpu"), last_path=last)
+    assert [c["epoch"] for c in whole["curve"]] == [0, 1, 2] and resumed["curve"][1] == whole["curve"][1]
+    assert resumed["curve"][2]["valid_reward"] == pytest.approx(whole["curve"][2]["valid_reward"])
+    assert whole["best_epoch"] == max(whole["curve"], key=lambda c: c["valid_reward"])["epoch"]
