@@ -28,10 +28,12 @@ def test_runs_in_order_injects_profile_and_stops_at_failing_cell(tmp_path, monke
     first = nbformat.read(out_dir / "01_first.ipynb", as_version=4)
     printed = "".join(o.get("text", "") for c in first.cells for o in c.get("outputs", []))
     assert "ran default" in printed
+    assert "crt reproduce:" not in printed and "left" not in printed, "progress stays out of the executed copy"
     assert (out_dir / "02_broken.ipynb").exists(), "the partial notebook is kept"
     assert not (out_dir / "03_never.ipynb").exists()
     err = capsys.readouterr().err
     assert "02_broken.ipynb FAILED" in err and "RuntimeError: boom" in err and "cell" in err
+    assert "crt reproduce: 1 of 3 done (last: 01_first.ipynb; running: 02_broken.ipynb)" in err
 
 
 def test_executed_notebooks_keep_repo_relative_papermill_paths(tmp_path):

@@ -17,7 +17,8 @@ def _say_written(paths: dict[str, Path], what: str) -> None:
 
 
 def cmd_human_mos(args: argparse.Namespace) -> int:
-    paths = build_mos_study(args.run, args.out, n=args.n, seed=args.seed, data=args.data, overwrite=args.overwrite)
+    paths = build_mos_study(args.run, args.out, n=args.n, seed=args.seed, data=args.data, overwrite=args.overwrite,
+                            progress=not args.quiet)
     _say_written(paths, "the MOS page")
     return 0
 
@@ -26,7 +27,7 @@ def cmd_human_errors(args: argparse.Namespace) -> int:
     if len(args.run) != 1:
         raise ValueError(f"--run: the error annotation takes one run, got {len(args.run)}")
     paths = build_error_study(args.run[0], args.out, n=args.n, seed=args.seed, data=args.data,
-                              overwrite=args.overwrite)
+                              overwrite=args.overwrite, progress=not args.quiet)
     _say_written(paths, "the error-annotation page")
     return 0
 
@@ -55,6 +56,7 @@ def add_human_commands(sub) -> None:
         p.add_argument("--data", default=None, metavar="DATA_DIR",
                        help="the PFN-PIC-format dataset the runs were tested on (default: the run's own)")
         p.add_argument("--overwrite", action="store_true", help="replace a study already in DIR")
+        p.add_argument("--quiet", action="store_true", help="no progress bar (it goes to stderr)")
         p.set_defaults(func=func)
     p = hsub.add_parser("import", help="check the exported CSVs and write the MOS or error table")
     p.add_argument("csv", nargs="+", type=Path, help="the raters' exported CSVs (DIR/*.csv; key.csv is skipped)")

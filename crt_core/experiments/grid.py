@@ -2,7 +2,9 @@
 
 Every run writes ``results/runs/<run-id>/`` with ``config.json``, ``metrics.json``, ``predictions.jsonl`` and
 its curves. A run whose ``metrics.json`` exists is finished and skipped, so an interrupted grid resumes where it
-stopped; ``--shard i/n`` takes every n-th run so several machines can share a grid.
+stopped; ``--shard i/n`` takes every n-th run so several machines can share a grid. With ``progress``, a line on
+stderr after each run says k of n, the time elapsed and about how long is left
+(:class:`crt_core.experiments.progress.LoopProgress`, weighted by each run's expected cost).
 
 A run folder holds:
 
@@ -47,7 +49,8 @@ from crt_core.evaluation.metrics import Scorer
 from crt_core.evaluation.predictions import destination_gold, write_predictions
 from crt_core.evaluation.target_check import target_check_scores
 from crt_core.evaluation.units import score_in_unit
-from crt_core.experiments.parallel_runs import run_parallel
+from crt_core.experiments.parallel_runs import expected_cost, run_parallel
+from crt_core.experiments.progress import LoopProgress
 from crt_core.experiments.results import load_results
 from crt_core.paths import atomic_write_text, read_json, resolve
 from crt_core.training import (TrainOptions, data_fingerprint, evaluate_run, max_train_samples, prepare_run_data,
@@ -255,11 +258,15 @@ def run_grid(profile: Profile, specs: list[RunSpec], results_dir: str | Path = "
         if profile.train.threads:
             torch.set_num_threads(profile.train.threads)
         try:
+            ids = [s.run_id(profile.name) for s in todo]
+            eta = LoopProgress("crt grid", ids, {i: expected_cost(profile, s) for i, s in zip(ids, todo)},
+                               enabled=progress)
             with Scorer() as scorer:
                 for k, spec in enumerate(todo, 1):
                     if progress:
                         print(f"[{k}/{len(todo)}] {spec.run_id(profile.name)}", flush=True)
                     run_one(profile, spec, results_dir, data, scorer, progress=progress)
+                    eta.finished(ids[k - 1], running=ids[k:k + 1])
         finally:
             torch.set_num_threads(previous_threads)
     return load_results(results_dir, profile.name)

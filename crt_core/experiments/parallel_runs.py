@@ -28,6 +28,7 @@ import torch
 
 from crt_core.config import Profile
 from crt_core.evaluation.metrics import Scorer
+from crt_core.experiments.progress import LoopProgress
 from crt_core.training import prepare_run_data
 
 # Relative cost of one epoch per method, measured with `crt bench` (fp32, default size, batch 15, ms per step:
@@ -65,8 +66,11 @@ def run_parallel(run_one: Callable[..., Any], profile: Profile, specs: list[Any]
                  data_dir: str | None, workers: int, threads: int | None, progress: bool = True) -> None:
     """``run_one(profile, spec, results_dir, data, scorer, progress=False)``
     (:func:`crt_core.experiments.grid.run_one`, passed in by reference) for each of ``specs`` (none finished) in
-    ``workers`` spawned processes, longest first."""
+    ``workers`` spawned processes, longest first. With ``progress``, a line on stderr after each run says how many
+    are done, which are in flight and about how long is left (weighted by :func:`expected_cost`)."""
     queue = sorted(specs, key=lambda s: -expected_cost(profile, s))
+    eta = LoopProgress("crt grid", [s.run_id(profile.name) for s in queue],
+                       {s.run_id(profile.name): expected_cost(profile, s) for s in queue}, enabled=progress)
     context = multiprocessing.get_context("spawn")      # no forked torch/Java state; works in a Jupyter kernel
     t_all = time.perf_counter()
     done = 0
@@ -94,5 +98,6 @@ def run_parallel(run_one: Callable[..., Any], profile: Profile, specs: list[Any]
                     print(f"[{done}/{len(specs)}] {run_id} done in {seconds:.0f} s "
                           f"({time.perf_counter() - t_all:.0f} s since the grid started, {workers} at once)",
                           flush=True)
+                eta.finished(run_id, running=[s.run_id(profile.name) for s in pending.values()])
     if failure is not None:
         raise failure

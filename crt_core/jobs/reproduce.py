@@ -2,9 +2,16 @@
 
 Executed copies go to ``results/notebooks/``. A failing cell stops the run with exit code 1, keeps the partial
 notebook and names the failing cell.
+
+Progress: after each notebook, one line on stderr says how many of how many are done, which one runs next, the
+time elapsed and about how long is left (:class:`crt_core.experiments.progress.LoopProgress`), the estimate
+weighted by each notebook's time in the previous job's ``timing.json`` when there is one for the profile. The
+line is printed by this process, never by the kernels: papermill runs them with ``log_output=False`` and
+``progress_bar=False``, so nothing of it lands in an executed notebook.
 """
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -15,6 +22,7 @@ import nbformat
 import papermill as pm
 
 from crt_core.experiments.export import export_default_model
+from crt_core.experiments.progress import LoopProgress
 from crt_core.jobs import job_timing
 from crt_core.paths import display_path, project_root, resolve
 from crt_core.report.provenance import git_commit
@@ -64,6 +72,28 @@ def _relative_papermill_paths(path: Path) -> None:
     nbformat.write(nb, path)
 
 
+def execute_notebook(nb: Path, target: Path, profile: str, kernel: str) -> None:
+    """Run one notebook headless into ``target`` with the profile injected (papermill; the kernel's output is
+    kept in the notebook, not echoed here). Raises ``papermill.PapermillExecutionError`` on a failing cell."""
+    with _headless_kernels():
+        pm.execute_notebook(str(nb), str(target), parameters={"profile": profile}, kernel_name=kernel,
+                            cwd=str(nb.parent), progress_bar=False, log_output=False)
+
+
+def expected_seconds(out_dir: Path, profile: str) -> dict[str, float]:
+    """Notebook name → seconds it took in the previous job of ``profile`` (``out_dir/timing.json``); empty when
+    there is no readable record of that profile (the estimate then counts every notebook alike)."""
+    try:
+        record = json.loads((out_dir / job_timing.TIMING_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    if not (isinstance(record, dict) and record.get("profile") == profile
+            and isinstance(record.get("notebooks"), dict)):
+        return {}
+    return {name: float(n["seconds"]) for name, n in record["notebooks"].items()
+            if isinstance(n, dict) and isinstance(n.get("seconds"), (int, float))}
+
+
 def run_notebooks(profile: str = "default", only: list[str] | None = None,
                   out_dir: str = "results/notebooks", kernel: str = "python3", job_started: float | None = None) -> int:
     """Run the notebooks in order. The whole job (no ``only``) then exports the default model and writes
@@ -81,20 +111,22 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
     out.mkdir(parents=True, exist_ok=True)
     runs_before = job_timing.finished_runs(resolve("results/runs"), profile)
     t_all = time.perf_counter()
+    names = [nb.name for nb in notebooks]
+    eta = LoopProgress("crt reproduce", names, expected_seconds(out, profile), seconds=True)
+    eta.begin(running=names[:1])
     for k, nb in enumerate(notebooks, 1):
         target = out / nb.name
         print(f"[{k}/{len(notebooks)}] {nb.name} (profile={profile}) ...", flush=True)
         t0 = time.perf_counter()
         try:
-            with _headless_kernels():
-                pm.execute_notebook(str(nb), str(target), parameters={"profile": profile}, kernel_name=kernel,
-                                    cwd=str(nb.parent), progress_bar=False, log_output=False)
+            execute_notebook(nb, target, profile, kernel)
         except pm.PapermillExecutionError as err:
             print(f"[{k}/{len(notebooks)}] {nb.name} FAILED in {_failing_cell(target)}\n"
                   f"  partial notebook kept at {target}\n  {err.ename}: {err.evalue}", file=sys.stderr)
             return 1
         _relative_papermill_paths(target)
         print(f"[{k}/{len(notebooks)}] {nb.name} done in {time.perf_counter() - t0:.1f} s -> {target}", flush=True)
+        eta.finished(nb.name, running=names[k:k + 1])
     print(f"all {len(notebooks)} notebooks done in {time.perf_counter() - t_all:.1f} s")
     if not only:      # the whole job: ship its CRT (g) seed-0 model (crt_core.experiments.export)
 

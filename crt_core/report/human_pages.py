@@ -44,6 +44,7 @@ from crt_core.data.loading import load_scenes
 from crt_core.data.prepare import ensure_dataset
 from crt_core.data.records import Scene, ref_key
 from crt_core.errors import UserError
+from crt_core.experiments.progress import progress_bar
 from crt_core.paths import display_paths, resolve
 from crt_core.report.attention_viz import scene_bins, scene_image
 from crt_core.report.error_analysis import REFERENCE_SEPARATOR, error_sheet, read_predictions
@@ -124,24 +125,27 @@ def test_scenes(data_dir: Path) -> list[Scene]:
 
 # ------------------------------------------------------------------------------------------------ pictures
 def render_item_images(scenes: Sequence[Scene], keys: Sequence[str], item_ids: Sequence[str], data_dir: Path,
-                       out_dir: Path) -> dict[str, str]:
+                       out_dir: Path, progress: bool = False, what: str = "pictures") -> dict[str, str]:
     """One JPEG per item: the scene with the target (light blue) and the destination bin (red), as in the paper's
-    Fig. 5 (:func:`crt_core.report.viz.draw_scene`). Returns item_id → path relative to the page."""
+    Fig. 5 (:func:`crt_core.report.viz.draw_scene`). Returns item_id → path relative to the page. ``progress``
+    shows a bar on stderr ("what: k of n [elapsed, about ... left]"; off by default, as notebook 06 calls this)."""
 
     by_image = {s.image_file: s for s in scenes}
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {}
-    for key, item_id in zip(keys, item_ids):
-        image_file, index = key.rsplit("#", 1)
-        scene = by_image[image_file]
-        fig, ax = plt.subplots(figsize=(7.2, 5.76))
-        draw_scene(scene, scene_image(scene, data_dir), target_index=int(index), bins=scene_bins(scene, data_dir),
-                   show_context=False, ax=ax)
-        fig.subplots_adjust(0, 0, 1, 1)
-        path = out_dir / f"{item_id}.jpg"
-        fig.savefig(path, dpi=125, pil_kwargs={"quality": 88})      # JPEG: ~10x smaller than PNG for photos
-        plt.close(fig)
-        paths[item_id] = f"{IMAGE_DIR}/{path.name}"
+    with progress_bar(len(item_ids), what, enabled=progress, unit="picture") as bar:
+        for key, item_id in zip(keys, item_ids):
+            image_file, index = key.rsplit("#", 1)
+            scene = by_image[image_file]
+            fig, ax = plt.subplots(figsize=(7.2, 5.76))
+            draw_scene(scene, scene_image(scene, data_dir), target_index=int(index),
+                       bins=scene_bins(scene, data_dir), show_context=False, ax=ax)
+            fig.subplots_adjust(0, 0, 1, 1)
+            path = out_dir / f"{item_id}.jpg"
+            fig.savefig(path, dpi=125, pil_kwargs={"quality": 88})      # JPEG: ~10x smaller than PNG for photos
+            plt.close(fig)
+            paths[item_id] = f"{IMAGE_DIR}/{path.name}"
+            bar.update(1)
     return paths
 
 
@@ -216,9 +220,11 @@ def _write_study(out: Path, kind: str, key: pd.DataFrame, items: list[dict[str, 
 
 
 def build_mos_study(run_dirs: Sequence[str | Path], out_dir: str | Path, n: int = 50, seed: int = 0,
-                    data: str | Path | None = None, overwrite: bool = False) -> dict[str, Path]:
+                    data: str | Path | None = None, overwrite: bool = False, progress: bool = False
+                    ) -> dict[str, Path]:
     """The MOS page of an ABEN and a CRT run (their ``predictions.jsonl``) with the test references: ``n``
-    items × 3 sentences, sampled and blinded by :func:`crt_core.report.mos.mos_sheet` with ``seed``."""
+    items × 3 sentences, sampled and blinded by :func:`crt_core.report.mos.mos_sheet` with ``seed``.
+    ``progress``: a bar with the time left while the pictures render (``crt human mos`` turns it on)."""
     runs = [Path(r) for r in run_dirs]
     by_method: dict[str, Path] = {}
     for r in runs:
@@ -239,7 +245,7 @@ def build_mos_study(run_dirs: Sequence[str | Path], out_dir: str | Path, n: int 
     _prepare_out(out, overwrite)
     first = key.drop_duplicates("item_id").sort_values("item_id")
     images = render_item_images(scenes, list(first["key"]), list(first["item_id"]), data_dir,
-                                out / PAGE_DIR / IMAGE_DIR)
+                                out / PAGE_DIR / IMAGE_DIR, progress=progress, what="crt human mos: pictures")
     items = [{"row": r.row_id, "item": r.item_id, "image": images[r.item_id], "sentence": r.sentence}
              for r in sheet.itertuples()]
     practice_key = pick_practice(list(refs), set(key["key"]), seed)
@@ -254,10 +260,11 @@ def build_mos_study(run_dirs: Sequence[str | Path], out_dir: str | Path, n: int 
 
 
 def build_error_study(run_dir: str | Path, out_dir: str | Path, n: int = 100, seed: int = 0,
-                      data: str | Path | None = None, overwrite: bool = False) -> dict[str, Path]:
+                      data: str | Path | None = None, overwrite: bool = False, progress: bool = False
+                      ) -> dict[str, Path]:
     """The error-annotation page of one (CRT) run: ``n`` outputs sampled by
     :func:`crt_core.report.error_analysis.error_sheet` with ``seed``; the key is that sheet (with its automatic
-    labels, which the page does not show) plus a ``row_id``."""
+    labels, which the page does not show) plus a ``row_id``. ``progress``: as in :func:`build_mos_study`."""
     run = Path(run_dir)
     run_method(run)
     data_dir = run_data_dir(run, data)
@@ -267,7 +274,7 @@ def build_error_study(run_dir: str | Path, out_dir: str | Path, n: int = 100, se
     out = Path(out_dir)
     _prepare_out(out, overwrite)
     images = render_item_images(scenes, list(sheet["key"]), list(sheet["row_id"]), data_dir,
-                                out / PAGE_DIR / IMAGE_DIR)
+                                out / PAGE_DIR / IMAGE_DIR, progress=progress, what="crt human errors: pictures")
 
     items = [{"row": r.row_id, "item": r.row_id, "image": images[r.row_id], "sentence": r.generated,
               "references": r.references.split(REFERENCE_SEPARATOR)} for r in sheet.itertuples()]
