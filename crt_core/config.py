@@ -120,7 +120,8 @@ class TrainConfig:
     min_evals: int = 0                    # never stop on patience before this many validation points
     seed: int = 0
     device: str = "auto"
-    bf16: bool | str = False              # False | True | "auto" (on where the device has native bf16: CUDA, AMX/AVX512-BF16)
+    bf16: bool | str = False              # False | True | "auto" (CUDA: on; CPU: where crt bench measured a gain,
+    #                                       unmeasured: AMX-BF16 only; crt_core.training.bf16_auto)
     checkpoint_every_steps: int = 200          # last.pt every N optimiser steps (and at the end) ...
     checkpoint_every_minutes: float | None = None   # ... and/or every M minutes of training, whichever comes first
     max_steps: int | None = None          # hard cap on optimiser steps (dry runs and GPU checks; None: no cap)

@@ -14,6 +14,9 @@ The package, one concept a module:
     :mod:`.evaluate`     a finished run's checkpoint on a split
     :mod:`.run_config`   the profile round trip and the fingerprints that resuming compares
     :mod:`.distributed`  devices, DDP (torchrun; gloo on CPU, nccl on GPU) and autocast
+    :mod:`.precision`    what ``train.bf16`` resolves to on a device
+    :mod:`.bf16_auto`    ``train.bf16=auto`` on a CPU: the decision by ``crt bench``'s measurement, and its file
+    :mod:`.cpu_capability`  the CPU's model name and bf16-relevant flags
     :mod:`.tiny`         a seconds-sized in-memory job for tests and benchmarks
 """
 from crt_core.data.vocab import encode_instructions

@@ -25,7 +25,8 @@ What a run does (the paper's section V-A and Table I unless said otherwise):
   greedy sentences over the valid objects: 1-3 says the checkpoint ignores its input) and the seconds it took.
 
 Devices: ``TrainConfig.device="auto"`` picks CUDA when available, else the CPU. ``TrainConfig.bf16`` turns on
-bf16 autocast (:mod:`.precision`: ``"auto"`` = where the device has native bf16; the run records what was used). On the CPU
+bf16 autocast (:mod:`.precision`: ``"auto"`` = on CUDA, and on a CPU where ``crt bench`` measured a gain,
+:mod:`.bf16_auto`; the run records what was used). On the CPU
 ``torch.use_deterministic_algorithms`` is on for the run, which bit-identical resume relies on. Under DDP only
 rank 0 validates and writes files (:mod:`.distributed`).
 """
