@@ -18,6 +18,8 @@
 4. :func:`crt_core.bench.feature_cache.bench_feature_cache`.
 5. ``crt_core.bench.training.bench_training_throughput``: training samples/s per method (CRT, ORT, SAT, ABEN) at
    the default and paper model sizes, fp32 beside bf16 autocast (paper size: a few steps).
+6. :func:`crt_core.bench.bf16_choice.bf16_choice`: the CPU's capability (model, AVX2 / AVX512 / AMX flags) and
+   the default-size bf16/fp32 step ratio of 5., which ``train.bf16=auto`` follows on this CPU model once recorded.
 
 Also ``paper_parameter_count``: the paper-size CRT's trainable parameters for an assumed vocabulary, beside
 the paper's 59M.
@@ -31,6 +33,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from crt_core.bench.bf16_choice import bf16_choice, format_bf16_choice
 from crt_core.bench.feature_cache import bench_backbone_bf16, bench_feature_cache
 from crt_core.bench.timing import best_time, interleaved_times, random_feature_batch
 from crt_core.bench.training import (bench_lstm_fast_path, bench_training_throughput, format_lstm_fast_path,
@@ -175,20 +178,23 @@ def bench_features() -> dict[str, Any]:
     return bench_feature_cache()
 
 
-def run_benchmarks(quick: bool = False, device: str = "cpu", threads: int | None = None) -> dict[str, Any]:
+def run_benchmarks(quick: bool = False, device: str = "cpu", threads: int | None = None,
+                   record_bf16: bool = False) -> dict[str, Any]:
     """All benchmarks in one run. ``quick`` shrinks repeats and sizes for smoke checks (numbers less stable);
-    ``threads`` sets torch's intra-op threads for the run (None: leave torch's default) and is restored after."""
+    ``threads`` sets torch's intra-op threads for the run (None: leave torch's default) and is restored after;
+    ``record_bf16`` saves the CPU's bf16/fp32 measurement for ``train.bf16=auto`` (``crt bench`` does; on a CPU
+    device only)."""
     t0 = time.perf_counter()
     previous_threads = torch.get_num_threads()
     if threads is not None:
         torch.set_num_threads(threads)
     try:
-        return _run_all(quick, device, t0)
+        return _run_all(quick, device, t0, record_bf16)
     finally:
         torch.set_num_threads(previous_threads)
 
 
-def _run_all(quick: bool, device: str, t0: float) -> dict[str, Any]:
+def _run_all(quick: bool, device: str, t0: float, record_bf16: bool = False) -> dict[str, Any]:
     result: dict[str, Any] = {"device": str(device), "torch": torch.__version__,
                               "threads": torch.get_num_threads(), "quick": quick}
     if quick:
@@ -206,6 +212,8 @@ def _run_all(quick: bool, device: str, t0: float) -> dict[str, Any]:
 
     result["training_throughput"] = bench_training_throughput(
         repeats={"default": 1, "paper": 1} if quick else {"default": 5, "paper": 2}, device=device)
+    if torch.device(device).type == "cpu":
+        result["bf16_choice"] = bf16_choice(result["training_throughput"], record=record_bf16)
 
     result["lstm_fast_path"] = bench_lstm_fast_path(repeats=1 if quick else 5, device=device)
     result["total_s"] = time.perf_counter() - t0
@@ -253,5 +261,7 @@ def format_benchmarks(d: dict[str, Any]) -> str:
         lines.extend(format_training_throughput(d["training_throughput"]))
     if "lstm_fast_path" in d:
         lines.extend(format_lstm_fast_path(d["lstm_fast_path"]))
+    if "bf16_choice" in d:
+        lines.extend(format_bf16_choice(d["bf16_choice"]))
     lines.append(f"total {d['total_s']:.1f} s")
     return "\n".join(lines)

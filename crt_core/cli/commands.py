@@ -111,7 +111,7 @@ def cmd_data_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    result = run_benchmarks(quick=args.quick)
+    result = run_benchmarks(quick=args.quick, record_bf16=not args.no_record)
     print(json.dumps(result, indent=1) if args.json else format_benchmarks(result))
     return EXIT_OK
 
@@ -313,6 +313,8 @@ def _add_bench_command(sub: Any) -> None:
     p = sub.add_parser("bench", help="speed benchmarks, measured side by side in one run")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.add_argument("--no-record", action="store_true",
+                   help="do not save the bf16/fp32 measurement that train.bf16=auto follows on this CPU model")
     p.set_defaults(func=cmd_bench)
 
 
