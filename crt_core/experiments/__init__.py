@@ -10,4 +10,5 @@
     :mod:`.generate`         instructions for one image (``crt generate``)
     :mod:`.export`, :mod:`.model_folder`  the shipped model folder (``crt export-model``)
     :mod:`.notebook_params`  the notebooks' profile parameters
+    :mod:`.progress`         progress lines with the time left (the grid, the report's pages, the main job)
 """
