@@ -124,3 +124,25 @@ def test_training_keeps_a_curve_and_resumes_at_the_next_epoch(tmp_path, smoke_da
     assert [c["epoch"] for c in whole["curve"]] == [0, 1, 2] and resumed["curve"][1] == whole["curve"][1]
     assert resumed["curve"][2]["valid_reward"] == pytest.approx(whole["curve"][2]["valid_reward"])
     assert whole["best_epoch"] == max(whole["curve"], key=lambda c: c["valid_reward"])["epoch"]
+
+
+def test_crt_scst_fine_tunes_a_run_and_scores_it_like_one(smoke_crt_run, tmp_path):
+    """``crt scst`` on the session's trained smoke run (copied): RUN/scst/ holds the checkpoint, the curve and a
+    metrics.json with the disambiguation diagnostics; a second call reads it back."""
+    import json
+    import shutil
+
+    from crt_core.cli import main
+
+    run = tmp_path / "run"
+    shutil.copytree(smoke_crt_run, run)
+    assert main(["scst", str(run), "--epochs", "1", "--samples", "2", "--quiet"]) == 0
+    out = run / "scst"
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert {"CIDEr-D", "unique_id_share", "spatial_share_lookalike", "disambiguation_status"} <= set(metrics)
+    assert json.loads((out / "curve.json").read_text())["curve"][-1]["epoch"] == 1
+    assert (out / "best.pt").is_file() and metrics["source_run"].endswith("run")
+    stamp = (out / "metrics.json").stat().st_mtime_ns
+    assert main(["scst", str(run), "--epochs", "1", "--samples", "2", "--quiet"]) == 0
+    assert (out / "metrics.json").stat().st_mtime_ns == stamp                  # finished: read back
+    assert main(["scst", str(tmp_path / "nothing")]) == 2

@@ -1,4 +1,5 @@
-"""``crt train``, ``crt evaluate`` and ``crt grid``: one run, or the experiment grid, from the command line.
+"""``crt train``, ``crt evaluate``, ``crt scst`` and ``crt grid``: one run, its self-critical fine-tuning, or the
+experiment grid, from the command line.
 
 Configuration is a profile plus ``--set section.key=value`` overrides (``--set model.d_model=64``); the
 notebooks and the grid call the same functions (:mod:`crt_core.training`, :mod:`crt_core.experiments.grid`).
@@ -13,8 +14,10 @@ from crt_core.config import ABLATIONS, METHODS, apply_overrides, get_profile
 from crt_core.errors import InputNotFound
 from crt_core.evaluation.units import UNITS
 from crt_core.experiments.grid import RunSpec, grid, parse_shard, run_grid, take_shard
+from crt_core.experiments.scst_runs import SCST_DIR, scst_run
 from crt_core.training import TrainOptions, evaluate_run, train_run
 from crt_core.training.evaluate import metrics_file_name
+from crt_core.training.scst import ScstConfig
 
 
 def _profile(args: argparse.Namespace):
@@ -30,6 +33,17 @@ def cmd_train(args: argparse.Namespace) -> int:
                         options=TrainOptions(progress=not args.quiet, resume=not args.restart, device=args.device))
     print(json.dumps({k: summary[k] for k in ("run_dir", "steps", "best_step", "best_value", "selection_metric")
                       if k in summary}, indent=1))
+    return 0
+
+
+def cmd_scst(args: argparse.Namespace) -> int:
+    run_dir = Path(args.run_dir)
+    listener = args.listener or (str(run_dir / SCST_DIR / "reward_listener.pt") if args.listener_weight > 0 else None)
+    cfg = ScstConfig(epochs=args.epochs, samples=args.samples, lr=args.lr, listener_weight=args.listener_weight,
+                     listener=listener, seed=args.seed)
+    metrics = scst_run(run_dir, cfg, device=args.device, progress=not args.quiet)
+    print(json.dumps({k: metrics.get(k) for k in ("CIDEr-D", "BLEU4", "unique_id_share", "spatial_share_lookalike",
+                                                   "spatial_share_other", "best_epoch", "train_seconds")}, indent=1))
     return 0
 
 
@@ -95,6 +109,21 @@ def add_run_commands(sub) -> None:
                    help="scoring unit: object = one sentence per test object against all its instructions "
                         "(default); instruction = one sample per test instruction, scored against it alone")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("scst", help="fine-tune a finished run with self-critical training (ours, not the "
+                                    "paper's); writes RUN/scst/")
+    p.add_argument("run_dir", help="a finished run folder (results/runs/<run-id>) with best.pt")
+    p.add_argument("--epochs", type=int, default=ScstConfig.epochs)
+    p.add_argument("--samples", type=int, default=ScstConfig.samples, help="sampled sentences per object")
+    p.add_argument("--lr", type=float, default=ScstConfig.lr)
+    p.add_argument("--listener-weight", type=float, default=ScstConfig.listener_weight,
+                   help="lambda of the listener's probability of the true target in the reward (0: CIDEr-D only)")
+    p.add_argument("--listener", default=None, help="reward listener checkpoint (trained on train if missing; "
+                                                    "default RUN/scst/reward_listener.pt)")
+    p.add_argument("--seed", type=int, default=ScstConfig.seed)
+    p.add_argument("--device", default=None)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_scst)
 
     p = sub.add_parser("grid", help="the experiment grid (method × condition × seed); finished runs are skipped")
     _common(p)

@@ -1,0 +1,107 @@
+"""A finished cross-entropy run fine-tuned by self-critical training, scored like a run (ours, not the paper's).
+
+``crt scst RUN`` (:func:`scst_run`) reads ``RUN/best.pt``, trains with :func:`crt_core.training.scst.scst_train`
+and writes ``RUN/scst/``: ``best.pt`` (the best epoch by valid reward, with the run's config and the
+:class:`~crt_core.training.scst.ScstConfig`), ``last.pt`` (resume), ``curve.json``, ``predictions.jsonl`` and
+``metrics.json`` (every metric of a run, the target checks, unique identification and the disambiguation
+diagnostics, from :func:`crt_core.experiments.grid.output_scores`). The run's own files are not touched.
+
+With ``listener_weight`` > 0 the reward adds the reranking listener's probability of the true target
+(:func:`crt_core.training.listener.train_rerank_listener`: train split only, its own seed; never the evaluation
+listener). ``RUN/scst/metrics.json`` is written last: its presence marks the fine-tuning finished.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from crt_core.data.splits import references_of
+from crt_core.data.vocab import tokenize
+from crt_core.evaluation.cider_reward import CiderReward
+from crt_core.evaluation.metrics import Scorer
+from crt_core.evaluation.predictions import write_predictions
+from crt_core.experiments.grid import output_scores
+from crt_core.paths import atomic_write_text, display_path, sha256_file
+from crt_core.training.checkpoint import CheckpointError, save_checkpoint
+from crt_core.training.distributed import resolve_device
+from crt_core.training.evaluate import evaluate_run, load_run_model
+from crt_core.training.feeder import prepare_run_data
+from crt_core.training.listener import load_rerank_listener, train_rerank_listener
+from crt_core.training.scst import ScstConfig, ScstReward, scst_train
+
+SCST_DIR = "scst"
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=True, default=str))
+
+
+def reward_listener(cfg: ScstConfig, data: Any, out_dir: Path, progress: bool) -> tuple[Any, dict[str, Any] | None]:
+    """The reward listener of ``cfg`` (loaded from ``cfg.listener``, trained there on the train split when the
+    file is missing), or (None, None) without a listener term."""
+    if cfg.listener_weight <= 0:
+        return None, None
+    path = Path(cfg.listener)
+    if path.is_file():
+        return load_rerank_listener(path, data.vocab)
+    return train_rerank_listener(data, out_path=path, progress=progress)
+
+
+def scst_run(run_dir: str | Path, cfg: ScstConfig | None = None, data: Any = None, device: str | None = None,
+             scorer: Scorer | None = None, progress: bool = True) -> dict[str, Any]:
+    """Fine-tune ``run_dir``'s best checkpoint with SCST and score the result on the test split (module
+    docstring); a finished fine-tuning of the same config is read back."""
+    run_dir = Path(run_dir)
+    cfg = cfg or ScstConfig()
+    out = run_dir / SCST_DIR
+    source = run_dir / "best.pt"
+    if not source.is_file():
+        raise CheckpointError(f"{display_path(source)}: no checkpoint to fine-tune (train the run first)")
+    identity = {"scst": dataclasses.asdict(cfg), "source_sha256": sha256_file(source)}
+    done = out / "metrics.json"
+    if done.is_file():
+        previous = json.loads(done.read_text(encoding="utf-8"))
+        if previous.get("scst_identity") == json.loads(json.dumps(identity)):
+            return previous
+    out.mkdir(parents=True, exist_ok=True)
+    dev = resolve_device(device or "auto")
+    model, profile, _ = load_run_model(source, device=dev)
+    data = data if data is not None else prepare_run_data(profile, device=str(dev), progress=progress)
+    train_refs = references_of(data.train)
+    listener, listener_meta = reward_listener(cfg, data, out, progress)
+    reward = ScstReward(CiderReward({k: [tokenize(r) for r in v] for k, v in train_refs.items()}),
+                        {**train_refs, **references_of(data.valid)}, listener, data.store, data.vocab,
+                        cfg.listener_weight)
+    torch.manual_seed(cfg.seed)
+    t0 = time.perf_counter()
+    result = scst_train(model, data, cfg, reward, dev, last_path=out / "last.pt", run_config=profile.to_dict(),
+                        progress=progress)
+    train_s = time.perf_counter() - t0
+    model.load_state_dict(result["best_state"])
+    save_checkpoint(out / "best.pt", {"config": profile.to_dict(), "model": model.state_dict(),
+                                      "scst": dataclasses.asdict(cfg), "step": result["curve"][-1]["steps"],
+                                      "selection_metric": "valid_reward", "best_epoch": result["best_epoch"]})
+    _write_json(out / "curve.json", {"curve": result["curve"], "best_epoch": result["best_epoch"]})
+    own_scorer = scorer is None
+    scorer = scorer or Scorer()
+    try:
+        t1 = time.perf_counter()
+        ev = evaluate_run(out, "test", data=data, score_fn=scorer.score, write=False, device=str(dev))
+        write_predictions(out / "predictions.jsonl", ev["predictions"], data.test)
+        metrics = dict(ev["metrics"], unit="object", samples=ev["samples"])
+        metrics.update(output_scores(ev["predictions"], data.test, scorer))
+    finally:
+        if own_scorer:
+            scorer.close()
+    metrics.update({"spice_status": ev["spice_status"], "selection_metric": "valid_reward",
+                    "best_epoch": result["best_epoch"], "train_seconds": round(train_s, 2),
+                    "eval_seconds": round(time.perf_counter() - t1, 2), "decode": ev["decode"],
+                    "source_run": display_path(run_dir), "reward_listener": listener_meta,
+                    "scst_identity": identity})
+    _write_json(done, metrics)          # written last: its presence marks the fine-tuning finished
+    return metrics
