@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from crt_core.data.records import BBox, Scene, SceneObject
-from crt_core.evaluation.disambiguation import disambiguation_scores
+from crt_core.evaluation.disambiguation import disambiguation_scores, spatial_lookalike_references
 from crt_core.evaluation.identification import describes_target, spatial_expression_kinds
 
 
@@ -75,3 +75,17 @@ def test_without_metadata_or_look_alikes_nothing_is_guessed(scene):
     assert out["spatial_ratio"] is None and out["disambiguation_status"] == "n/a: no look-alike targets"
     with pytest.raises(KeyError, match="9.png#0"):
         disambiguation_scores({"9.png#0": "x"}, [scene])
+
+
+def test_the_spatial_references_of_look_alike_targets(scene):
+    scene.objects[0].instructions[:] = ["move the left red can to the top right box",
+                                        "move the red can to the top right box"]
+    scene.objects[1].instructions[:] = ["move the red can next to the yellow bottle to the top right box"]
+    scene.objects[2].instructions[:] = ["move the yellow bottle next to the red can to the top right box"]
+    got = [(i, text) for _, i, text in spatial_lookalike_references([scene])]
+    assert got == [(0, "move the left red can to the top right box"),
+                   (1, "move the red can next to the yellow bottle to the top right box")]   # not 2: unique
+    from crt_core.experiments.listener_runs import spatial_lookalike_examples
+
+    ex = spatial_lookalike_examples([scene])
+    assert [(e.target, e.dest) for e in ex] == [(0, "tr"), (1, "tr")]

@@ -39,6 +39,25 @@ from crt_core.evaluation.target_check import synthetic_meta
 KINDS = ("source bin", "position", "neighbour")
 
 
+def is_spatial(sentence: str, metas: Sequence[Mapping[str, Any]]) -> bool:
+    """Whether a sentence carries a spatial expression for its target, by the rule of the module docstring."""
+    return bool(spatial_expression_kinds(sentence, metas)) or has_spatial_expression(sentence)
+
+
+def spatial_lookalike_references(scenes: Sequence[Scene]) -> list[tuple[Scene, int, str]]:
+    """(scene, object index, instruction) for every reference of a look-alike target that carries a spatial
+    expression: the sentences a listener must resolve to reward identification."""
+    out = []
+    for scene in scenes:
+        metas = [synthetic_meta(o.extra) for o in scene.objects]
+        if any(m is None for m in metas):
+            continue
+        for i, obj in enumerate(scene.objects):
+            if metas[i].get("ambiguous"):
+                out += [(scene, i, text) for text in obj.instructions if is_spatial(text, metas)]
+    return out
+
+
 def _kind_key(kind: str) -> str:
     return "spatial_kind_" + kind.replace(" ", "_")
 
@@ -66,7 +85,7 @@ def disambiguation_scores(predictions: Mapping[str, str], scenes: Sequence[Scene
                     "disambiguation_status": "n/a: the scenes carry no synthetic metadata"}
         look = bool(metas[i].get("ambiguous"))
         used = spatial_expression_kinds(sentence, metas)
-        spatial[look].append(bool(used) or has_spatial_expression(sentence))
+        spatial[look].append(is_spatial(sentence, metas))
         if used:
             true_flags.append(not false_spatial_expressions(sentence, metas, [o.bbox for o in scene.objects], i))
         if look:

@@ -13,6 +13,7 @@ from typing import Any
 import pandas as pd
 
 from crt_core.config import get_profile
+from crt_core.evaluation.disambiguation import spatial_lookalike_references
 from crt_core.evaluation.object_scores import predictions_sha256
 from crt_core.evaluation.predictions import load_predictions
 from crt_core.experiments.results import aggregate, load_results
@@ -52,7 +53,8 @@ def load_or_train_listener(profile: Any, data: Any = None, cfg: ListenerConfig |
     ckpt_path, report_path = out / "listener.pt", out / "report.json"
     if ckpt_path.is_file() and report_path.is_file():
         report = json.loads(report_path.read_text(encoding="utf-8"))
-        if report.get("config") == asdict(cfg) and report.get("vocab_sha") == vocab_hash(data.vocab):
+        saved = {**asdict(ListenerConfig()), **(report.get("config") or {})}   # fields added later: defaults
+        if saved == asdict(cfg) and report.get("vocab_sha") == vocab_hash(data.vocab):
             try:
                 return load_listener(ckpt_path, data.vocab), report
             except CheckpointError:
@@ -73,6 +75,14 @@ def load_or_train_listener(profile: Any, data: Any = None, cfg: ListenerConfig |
     save_listener(ckpt_path, listener, data.vocab, {"report": "report.json"})
     atomic_write_text(report_path, json.dumps(report, indent=1, sort_keys=True))
     return listener, report
+
+
+def spatial_lookalike_examples(scenes: Any) -> list[ListenerExample]:
+    """Listener examples of the references of look-alike targets that carry a spatial expression
+    (:func:`crt_core.evaluation.disambiguation.spatial_lookalike_references`): a reward listener must pick their
+    target far more often than a listener that cannot tell where objects are."""
+    return [ListenerExample(scene.image_file, i, scene.objects[i].dest_box, text)
+            for scene, i, text in spatial_lookalike_references(scenes)]
 
 
 def score_run_with_listener(run_dir: str | Path, listener: Listener, data: Any) -> dict[str, Any]:

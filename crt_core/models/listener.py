@@ -5,7 +5,8 @@ Small on purpose (d = 128 by default):
 
 - instruction: word embeddings → bidirectional GRU → masked mean over the words → s (B, d);
 - objects: x_V (the pooled crop) and x_G (normalised xyxy) projected and summed, then one Transformer encoder
-  layer over the scene's objects (so "the one next to the yellow bottle" can be resolved) → o (B, N, d); bins
+  layer over the scene's objects (so "the one next to the yellow bottle" can be resolved) → o (B, N, d)
+  (``object_boxes=False`` leaves x_G out: a control that cannot know where an object is); bins
   likewise from the four bin crops and boxes → b (B, 4, d), no relation layer;
 - scores: logit_i = w·tanh(W [o_i; s; o_i ⊙ s]) for the target (masked at padding) and a separate head of the same
   form for the destination.
@@ -34,6 +35,7 @@ class ListenerConfig:
     lr: float = 1e-3
     seed: int = 0
     num_threads: int | None = 1   # torch threads while training; 1 is ~10x faster than 2 on a busy 2-core CPU
+    object_boxes: bool = True     # False: the objects' x_G is not an input (a listener that cannot tell where)
 
 
 class PairScorer(nn.Module):
@@ -57,7 +59,7 @@ class Listener(nn.Module):
         self.embed = nn.Embedding(vocab_size, d, padding_idx=PAD_ID)
         self.gru = nn.GRU(d, d // 2, batch_first=True, bidirectional=True)
         self.obj_visual = nn.Linear(feat_dim, d)
-        self.obj_geo = nn.Sequential(nn.Linear(4, d), nn.ReLU(), nn.Linear(d, d))
+        self.obj_geo = nn.Sequential(nn.Linear(4, d), nn.ReLU(), nn.Linear(d, d)) if cfg.object_boxes else None
         self.bin_visual = nn.Linear(feat_dim, d)
         self.bin_geo = nn.Sequential(nn.Linear(4, d), nn.ReLU(), nn.Linear(d, d))
         self.relate = nn.TransformerEncoderLayer(d, cfg.n_heads, cfg.d_ff, cfg.dropout, batch_first=True)
@@ -76,7 +78,9 @@ class Listener(nn.Module):
         """tokens (B, L), obj_feats (B, N, D), obj_boxes (B, N, 4), obj_mask (B, N) bool (True = real),
         bin_feats (B, 4, D), bin_boxes (B, 4, 4) → target logits (B, N) (-inf at padding), dest logits (B, 4)."""
         s = self.encode_sentence(tokens)                                 # (B, d)
-        o = self.obj_visual(obj_feats) + self.obj_geo(obj_boxes)         # (B, N, d)
+        o = self.obj_visual(obj_feats)                                   # (B, N, d)
+        if self.obj_geo is not None:
+            o = o + self.obj_geo(obj_boxes)
         o = self.relate(o, src_key_padding_mask=~obj_mask)               # (B, N, d)
         b = self.bin_visual(bin_feats) + self.bin_geo(bin_boxes)         # (B, 4, d)
         target = self.target_head(o, s).masked_fill(~obj_mask, float("-inf"))
