@@ -153,3 +153,25 @@ def test_augmentation_experiment_arms_and_forked_workers_give_the_same_rows(data
     assert effect["test target accuracy difference"] == 0.0          # the same data: the same listeners
     with pytest.raises(ValueError, match="name the arm"):
         augmentation_effect(one)
+
+
+def test_word_attention_gives_each_object_its_own_reading_and_the_box_free_control_ignores_position():
+    import torch
+
+    from crt_core.models.listener import Listener, ListenerConfig
+
+    torch.manual_seed(0)
+    tokens = torch.tensor([[4, 5, 6, 7, 0]])
+    feats, boxes = torch.randn(1, 3, 8), torch.rand(1, 3, 4)
+    mask = torch.tensor([[True, True, False]])
+    bins, bin_boxes = torch.randn(1, 4, 8), torch.rand(1, 4, 4)
+    net = Listener(10, 8, ListenerConfig(d_model=16, n_heads=2, d_ff=32, dropout=0.0, word_attention=True)).eval()
+    target, dest = net(tokens, feats, boxes, mask, bins, bin_boxes)
+    assert target.shape == (1, 3) and dest.shape == (1, 4) and torch.isinf(target[0, 2])
+    h, words = net.encode_words(tokens)
+    per_object = net.object_sentences(torch.randn(1, 3, 16), h, words)             # (1, 3, 16)
+    assert per_object.shape == (1, 3, 16) and not torch.allclose(per_object[0, 0], per_object[0, 1])
+    blind = Listener(10, 8, ListenerConfig(d_model=16, n_heads=2, d_ff=32, dropout=0.0, object_boxes=False)).eval()
+    with torch.no_grad():
+        assert torch.equal(blind(tokens, feats, boxes, mask, bins, bin_boxes)[0],
+                           blind(tokens, feats, torch.rand(1, 3, 4), mask, bins, bin_boxes)[0])

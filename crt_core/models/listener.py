@@ -9,7 +9,8 @@ Small on purpose (d = 128 by default):
   (``object_boxes=False`` leaves x_G out: a control that cannot know where an object is); bins
   likewise from the four bin crops and boxes → b (B, 4, d), no relation layer;
 - scores: logit_i = w·tanh(W [o_i; s; o_i ⊙ s]) for the target (masked at padding) and a separate head of the same
-  form for the destination.
+  form for the destination. With ``word_attention`` each object reads the sentence its own way: s_i is the
+  attention of o_i over the word states, so a word like "left" can count for one candidate and not another.
 
 Its training and loading are in :mod:`crt_core.training.listener`, its input batch in
 :mod:`crt_core.features.listener_batch`.
@@ -36,6 +37,7 @@ class ListenerConfig:
     seed: int = 0
     num_threads: int | None = 1   # torch threads while training; 1 is ~10x faster than 2 on a busy 2-core CPU
     object_boxes: bool = True     # False: the objects' x_G is not an input (a listener that cannot tell where)
+    word_attention: bool = False  # True: each object attends over the words (its own sentence vector)
 
 
 class PairScorer(nn.Module):
@@ -47,7 +49,9 @@ class PairScorer(nn.Module):
         self.out = nn.Linear(d, 1)
 
     def forward(self, cand: Tensor, s: Tensor) -> Tensor:
-        s = s[:, None].expand_as(cand)                                   # (B, N, d)
+        """cand (B, N, d), s (B, d) (one sentence vector) or (B, N, d) (one per candidate) → logits (B, N)."""
+        if s.dim() == 2:
+            s = s[:, None].expand_as(cand)                               # (B, N, d)
         return self.out(torch.tanh(self.hidden(torch.cat([cand, s, cand * s], dim=-1))))[..., 0]  # (B, N)
 
 
@@ -65,23 +69,39 @@ class Listener(nn.Module):
         self.relate = nn.TransformerEncoderLayer(d, cfg.n_heads, cfg.d_ff, cfg.dropout, batch_first=True)
         self.drop = nn.Dropout(cfg.dropout)
         self.target_head = PairScorer(d)
+        self.word_query = nn.Linear(d, d) if cfg.word_attention else None
         self.dest_head = PairScorer(d)
+
+    def encode_words(self, tokens: Tensor) -> tuple[Tensor, Tensor]:
+        """tokens (B, L) → BiGRU states h (B, L, d) and the word mask (B, L) bool."""
+        h, _ = self.gru(self.drop(self.embed(tokens)))                   # (B, L, d)
+        return h, tokens != PAD_ID
 
     def encode_sentence(self, tokens: Tensor) -> Tensor:
         """tokens (B, L) → s (B, d): masked mean of the BiGRU states."""
-        mask = (tokens != PAD_ID).float()                                # (B, L)
-        h, _ = self.gru(self.drop(self.embed(tokens)))                   # (B, L, d)
-        return (h * mask[..., None]).sum(1) / mask.sum(1, keepdim=True).clamp(min=1.0)
+        h, mask = self.encode_words(tokens)
+        m = mask.float()
+        return (h * m[..., None]).sum(1) / m.sum(1, keepdim=True).clamp(min=1.0)
+
+    def object_sentences(self, o: Tensor, h: Tensor, mask: Tensor) -> Tensor:
+        """Each object's own reading of the sentence: attention of o (B, N, d) over the words h (B, L, d) →
+        (B, N, d), so "the left one" can weigh differently for each candidate."""
+        scores = torch.einsum("bnd,bld->bnl", self.word_query(o), h) / h.shape[-1] ** 0.5      # (B, N, L)
+        scores = scores.masked_fill(~mask[:, None, :], float("-inf"))
+        return torch.softmax(scores, dim=-1) @ h
 
     def forward(self, tokens: Tensor, obj_feats: Tensor, obj_boxes: Tensor, obj_mask: Tensor, bin_feats: Tensor,
                 bin_boxes: Tensor) -> tuple[Tensor, Tensor]:
         """tokens (B, L), obj_feats (B, N, D), obj_boxes (B, N, 4), obj_mask (B, N) bool (True = real),
         bin_feats (B, 4, D), bin_boxes (B, 4, 4) → target logits (B, N) (-inf at padding), dest logits (B, 4)."""
-        s = self.encode_sentence(tokens)                                 # (B, d)
+        h, words = self.encode_words(tokens)                            # (B, L, d), (B, L)
+        m = words.float()
+        s = (h * m[..., None]).sum(1) / m.sum(1, keepdim=True).clamp(min=1.0)   # (B, d)
         o = self.obj_visual(obj_feats)                                   # (B, N, d)
         if self.obj_geo is not None:
             o = o + self.obj_geo(obj_boxes)
         o = self.relate(o, src_key_padding_mask=~obj_mask)               # (B, N, d)
         b = self.bin_visual(bin_feats) + self.bin_geo(bin_boxes)         # (B, 4, d)
-        target = self.target_head(o, s).masked_fill(~obj_mask, float("-inf"))
+        per_object = self.object_sentences(o, h, words) if self.word_query is not None else s
+        target = self.target_head(o, per_object).masked_fill(~obj_mask, float("-inf"))
         return target, self.dest_head(b, s)
