@@ -89,3 +89,22 @@ def test_the_spatial_references_of_look_alike_targets(scene):
 
     ex = spatial_lookalike_examples([scene])
     assert [(e.target, e.dest) for e in ex] == [(0, "tr"), (1, "tr")]
+
+
+def test_the_table_shows_each_condition_and_says_when_a_run_predates_the_check():
+    import pandas as pd
+
+    from crt_core.report.table_disambiguation import PREDATES, table_disambiguation
+
+    df = pd.DataFrame([
+        {"method": "crt", "condition": "g", "seed": s, "unique_id_share": u, "unique_id_reference_share": 71.0,
+         "spatial_share_lookalike": sl, "spatial_share_other": 1.0, "spatial_true_share": 80.0,
+         "description_fits_lookalike": 50.0} for s, u, sl in ((0, 30.0, 40.0), (1, 40.0, 50.0))]
+        + [{"method": "sat", "condition": "g", "seed": 0, "unique_id_share": 0.0}])
+    frame = table_disambiguation(df, {}).frame()
+    crt = frame[frame["method"] == "CRT"].iloc[0]
+    assert crt["unique id. (look-alikes)"] == "35.0 ± 7.1" and crt["spatial (look-alikes)"] == "45.0 ± 7.1"
+    assert crt["seeds"] == "2"
+    sat = frame[frame["method"] == "SAT"].iloc[0]
+    assert sat["spatial (look-alikes)"] == PREDATES and sat["unique id. (look-alikes)"] == "0.0 (n=1)"
+    assert frame.iloc[-1]["method"] == "test references" and frame.iloc[-1]["unique id. (look-alikes)"] == "71.0"

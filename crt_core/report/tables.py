@@ -14,6 +14,8 @@ aggregated by :func:`crt_core.experiments.results.aggregate`: mean ± sample std
 - ``claims``: every ordering the paper claims, with a paired image-bootstrap interval and a verdict
   (:mod:`.claims`); for the ``default`` profile the README's results paragraph is rewritten from it
   (:mod:`.readme_results`);
+- ``table_disambiguation`` (ours): per method and condition, unique identification of look-alike targets and how
+  (spatial shares for look-alikes and others, true expressions, fitting descriptions; :mod:`.table_disambiguation`);
 - ``table_mos``: the mean opinion score (reference / ABEN / CRT), "not collected" until real ratings exist;
 - ``table_errors``: the error analysis (STE, MTE, DE, SE, O) from the annotation sheet.
 
@@ -45,6 +47,7 @@ from crt_core.report.paper_numbers import (PAPER_ERROR_TOTALS, PAPER_ERRORS, PAP
                                            PAPER_TABLE_II)
 from crt_core.report.provenance import collect_provenance
 from crt_core.report.readme_results import methods_summary, results_paragraph, update_readme
+from crt_core.report.table_disambiguation import table_disambiguation
 from crt_core.report.table_format import (MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
                                           paper_cell, to_latex, to_markdown)
 from crt_core.report.tables_methods import (METHOD_NAMES, METHOD_ORDER, drop_stale_listener, lookup, per_seed_table,
@@ -234,6 +237,7 @@ def build_tables(results_dir: str | Path, profile: str = "default", error_sheet:
               per_seed_table(df, prov, "table2_methods_per_seed"),
               table_ablations(df, prov, paths["listener_report"], rerank),
               per_seed_table(df, prov, "table3_ablations_per_seed"),
+              table_disambiguation(df, prov),
               table_mos(prov, ratings, key), table_errors(prov, sheet)]
     if claims:
         n_boot = n_boot or N_BOOT
