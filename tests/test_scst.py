@@ -146,3 +146,13 @@ def test_crt_scst_fine_tunes_a_run_and_scores_it_like_one(smoke_crt_run, tmp_pat
     assert main(["scst", str(run), "--epochs", "1", "--samples", "2", "--quiet"]) == 0
     assert (out / "metrics.json").stat().st_mtime_ns == stamp                  # finished: read back
     assert main(["scst", str(tmp_path / "nothing")]) == 2
+
+
+def test_a_reward_listener_must_be_train_only_and_not_the_evaluation_listener(tmp_path):
+    from crt_core.experiments.scst_runs import check_reward_listener
+
+    check_reward_listener({"splits_seen": ["train"], "seed": 1}, tmp_path / "r.pt")
+    with pytest.raises(ValueError, match=r"r.pt: field 'meta.splits_seen'"):
+        check_reward_listener({"splits_seen": ["train", "valid"], "seed": 1}, tmp_path / "r.pt")
+    with pytest.raises(ValueError, match=r"field 'meta.seed': 0 is the evaluation listener's seed"):
+        check_reward_listener({"splits_seen": ["train"], "seed": 0}, tmp_path / "r.pt")

@@ -26,6 +26,7 @@ from crt_core.evaluation.cider_reward import CiderReward
 from crt_core.evaluation.metrics import Scorer
 from crt_core.evaluation.predictions import write_predictions
 from crt_core.experiments.grid import output_scores
+from crt_core.models.listener import ListenerConfig
 from crt_core.paths import atomic_write_text, display_path, sha256_file
 from crt_core.training.checkpoint import CheckpointError, save_checkpoint
 from crt_core.training.distributed import resolve_device
@@ -47,9 +48,21 @@ def reward_listener(cfg: ScstConfig, data: Any, out_dir: Path, progress: bool) -
     if cfg.listener_weight <= 0:
         return None, None
     path = Path(cfg.listener)
-    if path.is_file():
-        return load_rerank_listener(path, data.vocab)
-    return train_rerank_listener(data, out_path=path, progress=progress)
+    listener, meta = (load_rerank_listener(path, data.vocab) if path.is_file()
+                      else train_rerank_listener(data, out_path=path, progress=progress))
+    check_reward_listener(meta, path)
+    return listener, meta
+
+
+def check_reward_listener(meta: dict[str, Any], path: Path) -> None:
+    """The reward listener must have seen the train split only and must not be the evaluation listener (its
+    seed differs from :class:`~crt_core.models.listener.ListenerConfig`'s default, the evaluation listener's)."""
+    if meta.get("splits_seen") != ["train"]:
+        raise ValueError(f"{path}: field 'meta.splits_seen': the reward listener saw {meta.get('splits_seen')}, "
+                         "not only the train split")
+    if meta.get("seed") is None or meta.get("seed") == ListenerConfig().seed:
+        raise ValueError(f"{path}: field 'meta.seed': {meta.get('seed')} is the evaluation listener's seed; a "
+                         "reward listener needs its own")
 
 
 def scst_run(run_dir: str | Path, cfg: ScstConfig | None = None, data: Any = None, device: str | None = None,
