@@ -156,3 +156,14 @@ def test_a_reward_listener_must_be_train_only_and_not_the_evaluation_listener(tm
         check_reward_listener({"splits_seen": ["train", "valid"], "seed": 1}, tmp_path / "r.pt")
     with pytest.raises(ValueError, match=r"field 'meta.seed': 0 is the evaluation listener's seed"):
         check_reward_listener({"splits_seen": ["train"], "seed": 0}, tmp_path / "r.pt")
+
+
+def test_the_leave_one_out_baseline_gives_zero_mean_advantages_per_object():
+    from crt_core.training.scst import leave_one_out_baseline
+
+    reward = torch.tensor([[1.0, 2.0, 3.0], [0.0, 0.0, 3.0]])
+    base = leave_one_out_baseline(reward)
+    assert base.tolist() == [[2.5, 2.0, 1.5], [1.5, 1.5, 0.0]]
+    assert torch.allclose((reward - base).sum(dim=1), torch.zeros(2))
+    with pytest.raises(ValueError, match="baseline"):
+        ScstConfig(baseline="mean", samples=1)

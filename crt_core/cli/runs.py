@@ -40,7 +40,7 @@ def cmd_scst(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir)
     listener = args.listener or (str(run_dir / SCST_DIR / "reward_listener.pt") if args.listener_weight > 0 else None)
     cfg = ScstConfig(epochs=args.epochs, samples=args.samples, lr=args.lr, listener_weight=args.listener_weight,
-                     listener=listener, seed=args.seed)
+                     listener=listener, seed=args.seed, baseline=args.baseline)
     metrics = scst_run(run_dir, cfg, device=args.device, progress=not args.quiet)
     print(json.dumps({k: metrics.get(k) for k in ("CIDEr-D", "BLEU4", "unique_id_share", "spatial_share_lookalike",
                                                    "spatial_share_other", "best_epoch", "train_seconds")}, indent=1))
@@ -120,6 +120,8 @@ def add_run_commands(sub) -> None:
                    help="lambda of the listener's probability of the true target in the reward (0: CIDEr-D only)")
     p.add_argument("--listener", default=None, help="reward listener checkpoint (trained on train if missing; "
                                                     "default RUN/scst/reward_listener.pt)")
+    p.add_argument("--baseline", choices=("greedy", "mean"), default=ScstConfig.baseline,
+                   help="greedy: the greedy sentence's reward (Rennie et al.); mean: the other samples' mean (Luo 2020)")
     p.add_argument("--seed", type=int, default=ScstConfig.seed)
     p.add_argument("--device", default=None)
     p.add_argument("--quiet", action="store_true")

@@ -7,7 +7,11 @@ minimise
 
     L(θ) = − 1/(B·K) Σ_b Σ_k (r(w^{b,k}) − r(ŵ^b)) · log p_θ(w^{b,k} | x_b)          (:func:`scst_loss`)
 
-so that samples better than the model's own greedy output become more likely and worse ones less. The reward
+so that samples better than the model's own greedy output become more likely and worse ones less
+(``baseline="greedy"``). ``baseline="mean"`` uses instead, for each sample, the mean reward of the object's other
+K − 1 samples (Luo 2020): on the default profile the greedy baseline collapsed the model within one epoch (valid
+reward 0.95 → 0.09; samples at temperature 1 score far below the greedy sentence, so nearly every advantage is
+negative), which is why the option exists. The reward
 (:class:`ScstReward`) is
 
     r(w) = CIDEr-D(w; references) + λ · p_listener(target | w, scene)
@@ -56,8 +60,12 @@ class ScstConfig:
     max_len: int = MAX_LEN
     seed: int = 0
     listener: str | None = None      # the reward listener's checkpoint (train split only)
+    baseline: str = "greedy"         # "greedy" (Rennie et al.) | "mean": the mean reward of the other samples
 
     def __post_init__(self) -> None:
+        if self.baseline not in ("greedy", "mean") or (self.baseline == "mean" and self.samples < 2):
+            raise ValueError(f"scst: baseline must be 'greedy' or 'mean' (the latter needs samples >= 2), got "
+                             f"{self.baseline!r} with {self.samples} sample(s)")
         if self.samples < 1 or self.epochs < 0 or self.batch_size < 1:
             raise ValueError(f"scst: samples ({self.samples}) and batch_size ({self.batch_size}) must be >= 1 and "
                              f"epochs ({self.epochs}) >= 0")
@@ -81,8 +89,11 @@ def sequence_logprob(model: CaptionModel, batch: FeatureBatch, tokens: Tensor) -
 
 
 def scst_loss(logprob: Tensor, reward: Tensor, baseline: Tensor) -> Tensor:
-    """The self-critical loss: logprob, reward (B, K), baseline (B,) (the greedy sentence's reward) → scalar."""
-    advantage = (reward - baseline[:, None]).detach()                                  # (B, K)
+    """The self-critical loss: logprob, reward (B, K), baseline (B,) (the greedy sentence's reward) or (B, K)
+    (one per sample) → scalar."""
+    if baseline.dim() == 1:
+        baseline = baseline[:, None]
+    advantage = (reward - baseline).detach()                                           # (B, K)
     return -(advantage * logprob).mean()
 
 
@@ -122,6 +133,13 @@ class ScstReward:
         return reward
 
 
+def leave_one_out_baseline(reward: Tensor) -> Tensor:
+    """(B, K) → (B, K): for each sample, the mean reward of the object's other K − 1 samples (the baseline of
+    Luo 2020, "A better variant of self-critical sequence training"; zero-mean advantages per object)."""
+    k = reward.shape[1]
+    return (reward.sum(dim=1, keepdim=True) - reward) / (k - 1)
+
+
 def scst_step(model: CaptionModel, batch: FeatureBatch, keys: Sequence[str], queries: Sequence[Query],
               vocab: Vocabulary, reward: ScstReward, cfg: ScstConfig, generator: torch.Generator
               ) -> tuple[Tensor, dict[str, float]]:
@@ -138,7 +156,8 @@ def scst_step(model: CaptionModel, batch: FeatureBatch, keys: Sequence[str], que
     r_sample = reward(rep_keys, rep_queries, sample_text).view(b, k)                   # (B, K)
     r_greedy = reward(keys, queries, greedy_text)                                      # (B,)
     logprob = sequence_logprob(model, repeat_rows(batch, k), samples).view(b, k)       # (B, K)
-    loss = scst_loss(logprob, r_sample.to(logprob.device), r_greedy.to(logprob.device))
+    baseline = r_greedy if cfg.baseline == "greedy" else leave_one_out_baseline(r_sample)
+    loss = scst_loss(logprob, r_sample.to(logprob.device), baseline.to(logprob.device))
     return loss, {"reward_sample": float(r_sample.mean()), "reward_greedy": float(r_greedy.mean())}
 
 
