@@ -175,3 +175,22 @@ def test_word_attention_gives_each_object_its_own_reading_and_the_box_free_contr
     with torch.no_grad():
         assert torch.equal(blind(tokens, feats, boxes, mask, bins, bin_boxes)[0],
                            blind(tokens, feats, torch.rand(1, 3, 4), mask, bins, bin_boxes)[0])
+
+
+def test_lookalike_offsets_say_which_side_the_look_alike_is_on():
+    import torch
+
+    from crt_core.models.listener import Listener, ListenerConfig, lookalike_offsets
+
+    feats = torch.tensor([[[1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]])      # 0 and 1 look alike; 3 pads
+    boxes = torch.tensor([[[0.1, 0.1, 0.2, 0.2], [0.5, 0.1, 0.6, 0.2], [0.3, 0.5, 0.4, 0.6], [0.0, 0.0, 0.0, 0.0]]])
+    mask = torch.tensor([[True, True, True, False]])
+    out = lookalike_offsets(feats, boxes, mask)                                   # (1, 4, 3)
+    assert out.shape == (1, 4, 3) and torch.isfinite(out).all()
+    assert out[0, 0, 0] > 0.39 and out[0, 1, 0] < -0.39                           # right of 0, left of 1
+    assert abs(float(out[0, 0, 1])) < 1e-6 and float(out[0, 0, 2]) == 1.0        # same row; identical crops
+    lonely = lookalike_offsets(feats[:, :1], boxes[:, :1], mask[:, :1])
+    assert torch.equal(lonely, torch.tensor([[[0.0, 0.0, -1.0]]]))               # no other object: nothing
+    net = Listener(10, 2, ListenerConfig(d_model=16, n_heads=2, d_ff=32, dropout=0.0, lookalike_offsets=True))
+    target, _ = net.eval()(torch.tensor([[4, 5, 0]]), feats, boxes, mask, torch.randn(1, 4, 2), torch.rand(1, 4, 4))
+    assert target.shape == (1, 4) and torch.isinf(target[0, 3])

@@ -6,7 +6,8 @@ Small on purpose (d = 128 by default):
 - instruction: word embeddings → bidirectional GRU → masked mean over the words → s (B, d);
 - objects: x_V (the pooled crop) and x_G (normalised xyxy) projected and summed, then one Transformer encoder
   layer over the scene's objects (so "the one next to the yellow bottle" can be resolved) → o (B, N, d)
-  (``object_boxes=False`` leaves x_G out: a control that cannot know where an object is); bins
+  (``object_boxes=False`` leaves x_G out: a control that cannot know where an object is;
+  ``lookalike_offsets=True`` adds where the object's look-alikes lie, :func:`lookalike_offsets`); bins
   likewise from the four bin crops and boxes → b (B, 4, d), no relation layer;
 - scores: logit_i = w·tanh(W [o_i; s; o_i ⊙ s]) for the target (masked at padding) and a separate head of the same
   form for the destination. With ``word_attention`` each object reads the sentence its own way: s_i is the
@@ -38,6 +39,31 @@ class ListenerConfig:
     num_threads: int | None = 1   # torch threads while training; 1 is ~10x faster than 2 on a busy 2-core CPU
     object_boxes: bool = True     # False: the objects' x_G is not an input (a listener that cannot tell where)
     word_attention: bool = False  # True: each object attends over the words (its own sentence vector)
+    lookalike_offsets: bool = False  # True: each object also sees where its look-alikes are (lookalike_offsets())
+
+
+LOOKALIKE_FEATURES = 3
+LOOKALIKE_TEMPERATURE = 0.05
+
+
+def lookalike_offsets(feats: Tensor, boxes: Tensor, mask: Tensor, temperature: float = LOOKALIKE_TEMPERATURE
+                      ) -> Tensor:
+    """Where an object's look-alikes are: for each object i, the similarity-weighted mean signed offset of the
+    other objects' box centres, Σ_j w_ij (c_j − c_i) with w_i = softmax_j(cos(x_i, x_j) / T) over the scene's
+    other real objects, and the largest cosine. feats (B, N, D), boxes (B, N, 4), mask (B, N) → (B, N, 3).
+    A positive x offset means its most similar object lies to its right, so "the left one" is this one."""
+    x = torch.nn.functional.normalize(feats.float(), dim=-1)
+    sim = x @ x.transpose(1, 2)                                                   # (B, N, N)
+    n = feats.shape[1]
+    others = mask[:, None, :] & ~torch.eye(n, dtype=torch.bool, device=feats.device)[None]
+    logits = (sim / temperature).masked_fill(~others, float("-inf"))
+    has_other = others.any(-1, keepdim=True)                                      # (B, N, 1)
+    w = torch.softmax(logits.masked_fill(~has_other, 0.0), dim=-1) * has_other    # (B, N, N), 0 without others
+    centres = torch.stack([(boxes[..., 0] + boxes[..., 2]) / 2, (boxes[..., 1] + boxes[..., 3]) / 2], -1)
+    offsets = centres[:, None, :, :] - centres[:, :, None, :]                     # (B, N, N, 2): c_j − c_i
+    mean_offset = (w[..., None] * offsets).sum(2)                                 # (B, N, 2)
+    best = sim.masked_fill(~others, -1.0).max(-1, keepdim=True).values            # (B, N, 1)
+    return torch.cat([mean_offset, best], -1).to(feats.dtype)
 
 
 class PairScorer(nn.Module):
@@ -70,6 +96,7 @@ class Listener(nn.Module):
         self.drop = nn.Dropout(cfg.dropout)
         self.target_head = PairScorer(d)
         self.word_query = nn.Linear(d, d) if cfg.word_attention else None
+        self.lookalike = nn.Linear(LOOKALIKE_FEATURES, d) if cfg.lookalike_offsets else None
         self.dest_head = PairScorer(d)
 
     def encode_words(self, tokens: Tensor) -> tuple[Tensor, Tensor]:
@@ -100,6 +127,8 @@ class Listener(nn.Module):
         o = self.obj_visual(obj_feats)                                   # (B, N, d)
         if self.obj_geo is not None:
             o = o + self.obj_geo(obj_boxes)
+        if self.lookalike is not None:
+            o = o + self.lookalike(lookalike_offsets(obj_feats, obj_boxes, obj_mask))
         o = self.relate(o, src_key_padding_mask=~obj_mask)               # (B, N, d)
         b = self.bin_visual(bin_feats) + self.bin_geo(bin_boxes)         # (B, 4, d)
         per_object = self.object_sentences(o, h, words) if self.word_query is not None else s

@@ -2,10 +2,11 @@
 
 Trains reranking-style listeners on the default profile's train split only (seed 1, never the evaluation
 listener's seed 0): one that sees every object's box x_G (the default), a control without object boxes (it
-cannot know where an object is) and, with "word", one whose objects each attend over the words. Reports each one's target accuracy on all test references of look-alike
+cannot know where an object is), with "word", one whose objects each attend over the words and, with
+"lookalike", one that also sees where each object's look-alikes lie (models.listener.lookalike_offsets). Reports each one's target accuracy on all test references of look-alike
 targets that carry a spatial expression, on all look-alike references, and on all test references.
 Writes listeners.json beside this script. Run from the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/listeners.py [epochs] [boxes,blind,word]
+    .venv/bin/python results/experiments/issue25_disambiguation/listeners.py [epochs] [boxes,blind,word,lookalike]
 """
 import dataclasses
 import json
@@ -35,7 +36,9 @@ sets = {"test: look-alike references with a spatial expression": spatial_lookali
 out = {"epochs": epochs, "train_examples": len(train), "sets": {k: len(v) for k, v in sets.items()}, "listeners": {}}
 VARIANTS = {"boxes": ("with object boxes", {"object_boxes": True}),
             "blind": ("without object boxes (control)", {"object_boxes": False}),
-            "word": ("with object boxes and word attention", {"object_boxes": True, "word_attention": True})}
+            "word": ("with object boxes and word attention", {"object_boxes": True, "word_attention": True}),
+            "lookalike": ("with object boxes, word attention and look-alike offsets",
+                          {"object_boxes": True, "word_attention": True, "lookalike_offsets": True})}
 chosen = sys.argv[2].split(",") if len(sys.argv) > 2 else ["boxes", "blind"]
 for key in chosen:
     name, fields = VARIANTS[key]
