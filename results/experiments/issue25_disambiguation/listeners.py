@@ -5,7 +5,7 @@ listener's seed 0): one that sees every object's box x_G (the default), a contro
 cannot know where an object is), with "word", one whose objects each attend over the words and, with
 "lookalike", one that also sees where each object's look-alikes lie (models.listener.lookalike_offsets). Reports each one's target accuracy on all test references of look-alike
 targets that carry a spatial expression, on all look-alike references, and on all test references.
-Writes listeners.json beside this script. Run from the repository root:
+Writes listeners_<variants>_e<epochs>.json beside this script. Run from the repository root:
     .venv/bin/python results/experiments/issue25_disambiguation/listeners.py [epochs] [boxes,blind,word,lookalike]
 """
 import dataclasses
@@ -56,4 +56,4 @@ for key in chosen:
                       {"role": "reward listener (SCST), issue 25 experiment", "seed": cfg.seed,
                        "splits_seen": ["train"], "config": dataclasses.asdict(cfg)})
     print(name, json.dumps({k: v for k, v in row.items() if k.startswith(("test", "valid"))}), flush=True)
-(HERE / f"listeners_{'_'.join(chosen)}.json").write_text(json.dumps(out, indent=1) + "\n")
+(HERE / f"listeners_{'_'.join(chosen)}_e{epochs}.json").write_text(json.dumps(out, indent=1) + "\n")

@@ -34,12 +34,22 @@ lines += ["", f"Test references identify {f(ref)}% of the look-alike targets.", 
           "Reward listeners (train split only, seed 1), target accuracy on the test split:", "",
           "| listener | look-alike references with a spatial expression | all look-alike references | all "
           "references |", "|---|---|---|---|"]
-for name in ("listeners_boxes_blind.json", "listeners_word.json"):
-    path = HERE / name
-    if path.is_file():
-        for lname, row in json.loads(path.read_text())["listeners"].items():
-            lines.append(f"| {lname} | {f(row['test: look-alike references with a spatial expression'])} | "
-                         f"{f(row['test: all look-alike references'])} | {f(row['test: all references'])} |")
+for path in sorted(HERE.glob("listeners_*_e*.json"), key=lambda p: (int(p.stem.rsplit("_e", 1)[1]), p.name)):
+    epochs = json.loads(path.read_text())["epochs"]
+    for lname, row in json.loads(path.read_text())["listeners"].items():
+        lines.append(f"| {lname}, {epochs} epochs | {f(row['test: look-alike references with a spatial expression'])} | "
+                    f"{f(row['test: all look-alike references'])} | {f(row['test: all references'])} |")
+reranks = sorted(HERE.glob("rerank_*.json"))
+if reranks:
+    lines += ["", "Listener reranking of 3 beams + 10 samples (λ chosen on valid by the listener's both-right share):",
+              "", "| run, listener | λ | CIDEr-D plain → reranked (fast) | listener both right | unique id. plain → "
+              "reranked | difference [95% image bootstrap] |", "|---|---|---|---|---|---|"]
+    for path in reranks:
+        d = json.loads(path.read_text())
+        t = d["test"]
+        lines.append(f"| {path.stem[len('rerank_'):]} | {d['chosen_lambda']} | {f(t['plain_CIDEr-D'])} → "
+                     f"{f(t['reranked_CIDEr-D'])} | {f(t['reranked_listener_both'])} | {f(t['plain_share'])} → "
+                     f"{f(t['reranked_share'])} | {t['diff']:+.1f} [{t['ci95'][0]:+.1f}, {t['ci95'][1]:+.1f}] |")
 curve = HERE / "scst_greedy_baseline_curve.json"
 if curve.is_file():
     c = json.loads(curve.read_text())["curve"]
