@@ -108,3 +108,43 @@ def test_the_table_shows_each_condition_and_says_when_a_run_predates_the_check()
     sat = frame[frame["method"] == "SAT"].iloc[0]
     assert sat["spatial (look-alikes)"] == PREDATES and sat["unique id. (look-alikes)"] == "0.0 (n=1)"
     assert frame.iloc[-1]["method"] == "test references" and frame.iloc[-1]["unique id. (look-alikes)"] == "71.0"
+
+
+@pytest.mark.parametrize("sentence, flipped", [
+    ("move the left red can to the top right box", "move the right red can to the top right box"),
+    ("Move the red can on the left to the upper left box.", "move the red can on the right to the upper left box"),
+    ("move the red can next to the yellow bottle to the top right box", None),
+    ("move the red can to the top right box", None),
+])
+def test_only_the_target_phrases_direction_is_flipped(sentence, flipped):
+    from crt_core.evaluation.identification import flip_target_direction
+
+    assert flip_target_direction(sentence) == flipped
+
+
+def test_direction_preference_counts_pairs_and_reads_the_model(scene, monkeypatch):
+    """A fake model whose log-probability is higher for sentences with 'left': it prefers the true direction
+    of a 'left' reference and not of a 'right' one."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from crt_core.data.vocab import Vocabulary
+    from crt_core.experiments import direction_preference as dp
+
+    scene.objects[0].instructions[:] = ["move the left red can to the top right box"]
+    scene.objects[1].instructions[:] = ["move the right red can to the top right box"]
+    pairs = dp.direction_pairs([scene])
+    assert [(s.object_index, f) for s, _, f in pairs] == [(0, "move the right red can to the top right box"),
+                                                           (1, "move the left red can to the top right box")]
+    vocab = Vocabulary.build(["move the left right red can to the top box"])
+    left = vocab.stoi["left"]
+
+    def fake_logprob(model, batch, tokens):
+        return (tokens == left).any(dim=1).float()
+
+    store = SimpleNamespace(batch=lambda samples: None)
+    model = torch.nn.Linear(1, 1)
+    monkeypatch.setattr(dp, "sequence_logprob", fake_logprob)
+    out = dp.direction_preference(model, SimpleNamespace(store=store, vocab=vocab), [scene])
+    assert out["pairs"] == 2 and out["prefers_true"] == 50.0 and out["mean_logprob_gap"] == 0.0

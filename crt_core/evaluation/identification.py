@@ -246,6 +246,28 @@ def spatial_expression_kinds(sentence: str, metas: Sequence[Mapping[str, Any]]) 
     return kinds
 
 
+OPPOSITE_DIRECTION = {"left": "right", "right": "left", "leftmost": "rightmost", "rightmost": "leftmost",
+                      "top": "bottom", "bottom": "top", "upper": "lower", "lower": "upper", "topmost": "bottommost",
+                      "bottommost": "topmost", "uppermost": "lowermost", "lowermost": "uppermost",
+                      "highest": "lowest", "lowest": "highest"}
+
+
+def flip_target_direction(sentence: str) -> str | None:
+    """The sentence with every direction word of its *target* phrase (rule 3's words, outside bin names) turned
+    to the opposite ("the left red can" → "the right red can"; the bins are left as they are), as lower-case
+    tokens joined by spaces; None when the target phrase has no direction word."""
+    tokens = tokens_of(sentence)
+    described = _describe(tokens, 0)
+    if described is None:
+        return None
+    _, _, p0, p1 = described
+    window = range(p0, min(len(tokens), p1 + 4))
+    hits = [k for k in window if tokens[k] in OPPOSITE_DIRECTION and not _is_bin_word(tokens, k)]
+    if not hits:
+        return None
+    return " ".join(OPPOSITE_DIRECTION[w] if k in hits else w for k, w in enumerate(tokens))
+
+
 def describes_target(sentence: str, metas: Sequence[Mapping[str, Any]], target: int) -> bool:
     """Whether the sentence's target description (category if named, colours, pattern/size/shine words) fits the
     target object itself; False when it names nothing ("the thing")."""

@@ -50,6 +50,13 @@ if reranks:
         lines.append(f"| {path.stem[len('rerank_'):]} | {d['chosen_lambda']} | {f(t['plain_CIDEr-D'])} → "
                      f"{f(t['reranked_CIDEr-D'])} | {f(t['reranked_listener_both'])} | {f(t['plain_share'])} → "
                      f"{f(t['reranked_share'])} | {t['diff']:+.1f} [{t['ci95'][0]:+.1f}, {t['ci95'][1]:+.1f}] |")
+direction = HERE / "direction.json"
+if direction.is_file():
+    lines += ["", "True-versus-flipped direction (test references of look-alike targets whose target phrase says a "
+              "direction; chance 50%):", "", "| run | pairs | prefers the true direction | mean log-prob gap "
+              "(nats) |", "|---|---|---|---|"]
+    for name, d in json.loads(direction.read_text()).items():
+        lines.append(f"| {name} | {d['pairs']} | {f(d['prefers_true'])} | {d['mean_logprob_gap']:.2f} |")
 curve = HERE / "scst_greedy_baseline_curve.json"
 if curve.is_file():
     c = json.loads(curve.read_text())["curve"]
