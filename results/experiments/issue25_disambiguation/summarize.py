@@ -57,6 +57,14 @@ if direction.is_file():
               "(nats) |", "|---|---|---|---|"]
     for name, d in json.loads(direction.read_text()).items():
         lines.append(f"| {name} | {d['pairs']} | {f(d['prefers_true'])} | {d['mean_logprob_gap']:.2f} |")
+probe = HERE / "probe.json"
+if probe.is_file():
+    lines += ["", "Linear probes on the encoder's target slot (train objects → test objects, balanced accuracy):", "",
+              "| run | a look-alike is in the scene (chance 50) | target category (positive control) |",
+              "|---|---|---|"]
+    for name, d in json.loads(probe.read_text()).items():
+        lines.append(f"| {name} | {f(d['lookalike']['balanced_accuracy'])} | "
+                     f"{f(d['category']['balanced_accuracy'])} (chance {f(d['category']['chance'])}) |")
 curve = HERE / "scst_greedy_baseline_curve.json"
 if curve.is_file():
     c = json.loads(curve.read_text())["curve"]

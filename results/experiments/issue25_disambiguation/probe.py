@@ -1,0 +1,24 @@
+"""Issue 25, short experiment: linear probes on the encoder's target slot (crt_core.experiments.encoder_probe),
+trained on the train objects, balanced accuracy on the test objects: "a look-alike is in the scene" and, as the
+positive control, the target's category. Writes probe.json beside this script. Run from the repository root:
+    .venv/bin/python results/experiments/issue25_disambiguation/probe.py NAME=RUN [NAME=RUN ...]
+"""
+import json
+import sys
+from pathlib import Path
+
+from crt_core.experiments.encoder_probe import labels_of, linear_probe, target_slot_states
+from crt_core.training.evaluate import load_run_model
+from crt_core.training.feeder import prepare_run_data
+
+HERE = Path(__file__).parent
+out = {}
+for arg in sys.argv[1:]:
+    name, run = arg.split("=", 1)
+    model, profile, _ = load_run_model(Path(run) / "best.pt")
+    data = prepare_run_data(profile, progress=False)
+    xtr, xte = target_slot_states(model, data, data.train), target_slot_states(model, data, data.test)
+    out[name] = {"run": run, **{label: linear_probe(xtr, labels_of(data.train, label), xte, labels_of(data.test, label))
+                                for label in ("lookalike", "category")}}
+    print(name, json.dumps(out[name]), flush=True)
+(HERE / "probe.json").write_text(json.dumps(out, indent=1) + "\n")
