@@ -187,6 +187,15 @@ def _past_practice(page, n_items: int, keys: tuple[str, ...] = ("3",)) -> None:
     expect(page.locator("#progress")).to_have_text(f"item 1 of {n_items} · 0 answered")
 
 
+def _export_csv(page, folder: Path) -> Path:
+    """Press Export CSV and save the download in ``folder`` under the page's own file name."""
+    with page.expect_download() as info:
+        page.click("#export")
+    path = folder / info.value.suggested_filename
+    info.value.save_as(path)
+    return path
+
+
 def _wait_until_stored(context, folder: Path, study_id: str, rater: str, pos: int, answered: int) -> None:
     """Wait until the browser itself holds the page's saved state (rater, position, answers) before a reload.
 
@@ -267,10 +276,7 @@ def test_rate_in_chromium_reload_export_import(tmp_path, runs):
             typed[row] = rating_for(row)
             page.keyboard.press(str(typed[row]))
             assert f"All {n_rows} answered" in page.text_content("#notice")
-            with page.expect_download() as info:
-                page.click("#export")
-            csv_path = study_dir / info.value.suggested_filename
-            info.value.save_as(csv_path)
+            csv_path = _export_csv(page, study_dir)
             # a second rater sees another order of the same rows
             page.click("#change")
             page.fill("#rater", "tester2")
@@ -321,10 +327,7 @@ def test_annotate_errors_in_chromium(tmp_path, runs):
                 for key in plan[row]:
                     page.keyboard.press(key)
                 page.keyboard.press("Enter")
-            with page.expect_download() as info:
-                page.click("#export")
-            csv_path = study_dir / info.value.suggested_filename
-            info.value.save_as(csv_path)
+            csv_path = _export_csv(page, study_dir)
         finally:
             browser.close()
     got = pd.read_csv(csv_path, dtype=str).set_index("row_id")
@@ -496,10 +499,7 @@ def test_the_practice_item_comes_first_and_is_never_scored(fresh_mos_study, tmp_
             _wait_until_stored(context, tmp_path, meta["id"], "learner", pos=1, answered=1)
             page.reload()
             expect(page.locator("#progress")).to_have_text(f"item 2 of {n_rows} · 1 answered")
-            with page.expect_download() as info:
-                page.click("#export")
-            csv_path = tmp_path / info.value.suggested_filename
-            info.value.save_as(csv_path)
+            csv_path = _export_csv(page, tmp_path)
         finally:
             browser.close()
     exported = pd.read_csv(csv_path, dtype=str, keep_default_na=False)

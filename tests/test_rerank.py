@@ -43,7 +43,7 @@ def model(data):
 
 
 def _queries(data, n=6):
-    from crt_core.experiments.rerank_study import queries_of
+    from crt_core.training.validation import queries_of
 
     samples, queries = queries_of(data.test)
     return data.store.batch(samples[:n]), queries[:n]

@@ -59,8 +59,11 @@ def labels_of(scenes: Sequence[Scene], name: str) -> list[Any]:
 
 
 def balanced_accuracy(pred: Tensor, gold: Tensor, n_classes: int) -> float:
-    """Mean recall over the classes present in ``gold`` (×100)."""
+    """Mean recall over the classes present in ``gold`` (×100); gold −1 (a class the probe never saw) is one more
+    class, whose recall is 0."""
     recalls = [float((pred[gold == c] == c).float().mean()) for c in range(n_classes) if bool((gold == c).any())]
+    if bool((gold == -1).any()):
+        recalls.append(0.0)
     return 100.0 * sum(recalls) / len(recalls)
 
 
@@ -69,6 +72,12 @@ def linear_probe(train_x: Tensor, train_y: Sequence[Any], test_x: Tensor, test_y
     """Logistic regression on (train_x, train_y) → {"balanced_accuracy" (test), "train_balanced_accuracy",
     "classes", "chance"} (×100). Test labels unseen in train count as errors."""
     classes = sorted(set(train_y), key=str)
+    if len(classes) < 2:
+        raise ValueError(f"linear_probe: the train labels hold {len(classes)} class(es) ({classes}); a probe needs "
+                         "at least two")
+    if len(train_y) != train_x.shape[0] or len(test_y) != test_x.shape[0]:
+        raise ValueError(f"linear_probe: {train_x.shape[0]} / {test_x.shape[0]} states but {len(train_y)} / "
+                         f"{len(test_y)} labels")
     index = {c: i for i, c in enumerate(classes)}
     mean, std = train_x.mean(0), train_x.std(0).clamp(min=1e-6)
     xtr, xte = (train_x - mean) / std, (test_x - mean) / std

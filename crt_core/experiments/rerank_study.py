@@ -18,7 +18,7 @@ import torch
 from crt_core.config import BEAM_SIZE, MAX_LEN
 from crt_core.data.records import ref_key
 from crt_core.data.splits import references_of
-from crt_core.decoding.rerank import (Query, RerankConfig, listener_logprob, make_candidates, rerank_decode,
+from crt_core.decoding.rerank import (RerankConfig, listener_logprob, make_candidates, rerank_decode,
                                       rerank_select, valid_candidates)
 from crt_core.decoding.search import beam_search
 from crt_core.evaluation.bootstrap import paired_image_bootstrap
@@ -26,16 +26,8 @@ from crt_core.evaluation.identification import identification_scores, identifies
 from crt_core.evaluation.metrics import fast_cider_d, score
 from crt_core.evaluation.target_check import synthetic_meta
 from crt_core.features.listener_batch import ListenerExample, examples_from_scenes
-from crt_core.training import object_queries
+from crt_core.training.validation import queries_of
 from crt_core.training.listener import listener_accuracy
-
-
-def queries_of(scenes: Sequence[Any]) -> tuple[list[Any], list[Query]]:
-    """One query per (image, object) with its annotated destination: (samples for ``store.batch``, queries)."""
-    samples = object_queries(scenes)
-    by_name = {s.image_file: s for s in scenes}
-    return samples, [Query(s.image_file, s.object_index, by_name[s.image_file].objects[s.object_index].dest_box)
-                     for s in samples]
 
 
 def candidate_table(model: Any, data: Any, scenes: Sequence[Any], listener: Any, cfg: RerankConfig,

@@ -75,7 +75,9 @@ def scst_run(run_dir: str | Path, cfg: ScstConfig | None = None, data: Any = Non
     source = run_dir / "best.pt"
     if not source.is_file():
         raise CheckpointError(f"{display_path(source)}: no checkpoint to fine-tune (train the run first)")
-    identity = {"scst": dataclasses.asdict(cfg), "source_sha256": sha256_file(source)}
+    identity = {"scst": dataclasses.asdict(cfg), "source_sha256": sha256_file(source),
+                "listener_sha256": sha256_file(cfg.listener) if cfg.listener and Path(cfg.listener).is_file()
+                else None}
     done = out / "metrics.json"
     if done.is_file():
         previous = json.loads(done.read_text(encoding="utf-8"))
@@ -87,6 +89,8 @@ def scst_run(run_dir: str | Path, cfg: ScstConfig | None = None, data: Any = Non
     data = data if data is not None else prepare_run_data(profile, device=str(dev), progress=progress)
     train_refs = references_of(data.train)
     listener, listener_meta = reward_listener(cfg, data, out, progress)
+    if cfg.listener:                     # trained just now when it was missing: record the file it wrote
+        identity["listener_sha256"] = sha256_file(cfg.listener)
     reward = ScstReward(CiderReward({k: [tokenize(r) for r in v] for k, v in train_refs.items()}),
                         {**train_refs, **references_of(data.valid)}, listener, data.store, data.vocab,
                         cfg.listener_weight)

@@ -44,7 +44,7 @@ from crt_core.evaluation.cider_reward import CiderReward
 from crt_core.features.listener_batch import ListenerExample, collate, listener_inputs
 from crt_core.models.base import CaptionModel, FeatureBatch
 from crt_core.training.checkpoint import load_checkpoint, save_checkpoint
-from crt_core.training.validation import object_queries
+from crt_core.training.validation import queries_of
 
 
 @dataclass
@@ -164,22 +164,20 @@ def scst_step(model: CaptionModel, batch: FeatureBatch, keys: Sequence[str], que
 # ---------------------------------------------------------------------------------------------------- the loop
 def object_batches(scenes: Sequence[Any], batch_size: int, generator: torch.Generator
                    ) -> list[tuple[list[Any], list[Query]]]:
-    """The scenes' (image, object) queries shuffled by ``generator`` and cut into batches of (samples, queries)."""
-    samples = object_queries(scenes)
-    by_name = {s.image_file: s for s in scenes}
+    """The scenes' (image, object) queries (:func:`crt_core.training.validation.queries_of`) shuffled by
+    ``generator`` and cut into batches of (samples, queries)."""
+    samples, queries = queries_of(scenes)
     order = torch.randperm(len(samples), generator=generator).tolist()
-    batches = []
-    for start in range(0, len(order), batch_size):
-        chunk = [samples[i] for i in order[start: start + batch_size]]
-        batches.append((chunk, [Query(s.image_file, s.object_index,
-                                      by_name[s.image_file].objects[s.object_index].dest_box) for s in chunk]))
-    return batches
+    return [([samples[i] for i in chunk], [queries[i] for i in chunk])
+            for chunk in (order[start: start + batch_size] for start in range(0, len(order), batch_size))]
 
 
 def valid_reward(model: CaptionModel, data: Any, reward: ScstReward, cfg: ScstConfig, device: torch.device,
                  batch_size: int = 64) -> dict[str, float]:
     """The mean reward of the greedy sentences of the valid split: SCST's selection metric (the objective itself,
     never the identification checker)."""
+    if not data.valid:
+        raise ValueError("scst: the valid split is empty; the selection needs it")
     total, n = 0.0, 0
     for samples, queries in object_batches(data.valid, batch_size, torch.Generator().manual_seed(0)):
         batch = data.store.batch(samples).to(device)

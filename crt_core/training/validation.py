@@ -12,6 +12,7 @@ from crt_core.data.records import Sample, Scene
 from crt_core.data.vocab import Vocabulary
 from crt_core.decoding.search import beam_search, greedy_decode
 from crt_core.evaluation import metrics
+from crt_core.decoding.rerank import Query
 from crt_core.evaluation.metrics import selection_metric
 from crt_core.models.base import CaptionModel
 from crt_core.training.distributed import autocast_context
@@ -23,6 +24,15 @@ ScoreFn = Callable[[Mapping[str, str], Mapping[str, list[str]]], Mapping[str, fl
 def object_queries(scenes: Sequence[Scene]) -> list[Sample]:
     """One query per (image, object): what is decoded and scored (instruction_index 0 is a placeholder)."""
     return [Sample(s.image_file, oi, 0) for s in scenes for oi in range(len(s.objects))]
+
+
+def queries_of(scenes: Sequence[Scene]) -> tuple[list[Sample], list[Query]]:
+    """One query per (image, object) with its annotated destination: (samples for ``store.batch``, the
+    :class:`~crt_core.decoding.rerank.Query` a listener must answer)."""
+    samples = object_queries(scenes)
+    by_name = {s.image_file: s for s in scenes}
+    return samples, [Query(s.image_file, s.object_index, by_name[s.image_file].objects[s.object_index].dest_box)
+                     for s in samples]
 
 
 @torch.no_grad()
