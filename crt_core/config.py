@@ -90,6 +90,10 @@ class ModelConfig:
     geo_scale: float = 100.0
     displacement_variant: str = "paper"  # "paper" (unnumbered, Λ), "ort" (ORT's released code) or "signed" (ours)
     position_in_crb: bool = False      # ours, not the paper's: each region's box x_G (eq. 2) projected into h_V
+    relations: str = "none"            # ours: "none" (the paper), "cosine" or "learned" target-region similarity
+    #                                    and the own-detection flag into the CRB (crt_core/models/relations.py)
+    relation_dim: int = 64             # the learned same-kind embedding's size (relations="learned")
+    same_kind_weight: float = 1.0      # weight of the pairwise same-kind objective (relations="learned")
     max_regions: int = 32              # N + 2
     lstm_hidden: int = 256             # SAT / ABEN decoder
     att_dim: int = 256                 # SAT / ABEN soft attention MLP

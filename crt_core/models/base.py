@@ -42,6 +42,7 @@ class FeatureBatch:
     grid: Tensor | None = None      # (B, Hg, Wg, D) whole-image grid features (SAT, ABEN)
     target_feat: Tensor | None = None  # (B, D) pooled target crop (ABEN)
     target_box: Tensor | None = None   # (B, 4) normalised xyxy of the target (ABEN)
+    region_kinds: Tensor | None = None  # (B, R) long same-kind labels, -1 none (training with relations="learned")
 
     def to(self, device: torch.device | str) -> "FeatureBatch":
         return FeatureBatch(**{f.name: (None if getattr(self, f.name) is None else getattr(self, f.name).to(device))

@@ -10,7 +10,8 @@ CRT = Case Relation Block → N box-attention encoder layers → a standard Tran
   masked out entirely (ablations a-g): they are never a key of any attention, so they cannot change the output.
   With ``position_in_crb`` (this repository's extension, not the paper's) each valid region also adds a linear
   projection of its own box x_G (eq. 2) to h_V, so the encoder knows where in the image a region is; the paper's
-  x_G feeds only Λ.
+  x_G feeds only Λ. With ``relations`` (ours too) each context slot adds its similarity to the target and an
+  own-detection flag, and the target slot whether any other region looks like it (:mod:`crt_core.models.relations`).
 - **Encoder**: box multi-head attention (eqs. 3-9) with the pairwise displacement Λ of the region boxes,
   pre-norm layers as in ORT's code, and a final LayerNorm. There is no positional encoding: the encoder is
   permutation-equivariant over regions, and only the role embedding tells the target from the context.
@@ -38,6 +39,7 @@ from crt_core.models import kv_cache
 from crt_core.models.attention import (AttentionCapture, BoxEncoderLayer, FeedForward, MultiHeadAttention, padding_bias,
                                        query_has_keys)
 from crt_core.models.base import ROLE_OF_STREAM, ROLE_PAD, CaptionModel, FeatureBatch
+from crt_core.models.relations import RELATION_KINDS, RelationInput, same_kind_loss
 from crt_core.tokens import PAD_ID
 
 
@@ -52,6 +54,14 @@ def _check_config(config: ModelConfig) -> None:
     if config.position_in_crb and config.method == "ort":
         raise ValueError("model.position_in_crb: ORT's shared region embedding has no position path; it is a CRT "
                          "option")
+    if config.relations not in RELATION_KINDS:
+        raise ValueError(f"model.relations must be one of {RELATION_KINDS}, got {config.relations!r}")
+    if config.relations != "none" and (config.method == "ort" or "target" not in config.streams):
+        raise ValueError("model.relations compares the context with the target slot: a CRT option that needs the "
+                         "target stream")
+    if config.relations == "learned" and not config.same_kind_weight > 0:
+        raise ValueError(f"model.relations='learned' trains its embedding by the pairwise objective alone: "
+                         f"model.same_kind_weight must be > 0, got {config.same_kind_weight}")
 
 
 def sinusoidal_positions(positions: Tensor, d_model: int) -> Tensor:
@@ -84,7 +94,8 @@ def drop_empty_slots(h: Tensor, boxes: Tensor, valid: Tensor) -> tuple[Tensor, T
 class CaseRelationBlock(nn.Module):
     """(unnumbered, CRB): per-role projection plus role embedding, h_V = {f_FC(x_V^targ), f_FC(x_V^dest),
     f_FC(x_V^cont)} in this order; (B, R, D) features → h_V (B, R, d) and the valid mask. With
-    ``config.position_in_crb`` (ours), h_V also gets W_pos x_G for each valid region."""
+    ``config.position_in_crb`` (ours), h_V also gets W_pos x_G for each valid region; with ``config.relations``
+    (ours), the relation term of :class:`~crt_core.models.relations.RelationInput`."""
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
@@ -94,6 +105,8 @@ class CaseRelationBlock(nn.Module):
         self.role_embedding = nn.Embedding(len(ROLE_OF_STREAM) + 1, config.d_model, padding_idx=ROLE_PAD)
         self.active_roles = tuple(ROLE_OF_STREAM[s] for s in self.streams)
         self.position = nn.Linear(4, config.d_model) if config.position_in_crb else None
+        self.relation = (RelationInput(config.relations, config.feat_dim, config.d_model, config.relation_dim)
+                         if config.relations != "none" else None)
 
     def forward(self, feats: Tensor, roles: Tensor, boxes: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """feats (B, R, D), roles (B, R) long, boxes (B, R, 4) normalised xyxy (needed with ``position_in_crb``)
@@ -113,6 +126,10 @@ class CaseRelationBlock(nn.Module):
             if boxes is None:
                 raise ValueError("model.position_in_crb needs the region boxes")
             h = h + self.position(boxes.to(h.dtype)) * valid[..., None].to(h.dtype)   # (B, R, d)
+        if self.relation is not None:
+            if boxes is None:
+                raise ValueError("model.relations needs the region boxes (own-detection flag)")
+            h = h + (self.relation(feats, boxes, roles) * valid[..., None]).to(h.dtype)   # (B, R, d)
         return h, valid
 
 
@@ -259,6 +276,7 @@ class CRTModel(CaptionModel):
         if feats.shape[-1] != self.config.feat_dim:
             raise ValueError(f"region_feats has D={feats.shape[-1]}, model.feat_dim is {self.config.feat_dim}")
         h, valid = self.crb(feats, roles, boxes)                                   # (B, R, d), (B, R)
+        pair_loss = self._same_kind_loss(batch)
         if not capture_attention:       # figures index attention by region slot, so they keep all R slots
             h, boxes, valid = drop_empty_slots(h, boxes, valid)                    # (B, R', ...), R' <= R
         memory, captures = self.encoder(h, boxes, valid, capture_attention)
@@ -274,9 +292,25 @@ class CRTModel(CaptionModel):
             "capture_attention": capture_attention,
             "rows_per_sample": 1,
         }
+        if pair_loss is not None:
+            state["same_kind_loss"] = pair_loss
         if capture_attention:
             state["encoder_attention"] = [{"weights": c.weights, "geo": c.geo} for c in captures]
         return state
+
+    def _same_kind_loss(self, batch: FeatureBatch) -> Tensor | None:
+        """model.same_kind_weight × the pairwise same-kind objective over the batch's labelled regions, when the
+        model learns its relations and the batch carries ``region_kinds`` (training batches); None otherwise."""
+        relation = getattr(self.crb, "relation", None)
+        if relation is None or relation.embedding is None or batch.region_kinds is None:
+            return None
+        loss, _ = same_kind_loss(relation.embedding, batch.region_feats, batch.region_kinds)
+        return self.config.same_kind_weight * loss
+
+    def aux_loss(self, state: dict[str, Any]) -> Tensor:
+        """The weighted pairwise same-kind objective of :meth:`_same_kind_loss` (0 without it)."""
+        loss = state.get("same_kind_loss")
+        return loss if loss is not None else super().aux_loss(state)
 
     # ---- decoder -------------------------------------------------------------------------------------------
     def _embed(self, tokens: Tensor, start: int) -> Tensor:

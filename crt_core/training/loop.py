@@ -63,6 +63,7 @@ from crt_core.training.precision import resolve_bf16
 from crt_core.training.run_config import (check_same_run, data_fingerprint, model_inputs, run_fingerprint,
                                           run_model_config)
 from crt_core.training.runlock import run_lock
+from crt_core.training.same_kind import KindLabelledStore, same_kind_auc
 from crt_core.training.validation import (choose_selection_metric, default_validation_scorer, finite_scores,
                                           generate_sentences, object_queries)
 
@@ -173,7 +174,9 @@ class _Run:
         self.model = build_model(self.model_cfg).to(dev)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=learning_rate(train_cfg, 1),
                                           betas=tuple(train_cfg.betas))
-        self.batches = TrainingData.from_scenes(data.store, data.vocab, data.train, self.train_samples,
+        train_store = KindLabelledStore(data.store, data.train) if self.model_cfg.relations == "learned" \
+            else data.store     # batches with same-kind labels for the pairwise objective
+        self.batches = TrainingData.from_scenes(train_store, data.vocab, data.train, self.train_samples,
                                                 train_cfg.batch_size, seed, rank=ctx.rank,
                                                 world_size=ctx.world_size)
         self.batches.with_grid = method in GRID_METHODS
@@ -389,6 +392,8 @@ class _Run:
             "seconds_this_process": round(seconds, 3),
             "seconds_per_step_this_process": round(seconds / steps_here, 5) if steps_here else None,
         }
+        if self.model_cfg.relations == "learned":   # the pairwise objective's held-out AUC (final weights)
+            summary["same_kind_auc_valid"] = same_kind_auc(self.model, self.data.store, self.data.valid)
         if self.ctx.is_main:
             atomic_write_text(self.run_dir / "summary.json", json.dumps(summary, indent=1, sort_keys=True))
         barrier(self.ctx)
