@@ -37,6 +37,7 @@ from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID, Vocabulary
 from crt_core.decoding.search import beam_search, length_penalty_factor, sample_decode
 from crt_core.features.listener_batch import ListenerExample, collate, listener_inputs
 from crt_core.models.base import CaptionModel, FeatureBatch
+from crt_core.stage_timing import LISTENER, stage
 
 
 @dataclass
@@ -131,6 +132,7 @@ def make_candidates(model: CaptionModel, batch: FeatureBatch, cfg: RerankConfig,
 
 # ----------------------------------------------------------------------------------------------- listener term
 
+@stage(LISTENER)
 @torch.no_grad()
 def listener_logprob(listener: Any, sentences: Sequence[Sequence[str]], queries: Sequence[Query], scenes: Any,
                      vocab: Vocabulary, batch_size: int = 256) -> tuple[Tensor, Tensor]:

@@ -35,6 +35,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from crt_core.models.base import CaptionModel, FeatureBatch, map_state
+from crt_core.stage_timing import BEAM_SEARCH, stage
 from crt_core.tokens import BOS_ID, EOS_ID, PAD_ID
 
 
@@ -104,6 +105,7 @@ def greedy_decode(model: CaptionModel, batch: FeatureBatch, max_len: int,
         return (out, attention) if return_attention else out                      # (B, T) [, (B, T, ...)]
 
 
+@stage(BEAM_SEARCH)
 def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_len: int,
                 length_penalty: float = 0.0, use_cache: bool = True, return_scores: bool = False,
                 min_len: int = 0, return_all: bool = False) -> Tensor | tuple[Tensor, Tensor]:

@@ -16,12 +16,15 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from crt_core.stage_timing import BOOTSTRAP, stage
+
 
 def image_of(key: str) -> str:
     """``"12.png#3"`` → ``"12.png"``: the image a sample key belongs to."""
     return key.rsplit("#", 1)[0]
 
 
+@stage(BOOTSTRAP)
 def paired_image_bootstrap(a: Mapping[str, float], b: Mapping[str, float], n_boot: int = 2000,
                            level: float = 0.95, seed: int = 0) -> dict[str, float]:
     """Mean of ``a`` minus mean of ``b`` over their common keys, with a ``level`` percentile interval from
@@ -62,6 +65,7 @@ def _per_image(run: Mapping[str, np.ndarray], keys: Sequence[str], index: Mappin
     return out
 
 
+@stage(BOOTSTRAP)
 def paired_seeds_bootstrap(a: Sequence[Mapping[str, np.ndarray]], b: Sequence[Mapping[str, np.ndarray]],
                            statistic: Callable[[np.ndarray], np.ndarray], n_boot: int = 2000,
                            level: float = 0.95, seed: int = 0) -> dict[str, float]:
@@ -94,6 +98,7 @@ def paired_seeds_bootstrap(a: Sequence[Mapping[str, np.ndarray]], b: Sequence[Ma
             "n_images": len(images), "n_boot": n_boot}
 
 
+@stage(BOOTSTRAP)
 def bootstrap_ci(values: np.ndarray, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
     """Percentile bootstrap CI of the mean. NaN when there are no finite values."""
     values = np.asarray(values, dtype=float)

@@ -22,6 +22,7 @@ import pycocoevalcap
 from pycocoevalcap.tokenizer.ptbtokenizer import PUNCTUATIONS, STANFORD_CORENLP_3_4_1_JAR
 
 from crt_core.errors import JavaError
+from crt_core.stage_timing import JAVA, stage
 
 JAVA_TIMEOUT_ENV = "CRT_JAVA_TIMEOUT"
 DEFAULT_JAVA_TIMEOUT_S = 600.0
@@ -87,6 +88,7 @@ def parse_java_version(text: str) -> int | None:
 _LINE_BREAKS = re.compile(r"[\r\n\v\f\x1c\x1d\x1e\x85\u2028\u2029]")
 
 
+@stage(JAVA)
 def ptb_tokenize(sentences: Sequence[str], java: str = "java") -> list[str]:
     """coco-caption's PTB tokenisation of many sentences in one Java start: lower case, punctuation dropped.
 
@@ -135,6 +137,7 @@ class Meteor:
     line per sample; ``EVAL ||| stats_1 ||| ... ||| stats_m`` returns m per-sample scores and the corpus score.
     """
 
+    @stage(JAVA)                          # the JVM's start (about 7-10 s)
     def __init__(self, java: str = "java", max_heap: str = "2G") -> None:
         java_path = require_java(java)
         meteor_dir = _pycocoevalcap_dir() / "meteor"
@@ -182,6 +185,7 @@ class Meteor:
             self._timed_out = True
             proc.kill()
 
+    @stage(JAVA)
     def score(self, candidates: Sequence[str], references: Sequence[Sequence[str]]) -> tuple[float, list[float]]:
         """Corpus METEOR and per-sample scores for tokenised candidates and their references."""
         if len(candidates) != len(references):

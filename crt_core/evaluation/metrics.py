@@ -51,6 +51,7 @@ from crt_core.evaluation.java import (Meteor, java_major_version, parse_java_ver
 from crt_core.evaluation.spice import (CORENLP_JARS, FETCH_HINT, SPICE_ADD_OPENS, SPICE_JAR,  # noqa: F401
                                        SPICE_LIB_ENV, SPICE_MAIN_CLASS, run_spice, spice_command, spice_lib_dir,
                                        spice_status)
+from crt_core.stage_timing import SCORING, stage
 
 METRIC_KEYS: tuple[str, ...] = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE")
 SCALE = 100.0   # the paper reports every metric ×100
@@ -187,6 +188,7 @@ def cider_d(candidates: Mapping[str, str], references: Mapping[str, list[str]],
     return float(mean), [float(x) for x in per]
 
 
+@stage(SCORING)
 def fast_cider_d(candidates: Mapping[str, str], references: Mapping[str, list[str]]) -> dict[str, float]:
     """CIDEr-D ×100 without any Java start: tokens from :func:`crt_core.data.vocab.tokenize`, which follows the
     PTB tokenizer's conventions (lower case, clitics split, punctuation dropped). For periodic validation, where
@@ -221,6 +223,7 @@ class Scorer:
             self._meteor = Meteor(java=self.java)
         return self._meteor
 
+    @stage(SCORING)
     def score(self, candidates: Mapping[str, str], references: Mapping[str, Sequence[str]],
               metrics: Sequence[str] = METRIC_KEYS) -> ScoreResult:
         """``metrics`` picks a subset (periodic validation scores only what it selects on); the result then

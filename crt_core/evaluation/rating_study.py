@@ -27,6 +27,7 @@ import pandas as pd
 from scipy import stats
 
 from crt_core.evaluation.bootstrap import image_draw_counts
+from crt_core.stage_timing import BOOTSTRAP, stage
 
 N_BOOT = 2000
 LEVEL = 0.95
@@ -39,6 +40,7 @@ def item_means(ratings: pd.DataFrame) -> pd.DataFrame:
     return rated.pivot_table(index="item_id", columns="system", values="rating", aggfunc="mean").sort_index()
 
 
+@stage(BOOTSTRAP)
 def mean_interval(values: np.ndarray, n_boot: int = N_BOOT, level: float = LEVEL, seed: int = 0
                   ) -> tuple[float, float]:
     """Percentile bootstrap interval of the mean of ``values`` (one per item), resampling items."""

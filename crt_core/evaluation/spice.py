@@ -20,6 +20,7 @@ import numpy as np
 from crt_core.errors import JavaError
 from crt_core.evaluation.java import _pycocoevalcap_dir, java_major_version, java_timeout, require_java
 from crt_core.paths import display_path
+from crt_core.stage_timing import JAVA, stage
 
 CORENLP_JARS: tuple[str, ...] = ("stanford-corenlp-3.6.0.jar", "stanford-corenlp-3.6.0-models.jar")
 SPICE_JAR = "spice-1.0.jar"
@@ -87,6 +88,7 @@ def spice_command(spice_jar: str | Path, corenlp_dir: str | Path, in_file: str |
     return cmd
 
 
+@stage(JAVA)
 def run_spice(candidates: Mapping[str, str], references: Mapping[str, list[str]], lib_dir: str | Path | None = None,
               java: str = "java", timeout: float | None = None) -> tuple[float, dict[str, float], str]:
     """Run SPICE on tokenised text: (mean F, per-sample F, note). Raises RuntimeError when the jar fails.

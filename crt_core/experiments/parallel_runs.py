@@ -29,6 +29,7 @@ import torch
 from crt_core.config import Profile
 from crt_core.evaluation.metrics import Scorer
 from crt_core.experiments.progress import LoopProgress
+from crt_core.stage_timing import WAITING_FOR_WORKERS, stage
 from crt_core.training import prepare_run_data
 
 # Relative cost of one epoch per method, measured with `crt bench` (fp32, default size, batch 15, ms per step:
@@ -84,7 +85,8 @@ def run_parallel(run_one: Callable[..., Any], profile: Profile, specs: list[Any]
                 pending[pool.submit(_train_in_worker, run_one, profile, spec, str(results_dir))] = spec
             if not pending:
                 break
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            with stage(WAITING_FOR_WORKERS):       # the workers time their own stages (stage_timing.json)
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in finished:
                 spec = pending.pop(future)
                 try:

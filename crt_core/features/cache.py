@@ -55,6 +55,7 @@ from crt_core.features.regions import (assemble_regions, context_order, crop_reg
                                        normalised_box, resize_whole, stack_batch)
 from crt_core.models.base import FeatureBatch
 from crt_core.paths import resolve, sha256_file
+from crt_core.stage_timing import FEATURE_CACHE, FEATURE_EXTRACTION, stage
 
 IMAGE_DIR = "image_file"   # PFN-PIC keeps its images in dataset/image_file/
 
@@ -270,6 +271,7 @@ def _context_record(scenes: Sequence[Scene], data_cfg: DataConfig,
     return context_provenance(data_cfg, stats)
 
 
+@stage(FEATURE_EXTRACTION)
 def build_feature_store(scenes: Sequence[Scene], data_dir: str | Path, feat_cfg: FeatureConfig,
                         data_cfg: DataConfig, backbone: Backbone | None = None, device: str = "cpu",
                         with_grid: bool = True, progress: bool = True,
@@ -357,6 +359,7 @@ def cache_path(feat_cfg: FeatureConfig, key: str, name: str = "features") -> Pat
     return resolve(feat_cfg.cache_dir) / f"{name}-{feat_cfg.backbone}-{key[:20]}{CACHE_SUFFIX}"
 
 
+@stage(FEATURE_CACHE)
 def load_or_build_features(scenes: Sequence[Scene], data_dir: str | Path, feat_cfg: FeatureConfig,
                            data_cfg: DataConfig, device: str = "cpu", name: str = "features",
                            with_grid: bool = True, progress: bool = True) -> FeatureStore:

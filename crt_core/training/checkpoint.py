@@ -28,6 +28,7 @@ import torch
 
 from crt_core.errors import UserError
 from crt_core.paths import atomic_write_bytes
+from crt_core.stage_timing import CHECKPOINTS, stage
 
 CHECKPOINT_FORMAT = "crt_core.checkpoint/1"
 REQUIRED_KEYS = ("format", "config", "model")
@@ -56,6 +57,7 @@ def to_plain(obj: Any, where: str = "payload") -> Any:
     raise TypeError(f"{where}: a {type(obj).__name__} cannot go into a checkpoint (plain types only)")
 
 
+@stage(CHECKPOINTS)
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
     """``torch.save`` ``payload`` (plus the format tag; plain types only, :func:`to_plain`) to ``path``
     atomically."""

@@ -35,6 +35,7 @@ from crt_core.data.records import DEST_CODES
 from crt_core.data.vocab import Vocabulary
 from crt_core.features.listener_batch import ListenerExample, collate, examples_from_scenes, listener_inputs
 from crt_core.models.listener import Listener, ListenerConfig
+from crt_core.stage_timing import LISTENER, stage
 from crt_core.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 
@@ -67,6 +68,7 @@ def listener_loss(target_logits: Tensor, dest_logits: Tensor, target: Tensor, de
     return F.cross_entropy(target_logits, target) + F.cross_entropy(dest_logits, dest)
 
 
+@stage(LISTENER)
 def train_listener(examples: Sequence[ListenerExample], store: Any, vocab: Vocabulary,
                    cfg: ListenerConfig | None = None, progress: bool = False) -> tuple[Listener, list[float]]:
     """Train a fresh listener on ``examples`` (seeded by ``cfg.seed``) → (listener in eval mode, mean loss per
@@ -110,6 +112,7 @@ def _train_listener(examples: Sequence[ListenerExample], store: Any, vocab: Voca
     return model.eval(), losses
 
 
+@stage(LISTENER)
 @torch.no_grad()
 def listener_predict(listener: Listener, examples: Sequence[ListenerExample], store: Any, vocab: Vocabulary,
                      batch_size: int = 256) -> tuple[list[int], list[str]]:

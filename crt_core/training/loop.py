@@ -49,6 +49,7 @@ from crt_core.config import Profile
 from crt_core.data.splits import references_of, samples_of
 from crt_core.models import build_model
 from crt_core.paths import atomic_write_text, display_path, display_paths, read_json
+from crt_core.stage_timing import TRAINING_STEPS, VALIDATION, stage
 from crt_core.training.checkpoint import (CheckpointError, capture_rng_states, load_checkpoint, restore_rng_states,
                                           save_checkpoint, seed_everything)
 from crt_core.training.distributed import (DistContext, autocast_context, barrier, broadcast_object, gather_objects,
@@ -238,7 +239,8 @@ class _Run:
             if batches.order is None:
                 batches.start_epoch()
             while not batches.epoch_done():
-                loss_value, lr = self.step(net)
+                with stage(TRAINING_STEPS):
+                    loss_value, lr = self.step(net)
                 if state.step % log_every == 0:
                     self.flush_loss_window()
                 if 0 < state.next_eval_at <= state.samples_seen:
@@ -297,6 +299,7 @@ class _Run:
         return loss_value, lr
 
     # ----------------------------------------------------------------------------- validate and checkpoint
+    @stage(VALIDATION)        # its scoring and best.pt are timed apart, as "scoring" and "checkpoints"
     def validate(self) -> None:
         """Decode and score the valid split; keep ``best.pt`` when the selection metric improves."""
         state = self.state
