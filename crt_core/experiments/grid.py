@@ -12,6 +12,9 @@ A run folder holds:
 - ``config.json``, ``summary.json``, ``curves/loss.jsonl``, ``curves/valid.jsonl``, ``best.pt``/``last.pt``
   (from :func:`crt_core.training.train_run`; checkpoints are not committed);
 - ``predictions.jsonl``: one line per test (image, object): ``{"key", "dest_box", "prediction", "references"}``;
+- ``stage_timing.json``: where the run's wall seconds went, per stage (:mod:`crt_core.stage_timing`:
+  ``{"seconds", "stages", "calls", "not_in_any_stage", "run_id", "finished_unix"}``), written just before
+  ``metrics.json``; the main job's profile adds them up (:mod:`crt_core.jobs.job_profile`);
 - ``metrics.json``: the paper's metrics in the object unit (×100; SPICE ``null`` when unavailable, with
   ``spice_status``; ``"unit": "object"``, ``samples``), the same metrics in the instruction unit under
   ``instruction_unit`` (``{"BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE", "samples", "spice_status"}``, see
@@ -54,6 +57,7 @@ from crt_core.experiments.parallel_runs import expected_cost, run_parallel
 from crt_core.experiments.progress import LoopProgress
 from crt_core.experiments.results import load_results
 from crt_core.paths import atomic_write_text, read_json, resolve
+from crt_core import stage_timing
 from crt_core.training import (TrainOptions, data_fingerprint, evaluate_run, max_train_samples, prepare_run_data,
                                subset_samples, train_run)
 from crt_core.training.feeder import run_splits
@@ -215,7 +219,7 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
         return read_json((run_dir / "metrics.json"))
     run_dir.mkdir(parents=True, exist_ok=True)
     _write_json(run_dir / "run.json", {"profile": profile.name, **asdict(spec), "streams": list(run_streams(spec))})
-    t0 = time.perf_counter()
+    stages_before, t0 = stage_timing.snapshot(), time.perf_counter()
     streams = spec.streams if spec.method == "crt" else None
     summary = train_run(profile, spec.method, streams, spec.seed, run_dir, data=data,
                         options=TrainOptions(progress=progress))
@@ -234,6 +238,9 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     warning = collapse_warning(spec.run_id(profile.name), metrics)
     if warning:
         print(warning, flush=True)
+    _write_json(run_dir / stage_timing.RUN_STAGE_FILE,
+                stage_timing.stages_since(stages_before, time.perf_counter() - t0, run_id=spec.run_id(profile.name),
+                                          finished_unix=round(time.time(), 3)))
     _write_json(run_dir / "metrics.json", metrics)     # written last: its presence marks the run finished
     return metrics
 

@@ -17,6 +17,7 @@ from crt_core.evaluation.units import check_unit, score_in_unit
 from crt_core.models import build_model
 from crt_core.models.base import CaptionModel
 from crt_core.paths import atomic_write_text, display_path
+from crt_core.stage_timing import RUN_STAGE_FILE
 from crt_core.training.checkpoint import CheckpointError, load_checkpoint
 from crt_core.training.distributed import resolve_device
 from crt_core.training.feeder import RunData, prepare_run_data
@@ -90,7 +91,8 @@ def metrics_file_name(split: str, unit: str = "object") -> str:
     return f"metrics_{split}.json" if unit == "object" else f"metrics_{split}_{unit}.json"
 
 
-STALE_ON_RESTART = ("summary.json", "metrics.json", "predictions.jsonl", "metrics_*.json", "predictions_*.json")
+STALE_ON_RESTART = ("summary.json", "metrics.json", "predictions.jsonl", "metrics_*.json", "predictions_*.json",
+                    RUN_STAGE_FILE)
 
 
 def remove_stale_outputs(run_dir: str | Path) -> list[str]:
