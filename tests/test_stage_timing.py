@@ -158,21 +158,24 @@ def test_the_process_record_is_written_where_the_job_asks(tmp_path, monkeypatch)
     assert record["not_in_any_stage"] == pytest.approx(record["seconds"] - sum(record["stages"].values()), abs=2e-3)
 
 
-def _stages_in_forked_worker():
+def _stages_in_worker():
     with stage_timing.stage("in the worker"):
+        pass
+    with stage_timing.stage("in the worker"):      # within FLUSH_SECONDS of the first: only the exit writes it
         pass
     return stage_timing.PROCESS_STAGES.calls()
 
 
-def test_a_forked_worker_starts_empty_and_writes_its_own_record_at_exit(tmp_path, monkeypatch):
+@pytest.mark.parametrize("start", ["fork", "spawn"])   # rerank_runs forks its workers, parallel_runs spawns them
+def test_a_worker_starts_empty_and_writes_its_own_record_at_exit(tmp_path, monkeypatch, start):
     monkeypatch.setenv(stage_timing.RECORD_DIR_ENV, str(tmp_path))
     with stage_timing.stage("only in the parent"):
         pass
-    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork")) as pool:
-        calls = pool.submit(_stages_in_forked_worker).result()
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context(start)) as pool:
+        calls = pool.submit(_stages_in_worker).result()
         pid = pool.submit(os.getpid).result()
-    assert calls == {"in the worker": 1}                     # not the parent's totals
+    assert calls == {"in the worker": 2}                     # not the parent's totals
     files = list(tmp_path.glob(f"process-{pid}-*.json"))
-    assert len(files) == 1, "the worker's finalizer writes its record although it leaves through os._exit"
+    assert len(files) == 1, "the worker writes its record at exit (a forked one leaves through os._exit)"
     record = json.loads(files[0].read_text())
-    assert record["role"] == "worker" and record["calls"] == {"in the worker": 1}
+    assert record["role"] == "worker" and record["calls"] == {"in the worker": 2}

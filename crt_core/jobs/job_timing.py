@@ -9,7 +9,10 @@ end, :func:`write_job_timing` writes ``results/notebooks/timing.json``:
 - the machine: CPU model, logical cores, torch's CPU capability (AVX2, AVX512, ...), torch version;
 - how many of the profile's runs were already finished before the job started (0: every run was trained here,
   as from a fresh clone), and the profile's two-runs-at-once / threads-per-run setting;
-- the commit.
+- the commit;
+- with the stage records (``stage_dir``), where the time went per notebook, per run and per stage
+  (:func:`crt_core.jobs.job_profile.job_stage_profile`), from which ``paper_tables/<profile>/profile.md`` is
+  rendered (:func:`crt_core.jobs.job_profile.write_profile_table`).
 
 :func:`timing_paragraph` renders it against the 60-minute budget of the default job (issue 10), and
 :func:`update_readme_timing` puts it between ``<!-- timing:begin -->`` and ``<!-- timing:end -->`` of the README,
@@ -30,6 +33,7 @@ import torch
 
 from crt_core.config import get_profile
 from crt_core.experiments.results import run_dirs
+from crt_core.jobs.job_profile import job_stage_profile
 from crt_core.paths import atomic_write_text
 from crt_core.report.readme_results import update_readme
 
@@ -92,10 +96,16 @@ def _iso(ts: str | None) -> datetime | None:
 
 
 def job_timing(notebooks_dir: str | Path, profile: str, job_started: float | None, finished: float,
-               runs_before: int | None, commit: str, measured_by: str = "the job itself") -> dict[str, Any]:
+               runs_before: int | None, commit: str, measured_by: str = "the job itself", *,
+               stage_dir: str | Path | None = None, results_dir: str | Path | None = None,
+               export_stages: dict[str, Any] | None = None) -> dict[str, Any]:
     """The record that :func:`write_job_timing` saves. ``job_started`` / ``finished`` are Unix times (``job_started``
     None: not measured, so no setup and no total); ``runs_before`` the finished runs at the job's start;
-    ``measured_by`` says who took the times (``crt reproduce`` itself, unless a record is assembled afterwards)."""
+    ``measured_by`` says who took the times (``crt reproduce`` itself, unless a record is assembled afterwards).
+    With ``stage_dir`` (the notebooks' process records) and ``results_dir`` (the run folders), the record also
+    holds the stage profile (:func:`crt_core.jobs.job_profile.job_stage_profile`; runs count when they finished
+    after the job's start, or after the first notebook's start when the job's is unknown); ``export_stages``: the
+    model export's stage record."""
     notebooks = notebook_durations(notebooks_dir)
     if not notebooks:
         raise ValueError(f"{notebooks_dir}: no executed notebooks (NN_*.ipynb) to time")
@@ -114,6 +124,9 @@ def job_timing(notebooks_dir: str | Path, profile: str, job_started: float | Non
             record["setup_seconds"] = round(first.timestamp() - job_started, 1)
     if last is not None:
         record["export_seconds"] = round(max(finished - last.timestamp(), 0.0), 1)
+    if stage_dir is not None and results_dir is not None:
+        since = job_started if job_started is not None else (first.timestamp() if first is not None else 0.0)
+        record.update(job_stage_profile(notebooks, stage_dir, results_dir, profile, since, export_stages))
     return record
 
 

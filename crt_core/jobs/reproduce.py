@@ -8,14 +8,21 @@ time elapsed and about how long is left (:class:`crt_core.experiments.progress.L
 weighted by each notebook's time in the previous job's ``timing.json`` when there is one for the profile. The
 line is printed by this process, never by the kernels: papermill runs them with ``log_output=False`` and
 ``progress_bar=False``, so nothing of it lands in an executed notebook.
+
+Profile: each notebook's kernel (and every process it starts) writes its stage record
+(:mod:`crt_core.stage_timing`) into a folder of its own under a temporary directory, named by
+``$CRT_STAGE_TIMING_DIR``; the whole job adds them up with the runs' records into ``timing.json`` and renders
+``paper_tables/<profile>/profile.md`` (:mod:`crt_core.jobs.job_profile`; beside ``timing.json`` when the
+notebooks go elsewhere than the project's ``results/notebooks``).
 """
 from __future__ import annotations
 
 import json
 import os
 import sys
+import tempfile
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import nbformat
@@ -23,7 +30,8 @@ import papermill as pm
 
 from crt_core.experiments.export import export_default_model
 from crt_core.experiments.progress import LoopProgress
-from crt_core.jobs import job_timing
+from crt_core import stage_timing
+from crt_core.jobs import job_profile, job_timing
 from crt_core.paths import display_path, project_root, resolve
 from crt_core.report.provenance import git_commit
 
@@ -46,18 +54,23 @@ def _failing_cell(path: Path) -> str:
 
 
 @contextmanager
-def _headless_kernels():
-    """``CRT_HEADLESS=1`` while a notebook runs; its kernel inherits it, so no interactive widget (and no widget
-    state) ends up in an executed copy that gets committed (:mod:`crt_core.report.explorer`)."""
-    previous = os.environ.get("CRT_HEADLESS")
-    os.environ["CRT_HEADLESS"] = "1"
+def _kernel_environment(name: str, value: str):
+    """``$name=value`` while a notebook runs (its kernel inherits it), then as before."""
+    previous = os.environ.get(name)
+    os.environ[name] = value
     try:
         yield
     finally:
         if previous is None:
-            os.environ.pop("CRT_HEADLESS", None)
+            os.environ.pop(name, None)
         else:
-            os.environ["CRT_HEADLESS"] = previous
+            os.environ[name] = previous
+
+
+def _headless_kernels():
+    """``CRT_HEADLESS=1`` while a notebook runs; its kernel inherits it, so no interactive widget (and no widget
+    state) ends up in an executed copy that gets committed (:mod:`crt_core.report.explorer`)."""
+    return _kernel_environment("CRT_HEADLESS", "1")
 
 
 def _relative_papermill_paths(path: Path) -> None:
@@ -72,10 +85,12 @@ def _relative_papermill_paths(path: Path) -> None:
     nbformat.write(nb, path)
 
 
-def execute_notebook(nb: Path, target: Path, profile: str, kernel: str) -> None:
+def execute_notebook(nb: Path, target: Path, profile: str, kernel: str, stage_dir: Path | None = None) -> None:
     """Run one notebook headless into ``target`` with the profile injected (papermill; the kernel's output is
-    kept in the notebook, not echoed here). Raises ``papermill.PapermillExecutionError`` on a failing cell."""
-    with _headless_kernels():
+    kept in the notebook, not echoed here). With ``stage_dir``, the kernel and its processes write their stage
+    records there (``$CRT_STAGE_TIMING_DIR``). Raises ``papermill.PapermillExecutionError`` on a failing cell."""
+    records = _kernel_environment(stage_timing.RECORD_DIR_ENV, str(stage_dir)) if stage_dir else nullcontext()
+    with _headless_kernels(), records:
         pm.execute_notebook(str(nb), str(target), parameters={"profile": profile}, kernel_name=kernel,
                             cwd=str(nb.parent), progress_bar=False, log_output=False)
 
@@ -98,8 +113,8 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
                   out_dir: str = "results/notebooks", kernel: str = "python3", job_started: float | None = None) -> int:
     """Run the notebooks in order. The whole job (no ``only``) then exports the default model and writes
     ``out_dir/timing.json`` (:mod:`crt_core.jobs.job_timing`; ``job_started`` is the Unix time before setup, as
-    ``make paper`` passes it); for the default profile into the project's ``results/notebooks`` it also rewrites
-    the README's timing paragraph."""
+    ``make paper`` passes it) and its profile table (:mod:`crt_core.jobs.job_profile`); for the default profile
+    into the project's ``results/notebooks`` it also rewrites the README's timing paragraph."""
 
     notebooks = notebook_paths()
     if only:
@@ -110,6 +125,28 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
     out = resolve(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     runs_before = job_timing.finished_runs(resolve("results/runs"), profile)
+    with tempfile.TemporaryDirectory(prefix="crt-stages-") as stage_root:
+        rc = _execute_in_order(notebooks, out, profile, kernel, Path(stage_root))
+        if rc or only:
+            return rc
+        # the whole job: ship its CRT (g) seed-0 model (crt_core.experiments.export)
+        before, t0 = stage_timing.snapshot(), time.perf_counter()
+        export_default_model(profile)
+        export_stages = stage_timing.stages_since(before, time.perf_counter() - t0, pid=os.getpid())
+        record = job_timing.job_timing(out, profile, job_started, time.time(), runs_before, git_commit(),
+                                       stage_dir=stage_root, results_dir=resolve("results/runs"),
+                                       export_stages=export_stages)
+    print(f"timing: {job_timing.write_job_timing(out, record)}")
+    project_job = out.resolve() == (project_root() / "results" / "notebooks").resolve()
+    print(f"profile: {job_profile.write_profile_table(record, project_root() / 'paper_tables' if project_job else out)}")
+    if profile == "default" and project_job:
+        job_timing.update_readme_timing(project_root() / "README.md", record)
+    return 0
+
+
+def _execute_in_order(notebooks: list[Path], out: Path, profile: str, kernel: str, stage_root: Path) -> int:
+    """Execute ``notebooks`` into ``out``, each kernel's stage records into ``stage_root/<notebook stem>``, with a
+    progress line after each; 1 at the first failing one (its partial copy kept), else 0."""
     t_all = time.perf_counter()
     names = [nb.name for nb in notebooks]
     eta = LoopProgress("crt reproduce", names, expected_seconds(out, profile), seconds=True)
@@ -119,7 +156,7 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
         print(f"[{k}/{len(notebooks)}] {nb.name} (profile={profile}) ...", flush=True)
         t0 = time.perf_counter()
         try:
-            execute_notebook(nb, target, profile, kernel)
+            execute_notebook(nb, target, profile, kernel, stage_dir=stage_root / nb.stem)
         except pm.PapermillExecutionError as err:
             print(f"[{k}/{len(notebooks)}] {nb.name} FAILED in {_failing_cell(target)}\n"
                   f"  partial notebook kept at {target}\n  {err.ename}: {err.evalue}", file=sys.stderr)
@@ -128,12 +165,4 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
         print(f"[{k}/{len(notebooks)}] {nb.name} done in {time.perf_counter() - t0:.1f} s -> {target}", flush=True)
         eta.finished(nb.name, running=names[k:k + 1])
     print(f"all {len(notebooks)} notebooks done in {time.perf_counter() - t_all:.1f} s")
-    if not only:      # the whole job: ship its CRT (g) seed-0 model (crt_core.experiments.export)
-
-        export_default_model(profile)
-
-        record = job_timing.job_timing(out, profile, job_started, time.time(), runs_before, git_commit())
-        print(f"timing: {job_timing.write_job_timing(out, record)}")
-        if profile == "default" and out.resolve() == (project_root() / "results" / "notebooks").resolve():
-            job_timing.update_readme_timing(project_root() / "README.md", record)
     return 0

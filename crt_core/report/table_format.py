@@ -10,7 +10,7 @@ from typing import Any
 
 import pandas as pd
 
-from crt_core.report.provenance import PROVENANCE_KEYS, STUDY_PROVENANCE_KEYS, spice_line
+from crt_core.report.provenance import JOB_PROVENANCE_KEYS, PROVENANCE_KEYS, STUDY_PROVENANCE_KEYS, spice_line
 
 NOT_GIVEN = "—"        # the paper's value is not given here
 MISSING = "missing"    # no finished run
@@ -95,9 +95,10 @@ def _md_escape(text: str) -> str:
 
 def provenance_lines(prov: dict[str, Any]) -> list[tuple[str, str]]:
     """(key, text) pairs in :data:`PROVENANCE_KEYS` order (:data:`STUDY_PROVENANCE_KEYS` for a human study's
-    footer, which has a "study" field)."""
+    footer, which has a "study" field; :data:`JOB_PROVENANCE_KEYS` for a job's, which has a "job" field)."""
     out = []
-    for key in STUDY_PROVENANCE_KEYS if "study" in prov else PROVENANCE_KEYS:
+    keys = STUDY_PROVENANCE_KEYS if "study" in prov else JOB_PROVENANCE_KEYS if "job" in prov else PROVENANCE_KEYS
+    for key in keys:
         value = prov.get(key, MISSING)
         if key == "SPICE":
             text = spice_line(prov)
@@ -109,7 +110,9 @@ def provenance_lines(prov: dict[str, Any]) -> list[tuple[str, str]]:
     return out
 
 
-def to_markdown(table: Table) -> str:
+def to_markdown(table: Table, footer: bool = True) -> str:
+    """The table in Markdown; ``footer=False`` leaves out the provenance (for a table followed by others that
+    share one footer)."""
     lines = [f"### {table.title}", "", "| " + " | ".join(_md_escape(h) for h in table.header) + " |",
              "|" + "|".join("---" for _ in table.header) + "|"]
     for row in table.rows:
@@ -117,7 +120,8 @@ def to_markdown(table: Table) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     if table.notes:
         lines += ["", "Notes:"] + [f"{k}. {n}" for k, n in enumerate(table.notes, 1)]
-    lines += ["", "**Provenance.**"] + [f"- {k}: {v}" for k, v in provenance_lines(table.provenance)]
+    if footer:
+        lines += ["", "**Provenance.**"] + [f"- {k}: {v}" for k, v in provenance_lines(table.provenance)]
     return "\n".join(lines) + "\n"
 
 
