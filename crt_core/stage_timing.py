@@ -14,8 +14,8 @@ the time outside its inner stages (validation's greedy decoding stays in "valida
 "scoring"). So the stages of one thread never sum to more than that thread's wall time, and a stage that calls
 itself (a scorer calling a scorer) is not counted twice. ``calls`` counts the entries of each stage.
 
-Cost: two clock reads, a lock and a few dict updates per stage (about a microsecond), whether or not anything
-reads the record. Threads: each has its own stack of open stages; the totals are shared under a lock.
+Cost: two clock reads, a lock and a few dict updates per stage (about 2 µs on the 2-core machine), whether or
+not anything reads the record. Threads: each has its own stack of open stages; the totals are shared under a lock.
 
 Processes: the record belongs to one process; a forked child starts from an empty record, not its parent's
 totals. Two places read it:
@@ -27,7 +27,8 @@ totals. Two places read it:
   the notebook's kernel and its grid workers inherit it), every process writes its whole record,
   :func:`process_record`, to ``DIR/process-<pid>-<start>.json``: when an outermost stage ends (at most every
   :data:`FLUSH_SECONDS`) and at exit (``atexit``; multiprocessing's finalizers for forked workers, which leave
-  through ``os._exit``). :mod:`crt_core.jobs.job_profile` adds them up.
+  through ``os._exit``). :mod:`crt_core.jobs.job_profile` adds them up. ``DIR`` must exist (the job makes it); a
+  record that cannot be written is a warning, once, never an error in the work being timed.
 
 The stage names the package uses are the constants below; the profile table shows whatever names it finds.
 """
@@ -40,6 +41,7 @@ import multiprocessing.util
 import os
 import threading
 import time
+import warnings
 from collections.abc import Callable, Mapping
 from contextlib import ContextDecorator
 from pathlib import Path
@@ -213,6 +215,7 @@ def _record_file() -> Path | None:
 
 
 _last_flush = [-float("inf")]
+_warned = [False]
 
 
 def process_record() -> dict[str, Any]:
@@ -235,18 +238,21 @@ def flush_process_record(force: bool = False) -> Path | None:
     path = _record_file()
     if path is None:
         return None
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(process_record(), indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    tmp.replace(path)
+    try:
+        tmp.write_text(json.dumps(process_record(), indent=1, sort_keys=True) + "\n", encoding="utf-8")
+        tmp.replace(path)
+    except OSError as err:             # no folder (the job has cleaned up), a full disk: the work goes on
+        if not _warned[0]:
+            _warned[0] = True
+            warnings.warn(f"stage timing: cannot write this process's record {path} ({err}); the job's profile "
+                          "will lack it", stacklevel=2)
+        return None
     return path
 
 
 def _flush_at_exit() -> None:
-    try:
-        flush_process_record(force=True)
-    except OSError:          # the folder is gone (the job cleaned up before a straggler exited)
-        pass
+    flush_process_record(force=True)
 
 
 PROCESS_STAGES = StageClock(on_outermost_exit=flush_process_record)

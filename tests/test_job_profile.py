@@ -235,6 +235,7 @@ def test_a_notebook_kernel_writes_its_process_record(tmp_path):
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
     nbformat.write(nb, tmp_path / "01_x.ipynb")
     before = os.environ.get(stage_timing.RECORD_DIR_ENV)
+    (tmp_path / "stages" / "01_x").mkdir(parents=True)
     execute_notebook(tmp_path / "01_x.ipynb", tmp_path / "out.ipynb", "smoke", "python3",
                      stage_dir=tmp_path / "stages" / "01_x")
     assert os.environ.get(stage_timing.RECORD_DIR_ENV) == before             # only the kernel had it

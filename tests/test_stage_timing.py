@@ -4,6 +4,7 @@ import json
 import multiprocessing
 import os
 import threading
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 
 import pytest
@@ -148,6 +149,7 @@ def test_a_malformed_record_names_the_file_and_the_field(broken, field):
 def test_the_process_record_is_written_where_the_job_asks(tmp_path, monkeypatch):
     monkeypatch.delenv(stage_timing.RECORD_DIR_ENV, raising=False)
     assert stage_timing.flush_process_record(force=True) is None          # nobody asked: no file
+    (tmp_path / "01_nb").mkdir()
     monkeypatch.setenv(stage_timing.RECORD_DIR_ENV, str(tmp_path / "01_nb"))
     with stage_timing.stage("test stage"):
         pass
@@ -156,6 +158,17 @@ def test_the_process_record_is_written_where_the_job_asks(tmp_path, monkeypatch)
     assert path.parent == tmp_path / "01_nb" and path.name.startswith("process-")
     assert record["role"] == "main" and record["calls"]["test stage"] >= 1
     assert record["not_in_any_stage"] == pytest.approx(record["seconds"] - sum(record["stages"].values()), abs=2e-3)
+
+
+def test_a_record_that_cannot_be_written_warns_once_and_the_work_goes_on(tmp_path, monkeypatch):
+    monkeypatch.setenv(stage_timing.RECORD_DIR_ENV, str(tmp_path / "cleaned up"))
+    monkeypatch.setattr(stage_timing, "_warned", [False])
+    with pytest.warns(UserWarning, match="cannot write this process's record"):
+        assert stage_timing.flush_process_record(force=True) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert stage_timing.flush_process_record(force=True) is None          # once
+    assert not (tmp_path / "cleaned up").exists()
 
 
 def _stages_in_worker():

@@ -155,6 +155,7 @@ def _execute_in_order(notebooks: list[Path], out: Path, profile: str, kernel: st
         target = out / nb.name
         print(f"[{k}/{len(notebooks)}] {nb.name} (profile={profile}) ...", flush=True)
         t0 = time.perf_counter()
+        (stage_root / nb.stem).mkdir(parents=True, exist_ok=True)
         try:
             execute_notebook(nb, target, profile, kernel, stage_dir=stage_root / nb.stem)
         except pm.PapermillExecutionError as err:
