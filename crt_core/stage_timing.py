@@ -100,11 +100,12 @@ class StageClock:
     def __init__(self, clock: Callable[[], float] = time.perf_counter,
                  on_outermost_exit: Callable[[], None] | None = None) -> None:
         self.clock, self.on_outermost_exit = clock, on_outermost_exit
-        self._lock = threading.Lock()
         self.reset()
 
     def reset(self) -> None:
-        """Forget every total and every open stage; the lifetime starts now."""
+        """Forget every total and every open stage; the lifetime starts now. A new lock too: after a fork, the
+        parent's may be held by a thread the child does not have."""
+        self._lock = threading.Lock()
         self._seconds: dict[str, float] = {}
         self._calls: dict[str, int] = {}
         self._local = threading.local()
@@ -219,8 +220,8 @@ _warned = [False]
 
 
 def process_record() -> dict[str, Any]:
-    """This process's whole record: :func:`stage_record` over its lifetime (since ``crt_core`` first timed a
-    stage here, or since the fork), with ``pid``, ``role`` ("worker" for a multiprocessing child, else
+    """This process's whole record: :func:`stage_record` over its lifetime (since it imported this module, or
+    since the fork), with ``pid``, ``role`` ("worker" for a multiprocessing child, else
     "main") and the stages still open in the calling thread."""
     seconds, calls = PROCESS_STAGES.snapshot()
     role = "worker" if multiprocessing.parent_process() is not None else "main"
@@ -238,7 +239,7 @@ def flush_process_record(force: bool = False) -> Path | None:
     path = _record_file()
     if path is None:
         return None
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{threading.get_ident()}.tmp")      # one per thread: no torn file
     try:
         tmp.write_text(json.dumps(process_record(), indent=1, sort_keys=True) + "\n", encoding="utf-8")
         tmp.replace(path)

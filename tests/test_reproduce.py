@@ -52,3 +52,28 @@ def test_executed_notebooks_keep_repo_relative_papermill_paths(tmp_path):
     meta = nbformat.read(path, as_version=4).metadata["papermill"]
     assert meta == {"input_path": "notebooks/01_data_split.ipynb",
                     "output_path": "results/notebooks/01_data_split.ipynb"}
+
+
+def test_the_whole_job_writes_its_stage_profile_and_table(tmp_path, monkeypatch):
+    """The notebooks' kernels write stage records, the export is timed in this process, and the job ends with
+    timing.json's stage fields and paper_tables/<profile>/profile.md (the model export is faked here)."""
+    from crt_core import stage_timing
+
+    (tmp_path / "notebooks").mkdir()
+    (tmp_path / "pyproject.toml").write_text('[project]\nname = "crt-core"\n')
+    _nb(tmp_path / "notebooks" / "01_only.ipynb", 'profile = "smoke"',
+        "from crt_core.stage_timing import stage\nwith stage('notebook work'):\n    pass")
+    monkeypatch.setenv("CRT_ROOT", str(tmp_path))
+
+    def fake_export(profile):
+        with stage_timing.stage(stage_timing.CHECKPOINTS):
+            pass
+
+    monkeypatch.setattr(reproduce, "export_default_model", fake_export)
+    assert reproduce.run_notebooks(profile="smoke", out_dir="results/notebooks") == 0
+    record = json.loads((tmp_path / "results" / "notebooks" / "timing.json").read_text())
+    assert record["notebook_stages"]["01_only.ipynb"]["calls"] == {"notebook work": 1}
+    assert record["export_stages"]["calls"] == {"checkpoints": 1} and record["runs"] == {}
+    assert set(record["stages"]["stages"]) == {"notebook work", "checkpoints"}
+    table = (tmp_path / "paper_tables" / "smoke" / "profile.md").read_text()
+    assert "| notebook work |" in table and "| not in any stage |" in table
