@@ -94,6 +94,10 @@ class ModelConfig:
     #                                    and the own-detection flag into the CRB (crt_core/models/relations.py)
     relation_dim: int = 64             # the learned same-kind embedding's size (relations="learned")
     same_kind_weight: float = 1.0      # weight of the pairwise same-kind objective (relations="learned")
+    spatial_plan: bool = False         # ours: a plan bit "this sentence singles the target out in space" on the
+    #                                    first decoder input, predicted from the encoder's target slot
+    #                                    (crt_core/models/spatial_plan.py)
+    plan_weight: float = 1.0           # weight of the plan head's binary cross-entropy (spatial_plan)
     max_regions: int = 32              # N + 2
     lstm_hidden: int = 256             # SAT / ABEN decoder
     att_dim: int = 256                 # SAT / ABEN soft attention MLP

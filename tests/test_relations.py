@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 
 from crt_core.config import ModelConfig
-from crt_core.data.records import BBox, Sample, Scene, SceneObject
+from crt_core.data.records import BBox, Scene, SceneObject
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, FeatureBatch
 from crt_core.models.crt import CRTModel
 from crt_core.models.relations import (UNLABELLED, SameKindEmbedding, box_iou_matrix, own_detection_flags,

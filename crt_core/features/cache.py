@@ -178,15 +178,20 @@ class FeatureStore:
 
     def sample_regions(self, sample: Sample) -> tuple[Tensor, Tensor, Tensor]:
         """One sample's (feats (R, D), boxes (R, 4), roles (R,)) in CRB order [targ, dest, cont...]."""
-        scene, f = self._lookup(sample)
-        i = sample.object_index
-        dest = scene.objects[i].dest_box
+        scene, _ = self._lookup(sample)
+        return self.object_regions(sample.image_file, sample.object_index, scene.objects[sample.object_index].dest_box)
+
+    def object_regions(self, image_file: str, object_index: int, dest: str) -> tuple[Tensor, Tensor, Tensor]:
+        """The regions of object ``object_index`` as the target, moved to bin ``dest`` (its own or another's: a
+        speaker used as a listener asks how every object would be described with the query's destination)."""
+        scene, f = self._lookup(Sample(image_file, object_index, 0))
         if dest not in DEST_CODES:
-            raise ValueError(f"{_where(scene)}: field 'objects[{i}].dest_box': {dest!r} is not one of {DEST_CODES}")
+            raise ValueError(f"{_where(scene)}: field 'objects[{object_index}].dest_box': {dest!r} is not one of "
+                             f"{DEST_CODES}")
         d = DEST_CODES.index(dest)
-        ctx_feats, ctx_boxes = self.context_regions(sample.image_file, i)
-        return assemble_regions(f.object_feats[i], f.object_boxes[i], f.bin_feats[d], f.bin_boxes[d],
-                                ctx_feats, ctx_boxes, self.num_regions)
+        ctx_feats, ctx_boxes = self.context_regions(image_file, object_index)
+        return assemble_regions(f.object_feats[object_index], f.object_boxes[object_index], f.bin_feats[d],
+                                f.bin_boxes[d], ctx_feats, ctx_boxes, self.num_regions)
 
     def batch(self, samples: Sequence[Sample], with_grid: bool | None = None) -> FeatureBatch:
         """Samples → FeatureBatch: region_feats (B, R, D), region_boxes (B, R, 4), region_roles (B, R),

@@ -12,6 +12,8 @@ CRT = Case Relation Block → N box-attention encoder layers → a standard Tran
   projection of its own box x_G (eq. 2) to h_V, so the encoder knows where in the image a region is; the paper's
   x_G feeds only Λ. With ``relations`` (ours too) each context slot adds its similarity to the target and an
   own-detection flag, and the target slot whether any other region looks like it (:mod:`crt_core.models.relations`).
+- With ``spatial_plan`` (ours) a head on the encoder's target slot decides whether the sentence needs a spatial
+  expression, and BOS carries that decision (:mod:`crt_core.models.spatial_plan`).
 - **Encoder**: box multi-head attention (eqs. 3-9) with the pairwise displacement Λ of the region boxes,
   pre-norm layers as in ORT's code, and a final LayerNorm. There is no positional encoding: the encoder is
   permutation-equivariant over regions, and only the role embedding tells the target from the context.
@@ -40,6 +42,7 @@ from crt_core.models.attention import (AttentionCapture, BoxEncoderLayer, FeedFo
                                        query_has_keys)
 from crt_core.models.base import ROLE_OF_STREAM, ROLE_PAD, CaptionModel, FeatureBatch
 from crt_core.models.relations import RELATION_KINDS, RelationInput, same_kind_loss
+from crt_core.models.spatial_plan import SpatialPlan, plan_loss, plan_rows, with_plan
 from crt_core.tokens import PAD_ID
 
 
@@ -59,6 +62,9 @@ def _check_config(config: ModelConfig) -> None:
     if config.relations != "none" and (config.method == "ort" or "target" not in config.streams):
         raise ValueError("model.relations compares the context with the target slot: a CRT option that needs the "
                          "target stream")
+    if config.spatial_plan and (config.method == "ort" or "target" not in config.streams):
+        raise ValueError("model.spatial_plan reads the encoder's target slot: a CRT option that needs the target "
+                         "stream")
     if config.relations == "learned" and not config.same_kind_weight > 0:
         raise ValueError(f"model.relations='learned' trains its embedding by the pairwise objective alone: "
                          f"model.same_kind_weight must be > 0, got {config.same_kind_weight}")
@@ -256,6 +262,7 @@ class CRTModel(CaptionModel):
                                      for _ in range(config.n_dec_layers))
         self.decoder_norm = nn.LayerNorm(config.d_model)
         self.generator = nn.Linear(config.d_model, config.vocab_size)
+        self.plan = SpatialPlan(config.d_model) if config.spatial_plan else None
         self._init_weights()
 
     def _init_weights(self) -> None:
@@ -294,6 +301,12 @@ class CRTModel(CaptionModel):
         }
         if pair_loss is not None:
             state["same_kind_loss"] = pair_loss
+        if self.plan is not None:     # the target is slot 0 of the CRB order, kept by drop_empty_slots
+            logit = self.plan.logit(memory[:, 0])                                # (B,)
+            state["plan"] = self.plan.choose(logit, batch.plan_labels)            # (B,) long
+            state["plan_logit"] = logit
+            if batch.plan_labels is not None:
+                state["plan_loss"] = self.config.plan_weight * plan_loss(logit, batch.plan_labels)
         if capture_attention:
             state["encoder_attention"] = [{"weights": c.weights, "geo": c.geo} for c in captures]
         return state
@@ -308,16 +321,21 @@ class CRTModel(CaptionModel):
         return self.config.same_kind_weight * loss
 
     def aux_loss(self, state: dict[str, Any]) -> Tensor:
-        """The weighted pairwise same-kind objective of :meth:`_same_kind_loss` (0 without it)."""
-        loss = state.get("same_kind_loss")
-        return loss if loss is not None else super().aux_loss(state)
+        """The weighted pairwise same-kind objective of :meth:`_same_kind_loss` plus the weighted plan loss (0
+        without either)."""
+        parts = [state[k] for k in ("same_kind_loss", "plan_loss") if state.get(k) is not None]
+        return torch.stack(parts).sum() if parts else super().aux_loss(state)
 
     # ---- decoder -------------------------------------------------------------------------------------------
-    def _embed(self, tokens: Tensor, start: int) -> Tensor:
-        """tokens (B, T) at positions start..start+T-1 → (B, T, d)."""
+    def _embed(self, tokens: Tensor, start: int, state: dict[str, Any] | None = None) -> Tensor:
+        """tokens (B, T) at positions start..start+T-1 → (B, T, d); position 0 (BOS) also gets the state's plan
+        embedding with ``spatial_plan``."""
         pos = torch.arange(start, start + tokens.shape[1], device=tokens.device)
         x = self.token_embedding(tokens) * math.sqrt(self.config.d_model) + sinusoidal_positions(
             pos, self.config.d_model).to(self.token_embedding.weight.dtype)
+        if self.plan is not None and start == 0 and state is not None:
+            x = torch.cat([with_plan(x[:, 0], plan_rows(state["plan"], x.shape[0]), self.plan.embedding)[:, None],
+                           x[:, 1:]], dim=1)
         return self.embed_dropout(x)
 
     def expand_state(self, state: dict[str, Any], n: int) -> dict[str, Any]:
@@ -344,7 +362,7 @@ class CRTModel(CaptionModel):
         return self.generator(self.decoder_norm(h_dec))
 
     def decode_prefix(self, state: dict[str, Any], tokens: Tensor) -> Tensor:
-        x = self._embed(tokens, 0)
+        x = self._embed(tokens, 0, state)
         cross_kv, memory_mask = self._per_row(state)
         for layer, kv in zip(self.decoder, cross_kv):
             x, _, _ = layer(x, kv, memory_mask)
@@ -366,6 +384,8 @@ class CRTModel(CaptionModel):
             cache["positions"] = sinusoidal_positions(torch.arange(2 * step + 1, device=prev_tokens.device),
                                                       c.d_model).to(self.token_embedding.weight.dtype)
         x = self.token_embedding(prev_tokens) * math.sqrt(c.d_model) + cache["positions"][step]
+        if self.plan is not None and step == 0:
+            x = with_plan(x, plan_rows(state["plan"], x.shape[0]), self.plan.embedding)
         x = self.embed_dropout(x)                                                  # (rows, d)
         capture = bool(state.get("capture_attention", False))
         if step == 0:   # a + 0 bias (no padding) and a · 1 (every sample has a key) change no bit: skip them

@@ -64,7 +64,8 @@ from crt_core.training.precision import resolve_bf16
 from crt_core.training.run_config import (check_same_run, data_fingerprint, model_inputs, run_fingerprint,
                                           run_model_config)
 from crt_core.training.runlock import run_lock
-from crt_core.training.same_kind import KindLabelledStore, same_kind_auc
+from crt_core.training.labelled_batches import labelled_store
+from crt_core.training.same_kind import same_kind_auc
 from crt_core.training.validation import (choose_selection_metric, default_validation_scorer, finite_scores,
                                           generate_sentences, object_queries)
 
@@ -175,8 +176,7 @@ class _Run:
         self.model = build_model(self.model_cfg).to(dev)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=learning_rate(train_cfg, 1),
                                           betas=tuple(train_cfg.betas))
-        train_store = KindLabelledStore(data.store, data.train) if self.model_cfg.relations == "learned" \
-            else data.store     # batches with same-kind labels for the pairwise objective
+        train_store = labelled_store(data.store, data.train, self.model_cfg)   # auxiliary objectives' labels
         self.batches = TrainingData.from_scenes(train_store, data.vocab, data.train, self.train_samples,
                                                 train_cfg.batch_size, seed, rank=ctx.rank,
                                                 world_size=ctx.world_size)

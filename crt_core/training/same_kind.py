@@ -8,7 +8,8 @@ same kind when their objects' kinds are equal. A context detection takes the kin
 overlaps (IoU >= :data:`~crt_core.models.relations.OWN_DETECTION_IOU`), and none when it overlaps none.
 
 - :func:`object_kind`, :func:`kind_table`: the labels;
-- :class:`KindLabelledStore`: a feature source whose batches carry ``region_kinds`` (B, R);
+- :func:`region_kinds`: the kind of each region slot of a sample (the batches' ``region_kinds``,
+  :mod:`crt_core.training.labelled_batches`);
 - :func:`same_kind_auc`: the held-out AUC of a model's same-kind scores over the object pairs of each image.
 """
 from __future__ import annotations
@@ -20,9 +21,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from crt_core.data.records import Sample, Scene, SceneObject
+from crt_core.data.records import Scene, SceneObject
 from crt_core.evaluation.target_check import colours_before, find_target_noun, tokens_of
-from crt_core.models.base import ROLE_CONTEXT, ROLE_TARGET, FeatureBatch
+from crt_core.models.base import ROLE_CONTEXT, ROLE_TARGET
 from crt_core.models.relations import OWN_DETECTION_IOU, UNLABELLED, box_iou_matrix
 
 Kind = tuple[str, tuple[str, ...]]
@@ -67,42 +68,6 @@ def region_kinds(boxes: Tensor, roles: Tensor, object_boxes: Tensor, object_kind
     kinds = torch.as_tensor(list(object_kinds), dtype=torch.long)[which]
     labelled = ((roles == ROLE_TARGET) | (roles == ROLE_CONTEXT)) & (best >= OWN_DETECTION_IOU)
     return torch.where(labelled, kinds, out)
-
-
-class KindLabelledStore:
-    """A feature store whose batches also carry ``region_kinds`` (B, R), for training with relations="learned".
-
-    ``store`` must be a :class:`crt_core.features.FeatureStore` (it reads ``images[f].object_boxes``); every
-    scene of ``scenes`` must be in it."""
-
-    def __init__(self, store: Any, scenes: Sequence[Scene]) -> None:
-        self.store = store
-        self.kinds, self.kind_names = kind_table(scenes)
-        missing = [name for name in self.kinds if name not in store]
-        if missing:
-            raise KeyError(f"KindLabelledStore: images {missing[:3]} have no features in the store")
-
-    def __contains__(self, image_file: str) -> bool:
-        return image_file in self.store
-
-    @property
-    def has_grid(self) -> bool:
-        return bool(getattr(self.store, "has_grid", False))
-
-    def batch(self, samples: Sequence[Sample], with_grid: bool | None = None) -> FeatureBatch:
-        if with_grid is None:
-            out = self.store.batch(samples)
-        else:
-            out = self.store.batch(samples, with_grid=with_grid)
-        rows = []
-        for b, sample in enumerate(samples):
-            if sample.image_file not in self.kinds:
-                raise KeyError(f"sample {sample}: image {sample.image_file!r} has no same-kind labels")
-            rows.append(region_kinds(out.region_boxes[b], out.region_roles[b],
-                                     self.store.images[sample.image_file].object_boxes,
-                                     self.kinds[sample.image_file]))
-        out.region_kinds = torch.stack(rows)                                     # (B, R)
-        return out
 
 
 def _auc(labels: np.ndarray, scores: np.ndarray) -> float:

@@ -1,0 +1,82 @@
+"""Training batches that carry the labels of this repository's auxiliary objectives, read from the data itself:
+
+- ``region_kinds`` (B, R) for the pairwise same-kind objective of ``model.relations="learned"``
+  (:mod:`crt_core.training.same_kind`: each object's kind from its own instructions);
+- ``plan_labels`` (B,) for the spatial plan of ``model.spatial_plan`` (:mod:`crt_core.models.spatial_plan`):
+  1 when the instruction the sample is teacher-forced on uses a spatial referring expression for its target
+  (source bin, position or neighbour, as :func:`crt_core.evaluation.identification.spatial_expression_kinds`
+  reads the text; the scene's metadata is not passed, so the label exists for the real data too).
+
+:func:`labelled_store` wraps a run's feature store when its model config needs either, and returns the store
+itself otherwise, so the faithful runs' batches are unchanged.
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import torch
+
+from crt_core.config import ModelConfig
+from crt_core.data.records import Sample, Scene
+from crt_core.evaluation.identification import spatial_expression_kinds
+from crt_core.models.base import FeatureBatch
+from crt_core.training.same_kind import kind_table, region_kinds
+
+
+def plan_label(sentence: str) -> int:
+    """1 when the sentence singles its target out in space (any kind of spatial referring expression), else 0."""
+    return int(bool(spatial_expression_kinds(sentence, ())))
+
+
+class LabelledStore:
+    """A feature store whose batches also carry ``region_kinds`` (``kinds``) and/or ``plan_labels`` (``plans``).
+    ``store`` is a :class:`crt_core.features.FeatureStore`; every scene of ``scenes`` must be in it."""
+
+    def __init__(self, store: Any, scenes: Sequence[Scene], kinds: bool, plans: bool) -> None:
+        if not (kinds or plans):
+            raise ValueError("LabelledStore: nothing to label (kinds and plans both off)")
+        self.store = store
+        self.scenes = {s.image_file: s for s in scenes}
+        missing = [name for name in self.scenes if name not in store]
+        if missing:
+            raise KeyError(f"LabelledStore: images {missing[:3]} have no features in the store")
+        self.kinds = kind_table(scenes)[0] if kinds else None
+        self.plans = plans
+
+    def __contains__(self, image_file: str) -> bool:
+        return image_file in self.store
+
+    @property
+    def has_grid(self) -> bool:
+        return bool(getattr(self.store, "has_grid", False))
+
+    def _scene(self, sample: Sample) -> Scene:
+        scene = self.scenes.get(sample.image_file)
+        if scene is None:
+            raise KeyError(f"sample {sample}: image {sample.image_file!r} is not among the labelled scenes")
+        return scene
+
+    def batch(self, samples: Sequence[Sample], with_grid: bool | None = None) -> FeatureBatch:
+        scenes = [self._scene(s) for s in samples]
+        out = self.store.batch(samples) if with_grid is None else self.store.batch(samples, with_grid=with_grid)
+        if self.kinds is not None:
+            out.region_kinds = torch.stack([                                        # (B, R)
+                region_kinds(out.region_boxes[b], out.region_roles[b],
+                             self.store.images[s.image_file].object_boxes, self.kinds[s.image_file])
+                for b, s in enumerate(samples)])
+        if self.plans:
+            labels = []
+            for s, scene in zip(samples, scenes):
+                try:
+                    labels.append(plan_label(scene.objects[s.object_index].instructions[s.instruction_index]))
+                except IndexError:
+                    raise KeyError(f"sample {s}: object_index/instruction_index out of range") from None
+            out.plan_labels = torch.tensor(labels, dtype=torch.long)                # (B,)
+        return out
+
+
+def labelled_store(store: Any, scenes: Sequence[Scene], model_cfg: ModelConfig) -> Any:
+    """The training feature source of a run: ``store`` wrapped in a :class:`LabelledStore` when the model has an
+    auxiliary objective that needs labels, else ``store`` itself."""
+    kinds, plans = model_cfg.relations == "learned", bool(model_cfg.spatial_plan)
+    return LabelledStore(store, scenes, kinds=kinds, plans=plans) if (kinds or plans) else store

@@ -1,0 +1,127 @@
+"""The spatial plan (model.spatial_plan, ours): labels read from the reference's text, the plan on BOS in the
+cached and the full-prefix decoder alike, the head trained by its own loss, and the labelled training batches."""
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from crt_core.config import ModelConfig
+from crt_core.data.records import BBox, Sample, Scene, SceneObject
+from crt_core.decoding.search import beam_search
+from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, FeatureBatch
+from crt_core.models.crt import CRTModel
+from crt_core.models.spatial_plan import plan_rows
+from crt_core.tokens import BOS_ID
+from crt_core.training.labelled_batches import LabelledStore, labelled_store, plan_label
+
+FEAT = 16
+
+
+def _model(**kw) -> CRTModel:
+    torch.manual_seed(0)
+    cfg = ModelConfig(feat_dim=FEAT, d_model=32, n_heads=2, n_enc_layers=1, n_dec_layers=2, d_ff=64, dropout=0.0,
+                      vocab_size=20, max_regions=6, max_len=7, spatial_plan=True, **kw)
+    return CRTModel(cfg).eval()
+
+
+def _batch(b: int = 2) -> FeatureBatch:
+    g = torch.Generator().manual_seed(0)
+    feats = torch.randn(b, 6, FEAT, generator=g)
+    xy = torch.rand(b, 6, 2, generator=g) * 0.6
+    boxes = torch.cat([xy, xy + 0.2], -1)
+    roles = torch.tensor([ROLE_TARGET, ROLE_DESTINATION, ROLE_CONTEXT, ROLE_CONTEXT, ROLE_CONTEXT, ROLE_PAD]).repeat(b, 1)
+    return FeatureBatch(feats, boxes, roles)
+
+
+@pytest.mark.parametrize("sentence, label", [
+    ("Move the left red can to the top right box.", 1),                       # position
+    ("Pick up the red can next to the blue cup and put it in the lower left box.", 1),   # neighbour
+    ("Move the red can in the top left box to the bottom right box.", 1),      # source bin
+    ("Move the red can to the top left box.", 0),                              # only the destination
+    ("Put it over there.", 0),                                                 # no target named
+])
+def test_plan_labels_are_read_from_the_text(sentence, label):
+    assert plan_label(sentence) == label
+
+
+def test_the_plan_on_bos_is_the_same_in_the_cached_and_the_full_prefix_decoder():
+    model, batch = _model(), _batch()
+    batch.plan_labels = torch.tensor([1, 0])
+    state = model.encode(batch)
+    assert state["plan"].tolist() == [1, 0]
+    tokens = torch.randint(4, 20, (2, 5))
+    tokens[:, 0] = BOS_ID
+    full = model.decode_prefix(state, tokens)
+    cache, steps = None, []
+    for t in range(5):
+        logits, cache = model.decode_step(tokens[:, t], t, state, cache)
+        steps.append(logits)
+    assert torch.allclose(torch.stack(steps, 1), full, atol=1e-5)
+    other = FeatureBatch(batch.region_feats, batch.region_boxes, batch.region_roles, plan_labels=torch.tensor([0, 0]))
+    flipped = model.decode_prefix(model.encode(other), tokens)
+    assert not torch.allclose(flipped[0], full[0], atol=1e-4)    # sample 0's plan changed: its words change
+    assert torch.allclose(flipped[1], full[1], atol=1e-6)        # sample 1's did not
+
+
+def test_without_labels_the_head_decides_and_beam_rows_follow_their_sample():
+    model, batch = _model(), _batch()
+    state = model.encode(batch)
+    assert state["plan"].tolist() == (state["plan_logit"] > 0).long().tolist()
+    assert plan_rows(torch.tensor([1, 0]), 6).tolist() == [1, 1, 1, 0, 0, 0]
+    with pytest.raises(ValueError, match="rows"):
+        plan_rows(torch.tensor([1, 0]), 5)
+    together = beam_search(model, batch, beam_size=3, max_len=7)
+    alone = [beam_search(model, batch.index_select(torch.tensor([i])), beam_size=3, max_len=7) for i in range(2)]
+    for i in range(2):
+        n = alone[i].shape[1]
+        assert together[i, :n].tolist() == alone[i][0].tolist()
+
+
+def test_the_plan_head_is_trained_by_its_loss_through_the_encoder():
+    model = _model().train()
+    batch = _batch()
+    tokens = torch.randint(4, 20, (2, 5))
+    assert float(model(batch, tokens).aux_loss.detach()) == 0.0          # no labels, no plan loss
+    batch.plan_labels = torch.tensor([1, 0])
+    out = model(batch, tokens)
+    assert float(out.aux_loss.detach()) > 0
+    out.aux_loss.backward()
+    assert model.plan.head[0].weight.grad.abs().sum() > 0
+    assert model.crb.proj["target"][0].weight.grad.abs().sum() > 0       # it shapes the encoder too
+    with pytest.raises(ValueError, match="target stream"):
+        _model(streams=("context",))
+    with pytest.raises(ValueError, match="plan_labels"):
+        model.encode(FeatureBatch(batch.region_feats, batch.region_boxes, batch.region_roles,
+                                  plan_labels=torch.tensor([1, 0, 1])))
+
+
+class _Store:
+    def __init__(self) -> None:
+        self.images = {"a.jpg": SimpleNamespace(object_boxes=torch.tensor([[0.0, 0.0, 0.2, 0.2],
+                                                                           [0.5, 0.5, 0.7, 0.7]]))}
+
+    def __contains__(self, name):
+        return name in self.images
+
+    def batch(self, samples):
+        b = _batch(len(samples))
+        b.region_boxes[:, 0] = torch.tensor([0.0, 0.0, 0.2, 0.2])
+        b.region_boxes[:, 2] = torch.tensor([0.5, 0.5, 0.7, 0.7])
+        return b
+
+
+def test_labelled_batches_carry_the_plan_of_the_instruction_they_teach():
+    scene = Scene("a.jpg", [SceneObject(BBox(0, 0, 2, 2), "A", ["Move the red can to the top left box.",
+                                                              "Move the left red can to the top left box."]),
+                            SceneObject(BBox(5, 5, 2, 2), "B", ["Move the blue cup to the top left box."])])
+    store = LabelledStore(_Store(), [scene], kinds=True, plans=True)
+    out = store.batch([Sample("a.jpg", 0, 0), Sample("a.jpg", 0, 1)])
+    assert out.plan_labels.tolist() == [0, 1]
+    assert out.region_kinds.shape == (2, 6) and out.region_kinds[0, 2] != out.region_kinds[0, 0]
+    with pytest.raises(KeyError, match="out of range"):
+        store.batch([Sample("a.jpg", 0, 5)])
+    with pytest.raises(KeyError, match="b.jpg"):
+        store.batch([Sample("b.jpg", 0, 0)])
+    plain = ModelConfig()
+    raw = _Store()
+    assert labelled_store(raw, [scene], plain) is raw                    # the faithful runs' batches are unchanged
