@@ -15,6 +15,7 @@ from crt_core.errors import InputNotFound
 from crt_core.evaluation.units import UNITS
 from crt_core.experiments.grid import RunSpec, grid, parse_shard, run_grid, take_shard
 from crt_core.experiments.scst_runs import SCST_DIR, scst_run
+from crt_core.experiments.variants import VARIANTS, variant_profile
 from crt_core.training import TrainOptions, evaluate_run, train_run
 from crt_core.training.evaluate import metrics_file_name
 from crt_core.training.scst import ScstConfig
@@ -26,10 +27,10 @@ def _profile(args: argparse.Namespace):
 
 def cmd_train(args: argparse.Namespace) -> int:
     profile = _profile(args)
-    spec = RunSpec(args.method, args.condition, args.seed)
+    spec = RunSpec(args.method, args.condition, args.seed, args.variant or "")
     run_dir = Path(args.run_dir) if args.run_dir else Path("results/runs") / spec.run_id(profile.name)
     streams = spec.streams if args.method == "crt" else None
-    summary = train_run(profile, args.method, streams, args.seed, run_dir,
+    summary = train_run(variant_profile(profile, spec.variant), args.method, streams, args.seed, run_dir,
                         options=TrainOptions(progress=not args.quiet, resume=not args.restart, device=args.device))
     print(json.dumps({k: summary[k] for k in ("run_dir", "steps", "best_step", "best_value", "selection_metric")
                       if k in summary}, indent=1))
@@ -67,9 +68,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_grid(args: argparse.Namespace) -> int:
     profile = _profile(args)
-    specs = grid(profile, methods=tuple(args.method or METHODS), conditions=tuple(args.condition or ABLATIONS))
+    specs = grid(profile, methods=tuple(args.method or METHODS), conditions=tuple(args.condition or ABLATIONS),
+                 variants=tuple(args.variant or ()))
     if args.condition:      # restrict: (g) only when asked for
-        specs = [s for s in specs if s.condition in args.condition]
+        specs = [s for s in specs if s.condition in args.condition or s.variant]
     if args.shard:
         specs = take_shard(specs, *parse_shard(args.shard))
     print(f"{len(specs)} runs in this shard")
@@ -90,6 +92,9 @@ def add_run_commands(sub) -> None:
     p.add_argument("--method", default="crt", choices=list(METHODS))
     p.add_argument("--condition", default="g", choices=list(ABLATIONS), help="ablation (a)-(g); CRT only")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--variant", default=None, choices=sorted(VARIANTS),
+                   help="a named CRT variant (ours, not the paper's): " + "; ".join(
+                       f"{v.name}: {v.description}" for v in VARIANTS.values()))
     p.add_argument("--run-dir", default=None, help="default results/runs/<profile>_<method>_<condition>_s<seed>")
     p.add_argument("--device", default=None, help="cpu, cuda, cuda:1 … (default: the profile's, auto)")
     p.add_argument("--restart", action="store_true", help="ignore an existing last.pt (default: resume from it)")
@@ -132,6 +137,8 @@ def add_run_commands(sub) -> None:
     p.add_argument("--method", action="append", choices=list(METHODS), help="restrict (repeatable)")
     p.add_argument("--condition", action="append", choices=list(ABLATIONS),
                    help="restrict to these conditions (repeatable); (g) runs only when named")
+    p.add_argument("--variant", action="append", choices=sorted(VARIANTS),
+                   help="add a named CRT variant's runs, condition (g), every seed (repeatable; ours)")
     p.add_argument("--shard", default=None, metavar="I/N", help="run every N-th spec starting at I (1-based)")
     p.add_argument("--results", default="results/runs")
     p.add_argument("--quiet", action="store_true")

@@ -56,6 +56,7 @@ from crt_core.evaluation.units import score_in_unit
 from crt_core.experiments.parallel_runs import expected_cost, run_parallel
 from crt_core.experiments.progress import LoopProgress
 from crt_core.experiments.results import load_results
+from crt_core.experiments.variants import check_variant, variant_method, variant_profile
 from crt_core.paths import atomic_write_text, read_json, resolve
 from crt_core import stage_timing
 from crt_core.training import (TrainOptions, data_fingerprint, evaluate_run, max_train_samples, prepare_run_data,
@@ -72,13 +73,19 @@ class RunSpec:
     method: str
     condition: str
     seed: int
+    variant: str = ""       # a named CRT variant (crt_core.experiments.variants), "" for the paper's model
+
+    def __post_init__(self) -> None:
+        if self.variant:
+            check_variant(self.variant)
+            variant_method(self.method, self.variant)
 
     @property
     def streams(self) -> tuple[str, ...]:
         return ABLATIONS[self.condition]
 
     def run_id(self, profile: str) -> str:
-        return f"{profile}_{self.method}_{self.condition}_s{self.seed}"
+        return f"{profile}_{variant_method(self.method, self.variant)}_{self.condition}_s{self.seed}"
 
 
 def run_streams(spec: RunSpec) -> tuple[str, ...]:
@@ -88,13 +95,15 @@ def run_streams(spec: RunSpec) -> tuple[str, ...]:
 
 
 def grid(profile: Profile, methods: tuple[str, ...] = METHODS, conditions: tuple[str, ...] = tuple(ABLATIONS),
-         seeds: tuple[int, ...] | None = None) -> list[RunSpec]:
+         seeds: tuple[int, ...] | None = None, variants: tuple[str, ...] = ()) -> list[RunSpec]:
     """The paper's grid: every method with all its inputs (Table II) and CRT under each condition (Table III).
-    CRT's condition (g) is shared by both tables and run once."""
+    CRT's condition (g) is shared by both tables and run once. ``variants``: named CRT variants (ours), condition
+    (g), every seed, after the paper's runs."""
     seeds = tuple(profile.seeds if seeds is None else seeds)
     specs = [RunSpec(m, "g", s) for m in methods for s in seeds]
     if "crt" in methods:
         specs += [RunSpec("crt", c, s) for c in conditions if c != "g" for s in seeds]
+    specs += [RunSpec("crt", "g", s, v) for v in variants for s in seeds]
     return specs
 
 
@@ -171,7 +180,7 @@ def finished_config_mismatch(run_dir: Path, profile: Profile, spec: RunSpec, dat
 def check_finished_run(run_dir: Path, profile: Profile, spec: RunSpec, data: Any = None) -> None:
     """Refuse (ValueError, exit 2) a finished run made with other settings (or other data) instead of reporting
     it as this profile's result."""
-    diffs = finished_config_mismatch(run_dir, profile, spec, data)
+    diffs = finished_config_mismatch(run_dir, variant_profile(profile, spec.variant), spec, data)
     if diffs:
         raise ValueError(f"{run_dir}: finished, but with other settings than this grid's: {'; '.join(diffs)}. "
                          f"It is not reused; delete the folder to rerun it, or give another --results folder")
@@ -221,7 +230,7 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     _write_json(run_dir / "run.json", {"profile": profile.name, **asdict(spec), "streams": list(run_streams(spec))})
     stages_before, t0 = stage_timing.snapshot(), time.perf_counter()
     streams = spec.streams if spec.method == "crt" else None
-    summary = train_run(profile, spec.method, streams, spec.seed, run_dir, data=data,
+    summary = train_run(variant_profile(profile, spec.variant), spec.method, streams, spec.seed, run_dir, data=data,
                         options=TrainOptions(progress=progress))
     train_s = time.perf_counter() - t0
     t1 = time.perf_counter()
@@ -283,12 +292,14 @@ def run_grid(profile: Profile, specs: list[RunSpec], results_dir: str | Path = "
 
 
 def ensure_runs(profile_name: str, methods: tuple[str, ...] = METHODS, conditions: tuple[str, ...] = ("g",),
-                results_dir: str | Path = "results/runs", progress: bool = True, overrides: list[str] | None = None
-                ) -> pd.DataFrame:
+                results_dir: str | Path = "results/runs", progress: bool = True, overrides: list[str] | None = None,
+                variants: tuple[str, ...] = ()) -> pd.DataFrame:
     """What the notebooks call: the profile's grid restricted to ``methods`` × ``conditions`` (CRT only for
-    conditions other than g), trained where not finished, as a DataFrame of finished runs."""
+    conditions other than g) plus the named CRT ``variants`` (condition g), trained where not finished, as a
+    DataFrame of finished runs."""
     profile = apply_overrides(get_profile(profile_name), overrides or [])
-    specs = [s for s in grid(profile, methods=methods, conditions=conditions) if s.condition in conditions]
+    specs = [s for s in grid(profile, methods=methods, conditions=conditions, variants=tuple(variants))
+             if s.condition in conditions or s.variant]
     df = run_grid(profile, specs, results_dir=results_dir, progress=progress)
     wanted = {s.run_id(profile.name) for s in specs}
     return df[df["run_id"].isin(wanted)].reset_index(drop=True) if len(df) else df

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from crt_core.evaluation.bootstrap import bootstrap_ci
+from crt_core.experiments.variants import variant_method
 from crt_core.paths import read_json
 
 
@@ -40,7 +41,8 @@ def load_results(results_dir: str | Path, profile: str | None = None) -> pd.Data
         if listener_file.is_file():
             metrics.update({k: v for k, v in read_json(listener_file).items()
                             if k.startswith("listener_")})
-        row = {"run_id": metrics_file.parent.name, "profile": run.get("profile"), "method": run.get("method"),
+        row = {"run_id": metrics_file.parent.name, "profile": run.get("profile"),
+               "method": variant_method(run.get("method"), run.get("variant", "")),   # a CRT variant: crt-<name>
                "condition": run.get("condition"), "seed": run.get("seed")}
         row.update({k: v for k, v in metrics.items()
                     if isinstance(v, (int, float)) or v is None

@@ -13,7 +13,7 @@ import pandas as pd
 
 from crt_core.experiments.results import aggregate
 from crt_core.report.table_format import MISSING, Cell, Table, number_cell
-from crt_core.report.tables_methods import METHOD_NAMES, METHOD_ORDER
+from crt_core.report.tables_methods import METHOD_ORDER, method_name
 
 COLUMNS: dict[str, str] = {
     "unique_id_share": "unique id. (look-alikes)",
@@ -41,7 +41,7 @@ def table_disambiguation(df: pd.DataFrame, prov: dict[str, Any]) -> Table:
                 recorded = m in df.columns and df.loc[(df["method"] == r["method"]) &
                                                       (df["condition"] == r["condition"]), m].notna().any()
                 cells.append(number_cell(mean, std) if recorded else Cell(PREDATES))
-            rows.append([Cell(METHOD_NAMES.get(r["method"], r["method"])), Cell(f"({r['condition']})"),
+            rows.append([Cell(method_name(r["method"])), Cell(f"({r['condition']})"),
                          Cell(str(int(r["n"]))), *cells])
     ref = df["unique_id_reference_share"].dropna() if "unique_id_reference_share" in df.columns else pd.Series()
     rows.append([Cell("test references"), Cell(""), Cell(""),

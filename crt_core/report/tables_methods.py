@@ -25,6 +25,7 @@ from crt_core.config import ABLATIONS
 from crt_core.evaluation.metrics import METRIC_KEYS
 from crt_core.evaluation.object_scores import predictions_sha256
 from crt_core.experiments.results import aggregate
+from crt_core.experiments.variants import VARIANTS, variant_label
 from crt_core.report.paper_numbers import PAPER_TABLE_II, PAPER_TABLE_III
 from crt_core.report.provenance import spice_line
 from crt_core.report.table_format import (CHECK, MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
@@ -32,6 +33,12 @@ from crt_core.report.table_format import (CHECK, MISSING, NOT_GIVEN, Cell, Table
 
 METHOD_NAMES = {"sat": "SAT", "aben": "ABEN", "ort": "ORT", "crt": "CRT"}
 METHOD_ORDER = ("sat", "aben", "ort", "crt")
+
+
+def method_name(method: str) -> str:
+    """The row name of a method label: the paper's names, "[ours] CRT + <variant>" for a named CRT variant."""
+    label = variant_label(method)
+    return f"[ours] {label}" if label else METHOD_NAMES.get(method, method)
 EXTRA_METRICS: dict[str, str] = {"dest_accuracy": "dest. acc.", "target_category_accuracy": "target cat.",
                                  "target_colour_accuracy": "target colour", "target_both_accuracy": "target both",
                                  "listener_dest_accuracy": "listener dest."}
@@ -197,6 +204,22 @@ def rerank_note(rerank: pd.DataFrame | None) -> list[str]:
             "only; K and λ are chosen on the valid split per run. " + "; ".join(parts) + ". Not bolded."]
 
 
+def variant_rows(agg: pd.DataFrame, extras: list[str], reason: str) -> list[list[Cell]]:
+    """One "[ours] CRT + <variant>" row (object unit) per named CRT variant with finished runs, in the order of
+    :data:`crt_core.experiments.variants.VARIANTS`."""
+    rows = []
+    present = set(agg["method"]) if len(agg) else set()
+    for name in VARIANTS:
+        method = f"crt-{name}"
+        row = lookup(agg, method, "g") if method in present else None
+        if row is None:
+            continue
+        rows.append([Cell(f"[ours] {variant_label(method)}"), Cell("ours"), Cell(UNIT_OBJECT),
+                     *(metric_cell(row, k, reason) for k in METRIC_KEYS), *_id_cells(row, reason),
+                     *(metric_cell(row, k, reason) for k in extras)])
+    return rows
+
+
 def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path | None = None,
                   listener_report: Path | None = None, rerank: pd.DataFrame | None = None) -> Table:
     """Table II: the four methods, the paper's row and ours in both units; calibration and reference rows."""
@@ -228,6 +251,7 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
     bold_best(rows, cols, list(groups.values()))
     rows += rerank_rows(rerank, lambda name: [Cell(f"[ours] {name}"), Cell("ours"), Cell(UNIT_OBJECT)], extras,
                         reason)
+    rows += variant_rows(agg, extras, reason)
     cal = load_calibration_rows(calibration_file)
     for name in CALIBRATION_ROWS:
         if isinstance(cal, str):
@@ -262,6 +286,9 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
                      "destination), target category/colour checks against the synthetic metadata (crt_core."
                      "evaluation.target_check) and the listener's destination accuracy, ×100.")
     notes += rerank_note(rerank)
+    if any(variant_label(m) for m in agg.get("method", ())):
+        notes.append("[ours] CRT + ...: named variants of CRT (g), this repository's extensions, not the paper's "
+                     "model (crt_core.experiments.variants); mean ± std over their seeds, object unit.")
     return Table("table2_methods", "Table II: comparison of the methods (BLEU4, ROUGE-L, METEOR, CIDEr-D, SPICE; "
                  "×100; object and instruction units)", header, rows, notes, prov)
 
@@ -325,7 +352,7 @@ def per_seed_table(df: pd.DataFrame, prov: dict[str, Any], key: str) -> Table:
         sel = sel.assign(_o=[order.get(m, 9) for m in sel["method"]]).sort_values(
             ["_o", "condition", "seed"] if methods else ["condition", "seed"])
         for _, run in sel.iterrows():
-            lead = METHOD_NAMES.get(run["method"], run["method"]) if methods else f"({run['condition']})"
+            lead = method_name(run["method"]) if methods else f"({run['condition']})"
             rows.append([Cell(lead), Cell(str(run["seed"])), Cell(run["run_id"]),
                          *(_seed_value(run, m) for m in metrics)])
     what = "methods (Table II)" if methods else "CRT conditions (Table III)"

@@ -1,0 +1,71 @@
+"""Named CRT variants: this repository's extensions, each a set of ``ModelConfig`` fields over the faithful CRT,
+run as their own rows beside it (never changing the faithful default).
+
+A grid run of a variant is ``RunSpec("crt", "g", seed, variant)``; its run id is
+``<profile>_crt-<variant>_g_s<seed>`` and its results load with method ``crt-<variant>`` (:func:`variant_method`),
+so every table keyed by method gives it its own row.
+
+- ``signed``: the signed displacement (δx, δy keep their sign, embedded as the paper embeds Λ), so a region left
+  of the target differs from one right of it (:func:`crt_core.geometry.displacement`);
+- ``position``: each region's box x_G (eq. 2) projected into h_V in the CRB, so the encoder knows where in the
+  image a region is;
+- ``relations``: the learned same-kind similarity of each context region to the target and the own-detection
+  flag into the CRB, trained by the pairwise objective (:mod:`crt_core.models.relations`);
+- ``plan``: the spatial plan, a decision "this sentence needs a spatial expression" on BOS
+  (:mod:`crt_core.models.spatial_plan`);
+- ``best``: all four together.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from crt_core.config import Profile
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    description: str
+    model_fields: Mapping[str, Any]
+
+
+_ALL = {"displacement_variant": "signed", "position_in_crb": True, "relations": "learned", "spatial_plan": True}
+VARIANTS: dict[str, Variant] = {v.name: v for v in (
+    Variant("signed", "signed geometry", {"displacement_variant": "signed"}),
+    Variant("position", "position in the CRB", {"position_in_crb": True}),
+    Variant("relations", "learned relations", {"relations": "learned"}),
+    Variant("plan", "spatial plan", {"spatial_plan": True}),
+    Variant("best", "signed geometry + position + relations + spatial plan", _ALL),
+)}
+
+
+def check_variant(name: str) -> Variant:
+    if name not in VARIANTS:
+        raise ValueError(f"unknown CRT variant {name!r}; choose one of {sorted(VARIANTS)}")
+    return VARIANTS[name]
+
+
+def variant_profile(profile: Profile, variant: str) -> Profile:
+    """``profile`` with the variant's model fields set ("" is the faithful CRT: the profile itself)."""
+    if not variant:
+        return profile
+    fields = check_variant(variant).model_fields
+    return dataclasses.replace(profile, model=dataclasses.replace(profile.model, **fields))
+
+
+def variant_method(method: str, variant: str) -> str:
+    """The method label a variant's results load with: ``crt-<variant>`` (the method itself without one)."""
+    if variant and method != "crt":
+        raise ValueError(f"variant {variant!r} is a CRT variant; method {method!r} has none")
+    return f"{method}-{variant}" if variant else method
+
+
+def variant_label(method: str) -> str | None:
+    """The row name of a variant's method label ("crt-plan" → "CRT + spatial plan"); None for the paper's
+    methods."""
+    if not method.startswith("crt-"):
+        return None
+    v = VARIANTS.get(method[4:])
+    return f"CRT + {v.description}" if v else None

@@ -1,0 +1,90 @@
+"""Named CRT variants (ours): run ids, profiles, grid specs, results labels and their own Table II rows, beside the
+faithful CRT and never instead of it."""
+import json
+from pathlib import Path
+
+import pytest
+
+from crt_core.config import get_profile
+from crt_core.experiments.grid import RunSpec, finished_config_mismatch, grid
+from crt_core.experiments.results import load_results
+from crt_core.experiments.variants import VARIANTS, variant_label, variant_method, variant_profile
+from crt_core.report.tables import build_tables
+
+
+def test_a_variant_is_a_profile_change_with_its_own_run_id():
+    profile = get_profile("smoke")
+    best = variant_profile(profile, "best")
+    assert (best.model.displacement_variant, best.model.position_in_crb, best.model.relations,
+            best.model.spatial_plan) == ("signed", True, "learned", True)
+    assert variant_profile(profile, "") is profile
+    assert profile.model.displacement_variant == "paper" and not profile.model.spatial_plan   # untouched
+    assert RunSpec("crt", "g", 1, "plan").run_id("default") == "default_crt-plan_g_s1"
+    assert RunSpec("crt", "g", 1).run_id("default") == "default_crt_g_s1"
+    with pytest.raises(ValueError, match="unknown CRT variant"):
+        RunSpec("crt", "g", 0, "bogus")
+    with pytest.raises(ValueError, match="CRT variant"):
+        RunSpec("aben", "g", 0, "plan")
+    assert variant_label("crt-plan") == "CRT + spatial plan" and variant_label("crt") is None
+    assert variant_method("crt", "") == "crt"
+
+
+def test_the_grid_adds_variants_after_the_papers_runs_for_every_seed():
+    profile = get_profile("smoke")
+    plain = grid(profile)
+    with_variants = grid(profile, variants=("plan", "best"))
+    assert with_variants[:len(plain)] == plain
+    added = with_variants[len(plain):]
+    assert [(s.variant, s.seed) for s in added] == [(v, s) for v in ("plan", "best") for s in profile.seeds]
+    assert all(s.method == "crt" and s.condition == "g" for s in added)
+
+
+def _run(root: Path, run_id: str, method: str, variant: str, cider: float) -> None:
+    d = root / run_id
+    d.mkdir(parents=True)
+    run = {"profile": "fake", "method": method, "condition": "g", "seed": 0, "streams": []}
+    if variant:
+        run["variant"] = variant
+    (d / "run.json").write_text(json.dumps(run))
+    prof = variant_profile(get_profile("smoke"), variant).to_dict()
+    prof["name"] = "fake"
+    (d / "config.json").write_text(json.dumps({"method": method, "profile": prof, "schedule": {"name": "constant"},
+                                               "data_provenance": {}}))
+    (d / "metrics.json").write_text(json.dumps({"BLEU4": 30.0, "ROUGE-L": 50.0, "METEOR": 20.0, "CIDEr-D": cider,
+                                                "SPICE": None, "unique_id_share": 40.0 if variant else 4.0}))
+
+
+def test_variant_runs_load_under_their_own_label_and_get_their_own_table_row(tmp_path):
+    root = tmp_path / "runs"
+    _run(root, "fake_crt_g_s0", "crt", "", 90.0)
+    _run(root, "fake_crt-plan_g_s0", "crt", "plan", 95.0)
+    df = load_results(root, "fake")
+    assert sorted(df["method"]) == ["crt", "crt-plan"]
+    tables = {t.key: t for t in build_tables(root, "fake")}
+    rows = {r[0].text: r for r in tables["table2_methods"].rows}
+    assert "[ours] CRT + spatial plan" in rows
+    crt_ours = next(r for r in tables["table2_methods"].rows if r[0].text == "CRT" and r[1].text == "ours")
+    assert crt_ours[3 + 3].text.startswith("90")      # the faithful CRT's own row keeps its own runs
+    assert rows["[ours] CRT + spatial plan"][3 + 3].text.startswith("95")
+    assert any("named variants" in n for n in tables["table2_methods"].notes)
+    dis = [r[0].text for r in tables["table_disambiguation"].rows]
+    assert "[ours] CRT + spatial plan" in dis
+
+
+def test_a_finished_variant_run_is_compared_with_the_variant_profile(tmp_path):
+    profile = get_profile("smoke")
+    spec = RunSpec("crt", "g", 0, "plan")
+    d = tmp_path / spec.run_id(profile.name)
+    d.mkdir()
+    stored = {"method": "crt", "seed": 0, "streams": list(spec.streams),
+              "profile": variant_profile(profile, "plan").to_dict()}
+    (d / "config.json").write_text(json.dumps(stored))
+    assert finished_config_mismatch(d, variant_profile(profile, "plan"), spec) == []
+    diffs = finished_config_mismatch(d, profile, spec)
+    assert any("spatial_plan" in x for x in diffs)
+
+
+def test_every_variant_names_real_model_fields():
+    fields = set(get_profile("smoke").model.__dataclass_fields__)
+    for v in VARIANTS.values():
+        assert set(v.model_fields) <= fields, v.name
