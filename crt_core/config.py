@@ -98,6 +98,7 @@ class ModelConfig:
     #                                    first decoder input, predicted from the encoder's target slot
     #                                    (crt_core/models/spatial_plan.py)
     plan_weight: float = 1.0           # weight of the plan head's binary cross-entropy (spatial_plan)
+    plan_threshold: float = 0.5        # decoding writes a spatial expression when P(plan) > this (spatial_plan)
     max_regions: int = 32              # N + 2
     lstm_hidden: int = 256             # SAT / ABEN decoder
     att_dim: int = 256                 # SAT / ABEN soft attention MLP

@@ -125,3 +125,31 @@ def test_labelled_batches_carry_the_plan_of_the_instruction_they_teach():
     plain = ModelConfig()
     raw = _Store()
     assert labelled_store(raw, [scene], plain) is raw                    # the faithful runs' batches are unchanged
+
+
+def test_the_plan_threshold_is_chosen_on_the_references_own_labels():
+    from crt_core.training.labelled_batches import plan_threshold_on_valid
+    scene = Scene("a.jpg", [SceneObject(BBox(0, 0, 2, 2), "A", ["Move the red can to the top left box.",
+                                                              "Move the left red can to the top left box.",
+                                                              "Take the red can next to the blue cup."]),
+                            SceneObject(BBox(5, 5, 2, 2), "B", ["Move the blue cup to the top left box."])])
+
+    class Varied(_Store):              # each sample its own features, so the head's probabilities differ
+        def batch(self, samples):
+            b = _batch(len(samples))
+            b.region_feats = b.region_feats + torch.arange(len(samples)).float()[:, None, None]
+            return b
+
+    got = plan_threshold_on_valid(_model(), Varied(), [scene])
+    assert 0.0 < got["threshold"] < 1.0 and got["references"] == 4 and got["with_spatial"] == 2
+    assert 0.5 <= got["balanced_accuracy"] <= 1.0
+    model = _model()
+    model.plan.threshold = 0.999999
+    assert model.encode(_batch())["plan"].sum() == 0          # nothing is that sure: no plan
+    with pytest.raises(ValueError, match="need both"):
+        plan_threshold_on_valid(_model(), Varied(), [Scene("a.jpg", [scene.objects[1]])])
+    with pytest.raises(ValueError, match="no spatial plan"):
+        plan_threshold_on_valid(CRTModel(ModelConfig(feat_dim=FEAT, d_model=32, n_heads=2, vocab_size=20)),
+                                Varied(), [scene])
+    with pytest.raises(ValueError, match="plan_threshold"):
+        _model(plan_threshold=1.0)

@@ -262,7 +262,7 @@ class CRTModel(CaptionModel):
                                      for _ in range(config.n_dec_layers))
         self.decoder_norm = nn.LayerNorm(config.d_model)
         self.generator = nn.Linear(config.d_model, config.vocab_size)
-        self.plan = SpatialPlan(config.d_model) if config.spatial_plan else None
+        self.plan = SpatialPlan(config.d_model, config.plan_threshold) if config.spatial_plan else None
         self._init_weights()
 
     def _init_weights(self) -> None:

@@ -11,13 +11,16 @@ generation (Ficler & Goldberg 2017; Cornia et al. 2019, "Show, control and tell"
   trained by binary cross-entropy on the label of the reference it is teacher-forced on (the label is read from
   the reference's text: :mod:`crt_core.training.labelled_batches`);
 - the decoder's first input, BOS, gets the plan embedding e_z added: p(y | x, z). Teacher forcing uses the
-  reference's z; decoding uses the head's prediction z = [logit > 0] unless the batch gives a plan.
+  reference's z; decoding uses the head's prediction z = [σ(logit) > τ] (``model.plan_threshold``, 0.5 unless
+  chosen on the valid split: :func:`crt_core.training.labelled_batches.plan_threshold_on_valid`) unless the
+  batch gives a plan.
 
 The decoder then learns what a spatial sentence says given z = 1 from every such reference (a third of the
 corpus), and the head learns when z = 1 is needed from the encoder's view of the scene (look-alikes, relations).
 """
 from __future__ import annotations
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
@@ -25,8 +28,11 @@ from torch import Tensor, nn
 class SpatialPlan(nn.Module):
     """Plan head h_V^targ (B, d) → logit (B,) and plan embedding z (rows,) long → e_z (rows, d)."""
 
-    def __init__(self, d_model: int) -> None:
+    def __init__(self, d_model: int, threshold: float = 0.5) -> None:
         super().__init__()
+        if not 0.0 < threshold < 1.0:
+            raise ValueError(f"model.plan_threshold must be in (0, 1), got {threshold}")
+        self.threshold = threshold
         self.head = nn.Sequential(nn.Linear(d_model, d_model), nn.ReLU(), nn.Linear(d_model, 1))
         self.embedding = nn.Embedding(2, d_model)
         nn.init.normal_(self.embedding.weight, std=d_model ** -0.5)
@@ -37,12 +43,12 @@ class SpatialPlan(nn.Module):
 
     def choose(self, logit: Tensor, labels: Tensor | None) -> Tensor:
         """The plan the decoder is given: the labels when the batch has them (teacher forcing, or a plan chosen
-        from outside), else the head's decision [logit > 0]. → (B,) long."""
+        from outside), else the head's decision [σ(logit) > threshold] (``model.plan_threshold``). → (B,) long."""
         if labels is not None:
             if labels.shape != logit.shape:
                 raise ValueError(f"plan_labels has shape {tuple(labels.shape)}, expected {tuple(logit.shape)}")
             return labels.long()
-        return (logit > 0).long()
+        return (torch.sigmoid(logit) > self.threshold).long()
 
 
 def plan_loss(logit: Tensor, labels: Tensor) -> Tensor:

@@ -14,13 +14,14 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+import numpy as np
 import torch
 
 from crt_core.config import ModelConfig
 from crt_core.data.records import Sample, Scene
 from crt_core.evaluation.identification import spatial_expression_kinds
 from crt_core.models.base import FeatureBatch
-from crt_core.training.same_kind import kind_table, region_kinds
+from crt_core.training.same_kind import _auc, kind_table, region_kinds
 
 
 def plan_label(sentence: str) -> int:
@@ -80,3 +81,40 @@ def labelled_store(store: Any, scenes: Sequence[Scene], model_cfg: ModelConfig) 
     auxiliary objective that needs labels, else ``store`` itself."""
     kinds, plans = model_cfg.relations == "learned", bool(model_cfg.spatial_plan)
     return LabelledStore(store, scenes, kinds=kinds, plans=plans) if (kinds or plans) else store
+
+
+@torch.no_grad()
+def plan_threshold_on_valid(model: Any, store: Any, scenes: Sequence[Scene], batch_size: int = 128
+                            ) -> dict[str, Any]:
+    """The plan threshold τ that best separates the valid references with a spatial expression from those without
+    (the most balanced accuracy, (TPR + TNR) / 2, over the head's own probabilities), with that accuracy, the
+    head's AUC and the counts. Labels come from the references' text (:func:`plan_label`), never from the
+    identification checker; the scene is each reference's own. ValueError for a model without a plan or a split
+    with one class only."""
+    plan = getattr(model, "plan", None)
+    if plan is None:
+        raise ValueError("plan_threshold_on_valid: the model has no spatial plan (model.spatial_plan)")
+    samples = [Sample(s.image_file, oi, ii) for s in scenes for oi, o in enumerate(s.objects)
+               for ii in range(len(o.instructions))]
+    labels = np.array([plan_label(text) for s in scenes for o in s.objects for text in o.instructions], dtype=bool)
+    was_training = model.training
+    model.eval()
+    device = next(model.parameters()).device
+    try:
+        probs = np.concatenate([torch.sigmoid(model.encode(store.batch(samples[i:i + batch_size]).to(device))
+                                              ["plan_logit"]).cpu().numpy()
+                                for i in range(0, len(samples), batch_size)])
+    finally:
+        model.train(was_training)
+    pos, neg = int(labels.sum()), int((~labels).sum())
+    if pos == 0 or neg == 0:
+        raise ValueError(f"plan_threshold_on_valid: {pos} references with a spatial expression and {neg} without; "
+                         f"need both")
+    best_t, best_acc = 0.5, -1.0
+    for t in np.unique(probs):
+        said = probs > t
+        acc = 0.5 * (said[labels].mean() + (~said[~labels]).mean())
+        if acc > best_acc and 0.0 < t < 1.0:
+            best_t, best_acc = float(t), float(acc)
+    return {"threshold": best_t, "balanced_accuracy": best_acc, "auc": _auc(labels, probs),
+            "references": len(labels), "with_spatial": pos}
