@@ -153,3 +153,24 @@ def test_the_plan_threshold_is_chosen_on_the_references_own_labels():
                                 Varied(), [scene])
     with pytest.raises(ValueError, match="plan_threshold"):
         _model(plan_threshold=1.0)
+
+
+def test_a_plan_run_stores_the_threshold_chosen_on_valid_in_its_best_checkpoint(tmp_path):
+    import dataclasses
+
+    from crt_core.training import TrainOptions, train_run
+    from crt_core.training.checkpoint import load_checkpoint
+    from crt_core.training.tiny import tiny_job, tiny_score
+
+    profile, data = tiny_job(images=8, objects=4)
+    for scene in data.train + data.valid:          # half the objects get a spatial reference beside a plain one
+        for j, obj in enumerate(scene.objects[::2]):
+            obj.instructions[1] = obj.instructions[0].replace("move the ", "move the left ", 1)
+    profile.model = dataclasses.replace(profile.model, spatial_plan=True)
+    profile.train = dataclasses.replace(profile.train, epochs={m: 1 for m in profile.train.epochs})
+    summary = train_run(profile, "crt", None, 0, tmp_path / "run", data,
+                        options=TrainOptions(progress=False, device="cpu", score_fn=tiny_score))
+    chosen = summary["plan_threshold_valid"]
+    assert chosen["with_spatial"] > 0 and 0.0 < chosen["threshold"] < 1.0
+    ckpt = load_checkpoint(tmp_path / "run" / "best.pt")
+    assert ckpt["config"]["model"]["plan_threshold"] == chosen["threshold"]

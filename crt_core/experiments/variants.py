@@ -69,3 +69,9 @@ def variant_label(method: str) -> str | None:
         return None
     v = VARIANTS.get(method[4:])
     return f"CRT + {v.description}" if v else None
+
+
+def default_variants(profile_name: str) -> tuple[str, ...]:
+    """The variants a profile's main job trains beside the faithful CRT: every one, except under ``smoke`` (CI and
+    notebook checks), where the combination alone shows the rows work."""
+    return ("best",) if profile_name == "smoke" else tuple(VARIANTS)

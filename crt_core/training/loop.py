@@ -64,7 +64,7 @@ from crt_core.training.precision import resolve_bf16
 from crt_core.training.run_config import (check_same_run, data_fingerprint, model_inputs, run_fingerprint,
                                           run_model_config)
 from crt_core.training.runlock import run_lock
-from crt_core.training.labelled_batches import labelled_store
+from crt_core.training.labelled_batches import labelled_store, plan_threshold_on_valid
 from crt_core.training.same_kind import same_kind_auc
 from crt_core.training.validation import (choose_selection_metric, default_validation_scorer, finite_scores,
                                           generate_sentences, object_queries)
@@ -272,7 +272,22 @@ class _Run:
         if state.stop_reason is None:
             state.stop_reason = "epoch_cap"
         self.write_last(finished=True)
+        self.calibrate_plan()
         return self.write_summary(seconds, steps_here)
+
+    def calibrate_plan(self) -> None:
+        """With ``model.spatial_plan``: choose the plan threshold on the valid split with the best checkpoint's
+        weights (:func:`~crt_core.training.labelled_batches.plan_threshold_on_valid`) and store it in
+        ``best.pt``'s config, so every decoding of the run uses it; the choice goes into the summary."""
+        self.plan_calibration = None
+        if not self.model_cfg.spatial_plan or not self.ctx.is_main or not self.best_path.is_file():
+            return
+        ckpt = load_checkpoint(self.best_path, map_location="cpu")
+        model = build_model(self.model_cfg)
+        model.load_state_dict(ckpt["model"])
+        self.plan_calibration = plan_threshold_on_valid(model, self.data.store, self.data.valid)
+        ckpt["config"]["model"]["plan_threshold"] = self.plan_calibration["threshold"]
+        save_checkpoint(self.best_path, {k: v for k, v in ckpt.items() if k != "format"})
 
     def step(self, net: torch.nn.Module) -> tuple[float, float]:
         """One optimiser step on the next batch → (loss, lr)."""
@@ -395,6 +410,8 @@ class _Run:
             "seconds_this_process": round(seconds, 3),
             "seconds_per_step_this_process": round(seconds / steps_here, 5) if steps_here else None,
         }
+        if getattr(self, "plan_calibration", None) is not None:
+            summary["plan_threshold_valid"] = self.plan_calibration
         if self.model_cfg.relations == "learned":   # the pairwise objective's held-out AUC (final weights)
             summary["same_kind_auc_valid"] = same_kind_auc(self.model, self.data.store, self.data.valid)
         if self.ctx.is_main:

@@ -35,6 +35,10 @@ class InMemoryFeatureStore:
             raise ValueError("InMemoryFeatureStore: no rows")
         self.rows = dict(rows)
         self.feat_dim = int(next(iter(self.rows.values()))[0].shape[-1])
+        self.image_files = {image for image, _ in self.rows}
+
+    def __contains__(self, image_file: str) -> bool:
+        return image_file in self.image_files
 
     def batch(self, samples: Sequence[Sample]) -> FeatureBatch:
         try:

@@ -12,11 +12,12 @@ from crt_core.training.evaluate import load_run_model
 from crt_core.training.feeder import prepare_run_data
 
 HERE = Path(__file__).parent
-out = {}
+target = HERE / "direction.json"
+out = json.loads(target.read_text()) if target.is_file() else {}    # earlier runs' rows are kept
 for arg in sys.argv[1:]:
     name, run = arg.split("=", 1)
     model, profile, _ = load_run_model(Path(run) / "best.pt")
     data = prepare_run_data(profile, progress=False)
     out[name] = {"run": run, **direction_preference(model, data, data.test)}
     print(name, out[name], flush=True)
-(HERE / "direction.json").write_text(json.dumps(out, indent=1) + "\n")
+target.write_text(json.dumps(out, indent=1) + "\n")

@@ -12,7 +12,8 @@ from crt_core.training.evaluate import load_run_model
 from crt_core.training.feeder import prepare_run_data
 
 HERE = Path(__file__).parent
-out = {}
+target = HERE / "probe.json"
+out = json.loads(target.read_text()) if target.is_file() else {}    # earlier runs' rows are kept
 for arg in sys.argv[1:]:
     name, run = arg.split("=", 1)
     model, profile, _ = load_run_model(Path(run) / "best.pt")
@@ -21,4 +22,4 @@ for arg in sys.argv[1:]:
     out[name] = {"run": run, **{label: linear_probe(xtr, labels_of(data.train, label), xte, labels_of(data.test, label))
                                 for label in ("lookalike", "category")}}
     print(name, json.dumps(out[name]), flush=True)
-(HERE / "probe.json").write_text(json.dumps(out, indent=1) + "\n")
+target.write_text(json.dumps(out, indent=1) + "\n")

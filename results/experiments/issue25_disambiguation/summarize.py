@@ -7,7 +7,10 @@ HERE = Path(__file__).parent
 RUNS = {"crt_faithful_s0": "CRT (g), the paper's geometry",
         "crt_signed_position_s0": "CRT + signed geometry + position",
         "crt_signed_position_scst_cider_s0": "… + SCST, reward CIDEr-D",
-        "crt_signed_position_scst_listener_s0": "… + SCST, reward CIDEr-D + 1.0 × listener"}
+        "crt_signed_position_scst_listener_s0": "… + SCST, reward CIDEr-D + 1.0 × listener",
+        "crt_relations_signed_position_s0": "CRT + signed + position + learned relations",
+        "crt_plan_relations_signed_position_s0": "CRT + signed + position + relations + spatial plan (τ 0.5)",
+        "crt_best_e8_s0": "CRT + all four (variant best), 8 epochs (τ 0.5)"}
 
 
 def f(x):
@@ -50,6 +53,34 @@ if reranks:
         lines.append(f"| {path.stem[len('rerank_'):]} | {d['chosen_lambda']} | {f(t['plain_CIDEr-D'])} → "
                      f"{f(t['reranked_CIDEr-D'])} | {f(t['reranked_listener_both'])} | {f(t['plain_share'])} → "
                      f"{f(t['reranked_share'])} | {t['diff']:+.1f} [{t['ci95'][0]:+.1f}, {t['ci95'][1]:+.1f}] |")
+thresholds = sorted(HERE.glob("plan_threshold_*.json"))
+if thresholds:
+    lines += ["", "Spatial plan threshold τ chosen on the valid split (the plan head's most balanced accuracy on the "
+              "valid references' own text labels), then beam search of test:", "",
+              "| run | τ | valid balanced acc. / AUC | CIDEr-D | BLEU-4 | unique id. | spatial look-alikes / others | "
+              "spatial true |", "|---|---|---|---|---|---|---|---|"]
+    for path in thresholds:
+        d = json.loads(path.read_text())
+        v = d["valid"]
+        for tau, r in d["test"].items():
+            lines.append(f"| {path.stem[len('plan_threshold_'):]} | {float(tau):.3f} | "
+                         f"{100 * v['balanced_accuracy']:.1f} / {v['auc']:.3f} | {f(r['metrics']['CIDEr-D'])} | "
+                         f"{f(r['metrics']['BLEU4'])} | {f(r['unique_id_share'])} | "
+                         f"{f(r['spatial_share_lookalike'])} / {f(r['spatial_share_other'])} | "
+                         f"{f(r['spatial_true_share'])} |")
+pragmatic = sorted(HERE.glob("pragmatic_*.json"))
+if pragmatic:
+    lines += ["", "Reranking 3 beams + 10 samples with the speaker as its own listener (crt_core.decoding.pragmatic; "
+              "λ chosen on valid: the largest within 3 CIDEr-D points of λ = 0):", "",
+              "| run | λ | CIDEr-D | unique id. | spatial look-alikes / others | speaker-listener picks the target |",
+              "|---|---|---|---|---|---|"]
+    for path in pragmatic:
+        d = json.loads(path.read_text())
+        for lam, r in d["test"].items():
+            mark = " (chosen)" if float(lam) == d["chosen_lambda"] else ""
+            lines.append(f"| {path.stem[len('pragmatic_'):]} | {lam}{mark} | {f(r['metrics']['CIDEr-D'])} | "
+                         f"{f(r['unique_id_share'])} | {f(r['spatial_share_lookalike'])} / "
+                         f"{f(r['spatial_share_other'])} | {f(r['speaker_listener_picks'])} |")
 direction = HERE / "direction.json"
 if direction.is_file():
     lines += ["", "True-versus-flipped direction (test references of look-alike targets whose target phrase says a "
