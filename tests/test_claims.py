@@ -263,3 +263,36 @@ def test_a_stale_listener_score_is_dropped(runs: Path) -> None:
     df = drop_stale_listener(load_results(runs, "fake"), runs).set_index("run_id")
     assert df.loc["fake_crt_g_s0", "listener_target_accuracy"] == 50.0
     assert pd.isna(df.loc["fake_crt_g_s1", "listener_target_accuracy"])
+
+
+def test_identification_claims_bootstrap_the_look_alike_hits_over_images(tmp_path):
+    """(g) singles out a look-alike that (f) does not; the variant row says no data without its runs."""
+    import pandas as pd
+
+    from crt_core.data.records import BBox, Scene, SceneObject
+    from crt_core.report.claims import identification_claim_rows
+
+    def obj(x, colour="red"):
+        meta = {"category": "can", "colours": [colour], "bin": "bl", "ambiguous": colour == "red"}
+        return SceneObject(BBox(x, 400, 40, 40), "tr", ["move the red can to the top right box"],
+                           extra={"synthetic": meta})
+
+    scenes = [Scene(f"{i}.png", [obj(100), obj(200), obj(300, "blue")]) for i in range(3)]
+    left = "move the left red can to the top right box"
+    plain = "move the red can to the top right box"
+    runs = {"x_crt_g_s0": left, "x_crt_f_s0": plain}
+    for run_id, sentence in runs.items():
+        d = tmp_path / run_id
+        d.mkdir()
+        lines = [{"key": f"{i}.png#{j}", "dest_box": "tr", "prediction": sentence if j == 0 else plain,
+                  "references": ["x"]} for i in range(3) for j in range(3)]
+        (d / "predictions.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines))
+    df = pd.DataFrame([{"run_id": "x_crt_g_s0", "method": "crt", "condition": "g"},
+                       {"run_id": "x_crt_f_s0", "method": "crt", "condition": "f"}])
+    thesis, variant = identification_claim_rows(tmp_path, df, "x", n_boot=200, scenes=scenes)
+    assert thesis.ours == pytest.approx(50.0)             # 6 look-alike targets: (g) gets 3, (f) none
+    assert thesis.low > 0 and thesis.verdict == "holds"
+    assert "6 look-alike targets, 3 images" in thesis.detail
+    assert variant.verdict == "no data" and "crt-best" in variant.detail
+    none = identification_claim_rows(tmp_path, df, "not-a-profile", n_boot=200)
+    assert all(r.verdict == "no data" and "not-a-profile" in r.detail for r in none)

@@ -288,6 +288,25 @@ def identifies_target(sentence: str, scene: Scene, object_index: int) -> bool | 
     return resolve_referent(sentence, metas, [o.bbox for o in scene.objects]) == [object_index]
 
 
+def identification_hits(predictions: Mapping[str, str], scenes: Sequence[Scene]) -> dict[str, float]:
+    """Per look-alike target key, 100 when its sentence singles the target out, else 0 (what
+    :func:`identification_scores` averages; the claims table bootstraps it over images). Keys outside the scenes
+    raise :class:`UnknownKey`; targets without synthetic metadata are left out."""
+    by_key = {ref_key(s.image_file, i): (s, i) for s in scenes for i in range(len(s.objects))}
+    missing = [k for k in predictions if k not in by_key]
+    if missing:
+        raise UnknownKey(f"predictions for (image, object) keys not in the scenes: {missing[:5]}")
+    hits = {}
+    for key, sentence in predictions.items():
+        scene, i = by_key[key]
+        meta = synthetic_meta(scene.objects[i].extra)
+        if meta is not None and meta.get("ambiguous"):
+            hit = identifies_target(sentence, scene, i)
+            if hit is not None:
+                hits[key] = 100.0 * hit
+    return hits
+
+
 def identification_scores(predictions: Mapping[str, str], scenes: Sequence[Scene]) -> dict[str, Any]:
     """Unique identification of look-alike targets (×100): the share of predictions that pick their target
     out, and the references' share on the same objects; None without synthetic metadata."""

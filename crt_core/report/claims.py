@@ -28,15 +28,18 @@ from typing import Any
 
 import pandas as pd
 
+from crt_core.config import PROFILES, get_profile
 from crt_core.evaluation.bootstrap import image_of, paired_image_bootstrap, paired_seeds_bootstrap
+from crt_core.evaluation.identification import identification_hits
 from crt_core.evaluation.metrics import Scorer
 from crt_core.evaluation.object_scores import metric_statistic, object_vectors, run_object_scores
 from crt_core.experiments.rerank_runs import pooled_identification_hits
-from crt_core.report.error_analysis import read_sheet
+from crt_core.report.error_analysis import read_predictions, read_sheet
 from crt_core.report.mos import KEY_COLUMNS, _read_csv, parse_ratings, ratings_collected
 from crt_core.report.paper_numbers import PAPER_ERRORS, PAPER_MOS, PAPER_TABLE_II, PAPER_TABLE_III
 from crt_core.report.provenance import spice_line
 from crt_core.report.table_format import Cell, Table
+from crt_core.training.feeder import run_splits
 
 CLAIM_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D")
 VERDICTS = ("holds", "not shown", "contradicted")
@@ -264,12 +267,68 @@ def rerank_rows(results_dir: Path, profile: str | None, n_boot: int = N_BOOT, se
     return [row]
 
 
+IDENTIFICATION_CLAIMS = (
+    (("crt", "g"), ("crt", "f"), "CRT (g) above (f)",
+     "the paper's thesis: context lets CRT single out the target (section I), measured where it must show"),
+    (("crt-best", "g"), ("crt", "g"), "[ours] CRT + all four variants above CRT (g)",
+     "ours: the named variant 'best' (crt_core.experiments.variants) against the faithful CRT"),
+)
+
+
+def _seed_mean_hits(results_dir: Path, run_ids: Sequence[str], scenes: Sequence[Any]) -> dict[str, float]:
+    """Per look-alike test key, the mean over the runs of its identification hit (0/100)."""
+    pooled: dict[str, list[float]] = {}
+    for run_id in run_ids:
+        for k, v in identification_hits(read_predictions(results_dir / run_id), scenes).items():
+            pooled.setdefault(k, []).append(v)
+    return {k: sum(v) / len(v) for k, v in pooled.items() if len(v) == len(run_ids)}
+
+
+def identification_claim_rows(results_dir: Path, df: pd.DataFrame, profile: str | None, n_boot: int = N_BOOT,
+                              seed: int = 0, scenes: Sequence[Any] | None = None) -> list[ClaimRow]:
+    """Unique identification of look-alike targets (:func:`crt_core.evaluation.identification.identification_hits`,
+    ×100), side a − side b, each side's hits averaged over its seeds per target, paired bootstrap over images.
+    ``scenes``: the test scenes (default: the profile's)."""
+    rows = [ClaimRow(claim, group, "unique id. (look-alikes)", None) for _, _, claim, group in IDENTIFICATION_CLAIMS]
+    scenes = _test_scenes(profile) if scenes is None else scenes
+    for row, (a, b, _, _) in zip(rows, IDENTIFICATION_CLAIMS):
+        ra, rb = _runs_of(df, a), _runs_of(df, b)
+        if isinstance(scenes, str) or not ra or not rb:
+            row.detail = scenes if isinstance(scenes, str) else "no data: no finished run of " + " or ".join(
+                f"{s[0]} ({s[1]})" for s, r in ((a, ra), (b, rb)) if not r)
+            continue
+        missing = [r for r in ra + rb if not (results_dir / r / "predictions.jsonl").is_file()]
+        if missing:
+            row.detail = f"no data: {missing[0]} has no predictions.jsonl"
+            continue
+        ha, hb = _seed_mean_hits(results_dir, ra, scenes), _seed_mean_hits(results_dir, rb, scenes)
+        if not set(ha) & set(hb):
+            row.detail = "no data: no look-alike test target with synthetic metadata in both sides' predictions"
+            continue
+        res = paired_image_bootstrap(ha, hb, n_boot=n_boot, level=LEVEL, seed=seed)
+        row.ours, row.low, row.high = res["diff"], res["low"], res["high"]
+        row.verdict = verdict(None, res["low"], res["high"])
+        row.detail = f"seeds {len(ra)}/{len(rb)}, {res['n_samples']} look-alike targets, {res['n_images']} images"
+    return rows
+
+
+def _test_scenes(profile: str | None) -> list[Any] | str:
+    """The profile's test scenes (with their synthetic metadata), or the reason there are none."""
+    if profile is None or profile not in PROFILES:
+        return f"no data: profile {profile!r} has no test scenes to check against"
+    try:
+        return run_splits(get_profile(profile))[1].test
+    except (OSError, ValueError) as err:
+        return f"no data: the test scenes of profile {profile!r} cannot be read ({err})"
+
+
 def claim_rows(results_dir: Path, df: pd.DataFrame, prov: dict[str, Any], sheet_csv: Path | None,
                ratings_csv: Path | None, key_csv: Path | None, n_boot: int = N_BOOT,
                profile: str | None = None) -> list[ClaimRow]:
     return [*metric_claim_rows(results_dir, df, n_boot=n_boot), spice_row(spice_line(prov)),
             *mos_rows(ratings_csv, key_csv, n_boot=n_boot), *error_rows(sheet_csv, n_boot=n_boot),
-            *rerank_rows(results_dir, profile, n_boot=n_boot)]
+            *rerank_rows(results_dir, profile, n_boot=n_boot),
+            *identification_claim_rows(results_dir, df, profile, n_boot=n_boot)]
 
 
 def verdict_counts(table: Table) -> dict[str, list[str]]:
