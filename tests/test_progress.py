@@ -101,7 +101,7 @@ def _fake_notebooks(root, n):
 
 
 def _instant_runner(ran):
-    def execute(nb, target, profile, kernel):       # the runner's signature; finishes at once
+    def execute(nb, target, profile, kernel, stage_dir=None):    # the runner's signature; finishes at once
         ran.append(nb.name)
         nbformat.write(nbformat.read(nb, as_version=4), target)
     return execute
