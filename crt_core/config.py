@@ -99,6 +99,9 @@ class ModelConfig:
     #                                    (crt_core/models/spatial_plan.py)
     plan_weight: float = 1.0           # weight of the plan head's binary cross-entropy (spatial_plan)
     plan_threshold: float = 0.5        # decoding writes a spatial expression when P(plan) > this (spatial_plan)
+    source_bin: bool = False           # ours: the bin holding the target (its crop, through the destination's
+    #                                    projection) added to the target slot, so "in the top left box" is said of
+    #                                    the target's own bin (crt_core/models/crt.py)
     max_regions: int = 32              # N + 2
     lstm_hidden: int = 256             # SAT / ABEN decoder
     att_dim: int = 256                 # SAT / ABEN soft attention MLP

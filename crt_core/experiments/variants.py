@@ -13,7 +13,9 @@ so every table keyed by method gives it its own row.
   flag into the CRB, trained by the pairwise objective (:mod:`crt_core.models.relations`);
 - ``plan``: the spatial plan, a decision "this sentence needs a spatial expression" on BOS
   (:mod:`crt_core.models.spatial_plan`);
-- ``best``: all four together.
+- ``source_bin``: the bin holding the target, through the destination's projection, on the target slot, so
+  "the red can in the top left box" can be said of the target's own bin;
+- ``best``: all of them together.
 """
 from __future__ import annotations
 
@@ -31,13 +33,15 @@ class Variant:
     model_fields: Mapping[str, Any]
 
 
-_ALL = {"displacement_variant": "signed", "position_in_crb": True, "relations": "learned", "spatial_plan": True}
+_ALL = {"displacement_variant": "signed", "position_in_crb": True, "relations": "learned", "spatial_plan": True,
+        "source_bin": True}
 VARIANTS: dict[str, Variant] = {v.name: v for v in (
     Variant("signed", "signed geometry", {"displacement_variant": "signed"}),
     Variant("position", "position in the CRB", {"position_in_crb": True}),
     Variant("relations", "learned relations", {"relations": "learned"}),
     Variant("plan", "spatial plan", {"spatial_plan": True}),
-    Variant("best", "signed geometry + position + relations + spatial plan", _ALL),
+    Variant("source_bin", "source bin", {"source_bin": True}),
+    Variant("best", "signed geometry + position + relations + spatial plan + source bin", _ALL),
 )}
 
 

@@ -52,7 +52,7 @@ from crt_core.features.cache_file import (CACHE_FORMAT, CACHE_SUFFIX, HEADER_BYT
 from crt_core.features.detector import (Detections, check_context_config, context_provenance, detection_stats,
                                         simulate_detections)
 from crt_core.features.regions import (assemble_regions, context_order, crop_region, load_image, margin_box,
-                                       normalised_box, resize_whole, stack_batch)
+                                       normalised_box, resize_whole, source_bin_index, stack_batch)
 from crt_core.models.base import FeatureBatch
 from crt_core.paths import resolve, sha256_file
 from crt_core.stage_timing import FEATURE_CACHE, FEATURE_EXTRACTION, stage
@@ -202,7 +202,18 @@ class FeatureStore:
             raise ValueError("this feature store was built without grid features (with_grid=False)")
         rows = [self.sample_regions(s) for s in samples]
         grids = [self.images[s.image_file].grid for s in samples] if use_grid else None
-        return stack_batch(rows, grids)
+        return self.with_source_bins(stack_batch(rows, grids), [(s.image_file, s.object_index) for s in samples])
+
+    def with_source_bins(self, batch: FeatureBatch, targets: Sequence[tuple[str, int]]) -> FeatureBatch:
+        """``batch`` with the crop and box of the bin holding each (image, object) target
+        (``source_bin_feat`` (B, D), ``source_bin_box`` (B, 4); :func:`source_bin_index`)."""
+        picks = []
+        for image_file, i in targets:
+            f = self.images[image_file]
+            picks.append(source_bin_index(f.object_boxes[i], f.bin_boxes))
+        batch.source_bin_feat = torch.stack([self.images[t[0]].bin_feats[k] for t, k in zip(targets, picks)])
+        batch.source_bin_box = torch.stack([self.images[t[0]].bin_boxes[k] for t, k in zip(targets, picks)])
+        return batch
 
     def to_payload(self, key: str) -> dict[str, Any]:
         return {"format": CACHE_FORMAT, "key": key, "provenance": self.provenance,

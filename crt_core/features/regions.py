@@ -136,6 +136,19 @@ def scene_context_boxes(image_file: str, boxes: Sequence[BBox], target: int, dat
     return simulate_detections(image_file, boxes, width, height, data_cfg).boxes[:max(0, data_cfg.max_context)]
 
 
+def source_bin_index(target_box: Tensor, bin_boxes: Tensor) -> int:
+    """The bin holding the target: target_box (4,), bin_boxes (4, 4) normalised xyxy in DEST_CODES order → the
+    index of the bin whose box contains the target's centre (the nearest bin centre among several, or among all
+    when none contains it)."""
+    cx, cy = float(target_box[0] + target_box[2]) / 2, float(target_box[1] + target_box[3]) / 2
+    inside = (bin_boxes[:, 0] <= cx) & (cx <= bin_boxes[:, 2]) & (bin_boxes[:, 1] <= cy) & (cy <= bin_boxes[:, 3])
+    centres = (bin_boxes[:, :2] + bin_boxes[:, 2:]) / 2                                  # (4, 2)
+    dist = ((centres - torch.tensor([cx, cy], dtype=centres.dtype)) ** 2).sum(dim=1)      # (4,)
+    if bool(inside.any()):
+        dist = torch.where(inside, dist, torch.full_like(dist, float("inf")))
+    return int(dist.argmin())
+
+
 def assemble_regions(target_feat: Tensor, target_box: Tensor, dest_feat: Tensor, dest_box: Tensor,
                      context_feats: Tensor, context_boxes: Tensor, num_regions: int
                      ) -> tuple[Tensor, Tensor, Tensor]:

@@ -44,6 +44,8 @@ class FeatureBatch:
     target_box: Tensor | None = None   # (B, 4) normalised xyxy of the target (ABEN)
     region_kinds: Tensor | None = None  # (B, R) long same-kind labels, -1 none (training with relations="learned")
     plan_labels: Tensor | None = None   # (B,) long 0/1: the reference has a spatial expression (spatial_plan)
+    source_bin_feat: Tensor | None = None  # (B, D) the crop of the bin holding the target (source_bin)
+    source_bin_box: Tensor | None = None   # (B, 4) its normalised xyxy
 
     def to(self, device: torch.device | str) -> "FeatureBatch":
         return FeatureBatch(**{f.name: (None if getattr(self, f.name) is None else getattr(self, f.name).to(device))

@@ -12,6 +12,8 @@ CRT = Case Relation Block → N box-attention encoder layers → a standard Tran
   projection of its own box x_G (eq. 2) to h_V, so the encoder knows where in the image a region is; the paper's
   x_G feeds only Λ. With ``relations`` (ours too) each context slot adds its similarity to the target and an
   own-detection flag, and the target slot whether any other region looks like it (:mod:`crt_core.models.relations`).
+- With ``source_bin`` (ours) the target slot also gets the bin holding the target, through the destination's
+  projection, so the decoder can name the source bin as it names the destination.
 - With ``spatial_plan`` (ours) a head on the encoder's target slot decides whether the sentence needs a spatial
   expression, and BOS carries that decision (:mod:`crt_core.models.spatial_plan`).
 - **Encoder**: box multi-head attention (eqs. 3-9) with the pairwise displacement Λ of the region boxes,
@@ -40,7 +42,7 @@ from crt_core.geometry import displacement, sinusoidal_embedding
 from crt_core.models import kv_cache
 from crt_core.models.attention import (AttentionCapture, BoxEncoderLayer, FeedForward, MultiHeadAttention, padding_bias,
                                        query_has_keys)
-from crt_core.models.base import ROLE_OF_STREAM, ROLE_PAD, CaptionModel, FeatureBatch
+from crt_core.models.base import ROLE_OF_STREAM, ROLE_PAD, ROLE_TARGET, CaptionModel, FeatureBatch
 from crt_core.models.relations import RELATION_KINDS, RelationInput, same_kind_loss
 from crt_core.models.spatial_plan import SpatialPlan, plan_loss, plan_rows, with_plan
 from crt_core.tokens import PAD_ID
@@ -62,6 +64,9 @@ def _check_config(config: ModelConfig) -> None:
     if config.relations != "none" and (config.method == "ort" or "target" not in config.streams):
         raise ValueError("model.relations compares the context with the target slot: a CRT option that needs the "
                          "target stream")
+    if config.source_bin and (config.method == "ort" or not {"target", "destination"} <= set(config.streams)):
+        raise ValueError("model.source_bin adds the target's bin through the destination's projection: a CRT "
+                         "option that needs the target and destination streams")
     if config.spatial_plan and (config.method == "ort" or "target" not in config.streams):
         raise ValueError("model.spatial_plan reads the encoder's target slot: a CRT option that needs the target "
                          "stream")
@@ -113,9 +118,14 @@ class CaseRelationBlock(nn.Module):
         self.position = nn.Linear(4, config.d_model) if config.position_in_crb else None
         self.relation = (RelationInput(config.relations, config.feat_dim, config.d_model, config.relation_dim)
                          if config.relations != "none" else None)
+        # source_bin (ours): the target's bin through the destination's projection, so the decoder names it with
+        # what it learned naming destinations; a learned tag tells it apart from the destination
+        self.source_tag = nn.Parameter(torch.zeros(config.d_model)) if config.source_bin else None
 
-    def forward(self, feats: Tensor, roles: Tensor, boxes: Tensor | None = None) -> tuple[Tensor, Tensor]:
-        """feats (B, R, D), roles (B, R) long, boxes (B, R, 4) normalised xyxy (needed with ``position_in_crb``)
+    def forward(self, feats: Tensor, roles: Tensor, boxes: Tensor | None = None,
+                source_bin: tuple[Tensor | None, Tensor | None] = (None, None)) -> tuple[Tensor, Tensor]:
+        """feats (B, R, D), roles (B, R) long, boxes (B, R, 4) normalised xyxy (needed with ``position_in_crb``),
+        source_bin (feat (B, D), box (B, 4)) of the bin holding the target (needed with ``source_bin``)
         → h (B, R, d), valid (B, R) bool (active, non-padding roles)."""
         b, r, _ = feats.shape
         d = self.role_embedding.embedding_dim
@@ -136,7 +146,20 @@ class CaseRelationBlock(nn.Module):
             if boxes is None:
                 raise ValueError("model.relations needs the region boxes (own-detection flag)")
             h = h + (self.relation(feats, boxes, roles) * valid[..., None]).to(h.dtype)   # (B, R, d)
+        if self.source_tag is not None:
+            h = h + self._source_bin_term(source_bin, roles).to(h.dtype)            # (B, R, d)
         return h, valid
+
+    def _source_bin_term(self, source_bin: tuple[Tensor | None, Tensor | None], roles: Tensor) -> Tensor:
+        """f_FC^dest(x_V^source) + tag (+ W_pos x_G^source with ``position``) on the target slot: (B, R, d)."""
+        feat, box = source_bin
+        if feat is None or box is None:
+            raise ValueError("model.source_bin needs the batch's source_bin_feat and source_bin_box (the bin "
+                             "holding each target; FeatureStore.batch fills them)")
+        term = self.proj["destination"](feat) + self.source_tag                    # (B, d)
+        if self.position is not None:
+            term = term + self.position(box.to(term.dtype))
+        return term[:, None, :] * (roles == ROLE_TARGET)[..., None].to(term.dtype)
 
 
 class SharedRegionEmbedding(nn.Module):
@@ -282,7 +305,10 @@ class CRTModel(CaptionModel):
                              f"{tuple(boxes.shape)}, region_roles {tuple(roles.shape)}")
         if feats.shape[-1] != self.config.feat_dim:
             raise ValueError(f"region_feats has D={feats.shape[-1]}, model.feat_dim is {self.config.feat_dim}")
-        h, valid = self.crb(feats, roles, boxes)                                   # (B, R, d), (B, R)
+        if self.config.source_bin:
+            h, valid = self.crb(feats, roles, boxes, (batch.source_bin_feat, batch.source_bin_box))
+        else:
+            h, valid = self.crb(feats, roles, boxes)                               # (B, R, d), (B, R)
         pair_loss = self._same_kind_loss(batch)
         if not capture_attention:       # figures index attention by region slot, so they keep all R slots
             h, boxes, valid = drop_empty_slots(h, boxes, valid)                    # (B, R', ...), R' <= R

@@ -270,7 +270,7 @@ def rerank_rows(results_dir: Path, profile: str | None, n_boot: int = N_BOOT, se
 IDENTIFICATION_CLAIMS = (
     (("crt", "g"), ("crt", "f"), "CRT (g) above (f)",
      "the paper's thesis: context lets CRT single out the target (section I), measured where it must show"),
-    (("crt-best", "g"), ("crt", "g"), "[ours] CRT + all four variants above CRT (g)",
+    (("crt-best", "g"), ("crt", "g"), "[ours] CRT + all the variants above CRT (g)",
      "ours: the named variant 'best' (crt_core.experiments.variants) against the faithful CRT"),
 )
 
