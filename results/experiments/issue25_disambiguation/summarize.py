@@ -68,6 +68,20 @@ if thresholds:
                          f"{f(r['metrics']['BLEU4'])} | {f(r['unique_id_share'])} | "
                          f"{f(r['spatial_share_lookalike'])} / {f(r['spatial_share_other'])} | "
                          f"{f(r['spatial_true_share'])} |")
+versus = sorted(HERE.glob("versus_faithful_*.json"))
+if versus:
+    lines += ["", "A variant against the faithful CRT (g), each decoding with its own best.pt (paired image bootstrap, "
+              "95%):", "", "| variant | τ | CIDEr-D variant / faithful | difference [95%] | unique id. variant / "
+              "faithful | difference [95%] | spatial look-alikes / others | spatial true |", "|---|---|---|---|---|---|---|---|"]
+    for path in versus:
+        d = json.loads(path.read_text())
+        v, fa, u, c = d["variant"], d["faithful"], d["unique_id_diff"], d["cider_diff"]
+        tau = "n/a" if v["plan_threshold"] is None else f"{v['plan_threshold']:.3f}"
+        lines.append(f"| {path.stem[len('versus_faithful_'):]} | {tau} | {f(v['metrics']['CIDEr-D'])} / "
+                     f"{f(fa['metrics']['CIDEr-D'])} | {c['diff']:+.1f} [{c['low']:+.1f}, {c['high']:+.1f}] | "
+                     f"{f(v['unique_id_share'])} / {f(fa['unique_id_share'])} | {u['diff']:+.1f} "
+                     f"[{u['low']:+.1f}, {u['high']:+.1f}] | {f(v['spatial_share_lookalike'])} / "
+                     f"{f(v['spatial_share_other'])} | {f(v['spatial_true_share'])} |")
 pragmatic = sorted(HERE.glob("pragmatic_*.json"))
 if pragmatic:
     lines += ["", "Reranking 3 beams + 10 samples with the speaker as its own listener (crt_core.decoding.pragmatic; "
