@@ -174,3 +174,13 @@ def test_a_plan_run_stores_the_threshold_chosen_on_valid_in_its_best_checkpoint(
     assert chosen["with_spatial"] > 0 and 0.0 < chosen["threshold"] < 1.0
     ckpt = load_checkpoint(tmp_path / "run" / "best.pt")
     assert ckpt["config"]["model"]["plan_threshold"] == chosen["threshold"]
+
+
+def test_with_relations_the_plan_head_also_reads_the_look_alike_score():
+    model = _model(relations="cosine")
+    assert model.plan.extra == 1 and model.plan.head[0].in_features == 32 + 1
+    state = model.encode(_batch())
+    assert state["plan_logit"].shape == (2,)
+    with pytest.raises(ValueError, match="beside the target slot"):
+        model.plan.logit(torch.zeros(2, 32))
+    assert _model().plan.extra == 0

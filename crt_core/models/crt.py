@@ -285,7 +285,8 @@ class CRTModel(CaptionModel):
                                      for _ in range(config.n_dec_layers))
         self.decoder_norm = nn.LayerNorm(config.d_model)
         self.generator = nn.Linear(config.d_model, config.vocab_size)
-        self.plan = SpatialPlan(config.d_model, config.plan_threshold) if config.spatial_plan else None
+        self.plan = (SpatialPlan(config.d_model, config.plan_threshold, extra=int(config.relations != "none"))
+                     if config.spatial_plan else None)
         self._init_weights()
 
     def _init_weights(self) -> None:
@@ -300,6 +301,7 @@ class CRTModel(CaptionModel):
     # ---- encoder -------------------------------------------------------------------------------------------
     def encode(self, batch: FeatureBatch, capture_attention: bool = False) -> dict[str, Any]:
         feats, boxes, roles = batch.region_feats, batch.region_boxes, batch.region_roles
+        boxes_in = boxes                  # drop_empty_slots below narrows ``boxes``; the relations read all slots
         if feats.dim() != 3 or boxes.shape != feats.shape[:2] + (4,) or roles.shape != feats.shape[:2]:
             raise ValueError(f"FeatureBatch shapes disagree: region_feats {tuple(feats.shape)}, region_boxes "
                              f"{tuple(boxes.shape)}, region_roles {tuple(roles.shape)}")
@@ -328,7 +330,9 @@ class CRTModel(CaptionModel):
         if pair_loss is not None:
             state["same_kind_loss"] = pair_loss
         if self.plan is not None:     # the target is slot 0 of the CRB order, kept by drop_empty_slots
-            logit = self.plan.logit(memory[:, 0])                                # (B,)
+            relation = getattr(self.crb, "relation", None)
+            extra = None if relation is None else relation.similarities(feats, boxes_in, roles)[2]   # (B, 1)
+            logit = self.plan.logit(memory[:, 0], extra)                         # (B,)
             state["plan"] = self.plan.choose(logit, batch.plan_labels)            # (B,) long
             state["plan_logit"] = logit
             if batch.plan_labels is not None:

@@ -99,15 +99,22 @@ class RelationInput(nn.Module):
         self.context_term = nn.Linear(2, d_model)
         self.target_term = nn.Linear(1, d_model)
 
-    def forward(self, feats: Tensor, boxes: Tensor, roles: Tensor) -> Tensor:
+    def similarities(self, feats: Tensor, boxes: Tensor, roles: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """(s (B, R), own (B, R) bool, best (B, 1)): every slot's similarity to the target, the own-detection flags
+        and the largest similarity of a context region other than the target's own detection (the floor of the
+        similarity when there is none). No gradient reaches the embedding from here."""
         with torch.no_grad():   # the pairwise objective alone shapes the embedding (module docstring)
             s = target_similarity(feats.float(), roles, self.relations, self.embedding)   # (B, R)
         own = own_detection_flags(boxes, roles)                                  # (B, R) bool
-        is_context = roles == ROLE_CONTEXT
-        others = is_context & ~own
+        others = (roles == ROLE_CONTEXT) & ~own
         floor = -1.0 if self.relations == "cosine" else 0.0
         best = torch.where(others, s, torch.full_like(s, floor)).amax(1, keepdim=True)   # (B, 1)
         best = torch.where(others.any(1, keepdim=True), best, torch.full_like(best, floor))
+        return s, own, best
+
+    def forward(self, feats: Tensor, boxes: Tensor, roles: Tensor) -> Tensor:
+        s, own, best = self.similarities(feats, boxes, roles)
+        is_context = roles == ROLE_CONTEXT
         ctx = self.context_term(torch.stack([s, own.to(s.dtype)], -1))          # (B, R, d)
         tgt = self.target_term(best[..., None]).expand(-1, s.shape[1], -1)     # (B, R, d)
         return (ctx * is_context[..., None].to(ctx.dtype)

@@ -7,7 +7,9 @@ writes them at the same marginal rate for both, and beam search, which prefers t
 never writes one. The plan makes the decision a variable of its own, as control codes do in controllable
 generation (Ficler & Goldberg 2017; Cornia et al. 2019, "Show, control and tell"):
 
-- a plan head reads the encoder's target slot and predicts z = "the instruction has a spatial expression",
+- a plan head reads the encoder's target slot (and, with ``model.relations``, the look-alike score: the largest
+  similarity of another region to the target, :meth:`crt_core.models.relations.RelationInput.similarities`) and
+  predicts z = "the instruction has a spatial expression",
   trained by binary cross-entropy on the label of the reference it is teacher-forced on (the label is read from
   the reference's text: :mod:`crt_core.training.labelled_batches`);
 - the decoder's first input, BOS, gets the plan embedding e_z added: p(y | x, z). Teacher forcing uses the
@@ -28,18 +30,25 @@ from torch import Tensor, nn
 class SpatialPlan(nn.Module):
     """Plan head h_V^targ (B, d) → logit (B,) and plan embedding z (rows,) long → e_z (rows, d)."""
 
-    def __init__(self, d_model: int, threshold: float = 0.5) -> None:
+    def __init__(self, d_model: int, threshold: float = 0.5, extra: int = 0) -> None:
         super().__init__()
         if not 0.0 < threshold < 1.0:
             raise ValueError(f"model.plan_threshold must be in (0, 1), got {threshold}")
         self.threshold = threshold
-        self.head = nn.Sequential(nn.Linear(d_model, d_model), nn.ReLU(), nn.Linear(d_model, 1))
+        self.extra = extra          # inputs beside the target slot (the relations' look-alike score)
+        self.head = nn.Sequential(nn.Linear(d_model + extra, d_model), nn.ReLU(), nn.Linear(d_model, 1))
         self.embedding = nn.Embedding(2, d_model)
         nn.init.normal_(self.embedding.weight, std=d_model ** -0.5)
 
-    def logit(self, target_memory: Tensor) -> Tensor:
-        """target_memory (B, d): the encoder output at the target slot → (B,) logit of z = 1."""
-        return self.head(target_memory.float()).squeeze(-1)
+    def logit(self, target_memory: Tensor, extra: Tensor | None = None) -> Tensor:
+        """target_memory (B, d): the encoder output at the target slot, extra (B, extra) the head's other inputs
+        → (B,) logit of z = 1."""
+        x = target_memory.float()
+        if self.extra:
+            if extra is None or extra.shape != (x.shape[0], self.extra):
+                raise ValueError(f"the plan head takes {self.extra} input(s) beside the target slot")
+            x = torch.cat([x, extra.float()], dim=-1)
+        return self.head(x).squeeze(-1)
 
     def choose(self, logit: Tensor, labels: Tensor | None) -> Tensor:
         """The plan the decoder is given: the labels when the batch has them (teacher forcing, or a plan chosen
