@@ -13,7 +13,7 @@ from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_
 from crt_core.models.crt import CRTModel
 from crt_core.models.relations import (UNLABELLED, SameKindEmbedding, box_iou_matrix, own_detection_flags,
                                        same_kind_loss, target_similarity)
-from crt_core.training.same_kind import _auc, kind_table, object_kind, region_kinds
+from crt_core.training.same_kind import kind_table, object_kind, rank_auc, region_kinds
 
 FEAT = 16
 ROLES = torch.tensor([[ROLE_TARGET, ROLE_DESTINATION, ROLE_CONTEXT, ROLE_CONTEXT, ROLE_CONTEXT, ROLE_PAD]])
@@ -94,7 +94,7 @@ def test_the_pairwise_objective_is_balanced_skips_unlabelled_regions_and_reaches
             e = emb.embed(x_test)
             s = emb.pair_logits(e, e)
         off = ~torch.eye(60, dtype=torch.bool)
-        return _auc((k_test[:, None] == k_test[None, :])[off].numpy(), s[off].numpy())
+        return rank_auc((k_test[:, None] == k_test[None, :])[off].numpy(), s[off].numpy())
     before = auc()
     opt = torch.optim.Adam(emb.parameters(), lr=1e-2)
     for _ in range(150):
@@ -162,5 +162,5 @@ def test_the_rank_auc_matches_counting_pairs():
     s = np.round(rng.random(40), 1)                    # ties on purpose
     pos, neg = s[y], s[~y]
     brute = np.mean([(p > n) + 0.5 * (p == n) for p, n in itertools.product(pos, neg)])
-    assert _auc(y, s) == pytest.approx(brute)
-    assert np.isnan(_auc(np.zeros(5, dtype=bool), s[:5]))
+    assert rank_auc(y, s) == pytest.approx(brute)
+    assert np.isnan(rank_auc(np.zeros(5, dtype=bool), s[:5]))

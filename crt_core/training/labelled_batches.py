@@ -21,7 +21,7 @@ from crt_core.config import ModelConfig
 from crt_core.data.records import Sample, Scene
 from crt_core.evaluation.identification import spatial_expression_kinds
 from crt_core.models.base import FeatureBatch
-from crt_core.training.same_kind import _auc, kind_table, region_kinds
+from crt_core.training.same_kind import kind_table, rank_auc, region_kinds
 
 
 def plan_label(sentence: str) -> int:
@@ -116,5 +116,5 @@ def plan_threshold_on_valid(model: Any, store: Any, scenes: Sequence[Scene], bat
         acc = 0.5 * (said[labels].mean() + (~said[~labels]).mean())
         if acc > best_acc and 0.0 < t < 1.0:
             best_t, best_acc = float(t), float(acc)
-    return {"threshold": best_t, "balanced_accuracy": best_acc, "auc": _auc(labels, probs),
+    return {"threshold": best_t, "balanced_accuracy": best_acc, "auc": rank_auc(labels, probs),
             "references": len(labels), "with_spatial": pos}

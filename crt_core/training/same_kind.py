@@ -10,7 +10,8 @@ overlaps (IoU >= :data:`~crt_core.models.relations.OWN_DETECTION_IOU`), and none
 - :func:`object_kind`, :func:`kind_table`: the labels;
 - :func:`region_kinds`: the kind of each region slot of a sample (the batches' ``region_kinds``,
   :mod:`crt_core.training.labelled_batches`);
-- :func:`same_kind_auc`: the held-out AUC of a model's same-kind scores over the object pairs of each image.
+- :func:`same_kind_auc`: the held-out AUC of a model's same-kind scores over the object pairs of each image
+  (:func:`rank_auc`, the rank-sum AUC it and the plan threshold use).
 """
 from __future__ import annotations
 
@@ -70,7 +71,7 @@ def region_kinds(boxes: Tensor, roles: Tensor, object_boxes: Tensor, object_kind
     return torch.where(labelled, kinds, out)
 
 
-def _auc(labels: np.ndarray, scores: np.ndarray) -> float:
+def rank_auc(labels: np.ndarray, scores: np.ndarray) -> float:
     """Area under the ROC curve by the rank-sum formula (ties share their mean rank); NaN with one class."""
     pos, neg = int(labels.sum()), int((~labels).sum())
     if pos == 0 or neg == 0:
@@ -110,4 +111,4 @@ def same_kind_auc(model: Any, store: Any, scenes: Sequence[Scene]) -> dict[str, 
     if not labels:
         return {"auc": float("nan"), "pairs": 0, "positives": 0}
     y, s = np.concatenate(labels), np.concatenate(scores)
-    return {"auc": _auc(y, s), "pairs": int(len(y)), "positives": int(y.sum())}
+    return {"auc": rank_auc(y, s), "pairs": int(len(y)), "positives": int(y.sum())}
