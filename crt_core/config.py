@@ -99,6 +99,8 @@ class ModelConfig:
     #                                    (crt_core/models/spatial_plan.py)
     plan_weight: float = 1.0           # weight of the plan head's binary cross-entropy (spatial_plan)
     plan_threshold: float = 0.5        # decoding writes a spatial expression when P(plan) > this (spatial_plan)
+    plan_inputs: str = "slot"          # what the plan head reads: "slot" (the encoder's target slot, and the
+    #                                    look-alike score with relations) or "score" (the look-alike score alone)
     source_bin: bool = False           # ours: the bin holding the target (its crop, through the destination's
     #                                    projection) added to the target slot, so "in the top left box" is said of
     #                                    the target's own bin (crt_core/models/crt.py)

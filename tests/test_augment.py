@@ -4,7 +4,6 @@ import json
 from pathlib import Path
 
 import pytest
-import torch
 
 from crt_core.cli import main
 from crt_core.data.bins import quadrant_bins

@@ -1,7 +1,6 @@
 import json
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from crt_core.config import ABLATIONS, METHODS, get_profile

@@ -14,7 +14,6 @@ from pathlib import Path
 import pytest
 import torch
 
-from crt_core.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 MINI = REPO / "tests" / "fixtures" / "pfnpic_mini"

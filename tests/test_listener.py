@@ -113,7 +113,7 @@ def _augmented_folder(root: Path, data, smoke_dataset) -> Path:
     root.mkdir()
     with open(root / "en.train.jsonl", "w") as f:
         for s in data.train[:3] + data.valid[:1]:
-            objs = [{"dest_box": "tl", "bbox": o.bbox.to_json(), "instructions": [f"put it in the upper left box"],
+            objs = [{"dest_box": "tl", "bbox": o.bbox.to_json(), "instructions": ["put it in the upper left box"],
                      "generated": {"model": "crt", "source_object": i}} for i, o in enumerate(s.objects)]
             f.write(json.dumps({"image_file": s.image_file, "objects": objs}) + "\n")
     (root / "en.validation.jsonl").write_text((smoke_dataset / "en.validation.jsonl").read_text())

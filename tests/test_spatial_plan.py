@@ -184,3 +184,33 @@ def test_with_relations_the_plan_head_also_reads_the_look_alike_score():
     with pytest.raises(ValueError, match="beside the target slot"):
         model.plan.logit(torch.zeros(2, 32))
     assert _model().plan.extra == 0
+
+
+def test_a_plan_head_on_the_score_alone_reads_nothing_of_the_target_slot():
+    model = _model(relations="cosine", plan_inputs="score")
+    assert sum(p.numel() for p in model.plan.head.parameters()) == 2          # a logistic regression on the score
+    score = torch.tensor([[0.2], [0.9]])
+    a = model.plan.logit(torch.zeros(2, 32), score)
+    b = model.plan.logit(torch.randn(2, 32), score)
+    assert torch.equal(a, b)
+    slope = model.plan.head.weight.item()
+    assert (a[1] - a[0]).item() == pytest.approx(0.7 * slope, rel=1e-5)
+    assert model.encode(_batch())["plan_logit"].shape == (2,)
+    with pytest.raises(ValueError, match="plan_inputs='score' reads the look-alike score"):
+        _model(plan_inputs="score")
+    with pytest.raises(ValueError, match="model.plan_inputs must be one of"):
+        _model(relations="cosine", plan_inputs="both")
+
+
+def test_the_rate_rule_plans_as_often_as_the_references_and_the_balanced_rule_may_not():
+    from crt_core.training.labelled_batches import choose_plan_threshold
+    probs = [0.1, 0.2, 0.3, 0.4, 0.8, 0.9]
+    labels = [False, True, False, False, True, True]                  # half the references carry one
+    rate = choose_plan_threshold(probs, labels, "rate")
+    assert rate["threshold"] == 0.3 and rate["planned_share"] == 0.5 == rate["labelled_share"]
+    assert rate["balanced_accuracy"] == pytest.approx(2 / 3)
+    balanced = choose_plan_threshold(probs, labels, "balanced")
+    assert balanced["threshold"] == 0.4 and balanced["balanced_accuracy"] == pytest.approx(5 / 6)
+    assert rate["auc"] == balanced["auc"] == pytest.approx(7 / 9)
+    with pytest.raises(ValueError, match="rule must be one of"):
+        choose_plan_threshold(probs, labels, "youden")

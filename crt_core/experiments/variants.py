@@ -15,7 +15,8 @@ so every table keyed by method gives it its own row.
   (:mod:`crt_core.models.spatial_plan`);
 - ``source_bin``: the bin holding the target, through the destination's projection, on the target slot, so
   "the red can in the top left box" can be said of the target's own bin;
-- ``best``: all of them together.
+- ``best``: all of them together, the plan head reading the look-alike score alone (``model.plan_inputs``), which
+  tells look-alike targets from the others better on new objects than a head on the target slot.
 """
 from __future__ import annotations
 
@@ -34,14 +35,15 @@ class Variant:
 
 
 _ALL = {"displacement_variant": "signed", "position_in_crb": True, "relations": "learned", "spatial_plan": True,
-        "source_bin": True}
+        "plan_inputs": "score", "source_bin": True}
 VARIANTS: dict[str, Variant] = {v.name: v for v in (
     Variant("signed", "signed geometry", {"displacement_variant": "signed"}),
     Variant("position", "position in the CRB", {"position_in_crb": True}),
     Variant("relations", "learned relations", {"relations": "learned"}),
     Variant("plan", "spatial plan", {"spatial_plan": True}),
     Variant("source_bin", "source bin", {"source_bin": True}),
-    Variant("best", "signed geometry + position + relations + spatial plan + source bin", _ALL),
+    Variant("best", "signed geometry + position + relations + spatial plan on the look-alike score + source bin",
+            _ALL),
 )}
 
 

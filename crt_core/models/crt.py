@@ -44,7 +44,7 @@ from crt_core.models.attention import (AttentionCapture, BoxEncoderLayer, FeedFo
                                        query_has_keys)
 from crt_core.models.base import ROLE_OF_STREAM, ROLE_PAD, ROLE_TARGET, CaptionModel, FeatureBatch
 from crt_core.models.relations import RELATION_KINDS, RelationInput, same_kind_loss
-from crt_core.models.spatial_plan import SpatialPlan, plan_loss, plan_rows, with_plan
+from crt_core.models.spatial_plan import PLAN_INPUTS, SpatialPlan, plan_loss, plan_rows, with_plan
 from crt_core.tokens import PAD_ID
 
 
@@ -70,6 +70,11 @@ def _check_config(config: ModelConfig) -> None:
     if config.spatial_plan and (config.method == "ort" or "target" not in config.streams):
         raise ValueError("model.spatial_plan reads the encoder's target slot: a CRT option that needs the target "
                          "stream")
+    if config.plan_inputs not in PLAN_INPUTS:
+        raise ValueError(f"model.plan_inputs must be one of {PLAN_INPUTS}, got {config.plan_inputs!r}")
+    if config.spatial_plan and config.plan_inputs == "score" and config.relations == "none":
+        raise ValueError("model.plan_inputs='score' reads the look-alike score of model.relations; set "
+                         "model.relations to 'cosine' or 'learned'")
     if config.relations == "learned" and not config.same_kind_weight > 0:
         raise ValueError(f"model.relations='learned' trains its embedding by the pairwise objective alone: "
                          f"model.same_kind_weight must be > 0, got {config.same_kind_weight}")
@@ -285,7 +290,8 @@ class CRTModel(CaptionModel):
                                      for _ in range(config.n_dec_layers))
         self.decoder_norm = nn.LayerNorm(config.d_model)
         self.generator = nn.Linear(config.d_model, config.vocab_size)
-        self.plan = (SpatialPlan(config.d_model, config.plan_threshold, extra=int(config.relations != "none"))
+        self.plan = (SpatialPlan(config.d_model, config.plan_threshold, extra=int(config.relations != "none"),
+                                 reads_slot=config.plan_inputs == "slot")
                      if config.spatial_plan else None)
         self._init_weights()
 

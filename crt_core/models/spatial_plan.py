@@ -8,8 +8,9 @@ never writes one. The plan makes the decision a variable of its own, as control 
 generation (Ficler & Goldberg 2017; Cornia et al. 2019, "Show, control and tell"):
 
 - a plan head reads the encoder's target slot (and, with ``model.relations``, the look-alike score: the largest
-  similarity of another region to the target, :meth:`crt_core.models.relations.RelationInput.similarities`) and
-  predicts z = "the instruction has a spatial expression",
+  similarity of another region to the target, :meth:`crt_core.models.relations.RelationInput.similarities`), or
+  with ``model.plan_inputs = "score"`` the look-alike score alone, and predicts z = "the instruction has a spatial
+  expression",
   trained by binary cross-entropy on the label of the reference it is teacher-forced on (the label is read from
   the reference's text: :mod:`crt_core.training.labelled_batches`);
 - the decoder's first input, BOS, gets the plan embedding e_z added: p(y | x, z). Teacher forcing uses the
@@ -27,16 +28,30 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 
-class SpatialPlan(nn.Module):
-    """Plan head h_V^targ (B, d) → logit (B,) and plan embedding z (rows,) long → e_z (rows, d)."""
+PLAN_INPUTS = ("slot", "score")   # ModelConfig.plan_inputs
 
-    def __init__(self, d_model: int, threshold: float = 0.5, extra: int = 0) -> None:
+
+class SpatialPlan(nn.Module):
+    """Plan head h_V^targ (B, d) → logit (B,) and plan embedding z (rows,) long → e_z (rows, d).
+
+    With ``reads_slot`` False (``model.plan_inputs = "score"``) the head is a logistic regression on the extra
+    inputs alone (the look-alike score): two parameters, so it cannot memorise the training objects through the
+    target slot. Measured on the default corpus (variant best, seed 0): the slot-reading head separates look-alike
+    targets from the others at AUC 0.98 on train objects and 0.73 on test objects, the look-alike score alone at
+    0.93 and 0.82 (results/experiments/issue25_disambiguation/)."""
+
+    def __init__(self, d_model: int, threshold: float = 0.5, extra: int = 0, reads_slot: bool = True) -> None:
         super().__init__()
         if not 0.0 < threshold < 1.0:
             raise ValueError(f"model.plan_threshold must be in (0, 1), got {threshold}")
+        if not reads_slot and not extra:
+            raise ValueError("a plan head that does not read the target slot needs the look-alike score "
+                             "(model.relations)")
         self.threshold = threshold
         self.extra = extra          # inputs beside the target slot (the relations' look-alike score)
-        self.head = nn.Sequential(nn.Linear(d_model + extra, d_model), nn.ReLU(), nn.Linear(d_model, 1))
+        self.reads_slot = reads_slot
+        self.head = (nn.Sequential(nn.Linear(d_model + extra, d_model), nn.ReLU(), nn.Linear(d_model, 1))
+                     if reads_slot else nn.Linear(extra, 1))
         self.embedding = nn.Embedding(2, d_model)
         nn.init.normal_(self.embedding.weight, std=d_model ** -0.5)
 
@@ -47,7 +62,7 @@ class SpatialPlan(nn.Module):
         if self.extra:
             if extra is None or extra.shape != (x.shape[0], self.extra):
                 raise ValueError(f"the plan head takes {self.extra} input(s) beside the target slot")
-            x = torch.cat([x, extra.float()], dim=-1)
+            x = torch.cat([x, extra.float()], dim=-1) if self.reads_slot else extra.float()
         return self.head(x).squeeze(-1)
 
     def choose(self, logit: Tensor, labels: Tensor | None) -> Tensor:

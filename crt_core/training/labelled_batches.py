@@ -83,17 +83,30 @@ def labelled_store(store: Any, scenes: Sequence[Scene], model_cfg: ModelConfig) 
     return LabelledStore(store, scenes, kinds=kinds, plans=plans) if (kinds or plans) else store
 
 
+PLAN_THRESHOLD_RULES = ("rate", "balanced")
+
+
 @torch.no_grad()
-def plan_threshold_on_valid(model: Any, store: Any, scenes: Sequence[Scene], batch_size: int = 128
-                            ) -> dict[str, Any]:
-    """The plan threshold τ that best separates the valid references with a spatial expression from those without
-    (the most balanced accuracy, (TPR + TNR) / 2, over the head's own probabilities), with that accuracy, the
-    head's AUC and the counts. Labels come from the references' text (:func:`plan_label`), never from the
-    identification checker; the scene is each reference's own. ValueError for a model without a plan or a split
-    with one class only."""
+def plan_threshold_on_valid(model: Any, store: Any, scenes: Sequence[Scene], batch_size: int = 128,
+                            rule: str = "rate") -> dict[str, Any]:
+    """The plan threshold τ, chosen over the plan head's own probabilities on the valid references, with the
+    head's balanced accuracy (TPR + TNR) / 2 at τ, its AUC and the counts. Labels come from the references' text
+    (:func:`plan_label`), never from the identification checker; the scene is each reference's own.
+
+    - ``rule="rate"`` (the default): the model plans a spatial expression as often as the valid references carry
+      one, τ making the share of references with P > τ closest to the share labelled 1. Measured on the default
+      corpus with the plan on the look-alike score (checkpoints of variant best, seeds 0 and 1): the most
+      balanced accuracy picked the score thresholds 0.61 and 0.31, and 10.9% and 32.8% of the other test
+      targets' beam outputs had a spatial expression; the rate picked 0.64 and 0.52, and 10.2% and 17.7%. The
+      balanced optimum is flat, so where it falls wanders from seed to seed.
+    - ``rule="balanced"``: the most balanced accuracy (the rule of the first issue-25 experiments).
+
+    ValueError for a model without a plan, a split with one class only or an unknown rule."""
     plan = getattr(model, "plan", None)
     if plan is None:
         raise ValueError("plan_threshold_on_valid: the model has no spatial plan (model.spatial_plan)")
+    if rule not in PLAN_THRESHOLD_RULES:       # before the encoder runs
+        raise ValueError(f"plan_threshold_on_valid: rule must be one of {PLAN_THRESHOLD_RULES}, got {rule!r}")
     samples = [Sample(s.image_file, oi, ii) for s in scenes for oi, o in enumerate(s.objects)
                for ii in range(len(o.instructions))]
     labels = np.array([plan_label(text) for s in scenes for o in s.objects for text in o.instructions], dtype=bool)
@@ -106,15 +119,32 @@ def plan_threshold_on_valid(model: Any, store: Any, scenes: Sequence[Scene], bat
                                 for i in range(0, len(samples), batch_size)])
     finally:
         model.train(was_training)
+    return choose_plan_threshold(probs, labels, rule)
+
+
+def choose_plan_threshold(probs: np.ndarray, labels: np.ndarray, rule: str = "rate") -> dict[str, Any]:
+    """τ from the plan probabilities (n,) and the text labels (n,) bool of the same references, by ``rule``
+    (:func:`plan_threshold_on_valid`), with the balanced accuracy at τ, the planned and labelled shares, the AUC and
+    the counts. Ties go to the smaller τ."""
+    if rule not in PLAN_THRESHOLD_RULES:
+        raise ValueError(f"plan_threshold_on_valid: rule must be one of {PLAN_THRESHOLD_RULES}, got {rule!r}")
+    labels = np.asarray(labels, dtype=bool)
+    probs = np.asarray(probs, dtype=float)
     pos, neg = int(labels.sum()), int((~labels).sum())
     if pos == 0 or neg == 0:
         raise ValueError(f"plan_threshold_on_valid: {pos} references with a spatial expression and {neg} without; "
                          f"need both")
-    best_t, best_acc = 0.5, -1.0
-    for t in np.unique(probs):
+
+    def balanced(t: float) -> float:
         said = probs > t
-        acc = 0.5 * (said[labels].mean() + (~said[~labels]).mean())
-        if acc > best_acc and 0.0 < t < 1.0:
-            best_t, best_acc = float(t), float(acc)
-    return {"threshold": best_t, "balanced_accuracy": best_acc, "auc": rank_auc(labels, probs),
-            "references": len(labels), "with_spatial": pos}
+        return float(0.5 * (said[labels].mean() + (~said[~labels]).mean()))
+
+    candidates = [float(t) for t in np.unique(probs) if 0.0 < t < 1.0] or [0.5]
+    if rule == "balanced":
+        best_t = max(candidates, key=lambda t: (balanced(t), -t))
+    else:
+        rate = pos / len(labels)
+        best_t = min(candidates, key=lambda t: (abs(float((probs > t).mean()) - rate), t))
+    return {"threshold": best_t, "rule": rule, "balanced_accuracy": balanced(best_t),
+            "planned_share": float((probs > best_t).mean()), "labelled_share": pos / len(labels),
+            "auc": rank_auc(labels, probs), "references": len(labels), "with_spatial": pos}

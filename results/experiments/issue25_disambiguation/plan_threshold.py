@@ -27,7 +27,7 @@ name = sys.argv[2] if len(sys.argv) > 2 else run.name
 model, profile, _ = load_run_model(run / "best.pt")
 data = prepare_run_data(profile, progress=False)
 t0 = time.perf_counter()
-chosen = plan_threshold_on_valid(model, data.store, data.valid)
+chosen = plan_threshold_on_valid(model, data.store, data.valid, rule="balanced")
 out = {"run": str(run), "valid": chosen, "test": {}}
 with Scorer(spice="off") as scorer:
     refs = {ref_key(s.image_file, i): o.instructions for s in data.test for i, o in enumerate(s.objects)}
