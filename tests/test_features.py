@@ -171,6 +171,13 @@ def test_features_for_query_matches_store(built):
     assert torch.equal(q.region_boxes[0, 2:], ref.region_boxes[0, 2:])
     assert torch.equal(q.region_boxes[0, 1], f1.bin_boxes[DEST_CODES.index("br")])
     assert torch.allclose(q.grid, ref.grid, atol=1e-2)
+    assert q.source_bin_feat is None                                   # only a source-bin model asks for it
+    qs = features_for_query(root / "image_file" / "1.png", target, "br", others, backbone, cfg,
+                            DataConfig(max_context=3, context="annotated_nearest"), data_dir=root, with_grid=False,
+                            with_source_bin=True)
+    assert torch.allclose(qs.source_bin_feat, ref.source_bin_feat, atol=1e-4)      # the bin holding the target
+    assert torch.equal(qs.source_bin_box, ref.source_bin_box)
+    assert torch.allclose(qs.region_feats, q.region_feats, atol=1e-6)             # the regions are unchanged
     with pytest.raises(ValueError, match="dest"):
         features_for_query(load_image(root / "image_file" / "1.png"), target, "up", others, backbone, cfg,
                            DataConfig())

@@ -390,7 +390,8 @@ def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: st
     bins, bins_source = _query_bins(found, w, h)
     t0 = time.perf_counter()
     batch = features_for_query(img, target, dest, ctx, gen.backbone, gen.profile.features, gen.profile.data,
-                               bins=bins, with_grid=gen.needs_grid, context_includes_target=includes_target)
+                               bins=bins, with_grid=gen.needs_grid, context_includes_target=includes_target,
+                               with_source_bin=bool(getattr(gen.model.config, "source_bin", False)))
     n_context = int((batch.region_roles[0] == ROLE_CONTEXT).sum())
     sentences, rerank_info = _decode_query(gen, img, batch, target, ctx, bins, dest, decoding)
     out: dict[str, Any] = {

@@ -199,13 +199,16 @@ def features_for_query(image: Tensor | Image.Image | str | Path, target_box: BBo
                        context_boxes: Sequence[BBox], backbone: Backbone, feat_cfg: FeatureConfig,
                        data_cfg: DataConfig, bins: dict[str, BBox] | None = None,
                        data_dir: str | Path | None = None, with_grid: bool = True,
-                       progress: bool = False, context_includes_target: bool = False) -> FeatureBatch:
+                       progress: bool = False, context_includes_target: bool = False,
+                       with_source_bin: bool = False) -> FeatureBatch:
     """A one-sample FeatureBatch for an arbitrary image, target box, destination and context boxes
     (``crt generate`` on a user image). Context boxes are ordered and capped like a dataset's
     (:func:`query_context`: in ``"detector"`` mode the target box joins them unless ``context_includes_target``).
 
     ``bins``: the bin boxes; default ``load_bin_layout(data_dir)`` when ``data_dir`` is given, else the image's
-    quadrants.
+    quadrants. ``with_source_bin`` (a ``model.source_bin`` checkpoint): the batch also carries the bin holding
+    the target (:func:`source_bin_index`), as :meth:`crt_core.features.cache.FeatureStore.with_source_bins` fills
+    it for a dataset.
     """
     if dest not in DEST_CODES:
         raise ValueError(f"dest must be one of {DEST_CODES}, got {dest!r}")
@@ -214,13 +217,21 @@ def features_for_query(image: Tensor | Image.Image | str | Path, target_box: BBo
     if bins is None:
         bins = load_bin_layout(data_dir, w, h) if data_dir is not None else quadrant_bins(0.0, 0.0, w, h)
     regions = [target_box, bins[dest], *query_context(target_box, context_boxes, data_cfg, context_includes_target)]
+    n_query = len(regions)
+    if with_source_bin:
+        bin_boxes = torch.tensor([normalised_box(bins[c], w, h) for c in DEST_CODES], dtype=torch.float32)  # (4, 4)
+        source = DEST_CODES[source_bin_index(torch.tensor(normalised_box(target_box, w, h)), bin_boxes)]
+        regions.append(bins[source])
     crops = (crop_region(img, b, feat_cfg.crop_margin, feat_cfg.crop_size) for b in regions)
     feats = extract_pooled(backbone, crops, total=len(regions), batch_size=feat_cfg.batch_size,
-                           progress=progress)                   # (2 + C, D)
-    boxes = torch.tensor([normalised_box(b, w, h) for b in regions], dtype=torch.float32)  # (2 + C, 4)
-    row = assemble_regions(feats[0], boxes[0], feats[1], boxes[1], feats[2:], boxes[2:],
+                           progress=progress)                   # (2 + C [+ 1], D)
+    boxes = torch.tensor([normalised_box(b, w, h) for b in regions], dtype=torch.float32)  # (2 + C [+ 1], 4)
+    row = assemble_regions(feats[0], boxes[0], feats[1], boxes[1], feats[2:n_query], boxes[2:n_query],
                            data_cfg.max_context + 2)
     grids = None
     if with_grid:
         grids = [extract_grid(backbone, [resize_whole(img, feat_cfg.grid_size)], total=1, progress=progress)[0]]
-    return stack_batch([row], grids)
+    batch = stack_batch([row], grids)
+    if with_source_bin:
+        batch.source_bin_feat, batch.source_bin_box = feats[-1:], boxes[-1:]          # (1, D), (1, 4)
+    return batch
