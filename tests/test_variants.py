@@ -88,3 +88,23 @@ def test_every_variant_names_real_model_fields():
     fields = set(get_profile("smoke").model.__dataclass_fields__)
     for v in VARIANTS.values():
         assert set(v.model_fields) <= fields, v.name
+
+
+def test_a_variant_runs_metrics_carry_its_held_out_checks(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from crt_core.experiments import grid
+    held_out = {"same_kind_auc_valid": {"auc": 0.9, "pairs": 10, "positives": 2},
+                "plan_threshold_valid": {"threshold": 0.6, "rule": "rate"}}
+    monkeypatch.setattr(grid, "train_run", lambda *a, **k: {"best_epoch": 1.0, **held_out})
+    monkeypatch.setattr(grid, "evaluate_run", lambda *a, **k: {"predictions": {}, "metrics": {"CIDEr-D": 1.0},
+                                                                "samples": 0, "spice_status": "n/a", "decode": {},
+                                                                "step": 1})
+    monkeypatch.setattr(grid, "write_predictions", lambda *a, **k: None)
+    monkeypatch.setattr(grid, "output_scores", lambda *a, **k: {})
+    monkeypatch.setattr(grid, "collapse_warning", lambda *a, **k: None)
+    spec = grid.RunSpec("crt", "g", 0, "best")
+    grid.run_one(get_profile("smoke"), spec, tmp_path, SimpleNamespace(test=[]), SimpleNamespace(score=None),
+                 progress=False)
+    metrics = json.loads((tmp_path / spec.run_id("smoke") / "metrics.json").read_text())
+    assert {k: metrics[k] for k in held_out} == held_out

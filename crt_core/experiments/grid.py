@@ -244,6 +244,9 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
                     "inputs": summary.get("inputs"), "train_seconds": round(train_s, 2),
                     "eval_seconds": round(time.perf_counter() - t1, 2), "decode": ev["decode"],
                     "train_summary": {k: v for k, v in summary.items() if isinstance(v, (int, float, str))}})
+    for key in ("same_kind_auc_valid", "plan_threshold_valid"):     # a variant's held-out checks, when it has them
+        if summary.get(key) is not None:
+            metrics[key] = summary[key]
     warning = collapse_warning(spec.run_id(profile.name), metrics)
     if warning:
         print(warning, flush=True)
