@@ -193,8 +193,11 @@ def test_a_plan_head_on_the_score_alone_reads_nothing_of_the_target_slot():
     a = model.plan.logit(torch.zeros(2, 32), score)
     b = model.plan.logit(torch.randn(2, 32), score)
     assert torch.equal(a, b)
-    slope = model.plan.head.weight.item()
-    assert (a[1] - a[0]).item() == pytest.approx(0.7 * slope, rel=1e-5)
+    with torch.no_grad():
+        model.plan.head.weight.fill_(-3.0)                                     # the stored parameter may be < 0,
+    a = model.plan.logit(torch.zeros(2, 32), score)
+    slope = torch.nn.functional.softplus(torch.tensor(-3.0)).item()            # the slope never is
+    assert (a[1] - a[0]).item() == pytest.approx(0.7 * slope, rel=1e-5) and slope > 0
     assert model.encode(_batch())["plan_logit"].shape == (2,)
     with pytest.raises(ValueError, match="plan_inputs='score' reads the look-alike score"):
         _model(plan_inputs="score")

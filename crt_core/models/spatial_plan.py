@@ -35,10 +35,14 @@ class SpatialPlan(nn.Module):
     """Plan head h_V^targ (B, d) → logit (B,) and plan embedding z (rows,) long → e_z (rows, d).
 
     With ``reads_slot`` False (``model.plan_inputs = "score"``) the head is a logistic regression on the extra
-    inputs alone (the look-alike score): two parameters, so it cannot memorise the training objects through the
-    target slot. Measured on the default corpus (variant best, seed 0): the slot-reading head separates look-alike
-    targets from the others at AUC 0.98 on train objects and 0.73 on test objects, the look-alike score alone at
-    0.93 and 0.82 (results/experiments/issue25_disambiguation/)."""
+    inputs alone (the look-alike score), logit = softplus(w) · score + b: two parameters, so it cannot memorise the
+    training objects through the target slot, and increasing in the score by construction, so a threshold chosen
+    on valid is a threshold on the score itself. Measured on the default corpus (variant best, seed 0): the
+    slot-reading head separates look-alike targets from the others at AUC 0.98 on train objects and 0.73 on test
+    objects, the look-alike score alone at 0.93 and 0.82 (results/experiments/issue25_disambiguation/). An
+    unconstrained slope did not learn its sign: batches of 15 give it a gradient of changing sign, and while the
+    embedding is still untrained every score is high, so the slope first falls; it stood at −0.016 after 3,052
+    steps (the selected checkpoint), ranking the valid references backwards (AUC 0.28)."""
 
     def __init__(self, d_model: int, threshold: float = 0.5, extra: int = 0, reads_slot: bool = True) -> None:
         super().__init__()
@@ -62,7 +66,9 @@ class SpatialPlan(nn.Module):
         if self.extra:
             if extra is None or extra.shape != (x.shape[0], self.extra):
                 raise ValueError(f"the plan head takes {self.extra} input(s) beside the target slot")
-            x = torch.cat([x, extra.float()], dim=-1) if self.reads_slot else extra.float()
+            if not self.reads_slot:                # increasing in the score: softplus(w) > 0
+                return F.linear(extra.float(), F.softplus(self.head.weight), self.head.bias).squeeze(-1)
+            x = torch.cat([x, extra.float()], dim=-1)
         return self.head(x).squeeze(-1)
 
     def choose(self, logit: Tensor, labels: Tensor | None) -> Tensor:
