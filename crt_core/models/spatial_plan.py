@@ -40,9 +40,10 @@ class SpatialPlan(nn.Module):
     on valid is a threshold on the score itself. Measured on the default corpus (variant best, seed 0): the
     slot-reading head separates look-alike targets from the others at AUC 0.98 on train objects and 0.73 on test
     objects, the look-alike score alone at 0.93 and 0.82 (results/experiments/issue25_disambiguation/). An
-    unconstrained slope did not learn its sign: batches of 15 give it a gradient of changing sign, and while the
-    embedding is still untrained every score is high, so the slope first falls; it stood at −0.016 after 3,052
-    steps (the selected checkpoint), ranking the valid references backwards (AUC 0.28)."""
+    unconstrained slope did not learn its sign: while the embedding is still untrained every score is high (mean
+    0.87 on the first batch), so the slope first falls with the bias (0.47 to 0.37 over the first few hundred
+    steps); it stood at −0.016 after 3,052 steps (the selected checkpoint), ranking the valid references backwards
+    (AUC 0.28)."""
 
     def __init__(self, d_model: int, threshold: float = 0.5, extra: int = 0, reads_slot: bool = True) -> None:
         super().__init__()
