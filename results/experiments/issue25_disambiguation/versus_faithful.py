@@ -1,6 +1,7 @@
 """Issue 25, short experiment: a variant against the faithful CRT (g) on the same test objects, with paired image
 bootstrap intervals (2,000 resamples, seed 0) of the difference in unique identification of look-alike targets
-(hits 0/100 per target) and in per-object CIDEr-D. Each run decodes with its own best.pt (a spatial-plan run with
+(hits 0/100 per target) and in per-object CIDEr-D, with the per-target values kept for pooling seeds
+(seeds.py). Each run decodes with its own best.pt (a spatial-plan run with
 the threshold it chose on valid). Writes versus_faithful_<name>.json beside this script. From the repository root:
     .venv/bin/python results/experiments/issue25_disambiguation/versus_faithful.py VARIANT_RUN FAITHFUL_RUN [name]
 """
@@ -42,6 +43,7 @@ with Scorer(spice="off") as scorer:
         print(side, out[side]["metrics"], out[side]["unique_id_share"], flush=True)
 out["unique_id_diff"] = paired_image_bootstrap(per["variant"]["hits"], per["faithful"]["hits"])
 out["cider_diff"] = paired_image_bootstrap(per["variant"]["cider"], per["faithful"]["cider"])
+out["per_target"] = {side: {"hits": per[side]["hits"], "cider": per[side]["cider"]} for side in per}   # for pooling seeds
 out["seconds"] = round(time.perf_counter() - t0, 1)
 print(json.dumps({k: out[k] for k in ("unique_id_diff", "cider_diff")}, indent=1))
 (HERE / f"versus_faithful_{name}.json").write_text(json.dumps(out, indent=1, default=float) + "\n")
