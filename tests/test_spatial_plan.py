@@ -217,3 +217,44 @@ def test_the_rate_rule_plans_as_often_as_the_references_and_the_balanced_rule_ma
     assert rate["auc"] == balanced["auc"] == pytest.approx(7 / 9)
     with pytest.raises(ValueError, match="rule must be one of"):
         choose_plan_threshold(probs, labels, "youden")
+
+
+def test_a_plan_models_beam_output_honours_its_plan():
+    from crt_core.training.labelled_batches import plan_consistent_choice
+    beams = [["move the red can to the top left box.", "move the left red can to the top left box."],
+             ["move the left red can to the top left box.", "move the red can to the top left box."],
+             ["move the red can to the top left box."]]
+    assert plan_consistent_choice(beams, [1, 0, 1]) == [1, 1, 0]      # the first that agrees; none: the best
+    assert plan_consistent_choice(beams[:1], [0]) == [0]
+    with pytest.raises(ValueError, match="3 samples of candidates, 2 plans"):
+        plan_consistent_choice(beams, [1, 0])
+
+
+def test_generate_sentences_gives_a_plan_model_the_beam_that_agrees_with_its_plan():
+    import dataclasses
+    import math
+
+    from crt_core.models import build_model
+    from crt_core.training.labelled_batches import plan_label
+    from crt_core.training.tiny import tiny_job
+    from crt_core.training.validation import generate_sentences, object_queries
+
+    profile, data = tiny_job(images=4, objects=3)
+    cfg = dataclasses.replace(profile.model, spatial_plan=True, vocab_size=len(data.vocab))
+    torch.manual_seed(0)
+    model = build_model(cfg).eval()
+    with torch.no_grad():                            # make the untrained decoder like "left": spatial beams exist
+        model.generator.bias[data.vocab.stoi["left"]] += 4.0
+    queries = object_queries(data.test)
+    decode = dataclasses.replace(profile.decode, beam_size=4)
+    for plan in (0, 1):
+        model.plan.threshold = 1e-6 if plan else 1 - 1e-6                 # the head says yes (no) to every target
+        got = generate_sentences(model, data.store, data.vocab, queries, decode, torch.device("cpu"))
+        batch = data.store.batch(queries)
+        tokens, scores = beam_search(model, batch, beam_size=4, max_len=decode.max_len, return_scores=True,
+                                     return_all=True)
+        for q, rows, sc in zip(queries, tokens.tolist(), scores.tolist()):
+            beams = [data.vocab.decode(r) for r, s in zip(rows, sc) if math.isfinite(s)]
+            agree = [b for b in beams if plan_label(b) == plan]
+            assert got[q.ref_key] == (agree[0] if agree else beams[0])
+    assert any(plan_label(s) for s in got.values())                  # the plan asked for one and got it

@@ -83,6 +83,25 @@ def labelled_store(store: Any, scenes: Sequence[Scene], model_cfg: ModelConfig) 
     return LabelledStore(store, scenes, kinds=kinds, plans=plans) if (kinds or plans) else store
 
 
+def plan_consistent_choice(candidates: Sequence[Sequence[str]], plans: Sequence[int]) -> list[int]:
+    """For each sample, the index of the first candidate (best first) whose own text label (:func:`plan_label`)
+    agrees with the model's plan, 0 when none does. candidates: the finished beams of each sample, plans: its
+    plan 0/1 (``state["plan"]``).
+
+    The plan is a decision of the model, and a spatial-plan model's beam output honours it: measured on the
+    default corpus (variant best, seed 2, beam 3), the decoder wrote a spatial expression for only 35% of the
+    test targets whose plan asked for one, against 88% for seed 0; choosing the agreeing beam raised its spatial
+    share on look-alike targets from 24.7% to 34.0% and their unique identification from 12.4% to 14.4%
+    (results/experiments/issue25_disambiguation/). The text label is the training label, never the
+    identification checker."""
+    if len(candidates) != len(plans):
+        raise ValueError(f"plan_consistent_choice: {len(candidates)} samples of candidates, {len(plans)} plans")
+    picks = []
+    for texts, plan in zip(candidates, plans):
+        picks.append(next((i for i, t in enumerate(texts) if plan_label(t) == int(plan)), 0))
+    return picks
+
+
 PLAN_THRESHOLD_RULES = ("rate", "balanced")
 
 

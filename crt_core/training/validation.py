@@ -17,6 +17,7 @@ from crt_core.evaluation.metrics import selection_metric
 from crt_core.models.base import CaptionModel
 from crt_core.training.distributed import autocast_context
 from crt_core.training.feeder import GRID_METHODS, FeatureSource, store_batch
+from crt_core.training.labelled_batches import plan_consistent_choice
 
 ScoreFn = Callable[[Mapping[str, str], Mapping[str, list[str]]], Mapping[str, float]]
 
@@ -50,7 +51,9 @@ def generate_sentences(model: CaptionModel, store: FeatureSource, vocab: Vocabul
             method = getattr(getattr(model, "config", None), "method", None)
             feats = store_batch(store, chunk, None if method is None else method in GRID_METHODS).to(device)
             with autocast_context(device, autocast_bf16):
-                if beam and decode.beam_size > 1:
+                if beam and decode.beam_size > 1 and getattr(model, "plan", None) is not None:
+                    tokens = _plan_consistent_beams(model, feats, vocab, decode)
+                elif beam and decode.beam_size > 1:
                     tokens = beam_search(model, feats, beam_size=decode.beam_size, max_len=decode.max_len,
                                          length_penalty=decode.length_penalty)
                 else:
@@ -61,6 +64,19 @@ def generate_sentences(model: CaptionModel, store: FeatureSource, vocab: Vocabul
     finally:
         model.train(was_training)
     return out
+
+
+def _plan_consistent_beams(model: CaptionModel, feats, vocab: Vocabulary, decode: DecodeConfig) -> torch.Tensor:
+    """A spatial-plan model's beam output: per sample, the best finished beam whose text agrees with the model's
+    plan (:func:`crt_core.training.labelled_batches.plan_consistent_choice`), the best beam when none does.
+    → tokens (B, T)."""
+    plans = model.encode(feats)["plan"].tolist()                                     # (B,)
+    tokens, scores = beam_search(model, feats, beam_size=decode.beam_size, max_len=decode.max_len,
+                                 length_penalty=decode.length_penalty, return_scores=True, return_all=True)
+    texts = [[vocab.decode(row) for row, sc in zip(rows, row_scores) if math.isfinite(sc)]
+             for rows, row_scores in zip(tokens.cpu().tolist(), scores.cpu().tolist())]   # (B, ≤k) finished beams
+    picks = plan_consistent_choice(texts, plans)
+    return tokens[torch.arange(tokens.shape[0]), torch.tensor(picks, device=tokens.device)]   # (B, T)
 
 
 def default_validation_scorer() -> tuple[ScoreFn, tuple[str, ...], str]:
