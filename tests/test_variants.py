@@ -108,3 +108,10 @@ def test_a_variant_runs_metrics_carry_its_held_out_checks(tmp_path, monkeypatch)
                  progress=False)
     metrics = json.loads((tmp_path / spec.run_id("smoke") / "metrics.json").read_text())
     assert {k: metrics[k] for k in held_out} == held_out
+
+
+def test_the_main_job_trains_the_study_rows_and_smoke_only_the_combination():
+    from crt_core.experiments.variants import default_variants
+    assert default_variants("smoke") == ("best",)
+    assert default_variants("default") == ("signed", "position", "relations", "best")
+    assert set(default_variants("paper")) <= set(VARIANTS)

@@ -77,7 +77,13 @@ def variant_label(method: str) -> str | None:
     return f"CRT + {v.description}" if v else None
 
 
+MAIN_JOB_VARIANTS = ("signed", "position", "relations", "best")
+
+
 def default_variants(profile_name: str) -> tuple[str, ...]:
-    """The variants a profile's main job trains beside the faithful CRT: every one, except under ``smoke`` (CI and
-    notebook checks), where the combination alone shows the rows work."""
-    return ("best",) if profile_name == "smoke" else tuple(VARIANTS)
+    """The variants a profile's main job trains beside the faithful CRT, 3 seeds each under ``default``: the rows
+    the disambiguation study reports (signed geometry, position, relations, and all of them together), so that
+    each part that "best" adds on the paper's geometry and relations shows on its own. ``plan`` and
+    ``source_bin`` alone are one command away (``crt grid --variant plan``); under ``smoke`` (CI and notebook
+    checks) the combination alone shows the rows work."""
+    return ("best",) if profile_name == "smoke" else MAIN_JOB_VARIANTS
