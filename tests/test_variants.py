@@ -19,6 +19,9 @@ def test_a_variant_is_a_profile_change_with_its_own_run_id():
             best.model.spatial_plan) == ("signed", True, "learned", True)
     assert variant_profile(profile, "") is profile
     assert profile.model.displacement_variant == "paper" and not profile.model.spatial_plan   # untouched
+    assert best.train.epochs == {**profile.train.epochs, "crt": 2 * profile.train.epochs["crt"]}   # trains longer
+    assert variant_profile(profile, "signed").train.epochs == profile.train.epochs
+    assert profile.train.epochs["crt"] == get_profile("smoke").train.epochs["crt"]                  # untouched
     assert RunSpec("crt", "g", 1, "plan").run_id("default") == "default_crt-plan_g_s1"
     assert RunSpec("crt", "g", 1).run_id("default") == "default_crt_g_s1"
     with pytest.raises(ValueError, match="unknown CRT variant"):

@@ -29,6 +29,7 @@ import torch
 from crt_core.config import Profile
 from crt_core.evaluation.metrics import Scorer
 from crt_core.experiments.progress import LoopProgress
+from crt_core.experiments.variants import variant_profile
 from crt_core.stage_timing import WAITING_FOR_WORKERS, stage
 from crt_core.training import prepare_run_data
 
@@ -40,8 +41,10 @@ _WORKER: dict[str, Any] = {}
 
 
 def expected_cost(profile: Profile, spec: Any) -> float:
-    """Epoch cap × relative step cost: a coarse upper bound of a run's length, to order the queue."""
-    return profile.train.epochs.get(spec.method, 1) * METHOD_STEP_COST.get(spec.method, 1.0)
+    """Epoch cap (a variant's own, :func:`~crt_core.experiments.variants.variant_profile`) × relative step cost: a
+    coarse upper bound of a run's length, to order the queue."""
+    epochs = variant_profile(profile, getattr(spec, "variant", "") or "").train.epochs
+    return epochs.get(spec.method, 1) * METHOD_STEP_COST.get(spec.method, 1.0)
 
 
 def _init_worker(profile: Profile, data_dir: str | None, threads: int | None) -> None:

@@ -32,6 +32,7 @@ class Variant:
     name: str
     description: str
     model_fields: Mapping[str, Any]
+    epoch_factor: int = 1          # its CRT epoch cap as a multiple of the profile's
 
 
 _ALL = {"displacement_variant": "signed", "position_in_crb": True, "relations": "learned", "spatial_plan": True,
@@ -42,8 +43,11 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
     Variant("relations", "learned relations", {"relations": "learned"}),
     Variant("plan", "spatial plan", {"spatial_plan": True}),
     Variant("source_bin", "source bin", {"source_bin": True}),
+    # best trains twice the faithful CRT's epochs: measured on the default profile (seeds 0 and 1), its valid
+    # CIDEr-D stood at 97-98 at the 4-epoch cap and 112 at 8, its unique identification of look-alike test targets
+    # at 12-14% and 28-41% (results/experiments/issue25_disambiguation/)
     Variant("best", "signed geometry + position + relations + spatial plan on the look-alike score + source bin",
-            _ALL),
+            _ALL, epoch_factor=2),
 )}
 
 
@@ -54,11 +58,15 @@ def check_variant(name: str) -> Variant:
 
 
 def variant_profile(profile: Profile, variant: str) -> Profile:
-    """``profile`` with the variant's model fields set ("" is the faithful CRT: the profile itself)."""
+    """``profile`` with the variant's model fields set and its CRT epoch cap scaled by its ``epoch_factor`` ("" is
+    the faithful CRT: the profile itself)."""
     if not variant:
         return profile
-    fields = check_variant(variant).model_fields
-    return dataclasses.replace(profile, model=dataclasses.replace(profile.model, **fields))
+    v = check_variant(variant)
+    train = profile.train
+    if v.epoch_factor != 1:
+        train = dataclasses.replace(train, epochs={**train.epochs, "crt": v.epoch_factor * train.epochs["crt"]})
+    return dataclasses.replace(profile, model=dataclasses.replace(profile.model, **v.model_fields), train=train)
 
 
 def variant_method(method: str, variant: str) -> str:
