@@ -258,3 +258,27 @@ def test_generate_sentences_gives_a_plan_model_the_beam_that_agrees_with_its_pla
             agree = [b for b in beams if plan_label(b) == plan]
             assert got[q.ref_key] == (agree[0] if agree else beams[0])
     assert any(plan_label(s) for s in got.values())                  # the plan asked for one and got it
+
+
+def test_crt_generate_gives_a_plan_model_the_beam_that_agrees_with_its_plan():
+    import dataclasses
+    from types import SimpleNamespace
+
+    from crt_core.experiments.generate import Decoding, decode_batch
+    from crt_core.models import build_model
+    from crt_core.training.labelled_batches import plan_label
+    from crt_core.training.tiny import tiny_job
+    from crt_core.training.validation import object_queries
+
+    profile, data = tiny_job(images=4, objects=3)
+    torch.manual_seed(0)
+    model = build_model(dataclasses.replace(profile.model, spatial_plan=True, vocab_size=len(data.vocab))).eval()
+    with torch.no_grad():
+        model.generator.bias[data.vocab.stoi["left"]] += 4.0
+    model.plan.threshold = 1e-6                                                # the plan asks every target for one
+    batch = data.store.batch(object_queries(data.test))
+    gen = SimpleNamespace(model=model, vocab=data.vocab, device=torch.device("cpu"))
+    plain = [data.vocab.decode(r) for r in beam_search(model, batch, beam_size=4, max_len=12, min_len=1).tolist()]
+    got = [s[0] for s in decode_batch(gen, batch, Decoding(method="beam", beam_size=4, max_len=12))]
+    assert sum(map(plan_label, got)) > sum(map(plan_label, plain))           # more of them honour the plan
+    assert all(g == p for g, p in zip(got, plain) if plan_label(p))          # a beam that already did is kept

@@ -51,6 +51,7 @@ from crt_core.paths import resolve, sha256_file
 from crt_core.training import data_fingerprint, load_run_model, max_train_samples, subset_samples
 from crt_core.training.checkpoint import CheckpointError
 from crt_core.training.listener import load_rerank_listener
+from crt_core.training.validation import plan_consistent_beam_search
 
 DECODING_METHODS = ("greedy", "beam", "sample")
 PARTIAL_SUFFIX = ".partial"
@@ -209,8 +210,12 @@ def decode_batch(gen: Generator, batch: FeatureBatch, decoding: Decoding,
     elif decoding.method == "beam":
         # min_len=1: an instruction has at least one word; without it a wide beam keeps the empty hypothesis
         # (EOS first, one cheap log-probability) and prints an empty sentence
-        tokens = beam_search(gen.model, batch, beam_size=decoding.beam_size, max_len=decoding.max_len,
-                             length_penalty=decoding.length_penalty, min_len=1)[:, None]        # (B, 1, T)
+        if getattr(gen.model, "plan", None) is not None:      # a spatial-plan model honours its plan
+            tokens = plan_consistent_beam_search(gen.model, batch, gen.vocab, decoding.beam_size, decoding.max_len,
+                                                 decoding.length_penalty, min_len=1)[:, None]   # (B, 1, T)
+        else:
+            tokens = beam_search(gen.model, batch, beam_size=decoding.beam_size, max_len=decoding.max_len,
+                                 length_penalty=decoding.length_penalty, min_len=1)[:, None]    # (B, 1, T)
     else:
         tokens = sample_decode(gen.model, batch, max_len=decoding.max_len, top_p=decoding.top_p,
                                num=decoding.num, generator=generator)                          # (B, num, T)

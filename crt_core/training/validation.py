@@ -52,7 +52,8 @@ def generate_sentences(model: CaptionModel, store: FeatureSource, vocab: Vocabul
             feats = store_batch(store, chunk, None if method is None else method in GRID_METHODS).to(device)
             with autocast_context(device, autocast_bf16):
                 if beam and decode.beam_size > 1 and getattr(model, "plan", None) is not None:
-                    tokens = _plan_consistent_beams(model, feats, vocab, decode)
+                    tokens = plan_consistent_beam_search(model, feats, vocab, decode.beam_size, decode.max_len,
+                                                         decode.length_penalty)
                 elif beam and decode.beam_size > 1:
                     tokens = beam_search(model, feats, beam_size=decode.beam_size, max_len=decode.max_len,
                                          length_penalty=decode.length_penalty)
@@ -66,13 +67,15 @@ def generate_sentences(model: CaptionModel, store: FeatureSource, vocab: Vocabul
     return out
 
 
-def _plan_consistent_beams(model: CaptionModel, feats, vocab: Vocabulary, decode: DecodeConfig) -> torch.Tensor:
-    """A spatial-plan model's beam output: per sample, the best finished beam whose text agrees with the model's
-    plan (:func:`crt_core.training.labelled_batches.plan_consistent_choice`), the best beam when none does.
+def plan_consistent_beam_search(model: CaptionModel, feats, vocab: Vocabulary, beam_size: int, max_len: int,
+                                length_penalty: float = 0.0, min_len: int = 0) -> torch.Tensor:
+    """A spatial-plan model's beam output (the test evaluation and ``crt generate``): per sample, the best
+    finished beam whose text agrees with the model's plan
+    (:func:`crt_core.training.labelled_batches.plan_consistent_choice`), the best beam when none does.
     → tokens (B, T)."""
     plans = model.encode(feats)["plan"].tolist()                                     # (B,)
-    tokens, scores = beam_search(model, feats, beam_size=decode.beam_size, max_len=decode.max_len,
-                                 length_penalty=decode.length_penalty, return_scores=True, return_all=True)
+    tokens, scores = beam_search(model, feats, beam_size=beam_size, max_len=max_len, length_penalty=length_penalty,
+                                 min_len=min_len, return_scores=True, return_all=True)
     texts = [[vocab.decode(row) for row, sc in zip(rows, row_scores) if math.isfinite(sc)]
              for rows, row_scores in zip(tokens.cpu().tolist(), scores.cpu().tolist())]   # (B, ≤k) finished beams
     picks = plan_consistent_choice(texts, plans)
