@@ -73,7 +73,8 @@ def plan_consistent_beam_search(model: CaptionModel, feats, vocab: Vocabulary, b
     finished beam whose text agrees with the model's plan
     (:func:`crt_core.training.labelled_batches.plan_consistent_choice`), the best beam when none does.
     → tokens (B, T)."""
-    plans = model.encode(feats)["plan"].tolist()                                     # (B,)
+    with torch.no_grad():
+        plans = model.encode(feats)["plan"].tolist()                                 # (B,)
     tokens, scores = beam_search(model, feats, beam_size=beam_size, max_len=max_len, length_penalty=length_penalty,
                                  min_len=min_len, return_scores=True, return_all=True)
     texts = [[vocab.decode(row) for row, sc in zip(rows, row_scores) if math.isfinite(sc)]
