@@ -43,11 +43,12 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
     Variant("relations", "learned relations", {"relations": "learned"}),
     Variant("plan", "spatial plan", {"spatial_plan": True}),
     Variant("source_bin", "source bin", {"source_bin": True}),
-    # best trains twice the faithful CRT's epochs: measured on the default profile (seeds 0 and 1), its valid
-    # CIDEr-D stood at 97-98 at the 4-epoch cap and 112 at 8, its unique identification of look-alike test targets
-    # at 12-14% and 28-41% (results/experiments/issue25_disambiguation/)
-    Variant("best", "signed geometry + position + relations + spatial plan on the look-alike score + source bin",
-            _ALL, epoch_factor=2),
+    # best trains twice the faithful CRT's epochs, and its row says so: measured on the default profile (seeds 0
+    # and 1), its valid CIDEr-D stood at 97-98 at the 4-epoch cap and 112 at 8, its unique identification of
+    # look-alike test targets at 12-14% and 28-41%. The faithful CRT (g) trained 8 epochs too reaches test CIDEr-D
+    # 103.7-107.2 against the variant's 94.1-96.0 (results/experiments/issue25_disambiguation/)
+    Variant("best", "signed geometry + position + relations + spatial plan on the look-alike score + source bin, "
+            "2x the epochs", _ALL, epoch_factor=2),
 )}
 
 
