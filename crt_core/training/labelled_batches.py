@@ -93,7 +93,8 @@ def plan_consistent_choice(candidates: Sequence[Sequence[str]], plans: Sequence[
     test targets whose plan asked for one, against 88% for a seed-0 run whose plan read the target slot;
     choosing the agreeing beam raised its spatial share on look-alike targets from 24.7% to 34.0% and their
     unique identification from 12.4% to 14.4% (results/experiments/issue25_disambiguation/). Over seeds 0-2
-    the identification went from 24.7% to 27.8%. The text label is the training label, never the
+    the identification went from 24.7% to 27.8%, and the share of the spatial expressions that are true in the
+    scene from 82.1% to 77.9%. The text label is the training label, never the
     identification checker."""
     if len(candidates) != len(plans):
         raise ValueError(f"plan_consistent_choice: {len(candidates)} samples of candidates, {len(plans)} plans")
