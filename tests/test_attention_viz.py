@@ -1,5 +1,6 @@
 """Notebook 05's figure functions on a random tiny CRT over a tiny synthetic scene set, and the pick rule on
 crafted per-sample scores."""
+import io
 import json
 
 import matplotlib
@@ -173,6 +174,14 @@ def test_encoder_figure_has_two_heatmaps_per_layer(tiny):
     fig = encoder_attention_figure(layers, head=0)
     assert len([ax for ax in fig.axes if ax.images]) == 4
     plt.close(fig)
+    many = [{k: (np.ones((2, 32, 32)) / 32 if k != "labels" else [f"region {i}" for i in range(32)])
+             for k in ("geo", "weights", "labels")}] * 4            # the default profile's 32 regions, 4 layers
+    fig = encoder_attention_figure(many)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110, bbox_inches="tight")   # as save_figure writes it
+    plt.close(fig)
+    width = int.from_bytes(buffer.getvalue()[16:20], "big")           # the PNG header's width field
+    assert 1000 < width <= 1800
 
 
 def test_qualitative_figure_one_panel_per_pick_with_every_sentence(tiny):

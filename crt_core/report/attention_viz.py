@@ -420,13 +420,16 @@ def encoder_attention(model: CaptionModel, batch: FeatureBatch) -> list[dict[str
     return out
 
 
+MAX_HEATMAP_INCHES = 7.0   # one heatmap panel at most; the figure stays under 1,800 px wide at save_figure's dpi
+
+
 def encoder_attention_figure(layers: Sequence[Mapping[str, Any]], head: int | None = None):
     """For every encoder layer, ω_G (eq. 3) and ω (eq. 6) as heatmaps (rows: queries, columns: keys),
     averaged over heads, or head ``head``. Returns the figure: 2 heatmap axes per layer (plus colour bars)."""
     if not layers:
         raise ValueError("encoder_attention_figure: no layers")
     labels = list(layers[0]["labels"])
-    size = 0.24 * len(labels) + 2.0
+    size = min(0.24 * len(labels) + 2.0, MAX_HEATMAP_INCHES)   # 32 regions: 15 in wide, 1,650 px at 110 dpi
     fig, axes = plt.subplots(len(layers), 2, figsize=(2 * size + 1.0, size * len(layers)), squeeze=False)
     which = "mean over heads" if head is None else f"head {head}"
     for i, layer in enumerate(layers):
