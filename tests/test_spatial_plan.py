@@ -217,6 +217,10 @@ def test_the_rate_rule_plans_as_often_as_the_references_and_the_balanced_rule_ma
     assert rate["auc"] == balanced["auc"] == pytest.approx(7 / 9)
     with pytest.raises(ValueError, match="rule must be one of"):
         choose_plan_threshold(probs, labels, "youden")
+    with pytest.raises(ValueError, match=r"\(5,\) probabilities for \(6,\) labels"):
+        choose_plan_threshold(probs[:5], labels)
+    with pytest.raises(ValueError, match="non-finite"):
+        choose_plan_threshold([float("nan"), *probs[1:]], labels)
 
 
 def test_a_plan_models_beam_output_honours_its_plan():

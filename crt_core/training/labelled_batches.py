@@ -151,6 +151,10 @@ def choose_plan_threshold(probs: np.ndarray, labels: np.ndarray, rule: str = "ra
         raise ValueError(f"plan_threshold_on_valid: rule must be one of {PLAN_THRESHOLD_RULES}, got {rule!r}")
     labels = np.asarray(labels, dtype=bool)
     probs = np.asarray(probs, dtype=float)
+    if probs.shape != labels.shape or probs.ndim != 1:
+        raise ValueError(f"plan_threshold_on_valid: {probs.shape} probabilities for {labels.shape} labels")
+    if not np.isfinite(probs).all():
+        raise ValueError("plan_threshold_on_valid: the plan head gave a non-finite probability")
     pos, neg = int(labels.sum()), int((~labels).sum())
     if pos == 0 or neg == 0:
         raise ValueError(f"plan_threshold_on_valid: {pos} references with a spatial expression and {neg} without; "
