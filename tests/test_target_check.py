@@ -87,3 +87,34 @@ def test_generator_references_pass():
                 checked += 1
                 failed += not check_target(text, meta)["both_ok"]
     assert checked > 50 and failed == 0
+
+
+def _find_target_noun_reference(tokens):
+    """The slow reference of find_target_noun: every category phrase tried at every position, in
+    CATEGORY_PHRASES' order (the fast path tries only the phrases that start with the token there)."""
+    from crt_core.evaluation import target_check as tc
+    for start in range(len(tokens)):
+        for phrase, category in tc.CATEGORY_PHRASES:
+            end = start + len(phrase)
+            if tuple(tokens[start:end]) == phrase and not tc._is_bin_noun(tokens, start, end) \
+                    and not tc._is_verb(tokens, start, end):
+                return start, end, category
+        if tokens[start] in tc.GENERIC_NOUNS and start > 0:
+            before = tokens[start - 1]
+            generic = (before in tc.COLOUR_SYNONYMS if tokens[start] == "one" else
+                       before in tc.COLOUR_SYNONYMS or before in tc.NOUN_PHRASE_FILLERS or before in ("the", "a", "an"))
+            if generic:
+                return start, start + 1, None
+    return None
+
+
+def test_find_target_noun_equals_its_slow_reference_on_a_whole_corpus(smoke_dataset):
+    from crt_core.data.loading import load_scenes
+    from crt_core.evaluation.target_check import find_target_noun, tokens_of
+    sentences = [t for s in load_scenes(smoke_dataset, "train") for o in s.objects for t in o.instructions]
+    sentences += ["can you move the can to the box", "the small orange one on the left", "put the thing in the bin",
+                  "move the box to the upper right box", "", "move the pair of flip flops to the top box"]
+    assert len(sentences) > 200
+    for sentence in sentences:
+        tokens = tokens_of(sentence)
+        assert find_target_noun(tokens) == _find_target_noun_reference(tokens), sentence

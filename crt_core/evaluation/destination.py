@@ -37,6 +37,7 @@ Codes are the dataset's ``tl``/``tr``/``bl``/``br`` (:data:`crt_core.data.record
 """
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -106,13 +107,15 @@ def _one_edit(a: str, b: str) -> bool:
     return any(long_[:k] + long_[k + 1:] == short for k in range(len(long_)))
 
 
-def _known_words() -> set[str]:
-    return (set(VERTICAL) | set(HORIZONTAL) | PARTICLE_VERBS | DETERMINERS | ALL_PREPS | NEAR_WORDS | PRONOUNS
+@functools.lru_cache(maxsize=1)
+def _known_words() -> frozenset[str]:
+    return frozenset(set(VERTICAL) | set(HORIZONTAL) | PARTICLE_VERBS | DETERMINERS | ALL_PREPS | NEAR_WORDS | PRONOUNS
             | PARTICLES | RELATIVE_WORDS | PLACING_VERBS | BIN_NOUNS | REGION_NOUNS | LOOKALIKES
             | {"up", "and", "it", "of", "away", "out", "is"})
 
 
-def _repair(word: str, targets: tuple[str, ...], known: set[str]) -> str | None:
+@functools.lru_cache(maxsize=65536)      # a word's repair depends on the word alone: each distinct word once
+def _repair(word: str, targets: tuple[str, ...], known: frozenset[str]) -> str | None:
     if len(word) < 2 or word in known:
         return None
     hits = [t for t in targets if _one_edit(word, t)]

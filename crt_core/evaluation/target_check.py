@@ -73,6 +73,11 @@ def _category_phrases() -> list[tuple[tuple[str, ...], str]]:
 
 
 CATEGORY_PHRASES = _category_phrases()
+# The same phrases grouped by their first word, each group in CATEGORY_PHRASES' order, so that
+# :func:`find_target_noun` tries at each position only the phrases that can start there (the same first match).
+PHRASES_BY_FIRST_WORD: dict[str, list[tuple[tuple[str, ...], str]]] = {}
+for _phrase, _category in CATEGORY_PHRASES:
+    PHRASES_BY_FIRST_WORD.setdefault(_phrase[0], []).append((_phrase, _category))
 
 
 def tokens_of(sentence: str) -> list[str]:
@@ -114,7 +119,7 @@ def find_target_noun(tokens: list[str]) -> tuple[int, int, str | None] | None:
     """(start, end, category) of the target's noun: the first category mention that is not a bin or a verb, or
     a generic noun ("thing", "object", "one") before any such mention (category None); None when neither."""
     for start in range(len(tokens)):
-        for phrase, category in CATEGORY_PHRASES:
+        for phrase, category in PHRASES_BY_FIRST_WORD.get(tokens[start], ()):
             end = start + len(phrase)
             if tuple(tokens[start:end]) == phrase and not _is_bin_noun(tokens, start, end) \
                     and not _is_verb(tokens, start, end):
