@@ -58,6 +58,7 @@ SCORING = "scoring"                           # evaluation.metrics: BLEU, ROUGE-
 JAVA = "METEOR/Java"                          # evaluation.java / spice: PTB tokenizer, METEOR start + calls, SPICE
 LISTENER = "listener"                         # training.listener: training and scoring the listeners
 BOOTSTRAP = "bootstrap"                       # evaluation.bootstrap: the resampled intervals
+RUN_DIAGNOSTICS = "run diagnostics"             # experiments.run_diagnostics: samples, encoder probe, direction pairs
 WAITING_FOR_WORKERS = "waiting for worker processes"   # experiments.parallel_runs: the caller while workers train
 
 RECORD_DIR_ENV = "CRT_STAGE_TIMING_DIR"

@@ -99,14 +99,20 @@ def test_the_table_shows_each_condition_and_says_when_a_run_predates_the_check()
     df = pd.DataFrame([
         {"method": "crt", "condition": "g", "seed": s, "unique_id_share": u, "unique_id_reference_share": 71.0,
          "spatial_share_lookalike": sl, "spatial_share_other": 1.0, "spatial_true_share": 80.0,
-         "description_fits_lookalike": 50.0} for s, u, sl in ((0, 30.0, 40.0), (1, 40.0, 50.0))]
-        + [{"method": "sat", "condition": "g", "seed": 0, "unique_id_share": 0.0}])
+         "description_fits_lookalike": 50.0, "probe_lookalike": p, "run_diagnostics_status": "ok"}
+         for s, u, sl, p in ((0, 30.0, 40.0, 50.0), (1, 40.0, 50.0, 60.0))]
+        + [{"method": "sat", "condition": "g", "seed": 0, "unique_id_share": 0.0,
+            "run_diagnostics_status": "n/a: method 'sat'"},
+           {"method": "crt", "condition": "f", "seed": 0, "unique_id_share": 5.0}])
     frame = table_disambiguation(df, {}).frame()
-    crt = frame[frame["method"] == "CRT"].iloc[0]
+    crt = frame[(frame["method"] == "CRT") & (frame["condition"] == "(g)")].iloc[0]
     assert crt["unique id. (look-alikes)"] == "35.0 ± 7.1" and crt["spatial (look-alikes)"] == "45.0 ± 7.1"
-    assert crt["seeds"] == "2"
+    assert crt["seeds"] == "2" and crt["look-alike probe"] == "55.0 ± 7.1"
     sat = frame[frame["method"] == "SAT"].iloc[0]
     assert sat["spatial (look-alikes)"] == PREDATES and sat["unique id. (look-alikes)"] == "0.0 (n=1)"
+    assert sat["look-alike probe"] == "n/a"                       # checked, and not a CRT run
+    old = frame[(frame["method"] == "CRT") & (frame["condition"] == "(f)")].iloc[0]
+    assert old["look-alike probe"] == PREDATES                    # evaluated before the model diagnostics existed
     assert frame.iloc[-1]["method"] == "test references" and frame.iloc[-1]["unique id. (look-alikes)"] == "71.0"
 
 

@@ -106,11 +106,14 @@ def test_a_variant_runs_metrics_carry_its_held_out_checks(tmp_path, monkeypatch)
     monkeypatch.setattr(grid, "write_predictions", lambda *a, **k: None)
     monkeypatch.setattr(grid, "output_scores", lambda *a, **k: {})
     monkeypatch.setattr(grid, "collapse_warning", lambda *a, **k: None)
+    monkeypatch.setattr(grid, "load_run_model", lambda *a, **k: (None, None, {}))
+    monkeypatch.setattr(grid, "run_diagnostics", lambda *a, **k: {"probe_lookalike": 61.0})
     spec = grid.RunSpec("crt", "g", 0, "best")
     grid.run_one(get_profile("smoke"), spec, tmp_path, SimpleNamespace(test=[]), SimpleNamespace(score=None),
                  progress=False)
     metrics = json.loads((tmp_path / spec.run_id("smoke") / "metrics.json").read_text())
     assert {k: metrics[k] for k in held_out} == held_out
+    assert metrics["probe_lookalike"] == 61.0                     # and the diagnostics that need the model
 
 
 def test_the_main_job_trains_the_study_rows_and_smoke_only_the_combination():

@@ -189,7 +189,10 @@ def beam_search(model: CaptionModel, batch: FeatureBatch, beam_size: int, max_le
 
 
 def _nucleus_filter(probs: Tensor, top_p: float) -> Tensor:
-    """Keep the smallest set of most likely tokens whose mass reaches top_p (Holtzman et al. 2020); renormalise."""
+    """Keep the smallest set of most likely tokens whose mass reaches top_p (Holtzman et al. 2020); renormalise.
+    top_p 1 keeps every token: plain sampling, with no sort (and no float-rounding cut of the tail)."""
+    if top_p >= 1.0:
+        return probs
     sorted_p, order = probs.sort(dim=-1, descending=True)
     mass_before = sorted_p.cumsum(dim=-1) - sorted_p
     sorted_p = sorted_p.masked_fill(mass_before >= top_p, 0.0)                   # the top token is always kept

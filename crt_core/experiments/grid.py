@@ -56,11 +56,12 @@ from crt_core.evaluation.units import score_in_unit
 from crt_core.experiments.parallel_runs import expected_cost, run_parallel
 from crt_core.experiments.progress import LoopProgress
 from crt_core.experiments.results import load_results
+from crt_core.experiments.run_diagnostics import run_diagnostics
 from crt_core.experiments.variants import check_variant, variant_method, variant_profile
 from crt_core.paths import atomic_write_text, read_json, resolve
 from crt_core import stage_timing
-from crt_core.training import (TrainOptions, data_fingerprint, evaluate_run, max_train_samples, prepare_run_data,
-                               subset_samples, train_run)
+from crt_core.training import (TrainOptions, data_fingerprint, evaluate_run, load_run_model, max_train_samples,
+                               prepare_run_data, subset_samples, train_run)
 from crt_core.training.feeder import run_splits
 from crt_core.training.run_config import method_recipe, run_fingerprint
 
@@ -238,6 +239,10 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     write_predictions(run_dir / "predictions.jsonl", ev["predictions"], data.test)
     metrics = dict(ev["metrics"], unit="object", samples=ev["samples"])
     metrics.update(output_scores(ev["predictions"], data.test, scorer))
+    if spec.method == "crt":      # what needs the model itself: samples, encoder probe, true-vs-flipped direction
+        with stage_timing.stage(stage_timing.RUN_DIAGNOSTICS):
+            model, _, _ = load_run_model(run_dir / "best.pt")
+            metrics.update(run_diagnostics(model, data, seed=spec.seed, max_len=profile.decode.max_len))
     metrics.update({"spice_status": ev["spice_status"], "selection_metric": ev.get("selection_metric"),
                     "best_step": ev.get("step"), "best_epoch": summary.get("best_epoch"),
                     "stop_reason": summary.get("stop_reason"), "validations": summary.get("validations"),

@@ -12,6 +12,7 @@ from typing import Any
 import pandas as pd
 
 from crt_core.experiments.results import aggregate
+from crt_core.experiments.run_diagnostics import SAMPLES_PER_OBJECT
 from crt_core.report.table_format import MISSING, Cell, Table, number_cell
 from crt_core.report.tables_methods import METHOD_ORDER, method_name
 
@@ -21,8 +22,18 @@ COLUMNS: dict[str, str] = {
     "spatial_share_other": "spatial (others)",
     "spatial_true_share": "spatial true",
     "description_fits_lookalike": "description fits (look-alikes)",
+    # what needs the model itself (crt_core.experiments.run_diagnostics; CRT runs only)
+    "sampled_spatial_share_lookalike": "spatial in samples (look-alikes)",
+    "sampled_spatial_share_other": "spatial in samples (others)",
+    "sampled_unique_id_any": "some sample identifies",
+    "probe_lookalike": "look-alike probe",
+    "probe_category": "category probe",
+    "direction_prefers_true": "prefers true direction",
 }
+MODEL_COLUMNS = ("sampled_spatial_share_lookalike", "sampled_spatial_share_other", "sampled_unique_id_any",
+                 "probe_lookalike", "probe_category", "direction_prefers_true")
 PREDATES = "missing (run predates the check)"
+NOT_APPLICABLE = "n/a"
 
 
 def table_disambiguation(df: pd.DataFrame, prov: dict[str, Any]) -> Table:
@@ -36,11 +47,13 @@ def table_disambiguation(df: pd.DataFrame, prov: dict[str, Any]) -> Table:
         agg = agg.assign(_o=agg["method"].map(lambda m: order.get(m, len(order)))).sort_values(["_o", "condition"])
         for _, r in agg.iterrows():
             cells = []
+            rows_of = (df["method"] == r["method"]) & (df["condition"] == r["condition"])
+            checked = "run_diagnostics_status" in df.columns and df.loc[rows_of, "run_diagnostics_status"].notna().any()
             for m in COLUMNS:
                 mean, std = r.get(f"{m} mean"), r.get(f"{m} std")
-                recorded = m in df.columns and df.loc[(df["method"] == r["method"]) &
-                                                      (df["condition"] == r["condition"]), m].notna().any()
-                cells.append(number_cell(mean, std) if recorded else Cell(PREDATES))
+                recorded = m in df.columns and df.loc[rows_of, m].notna().any()
+                missing = NOT_APPLICABLE if m in MODEL_COLUMNS and checked else PREDATES
+                cells.append(number_cell(mean, std) if recorded else Cell(missing))
             rows.append([Cell(method_name(r["method"])), Cell(f"({r['condition']})"),
                          Cell(str(int(r["n"]))), *cells])
     ref = df["unique_id_reference_share"].dropna() if "unique_id_reference_share" in df.columns else pd.Series()
@@ -55,5 +68,14 @@ def table_disambiguation(df: pd.DataFrame, prov: dict[str, Any]) -> Table:
              "others. spatial true: of the sentences whose spatial expressions can be checked, the share whose every "
              "one holds for the target. description fits: the target description fits the target itself.",
              "Beam-search output, one sentence per (image, object); the synthetic metadata decides, so the columns "
-             "are n/a on the real PFN-PIC."]
+             "are n/a on the real PFN-PIC.",
+             "From the trained model (CRT runs; n/a for the others): spatial in samples, the spatial shares over "
+             f"{SAMPLES_PER_OBJECT} sentences per test object drawn at temperature 1 (a model that has learnt when "
+             "one is needed draws it more often for look-alikes, even where beam search hides it); some sample "
+             "identifies, the share of look-alike targets of which at least one draw singles the target out (what "
+             "reranking can reach). Probes: test balanced accuracy of a linear probe on the encoder's target slot, "
+             "fitted on train, for 'a look-alike is in the scene' and, as the positive control, the target's "
+             "category (chance 50 for the first; n/a without the target stream). prefers true direction: over the "
+             "look-alike test references whose target phrase says a direction, the share the model finds more "
+             "likely than the same sentence with the direction flipped (chance 50)."]
     return Table("table_disambiguation", "Disambiguation of look-alike targets (ours)", header, rows, notes, prov)
