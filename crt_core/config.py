@@ -36,6 +36,12 @@ ABLATIONS: dict[str, tuple[str, ...]] = {
 # The one place of two defaults that data, decoding, generation and the CLI share.
 MAX_LEN = 24      # most tokens of an instruction, without BOS/EOS (vocabulary, training and every decoder)
 BEAM_SIZE = 3     # beam search's default width (evaluation, ``crt generate``, the primers)
+# A spatial-plan model's second search: the samples none of whose BEAM_SIZE beams agrees with the model's plan are
+# searched again with this many beams (training.validation.plan_consistent_beam_search). Chosen on the valid split
+# of variant best (default profile, seeds 0-2; results/experiments/issue25_disambiguation/valid_beam_width.py),
+# by the share of the objects planned spatial whose output says one: seeds 0 and 1 at >= 98.9% with 3 beams,
+# seed 2 at 57.3% with 3, 71.9% with 8, 84.3% with 16 and 87.6% with 24.
+PLAN_WIDEN_TO = 16
 
 
 @dataclass
@@ -150,6 +156,9 @@ class DecodeConfig:
     beam_size: int = BEAM_SIZE
     max_len: int = MAX_LEN
     length_penalty: float = 0.0
+    plan_widen_to: int | None = PLAN_WIDEN_TO   # a spatial-plan model: re-search the samples no beam of which
+    #                                             agrees with the plan with this many beams (training.validation
+    #                                             .plan_consistent_beam_search); None, or <= beam_size: off
 
 
 @dataclass
@@ -388,6 +397,8 @@ def validate_profile(profile: Profile) -> Profile:
     need(d.max_context >= 0, "data.max_context", d.max_context, ">= 0")
     need(dec.beam_size >= 1, "decode.beam_size", dec.beam_size, ">= 1 (1 is greedy)")
     need(dec.max_len >= 1, "decode.max_len", dec.max_len, ">= 1")
+    need(dec.plan_widen_to is None or (isinstance(dec.plan_widen_to, int) and dec.plan_widen_to >= 1),
+         "decode.plan_widen_to", dec.plan_widen_to, "an integer >= 1, or null")
     if problems:
         raise UserError(f"profile {profile.name!r}: " + "; ".join(problems))
     return profile

@@ -250,7 +250,7 @@ def test_generate_sentences_gives_a_plan_model_the_beam_that_agrees_with_its_pla
     with torch.no_grad():                            # make the untrained decoder like "left": spatial beams exist
         model.generator.bias[data.vocab.stoi["left"]] += 4.0
     queries = object_queries(data.test)
-    decode = dataclasses.replace(profile.decode, beam_size=4)
+    decode = dataclasses.replace(profile.decode, beam_size=4, plan_widen_to=None)   # one search (widening: below)
     for plan in (0, 1):
         model.plan.threshold = 1e-6 if plan else 1 - 1e-6                 # the head says yes (no) to every target
         got = generate_sentences(model, data.store, data.vocab, queries, decode, torch.device("cpu"))
@@ -286,3 +286,35 @@ def test_crt_generate_gives_a_plan_model_the_beam_that_agrees_with_its_plan():
     got = [s[0] for s in decode_batch(gen, batch, Decoding(method="beam", beam_size=4, max_len=12))]
     assert sum(map(plan_label, got)) > sum(map(plan_label, plain))           # more of them honour the plan
     assert all(g == p for g, p in zip(got, plain) if plan_label(p))          # a beam that already did is kept
+
+
+def test_the_wider_second_search_changes_only_the_outputs_that_disobeyed_the_plan():
+    import dataclasses
+    import math
+
+    from crt_core.models import build_model
+    from crt_core.training.labelled_batches import plan_label
+    from crt_core.training.tiny import tiny_job
+    from crt_core.training.validation import object_queries, plan_consistent_beam_search
+
+    profile, data = tiny_job(images=8, objects=4)
+    torch.manual_seed(0)
+    model = build_model(dataclasses.replace(profile.model, spatial_plan=True, vocab_size=len(data.vocab))).eval()
+    with torch.no_grad():                            # "left" likely enough to be in some beams, not in all
+        model.generator.bias[data.vocab.stoi["left"]] += 0.5
+    model.plan.threshold = 1e-6                                                # the plan asks every target for one
+    batch = data.store.batch(object_queries(data.train))
+    decode = lambda widen: [data.vocab.decode(r) for r in plan_consistent_beam_search(   # noqa: E731
+        model, batch, data.vocab, 2, 12, widen_to=widen).tolist()]
+    narrow, wide = decode(None), decode(16)
+    tokens, scores = beam_search(model, batch, beam_size=16, max_len=12, return_scores=True, return_all=True)
+    changed = 0
+    for n, w, rows, sc in zip(narrow, wide, tokens.tolist(), scores.tolist()):
+        agree16 = [b for b in (data.vocab.decode(r) for r, s in zip(rows, sc) if math.isfinite(s)) if plan_label(b)]
+        if plan_label(n) or not agree16:
+            assert w == n                                     # obeyed already, or no wider beam obeys: kept
+        else:
+            assert w == agree16[0]                            # the best agreeing beam of the wider search
+            changed += 1
+    assert changed > 0 and sum(map(plan_label, wide)) > sum(map(plan_label, narrow))
+    assert decode(2) == narrow                                # not wider than the first search: off

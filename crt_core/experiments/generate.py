@@ -33,7 +33,7 @@ from typing import Any, Sequence
 
 import torch
 
-from crt_core.config import BEAM_SIZE, MAX_LEN, Profile
+from crt_core.config import BEAM_SIZE, MAX_LEN, PLAN_WIDEN_TO, Profile
 from crt_core.data.bins import load_bin_layout, quadrant_bins
 from crt_core.data.pfnpic import read_jsonl
 from crt_core.data.records import DEST_CODES, BBox, Scene
@@ -71,6 +71,7 @@ class Decoding:
     num: int = 1
     max_len: int = MAX_LEN
     length_penalty: float = 0.0
+    plan_widen_to: int | None = PLAN_WIDEN_TO   # a spatial-plan model's second, wider search (config.PLAN_WIDEN_TO)
     seed: int = 0
     rerank: Any = None     # a decoding.rerank.RerankConfig: listener-reranked candidates instead of ``method``'s output
 
@@ -85,7 +86,7 @@ class Decoding:
 
     def record(self) -> dict[str, Any]:
         """The settings that matter for this method (what the ``generated`` key stores)."""
-        keep = {"greedy": ("method", "max_len"), "beam": ("method", "beam_size", "max_len", "length_penalty"),
+        keep = {"greedy": ("method", "max_len"), "beam": ("method", "beam_size", "max_len", "length_penalty", "plan_widen_to"),
                 "sample": ("method", "top_p", "num", "max_len", "seed")}[self.method]
         out = {k: v for k, v in asdict(self).items() if k in keep}
         if self.rerank is not None:
@@ -212,7 +213,8 @@ def decode_batch(gen: Generator, batch: FeatureBatch, decoding: Decoding,
         # (EOS first, one cheap log-probability) and prints an empty sentence
         if getattr(gen.model, "plan", None) is not None:      # a spatial-plan model honours its plan
             tokens = plan_consistent_beam_search(gen.model, batch, gen.vocab, decoding.beam_size, decoding.max_len,
-                                                 decoding.length_penalty, min_len=1)[:, None]   # (B, 1, T)
+                                                 decoding.length_penalty, min_len=1,
+                                                 widen_to=decoding.plan_widen_to)[:, None]        # (B, 1, T)
         else:
             tokens = beam_search(gen.model, batch, beam_size=decoding.beam_size, max_len=decoding.max_len,
                                  length_penalty=decoding.length_penalty, min_len=1)[:, None]    # (B, 1, T)

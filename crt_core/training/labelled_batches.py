@@ -94,7 +94,8 @@ def plan_consistent_choice(candidates: Sequence[Sequence[str]], plans: Sequence[
     choosing the agreeing beam raised its spatial share on look-alike targets from 24.7% to 34.0% and their
     unique identification from 12.4% to 14.4% (results/experiments/issue25_disambiguation/). Over seeds 0-2
     the identification went from 24.7% to 27.8%, and the share of the spatial expressions that are true in the
-    scene from 82.1% to 77.9%. The text label is the training label, never the
+    scene from 82.1% to 77.9%; with the second, wider search of the samples none of whose beams agrees
+    (config.PLAN_WIDEN_TO = 16) to 33.3% and 83.4%. The text label is the training label, never the
     identification checker."""
     if len(candidates) != len(plans):
         raise ValueError(f"plan_consistent_choice: {len(candidates)} samples of candidates, {len(plans)} plans")

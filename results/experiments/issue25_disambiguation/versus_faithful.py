@@ -4,7 +4,11 @@ bootstrap intervals (2,000 resamples, seed 0) of the difference in unique identi
 (seeds.py). Each run decodes with its own best.pt (a spatial-plan run with
 the threshold it chose on valid). Writes versus_faithful_<name>.json beside this script. From the repository root:
     .venv/bin/python results/experiments/issue25_disambiguation/versus_faithful.py VARIANT_RUN FAITHFUL_RUN [name]
+        [--widen-to N]
+``--widen-to N`` decodes the variant with decode.plan_widen_to = N (the samples whose beams all disobey the plan
+searched again with N beams; training.validation.plan_consistent_beam_search).
 """
+import dataclasses
 import json
 import sys
 import time
@@ -22,16 +26,24 @@ from crt_core.training.feeder import prepare_run_data
 from crt_core.training.validation import generate_sentences, object_queries
 
 HERE = Path(__file__).parent
-variant_run, faithful_run = Path(sys.argv[1]), Path(sys.argv[2])
-name = sys.argv[3] if len(sys.argv) > 3 else variant_run.name
+argv = sys.argv[1:]
+widen_to = None
+if "--widen-to" in argv:
+    k = argv.index("--widen-to")
+    widen_to = int(argv[k + 1])
+    del argv[k:k + 2]
+variant_run, faithful_run = Path(argv[0]), Path(argv[1])
+name = argv[2] if len(argv) > 2 else variant_run.name
 t0 = time.perf_counter()
-out = {"variant": str(variant_run), "faithful": str(faithful_run)}
+out = {"variant_run": variant_run.name, "faithful_run": faithful_run.name, "plan_widen_to": widen_to}
 per = {}
 with Scorer(spice="off") as scorer:
     for side, run in (("variant", variant_run), ("faithful", faithful_run)):
         model, profile, _ = load_run_model(run / "best.pt")
         data = prepare_run_data(profile, progress=False)
-        preds = generate_sentences(model, data.store, data.vocab, object_queries(data.test), profile.decode,
+        decode = (dataclasses.replace(profile.decode, plan_widen_to=widen_to) if side == "variant"
+                  else profile.decode)
+        preds = generate_sentences(model, data.store, data.vocab, object_queries(data.test), decode,
                                    torch.device("cpu"))
         refs = {ref_key(s.image_file, i): o.instructions for s in data.test for i, o in enumerate(s.objects)}
         m = scorer.score(preds, {k: refs[k] for k in preds})
