@@ -1,6 +1,5 @@
 """Notebook 05's figure functions on a random tiny CRT over a tiny synthetic scene set, and the pick rule on
 crafted per-sample scores."""
-import io
 import json
 
 import matplotlib
@@ -12,9 +11,12 @@ import numpy as np
 import pytest
 import torch
 
-from crt_core.report.attention_viz import (Pick, SampleVerdict, encoder_attention, encoder_attention_figure,
-                                           load_predictions, per_sample_cider, pick_examples, qualitative_figure,
-                                           region_labels, token_attention, token_attention_figure, verdicts)
+from crt_core.report import figure_captions as fc
+from crt_core.report.attention_viz import (Pick, SampleVerdict, TokenAttention, load_predictions, per_sample_cider,
+                                           pick_examples, qualitative_figure, region_labels, token_attention,
+                                           token_attention_figure, verdicts)
+from crt_core.report.encoder_viz import encoder_attention, encoder_attention_figure, key_role_shares
+from crt_core.report.viz import MAX_WIDTH_PX, saved_size_px
 from crt_core.report.explorer import explorer, render_query, sample_batch
 from crt_core.evaluation.predictions import PredictionsError
 from crt_core.config import get_profile
@@ -48,6 +50,13 @@ def test_picks_two_kinds_of_success_and_one_failure_from_different_images():
     assert [p.is_success for p in picks] == [True, True, False]
     assert "identifies the target uniquely" in picks[1].label
     assert len({p.image_file for p in picks}) == 3
+    # titles give the rank among the samples, never the per-sample CIDEr-D itself (no fixed scale)
+    assert [(p.rank, p.of) for p in picks] == [(1, 8), (4, 8), (7, 8)]
+    assert "rank 1 of 8" in picks[0].label and "90.0" not in picks[0].label and "CIDEr-D 90" not in picks[0].label
+    caption = fc.qualitative_caption(picks)
+    fc.check_caption(caption, {"test samples": 8, "1.png#0 is rank": 1, "2.png#0 is rank": 4, "5.png#0 is rank": 7})
+    with pytest.raises(fc.CaptionMismatch):
+        fc.check_caption(caption, {"1.png#0 is rank": 90.0})
 
 
 def test_look_alike_panel_says_when_no_output_identifies_its_target():
@@ -149,8 +158,8 @@ def test_token_attention_is_a_distribution_per_token(tiny):
     np.testing.assert_allclose(shares.sum(axis=1).to_numpy(), 1.0, atol=2e-3)
     one_head = token_attention(tiny["model"], batch, tiny["vocab"], max_len=6, layer=0, head=1)
     assert one_head.layer == 1 and one_head.tokens == att.tokens
-    fig = token_attention_figure(np.zeros((126, 160, 3)), att, columns=3)
-    assert len(fig.axes) == len(att.tokens)
+    fig = token_attention_figure(np.zeros((126, 160, 3)), att)
+    assert len(fig.axes) == 4                                    # shares, heatmap, scene, the heatmap's bar
     plt.close(fig)
 
 
@@ -166,22 +175,81 @@ def test_changing_the_destination_swaps_region_1(tiny):
         sample_batch(store, "1.png", 0, "up")
 
 
+def crafted_attention(weights, roles):
+    """A TokenAttention with the given (T, R) weights and roles, boxes on a grid."""
+    t, r = weights.shape
+    xy = np.stack([np.linspace(0, 0.7, r), np.linspace(0.1, 0.6, r)], 1)
+    return TokenAttention(tokens=[f"w{k}" for k in range(t)], weights=weights,
+                          boxes=np.concatenate([xy, xy + 0.2], 1), roles=np.asarray(roles),
+                          labels=region_labels(roles), sentence="a crafted sentence")
+
+
+def test_token_attention_figure_sums_the_context_and_labels_its_axes():
+    roles = [ROLE_TARGET, ROLE_DESTINATION] + [ROLE_CONTEXT] * 28
+    w = np.full((10, 30), 0.6 / 28)
+    w[:, 0], w[:, 1] = 0.3, 0.1
+    w[3] = np.r_[0.9, 0.05, np.full(28, 0.05 / 28)]               # token 4 looks at the target
+    fig = token_attention_figure(np.zeros((126, 160, 3)), crafted_attention(w, roles))
+    shares, heat, scene, bar = fig.axes
+    assert shares.get_xlabel().startswith("share of the token's attention") and shares.get_ylabel()
+    assert [t.get_text() for t in shares.get_legend().get_texts()] == ["target", "destination", "context"]
+    context_bars = shares.containers[2]
+    assert context_bars[0].get_width() == pytest.approx(0.6)        # the context's 60% shows, summed
+    assert heat.get_xlabel().startswith("region") and bar.get_ylabel() == "cross-attention weight"
+    assert {t.get_text() for t in scene.texts} >= {"targ", "dest"}
+    width, _ = saved_size_px(fig)
+    plt.close(fig)
+    assert width <= MAX_WIDTH_PX
+
+
+def test_token_attention_caption_states_the_shares():
+    roles = [ROLE_TARGET, ROLE_DESTINATION] + [ROLE_CONTEXT] * 4
+    w = np.array([[0.5, 0.1, 0.1, 0.1, 0.1, 0.1], [0.1, 0.7, 0.05, 0.05, 0.05, 0.05]])
+    caption = fc.token_attention_caption(crafted_attention(w, roles))
+    fc.check_caption(caption, {"to the target": 30, "to the destination": 40, "context regions together": 30,
+                               "to any one of them": 7.5, "The target's share peaks": 50,
+                               "the destination's at": 70})
+    assert "'w0' (50%)" in str(caption) and "'w1' (70%)" in str(caption)
+    with pytest.raises(fc.CaptionMismatch):
+        fc.check_caption(caption, {"to the target": 63})
+
+
+def test_key_role_shares_and_the_encoder_caption():
+    labels = ["targ", "dest", "c1", "c2"]
+    to_target = np.zeros((1, 4, 4)); to_target[..., 0] = 1.0       # layer 1: every query reads the target
+    even = np.full((1, 4, 4), 0.25)
+    layers = [{"weights": to_target, "geo": even, "labels": labels}, {"weights": even, "geo": even, "labels": labels}]
+    table = key_role_shares(layers)
+    assert table.loc[1, ["target", "destination", "context"]].tolist() == [1.0, 0.0, 0.0]
+    assert table.loc[2, ["target", "destination", "context"]].tolist() == [0.25, 0.25, 0.5]
+    assert (table[["target", "destination", "context"]].sum(axis=1) == 1.0).all()
+    caption = fc.encoder_attention_caption(layers)
+    expected = {"Layer 1": 100, "Layer 2": 50, "an even spread gives one column": 25,
+                "bright target column in layer 1's ω": 100, "times an even share": 4}
+    fc.check_caption(caption, expected)
+    with pytest.raises(fc.CaptionMismatch):                  # the layers swapped: the same numbers, misplaced
+        fc.check_caption(fc.encoder_attention_caption(layers[::-1]), {"Layer 1": 100})
+
+
 def test_encoder_figure_has_two_heatmaps_per_layer(tiny):
     layers = encoder_attention(tiny["model"], sample_batch(tiny["store"], "2.png", 1))
     assert len(layers) == 2 and layers[0]["weights"].shape == (2, 6, 6)
     np.testing.assert_allclose(layers[0]["weights"].sum(axis=-1), 1.0, atol=1e-5)    # ω is a softmax over keys
     assert (layers[0]["geo"] >= 0).all()                                               # ω_G is a ReLU
     fig = encoder_attention_figure(layers, head=0)
-    assert len([ax for ax in fig.axes if ax.images]) == 4
+    heatmaps = [ax for ax in fig.axes if ax.images]
+    assert len(heatmaps) == 4
+    assert all(ax.get_xlabel().startswith("key region") and ax.get_ylabel().startswith("query region")
+               for ax in heatmaps)
+    bars = [ax.get_ylabel() for ax in fig.axes if getattr(ax, "_colorbar", None) is not None]
+    assert len(bars) == 4 and all(bars) and any(b.startswith("ω_G") for b in bars)
     plt.close(fig)
     many = [{k: (np.ones((2, 32, 32)) / 32 if k != "labels" else [f"region {i}" for i in range(32)])
              for k in ("geo", "weights", "labels")}] * 4            # the default profile's 32 regions, 4 layers
     fig = encoder_attention_figure(many)
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110, bbox_inches="tight")   # as save_figure writes it
+    width, _ = saved_size_px(fig)                                     # as save_figure writes it
     plt.close(fig)
-    width = int.from_bytes(buffer.getvalue()[16:20], "big")           # the PNG header's width field
-    assert 1000 < width <= 1800
+    assert 1000 < width <= MAX_WIDTH_PX
 
 
 def test_qualitative_figure_one_panel_per_pick_with_every_sentence(tiny):
@@ -223,7 +291,7 @@ def test_explorer_builds_a_widget_and_render_query_follows_the_destination(tiny)
     w = explorer(tiny["model"], tiny["store"], tiny["vocab"], tiny["scenes"], max_len=5)
     assert w is not None and len(w.children) == 3
     q = render_query(tiny["model"], tiny["store"], tiny["vocab"], tiny["scenes"][1], 2, max_len=5, dest="br")
-    assert q.dest == "br" and len(q.figure.axes) == len(q.attention.tokens)
+    assert q.dest == "br" and len(q.figure.axes) == 4
     plt.close("all")
 
 

@@ -1,6 +1,5 @@
-"""Attention and qualitative figures (notebook 05): the paper's Fig. 5, per-token cross-attention drawn on the
-image and the encoder's ω_G and ω as region × region heatmaps (the interactive explorer is in
-:mod:`.explorer`).
+"""Attention and qualitative figures (notebook 05): the paper's Fig. 5 and per-token cross-attention (the
+encoder's ω_G and ω are in :mod:`.encoder_viz`, the interactive explorer in :mod:`.explorer`).
 
 Choices (documented here once, cited by the notebook):
 
@@ -21,12 +20,12 @@ Choices (documented here once, cited by the notebook):
   claims more than the rule found.
 - **Per-token cross-attention** (:func:`token_attention`). Each generated token's cross-attention over the
   regions, from the **last decoder layer, averaged over its heads** (the last layer feeds the generator
-  directly; single heads are noisier and specialise). Each panel of :func:`token_attention_figure` fills every
-  region's box with an alpha proportional to its weight, scaled so the panel's largest weight has alpha 0.75.
-- **Encoder** (:func:`encoder_attention_figure`). For every encoder layer, the geometric weight ω_G (eq. 3,
-  before normalisation) and the combined weight ω (eq. 6, the normalised weight the layer applies), each
-  **averaged over heads** by default, or one head with ``head=``. Rows are queries, columns keys; padding is
-  dropped. Labels are ``targ``, ``dest``, ``c1``.. in the CRB order.
+  directly; single heads are noisier and specialise). :func:`token_attention_figure` shows it three ways, one
+  row per token: the share on the target, the destination and all context regions together (a region's box
+  area says nothing about its weight, and the context's mass is spread thinly over many boxes, so it is summed
+  rather than painted); the weight of every region as a heatmap; and the scene with the regions named.
+- **Qualitative titles** name each pick's rank by per-sample CIDEr-D among the test samples, not the score:
+  a single sentence's CIDEr-D has no fixed scale (hundreds when it repeats a reference's rare words).
 """
 from __future__ import annotations
 
@@ -38,9 +37,7 @@ from typing import Any, Mapping, Sequence
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-import torch
-from matplotlib.patches import Rectangle
-from torch import Tensor
+from matplotlib.patches import Patch, Rectangle
 
 from crt_core.data.bins import load_bin_layout
 from crt_core.data.records import BBox, Scene, ref_key
@@ -52,10 +49,9 @@ from crt_core.evaluation.metrics import cider_d
 from crt_core.evaluation.predictions import PREDICTION_FIELDS, load_predictions as _load_predictions
 from crt_core.features import image_path_of, load_image
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, CaptionModel, FeatureBatch
-from crt_core.report.viz import CONTEXT_COLOUR, DESTINATION_COLOUR, TARGET_COLOUR, draw_scene, heatmap
+from crt_core.report.viz import CONTEXT_COLOUR, DESTINATION_COLOUR, TARGET_COLOUR, draw_scene
 
 ROLE_COLOURS = {ROLE_TARGET: TARGET_COLOUR, ROLE_DESTINATION: DESTINATION_COLOUR, ROLE_CONTEXT: CONTEXT_COLOUR}
-MAX_ALPHA = 0.75
 
 
 # ================================================================================================================
@@ -113,6 +109,8 @@ class Pick:
     cider: float
     dest_gold: str
     dest_parsed: str | None
+    rank: int | None = None   # the sample's rank by per-sample CIDEr-D among ``of`` test samples (1 = highest)
+    of: int | None = None
 
     @property
     def image_file(self) -> str:
@@ -164,8 +162,17 @@ def pick_examples(items: Sequence[SampleVerdict], success_min: float | None = No
             used_images.add(chosen.image_file)
         return chosen
 
+    rank = {v.key: r + 1 for r, v in enumerate(best_first)}
+
     def describe(v: SampleVerdict) -> str:
-        return f"CIDEr-D {v.cider:.1f}, destination {v.dest_parsed or 'none'} (asked {v.dest_gold})"
+        # the rank, not the per-sample CIDEr-D itself: one sentence's CIDEr-D has no fixed scale (it can exceed
+        # 500 when the sentence repeats a reference's rare words), while its rank among the test samples reads
+        return (f"the sentence names bin {v.dest_parsed or 'none'} (asked {v.dest_gold}); per-sample CIDEr-D "
+                f"rank {rank[v.key]:,} of {len(best_first):,}")
+
+    def make(v: SampleVerdict, kind: str, is_success: bool | None, label: str) -> Pick:
+        return Pick(v.key, kind, is_success, label, v.cider, v.dest_gold, v.dest_parsed, rank[v.key],
+                    len(best_first))
 
     successes = [v for v in best_first if v.dest_ok and v.cider >= success_min and v.cider > 0]
     failures = [v for v in reversed(best_first) if not v.dest_ok]
@@ -177,22 +184,20 @@ def pick_examples(items: Sequence[SampleVerdict], success_min: float | None = No
         if want_ambiguous and lookalikes and not preferred:
             chosen = take(lookalikes)
             if chosen is not None:
-                picks.append(Pick(chosen.key, "look-alike, not identified", False,
+                picks.append(make(chosen, "look-alike, not identified", False,
                                   "look-alike: no output identifies its target uniquely; best look-alike sample: "
-                                  + describe(chosen), chosen.cider, chosen.dest_gold, chosen.dest_parsed))
+                                  + describe(chosen)))
                 continue
         chosen = take(preferred) or (None if want_ambiguous and lookalikes else take(successes))
         if chosen is not None:
             kind = "success (look-alike)" if chosen.ambiguous else "success (no look-alike)"
             unique = ", identifies the target uniquely" if chosen.ambiguous else ""
-            picks.append(Pick(chosen.key, kind, True, f"{kind}: {describe(chosen)}{unique}", chosen.cider,
-                              chosen.dest_gold, chosen.dest_parsed))
+            picks.append(make(chosen, kind, True, f"{kind}: {describe(chosen)}{unique}"))
             continue
         chosen = take(best_first)
         if chosen is None:    # fewer samples than picks
             continue
-        picks.append(Pick(chosen.key, "best available", None, f"best available, not a success: {describe(chosen)}",
-                          chosen.cider, chosen.dest_gold, chosen.dest_parsed))
+        picks.append(make(chosen, "best available", None, f"best available, not a success: {describe(chosen)}"))
     failure = take(failures)
     failure_found = failure is not None
     if failure is None:
@@ -200,8 +205,7 @@ def pick_examples(items: Sequence[SampleVerdict], success_min: float | None = No
     if failure is not None:
         label = (f"failure: {describe(failure)}" if failure_found
                  else f"lowest CIDEr-D (no destination error found): {describe(failure)}")
-        picks.append(Pick(failure.key, "failure", False if failure_found else None, label, failure.cider,
-                          failure.dest_gold, failure.dest_parsed))
+        picks.append(make(failure, "failure", False if failure_found else None, label))
     return picks
 
 
@@ -246,7 +250,9 @@ def qualitative_figure(scenes: Sequence[Scene], picks: Sequence[Pick],
                        bins: Mapping[str, BBox], data_dir: str | Path | None = None, wrap: int = 44):
     """The paper's Fig. 5: one panel per pick, the target box light blue and the destination bin red, and
     under it the first reference and each method's sentence (``predictions_by_method``: {"ABEN": {key: row or
-    sentence}, "CRT": ...}). Returns the figure (one axes per pick)."""
+    sentence}, "CRT": ...}); each title is the pick's label (its kind, the destination read from the CRT
+    sentence and its rank by per-sample CIDEr-D), one legend above all panels. Returns the figure (one axes per
+    pick)."""
     if not picks:
         raise ValueError("qualitative_figure: no picks")
     fig, axes = plt.subplots(1, len(picks), figsize=(4.6 * len(picks), 5.4), squeeze=False)
@@ -254,6 +260,8 @@ def qualitative_figure(scenes: Sequence[Scene], picks: Sequence[Pick],
         scene, index = _scene_by_key(scenes, pick.key)
         draw_scene(scene, scene_image(scene, data_dir), target_index=index, bins=dict(bins), show_context=False,
                    ax=ax)
+        if ax.get_legend() is not None:              # one legend for all panels, above them, off the images
+            ax.get_legend().remove()
         ax.set_title(textwrap.fill(f"{pick.key} — {pick.label}", width=wrap + 12), fontsize=8)
         lines = [_wrap("Reference", scene.objects[index].instructions[0], wrap)]
         for method, preds in predictions_by_method.items():
@@ -263,7 +271,11 @@ def qualitative_figure(scenes: Sequence[Scene], picks: Sequence[Pick],
             lines.append(_wrap(method, row["prediction"] if isinstance(row, dict) else str(row), wrap))
         ax.text(0.0, -0.03, "\n".join(lines), transform=ax.transAxes, va="top", ha="left", fontsize=8,
                 family="monospace")
-    fig.subplots_adjust(left=0.02, right=0.98, top=0.9, bottom=0.2, wspace=0.06)
+    fig.subplots_adjust(left=0.02, right=0.98, top=0.84, bottom=0.2, wspace=0.06)
+    fig.legend(handles=[Patch(facecolor="none", edgecolor=TARGET_COLOUR, linewidth=2.5, label="target"),
+                        Patch(facecolor="none", edgecolor=DESTINATION_COLOUR, linewidth=2.5,
+                              label="destination bin asked for")],
+               loc="upper center", bbox_to_anchor=(0.5, 1.0), ncol=2, fontsize=9, frameon=False)
     return fig
 
 
@@ -345,96 +357,78 @@ def token_attention(model: CaptionModel, batch: FeatureBatch, vocab: Vocabulary,
                           sentence=vocab.decode(ids), layer=layer, head=head)
 
 
-def draw_attention_boxes(ax, image: np.ndarray, boxes: np.ndarray, roles: np.ndarray, weights: np.ndarray,
-                         title: str | None = None) -> None:
-    """The image, dimmed, with each region's box filled by its role colour at alpha ∝ its weight (the largest
-    weight at alpha 0.75) and outlined in that colour."""
-    h, w = image.shape[:2]
-    ax.imshow(np.clip(image, 0, 1) * 0.55)
-    top = float(np.max(weights)) if len(weights) else 0.0
-    order = np.argsort(weights)      # heaviest drawn last, on top
-    for k in order:
-        x0, y0, x1, y1 = (boxes[k] * np.array([w, h, w, h])).tolist()
-        colour = ROLE_COLOURS.get(int(roles[k]), CONTEXT_COLOUR)
-        alpha = MAX_ALPHA * float(weights[k]) / top if top > 0 else 0.0
-        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=colour, alpha=alpha, edgecolor="none"))
-        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, edgecolor=colour,
-                               linewidth=1.6 if int(roles[k]) != ROLE_CONTEXT else 0.6))
-    ax.set_axis_off()
-    if title:
-        ax.set_title(title, fontsize=8)
+SHARE_COLOURS = {"target": TARGET_COLOUR, "destination": DESTINATION_COLOUR, "context": "#f9a825"}
 
 
-def token_attention_figure(image: np.ndarray, att: TokenAttention, columns: int = 6):
-    """Small multiples: one panel per generated token, its cross-attention drawn on the image, titled with the
-    token and its most attended region. Returns the figure (one axes per token; unused grid cells removed)."""
+def token_attention_figure(image: np.ndarray, att: TokenAttention, top_context: int = 3):
+    """One generated sentence's cross-attention, in three linked panels (one row per token, top to bottom):
+
+    - left, the token's attention split by role: target, destination and *all* context regions together (each
+      bar sums to 1, so the context's share, spread thinly over many boxes, is as visible as the rest);
+    - middle, the same weights per region (rows tokens, columns targ, dest, c1.. in the CRB order; colour bar);
+    - right, the scene: the target (light blue), the destination bin (red, dashed) and the ``top_context``
+      context regions with the most attention over the whole sentence, outlined and named as in the middle panel.
+
+    Returns the figure (three panel axes, then the heatmap's colour bar)."""
     n = len(att.tokens)
     if n == 0:
         raise ValueError("token_attention_figure: no tokens")
-    columns = max(1, min(columns, n))
-    rows = (n + columns - 1) // columns
-    hw = image.shape[0] / image.shape[1]
-    fig, axes = plt.subplots(rows, columns, figsize=(2.4 * columns, 2.4 * hw * rows + 0.6), squeeze=False)
-    for k, ax in enumerate(axes.flat):
-        if k >= n:
-            fig.delaxes(ax)
+    shares = att.shares()
+    height = max(3.8, 0.3 * n + 1.9)
+    fig, (ax_share, ax_heat, ax_scene) = plt.subplots(1, 3, figsize=(14, height),
+                                                      gridspec_kw={"width_ratios": [0.9, 1.5, 1.25]})
+    y = np.arange(n)
+    rows = [f"{k + 1}. {t}" for k, t in enumerate(att.tokens)]
+    left = np.zeros(n)
+    for name, colour in SHARE_COLOURS.items():
+        values = shares[name].to_numpy(float)
+        ax_share.barh(y, values, left=left, color=colour, edgecolor="white", linewidth=0.5, label=name)
+        for yi, (x0, v) in enumerate(zip(left, values)):
+            if v >= 0.1:
+                ax_share.text(x0 + v / 2, yi, f"{v:.0%}", ha="center", va="center", fontsize=7)
+        left += values
+    ax_share.set_yticks(y, rows, fontsize=8)
+    ax_share.invert_yaxis()
+    ax_share.set_xlim(0, 1)
+    ax_share.set_xlabel("share of the token's attention, by role\n(each bar sums to 1)", fontsize=9)
+    ax_share.set_ylabel("generated token", fontsize=9)
+    ax_share.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=3, fontsize=8, frameon=False,
+                    handlelength=1.2, columnspacing=1.0)
+
+    im = ax_heat.imshow(att.weights, cmap="viridis", aspect="auto", vmin=0)
+    ax_heat.set_xticks(range(len(att.labels)), att.labels, rotation=90, fontsize=7)
+    ax_heat.set_yticks(y, rows, fontsize=8)
+    ax_heat.set_xlabel("region, in the CRB order: targ, dest, then context c1, c2, ...", fontsize=9)
+    ax_heat.set_title("by region", fontsize=9)
+    ax_heat.set_ylabel("generated token", fontsize=9)
+    bar = fig.colorbar(im, ax=ax_heat, fraction=0.04, pad=0.02)
+    bar.set_label("cross-attention weight", fontsize=9)
+    bar.ax.tick_params(labelsize=8)
+
+    h, w = image.shape[:2]
+    ax_scene.imshow(np.clip(image, 0, 1) * 0.6)
+    context = np.flatnonzero(att.roles == ROLE_CONTEXT)
+    mean = att.weights.mean(axis=0)
+    named = sorted(context, key=lambda i: -mean[i])[:top_context]
+    for i in range(len(att.labels)):
+        role = int(att.roles[i])
+        if role == ROLE_CONTEXT and i not in named:
             continue
-        top = int(np.argmax(att.weights[k]))
-        draw_attention_boxes(ax, image, att.boxes, att.roles, att.weights[k],
-                             title=f"{k + 1}. '{att.tokens[k]}' → {att.labels[top]} {att.weights[k, top]:.2f}")
+        x0, y0, x1, y1 = (att.boxes[i] * np.array([w, h, w, h])).tolist()
+        colour = ROLE_COLOURS.get(role, CONTEXT_COLOUR)
+        ax_scene.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, edgecolor=colour,
+                                     linewidth=2.2, linestyle="--" if role == ROLE_DESTINATION else "-"))
+        above = y0 > 0.06 * h                      # the name above the box, inside it at the image's top edge
+        ax_scene.text(x0, y0 - 2 if above else y0 + 2, att.labels[i], color="black", fontsize=8, ha="left",
+                      va="bottom" if above else "top", clip_on=True,
+                      bbox={"facecolor": colour, "alpha": 0.85, "pad": 1, "edgecolor": "none"})
+    ax_scene.set_xlim(0, w)
+    ax_scene.set_ylim(h, 0)
+    ax_scene.set_axis_off()
+    ax_scene.set_title(f"the scene: targ, dest and the {len(named)} context regions\nwith the most attention "
+                       f"over the sentence", fontsize=9)
     which = "mean over heads" if att.head is None else f"head {att.head}"
-    fig.suptitle(textwrap.fill(f"“{att.sentence}” — cross-attention, decoder layer {att.layer} ({which})", 110),
-                 fontsize=9)
+    fig.suptitle(textwrap.fill(f"“{att.sentence}”: cross-attention of decoder layer {att.layer} ({which})", 120),
+                 fontsize=10)
     fig.tight_layout()
-    return fig
-
-
-# ================================================================================================================
-# the encoder: ω_G and ω
-
-
-def encoder_attention(model: CaptionModel, batch: FeatureBatch) -> list[dict[str, np.ndarray]]:
-    """Per encoder layer {"geo": ω_G, "weights": ω}, each (H, R_valid, R_valid), of a one-sample batch, plus
-    "labels" (the region labels)."""
-    if batch.batch_size != 1:
-        raise ValueError(f"encoder_attention: expected a one-sample batch, got {batch.batch_size}")
-    was_training = model.training
-    model.eval()
-    try:
-        with torch.no_grad():
-            state = model.encode(batch, capture_attention=True)
-    finally:
-        model.train(was_training)
-    if "encoder_attention" not in state:
-        raise ValueError(f"{type(model).__name__} does not capture encoder attention (a CRT/ORT model does)")
-    roles = batch.region_roles[0]
-    valid = (roles != ROLE_PAD).nonzero().flatten()
-    labels = region_labels(roles[valid].tolist())
-    out = []
-    for layer in state["encoder_attention"]:
-        item: dict[str, Any] = {"labels": labels}
-        for name in ("geo", "weights"):
-            t: Tensor = layer[name][0].float()                                   # (H, R, R)
-            item[name] = t.index_select(1, valid).index_select(2, valid).cpu().numpy()
-        out.append(item)
-    return out
-
-
-MAX_HEATMAP_INCHES = 7.0   # one heatmap panel at most; the figure stays under 1,800 px wide at save_figure's dpi
-
-
-def encoder_attention_figure(layers: Sequence[Mapping[str, Any]], head: int | None = None):
-    """For every encoder layer, ω_G (eq. 3) and ω (eq. 6) as heatmaps (rows: queries, columns: keys),
-    averaged over heads, or head ``head``. Returns the figure: 2 heatmap axes per layer (plus colour bars)."""
-    if not layers:
-        raise ValueError("encoder_attention_figure: no layers")
-    labels = list(layers[0]["labels"])
-    size = min(0.24 * len(labels) + 2.0, MAX_HEATMAP_INCHES)   # 32 regions: 15 in wide, 1,650 px at 110 dpi
-    fig, axes = plt.subplots(len(layers), 2, figsize=(2 * size + 1.0, size * len(layers)), squeeze=False)
-    which = "mean over heads" if head is None else f"head {head}"
-    for i, layer in enumerate(layers):
-        for j, (name, symbol) in enumerate((("geo", "ω_G"), ("weights", "ω"))):
-            m = layer[name]
-            m = m.mean(axis=0) if head is None else m[head]
-            heatmap(m, labels, labels, f"layer {i + 1}: {symbol}, {which}", ax=axes[i, j])
     return fig

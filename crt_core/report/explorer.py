@@ -48,15 +48,14 @@ class Query:
 
 
 def render_query(model: CaptionModel, store: Any, vocab: Vocabulary, scene: Scene, object_index: int,
-                 max_len: int, dest: str | None = None, data_dir: str | Path | None = None,
-                 columns: int = 6) -> Query:
-    """Decode (scene, target, destination) greedily and draw its per-token attention panels (the target's box
-    light blue, the destination bin's red, context yellow)."""
+                 max_len: int, dest: str | None = None, data_dir: str | Path | None = None) -> Query:
+    """Decode (scene, target, destination) greedily and draw its per-token attention
+    (:func:`.attention_viz.token_attention_figure`: shares by role, weights by region, the scene)."""
     dest = dest or scene.objects[object_index].dest_box
     batch = sample_batch(store, scene.image_file, object_index, dest)
     att = token_attention(model, batch, vocab, max_len)
     image = scene_image(scene, data_dir)
-    fig = token_attention_figure(image, att, columns=columns)
+    fig = token_attention_figure(image, att)
     return Query(scene.image_file, object_index, dest, att, fig)
 
 

@@ -3,13 +3,15 @@ figure so notebooks can show it and save it under ``results/figures/``."""
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 from pathlib import Path
-from typing import Iterable
+from typing import Any, Iterable
 
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Rectangle
+from matplotlib.ticker import StrMethodFormatter
 
 from crt_core.config import DataConfig
 from crt_core.data.records import BBox, Scene
@@ -69,11 +71,25 @@ def length_histograms(lengths_by_split: dict[str, Iterable[int]], max_len: int |
     return fig
 
 
+SAVE_DPI = 110            # save_figure's resolution; also the notebooks' inline figure.dpi
+MAX_WIDTH_PX = 1600       # a figure at most this wide reads at 100% zoom in JupyterLab (issue 28)
+
+
+def saved_size_px(fig) -> tuple[int, int]:
+    """(width, height) in pixels of ``fig`` as :func:`save_figure` writes it (tight bounding box at
+    ``SAVE_DPI``), read back from the PNG header."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=SAVE_DPI, bbox_inches="tight")
+    head = buffer.getvalue()[16:24]                      # the IHDR chunk's width and height fields
+    return int.from_bytes(head[:4], "big"), int.from_bytes(head[4:], "big")
+
+
 def save_figure(fig, name: str, folder: str | Path = "results/figures") -> Path:
+    """Write ``fig`` as ``folder/name`` (PNG, ``SAVE_DPI``, tight bounding box)."""
     out = resolve(folder)
     out.mkdir(parents=True, exist_ok=True)
     path = out / name
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    fig.savefig(path, dpi=SAVE_DPI, bbox_inches="tight")
     return path
 
 
@@ -119,18 +135,35 @@ def draw_crops(crops: list[tuple[str, np.ndarray]], columns: int = 6):
     return fig
 
 
-def heatmap(matrix, row_labels: list[str], col_labels: list[str], title: str, ax=None, cmap: str = "viridis"):
-    """A labelled heatmap of a (rows, cols) matrix, e.g. ω_G or ω over the regions."""
+MAX_HEATMAP_INCHES = 6.4   # one square heatmap at most (704 px at SAVE_DPI), so two fit side by side
+
+
+def heatmap(matrix, row_labels: list[str], col_labels: list[str], title: str, ax=None, cmap: str = "viridis", *,
+            colorbar_label: str, xlabel: str = "key region (attended to)",
+            ylabel: str = "query region (attending)", symmetric: bool = False):
+    """A labelled heatmap of a (rows, cols) matrix, e.g. ω_G or ω over the regions: every row and column named,
+    both axes labelled (by default the query/key reading of an attention map) and a labelled colour bar.
+    ``symmetric`` centres the colour scale on 0 (for a signed quantity, with a diverging ``cmap``). A new figure
+    is at most ``MAX_HEATMAP_INCHES`` wide."""
     matrix = np.asarray(matrix, dtype=float)
+    if matrix.shape != (len(row_labels), len(col_labels)):
+        raise ValueError(f"heatmap {title!r}: matrix {matrix.shape} for {len(row_labels)} row and "
+                         f"{len(col_labels)} column labels")
     if ax is None:
-        fig, ax = plt.subplots(figsize=(0.45 * len(col_labels) + 1.6, 0.4 * len(row_labels) + 1.0))
+        side = min(0.17 * max(len(col_labels), len(row_labels)) + 2.2, MAX_HEATMAP_INCHES)
+        fig, ax = plt.subplots(figsize=(side + 0.9, side))
     else:
         fig = ax.figure
-    im = ax.imshow(matrix, cmap=cmap, aspect="auto")
-    ax.set_xticks(range(len(col_labels)), col_labels, rotation=60, fontsize=7, ha="right")
+    limit = float(np.abs(matrix).max()) if symmetric and matrix.size else None
+    im = ax.imshow(matrix, cmap=cmap, aspect="auto", vmin=-limit if limit else None, vmax=limit)
+    ax.set_xticks(range(len(col_labels)), col_labels, rotation=90, fontsize=7)
     ax.set_yticks(range(len(row_labels)), row_labels, fontsize=7)
-    ax.set_title(title, fontsize=9)
-    fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    ax.set_xlabel(xlabel, fontsize=9)
+    ax.set_ylabel(ylabel, fontsize=9)
+    ax.set_title(title, fontsize=10)
+    bar = fig.colorbar(im, ax=ax, fraction=0.046, pad=0.03)
+    bar.set_label(colorbar_label, fontsize=9)
+    bar.ax.tick_params(labelsize=8)
     fig.tight_layout()
     return fig
 
@@ -141,24 +174,73 @@ def _read_jsonl(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
 
 
-def training_curves(run_dirs: dict[str, str | Path]):
-    """Training loss (eq. (13), per sample) and the validation selection metric against samples seen, one line
-    per run (``{label: run_dir}``, reading ``curves/loss.jsonl`` and ``curves/valid.jsonl``)."""
-    fig, (ax_loss, ax_val) = plt.subplots(1, 2, figsize=(10, 3.2))
-    metric = None
-    for label, run_dir in run_dirs.items():
-        loss = _read_jsonl(Path(run_dir) / "curves" / "loss.jsonl")
-        valid = _read_jsonl(Path(run_dir) / "curves" / "valid.jsonl")
+# the methods whose training loss adds an auxiliary term to eq. (13): its name and its weight's ModelConfig field
+AUX_LOSSES = {"aben": ("attention-branch loss", "aben_att_loss"),
+              "sat": ("doubly stochastic attention penalty", "doubly_stochastic")}
+
+
+def run_aux_loss(run_dir: str | Path) -> tuple[str, str, Any] | None:
+    """(method, what the run's auxiliary loss is, its weight) when the run's logged ``aux_loss`` is not all
+    zero, else None; read from ``config.json`` (method, profile.model) and ``curves/loss.jsonl``."""
+    run_dir = Path(run_dir)
+    loss = _read_jsonl(run_dir / "curves" / "loss.jsonl")
+    if not any(r.get("aux_loss", 0) for r in loss):
+        return None
+    path = run_dir / "config.json"
+    config = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+    method = config.get("method", run_dir.name)
+    name, field = AUX_LOSSES.get(method, ("auxiliary loss", None))
+    weight = config.get("profile", {}).get("model", {}).get(field, "?") if field else "?"
+    return method, f"{name} (model.{field} = {weight})" if field else name, weight
+
+
+SAMPLES_FORMAT = StrMethodFormatter("{x:,.0f}")   # "25,000" on a training-samples axis
+
+
+def training_curves(run_dirs: dict[str, str | Path], seed: int | None = None):
+    """Two panels per run (``{label: run_dir}``, reading ``curves/loss.jsonl`` and ``curves/valid.jsonl``):
+    left, the caption loss of eq. (13) per sample (summed over tokens) against training samples; right, the
+    validation selection metric at each periodic evaluation. A run whose logged loss has a non-zero
+    ``aux_loss`` part (:func:`run_aux_loss`; ABEN's attention-branch loss, SAT's doubly stochastic penalty) also
+    gets its total training loss, dashed and named with its weight, so the two are not confused. One legend for both panels sits below them; ``seed`` names the seed
+    the runs share in the title."""
+    fig, (ax_loss, ax_val) = plt.subplots(1, 2, figsize=(10.5, 3.6))
+    metric, xmax, totals = None, 0, []
+    for k, (label, run_dir) in enumerate(run_dirs.items()):
+        run_dir = Path(run_dir)
+        colour = f"C{k}"
+        loss = _read_jsonl(run_dir / "curves" / "loss.jsonl")
+        valid = _read_jsonl(run_dir / "curves" / "valid.jsonl")
         if loss:
-            ax_loss.plot([r["samples"] for r in loss], [r["loss"] for r in loss], label=label, linewidth=1)
+            x = [r["samples"] for r in loss]
+            xmax = max(xmax, x[-1])
+            ax_loss.plot(x, [r.get("caption_loss", r["loss"]) for r in loss], color=colour, linewidth=1.1,
+                         label=label)
+            aux = run_aux_loss(run_dir)
+            if aux is not None:
+                totals.append((x, [r["loss"] for r in loss], colour, f"{label}: caption + {aux[1]}"))
         if valid:
             metric = valid[0]["selection_metric"]
+            xmax = max(xmax, valid[-1]["samples"])
             ax_val.plot([r["samples"] for r in valid], [r["value"] for r in valid], marker="o", markersize=3,
-                        label=label, linewidth=1)
-    ax_loss.set_xlabel("training samples")
-    ax_loss.set_ylabel("loss (eq. 13, summed over tokens)")
-    ax_val.set_xlabel("training samples")
+                        color=colour, linewidth=1.1, label=label if not loss else None)
+    for x, y, colour, label in totals:       # after the solid lines, so the legend lists the methods first
+        ax_loss.plot(x, y, color=colour, linewidth=0.9, linestyle="--", label=label)
+    for ax in (ax_loss, ax_val):
+        ax.set_xlabel("training samples")
+        ax.set_xlim(0, max(xmax, 1) * 1.02)
+        ax.xaxis.set_major_formatter(SAMPLES_FORMAT)
+        ax.grid(alpha=0.3)
+    ax_loss.set_ylabel("training loss per sample\n(eq. 13, summed over tokens)")
+    ax_loss.set_title("caption loss (solid); total with an auxiliary loss (dashed)", fontsize=10)
     ax_val.set_ylabel(f"valid {metric or 'selection metric'}")
-    ax_loss.legend(fontsize=7)
+    ax_val.set_title("validation score at each periodic evaluation", fontsize=10)
+    handles, labels = ax_loss.get_legend_handles_labels()
+    extra = [(h, lab) for h, lab in zip(*ax_val.get_legend_handles_labels()) if lab not in labels]
+    handles, labels = handles + [h for h, _ in extra], labels + [lab for _, lab in extra]
+    if seed is not None:
+        fig.suptitle(f"one run per method: seed {seed} only", fontsize=10)
     fig.tight_layout()
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=min(len(run_dirs), 4),
+               fontsize=9, frameon=False)
     return fig
