@@ -212,6 +212,9 @@ def test_token_attention_caption_states_the_shares():
     assert "'w0' (50%)" in str(caption) and "'w1' (70%)" in str(caption)
     with pytest.raises(fc.CaptionMismatch):
         fc.check_caption(caption, {"to the target": 63})
+    assert "large only in sum" in str(caption)
+    one = np.array([[0.2, 0.1, 0.6, 0.05, 0.03, 0.02]])            # one context region takes most of it
+    assert "c1 takes much of the context's share" in str(fc.token_attention_caption(crafted_attention(one, roles)))
 
 
 def test_key_role_shares_and_the_encoder_caption():
@@ -229,6 +232,8 @@ def test_key_role_shares_and_the_encoder_caption():
     fc.check_caption(caption, expected)
     with pytest.raises(fc.CaptionMismatch):                  # the layers swapped: the same numbers, misplaced
         fc.check_caption(fc.encoder_attention_caption(layers[::-1]), {"Layer 1": 100})
+    flat = fc.encoder_attention_caption(layers[1:])                # an even spread: no bright column to look for
+    assert "No layer singles out the target's column" in str(flat) and "Look for" not in str(flat)
 
 
 def test_encoder_figure_has_two_heatmaps_per_layer(tiny):

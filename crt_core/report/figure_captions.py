@@ -26,6 +26,7 @@ from crt_core.report.takeaways import Takeaways
 from crt_core.report.viz import _read_jsonl, run_aux_loss
 
 TITLE = "What to see in the figure"
+CONCENTRATED = 2.0   # a key column "stands out" in a caption when it gets at least this many times an even share
 _NUMBER = re.compile(r"(?<![\w.])[-+−]?\d[\d,]*(?:\.\d+)?")
 
 
@@ -169,11 +170,14 @@ def token_attention_caption(att: TokenAttention) -> Takeaways:
     context_cols = list(np.flatnonzero(np.asarray(att.roles) == ROLE_CONTEXT))
     per_region = att.weights[:, context_cols].mean(axis=0) if context_cols else np.zeros(1)
     top_target, top_dest = shares["target"].idxmax(), shares["destination"].idxmax()
+    thin = per_region.max() * CONCENTRATED <= mean["context"]
+    spread = ("the context's share is large only in sum, which is why the left panel adds it up" if thin else
+              f"{att.labels[context_cols[int(np.argmax(per_region))]]} takes much of the context's share")
     return Takeaways([
         f"Averaged over the {len(att.tokens)} tokens, {mean['target']:.0%} of the attention goes to the target, "
         f"{mean['destination']:.0%} to the destination and {mean['context']:.0%} to the "
         f"{len(context_cols)} context regions together, at most {per_region.max():.1%} to any one "
-        f"of them: the context's share is large only in sum, which is why the left panel adds it up.",
+        f"of them: {spread}.",
         f"The target's share peaks at '{top_target}' ({shares['target'].max():.0%}), the destination's at "
         f"'{top_dest}' ({shares['destination'].max():.0%}).",
     ], title=TITLE, numbers={"mean": mean.to_dict(), "context_max_region": float(per_region.max())})
@@ -191,9 +195,14 @@ def encoder_attention_caption(layers: Sequence[Mapping[str, Any]], head: int | N
                    f"{int(r['regions']) - 2} context columns together (an even spread gives one column "
                    f"{r['uniform']:.0%}).")
     peak = table["target"].idxmax()
-    out.append(f"Look for the bright target column in layer {peak}'s ω: {table.loc[peak, 'target']:.0%} of the "
-               f"attention, {table.loc[peak, 'target'] / table.loc[peak, 'uniform']:.0f} times an even share; "
-               f"ω_G beside it is what the geometry allows, before the features are compared.")
+    share, ratio = table.loc[peak, "target"], table.loc[peak, "target"] / table.loc[peak, "uniform"]
+    if ratio >= CONCENTRATED:
+        out.append(f"Look for the bright target column in layer {peak}'s ω: {share:.0%} of the attention, "
+                   f"{ratio:.1f} times an even share; ω_G beside it is what the geometry allows, before the "
+                   f"features are compared.")
+    else:
+        out.append(f"No layer singles out the target's column: the largest share, layer {peak}'s, is {share:.0%}, "
+                   f"{ratio:.1f} times an even share.")
     return Takeaways(out, title=TITLE, numbers={"shares": table.to_dict("index")})
 
 
@@ -221,6 +230,14 @@ def attention_on_scene_caption(layer: Mapping[str, Any], roles: Sequence[int], k
                              "top_geometry": float(g[top])})
 
 
+def _pick_kind(pick: Any) -> str:
+    if pick.kind == "failure" and pick.is_success is None:
+        return "the lowest per-sample CIDEr-D (no destination error was found)"
+    return {"best available": "the best remaining sample, not a success",
+            "look-alike, not identified": "a look-alike target no output identifies uniquely"}.get(pick.kind,
+                                                                                                 pick.kind)
+
+
 def qualitative_caption(picks: Sequence[Any]) -> Takeaways:
     """Under :func:`.attention_viz.qualitative_figure`: what each panel is, by the pick rule, and how to read
     its rank."""
@@ -229,7 +246,7 @@ def qualitative_caption(picks: Sequence[Any]) -> Takeaways:
     n = picks[0].of
     out = [f"Each title gives the pick's rank by per-sample CIDEr-D among the {n:,} test samples (1 = the "
            f"highest), not the score itself: one sentence's CIDEr-D has no fixed scale."]
-    out += [f"{p.key} is rank {p.rank:,} of {p.of:,}: {p.label.split(': ')[0]}, the sentence names bin "
+    out += [f"{p.key} is rank {p.rank:,} of {p.of:,}: {_pick_kind(p)}; the CRT sentence names bin "
             f"{p.dest_parsed or 'none'} for {p.dest_gold}." for p in picks]
     return Takeaways(out, title=TITLE, numbers={"ranks": [p.rank for p in picks]})
 
