@@ -203,6 +203,19 @@ def test_augmentation_figure_shows_a_few_points_with_intervals():
     fc.check_caption(caption, {"The means differ by at most": round(mean - np.mean([53.0, 54.2, 53.5]), 1)})
     with pytest.raises(fc.CaptionMismatch):
         fc.check_caption(caption, {arm: round(np.mean([53.0, 54.2, 53.5]), 1)})    # train's mean, not this arm's
+    assert "beyond 0-100" not in str(caption)
+
+
+def test_augmentation_intervals_beyond_the_accuracy_range_are_cut_and_said():
+    df = augmentation_rows()
+    df = df[df["seed"] < 2].copy()                                      # 2 seeds: a wide t-interval
+    df.loc[df["seed"] == 0, "test dest accuracy"] = 99.0
+    df.loc[df["seed"] == 1, "test dest accuracy"] = 90.0
+    fig = augmentation_figure(df)
+    assert fig.axes[1].get_ylim()[1] == 100.0 and fig.axes[0].get_ylim()[0] >= 0.0
+    plt.close(fig)
+    caption = fc.augmentation_caption(df)
+    fc.check_caption(caption, {"of the intervals reach beyond": 2, "With": 2})
 
 
 # ---- notebook 02's model -----------------------------------------------------------------------------------

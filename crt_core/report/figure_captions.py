@@ -267,6 +267,11 @@ def augmentation_caption(df: Any, level: float = 0.95) -> Takeaways:
         spread = max(c["mean"] for c in mine) - min(c["mean"] for c in mine)
         out.append(f"Listener test {name} accuracy, mean [{level:.0%} t-interval over seeds]: " + "; ".join(parts)
                    + f". The means differ by at most {spread:.1f} points.")
+    beyond = [c for c in cells if math.isfinite(c["low"]) and (c["low"] < 0 or c["high"] > 100)]
+    if beyond:
+        n = len({s for c in cells for s in c["seeds"]})
+        out.append(f"With {n} seeds, {len(beyond)} of the intervals reach beyond 0-100 %; the figure cuts them at "
+                   f"its axis.")
     out.append("Whether a difference holds across seeds is the paired test's job (the table above and the "
                "closing sentences); the joined grey dots show it seed by seed.")
     return Takeaways(out, title=TITLE, numbers={"cells": cells})

@@ -216,8 +216,9 @@ def augmentation_intervals(df: Any, level: float = 0.95) -> list[dict[str, Any]]
 def augmentation_figure(df: Any, level: float = 0.95, title: str = "listener trained with / without CRT "
                         "augmentation"):
     """The listener's test accuracies per training set, one panel per accuracy with its own y range (so a
-    difference of a few points shows): each seed a grey dot, the same seed joined across training sets (the
-    comparison is paired by seed), and the mean with its ``level`` t-interval over seeds in black."""
+    difference of a few points shows; never beyond 0-100, where a wide interval is cut): each seed a grey dot,
+    the same seed joined across training sets (the comparison is paired by seed), and the mean with its
+    ``level`` t-interval over seeds in black."""
     cells = augmentation_intervals(df, level)
     arms = list(dict.fromkeys(c["training set"] for c in cells))
     fig, axes = plt.subplots(1, len(AUGMENTATION_COLUMNS), figsize=(10, 3.9), squeeze=False)
@@ -231,14 +232,16 @@ def augmentation_figure(df: Any, level: float = 0.95, title: str = "listener tra
             err = None if not np.isfinite(c["low"]) else [[c["mean"] - c["low"]], [c["high"] - c["mean"]]]
             ax.errorbar([x + 0.12], [c["mean"]], yerr=err, fmt="D", color="black", markersize=5, capsize=4,
                         zorder=2)
-        ax.set_xticks(range(len(arms)), [textwrap.fill(a, 18, break_on_hyphens=False) for a in arms], fontsize=8)
+        ax.set_xticks(range(len(arms)), [textwrap.fill(a, 18, break_on_hyphens=False, break_long_words=False) for a in arms], fontsize=8)
         ax.set_xlim(-0.4, len(arms) - 0.6)
         ax.margins(y=0.15)
+        low, high = ax.get_ylim()                  # an accuracy stays in [0, 100]; a wider interval is cut there
+        ax.set_ylim(max(low, 0.0), min(high, 100.0))
         ax.set_ylabel(f"listener test {name} accuracy (%)", fontsize=9)
         ax.set_title(f"{name} accuracy", fontsize=10)
         ax.grid(axis="y", alpha=0.3)
     n = len({s for c in cells for s in c["seeds"]})
     fig.suptitle(f"{title}: grey dots are the {n} seeds (joined per seed), black the mean with its "
-                 f"{level:.0%} t-interval; the y axes do not start at 0", fontsize=9)
+                 f"{level:.0%} t-interval; each panel has its own y range", fontsize=9)
     fig.tight_layout()
     return fig
