@@ -10,7 +10,8 @@ Tables and claims
     :mod:`.takeaways`       the notebooks' generated sentences
     :mod:`.provenance`      the provenance footer of every table
 Figures and teaching
-    :mod:`.viz`, :mod:`.figures`, :mod:`.attention_viz`, :mod:`.explorer`, :mod:`.primers`, :mod:`.explain`
+    :mod:`.viz`, :mod:`.figures`, :mod:`.attention_viz`, :mod:`.encoder_viz`, :mod:`.explorer`, :mod:`.primers`,
+    :mod:`.explain`; :mod:`.figure_captions` the generated caption under each figure
 Human studies
     :mod:`.error_analysis`  the paper's error categories (STE, MTE, DE, SE, O) on a seeded sample of outputs
     :mod:`.mos`             the blinded mean-opinion-score sheet and its significance test
