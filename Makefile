@@ -22,11 +22,12 @@ $(STAMP): environment.lock pyproject.toml
 # The job times itself from before its setup (results/notebooks/timing.json, the README's timing paragraph).
 paper:
 	@started=$$(date +%s.%N); $(MAKE) --no-print-directory setup && \
-	$(VENV)/bin/crt reproduce --profile $(PROFILE) --job-started $$started
+	CRT_METEOR_SERVER=1 $(VENV)/bin/crt reproduce --profile $(PROFILE) --job-started $$started
 
+# Both share one METEOR process across their processes (crt_core/evaluation/meteor_server.py).
 test: setup
-	$(VPY) -m pytest -q -n auto --dist loadfile tests
-	$(VPY) -m pytest -q --nbval-lax --nbval-current-env -p no:cacheprovider notebooks/ --nbval-kernel-name python3
+	CRT_METEOR_SERVER=1 $(VPY) -m pytest -q -n auto --dist loadfile tests
+	CRT_METEOR_SERVER=1 $(VPY) -m pytest -q --nbval-lax --nbval-current-env -p no:cacheprovider notebooks/ --nbval-kernel-name python3
 
 lab: setup
 	$(VENV)/bin/jupyter lab --notebook-dir=notebooks --no-browser $$( [ "$$(id -u)" = 0 ] && echo --allow-root )

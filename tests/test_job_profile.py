@@ -52,6 +52,8 @@ def test_a_grid_run_writes_its_stage_record_before_its_metrics(tmp_path, monkeyp
     monkeypatch.setattr(grid, "write_predictions", lambda *a, **k: None)
     monkeypatch.setattr(grid, "output_scores", lambda *a, **k: {})
     monkeypatch.setattr(grid, "collapse_warning", lambda *a, **k: None)
+    monkeypatch.setattr(grid, "load_run_model", lambda *a, **k: (None, None, {}))
+    monkeypatch.setattr(grid, "run_diagnostics", lambda *a, **k: {})
     with stage_timing.stage("before the run"):       # not the run's: it closed before the run started
         pass
     profile, spec = get_profile("smoke"), grid.RunSpec("crt", "g", 0)
@@ -60,7 +62,7 @@ def test_a_grid_run_writes_its_stage_record_before_its_metrics(tmp_path, monkeyp
     path = folder / stage_timing.RUN_STAGE_FILE
     record = job_profile.read_stage_file(path, extra=("run_id", "finished_unix"))
     assert record["run_id"] == "smoke_crt_g_s0"
-    assert record["calls"] == {"training steps": 1, "checkpoints": 1, "beam search": 1}
+    assert record["calls"] == {"training steps": 1, "checkpoints": 1, "beam search": 1, "run diagnostics": 1}
     assert record["not_in_any_stage"] == pytest.approx(record["seconds"] - sum(record["stages"].values()), abs=2e-3)
     assert path.stat().st_mtime_ns <= (folder / "metrics.json").stat().st_mtime_ns
 

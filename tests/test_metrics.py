@@ -185,6 +185,7 @@ def test_fetch_script_extracts_jars_from_zip(tmp_path: Path) -> None:
 @needs_java
 def test_score_known_answers(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv(metrics.SPICE_LIB_ENV, str(tmp_path))     # no CoreNLP 3.6.0 jars here
+    monkeypatch.setenv("CRT_METEOR_SERVER", "0")                  # this counts the scorer's own METEOR starts
     starts = []
 
     class CountingMeteor(metrics.Meteor):

@@ -3,6 +3,7 @@ render (the layers are in docs/architecture.md).
 
     :mod:`.metrics`          BLEU4, ROUGE-L, METEOR and CIDEr-D (and SPICE when its jars exist), ×100
     :mod:`.java`, :mod:`.spice`  the Java side: the PTB tokenizer, a long-lived METEOR, SPICE
+    :mod:`.meteor_server`    one METEOR process shared by the processes of a job ($CRT_METEOR_SERVER=1)
     :mod:`.units`            which sentence is scored against which references (object or instruction unit)
     :mod:`.predictions`      a run's predictions file, written and read back with every line checked
     :mod:`.object_scores`    per-object scores of a run (BLEU-4 n-gram statistics), cached for the bootstrap

@@ -48,6 +48,7 @@ from crt_core.data.vocab import tokenize
 from crt_core.errors import UserError
 from crt_core.evaluation.java import (Meteor, java_major_version, parse_java_version, ptb_tokenize,  # noqa: F401
                                       require_java)
+from crt_core.evaluation.meteor_server import SharedMeteor, shared_meteor_wanted
 from crt_core.evaluation.spice import (CORENLP_JARS, FETCH_HINT, SPICE_ADD_OPENS, SPICE_JAR,  # noqa: F401
                                        SPICE_LIB_ENV, SPICE_MAIN_CLASS, run_spice, spice_command, spice_lib_dir,
                                        spice_status)
@@ -216,11 +217,13 @@ class Scorer:
         self.spice = spice
         self.java = java
         self.spice_timeout = spice_timeout
-        self._meteor: Meteor | None = None
+        self._meteor: Meteor | SharedMeteor | None = None
 
-    def _meteor_scorer(self) -> Meteor:
+    def _meteor_scorer(self) -> Meteor | SharedMeteor:
+        """This scorer's METEOR: its own process, or the job's shared one with ``$CRT_METEOR_SERVER=1``
+        (:mod:`crt_core.evaluation.meteor_server`; the same scores)."""
         if self._meteor is None:
-            self._meteor = Meteor(java=self.java)
+            self._meteor = SharedMeteor(java=self.java) if shared_meteor_wanted() else Meteor(java=self.java)
         return self._meteor
 
     @stage(SCORING)
