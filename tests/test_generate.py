@@ -102,11 +102,45 @@ def test_real_photo_without_dataset_says_no_context(gen, reference_image, tmp_pa
     rgb = tmp_path / "scene.png"
     Image.open(reference_image).convert("RGB").save(rgb)       # the reference is RGBA
     out = generate_for_image(gen, reference_image, BBox(500, 400, 150, 150), "tr", with_attention=True)
-    assert out["context_source"].startswith("none")
+    # detector-style context always holds the target box: one context region, and the text says so
+    assert gen.profile.data.context == "detector" and out["n_context"] == 1
+    assert out["context_source"].startswith("the target box alone (the image is not in a PFN-PIC-format")
     assert out["image_size"] == list(Image.open(rgb).size)
     att = out["attention"]
     assert att is not None and len(att["weights"]) == len(att["tokens"])
-    assert all(abs(sum(row) - 1.0) < 1e-3 for row in att["weights"])   # target + destination, no context
+    assert all(abs(sum(row) - 1.0) < 1e-3 for row in att["weights"])   # target, destination, the target as context
+    assert len(att["regions"]) == 3 and att["regions"][2] == "context 0"
+    annotated = copy.copy(gen)
+    annotated.profile = copy.deepcopy(gen.profile)
+    annotated.profile.data.context = "annotated_nearest"                 # no target among the context regions
+    out = generate_for_image(annotated, reference_image, BBox(500, 400, 150, 150), "tr")
+    assert out["n_context"] == 0 and out["context_source"].startswith("none (the image is not")
+
+
+def test_context_line_counts_the_regions_the_json_counts(run_dir, reference_image, capsys):
+    """The text output's "context:" line and ``--json``'s n_context describe the same regions (it once printed
+    "context: none" beside "n_context": 1)."""
+    args = ["generate", "--checkpoint", str(run_dir / "best.pt"), "--image", str(reference_image),
+            "--target", "500,400,150,150", "--dest", "tr"]
+    assert main(args + ["--json"]) == 0
+    n_context = json.loads(capsys.readouterr().out)["n_context"]
+    assert main(args) == 0
+    line = capsys.readouterr().out.splitlines()[0]
+    assert n_context == 1 and "context: the target box alone (" in line and "context: none" not in line
+    assert main(args + ["--no-context", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n_context"] == 0
+    assert main(args + ["--no-context"]) == 0
+    assert "context: none (--no-context);" in capsys.readouterr().out
+
+
+def test_describe_context_counts_what_it_is_given():
+    from crt_core.experiments.generate import describe_context
+
+    target, other = BBox(10, 10, 20, 20), BBox(100, 100, 20, 20)
+    assert describe_context("o", target, []) == "none (o)"
+    assert describe_context("o", target, [target]) == "the target box alone (o)"
+    assert describe_context("o", target, [other]) == "1 region (o)"
+    assert describe_context("o", target, [other, target]) == "2 regions, the target box among them (o)"
 
 
 def test_cli_json_output(run_dir, smoke_dataset, scene, capsys):
@@ -124,7 +158,8 @@ def test_context_file(tmp_path, gen, smoke_dataset, scene):
     assert [b.xyxy for b in load_context_boxes(path)] == [(1, 2, 11, 14), (30, 30, 35, 35)]
     out = generate_for_image(gen, _image(smoke_dataset, scene), scene.objects[0].bbox, "tl",
                              context=load_context_boxes(path))
-    assert out["n_context"] == 3 and out["context_source"].startswith("--context")   # two boxes + the target
+    assert out["n_context"] == 3                                                     # two boxes + the target
+    assert out["context_source"] == "3 regions, the target box among them (--context (2 boxes))"
     path.write_text("[[1, 2, 3]]")
     with pytest.raises(GenerateError, match=r"boxes\[0\]"):
         load_context_boxes(path)

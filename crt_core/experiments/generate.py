@@ -46,6 +46,7 @@ from crt_core.experiments.model_folder import ExportError, shipped_vocabulary
 from crt_core.features import features_for_query, load_backbone, load_image
 from crt_core.features.cache import extract_image_features
 from crt_core.features.detector import simulate_detections
+from crt_core.features.regions import query_context, same_box
 from crt_core.models.base import ROLE_CONTEXT, CaptionModel, FeatureBatch
 from crt_core.paths import resolve, sha256_file
 from crt_core.training import data_fingerprint, load_run_model, max_train_samples, subset_samples
@@ -309,10 +310,6 @@ def find_scene(image_path: str | Path, data_dirs: Sequence[Path]) -> tuple[Scene
     return None
 
 
-def _same_box(a: BBox, b: BBox, tol: float = 1.0) -> bool:
-    return all(abs(u - v) <= tol for u, v in zip(a.xyxy, b.xyxy))
-
-
 def _query_context(gen: Generator, found: tuple[Scene, Path] | None, context: Sequence[BBox] | None,
                    target: BBox, w: int, h: int) -> tuple[list[BBox], bool, str]:
     """The query's context boxes (see :func:`generate_for_image`) → (boxes, whether they already include the
@@ -324,21 +321,34 @@ def _query_context(gen: Generator, found: tuple[Scene, Path] | None, context: Se
             check_box_in_image(b, w, h, f"--context box {i}")
         ctx = list(context)
         includes_target = not ctx                     # --no-context: no context regions at all
-        context_source = f"--context ({len(ctx)} boxes)"
+        context_source = f"--context ({len(ctx)} boxes)" if ctx else "--no-context"
     elif found is not None and detector:
         scene, where = found
         ctx = simulate_detections(scene.image_file, [o.bbox for o in scene.objects], w, h, gen.profile.data).boxes
-        includes_target = any(_same_box(o.bbox, target) for o in scene.objects)   # else the target joins them
+        includes_target = any(same_box(o.bbox, target) for o in scene.objects)   # else the target joins them
         context_source = (f"the {len(ctx)} simulated detections of the {len(scene.objects)} annotated objects of "
                           f"{scene.image_file} in {where}")
     elif found is not None:
         scene, where = found
-        ctx = [o.bbox.clipped(w, h) for o in scene.objects if not _same_box(o.bbox, target)]
+        ctx = [o.bbox.clipped(w, h) for o in scene.objects if not same_box(o.bbox, target)]
         context_source = (f"the {len(ctx)} other annotated objects of {scene.image_file} in {where}")
     else:
         ctx = []
-        context_source = "none: the image is not in a PFN-PIC-format dataset and no --context was given"
+        context_source = "the image is not in a PFN-PIC-format dataset and no --context was given"
     return ctx, includes_target, context_source
+
+
+def describe_context(origin: str, target: BBox, regions: Sequence[BBox]) -> str:
+    """What ``crt generate`` says about the context regions the model actually read: their number first (the
+    same count as the result's ``n_context``), whether the target box is among them (detector-style context
+    holds the target, so a query with no boxes still has that one region), then where the boxes came from."""
+    n = len(regions)
+    if n == 0:
+        return f"none ({origin})"
+    joined = any(same_box(b, target) for b in regions)
+    what = ("the target box alone" if joined and n == 1 else
+            f"{n} regions, the target box among them" if joined else f"{n} region{'s' if n > 1 else ''}")
+    return f"{what} ({origin})"
 
 
 def _query_bins(found: tuple[Scene, Path] | None, w: int, h: int) -> tuple[dict[str, BBox], str]:
@@ -400,6 +410,10 @@ def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: st
                                bins=bins, with_grid=gen.needs_grid, context_includes_target=includes_target,
                                with_source_bin=bool(getattr(gen.model.config, "source_bin", False)))
     n_context = int((batch.region_roles[0] == ROLE_CONTEXT).sum())
+    regions = query_context(target, ctx, gen.profile.data, includes_target)    # what features_for_query read
+    if len(regions) != n_context:
+        raise AssertionError(f"context regions {len(regions)} != the batch's {n_context}")
+    context_source = describe_context(context_source, target, regions)
     sentences, rerank_info = _decode_query(gen, img, batch, target, ctx, bins, dest, decoding)
     out: dict[str, Any] = {
         "image": str(image), "image_size": [w, h], "target": target.to_json(), "dest": dest,
