@@ -126,6 +126,51 @@ def test_claims_from_cached_object_scores(runs: Path) -> None:
     assert "Scoring unit: object" in to_markdown(table) and r"\begin{tabular}" in to_latex(table)
 
 
+def test_paper_evidence_column_weighs_the_papers_own_numbers(runs: Path) -> None:
+    """Welch's t on the paper's mean ± std over its 5 runs: (g) − (f) on CIDEr-D (+4.5, stds 12.0 and 6.1, t 0.75)
+    is not separated by the paper itself; CRT − SAT on CIDEr-D (+81.2, stds 12.0 and 0.7) is."""
+    from crt_core.report.claims import CLAIMS_HEADER, NOT_SEPARATED, SEPARATED, not_separated_in_paper, paper_evidence
+
+    _, rows, table = _claims(runs)
+    by = {(r.claim, r.metric): r for r in rows}
+    assert by[("CRT (g) above (f)", "CIDEr-D")].paper_evidence.startswith(f"{NOT_SEPARATED} (t = +0.75, df 5.9")
+    assert by[("CRT above SAT", "CIDEr-D")].paper_evidence.startswith(f"{SEPARATED} (t = +15.")
+    assert by[("CRT (g) above (f)", "BLEU4")].paper_evidence.startswith(f"{NOT_SEPARATED} (t = +0.00")   # a tie
+    assert by[("CRT above ABEN", "MOS")].paper_evidence.startswith(SEPARATED)
+    assert by[("serious target errors outnumber minor ones", "STE − MTE")].paper_evidence == "—"
+    col = CLAIMS_HEADER.index("paper's own evidence (Welch)")
+    assert table.header[col] == CLAIMS_HEADER[col] and any("Welch" in n for n in table.notes)
+    names = not_separated_in_paper(table)
+    assert "CRT (g) above (f) on CIDEr-D" in names and "CRT above SAT on CIDEr-D" not in names
+    # a planted pair the paper does separate reads so; swap its std for a wide one and it no longer does
+    assert paper_evidence((20.0, 1.0), (10.0, 1.0)).startswith(SEPARATED)
+    assert paper_evidence((20.0, 30.0), (10.0, 1.0)).startswith(NOT_SEPARATED)
+
+
+def test_readme_paragraph_marks_claims_the_paper_does_not_separate(runs: Path) -> None:
+    from crt_core.report.claims import NOT_SEPARATED, not_separated_in_paper
+
+    _, rows, table = _claims(runs)
+    paragraph = results_paragraph(table)
+    unseparated = not_separated_in_paper(table)
+    failing = [f"{r.claim} on {r.metric}" for r in rows if r.verdict in ("not shown", "contradicted")]
+    marked = [n for n in failing if n in unseparated]
+    for name in failing:
+        assert (f"{name} (†)" in paragraph) == (name in unseparated)
+    if marked:
+        assert f"(†) {len(marked)} of these the paper's own numbers do not separate" in paragraph
+    assert NOT_SEPARATED not in paragraph or "(†)" in paragraph
+    # planted: one unseparated "not shown" and one separated "contradicted" row
+    from crt_core.report.claims import ClaimRow
+
+    planted = [ClaimRow("X above Y", "g", "CIDEr-D", 4.5, 1.0, -1.0, 3.0, "not shown", "",
+                        f"{NOT_SEPARATED} (t = +0.75)"),
+               ClaimRow("Z above W", "g", "BLEU4", 5.0, -2.0, -3.0, -1.0, "contradicted", "", "separated (t = +9)")]
+    text = results_paragraph(table_claims(planted, {"profile": "p", "commit": "c"}, n_boot=10))
+    assert "Not shown: X above Y on CIDEr-D (†)." in text and "Contradicted: Z above W on BLEU4." in text
+    assert "(†) 1 of these the paper's own numbers do not separate either" in text
+
+
 def test_object_scores_cache_is_used_and_invalidated(runs: Path) -> None:
     run = runs / "fake_crt_g_s0"
     cached = run_object_scores(run, scorer=object())             # the cache is valid: the scorer is not touched

@@ -12,4 +12,5 @@ render (the layers are in docs/architecture.md).
     :mod:`.identification`   does a sentence single out the target among look-alikes?
     :mod:`.error_categories` the paper's error categories, decided automatically
     :mod:`.diagnostics`      output diagnostics: distinct sentences, length, spatial share, collapse
+    :mod:`.welch`            Welch's t from reported means ± std (does a paper's own table separate two rows?)
 """

@@ -12,7 +12,11 @@ A claim compares side *a* with side *b* on one metric ("CRT above SAT on CIDEr-D
   the means of pycocoevalcap's per-object scores, which their corpus values are; METEOR as the mean of its
   per-sentence scores, an approximation of the jar's corpus score), average over seeds, take a − b;
 - **verdict**: *holds* when the interval lies entirely on the paper's side of 0, *contradicted* when it lies
-  entirely on the other side, *not shown* when it contains 0; "no data (reason)" or "n/a (reason)" otherwise.
+  entirely on the other side, *not shown* when it contains 0; "no data (reason)" or "n/a (reason)" otherwise;
+- **paper's own evidence**: whether the paper's reported means ± std over its 5 runs separate the two sides at
+  all: Welch's t on those numbers (:func:`crt_core.evaluation.welch.welch_t`, two-sided, level 0.05), e.g.
+  (g) − (f) on CIDEr-D is +4.5 with stds 12.0 and 6.1, t = 0.75, p = 0.48: *not separated*, so a "not shown"
+  here does not go against the paper's evidence. For the MOS the paper's own test (its p-value) is quoted.
 
 Per-object scores come from each run's ``predictions.jsonl`` (:func:`.object_scores.run_object_scores`, cached
 in ``RUN/object_scores.json``). SPICE claims are n/a while SPICE is (docs/design.md §2). MOS claims need
@@ -36,7 +40,9 @@ from crt_core.evaluation.object_scores import metric_statistic, object_vectors, 
 from crt_core.experiments.rerank_runs import pooled_identification_hits
 from crt_core.report.error_analysis import read_predictions, read_sheet
 from crt_core.report.mos import KEY_COLUMNS, _read_csv, parse_ratings, ratings_collected
-from crt_core.report.paper_numbers import PAPER_ERRORS, PAPER_MOS, PAPER_TABLE_II, PAPER_TABLE_III
+from crt_core.evaluation.welch import welch_t
+from crt_core.report.paper_numbers import (PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P, PAPER_RUNS, PAPER_TABLE_II,
+                                           PAPER_TABLE_III)
 from crt_core.report.provenance import spice_line
 from crt_core.report.table_format import Cell, Table
 from crt_core.training.feeder import run_splits
@@ -45,6 +51,8 @@ CLAIM_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D")
 VERDICTS = ("holds", "not shown", "contradicted")
 N_BOOT = 2000
 LEVEL = 0.95
+PAPER_ALPHA = 0.05              # the level at which the paper's own numbers separate two sides (Welch's t)
+SEPARATED, NOT_SEPARATED = "separated", "not separated"
 NAMES = {"sat": "SAT", "aben": "ABEN", "ort": "ORT", "crt": "CRT"}
 Side = tuple[str, str]          # (method, condition)
 
@@ -60,12 +68,23 @@ class ClaimRow:
     high: float | None = None
     verdict: str = "no data"
     detail: str = ""            # seeds / samples / images, or the reason for no data
+    paper_evidence: str = "—"   # "separated (...)" / "not separated (...)": the paper's own numbers, see below
 
     def cells(self) -> list[Cell]:
         num = (lambda v: Cell(f"{v:+.1f}", value=v) if v is not None else Cell("—"))
         ci = Cell(f"[{self.low:+.1f}, {self.high:+.1f}]") if self.low is not None else Cell("—")
-        return [Cell(self.claim), Cell(self.group), Cell(self.metric), num(self.paper), num(self.ours), ci,
-                Cell(self.verdict, bold=self.verdict in VERDICTS), Cell(self.detail)]
+        return [Cell(self.claim), Cell(self.group), Cell(self.metric), num(self.paper), Cell(self.paper_evidence),
+                num(self.ours), ci, Cell(self.verdict, bold=self.verdict in VERDICTS), Cell(self.detail)]
+
+
+def paper_evidence(a: tuple[float, float], b: tuple[float, float], n: int = PAPER_RUNS,
+                   alpha: float = PAPER_ALPHA) -> str:
+    """Do the paper's own mean ± std (over ``n`` runs each) of sides ``a`` and ``b`` separate them? Welch's t
+    (:func:`crt_core.evaluation.welch.welch_t`) → "separated (t = …, df …, p = …)" when p < ``alpha``, else
+    "not separated (…)"."""
+    res = welch_t(a[0], a[1], n, b[0], b[1], n)
+    word = SEPARATED if res.p < alpha else NOT_SEPARATED
+    return f"{word} (t = {res.t:+.2f}, df {res.df:.1f}, p = {res.p:.2g})"
 
 
 def verdict(paper: float | None, low: float, high: float) -> str:
@@ -75,9 +94,14 @@ def verdict(paper: float | None, low: float, high: float) -> str:
     return "holds" if lo > 0 else "contradicted" if hi < 0 else "not shown"
 
 
-def _paper(side: Side, metric: str) -> float:
+def _paper_cell(side: Side, metric: str) -> tuple[float, float]:
+    """The paper's (mean, std) of one side on one metric (Table II for the baselines, Table III for CRT)."""
     method, cond = side
-    return (PAPER_TABLE_II[method] if cond == "g" and method != "crt" else PAPER_TABLE_III[cond])[metric][0]
+    return (PAPER_TABLE_II[method] if cond == "g" and method != "crt" else PAPER_TABLE_III[cond])[metric]
+
+
+def _paper(side: Side, metric: str) -> float:
+    return _paper_cell(side, metric)[0]
 
 
 def metric_claims() -> list[tuple[Side, Side, str, str]]:
@@ -144,7 +168,8 @@ def metric_claim_rows(results_dir: Path, df: pd.DataFrame, n_boot: int = N_BOOT,
         for a, b, claim, group in metric_claims():
             ra, rb = _runs_of(df, a), _runs_of(df, b)
             for metric in CLAIM_METRICS:
-                row = ClaimRow(claim, group, metric, round(_paper(a, metric) - _paper(b, metric), 1))
+                row = ClaimRow(claim, group, metric, round(_paper(a, metric) - _paper(b, metric), 1),
+                               paper_evidence=paper_evidence(_paper_cell(a, metric), _paper_cell(b, metric)))
                 if not ra or not rb:
                     row.detail = "no data: no finished run of " + " or ".join(
                         _side_text(s) for s, r in ((a, ra), (b, rb)) if not r)
@@ -185,8 +210,10 @@ def mos_rows(ratings_csv: Path | None, key_csv: Path | None, n_boot: int = N_BOO
              ) -> list[ClaimRow]:
     """CRT above ABEN and the references above CRT on the MOS, paired by test object, bootstrapped over images."""
     specs = [("CRT above ABEN", "crt", "aben"), ("references above CRT", "reference", "crt")]
-    rows = [ClaimRow(c, "MOS (intelligibility, 1-5)", "MOS",
-                     round(PAPER_MOS[a][0] - PAPER_MOS[b][0], 1)) for c, a, b in specs]
+    evidence = {"aben": f"{SEPARATED} (the paper's test, p = {PAPER_MOS_P:.2g})",
+                "crt": "— (the paper reports no test of this pair)"}
+    rows = [ClaimRow(c, "MOS (intelligibility, 1-5)", "MOS", round(PAPER_MOS[a][0] - PAPER_MOS[b][0], 1),
+                     paper_evidence=evidence[b]) for c, a, b in specs]
     if ratings_csv is None or key_csv is None or not ratings_csv.is_file() or not key_csv.is_file() \
             or not ratings_collected(ratings_csv):
         for r in rows:
@@ -243,8 +270,8 @@ def error_rows(sheet_csv: Path | None, n_boot: int = N_BOOT, seed: int = 0) -> l
 
 
 # ------------------------------------------------------------------------------------------------ the table
-CLAIMS_HEADER = ["claim", "paper's statement", "metric", "paper a − b", "ours a − b", "95% CI (images)",
-                 "verdict", "data"]
+CLAIMS_HEADER = ["claim", "paper's statement", "metric", "paper a − b", "paper's own evidence (Welch)", "ours a − b",
+                 "95% CI (images)", "verdict", "data"]
 
 
 def rerank_rows(results_dir: Path, profile: str | None, n_boot: int = N_BOOT, seed: int = 0) -> list[ClaimRow]:
@@ -331,6 +358,17 @@ def claim_rows(results_dir: Path, df: pd.DataFrame, prov: dict[str, Any], sheet_
             *identification_claim_rows(results_dir, df, profile, n_boot=n_boot)]
 
 
+def not_separated_in_paper(table: Table) -> set[str]:
+    """The "claim on metric" names (as :func:`verdict_counts` gives them) whose paper's own evidence column says
+    the paper's numbers do not separate the two sides."""
+    col = {h: i for i, h in enumerate(table.header)}
+    evidence = col.get(CLAIMS_HEADER[4])
+    if evidence is None:
+        return set()
+    return {f"{row[col['claim']].text} on {row[col['metric']].text}" for row in table.rows
+            if row[evidence].text.startswith(NOT_SEPARATED)}
+
+
 def verdict_counts(table: Table) -> dict[str, list[str]]:
     """{verdict: ["claim on metric", ...]} read back from a claims :class:`Table`'s cells."""
     col = {h: i for i, h in enumerate(table.header)}
@@ -356,6 +394,10 @@ def table_claims(rows: Sequence[ClaimRow], prov: dict[str, Any], n_boot: int = N
         "Verdict: holds = the interval lies entirely on the paper's side of 0; contradicted = entirely on the other "
         "side; not shown = it contains 0. A paper difference of +0.0 (a tie) is tested as 'a above b'.",
         "MOS and error claims are per test object / sampled output (×100 shares for errors), bootstrapped over images.",
+        f"Paper's own evidence: Welch's t of the paper's a − b from its reported means ± std over its {PAPER_RUNS} "
+        f"runs per side (crt_core.evaluation.welch; Welch–Satterthwaite degrees of freedom, two-sided): "
+        f"'{SEPARATED}' when p < {PAPER_ALPHA:g}, else '{NOT_SEPARATED}'. Where the paper's own numbers do not "
+        "separate the two sides, 'not shown' here agrees with the paper's evidence rather than going against it.",
     ]
     return Table("claims", "The paper's claims, tested on our runs (paired image bootstrap)", CLAIMS_HEADER,
                  [r.cells() for r in rows], notes, prov)

@@ -8,6 +8,10 @@ PAPER_TABLE_I: dict[str, str] = {
     "decoder layers": "6", "attention heads": "8", "d_model": "512 (implied)", "trainable parameters (CRT)": "59M",
     "context regions N": "30", "visual feature": "ResNet-50 conv5 (2048-d); Up-Down for context",
 }
+# The paper reports Tables II and III as the mean ± std of 5 runs (docs/design.md, under Table I). The claims
+# table's Welch test of the paper's own numbers (crt_core.evaluation.welch) uses this count and reads each std as
+# a sample std.
+PAPER_RUNS = 5
 # Table II: mean ± std of 5 runs, ×100.
 PAPER_TABLE_II: dict[str, dict[str, tuple[float, float]]] = {
     "sat": {"BLEU4": (9.6, 0.5), "ROUGE-L": (36.1, 0.5), "METEOR": (17.2, 0.3), "CIDEr-D": (15.4, 0.7),

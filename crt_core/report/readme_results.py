@@ -9,7 +9,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from crt_core.experiments.results import aggregate, format_mean_std, load_results
-from crt_core.report.claims import verdict_counts
+from crt_core.report.claims import PAPER_ALPHA, not_separated_in_paper, verdict_counts
+from crt_core.report.paper_numbers import PAPER_RUNS
 from crt_core.report.table_format import Table
 from crt_core.report.tables_methods import METHOD_NAMES, METHOD_ORDER
 
@@ -28,9 +29,15 @@ def results_paragraph(claims: Table, table_path: str = "paper_tables/default/cla
              f"{prov.get('profile', '?')}, commit {prov.get('commit', '?')}), **{are(len(by['holds']))}**, "
              f"**{len(by['not shown'])} {'is' if len(by['not shown']) == 1 else 'are'} not shown** and "
              f"**{len(by['contradicted'])} {'is' if len(by['contradicted']) == 1 else 'are'} contradicted**."]
+    unseparated = not_separated_in_paper(claims)
+    mark = (lambda name: f"{name} (†)" if name in unseparated else name)
     for verdict, word in (("contradicted", "Contradicted"), ("not shown", "Not shown")):
         if by[verdict]:
-            lines.append(f"{word}: {'; '.join(by[verdict])}.")
+            lines.append(f"{word}: {'; '.join(map(mark, by[verdict]))}.")
+    marked = [n for v in ("contradicted", "not shown") for n in by[v] if n in unseparated]
+    if marked:
+        lines.append(f"(†) {len(marked)} of these the paper's own numbers do not separate either (Welch's t on its "
+                     f"mean ± std over {PAPER_RUNS} runs, p ≥ {PAPER_ALPHA:g}; the table's \"paper's own evidence\" column).")
     untested = by.get("no data", []) + by.get("n/a", [])
     if untested:
         lines.append(f"Not testable here ({len(untested)}): {'; '.join(untested)}.")
