@@ -241,3 +241,32 @@ def test_help():
     with pytest.raises(SystemExit) as exc:
         main(["generate", "--help"])
     assert exc.value.code == 0
+
+
+def test_checkpoint_may_be_a_file_an_exported_model_folder_or_a_run_folder(run_dir, tmp_path):
+    from crt_core.experiments.generate import CHECKPOINT_HELP, checkpoint_file
+
+    assert checkpoint_file(run_dir / "best.pt") == run_dir / "best.pt"
+    assert checkpoint_file(run_dir) == run_dir / "best.pt"                      # a run folder: its best.pt
+    exported = tmp_path / "model"
+    exported.mkdir()
+    (exported / "model.pt").write_bytes(b"x")
+    (exported / "best.pt").write_bytes(b"x")
+    assert checkpoint_file(exported) == exported / "model.pt"                   # an exported folder first
+    with pytest.raises(GenerateError, match=r"empty: folder has no model.pt or best.pt"):
+        (tmp_path / "empty").mkdir()
+        checkpoint_file(tmp_path / "empty")
+    with pytest.raises(GenerateError, match="checkpoint file not found"):
+        checkpoint_file(tmp_path / "nope.pt")
+    assert "models/default/" in CHECKPOINT_HELP and "best.pt" in CHECKPOINT_HELP
+
+
+def test_the_shipped_model_folder_is_a_valid_checkpoint():
+    """README's first `crt generate` uses --checkpoint models/default/ (committed; best.pt files are not)."""
+    from crt_core.experiments.generate import checkpoint_file
+    from crt_core.paths import project_root
+
+    folder = project_root() / "models" / "default"
+    if not (folder / "model.pt").is_file():
+        pytest.skip("models/default/ not exported yet")
+    assert checkpoint_file(folder) == folder / "model.pt"

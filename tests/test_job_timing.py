@@ -7,6 +7,7 @@ import pytest
 
 from crt_core.jobs import job_timing
 from crt_core.paths import project_root
+from crt_core.report.readme_results import readme_block
 
 
 def _executed(path, start: float, seconds: float, exception=None):
@@ -113,3 +114,34 @@ def test_committed_readme_timing_is_generated_from_the_committed_timing_record()
         pytest.fail("README.md has no generated timing block")
     record = json.loads((project_root() / "results" / "notebooks" / job_timing.TIMING_FILE).read_text())
     assert readme_block(readme, job_timing.BEGIN, job_timing.END) == job_timing.timing_paragraph(record)
+
+
+def test_training_sentence_is_generated_from_the_runs_summary_and_the_machine(tmp_path):
+    t0, last_end = _job(tmp_path)
+    rec = job_timing.job_timing(tmp_path, "default", t0, last_end, 0, "abc1234")
+    rec["machine"] = {"cpu": "Planted CPU", "logical_cores": 7, "torch": "x", "torch_cpu_capability": "AVX9",
+                      "cuda": None}
+    run = tmp_path / "runs" / "default_crt_g_s0"
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text(json.dumps({"steps": 1234, "seconds_this_process": 321.4,
+                                                  "seconds_per_step_this_process": 0.26}))
+    readme = tmp_path / "README.md"
+    readme.write_text(f"{job_timing.BEGIN}\n{job_timing.END}\n\n{job_timing.TRAIN_BEGIN}\nabout a minute\n"
+                      f"{job_timing.TRAIN_END}\n")
+    assert job_timing.update_readme_timing(readme, rec, results_dir=tmp_path / "runs")
+    block = readme_block(readme, job_timing.TRAIN_BEGIN, job_timing.TRAIN_END)
+    assert "about a minute" not in block and "1,234 steps in 321 s" in block
+    assert "Planted CPU, 7 logical cores, CPU capability AVX9" in block
+    assert "Planted CPU" in readme_block(readme, job_timing.BEGIN, job_timing.END)      # the same machine above
+
+
+def test_committed_readme_training_sentence_is_generated():
+    """The "Your own image" training time is the committed run's summary.json on the timing record's machine."""
+    readme = project_root() / "README.md"
+    record = json.loads((project_root() / "results" / "notebooks" / job_timing.TIMING_FILE).read_text())
+    run_id = job_timing.SHIPPED_RUN.format(profile=record["profile"])
+    summary = json.loads((project_root() / "results" / "runs" / run_id / "summary.json").read_text())
+    assert readme_block(readme, job_timing.TRAIN_BEGIN, job_timing.TRAIN_END) == \
+        job_timing.training_sentence(summary, record, run_id)
+    text = readme.read_text(encoding="utf-8")
+    assert "about a minute" not in text and "AMX CPU" not in text

@@ -1,6 +1,5 @@
-"""The ``crt`` command. Exit codes: 0 OK; 2 bad input (one line naming the file, line and field or the option);
-3 the environment failed (disk full, Java missing or hung); 1 a bug (with a traceback). ``--debug`` shows the
-traceback of any error."""
+"""The ``crt`` command: the paper's experiments, the data tools and ``crt generate`` (see README.md).
+``--debug`` anywhere on the line shows the traceback of any error. Exit codes:"""
 from __future__ import annotations
 
 import argparse
@@ -20,7 +19,7 @@ from crt_core.config import BEAM_SIZE, MAX_LEN, PAPER_SCALE, apply_overrides, ge
 from crt_core.data.loading import load_scenes
 from crt_core.data.records import DEST_CODES
 from crt_core.data.splits import build_splits
-from crt_core.data.stats import dataset_statistics, statistics_table
+from crt_core.data.stats import column_sources_text, dataset_statistics, statistics_table
 from crt_core.data.synth import generate_dataset
 from crt_core.data.validate import validate_command
 from crt_core.decoding.rerank import RerankConfig
@@ -28,8 +27,8 @@ from crt_core.errors import EnvironmentFailure, UserError
 from crt_core.experiments.augment import augment_dataset
 from crt_core.experiments.calibration import calibrate_dataset
 from crt_core.experiments.export import MODEL_FILE, export_model
-from crt_core.experiments.generate import (Decoding, GenerateError, generate_for_image, load_context_boxes,
-                                           load_generator, parse_box)
+from crt_core.experiments.generate import (CHECKPOINT_HELP, Decoding, GenerateError, generate_for_image,
+                                           load_context_boxes, load_generator, parse_box)
 from crt_core.experiments.listener_runs import listener_table, load_or_train_listener
 from crt_core.jobs.reproduce import run_notebooks
 from crt_core.jobs.scale import report_markdown, run_dry_run
@@ -38,7 +37,23 @@ from crt_core.report.calibration_table import calibration_table
 from crt_core.training import prepare_run_data
 from crt_core.training.distributed import resolve_device
 
-EXIT_OK, EXIT_BUG, EXIT_BAD_INPUT, EXIT_ENVIRONMENT = 0, 1, 2, 3
+EXIT_OK, EXIT_BUG, EXIT_BAD_INPUT, EXIT_ENVIRONMENT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+# Every exit code the command uses and what it means; `crt --help` and the README's table print exactly these.
+EXIT_CODES: dict[int, str] = {
+    EXIT_OK: "OK (`crt data validate`: the folder is clean)",
+    EXIT_BUG: "a bug in crt_core itself: one line and a hint, `--debug` shows the traceback (please report it); "
+              "also `crt reproduce` when a notebook fails (the failing cell is named, the partial notebook kept)",
+    EXIT_BAD_INPUT: "bad input: one line naming the file, line and field, or the option; also a usage error "
+                    "(unknown option or subcommand), `crt data validate` finding problems (all listed) and "
+                    "`crt reproduce` finding no notebooks",
+    EXIT_ENVIRONMENT: "the environment failed: disk full, Java missing or hung (`$CRT_JAVA_TIMEOUT`)",
+    EXIT_INTERRUPTED: "interrupted (Ctrl-C)",
+}
+
+
+def exit_codes_text() -> str:
+    """The exit codes as `crt --help` prints them, one per line."""
+    return "\n".join(f"  {code:>3}  {meaning}" for code, meaning in EXIT_CODES.items())
 DEBUG_HINT = "this is a bug in crt_core, not in your input: rerun with --debug for the traceback and report it"
 
 
@@ -76,7 +91,7 @@ def cmd_data_synth(args: argparse.Namespace) -> int:
     out = Path(args.out)
     generate_dataset(out, profile.data, seed=args.seed, progress=not args.quiet)
     scenes = load_scenes(out, "train") + load_scenes(out, "validation")
-    print(statistics_table(dataset_statistics(scenes)).to_string())
+    print(f"{column_sources_text()}\n{statistics_table(dataset_statistics(scenes)).to_string()}")
     return EXIT_OK
 
 
@@ -95,7 +110,10 @@ def cmd_data_stats(args: argparse.Namespace) -> int:
     train, test = load_scenes(args.dir, "train", lang=args.lang), load_scenes(args.dir, "validation", lang=args.lang)
     stats = {f"{args.lang}.train": dataset_statistics(train), f"{args.lang}.validation": dataset_statistics(test),
              "all": dataset_statistics(train + test)}       # per file, as PFN-PIC's README counts them
-    print(json.dumps(stats, indent=1) if args.json else statistics_table(stats).to_string())
+    if args.json:
+        print(json.dumps(stats, indent=1))
+    else:
+        print(f"{column_sources_text()}\n{statistics_table(stats).to_string()}")
     return EXIT_OK
 
 
@@ -292,7 +310,9 @@ def _add_data_check_commands(dsub: Any) -> None:
     p.add_argument("--out", default=None, help="where manifest.json and vocab.json go (default cache/splits/<DIR name>-<hash>/seedN; the dataset folder is never written)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.set_defaults(func=cmd_data_split)
-    p = dsub.add_parser("stats", help="dataset statistics beside the real PFN-PIC's published counts")
+    p = dsub.add_parser("stats", help="dataset statistics beside the real PFN-PIC's published counts",
+                        epilog="columns:\n" + column_sources_text(prefix="  "),
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("dir")
     p.add_argument("--lang", default="en", choices=["en", "ja"])
     p.add_argument("--json", action="store_true")
@@ -356,7 +376,7 @@ def _add_export_command(sub: Any) -> None:
 def _add_generate_command(sub: Any) -> None:
     """``crt generate``."""
     p = sub.add_parser("generate", help="instruction(s) for your own image, target box and destination bin")
-    p.add_argument("--checkpoint", required=True, help="a run's best.pt")
+    p.add_argument("--checkpoint", required=True, metavar="CKPT", help=CHECKPOINT_HELP)
     p.add_argument("--image", required=True, help="image file (top view; PNG/JPEG)")
     p.add_argument("--target", required=True, metavar="X,Y,W,H", help="target box in pixels (top-left corner, size)")
     p.add_argument("--dest", required=True, help="destination bin: tl|tr|bl|br")
@@ -377,7 +397,7 @@ def _add_augment_command(sub: Any) -> None:
     """``crt augment``."""
     p = sub.add_parser("augment", help="export N generated instructions per (object, possible destination) as a "
                                        "PFN-PIC-format dataset folder")
-    p.add_argument("--checkpoint", required=True, help="a run's best.pt")
+    p.add_argument("--checkpoint", required=True, metavar="CKPT", help=CHECKPOINT_HELP)
     p.add_argument("--data", required=True, metavar="DIR", help="source PFN-PIC-format folder")
     p.add_argument("--out", required=True, metavar="OUT_DIR",
                    help="output folder: en.<split>.jsonl (generated), the other split copied, image_file linked")
@@ -402,7 +422,8 @@ def _add_listener_command(sub: Any) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``crt`` parser: one builder per command group, in the order ``crt --help`` lists them."""
-    parser = argparse.ArgumentParser(prog="crt", description=__doc__)
+    parser = argparse.ArgumentParser(prog="crt", description=f"{__doc__}\n{exit_codes_text()}",
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error (anywhere on the line)")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_data_commands(sub)
@@ -432,7 +453,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as err:
         if debug:
             traceback.print_exc()

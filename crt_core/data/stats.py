@@ -46,6 +46,32 @@ PUBLISHED_COUNTS: dict[str, Any] = {
 }
 UNKNOWN = "unknown"     # a quantity the source does not give (tables never show a blank or None)
 
+# What each column of :func:`statistics_table` counts (``crt data stats`` prints these above the table); the
+# numbers come from PUBLISHED_COUNTS.
+_R, _P, _T = PUBLISHED_COUNTS["readme"], PUBLISHED_COUNTS["paper"], PUBLISHED_COUNTS["paper_total"]
+_M = PUBLISHED_COUNTS["maintainer"]["en.train"]["instructions"]
+COLUMN_SOURCES: dict[str, str] = {
+    "ours <file>": "this folder's en.train.jsonl, en.validation.jsonl and both together ('ours all'), counted here",
+    **{f"README {f}": ("the counts the official PFN-PIC README gives for its {f}.jsonl ({images:,} images, "
+                       "{objects:,} objects, {instructions:,} instructions)").format(f=f, **_R[f])
+       for f in ("en.train", "en.validation")},
+    "paper en.train (train+valid)": (f"the paper's training and validation samples together ({_P['train_samples']:,} "
+                                     f"+ {_P['valid_samples']:,}), which it splits from en.train"),
+    "paper en.validation (test)": (f"the paper's test set ({_P['test_images']} images, {_P['test_targets']} "
+                                   f"targets, {_P['test_instructions']} instructions)"),
+    "maintainer en.train": (f"a PFN-PIC maintainer's later correction of the README's count: en.train holds "
+                            f"{_M:,} instructions, not {_R['en.train']['instructions']:,} (closer to the paper's "
+                            f"{_P['train_samples'] + _P['valid_samples']:,}); only that count is given"),
+    "paper PFN-PIC (all)": (f"the paper's totals for the whole dataset ({_T['images']:,} images, {_T['objects']:,} "
+                            f"objects, {_T['instructions']:,} instructions)"),
+}
+
+
+def column_sources_text(prefix: str = "# ") -> str:
+    """:data:`COLUMN_SOURCES` as lines, e.g. the header of ``crt data stats``; "unknown": a source gives no number."""
+    lines = [f"{prefix}{name}: {what}" for name, what in COLUMN_SOURCES.items()]
+    return "\n".join([*lines, f"{prefix}{UNKNOWN}: the source does not give that number"])
+
 
 def has_synthetic_metadata(scenes: list[Scene]) -> bool:
     """True when every object carries per-instruction ``"synthetic"`` metadata."""

@@ -41,6 +41,9 @@ BUDGET_SECONDS = 3600.0          # issue 10: the default `make paper` in at most
 TIMING_FILE = "timing.json"
 BEGIN = "<!-- timing:begin -->"
 END = "<!-- timing:end -->"
+TRAIN_BEGIN = "<!-- train-time:begin -->"      # the "Your own image" section's sentence on one run's training
+TRAIN_END = "<!-- train-time:end -->"
+SHIPPED_RUN = "{profile}_crt_g_s0"              # the run models/default/ is exported from
 
 
 def notebook_durations(notebooks_dir: str | Path) -> dict[str, dict[str, Any]]:
@@ -168,6 +171,32 @@ def timing_paragraph(record: dict[str, Any]) -> str:
             f"({where}; {runs}; {reused}). {verdict}")
 
 
-def update_readme_timing(readme: str | Path, record: dict[str, Any]) -> bool:
-    """Rewrite the README's timing block from ``record``; True when the file changed."""
-    return update_readme(readme, timing_paragraph(record), begin=BEGIN, end=END)
+def machine_text(record: dict[str, Any]) -> str:
+    """The machine of a ``timing.json`` record in words ("AMD EPYC, 2 logical cores, CPU capability AVX2")."""
+    m = record["machine"]
+    gpu = f", GPU {m['cuda']}" if m.get("cuda") else ""
+    return f"{m['cpu']}, {m['logical_cores']} logical cores, CPU capability {m['torch_cpu_capability']}{gpu}"
+
+
+def training_sentence(summary: dict[str, Any], record: dict[str, Any], run_id: str) -> str:
+    """How long one committed run's training took, from its ``summary.json`` and the job's machine (``record``):
+    the README's "Your own image" sentence, never typed."""
+    threads = record.get("threads_per_run")
+    per_run = "torch's default threads" if threads is None else f"{threads} thread" + ("s" if threads != 1 else "")
+    return (f"The committed `{run_id}` trained for {summary['steps']:,} steps in {summary['seconds_this_process']:,.0f} s "
+            f"({summary['seconds_per_step_this_process']:.3f} s a step; {per_run}, {record['parallel_runs']} runs at "
+            f"once) on the job's machine ({machine_text(record)}); building the feature cache the first time comes "
+            f"on top.")
+
+
+def update_readme_timing(readme: str | Path, record: dict[str, Any], results_dir: str | Path | None = None) -> bool:
+    """Rewrite the README's timing block from ``record`` and, given ``results_dir`` holding the shipped model's
+    run (:data:`SHIPPED_RUN`) with a ``summary.json``, its training sentence (:func:`training_sentence`); True
+    when the file changed."""
+    changed = update_readme(readme, timing_paragraph(record), begin=BEGIN, end=END)
+    run_id = SHIPPED_RUN.format(profile=record["profile"])
+    summary = Path(results_dir) / run_id / "summary.json" if results_dir is not None else None
+    if summary is not None and summary.is_file():
+        sentence = training_sentence(json.loads(summary.read_text(encoding="utf-8")), record, run_id)
+        changed = update_readme(readme, sentence, begin=TRAIN_BEGIN, end=TRAIN_END) or changed
+    return changed

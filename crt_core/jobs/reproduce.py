@@ -140,7 +140,7 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
     project_job = out.resolve() == (project_root() / "results" / "notebooks").resolve()
     print(f"profile: {job_profile.write_profile_table(record, project_root() / 'paper_tables' if project_job else out)}")
     if profile == "default" and project_job:
-        job_timing.update_readme_timing(project_root() / "README.md", record)
+        job_timing.update_readme_timing(project_root() / "README.md", record, results_dir=resolve("results/runs"))
     return 0
 
 
