@@ -10,6 +10,7 @@
 
 Any other exception is a bug in the library: the CLI exits 1 and says to rerun with ``--debug`` for the traceback
 (:func:`crt_core.cli.commands.main`; disk full, an ``OSError`` with ``ENOSPC``/``EDQUOT``, is classified there).
+:data:`EXIT_CODES` lists every exit code the command uses; ``crt --help`` and the README's table print it.
 """
 from __future__ import annotations
 
@@ -33,3 +34,22 @@ class EnvironmentFailure(RuntimeError):
 
 class JavaError(EnvironmentFailure):
     """Java missing, failing or hung."""
+
+
+EXIT_OK, EXIT_BUG, EXIT_BAD_INPUT, EXIT_ENVIRONMENT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+# Every exit code the command uses and what it means; `crt --help` and the README's table print exactly these.
+EXIT_CODES: dict[int, str] = {
+    EXIT_OK: "OK (`crt data validate`: the folder is clean)",
+    EXIT_BUG: "a bug in crt_core itself: one line and a hint, `--debug` shows the traceback (please report it); "
+              "also `crt reproduce` when a notebook fails (the failing cell is named, the partial notebook kept)",
+    EXIT_BAD_INPUT: "bad input: one line naming the file, line and field, or the option; also a usage error "
+                    "(unknown option or subcommand), `crt data validate` finding problems (all listed) and "
+                    "`crt reproduce` finding no notebooks",
+    EXIT_ENVIRONMENT: "the environment failed: disk full, Java missing or hung (`$CRT_JAVA_TIMEOUT`)",
+    EXIT_INTERRUPTED: "interrupted (Ctrl-C)",
+}
+
+
+def exit_codes_text() -> str:
+    """The exit codes as `crt --help` prints them, one per line."""
+    return "\n".join(f"  {code:>3}  {meaning}" for code, meaning in EXIT_CODES.items())

@@ -257,6 +257,18 @@ def test_table2_both_units_calibration_and_identification(tmp_path: Path) -> Non
     assert ref[col["[ours] listener target"]].text == "74.5"
     assert row[("CRT", "ours", "object")][col["[ours] unique id. (look-alikes)"]].text == "30.5 ± 0.7"
     assert row[("CRT", "ours", "object")][col["[ours] listener target"]].text == "missing (no listener.json or stale)"
+    # the human leave-one-out row says its own unit, and neither it nor the references' row is called a ceiling
+    from crt_core.report.tables_methods import LOO_UNIT, REFERENCE_VALUES
+
+    loo = next(r for r in t.rows if r[0].text == "[ours] human leave-one-out")
+    assert loo[2].text == LOO_UNIT and "n − 1" in LOO_UNIT and ref[1].text == REFERENCE_VALUES
+    assert not any(c.text == "ceiling" for r in t.rows for c in r)
+    assert not any("the ceiling" in n or "human ceiling" in n for n in t.notes)
+    assert any("not a ceiling for the methods" in n for n in t.notes)
+    assert any("a method can score above the references" in n for n in t.notes)
+    t3 = table_ablations(_fake_df(True), {}, report)
+    assert next(r for r in t3.rows if r[0].text == "[ours] test references")[4].text == REFERENCE_VALUES
+    assert not any("as the ceiling" in n for n in t3.notes)
     plain = table_methods(_fake_df(False), {}, None, None)
     inst = next(r for r in plain.rows if r[0].text == "CRT" and r[2].text == "instruction")
     assert inst[col["CIDEr-D"]].text.startswith("missing")
@@ -341,3 +353,13 @@ def test_identification_claims_bootstrap_the_look_alike_hits_over_images(tmp_pat
     assert variant.verdict == "no data" and "crt-best" in variant.detail
     none = identification_claim_rows(tmp_path, df, "not-a-profile", n_boot=200)
     assert all(r.verdict == "no data" and "not-a-profile" in r.detail for r in none)
+
+
+def test_listener_rows_name_the_test_references_without_calling_them_a_ceiling():
+    from crt_core.experiments.augmentation_study import listener_report_table
+
+    acc = {"n": 10, "target_accuracy": 50.0, "dest_accuracy": 90.0, "both_accuracy": 45.0}
+    table = listener_report_table({"train": acc, "valid": acc, "test_references": acc,
+                                   "chance_test": {"target_accuracy": 5.0, "dest_accuracy": 25.0, "both_accuracy": 1.0}})
+    assert "test references (human instructions)" in table.index
+    assert not any("ceiling" in name for name in table.index)

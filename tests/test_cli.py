@@ -47,8 +47,8 @@ def test_parser_lists_all_commands():
 
 
 def test_every_exit_code_is_in_the_help_and_the_readme():
-    """`crt --help` and the README's exit-code table print exactly crt_core.cli.commands.EXIT_CODES."""
-    from crt_core.cli.commands import EXIT_CODES
+    """`crt --help` and the README's exit-code table print exactly crt_core.errors.EXIT_CODES."""
+    from crt_core.errors import EXIT_CODES
     from crt_core.paths import project_root
 
     text = build_parser().format_help()
@@ -66,7 +66,7 @@ def test_main_returns_the_documented_codes(raised, code, monkeypatch, capsys):
     import errno
 
     from crt_core.cli import commands
-    from crt_core.errors import EnvironmentFailure, UserError
+    from crt_core.errors import EXIT_CODES, EnvironmentFailure, UserError
 
     errors = {"bug": ZeroDivisionError("x"), "user": UserError("f.json: line 1: field 'x'"),
               "env": EnvironmentFailure("java not found on PATH"), "disk": OSError(errno.ENOSPC, "No space"),
@@ -75,7 +75,7 @@ def test_main_returns_the_documented_codes(raised, code, monkeypatch, capsys):
     def boom(args):
         raise errors[raised]
     monkeypatch.setattr(commands, "cmd_bench", boom)
-    assert main(["bench"]) == code and code in commands.EXIT_CODES
+    assert main(["bench"]) == code and code in EXIT_CODES
     err = capsys.readouterr().err
     assert "Traceback" not in err and (("internal error" in err) == (raised == "bug"))
 

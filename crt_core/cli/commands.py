@@ -23,7 +23,8 @@ from crt_core.data.stats import column_sources_text, dataset_statistics, statist
 from crt_core.data.synth import generate_dataset
 from crt_core.data.validate import validate_command
 from crt_core.decoding.rerank import RerankConfig
-from crt_core.errors import EnvironmentFailure, UserError
+from crt_core.errors import (EXIT_BAD_INPUT, EXIT_BUG, EXIT_ENVIRONMENT, EXIT_INTERRUPTED, EXIT_OK, EnvironmentFailure,
+                             UserError, exit_codes_text)
 from crt_core.experiments.augment import augment_dataset
 from crt_core.experiments.calibration import calibrate_dataset
 from crt_core.experiments.export import MODEL_FILE, export_model
@@ -37,23 +38,6 @@ from crt_core.report.calibration_table import calibration_table
 from crt_core.training import prepare_run_data
 from crt_core.training.distributed import resolve_device
 
-EXIT_OK, EXIT_BUG, EXIT_BAD_INPUT, EXIT_ENVIRONMENT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
-# Every exit code the command uses and what it means; `crt --help` and the README's table print exactly these.
-EXIT_CODES: dict[int, str] = {
-    EXIT_OK: "OK (`crt data validate`: the folder is clean)",
-    EXIT_BUG: "a bug in crt_core itself: one line and a hint, `--debug` shows the traceback (please report it); "
-              "also `crt reproduce` when a notebook fails (the failing cell is named, the partial notebook kept)",
-    EXIT_BAD_INPUT: "bad input: one line naming the file, line and field, or the option; also a usage error "
-                    "(unknown option or subcommand), `crt data validate` finding problems (all listed) and "
-                    "`crt reproduce` finding no notebooks",
-    EXIT_ENVIRONMENT: "the environment failed: disk full, Java missing or hung (`$CRT_JAVA_TIMEOUT`)",
-    EXIT_INTERRUPTED: "interrupted (Ctrl-C)",
-}
-
-
-def exit_codes_text() -> str:
-    """The exit codes as `crt --help` prints them, one per line."""
-    return "\n".join(f"  {code:>3}  {meaning}" for code, meaning in EXIT_CODES.items())
 DEBUG_HINT = "this is a bug in crt_core, not in your input: rerun with --debug for the traceback and report it"
 
 
@@ -110,10 +94,7 @@ def cmd_data_stats(args: argparse.Namespace) -> int:
     train, test = load_scenes(args.dir, "train", lang=args.lang), load_scenes(args.dir, "validation", lang=args.lang)
     stats = {f"{args.lang}.train": dataset_statistics(train), f"{args.lang}.validation": dataset_statistics(test),
              "all": dataset_statistics(train + test)}       # per file, as PFN-PIC's README counts them
-    if args.json:
-        print(json.dumps(stats, indent=1))
-    else:
-        print(f"{column_sources_text()}\n{statistics_table(stats).to_string()}")
+    print(json.dumps(stats, indent=1) if args.json else f"{column_sources_text()}\n{statistics_table(stats).to_string()}")
     return EXIT_OK
 
 
@@ -411,7 +392,7 @@ def _add_augment_command(sub: Any) -> None:
 
 def _add_listener_command(sub: Any) -> None:
     """``crt listener``."""
-    p = sub.add_parser("listener", help="train (or load) the listener; print its ceiling and score runs")
+    p = sub.add_parser("listener", help="train (or load) the listener; print its test-reference accuracy, score runs")
     _profile_arg(p)
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)

@@ -133,8 +133,9 @@ def augmentation_effect(df: Any, arm: str | None = None, against: str = "train")
 
 
 def listener_report_table(report: dict[str, Any]) -> Any:
-    """The listener's accuracies (×100) on train, valid, the test references (its ceiling) and chance."""
-    rows = {"train": report["train"], "valid": report["valid"], "test references (ceiling)":
+    """The listener's accuracies (×100) on train, valid, the test references (the human instructions: a reference
+    point, not a ceiling; :mod:`crt_core.experiments.listener_runs`) and chance."""
+    rows = {"train": report["train"], "valid": report["valid"], "test references (human instructions)":
             report["test_references"], "test chance": {"n": report["test_references"]["n"],
                                                        **report["chance_test"]}}
     return pd.DataFrame(rows).T[["n", "target_accuracy", "dest_accuracy", "both_accuracy"]]

@@ -8,7 +8,12 @@
   crop feature (the project's backbone and feature cache, exactly as ``crt train`` builds them) is closest by
   cosine. It sees the target's appearance but neither the destination nor the scene.
 - **human leave-one-out**: every test reference scored against the same object's other references (objects
-  with a single reference are left out). A ceiling of sorts; it should lie well above the paper's CRT row.
+  with a single reference are left out): how far the annotators agree with one another. It is **not a ceiling**
+  for the methods, which are scored otherwise: one sentence per object against *all* n of its references, where
+  this row scores each of the n references against the other n − 1 (fewer references lower BLEU-4 and CIDEr-D),
+  and a model's one consensus wording can match every annotator better than any single annotator does (models
+  outscore humans on CIDEr-D in image captioning too). Scoring the models on the same n − 1 references would fix
+  the first difference, not the second, so the row is named for what it measures instead.
 
 All rows are scored by :func:`crt_core.evaluation.metrics.score`'s pipeline (one :class:`~crt_core.evaluation.metrics.Scorer`, one
 METEOR start): BLEU-4, ROUGE-L, METEOR and CIDEr-D on the paper's x100 scale.
@@ -173,7 +178,8 @@ def nearest_neighbour_copies(train: Sequence[Scene], test: Sequence[Scene], stor
 
 
 def leave_one_out(test: Sequence[Scene]) -> tuple[dict[str, str], dict[str, list[str]]]:
-    """Candidates and references for the human ceiling: each reference against its object's other ones."""
+    """Candidates and references of the human leave-one-out row: each reference against its object's other ones
+    (keys "<image>#<object>~<j>")."""
     cands: dict[str, str] = {}
     refs: dict[str, list[str]] = {}
     for s in test:

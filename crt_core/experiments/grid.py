@@ -192,7 +192,8 @@ def check_finished_run(run_dir: Path, profile: Profile, spec: RunSpec, data: Any
 
 
 def reference_destination_accuracy(scenes: list[Scene]) -> dict[str, Any]:
-    """The destination parser's accuracy on the human (or synthetic) reference sentences: its own ceiling."""
+    """The destination parser's accuracy on the human (or synthetic) reference sentences: a check of the parser
+    itself (references that leave the destination out cannot be parsed, so a model can score above it)."""
     sentences, gold = {}, {}
     for s in scenes:
         for i, o in enumerate(s.objects):

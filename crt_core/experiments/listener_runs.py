@@ -1,7 +1,9 @@
 """The evaluation listener over the runs: trained once per profile on the train split's references
 (``results/listener/<profile>/listener.pt`` and ``report.json``), then used to score every run's test predictions
 (its own ``listener.json`` per run and its own table, kept apart from the paper's metrics). Its accuracy on the test
-references is its ceiling: a generated sentence cannot be expected to do better."""
+references is a reference point, not a ceiling: the listener reads the canonical colour-and-category descriptions
+the models write better than the references' several annotator styles and spatial expressions, so a generated
+sentence can score above the references."""
 from __future__ import annotations
 
 import json
@@ -45,7 +47,7 @@ def load_or_train_listener(profile: Any, data: Any = None, cfg: ListenerConfig |
                            ) -> tuple[Listener, dict[str, Any]]:
     """The profile's listener: loaded from ``out_dir`` (default ``results/listener/<profile>``) when it was
     trained with this config and vocabulary, else trained on the train split and saved with a report of its
-    accuracy on the valid and test references (the ceiling) and chance."""
+    accuracy on the valid and test references and chance."""
 
     cfg = cfg or ListenerConfig()
     data = data if data is not None else prepare_run_data(profile)
@@ -70,7 +72,8 @@ def load_or_train_listener(profile: Any, data: Any = None, cfg: ListenerConfig |
               "valid": listener_accuracy(listener, examples_from_scenes(data.valid), data.store, data.vocab),
               "test_references": listener_accuracy(listener, test_ex, data.store, data.vocab),
               "chance_test": chance_accuracy(test_ex, data.store),
-              "note": "test_references is the ceiling for scoring generated sentences"}
+              "note": "test_references: the listener's accuracy on the human test instructions, a reference "
+                      "point for scoring generated sentences (not a ceiling: generated sentences can score above)"}
     out.mkdir(parents=True, exist_ok=True)
     save_listener(ckpt_path, listener, data.vocab, {"report": "report.json"})
     atomic_write_text(report_path, json.dumps(report, indent=1, sort_keys=True))
@@ -101,7 +104,7 @@ def score_run_with_listener(run_dir: str | Path, listener: Listener, data: Any) 
 def listener_table(results_dir: str | Path, profile: Any, data: Any = None, listener: Listener | None = None,
                    cfg: ListenerConfig | None = None) -> Any:
     """Listener accuracies per method and condition (mean ± std over seeds, ddof 1), kept apart from the
-    paper's metrics, with the listener's test-reference ceiling and chance as extra rows. Each run's numbers
+    paper's metrics, with the listener's accuracy on the test references and chance as extra rows. Each run's numbers
     are also written to ``RUN/listener.json``."""
 
 
@@ -126,7 +129,7 @@ def listener_table(results_dir: str | Path, profile: Any, data: Any = None, list
     extra = []
     if "test_references" in report:
         ref = report["test_references"]
-        extra.append({"method": "reference (ceiling)", "condition": "-", "n": 1,
+        extra.append({"method": "test references (human instructions)", "condition": "-", "n": 1,
                       **{f"listener_{k}_accuracy mean": ref[f"{k}_accuracy"] for k in ("target", "dest", "both")}})
         ch = report["chance_test"]
         extra.append({"method": "chance", "condition": "-", "n": 1,

@@ -38,7 +38,7 @@ NOT_APPLICABLE = "n/a"
 
 def table_disambiguation(df: pd.DataFrame, prov: dict[str, Any]) -> Table:
     """One row per (method, condition) with finished runs, then the test references' unique-identification
-    share (the ceiling of the first column)."""
+    share (a reference point for the first column)."""
     header = ["method", "condition", "seeds", *COLUMNS.values()]
     rows: list[list[Cell]] = []
     if not df.empty:

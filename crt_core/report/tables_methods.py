@@ -10,7 +10,8 @@
 - both carry the **unique-identification share for look-alike targets** (``unique_id_share`` of
   :func:`.identification.identification_scores`, with the references' share as a row) and the **listener's
   target accuracy** on the outputs (``RUN/listener.json``, :func:`.listener.listener_table`) with its accuracy
-  on the test references as the ceiling row (``results/listener/<profile>/report.json``);
+  on the test references as a reference row (``results/listener/<profile>/report.json``; not a ceiling: see
+  :data:`REFERENCE_NOTE`);
 - ``table2_methods_per_seed`` and ``table3_ablations_per_seed``: every run's own values.
 """
 from __future__ import annotations
@@ -58,6 +59,17 @@ UNIT_NOTE = ("Scoring units: object = one generated sentence per test (image, ob
              "against that instruction alone (the literal reading of the paper's '898 samples'). The paper does "
              "not state its unit.")
 CALIBRATION_ROWS = ("constant sentence", "nearest-neighbour copy", "human leave-one-out")
+LOO_UNIT = "a reference vs its object's other n − 1 references (not the methods' unit)"
+REFERENCE_VALUES = "reference point"      # the "values" cell of the test-references row (it is not a ceiling)
+LOO_NOTE = ("Human leave-one-out: each test reference scored against its object's other n − 1 references, i.e. how "
+            "far the annotators agree with one another. It is not a ceiling for the methods: they are scored with one "
+            "sentence per object against all n references (more references raise BLEU-4 and CIDEr-D), and one "
+            "consensus wording can match every annotator better than any single annotator does "
+            "(crt_core.experiments.calibration).")
+REFERENCE_NOTE = ("The 'test references' row (a reference point, not a ceiling): the references' own unique-identification "
+                  "share, and the eval listener's target accuracy on the human test instructions. The listener reads the "
+                  "canonical colour-and-category descriptions the models write better than the references' several "
+                  "annotator styles and spatial expressions, so a method can score above the references there.")
 
 
 # ------------------------------------------------------------------------------------------------ helpers
@@ -137,7 +149,7 @@ def load_calibration_rows(calibration_file: Path | None) -> dict[str, dict[str, 
     return json.loads(calibration_file.read_text(encoding="utf-8")).get("rows", {})
 
 
-def listener_ceiling(listener_report: Path | None) -> float | str:
+def listener_reference_accuracy(listener_report: Path | None) -> float | str:
     if listener_report is None or not listener_report.is_file():
         return "missing (no listener report)"
     ref = json.loads(listener_report.read_text(encoding="utf-8")).get("test_references", {})
@@ -156,9 +168,10 @@ def _value_cell(v: float | str) -> Cell:
 
 def reference_row(lead: list[str], n_metrics: int, n_extras: int, df: pd.DataFrame,
                   listener_report: Path | None) -> list[Cell]:
-    """The references' own identification share and the listener's accuracy on them (the ceilings)."""
+    """The references' own identification share and the listener's accuracy on them (reference points, not
+    ceilings: :data:`REFERENCE_NOTE`)."""
     return [*(Cell(t) for t in lead), *(Cell(NOT_GIVEN) for _ in range(n_metrics)),
-            _value_cell(reference_id_share(df)), _value_cell(listener_ceiling(listener_report)),
+            _value_cell(reference_id_share(df)), _value_cell(listener_reference_accuracy(listener_report)),
             *(Cell(NOT_GIVEN) for _ in range(n_extras))]
 
 
@@ -261,10 +274,10 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
                      for k in METRIC_KEYS]
         else:
             cells = [Cell("missing (not in the calibration: no feature store)") for _ in METRIC_KEYS]
-        unit = "reference vs its object's other references" if name == "human leave-one-out" else UNIT_OBJECT
+        unit = LOO_UNIT if name == "human leave-one-out" else UNIT_OBJECT
         rows.append([Cell(f"[ours] {name}"), Cell("calibration"), Cell(unit), *cells,
                      *(Cell(NOT_GIVEN) for _ in (*ID_COLUMNS, *extras))])
-    rows.append(reference_row(["[ours] test references", "ceiling", UNIT_OBJECT], len(METRIC_KEYS), len(extras),
+    rows.append(reference_row(["[ours] test references", REFERENCE_VALUES, UNIT_OBJECT], len(METRIC_KEYS), len(extras),
                               df, listener_report))
     notes = [seed_note(agg), UNIT_NOTE,
              "Bold: the best per column within the paper's rows, within ours (object unit) and within ours "
@@ -272,13 +285,14 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
              f"SPICE: {spice_note(prov)}",
              "[ours] rows and columns are not in the paper. Calibration (results/calibration/<profile>.json, "
              "crt_core.experiments.calibration): the best constant training sentence said for every test object, "
-             "the nearest-neighbour copy of a training instruction by target crop feature, and each test reference "
-             "scored against its object's other references (the human ceiling).",
+             "the nearest-neighbour copy of a training instruction by target crop feature, and the human "
+             "leave-one-out row. " + LOO_NOTE,
              "[ours] unique id. (look-alikes): share of outputs for targets with a look-alike that pick the target "
              "out of the scene alone (crt_core.evaluation.identification), ×100; the 'test references' row gives "
              "the references' share on the same targets. [ours] listener target: the eval listener's target "
-             "accuracy on the outputs, ×100; the 'test references' row gives its accuracy on the references, "
-             "the ceiling (crt_core.training.listener, results/listener/<profile>/report.json). " + ID_MISSING_NOTE,
+             "accuracy on the outputs, ×100; the 'test references' row gives its accuracy on the references "
+             "(crt_core.training.listener, results/listener/<profile>/report.json). " + REFERENCE_NOTE + " "
+             + ID_MISSING_NOTE,
              "Calibration 'missing: run notebook 01': results/calibration/<profile>.json is written by "
              "calibration.calibrate_dataset (notebook 01, `crt data calibrate`)."]
     if extras:
@@ -318,15 +332,15 @@ def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Pat
     marks_g = [CHECK if s in ABLATIONS["g"] else "" for s in ("context", "destination", "target")]
     rows += rerank_rows(rerank, lambda name: [Cell("(g) + listener reranking"), *(Cell(t) for t in marks_g),
                                               Cell("ours")], extras, reason, methods=("crt",))
-    rows.append(reference_row(["[ours] test references", "", "", "", "ceiling"], len(METRIC_KEYS), len(extras),
+    rows.append(reference_row(["[ours] test references", "", "", "", REFERENCE_VALUES], len(METRIC_KEYS), len(extras),
                               crt, listener_report))
     notes = [seed_note(agg), "Scoring unit: object (one generated sentence per test (image, object), scored "
              "against all that object's instructions); the paper does not state its unit.",
              "Bold: the best paper value and, separately, the best of ours, per column.",
              f"SPICE: {spice_note(prov)}",
              "[ours] columns and the 'test references' row: as in Table II (unique identification of look-alike "
-             "targets; the eval listener's target accuracy, with the references' values as the ceiling). "
-             + ID_MISSING_NOTE, *rerank_note(rerank if rerank is None or rerank.empty
+             "targets; the eval listener's target accuracy, with the references' values as a reference point). "
+             + REFERENCE_NOTE + " " + ID_MISSING_NOTE, *rerank_note(rerank if rerank is None or rerank.empty
                                              else rerank[rerank["method"] == "crt"])]
     return Table("table3_ablations", "Table III: ablation of CRT's input streams (X_cont, x_dest, x_targ; ×100; "
                  "object unit)", header, rows, notes, prov)
