@@ -281,7 +281,7 @@ def test_table3_and_per_seed_tables() -> None:
     t3 = table_ablations(df, {}, None)
     col = {h: i for i, h in enumerate(t3.header)}
     assert next(r for r in t3.rows if r[0].text == "(e)" and r[4].text == "paper")[col["CIDEr-D"]].text == "81.8 ± 7.0"
-    assert next(r for r in t3.rows if r[0].text == "(a)" and r[4].text == "ours")[col["CIDEr-D"]].text == "50.0 ± 0.0"
+    assert next(r for r in t3.rows if r[0].text == "(a) ‡" and r[4].text == "ours")[col["CIDEr-D"]].text == "50.0 ± 0.0"
     assert any("Scoring unit: object" in n for n in t3.notes)
     per = per_seed_table(df, {}, "table2_methods_per_seed")
     assert [r[0].text for r in per.rows] == ["SAT", "SAT", "ABEN", "ABEN", "ORT", "ORT", "CRT", "CRT"]

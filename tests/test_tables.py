@@ -56,11 +56,11 @@ def _row(table, *first):
 def test_table2_bold_and_na(results):
     t = _tables(results)["table2_methods"]
     col = {h: i for i, h in enumerate(t.header)}
-    crt, ort, aben = _row(t, "CRT", "ours"), _row(t, "ORT", "ours"), _row(t, "ABEN", "ours")
+    crt, ort, aben = _row(t, "CRT", "ours"), _row(t, "ORT ‡", "ours"), _row(t, "ABEN", "ours")   # ‡: no target
     assert crt[col["CIDEr-D"]].text == "61.0 ± 1.4" and crt[col["CIDEr-D"]].bold
     assert not ort[col["CIDEr-D"]].bold and ort[col["ROUGE-L"]].bold and not crt[col["ROUGE-L"]].bold
     # ties over all ours rows: no best, nothing bold
-    assert not any(_row(t, m, "ours")[col["BLEU4"]].bold for m in ("SAT", "ABEN", "ORT", "CRT"))
+    assert not any(_row(t, m, "ours")[col["BLEU4"]].bold for m in ("SAT ‡", "ABEN", "ORT ‡", "CRT"))
     # paper rows bold separately: CRT's CIDEr-D, ABEN's BLEU4
     assert _row(t, "CRT", "paper")[col["CIDEr-D"]].bold and _row(t, "ABEN", "paper")[col["BLEU4"]].bold
     assert not _row(t, "CRT", "paper")[col["BLEU4"]].bold
@@ -74,7 +74,7 @@ def test_table2_bold_and_na(results):
 def test_table3_missing_rows_and_paper_cells(results):
     t = _tables(results)["table3_ablations"]
     col = {h: i for i, h in enumerate(t.header)}
-    b = _row(t, "(b)", "", "✓", "", "ours")
+    b = _row(t, "(b) ‡", "", "✓", "", "ours")
     assert all(b[col[m]].text == "missing" for m in ("BLEU4", "CIDEr-D", "SPICE"))
     assert _row(t, "(g)", "✓", "✓", "✓", "paper")[col["SPICE"]].text == "44.0 ± 2.3"
     assert _row(t, "(a)", "✓", "", "", "paper")[col["BLEU4"]].text == "7.1 ± 1.8"   # the paper's five metrics
@@ -82,7 +82,7 @@ def test_table3_missing_rows_and_paper_cells(results):
     assert len(paper_rows) == 7 and all(r[col[m]].value is not None for r in paper_rows
                                         for m in ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE"))
     assert any("Scoring unit: object" in n for n in t.notes)
-    g, a = _row(t, "(g)", "✓", "✓", "✓", "ours"), _row(t, "(a)", "✓", "", "", "ours")
+    g, a = _row(t, "(g)", "✓", "✓", "✓", "ours"), _row(t, "(a) ‡", "✓", "", "", "ours")
     assert g[col["CIDEr-D"]].bold and not a[col["CIDEr-D"]].bold
 
 

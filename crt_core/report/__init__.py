@@ -7,6 +7,7 @@ Tables and claims
     :mod:`.calibration_table` the calibration rows beside the paper's ORT and CRT
     :mod:`.claims`          each of the paper's orderings with a paired image-bootstrap interval and a verdict
     :mod:`.readme_results`  the README's results paragraph, generated from the claims table
+    :mod:`.blind_rows`      the rows that see no target (SAT, ORT, CRT (a)/(b)/(d)), marked with their distinct sentences
     :mod:`.takeaways`       the notebooks' generated sentences
     :mod:`.provenance`      the provenance footer of every table
 Figures and teaching

@@ -9,10 +9,11 @@ from __future__ import annotations
 from pathlib import Path
 
 from crt_core.experiments.results import aggregate, format_mean_std, load_results
+from crt_core.report.blind_rows import blind_label, blind_note, distinct_text
 from crt_core.report.claims import PAPER_ALPHA, not_separated_in_paper, verdict_counts
 from crt_core.report.paper_numbers import PAPER_RUNS
 from crt_core.report.table_format import Table
-from crt_core.report.tables_methods import METHOD_NAMES, METHOD_ORDER
+from crt_core.report.tables_methods import METHOD_NAMES, METHOD_ORDER, load_calibration_rows
 
 BEGIN = "<!-- results:begin -->"
 END = "<!-- results:end -->"
@@ -37,7 +38,7 @@ def results_paragraph(claims: Table, table_path: str = "paper_tables/default/cla
     marked = [n for v in ("contradicted", "not shown") for n in by[v] if n in unseparated]
     if marked:
         lines.append(f"(†) {len(marked)} of these the paper's own numbers do not separate either (Welch's t on its "
-                     f"mean ± std over {PAPER_RUNS} runs, p ≥ {PAPER_ALPHA:g}; the table's \"paper's own evidence\" column).")
+                     f"mean ± std over {PAPER_RUNS} runs, p ≥ {PAPER_ALPHA:g}; crt_core.evaluation.welch).")
     untested = by.get("no data", []) + by.get("n/a", [])
     if untested:
         lines.append(f"Not testable here ({len(untested)}): {'; '.join(untested)}.")
@@ -48,22 +49,38 @@ SUMMARY_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "dest_accuracy", "un
 SUMMARY_NAMES = {"dest_accuracy": "destination accuracy", "unique_id_share": "unique id. (look-alikes)"}
 
 
-def methods_summary(results_dir: str | Path, profile: str) -> str:
+def methods_summary(results_dir: str | Path, profile: str, calibration_file: str | Path | None = None) -> str:
     """A Markdown table of Table II's methods on the profile's finished runs (condition g, object unit, ×100,
-    mean ± std over seeds), with the references' unique-identification share under it; "" without runs."""
+    mean ± std over seeds) with each method's distinct sentences; the rows that see no target marked
+    (:mod:`.blind_rows`) and the constant-sentence calibration row under them (``calibration_file``, default
+    ``<results_dir>/../calibration/<profile>.json``); the references' unique-identification share; "" without
+    runs."""
     df = load_results(results_dir, profile)
     if not len(df):
         return ""
     df = df[df["condition"] == "g"]
     metrics = tuple(m for m in SUMMARY_METRICS if m in df.columns)
     table = format_mean_std(aggregate(df, metrics, by=("method",)), metrics)
-    header = ["method", *(SUMMARY_NAMES.get(m, m) for m in metrics), "seeds"]
+    header = ["method", *(SUMMARY_NAMES.get(m, m) for m in metrics), "distinct sentences", "seeds"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for method in METHOD_ORDER:
         if method in table.index:
             row = table.loc[method]
-            lines.append("| " + " | ".join([METHOD_NAMES[method], *(str(row[m]) for m in metrics),
-                                            str(row["seeds"])]) + " |")
+            distinct = distinct_text(df, method, "g", short=True) or "not recorded"
+            lines.append("| " + " | ".join([blind_label(METHOD_NAMES[method], method, "g"),
+                                            *(str(row[m]) for m in metrics), distinct, str(row["seeds"])]) + " |")
+    if calibration_file is None:
+        calibration_file = Path(results_dir).parent / "calibration" / f"{profile}.json"
+    calibration = load_calibration_rows(Path(calibration_file))
+    constant = calibration.get("constant sentence") if isinstance(calibration, dict) else None
+    if constant:
+        lines.append("| " + " | ".join(["[calibration] constant sentence",
+                                        *(f"{constant[m]:.1f}" if m in constant else "—" for m in metrics),
+                                        "1 (by design)", "—"]) + " |")
+    note = blind_note(df, calibration)
+    if note:
+        lines.append("")
+        lines.append(note)
     if "unique_id_reference_share" in df.columns and df["unique_id_reference_share"].notna().any():
         lines.append("")
         lines.append(f"The test references themselves identify {df['unique_id_reference_share'].mean():.1f}% of "

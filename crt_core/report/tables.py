@@ -235,7 +235,7 @@ def build_tables(results_dir: str | Path, profile: str = "default", error_sheet:
     tables = [table_parameters(results_dir, profile, prov),
               table_methods(df, prov, paths["calibration"], paths["listener_report"], rerank),
               per_seed_table(df, prov, "table2_methods_per_seed"),
-              table_ablations(df, prov, paths["listener_report"], rerank),
+              table_ablations(df, prov, paths["listener_report"], rerank, paths["calibration"]),
               per_seed_table(df, prov, "table3_ablations_per_seed"),
               table_disambiguation(df, prov),
               table_mos(prov, ratings, key), table_errors(prov, sheet)]

@@ -27,6 +27,7 @@ from crt_core.evaluation.metrics import METRIC_KEYS
 from crt_core.evaluation.object_scores import predictions_sha256
 from crt_core.experiments.results import aggregate
 from crt_core.experiments.variants import VARIANTS, variant_label
+from crt_core.report.blind_rows import blind_label, blind_note
 from crt_core.report.paper_numbers import PAPER_TABLE_II, PAPER_TABLE_III
 from crt_core.report.provenance import spice_line
 from crt_core.report.table_format import (CHECK, MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
@@ -252,10 +253,11 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
                      *(Cell(NOT_GIVEN) for _ in (*ID_COLUMNS, *extras))])
         row = lookup(agg, m, "g")
         groups[UNIT_OBJECT].append(len(rows))
-        rows.append([Cell(name), Cell("ours"), Cell(UNIT_OBJECT), *(metric_cell(row, k, reason) for k in METRIC_KEYS),
+        ours = blind_label(name, m, "g")                # "SAT ‡": sees no target (crt_core.report.blind_rows)
+        rows.append([Cell(ours), Cell("ours"), Cell(UNIT_OBJECT), *(metric_cell(row, k, reason) for k in METRIC_KEYS),
                      *_id_cells(row, reason), *(metric_cell(row, k, reason) for k in extras)])
         groups[UNIT_INSTRUCTION].append(len(rows))
-        rows.append([Cell(name), Cell("ours"), Cell(UNIT_INSTRUCTION),
+        rows.append([Cell(ours), Cell("ours"), Cell(UNIT_INSTRUCTION),
                      *(metric_cell(row, k, reason, missing=f"{MISSING} (no {UNIT_INSTRUCTION}-unit scores)")
                        for k in inst),
                      *(Cell(MISSING if row is None else "see object unit") for _ in ID_COLUMNS),
@@ -299,6 +301,7 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
         notes.append("[extra] columns: destination accuracy of the rule-based parser (crt_core.evaluation."
                      "destination), target category/colour checks against the synthetic metadata (crt_core."
                      "evaluation.target_check) and the listener's destination accuracy, ×100.")
+    notes += [n for n in (blind_note(df[df["condition"] == "g"] if not df.empty else df, cal),) if n]
     notes += rerank_note(rerank)
     if any(variant_label(m) for m in agg.get("method", ())):
         notes.append("[ours] CRT + ...: named variants of CRT (g), this repository's extensions, not the paper's "
@@ -309,8 +312,10 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
 
 # ------------------------------------------------------------------------------------------------ Table III
 def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Path | None = None,
-                    rerank: pd.DataFrame | None = None) -> Table:
-    """Table III: CRT under (a)-(g), with (X_cont, x_dest, x_targ) marks and the paper's five metrics."""
+                    rerank: pd.DataFrame | None = None, calibration_file: Path | None = None) -> Table:
+    """Table III: CRT under (a)-(g), with (X_cont, x_dest, x_targ) marks and the paper's five metrics; the
+    conditions without x_targ are marked and noted (:mod:`.blind_rows`, beside the constant sentence of
+    ``calibration_file``)."""
     crt = df[df["method"] == "crt"] if not df.empty else df
     extras = extra_present(crt) if not crt.empty else []
     agg = _aggregate(crt, [*METRIC_KEYS, *ID_COLUMNS, *extras])
@@ -324,7 +329,7 @@ def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Pat
                      *(paper_cell(PAPER_TABLE_III[cond][k]) for k in METRIC_KEYS),
                      *(Cell(NOT_GIVEN) for _ in (*ID_COLUMNS, *extras))])
         row = lookup(agg, "crt", cond)
-        rows.append([Cell(f"({cond})"), *(Cell(t) for t in marks), Cell("ours"),
+        rows.append([Cell(blind_label(f"({cond})", "crt", cond)), *(Cell(t) for t in marks), Cell("ours"),
                      *(metric_cell(row, k, reason) for k in METRIC_KEYS), *_id_cells(row, reason),
                      *(metric_cell(row, k, reason) for k in extras)])
     cols = list(range(5, len(header)))
@@ -340,8 +345,9 @@ def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Pat
              f"SPICE: {spice_note(prov)}",
              "[ours] columns and the 'test references' row: as in Table II (unique identification of look-alike "
              "targets; the eval listener's target accuracy, with the references' values as a reference point). "
-             + REFERENCE_NOTE + " " + ID_MISSING_NOTE, *rerank_note(rerank if rerank is None or rerank.empty
-                                             else rerank[rerank["method"] == "crt"])]
+             + REFERENCE_NOTE + " " + ID_MISSING_NOTE,
+             *(n for n in (blind_note(crt, load_calibration_rows(calibration_file)),) if n),
+             *rerank_note(rerank if rerank is None or rerank.empty else rerank[rerank["method"] == "crt"])]
     return Table("table3_ablations", "Table III: ablation of CRT's input streams (X_cont, x_dest, x_targ; ×100; "
                  "object unit)", header, rows, notes, prov)
 

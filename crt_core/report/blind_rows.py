@@ -1,0 +1,99 @@
+"""The rows that see no target, marked wherever their numbers appear (README results table, Tables II and III).
+
+SAT (the whole image's grid), ORT (the context regions) and CRT under the conditions without the target stream
+x_targ ((a), (b), (d); Table III) are not told which object to move. By design, and faithful to the paper, they
+can only say what fits every object of a scene, so on this corpus they collapse to one or a few sentences: their
+scores say what a sentence that ignores the object earns, as the constant-sentence calibration row
+(:mod:`crt_core.experiments.calibration`) does. Each table marks such a row with :data:`MARK` and says how many
+distinct sentences its runs wrote (``distinct_sentences`` of the runs' output diagnostics,
+:mod:`crt_core.evaluation.diagnostics`) beside the constant sentence's scores.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import pandas as pd
+
+from crt_core.config import ABLATIONS
+
+MARK = "‡"
+BLIND_METHODS = ("sat", "ort")          # no target stream at all
+NAMES = {"sat": "SAT", "ort": "ORT", "crt": "CRT", "aben": "ABEN"}
+
+
+def sees_target(method: str, condition: str) -> bool:
+    """Does the model of ``method`` under ``condition`` receive the target? SAT and ORT never; CRT (and its named
+    variants, ``crt-<name>``) only under conditions with the target stream; ABEN always (its target crop)."""
+    if method in BLIND_METHODS:
+        return False
+    if method == "crt" or method.startswith("crt-"):
+        return "target" in ABLATIONS[condition]
+    return True
+
+
+def blind_label(name: str, method: str, condition: str) -> str:
+    """``name`` with :data:`MARK` appended when the row sees no target."""
+    return name if sees_target(method, condition) else f"{name} {MARK}"
+
+
+def blind_sides(df: pd.DataFrame) -> list[tuple[str, str]]:
+    """The (method, condition) pairs of ``df``'s runs that see no target, in Table II then Table III order."""
+    if df.empty:
+        return []
+    pairs = {(m, c) for m, c in zip(df["method"], df["condition"]) if not sees_target(m, c)}
+    order = [*((m, "g") for m in BLIND_METHODS), *(("crt", c) for c in ABLATIONS)]
+    return [p for p in order if p in pairs]
+
+
+def _side_name(method: str, condition: str) -> str:
+    return f"CRT ({condition})" if method == "crt" else NAMES.get(method, method)
+
+
+def distinct_text(df: pd.DataFrame, method: str, condition: str, short: bool = False) -> str | None:
+    """"1-2 distinct sentences for 481 test objects" (``short``: "1-2 of 481") over the side's runs, the least
+    and the most of its seeds; None without the diagnostics."""
+    if "distinct_sentences" not in df.columns:
+        return None
+    runs = df[(df["method"] == method) & (df["condition"] == condition)]
+    counts = pd.to_numeric(runs["distinct_sentences"], errors="coerce").dropna().astype(int)
+    if counts.empty:
+        return None
+    low, high = int(counts.min()), int(counts.max())
+    span = f"{low}" if low == high else f"{low}-{high}"
+    objects = pd.to_numeric(runs.get("test_objects", pd.Series(dtype=float)), errors="coerce").dropna()
+    if short:
+        return f"{span} of {int(objects.max())}" if len(objects) else span
+    of = f" for {int(objects.max())} test objects" if len(objects) else ""
+    return f"{span} distinct sentence{'s' if high != 1 else ''}{of}"
+
+
+def constant_text(calibration: Mapping[str, Mapping[str, Any]] | str | None,
+                  metrics: tuple[str, ...] = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D")) -> str:
+    """The constant-sentence calibration row's scores in words, or why they are missing."""
+    row = calibration.get("constant sentence") if isinstance(calibration, Mapping) else None
+    if not row:
+        return "the constant-sentence calibration row is missing (notebook 01 writes it)"
+    values = ", ".join(f"{m} {float(row[m]):.1f}" for m in metrics if isinstance(row.get(m), (int, float)))
+    return f"the constant sentence (one training sentence said for every test object) scores {values}"
+
+
+def blind_note(df: pd.DataFrame, calibration: Mapping[str, Mapping[str, Any]] | str | None) -> str | None:
+    """The note under a table with input-blind rows: which they are, their distinct-sentence counts per seed and
+    the constant sentence's scores beside them; None when no row of ``df`` is blind."""
+    sides = blind_sides(df)
+    if not sides:
+        return None
+    parts = []
+    for method, condition in sides:
+        distinct = distinct_text(df, method, condition)
+        parts.append(f"{_side_name(method, condition)}: {distinct or 'distinct sentences not recorded'}")
+    baselines = [NAMES[m] for m in BLIND_METHODS if any(s[0] == m for s in sides)]
+    conditions = [f"({c})" for m, c in sides if m == "crt"]
+    who = [f"{' and '.join(baselines)} {'has' if len(baselines) == 1 else 'have'} no target input"] if baselines else []
+    if conditions:
+        who.append(f"CRT {', '.join(conditions)} {'runs' if len(conditions) == 1 else 'run'} without the target "
+                   f"stream x_targ")
+    return (f"{MARK} sees no target: {' and '.join(who)}. By design and faithfully to the paper such a model cannot "
+            f"tell the objects of a scene apart, so on this corpus it collapses to a few sentences (the least and "
+            f"the most over its seeds, from the runs' output diagnostics: {'; '.join(parts)}). Read these scores "
+            f"beside the calibration: {constant_text(calibration)}.")

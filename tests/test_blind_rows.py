@@ -1,0 +1,94 @@
+"""The rows that see no target (SAT, ORT, CRT (a)/(b)/(d)) are marked, with their distinct sentences and the
+constant-sentence calibration row beside them, in the README's results table and in Tables II and III."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from crt_core.report import readme_results
+from crt_core.report.blind_rows import MARK, blind_label, blind_note, distinct_text, sees_target
+from crt_core.report.tables_methods import table_ablations, table_methods
+
+CAL = {"constant sentence": {"BLEU4": 6.82, "ROUGE-L": 36.89, "METEOR": 15.43, "CIDEr-D": 19.6}}
+
+
+def _df() -> pd.DataFrame:
+    rows = []
+    distinct = {("sat", "g"): (1, 2), ("ort", "g"): (1, 1), ("aben", "g"): (300, 310), ("crt", "g"): (390, 399),
+                ("crt", "a"): (1, 2), ("crt", "b"): (2, 8), ("crt", "c"): (280, 330)}
+    for (m, c), counts in distinct.items():
+        for seed, n in enumerate(counts):
+            rows.append({"run_id": f"p_{m}_{c}_s{seed}", "method": m, "condition": c, "seed": seed,
+                         "BLEU4": 10.0, "ROUGE-L": 40.0, "METEOR": 20.0, "CIDEr-D": 30.0, "SPICE": None,
+                         "distinct_sentences": n, "test_objects": 481, "test_images": 20})
+    return pd.DataFrame(rows)
+
+
+def test_which_rows_see_the_target():
+    assert not sees_target("sat", "g") and not sees_target("ort", "g")
+    assert [c for c in "abcdefg" if not sees_target("crt", c)] == ["a", "b", "d"]
+    assert sees_target("aben", "g") and sees_target("crt-best", "g")
+    assert blind_label("SAT", "sat", "g") == f"SAT {MARK}" and blind_label("CRT", "crt", "g") == "CRT"
+
+
+def test_distinct_counts_and_the_note_come_from_the_runs():
+    df = _df()
+    assert distinct_text(df, "crt", "b") == "2-8 distinct sentences for 481 test objects"
+    assert distinct_text(df, "ort", "g") == "1 distinct sentence for 481 test objects"
+    assert distinct_text(df, "sat", "g", short=True) == "1-2 of 481"
+    assert distinct_text(df.drop(columns="distinct_sentences"), "sat", "g") is None
+    note = blind_note(df, CAL)
+    assert note.startswith(f"{MARK} sees no target: SAT and ORT have no target input and CRT (a), (b) run without")
+    assert "CRT (b): 2-8 distinct sentences for 481 test objects" in note and "(c)" not in note
+    assert "BLEU4 6.8, ROUGE-L 36.9, METEOR 15.4, CIDEr-D 19.6" in note
+    assert "missing (notebook 01 writes it)" in blind_note(df, "missing: run notebook 01")
+    assert blind_note(df[df["method"].isin(["aben"]) | (df["condition"] == "c")], CAL) is None   # none is blind
+
+
+def test_tables_mark_the_blind_rows_and_say_it(tmp_path: Path):
+    cal = tmp_path / "cal.json"
+    cal.write_text(json.dumps({"rows": CAL}))
+    df = _df()
+    t2 = table_methods(df, {}, cal, None)
+    names = {r[0].text for r in t2.rows if r[1].text == "ours"}
+    assert {f"SAT {MARK}", f"ORT {MARK}", "ABEN", "CRT"} <= names
+    assert {r[0].text for r in t2.rows if r[1].text == "paper"} == {"SAT", "ABEN", "ORT", "CRT"}
+    assert any(n.startswith(f"{MARK} sees no target: SAT and ORT") and "SAT: 1-2 distinct" in n for n in t2.notes)
+    t3 = table_ablations(df, {}, None, calibration_file=cal)
+    ours = {r[0].text for r in t3.rows if r[4].text == "ours"}
+    assert {f"(a) {MARK}", f"(b) {MARK}", "(c)", "(g)"} <= ours
+    note = next(n for n in t3.notes if n.startswith(MARK))
+    assert "CRT (a), (b) run without the target stream" in note and "CIDEr-D 19.6" in note
+
+
+def test_readme_table_marks_blind_rows_with_the_constant_sentence_beside_them(tmp_path: Path, monkeypatch):
+    monkeypatch.setattr(readme_results, "load_results", lambda results_dir, profile: _df())
+    (tmp_path / "calibration").mkdir()
+    (tmp_path / "calibration" / "p.json").write_text(json.dumps({"rows": CAL}))
+    text = readme_results.methods_summary(tmp_path / "runs", "p")
+    lines = text.splitlines()
+    assert lines[0].endswith("| distinct sentences | seeds |")
+    assert any(ln.startswith(f"| SAT {MARK} |") and "| 1-2 of 481 |" in ln for ln in lines)
+    assert any(ln.startswith("| CRT |") and "| 390-399 of 481 |" in ln for ln in lines)
+    assert "| [calibration] constant sentence | 6.8 | 36.9 | 15.4 | 19.6 |" in text
+    assert f"{MARK} sees no target: SAT and ORT have no target input." in text
+    assert "CRT (a)" not in text                           # the README table shows condition (g) only
+    with pytest.raises(StopIteration):
+        next(ln for ln in lines if ln.startswith("| ABEN ‡"))
+
+
+def test_committed_readme_results_table_is_the_generators():
+    """The README's results table (marks, distinct sentences, the constant row, the note) is methods_summary of
+    the committed runs, never typed."""
+    from crt_core.paths import project_root
+    from crt_core.report.readme_results import readme_block
+
+    root = project_root()
+    summary = readme_results.methods_summary(root / "results" / "runs", "default")
+    if not summary:
+        pytest.skip("no committed default runs")
+    assert summary in readme_block(root / "README.md")
+    assert f"| SAT {MARK} |" in summary and f"| ORT {MARK} |" in summary
