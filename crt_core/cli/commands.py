@@ -26,7 +26,7 @@ from crt_core.decoding.rerank import RerankConfig
 from crt_core.errors import (EXIT_BAD_INPUT, EXIT_BUG, EXIT_ENVIRONMENT, EXIT_INTERRUPTED, EXIT_OK, EnvironmentFailure,
                              UserError, exit_codes_text)
 from crt_core.experiments.augment import augment_dataset
-from crt_core.experiments.calibration import calibrate_dataset
+from crt_core.experiments.calibration import LOO_MEANING, calibrate_dataset
 from crt_core.experiments.export import MODEL_FILE, export_model
 from crt_core.experiments.generate import (CHECKPOINT_HELP, Decoding, GenerateError, generate_for_image,
                                            load_context_boxes, load_generator, parse_box)
@@ -105,7 +105,7 @@ def cmd_data_calibrate(args: argparse.Namespace) -> int:
         print(json.dumps(cal.to_json(), indent=1))
     else:
         print(calibration_table(cal).to_string())
-        print(f"constant sentence (best train CIDEr-D {cal.constant_train_cider:.2f}): {cal.constant!r}")
+        print(f"constant sentence (best train CIDEr-D {cal.constant_train_cider:.2f}): {cal.constant!r}\n{LOO_MEANING}")
     return EXIT_OK
 
 

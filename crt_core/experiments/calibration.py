@@ -42,6 +42,10 @@ from crt_core.training import prepare_run_data
 CONSTANT_CANDIDATES = 150       # most frequent training sentences tried as the constant (+ as many random ones)
 CALIBRATION_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D")
 CIDER_SIGMA = 6.0
+LOO_MEANING = ("human leave-one-out: each test reference scored against its object's other n − 1 references, i.e. "
+               "how far the annotators agree with one another; not a ceiling for the methods, which are scored with "
+               "one sentence per object against all n references (more references raise BLEU-4 and CIDEr-D), and "
+               "one consensus wording can match every annotator better than any single annotator does")
 
 
 # ----------------------------------------------------------------------------------------------- CIDEr-D, fast

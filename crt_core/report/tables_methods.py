@@ -25,6 +25,7 @@ import pandas as pd
 from crt_core.config import ABLATIONS
 from crt_core.evaluation.metrics import METRIC_KEYS
 from crt_core.evaluation.object_scores import predictions_sha256
+from crt_core.experiments.calibration import LOO_MEANING
 from crt_core.experiments.results import aggregate
 from crt_core.experiments.variants import VARIANTS, variant_label
 from crt_core.report.blind_rows import blind_label, blind_note
@@ -62,11 +63,7 @@ UNIT_NOTE = ("Scoring units: object = one generated sentence per test (image, ob
 CALIBRATION_ROWS = ("constant sentence", "nearest-neighbour copy", "human leave-one-out")
 LOO_UNIT = "a reference vs its object's other n − 1 references (not the methods' unit)"
 REFERENCE_VALUES = "reference point"      # the "values" cell of the test-references row (it is not a ceiling)
-LOO_NOTE = ("Human leave-one-out: each test reference scored against its object's other n − 1 references, i.e. how "
-            "far the annotators agree with one another. It is not a ceiling for the methods: they are scored with one "
-            "sentence per object against all n references (more references raise BLEU-4 and CIDEr-D), and one "
-            "consensus wording can match every annotator better than any single annotator does "
-            "(crt_core.experiments.calibration).")
+LOO_NOTE = f"{LOO_MEANING[0].upper()}{LOO_MEANING[1:]} (crt_core.experiments.calibration)."
 REFERENCE_NOTE = ("The 'test references' row (a reference point, not a ceiling): the references' own unique-identification "
                   "share, and the eval listener's target accuracy on the human test instructions. The listener reads the "
                   "canonical colour-and-category descriptions the models write better than the references' several "
