@@ -244,7 +244,7 @@ def test_help():
 
 
 def test_checkpoint_may_be_a_file_an_exported_model_folder_or_a_run_folder(run_dir, tmp_path):
-    from crt_core.experiments.generate import CHECKPOINT_HELP, checkpoint_file
+    from crt_core.experiments.model_folder import CHECKPOINT_HELP, ExportError, checkpoint_file
 
     assert checkpoint_file(run_dir / "best.pt") == run_dir / "best.pt"
     assert checkpoint_file(run_dir) == run_dir / "best.pt"                      # a run folder: its best.pt
@@ -253,17 +253,19 @@ def test_checkpoint_may_be_a_file_an_exported_model_folder_or_a_run_folder(run_d
     (exported / "model.pt").write_bytes(b"x")
     (exported / "best.pt").write_bytes(b"x")
     assert checkpoint_file(exported) == exported / "model.pt"                   # an exported folder first
-    with pytest.raises(GenerateError, match=r"empty: folder has no model.pt or best.pt"):
+    with pytest.raises(ExportError, match=r"empty: folder has no model.pt or best.pt"):
         (tmp_path / "empty").mkdir()
         checkpoint_file(tmp_path / "empty")
-    with pytest.raises(GenerateError, match="checkpoint file not found"):
+    with pytest.raises(ExportError, match="checkpoint file not found"):
         checkpoint_file(tmp_path / "nope.pt")
+    with pytest.raises(GenerateError, match="folder has no model.pt"):                 # crt generate: exit 2
+        load_generator(tmp_path / "empty")
     assert "models/default/" in CHECKPOINT_HELP and "best.pt" in CHECKPOINT_HELP
 
 
 def test_the_shipped_model_folder_is_a_valid_checkpoint():
     """README's first `crt generate` uses --checkpoint models/default/ (committed; best.pt files are not)."""
-    from crt_core.experiments.generate import checkpoint_file
+    from crt_core.experiments.model_folder import checkpoint_file
     from crt_core.paths import project_root
 
     folder = project_root() / "models" / "default"

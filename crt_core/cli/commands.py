@@ -28,8 +28,9 @@ from crt_core.errors import (EXIT_BAD_INPUT, EXIT_BUG, EXIT_ENVIRONMENT, EXIT_IN
 from crt_core.experiments.augment import augment_dataset
 from crt_core.experiments.calibration import LOO_MEANING, calibrate_dataset
 from crt_core.experiments.export import MODEL_FILE, export_model
-from crt_core.experiments.generate import (CHECKPOINT_HELP, Decoding, GenerateError, generate_for_image,
-                                           load_context_boxes, load_generator, parse_box)
+from crt_core.experiments.model_folder import CHECKPOINT_HELP
+from crt_core.experiments.generate import (Decoding, GenerateError, generate_for_image, load_context_boxes,
+                                           load_generator, parse_box)
 from crt_core.experiments.listener_runs import listener_table, load_or_train_listener
 from crt_core.jobs.reproduce import run_notebooks
 from crt_core.jobs.scale import report_markdown, run_dry_run

@@ -42,7 +42,7 @@ from crt_core.data.vocab import Vocabulary
 from crt_core.decoding.rerank import Query, rerank_decode
 from crt_core.decoding.search import beam_search, greedy_decode, sample_decode
 from crt_core.errors import UserError
-from crt_core.experiments.model_folder import ExportError, shipped_vocabulary
+from crt_core.experiments.model_folder import ExportError, checkpoint_file, shipped_vocabulary
 from crt_core.features import features_for_query, load_backbone, load_image
 from crt_core.features.cache import extract_image_features
 from crt_core.features.detector import simulate_detections
@@ -158,33 +158,14 @@ def _vocabulary_for(profile: Profile, ckpt: dict[str, Any], ckpt_path: Path, dat
     return vocab
 
 
-CHECKPOINT_HELP = ("a checkpoint file (a run's best.pt or last.pt, or an exported model's model.pt) or a folder "
-                   "holding one: an exported model folder (crt export-model, e.g. models/default/: its model.pt, "
-                   "no dataset needed) or a run folder (its best.pt)")
-FOLDER_CHECKPOINTS = ("model.pt", "best.pt")     # what a folder given as --checkpoint is searched for, in order
-
-
-def checkpoint_file(checkpoint: str | Path) -> Path:
-    """The checkpoint file ``--checkpoint`` names (:data:`CHECKPOINT_HELP`): the file itself, or in a folder its
-    ``model.pt`` (an exported model folder) else its ``best.pt`` (a run folder). GenerateError naming the path
-    when there is none."""
-    path = Path(checkpoint)
-    if path.is_dir():
-        for name in FOLDER_CHECKPOINTS:
-            if (path / name).is_file():
-                return path / name
-        raise GenerateError(f"{path}: folder has no {' or '.join(FOLDER_CHECKPOINTS)} (an exported model folder "
-                            f"holds model.pt, a trained run folder best.pt)")
-    if not path.is_file():
-        raise GenerateError(f"{path}: checkpoint file not found")
-    return path
-
-
 def load_generator(checkpoint: str | Path, data_dir: str | Path | None = None, device: str = "cpu") -> Generator:
     """Load ``checkpoint`` (:func:`checkpoint_file`: a checkpoint, an exported model folder or a run folder) with
     its vocabulary and backbone; every mismatch raises :class:`GenerateError` naming the file and field."""
 
-    path = checkpoint_file(checkpoint)
+    try:
+        path = checkpoint_file(checkpoint)
+    except ExportError as err:
+        raise GenerateError(str(err)) from None
     try:
         model, profile, ckpt = load_run_model(path, device=device)
     except (CheckpointError, KeyError, TypeError) as err:

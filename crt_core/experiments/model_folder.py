@@ -1,5 +1,5 @@
-"""The files of an exported model folder (:mod:`crt_core.experiments.export`) and the check of its shipped
-vocabulary, which ``crt generate`` uses (kept apart from the export so that generating does not import the exporter).
+"""The files of an exported model folder (:mod:`crt_core.experiments.export`), the check of its shipped
+vocabulary and which checkpoint a ``--checkpoint`` path names, which ``crt generate`` uses (kept apart from the export so that generating does not import the exporter).
 """
 from __future__ import annotations
 
@@ -47,3 +47,25 @@ def shipped_vocabulary(checkpoint: str | Path, vocab_size: int) -> Vocabulary | 
         raise ExportError(f"{manifest_file}: field 'vocab_sha256' does not match {vocab_file} (edited or from "
                           f"another export)")
     return vocab
+
+
+CHECKPOINT_HELP = ("a checkpoint file (a run's best.pt or last.pt, or an exported model's model.pt) or a folder "
+                   "holding one: an exported model folder (crt export-model, e.g. models/default/: its model.pt, "
+                   "no dataset needed) or a run folder (its best.pt)")
+FOLDER_CHECKPOINTS = ("model.pt", "best.pt")     # what a folder given as --checkpoint is searched for, in order
+
+
+def checkpoint_file(checkpoint: str | Path) -> Path:
+    """The checkpoint file ``--checkpoint`` names (:data:`CHECKPOINT_HELP`): the file itself, or in a folder its
+    ``model.pt`` (an exported model folder) else its ``best.pt`` (a run folder). :class:`ExportError` naming the
+    path when there is none (``crt generate`` reports it as bad input, exit 2)."""
+    path = Path(checkpoint)
+    if path.is_dir():
+        for name in FOLDER_CHECKPOINTS:
+            if (path / name).is_file():
+                return path / name
+        raise ExportError(f"{path}: folder has no {' or '.join(FOLDER_CHECKPOINTS)} (an exported model folder "
+                          f"holds model.pt, a trained run folder best.pt)")
+    if not path.is_file():
+        raise ExportError(f"{path}: checkpoint file not found")
+    return path
