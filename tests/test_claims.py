@@ -126,6 +126,51 @@ def test_claims_from_cached_object_scores(runs: Path) -> None:
     assert "Scoring unit: object" in to_markdown(table) and r"\begin{tabular}" in to_latex(table)
 
 
+def test_paper_evidence_column_weighs_the_papers_own_numbers(runs: Path) -> None:
+    """Welch's t on the paper's mean ± std over its 5 runs: (g) − (f) on CIDEr-D (+4.5, stds 12.0 and 6.1, t 0.75)
+    is not separated by the paper itself; CRT − SAT on CIDEr-D (+81.2, stds 12.0 and 0.7) is."""
+    from crt_core.report.claims import CLAIMS_HEADER, NOT_SEPARATED, SEPARATED, not_separated_in_paper, paper_evidence
+
+    _, rows, table = _claims(runs)
+    by = {(r.claim, r.metric): r for r in rows}
+    assert by[("CRT (g) above (f)", "CIDEr-D")].paper_evidence.startswith(f"{NOT_SEPARATED} (t = +0.75, df 5.9")
+    assert by[("CRT above SAT", "CIDEr-D")].paper_evidence.startswith(f"{SEPARATED} (t = +15.")
+    assert by[("CRT (g) above (f)", "BLEU4")].paper_evidence.startswith(f"{NOT_SEPARATED} (t = +0.00")   # a tie
+    assert by[("CRT above ABEN", "MOS")].paper_evidence.startswith(SEPARATED)
+    assert by[("serious target errors outnumber minor ones", "STE − MTE")].paper_evidence == "—"
+    col = CLAIMS_HEADER.index("paper's own evidence (Welch)")
+    assert table.header[col] == CLAIMS_HEADER[col] and any("Welch" in n for n in table.notes)
+    names = not_separated_in_paper(table)
+    assert "CRT (g) above (f) on CIDEr-D" in names and "CRT above SAT on CIDEr-D" not in names
+    # a planted pair the paper does separate reads so; swap its std for a wide one and it no longer does
+    assert paper_evidence((20.0, 1.0), (10.0, 1.0)).startswith(SEPARATED)
+    assert paper_evidence((20.0, 30.0), (10.0, 1.0)).startswith(NOT_SEPARATED)
+
+
+def test_readme_paragraph_marks_claims_the_paper_does_not_separate(runs: Path) -> None:
+    from crt_core.report.claims import NOT_SEPARATED, not_separated_in_paper
+
+    _, rows, table = _claims(runs)
+    paragraph = results_paragraph(table)
+    unseparated = not_separated_in_paper(table)
+    failing = [f"{r.claim} on {r.metric}" for r in rows if r.verdict in ("not shown", "contradicted")]
+    marked = [n for n in failing if n in unseparated]
+    for name in failing:
+        assert (f"{name} (†)" in paragraph) == (name in unseparated)
+    if marked:
+        assert f"(†) {len(marked)} of these the paper's own numbers do not separate" in paragraph
+    assert NOT_SEPARATED not in paragraph or "(†)" in paragraph
+    # planted: one unseparated "not shown" and one separated "contradicted" row
+    from crt_core.report.claims import ClaimRow
+
+    planted = [ClaimRow("X above Y", "g", "CIDEr-D", 4.5, 1.0, -1.0, 3.0, "not shown", "",
+                        f"{NOT_SEPARATED} (t = +0.75)"),
+               ClaimRow("Z above W", "g", "BLEU4", 5.0, -2.0, -3.0, -1.0, "contradicted", "", "separated (t = +9)")]
+    text = results_paragraph(table_claims(planted, {"profile": "p", "commit": "c"}, n_boot=10))
+    assert "Not shown: X above Y on CIDEr-D (†)." in text and "Contradicted: Z above W on BLEU4." in text
+    assert "(†) 1 of these the paper's own numbers do not separate either" in text
+
+
 def test_object_scores_cache_is_used_and_invalidated(runs: Path) -> None:
     run = runs / "fake_crt_g_s0"
     cached = run_object_scores(run, scorer=object())             # the cache is valid: the scorer is not touched
@@ -212,6 +257,18 @@ def test_table2_both_units_calibration_and_identification(tmp_path: Path) -> Non
     assert ref[col["[ours] listener target"]].text == "74.5"
     assert row[("CRT", "ours", "object")][col["[ours] unique id. (look-alikes)"]].text == "30.5 ± 0.7"
     assert row[("CRT", "ours", "object")][col["[ours] listener target"]].text == "missing (no listener.json or stale)"
+    # the human leave-one-out row says its own unit, and neither it nor the references' row is called a ceiling
+    from crt_core.report.tables_methods import LOO_UNIT, REFERENCE_VALUES
+
+    loo = next(r for r in t.rows if r[0].text == "[ours] human leave-one-out")
+    assert loo[2].text == LOO_UNIT and "n − 1" in LOO_UNIT and ref[1].text == REFERENCE_VALUES
+    assert not any(c.text == "ceiling" for r in t.rows for c in r)
+    assert not any("the ceiling" in n or "human ceiling" in n for n in t.notes)
+    assert any("not a ceiling for the methods" in n for n in t.notes)
+    assert any("a method can score above the references" in n for n in t.notes)
+    t3 = table_ablations(_fake_df(True), {}, report)
+    assert next(r for r in t3.rows if r[0].text == "[ours] test references")[4].text == REFERENCE_VALUES
+    assert not any("as the ceiling" in n for n in t3.notes)
     plain = table_methods(_fake_df(False), {}, None, None)
     inst = next(r for r in plain.rows if r[0].text == "CRT" and r[2].text == "instruction")
     assert inst[col["CIDEr-D"]].text.startswith("missing")
@@ -224,7 +281,7 @@ def test_table3_and_per_seed_tables() -> None:
     t3 = table_ablations(df, {}, None)
     col = {h: i for i, h in enumerate(t3.header)}
     assert next(r for r in t3.rows if r[0].text == "(e)" and r[4].text == "paper")[col["CIDEr-D"]].text == "81.8 ± 7.0"
-    assert next(r for r in t3.rows if r[0].text == "(a)" and r[4].text == "ours")[col["CIDEr-D"]].text == "50.0 ± 0.0"
+    assert next(r for r in t3.rows if r[0].text == "(a) ‡" and r[4].text == "ours")[col["CIDEr-D"]].text == "50.0 ± 0.0"
     assert any("Scoring unit: object" in n for n in t3.notes)
     per = per_seed_table(df, {}, "table2_methods_per_seed")
     assert [r[0].text for r in per.rows] == ["SAT", "SAT", "ABEN", "ABEN", "ORT", "ORT", "CRT", "CRT"]
@@ -296,3 +353,13 @@ def test_identification_claims_bootstrap_the_look_alike_hits_over_images(tmp_pat
     assert variant.verdict == "no data" and "crt-best" in variant.detail
     none = identification_claim_rows(tmp_path, df, "not-a-profile", n_boot=200)
     assert all(r.verdict == "no data" and "not-a-profile" in r.detail for r in none)
+
+
+def test_listener_rows_name_the_test_references_without_calling_them_a_ceiling():
+    from crt_core.experiments.augmentation_study import listener_report_table
+
+    acc = {"n": 10, "target_accuracy": 50.0, "dest_accuracy": 90.0, "both_accuracy": 45.0}
+    table = listener_report_table({"train": acc, "valid": acc, "test_references": acc,
+                                   "chance_test": {"target_accuracy": 5.0, "dest_accuracy": 25.0, "both_accuracy": 1.0}})
+    assert "test references (human instructions)" in table.index
+    assert not any("ceiling" in name for name in table.index)

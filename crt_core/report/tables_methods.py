@@ -10,7 +10,8 @@
 - both carry the **unique-identification share for look-alike targets** (``unique_id_share`` of
   :func:`.identification.identification_scores`, with the references' share as a row) and the **listener's
   target accuracy** on the outputs (``RUN/listener.json``, :func:`.listener.listener_table`) with its accuracy
-  on the test references as the ceiling row (``results/listener/<profile>/report.json``);
+  on the test references as a reference row (``results/listener/<profile>/report.json``; not a ceiling: see
+  :data:`REFERENCE_NOTE`);
 - ``table2_methods_per_seed`` and ``table3_ablations_per_seed``: every run's own values.
 """
 from __future__ import annotations
@@ -24,8 +25,10 @@ import pandas as pd
 from crt_core.config import ABLATIONS
 from crt_core.evaluation.metrics import METRIC_KEYS
 from crt_core.evaluation.object_scores import predictions_sha256
+from crt_core.experiments.calibration import LOO_MEANING
 from crt_core.experiments.results import aggregate
 from crt_core.experiments.variants import VARIANTS, variant_label
+from crt_core.report.blind_rows import blind_label, blind_note
 from crt_core.report.paper_numbers import PAPER_TABLE_II, PAPER_TABLE_III
 from crt_core.report.provenance import spice_line
 from crt_core.report.table_format import (CHECK, MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
@@ -58,6 +61,13 @@ UNIT_NOTE = ("Scoring units: object = one generated sentence per test (image, ob
              "against that instruction alone (the literal reading of the paper's '898 samples'). The paper does "
              "not state its unit.")
 CALIBRATION_ROWS = ("constant sentence", "nearest-neighbour copy", "human leave-one-out")
+LOO_UNIT = "a reference vs its object's other n − 1 references (not the methods' unit)"
+REFERENCE_VALUES = "reference point"      # the "values" cell of the test-references row (it is not a ceiling)
+LOO_NOTE = f"{LOO_MEANING[0].upper()}{LOO_MEANING[1:]} (crt_core.experiments.calibration)."
+REFERENCE_NOTE = ("The 'test references' row (a reference point, not a ceiling): the references' own unique-identification "
+                  "share, and the eval listener's target accuracy on the human test instructions. The listener reads the "
+                  "canonical colour-and-category descriptions the models write better than the references' several "
+                  "annotator styles and spatial expressions, so a method can score above the references there.")
 
 
 # ------------------------------------------------------------------------------------------------ helpers
@@ -137,7 +147,7 @@ def load_calibration_rows(calibration_file: Path | None) -> dict[str, dict[str, 
     return json.loads(calibration_file.read_text(encoding="utf-8")).get("rows", {})
 
 
-def listener_ceiling(listener_report: Path | None) -> float | str:
+def listener_reference_accuracy(listener_report: Path | None) -> float | str:
     if listener_report is None or not listener_report.is_file():
         return "missing (no listener report)"
     ref = json.loads(listener_report.read_text(encoding="utf-8")).get("test_references", {})
@@ -156,9 +166,10 @@ def _value_cell(v: float | str) -> Cell:
 
 def reference_row(lead: list[str], n_metrics: int, n_extras: int, df: pd.DataFrame,
                   listener_report: Path | None) -> list[Cell]:
-    """The references' own identification share and the listener's accuracy on them (the ceilings)."""
+    """The references' own identification share and the listener's accuracy on them (reference points, not
+    ceilings: :data:`REFERENCE_NOTE`)."""
     return [*(Cell(t) for t in lead), *(Cell(NOT_GIVEN) for _ in range(n_metrics)),
-            _value_cell(reference_id_share(df)), _value_cell(listener_ceiling(listener_report)),
+            _value_cell(reference_id_share(df)), _value_cell(listener_reference_accuracy(listener_report)),
             *(Cell(NOT_GIVEN) for _ in range(n_extras))]
 
 
@@ -239,10 +250,11 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
                      *(Cell(NOT_GIVEN) for _ in (*ID_COLUMNS, *extras))])
         row = lookup(agg, m, "g")
         groups[UNIT_OBJECT].append(len(rows))
-        rows.append([Cell(name), Cell("ours"), Cell(UNIT_OBJECT), *(metric_cell(row, k, reason) for k in METRIC_KEYS),
+        ours = blind_label(name, m, "g")                # "SAT ‡": sees no target (crt_core.report.blind_rows)
+        rows.append([Cell(ours), Cell("ours"), Cell(UNIT_OBJECT), *(metric_cell(row, k, reason) for k in METRIC_KEYS),
                      *_id_cells(row, reason), *(metric_cell(row, k, reason) for k in extras)])
         groups[UNIT_INSTRUCTION].append(len(rows))
-        rows.append([Cell(name), Cell("ours"), Cell(UNIT_INSTRUCTION),
+        rows.append([Cell(ours), Cell("ours"), Cell(UNIT_INSTRUCTION),
                      *(metric_cell(row, k, reason, missing=f"{MISSING} (no {UNIT_INSTRUCTION}-unit scores)")
                        for k in inst),
                      *(Cell(MISSING if row is None else "see object unit") for _ in ID_COLUMNS),
@@ -261,10 +273,10 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
                      for k in METRIC_KEYS]
         else:
             cells = [Cell("missing (not in the calibration: no feature store)") for _ in METRIC_KEYS]
-        unit = "reference vs its object's other references" if name == "human leave-one-out" else UNIT_OBJECT
+        unit = LOO_UNIT if name == "human leave-one-out" else UNIT_OBJECT
         rows.append([Cell(f"[ours] {name}"), Cell("calibration"), Cell(unit), *cells,
                      *(Cell(NOT_GIVEN) for _ in (*ID_COLUMNS, *extras))])
-    rows.append(reference_row(["[ours] test references", "ceiling", UNIT_OBJECT], len(METRIC_KEYS), len(extras),
+    rows.append(reference_row(["[ours] test references", REFERENCE_VALUES, UNIT_OBJECT], len(METRIC_KEYS), len(extras),
                               df, listener_report))
     notes = [seed_note(agg), UNIT_NOTE,
              "Bold: the best per column within the paper's rows, within ours (object unit) and within ours "
@@ -272,19 +284,21 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
              f"SPICE: {spice_note(prov)}",
              "[ours] rows and columns are not in the paper. Calibration (results/calibration/<profile>.json, "
              "crt_core.experiments.calibration): the best constant training sentence said for every test object, "
-             "the nearest-neighbour copy of a training instruction by target crop feature, and each test reference "
-             "scored against its object's other references (the human ceiling).",
+             "the nearest-neighbour copy of a training instruction by target crop feature, and the human "
+             "leave-one-out row. " + LOO_NOTE,
              "[ours] unique id. (look-alikes): share of outputs for targets with a look-alike that pick the target "
              "out of the scene alone (crt_core.evaluation.identification), ×100; the 'test references' row gives "
              "the references' share on the same targets. [ours] listener target: the eval listener's target "
-             "accuracy on the outputs, ×100; the 'test references' row gives its accuracy on the references, "
-             "the ceiling (crt_core.training.listener, results/listener/<profile>/report.json). " + ID_MISSING_NOTE,
+             "accuracy on the outputs, ×100; the 'test references' row gives its accuracy on the references "
+             "(crt_core.training.listener, results/listener/<profile>/report.json). " + REFERENCE_NOTE + " "
+             + ID_MISSING_NOTE,
              "Calibration 'missing: run notebook 01': results/calibration/<profile>.json is written by "
              "calibration.calibrate_dataset (notebook 01, `crt data calibrate`)."]
     if extras:
         notes.append("[extra] columns: destination accuracy of the rule-based parser (crt_core.evaluation."
                      "destination), target category/colour checks against the synthetic metadata (crt_core."
                      "evaluation.target_check) and the listener's destination accuracy, ×100.")
+    notes += [n for n in (blind_note(df[df["condition"] == "g"] if not df.empty else df, cal),) if n]
     notes += rerank_note(rerank)
     if any(variant_label(m) for m in agg.get("method", ())):
         notes.append("[ours] CRT + ...: named variants of CRT (g), this repository's extensions, not the paper's "
@@ -295,8 +309,10 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
 
 # ------------------------------------------------------------------------------------------------ Table III
 def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Path | None = None,
-                    rerank: pd.DataFrame | None = None) -> Table:
-    """Table III: CRT under (a)-(g), with (X_cont, x_dest, x_targ) marks and the paper's five metrics."""
+                    rerank: pd.DataFrame | None = None, calibration_file: Path | None = None) -> Table:
+    """Table III: CRT under (a)-(g), with (X_cont, x_dest, x_targ) marks and the paper's five metrics; the
+    conditions without x_targ are marked and noted (:mod:`.blind_rows`, beside the constant sentence of
+    ``calibration_file``)."""
     crt = df[df["method"] == "crt"] if not df.empty else df
     extras = extra_present(crt) if not crt.empty else []
     agg = _aggregate(crt, [*METRIC_KEYS, *ID_COLUMNS, *extras])
@@ -310,7 +326,7 @@ def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Pat
                      *(paper_cell(PAPER_TABLE_III[cond][k]) for k in METRIC_KEYS),
                      *(Cell(NOT_GIVEN) for _ in (*ID_COLUMNS, *extras))])
         row = lookup(agg, "crt", cond)
-        rows.append([Cell(f"({cond})"), *(Cell(t) for t in marks), Cell("ours"),
+        rows.append([Cell(blind_label(f"({cond})", "crt", cond)), *(Cell(t) for t in marks), Cell("ours"),
                      *(metric_cell(row, k, reason) for k in METRIC_KEYS), *_id_cells(row, reason),
                      *(metric_cell(row, k, reason) for k in extras)])
     cols = list(range(5, len(header)))
@@ -318,16 +334,17 @@ def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Pat
     marks_g = [CHECK if s in ABLATIONS["g"] else "" for s in ("context", "destination", "target")]
     rows += rerank_rows(rerank, lambda name: [Cell("(g) + listener reranking"), *(Cell(t) for t in marks_g),
                                               Cell("ours")], extras, reason, methods=("crt",))
-    rows.append(reference_row(["[ours] test references", "", "", "", "ceiling"], len(METRIC_KEYS), len(extras),
+    rows.append(reference_row(["[ours] test references", "", "", "", REFERENCE_VALUES], len(METRIC_KEYS), len(extras),
                               crt, listener_report))
     notes = [seed_note(agg), "Scoring unit: object (one generated sentence per test (image, object), scored "
              "against all that object's instructions); the paper does not state its unit.",
              "Bold: the best paper value and, separately, the best of ours, per column.",
              f"SPICE: {spice_note(prov)}",
              "[ours] columns and the 'test references' row: as in Table II (unique identification of look-alike "
-             "targets; the eval listener's target accuracy, with the references' values as the ceiling). "
-             + ID_MISSING_NOTE, *rerank_note(rerank if rerank is None or rerank.empty
-                                             else rerank[rerank["method"] == "crt"])]
+             "targets; the eval listener's target accuracy, with the references' values as a reference point). "
+             + REFERENCE_NOTE + " " + ID_MISSING_NOTE,
+             *(n for n in (blind_note(crt, load_calibration_rows(calibration_file)),) if n),
+             *rerank_note(rerank if rerank is None or rerank.empty else rerank[rerank["method"] == "crt"])]
     return Table("table3_ablations", "Table III: ablation of CRT's input streams (X_cont, x_dest, x_targ; ×100; "
                  "object unit)", header, rows, notes, prov)
 
