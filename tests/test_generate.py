@@ -204,7 +204,7 @@ def bad_checkpoints(run_dir, tmp_path_factory):
     ("not_a_checkpoint", "not a usable checkpoint"),
 ])
 def test_bad_input_exits_2_with_a_clear_message(case, expect, run_dir, smoke_dataset, scene, bad_checkpoints,
-                                                tmp_path):
+                                                tmp_path, capsys):
     ckpt, image = str(run_dir / "best.pt"), str(_image(smoke_dataset, scene))
     b = scene.objects[0].bbox
     target, dest = f"{b.x},{b.y},{b.width},{b.height}", "tl"
@@ -224,10 +224,13 @@ def test_bad_input_exits_2_with_a_clear_message(case, expect, run_dir, smoke_dat
     elif case == "not_a_checkpoint":
         ckpt = str(tmp_path / "x.pt")
         Path(ckpt).write_text("hello")
-    out = _cli(["--checkpoint", ckpt, "--image", image, "--target", target, "--dest", dest])
-    assert out.returncode == 2, out.stderr
-    assert "Traceback" not in out.stderr + out.stdout
-    assert expect in out.stderr
+    # in this process, through the CLI's own error path (crt_core.cli.commands.main); the interpreter's entry point
+    # is run as a real process by tests/test_cli.py::test_console_script_entry_point_runs
+    code = main(["generate", "--checkpoint", ckpt, "--image", image, "--target", target, "--dest", dest])
+    out = capsys.readouterr()
+    assert code == 2, out.err
+    assert "Traceback" not in out.err + out.out
+    assert expect in out.err
 
 
 def test_parse_box_rejects_non_positive_sizes():
