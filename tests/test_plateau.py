@@ -172,3 +172,25 @@ def test_diagnostics_table_warns_on_collapsed_runs(capsys):
     out = capsys.readouterr().out
     assert "WARNING a" in out and "WARNING b" not in out
     assert len(diagnostics_table(pd.DataFrame([{"run_id": "old", "BLEU4": 1.0}]))) == 1   # runs before issue 10
+
+
+def test_collapse_of_a_run_without_target_is_a_note_printed_once_and_rounded(capsys):
+    """SAT, ORT and CRT (a), (b), (d) see no target: their collapse is by design (a NOTE naming why), any other
+    collapse a WARNING. The table prints each once and shows rounded numbers (distinct per image as sentences)."""
+    import pandas as pd
+
+    from crt_core.evaluation.diagnostics import diagnostics_table, target_blind
+
+    assert [target_blind(m, c) for m, c in (("sat", "g"), ("ort", "g"), ("aben", "g"), ("crt", "g"), ("crt", "a"),
+                                            ("crt", "b"), ("crt", "c"), ("crt", "d"), ("crt-best", "g"))] == \
+        [True, True, False, False, True, True, False, True, False]
+    row = {"distinct_sentences": 1, "test_images": 20, "test_objects": 481, "input_independent": True,
+           "distinct_per_object": 100 / 481, "distinct_per_image": 1550.0, "best_epoch": 0.375564}
+    df = pd.DataFrame([{"run_id": "t_sat_g_s0", "method": "sat", "condition": "g", **row},
+                       {"run_id": "t_crt_g_s0", "method": "crt", "condition": "g", **row}])
+    table = diagnostics_table(df)
+    out = capsys.readouterr().out.splitlines()
+    assert out == [line for line in out if line.startswith(("NOTE t_sat_g_s0", "WARNING t_crt_g_s0"))] and len(out) == 2
+    assert "SAT sees the whole image only, no target" in out[0] and "1 distinct sentence for" in out[0]
+    assert table.loc["t_sat_g_s0", "distinct_per_object"] == 0.2 and table.loc["t_sat_g_s0", "best_epoch"] == 0.38
+    assert table.loc["t_sat_g_s0", "distinct_per_image"] == 15.5   # 1550 (×100 in metrics.json)

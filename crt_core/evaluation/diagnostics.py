@@ -3,12 +3,15 @@
 :func:`output_diagnostics` (written into every run's metrics.json by :func:`crt_core.experiments.grid.run_one`):
 
 - ``distinct_sentences``: distinct generated sentences over the test queries (one per (image, object));
-- ``distinct_per_object`` = distinct / objects, ``distinct_per_image`` = distinct / images (×100 both);
+- ``distinct_per_object`` = distinct / objects, ``distinct_per_image`` = distinct / images (×100 both in
+  metrics.json; :func:`diagnostics_table` shows the second as sentences per image);
 - ``mean_length``: mean number of tokens (whitespace split) of the generated sentences;
 - ``spatial_share``: share (×100) of sentences whose *object phrase* holds a spatial expression
   (:func:`has_spatial_expression`);
 - ``input_independent``: True when distinct sentences < 25% of test images (:data:`COLLAPSE_SHARE`): the model
-  says (nearly) the same thing whatever it sees. :func:`collapse_warning` turns it into a visible message.
+  says (nearly) the same thing whatever it sees. :func:`collapse_warning` turns it into a visible message: a
+  NOTE for the runs given no target (:func:`target_blind`: SAT, ORT, CRT (a), (b), (d)), where it is by design, a
+  WARNING for any other run.
 
 The object phrase (the rule): the sentence is lower-cased and split on spaces and punctuation; it ends at the
 first *destination marker*: a placing verb (``put``, ``place``, ``drop``, ``set``, ``move it``), the pronoun
@@ -23,6 +26,8 @@ from __future__ import annotations
 
 import re
 from typing import Any, Mapping
+
+from crt_core.config import ABLATIONS
 
 COLLAPSE_SHARE = 0.25
 SPATIAL_PHRASES = ("next to", "left of", "right of", "beside", "near", "between", "in front of", "behind",
@@ -77,27 +82,64 @@ def output_diagnostics(predictions: Mapping[str, str]) -> dict[str, Any]:
     }
 
 
-def collapse_warning(run_id: str, diag: Mapping[str, Any]) -> str | None:
-    """A visible warning when a run's outputs do not depend on its input, else None."""
+def target_blind(method: str, condition: str | None = "g") -> bool:
+    """True for the runs that are given no target stream, so cannot know which object to name: SAT (the whole
+    image only), ORT (the context regions only) and CRT (or a named CRT variant) under an ablation condition
+    without x_targ, (a), (b) and (d). Their outputs collapse to one or two sentences by design, as in the paper's
+    own low scores for them."""
+    if method in ("sat", "ort"):
+        return True
+    if str(method).split("-", 1)[0] == "crt":
+        return "target" not in ABLATIONS.get(condition or "g", ("target",))
+    return False
+
+
+def blind_reason(method: str, condition: str | None = "g") -> str:
+    """Why a :func:`target_blind` run cannot depend on its target, in words."""
+    if method == "sat":
+        return "SAT sees the whole image only, no target"
+    if method == "ort":
+        return "ORT sees the context regions only, no target"
+    return f"CRT condition ({condition}) has no target stream x_targ"
+
+
+def collapse_warning(run_id: str, diag: Mapping[str, Any], method: str | None = None,
+                     condition: str | None = None) -> str | None:
+    """A visible message when a run's outputs do not depend on its input, else None. With the run's ``method``
+    and ``condition``, a :func:`target_blind` run gets a NOTE saying the collapse is by design; any other
+    collapsed run a WARNING."""
     if not diag.get("input_independent"):
         return None
-    return (f"WARNING {run_id}: {diag['distinct_sentences']} distinct sentences for {diag['test_images']} test "
-            f"images ({diag['test_objects']} objects): its outputs do not depend on its input "
+    n = diag["distinct_sentences"]
+    what = (f"{run_id}: {n} distinct sentence{'s' * (n != 1)} for {diag['test_images']} test images "
+            f"({diag['test_objects']} objects): its outputs do not depend on its input "
             f"(< {COLLAPSE_SHARE:.0%} of test images)")
+    if method is not None and target_blind(method, condition):
+        return f"NOTE {what}; expected by design: {blind_reason(method, condition)}"
+    return f"WARNING {what}"
 
 
 DIAGNOSTIC_COLUMNS = ("distinct_sentences", "distinct_per_object", "distinct_per_image", "mean_length",
                       "dest_accuracy", "spatial_share", "best_epoch", "best_step", "stop_reason", "validations")
+ROUNDING = {"distinct_per_object": 1, "distinct_per_image": 1, "mean_length": 1, "dest_accuracy": 1,
+            "spatial_share": 1, "best_epoch": 2}
 
 
 def diagnostics_table(df: Any) -> Any:
-    """The diagnostics columns of :func:`crt_core.experiments.results.load_results` rows, one row per run, and the
-    collapse warnings printed (what notebooks 03 and 04 show)."""
+    """The diagnostics columns of :func:`crt_core.experiments.results.load_results` rows, one row per run, rounded
+    for reading (:data:`ROUNDING`; ``distinct_per_image`` is shown as distinct sentences per test image, not ×100),
+    and the collapse messages printed once per collapsed run (what notebooks 03 and 04 show; training prints
+    none when it runs from a notebook)."""
     cols = ["run_id"] + [c for c in DIAGNOSTIC_COLUMNS if c in df.columns]
-    table = df[cols].set_index("run_id")
+    table = df[cols].set_index("run_id").copy()
+    if "distinct_per_image" in table.columns:
+        table["distinct_per_image"] = table["distinct_per_image"].astype(float) / 100.0
+    for col, digits in ROUNDING.items():
+        if col in table.columns:
+            table[col] = table[col].astype(float).round(digits)
     if "input_independent" in df.columns:
         for _, row in df.iterrows():
-            message = collapse_warning(row["run_id"], row)
+            message = collapse_warning(row["run_id"], row, row.get("method"), row.get("condition"))
             if message:
                 print(message)
     return table

@@ -247,8 +247,9 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     for key in ("same_kind_auc_valid", "plan_threshold_valid"):     # a variant's held-out checks, when it has them
         if summary.get(key) is not None:
             metrics[key] = summary[key]
-    warning = collapse_warning(spec.run_id(profile.name), metrics)
-    if warning:
+    # a command (progress on) says so as the run ends; a notebook shows it once, with its diagnostics table
+    warning = collapse_warning(spec.run_id(profile.name), metrics, spec.method, spec.condition)
+    if warning and progress:
         print(warning, flush=True)
     _write_json(run_dir / stage_timing.RUN_STAGE_FILE,
                 stage_timing.stages_since(stages_before, time.perf_counter() - t0, run_id=spec.run_id(profile.name),
