@@ -6,7 +6,7 @@ import json
 import re
 
 import nbformat
-from nbformat.v4 import new_code_cell, new_notebook
+from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
 from crt_core.cli import main
 from crt_core.config import get_profile
@@ -96,7 +96,8 @@ def _fake_notebooks(root, n):
     (root / "notebooks").mkdir()
     (root / "pyproject.toml").write_text('[project]\nname = "crt-core"\n')
     for k in range(1, n + 1):
-        nb = new_notebook(cells=[new_code_cell("x = 1")])
+        note = new_markdown_cell(f"{reproduce.SOURCE_NOTE} The executed copy is elsewhere.")
+        nb = new_notebook(cells=[note, new_code_cell("x = 1")])
         nbformat.write(nb, root / "notebooks" / f"0{k}_step.ipynb")
 
 

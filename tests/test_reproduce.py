@@ -1,16 +1,22 @@
 import json
 
 import nbformat
-from nbformat.v4 import new_code_cell, new_notebook
+from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
 from crt_core.jobs import reproduce
+
+
+def _note(name):
+    """The first cell every source carries (tests/test_notebook_sources.py checks the real ones)."""
+    return new_markdown_cell(f"# {name}\n\n{reproduce.SOURCE_NOTE} The executed copy of the main job is "
+                             f"[`results/notebooks/{name}`](../results/notebooks/{name}).\n\nMore text.")
 
 
 def _nb(path, *sources, tag_params=True):
     cells = [new_code_cell(s) for s in sources]
     if tag_params:
         cells[0].metadata["tags"] = ["parameters"]
-    nb = new_notebook(cells=cells)
+    nb = new_notebook(cells=[_note(path.name)] + cells)
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
     nbformat.write(nb, path)
 
@@ -36,22 +42,39 @@ def test_runs_in_order_injects_profile_and_stops_at_failing_cell(tmp_path, monke
     assert "crt reproduce: 1 of 3 done (last: 01_first.ipynb; running: 02_broken.ipynb)" in err
 
 
-def test_executed_notebooks_keep_repo_relative_papermill_paths(tmp_path):
-    """papermill writes absolute input/output paths into the notebook metadata; the main job rewrites them."""
-    import nbformat
+def test_executed_copies_say_what_they_are_and_link_their_source(tmp_path):
+    """papermill writes absolute input/output paths into the notebook metadata, and the copy starts with the
+    source's note ("This is the source ..."): the main job rewrites both, and the new link resolves from where the
+    copy lies. A source without the note is refused, naming the file."""
+    import os
+
+    import pytest
 
     from crt_core.paths import project_root
-    from crt_core.jobs.reproduce import _relative_papermill_paths
 
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["papermill"] = {"input_path": str(project_root() / "notebooks" / "01_data_split.ipynb"),
-                                "output_path": str(project_root() / "results" / "notebooks" / "01_data_split.ipynb")}
-    path = tmp_path / "nb.ipynb"
-    nbformat.write(nb, path)
-    _relative_papermill_paths(path)
-    meta = nbformat.read(path, as_version=4).metadata["papermill"]
-    assert meta == {"input_path": "notebooks/01_data_split.ipynb",
-                    "output_path": "results/notebooks/01_data_split.ipynb"}
+    source = project_root() / "notebooks" / "01_data_split.ipynb"
+    target = tmp_path / "results" / "notebooks" / "01_data_split.ipynb"
+    target.parent.mkdir(parents=True)
+    nb = new_notebook(cells=[_note(source.name), new_code_cell("x = 1")])
+    nb.metadata["papermill"] = {"input_path": str(source),
+                                "output_path": str(project_root() / "results" / "notebooks" / source.name)}
+    nbformat.write(nb, target)
+    reproduce.mark_executed_copy(target, source, "default", "abc1234")
+    copy = nbformat.read(target, as_version=4)
+    assert copy.metadata["papermill"] == {"input_path": "notebooks/01_data_split.ipynb",
+                                          "output_path": "results/notebooks/01_data_split.ipynb"}
+    first = copy.cells[0].source
+    assert reproduce.SOURCE_NOTE not in first and "kept without outputs" in first
+    assert "This is an executed copy" in first and "profile default, commit abc1234" in first
+    assert first.startswith("# 01_data_split.ipynb") and first.endswith("More text.")    # the rest is kept
+    link = first.split("](", 1)[1].split(")", 1)[0]
+    assert (target.parent / link).resolve() == source.resolve() and not os.path.isabs(link)
+    assert copy.cells[1].source == "x = 1"
+
+    bare = tmp_path / "bare.ipynb"
+    nbformat.write(new_notebook(cells=[new_code_cell("x = 1")]), bare)
+    with pytest.raises(ValueError, match="bare.ipynb: cell 0"):
+        reproduce.mark_executed_copy(bare, source, "default", "abc1234")
 
 
 def test_the_whole_job_writes_its_stage_profile_and_table(tmp_path, monkeypatch):

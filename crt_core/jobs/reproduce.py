@@ -73,16 +73,36 @@ def _headless_kernels():
     return _kernel_environment("CRT_HEADLESS", "1")
 
 
-def _relative_papermill_paths(path: Path) -> None:
-    """papermill records the input and output paths in the notebook's metadata; keep them repo-relative (no
-    machine's absolute path in an executed notebook that gets committed)."""
+SOURCE_NOTE = "> This is the source, kept without outputs."   # how each source's first cell begins its note
 
-    nb = nbformat.read(path, as_version=4)
+
+def executed_copy_note(source: Path, target: Path, profile: str, commit: str) -> str:
+    """The first cell's note of an executed copy: what it is and a link to its source that works from where the
+    copy lies (relative to ``target``'s folder)."""
+    link = Path(os.path.relpath(source, target.parent)).as_posix()
+    return (f"> This is an executed copy, written by the main job (`crt reproduce`, profile {profile}, commit "
+            f"{commit}). Its source, kept without outputs, is [`{display_path(source)}`]({link}).")
+
+
+def mark_executed_copy(target: Path, source: Path, profile: str, commit: str) -> None:
+    """Rewrite an executed copy for committing: its first cell says it is an executed copy and links its source
+    (the source's own note, :data:`SOURCE_NOTE`, links the copy instead), and papermill's recorded input and
+    output paths are repo-relative (no machine's absolute path in a committed notebook). ValueError naming the
+    file when the first cell has no source note to replace."""
+    nb = nbformat.read(target, as_version=4)
     meta = nb.metadata.get("papermill", {})
     for key in ("input_path", "output_path"):
         if meta.get(key):
             meta[key] = display_path(meta[key])
-    nbformat.write(nb, path)
+    first = nb.cells[0] if nb.cells else None
+    lines = first.source.splitlines() if first is not None else []
+    hits = [i for i, line in enumerate(lines) if line.startswith(SOURCE_NOTE)]
+    if first is None or first.cell_type != "markdown" or len(hits) != 1:
+        raise ValueError(f"{target}: cell 0 must be a markdown cell with one line starting {SOURCE_NOTE!r} (the "
+                         f"source {display_path(source)} lacks it)")
+    lines[hits[0]] = executed_copy_note(source, target, profile, commit)
+    first.source = "\n".join(lines)
+    nbformat.write(nb, target)
 
 
 def execute_notebook(nb: Path, target: Path, profile: str, kernel: str, stage_dir: Path | None = None) -> None:
@@ -162,7 +182,7 @@ def _execute_in_order(notebooks: list[Path], out: Path, profile: str, kernel: st
             print(f"[{k}/{len(notebooks)}] {nb.name} FAILED in {_failing_cell(target)}\n"
                   f"  partial notebook kept at {target}\n  {err.ename}: {err.evalue}", file=sys.stderr)
             return 1
-        _relative_papermill_paths(target)
+        mark_executed_copy(target, nb, profile, git_commit())
         print(f"[{k}/{len(notebooks)}] {nb.name} done in {time.perf_counter() - t0:.1f} s -> {target}", flush=True)
         eta.finished(nb.name, running=names[k:k + 1])
     print(f"all {len(notebooks)} notebooks done in {time.perf_counter() - t_all:.1f} s")
