@@ -71,7 +71,7 @@ def test_success_needs_the_right_destination_and_a_score_at_the_threshold():
 def test_without_any_destination_error_the_failure_slot_says_so():
     picks = pick_examples([v("1.png#0", 50.0), v("2.png#0", 20.0), v("3.png#0", 3.0)], success_min=10.0)
     assert picks[-1].key == "3.png#0" and picks[-1].is_success is None
-    assert "no destination error" in picks[-1].label
+    assert "no destination error" in picks[-1].label and picks[-1].kind != "failure"   # not called a failure
 
 
 def test_pick_rule_rejects_nan_and_empty():

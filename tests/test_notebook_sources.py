@@ -1,8 +1,12 @@
 """notebooks/ holds sources without outputs, each linking its executed copy, all taking the same parameters;
-papermill's ``-p data_root`` is honoured (two notebooks run on a copy of the smoke data)."""
+papermill's ``-p data_root`` is honoured (two notebooks run on a copy of the smoke data). Every cell has an id,
+every module a notebook names exists, no notebook or README line types a result or a paper value, and every
+number and comparison of a generated sentence (takeaways, README blocks) comes from the record it summarises
+(crt_core.report.sentence_check), with a planted wrong number caught."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -104,3 +108,339 @@ def test_functions_that_read_the_data_get_the_profile_with_its_parameters(path):
     code = "".join("".join(c["source"]) for c in _cells(path) if c["cell_type"] == "code")
     bare = re.findall(r"\b(make_error_sheet|make_mos_sheet|prepare_run_data|run_grid)\(profile\b", code)
     assert not bare, f"{path.name}: {sorted(set(bare))} get the profile name instead of the Profile"
+
+
+# ---- issue 28: every cell has an id, every module named exists, no typed value, every sentence from its record --
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_every_cell_has_its_own_id_and_the_source_note(path):
+    """nbformat warns on a cell without an id (it will become an error); the main job rewrites the first cell's
+    source note into an executed copy's note (crt_core.jobs.reproduce.mark_executed_copy), so it must be there."""
+    import warnings
+
+    import nbformat
+
+    from crt_core.jobs.reproduce import SOURCE_NOTE
+
+    ids = [c.get("id") for c in _cells(path)]
+    assert all(ids) and len(set(ids)) == len(ids), f"{path.name}: cells without an id or with a repeated one: {ids}"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        nbformat.validate(nbformat.read(path, as_version=4))
+    first = "".join(_cells(path)[0]["source"]).splitlines()
+    assert sum(line.startswith(SOURCE_NOTE) for line in first) == 1, f"{path.name}: cell 0 lacks {SOURCE_NOTE!r}"
+
+
+MODULE_PATH = re.compile(r"\bcrt_core/[\w/]+\.py\b")
+DOTTED = re.compile(r"\bcrt_core(?:\.\w+)+")
+
+
+def _named_objects(text: str) -> list[str]:
+    return MODULE_PATH.findall(text) + DOTTED.findall(text)
+
+
+def _exists(name: str) -> bool:
+    """A file path under the repository, or a dotted module (and attributes of it) that imports."""
+    import importlib
+
+    if name.endswith(".py") and "/" in name:
+        return (REPO / name).is_file()
+    parts = name.split(".")
+    for k in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:k]))
+        except ImportError:
+            continue
+        for attr in parts[k:]:
+            if not hasattr(obj, attr):
+                return False
+            obj = getattr(obj, attr)
+        return True
+    return False
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_every_module_a_notebook_names_exists(path):
+    """A module path or dotted name in a notebook's prose or code (``crt_core/report/attention_viz.py``,
+    ``crt_core.report.primers.model_anatomy``) must exist, so a reader who follows it finds the code."""
+    text = "\n".join("".join(c["source"]) for c in _cells(path))
+    missing = sorted({n for n in _named_objects(text) if not _exists(n)})
+    assert not missing, f"{path.name} names modules that do not exist: {missing}"
+
+
+def test_the_module_check_catches_a_moved_module():
+    assert _named_objects("see `crt_core/attention_viz.py` and crt_core.report.primers.model_anatomy") == \
+        ["crt_core/attention_viz.py", "crt_core.report.primers.model_anatomy"]
+    assert not _exists("crt_core/attention_viz.py") and _exists("crt_core/report/attention_viz.py")
+    assert _exists("crt_core.report.primers.model_anatomy") and not _exists("crt_core.report.primers.no_such_thing")
+    assert not _exists("crt_core.attention_viz")
+
+
+def _paper_values() -> set[str]:
+    """How the paper's numbers would look when typed: Tables II-III as "mean" (from 10 up, so that a λ of 8.0 is
+    not mistaken for one) and "mean ± std", the MOS, its p-value, the error counts and the parameter count."""
+    from crt_core.report import paper_numbers as pn
+
+    values = {pn.PAPER_TABLE_I["trainable parameters (CRT)"], f"{pn.PAPER_MOS_P:.1e}",
+              f"{pn.PAPER_ERROR_TOTALS['errors']} errors"}
+    for table in (pn.PAPER_TABLE_II, pn.PAPER_TABLE_III):
+        for row in table.values():
+            for mean, std in row.values():
+                values.add(f"{mean:.1f} ± {std:.1f}")
+                if mean >= 10:
+                    values.add(f"{mean:.1f}")
+    names = {"reference": "reference", "aben": "ABEN", "crt": "CRT"}
+    values |= {f"{names[k]} {m}" for k, (m, _) in pn.PAPER_MOS.items()} | {f"{m} ± {s}" for m, s in pn.PAPER_MOS.values()}
+    values |= {f"{k} {n}" for k, n in pn.PAPER_ERRORS.items()}
+    return values
+
+
+def _result_values() -> set[str]:
+    """The committed default runs' headline results as they would be typed (one decimal, from 10 up): per run and
+    per method and condition's mean."""
+    from crt_core.experiments.results import aggregate, load_results
+
+    df = load_results(REPO / "results" / "runs", "default")
+    cols = tuple(c for c in ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "dest_accuracy", "unique_id_share")
+                 if c in df.columns)
+    if not len(df):
+        return set()
+    agg = aggregate(df, cols, by=("method", "condition"))
+    values = [x for c in cols for x in df[c].dropna()] + [x for c in cols for x in agg[f"{c} mean"].dropna()]
+    return {f"{x:.1f}" for x in values if x >= 10}
+
+
+def _hand_written_lines() -> dict[str, list[str]]:
+    """Every notebook source line, and the README's lines outside its generated blocks (<!-- x:begin --> ...)."""
+    out = {p.name: [line for c in _cells(p) for line in "".join(c["source"]).splitlines()] for p in NOTEBOOKS}
+    readme = re.sub(r"<!-- (\w+):begin -->.*?<!-- \1:end -->", "", (REPO / "README.md").read_text(encoding="utf-8"),
+                    flags=re.S)
+    out["README.md"] = readme.splitlines()
+    return out
+
+
+def test_no_notebook_or_readme_line_types_a_result_or_a_paper_value():
+    """Results are printed by code from the records and paper values come from crt_core.report.paper_numbers;
+    a hand-written line with one of them goes stale the moment a rerun or a correction changes it."""
+    from crt_core.report.sentence_check import typed_values
+
+    paper, results = _paper_values(), _result_values()
+    found = [f"{name}:{k}: {'paper' if v in paper else 'result'} value {v!r} in {line.strip()[:100]!r}"
+             for name, lines in _hand_written_lines().items() for k, v, line in typed_values(lines, paper | results)]
+    assert not found, "\n".join(found)
+    planted = ["The paper's CRT reaches CIDEr-D 96.6 on the test split.", "The paper found 43 errors."]
+    assert [v for _, v, _ in typed_values(planted, paper)] == ["96.6", "43 errors"]
+    assert typed_values(["a λ grid of 0.5, 1.0 and 8.0", "196.61 and 96.65 are other numbers"], paper) == []
+
+
+# ---- generated sentences: every number from the record, every comparison true -----------------------------------
+
+def _runs_frame():
+    import pandas as pd
+
+    rows = []
+    for method, base, distinct in (("crt", 90.0, 390), ("ort", 25.0, 1), ("sat", 19.0, 2), ("aben", 87.0, 300)):
+        for seed in (0, 1):
+            rows.append({"run_id": f"t_{method}_g_s{seed}", "method": method, "condition": "g", "seed": seed,
+                         "CIDEr-D": base + 1.3 * seed, "BLEU4": base / 3 + seed, "dest_accuracy": 100.0 if method == "crt"
+                         else 22.0 + seed, "distinct_sentences": distinct + seed, "test_images": 20, "test_objects": 481,
+                         "best_epoch": 0.375 + seed, "input_independent": distinct < 5})
+    return pd.DataFrame(rows)
+
+
+def _ablation_frame():
+    import pandas as pd
+
+    from crt_core.config import ABLATIONS
+
+    scores = {"a": 16.1, "b": 26.5, "c": 88.9, "d": 29.9, "e": 93.6, "f": 97.1, "g": 93.7}
+    return pd.DataFrame([{"run_id": f"t_crt_{c}_s{s}", "method": "crt", "condition": c, "seed": s,
+                          "CIDEr-D": v + 0.4 * s, "dest_accuracy": 100.0 if "destination" in ABLATIONS[c] else 18.0 + s,
+                          "distinct_sentences": 1 + s if "target" not in ABLATIONS[c] else 380 + s, "test_images": 20,
+                          "test_objects": 481, "best_epoch": 0.25 * (s + 1)} for c, v in scores.items() for s in (0, 1)])
+
+
+def _rerank_frame(cis):
+    import pandas as pd
+
+    return pd.DataFrame([{"run_id": f"t_{m}_g_s{s}", "gain_ci95": ci, "plain_unique_id": 2.06 + s,
+                          "unique_id_share": 4.12 + s, "plain_dest_accuracy": 21.4 + s if m == "aben" else 100.0,
+                          "dest_accuracy": 96.9 - s if m == "aben" else 100.0, "plain_BLEU4": 25.2 - s,
+                          "BLEU4": 34.2 - s, "CIDEr-D": 95.6 + s, "slowdown": 3.1 - 0.2 * s,
+                          "sentences_per_s": 6.5 + s, "plain_sentences_per_s": 20.5 + s}
+                         for m in ("crt", "aben") for s, ci in enumerate(cis)])
+
+
+def _rendered():
+    """(name, sentences, records, derived) for each generated text checked below."""
+    import numpy as np
+    import pandas as pd
+
+    from crt_core.config import ABLATIONS
+    from crt_core.experiments.results import aggregate
+    from crt_core.report import takeaways as tk
+    from crt_core.report.attention_viz import LOWEST, Pick
+    from crt_core.report.notebook_time import measured_time
+    from crt_core.report.paper_numbers import PAPER_TABLE_II
+
+    out = []
+    runs = _runs_frame()
+    agg = aggregate(runs, ("CIDEr-D", "dest_accuracy"), by=("method",))
+    out.append(("methods", tk.methods_takeaways(agg, "CIDEr-D", paper=PAPER_TABLE_II, runs=runs).sentences,
+                [agg, runs, PAPER_TABLE_II["crt"]["CIDEr-D"]], []))
+    abl = _ablation_frame()
+    agg4 = aggregate(abl, ("CIDEr-D", "dest_accuracy"), by=("condition",))
+    with_d = [v for c, v in zip(agg4["condition"], agg4["dest_accuracy mean"]) if "destination" in ABLATIONS[c]]
+    without = [v for c, v in zip(agg4["condition"], agg4["dest_accuracy mean"]) if "destination" not in ABLATIONS[c]]
+    out.append(("ablations", tk.ablation_takeaways(agg4, ABLATIONS, "CIDEr-D", runs=abl).sentences, [agg4, abl],
+                [np.mean(with_d), np.mean(without)]))
+    out.append(("exercise", [tk.change_answer(93.7, 97.1, "down"), tk.change_answer(93.7, 90.0, "down")],
+                [93.7, 97.1, 90.0], [97.1 - 93.7, 90.0 - 93.7]))
+    summary = _rerank_frame([[0.0, 6.0], [-1.0, 3.1]])
+    means = [summary[summary["run_id"].str.contains(f"_{m}_")].select_dtypes("number").mean()   # seed means
+             for m in ("crt", "aben")]
+    out.append(("rerank", tk.rerank_takeaways(summary).sentences, [summary, means], [len(summary) // 2]))
+    out.append(("features", tk.features_takeaways(0.52, 0.358, True, 1280, 29, 0.0, first_hit=True).sentences,
+                [0.52, 0.358, 1280, 29, 0.0], [0.52 / 0.358]))
+    shares = pd.DataFrame({"target": [0.04, 0.73, 0.0, 0.03], "destination": [0.22, 0.01, 0.25, 0.2],
+                           "context": [0.74, 0.26, 0.75, 0.77]},
+                          index=pd.Index(["move", "tape", "left", "box"], name="token"))
+    picks = [Pick("1.png#0", "success (no look-alike)", True, "", 500.0, "bl", "bl"),
+             Pick("2.png#1", LOWEST, None, "", 2.7, "tr", "tr")]
+    out.append(("attention", tk.attention_takeaways(shares, picks, "move the tape to the left box").sentences,
+                [shares, shares.mean(), shares.iloc[[2, 3]].mean(), len(picks), 1], []))
+    counts = pd.DataFrame([{"category": c, "count": n, "labelled by": "automatic"}
+                           for c, n in (("STE", 39), ("MTE", 14), ("DE", 0), ("SE", 0), ("O", 4))])
+    sheet = ["move the red can to the top left box", "put the cup in the bottom right box"]
+    out.append(("errors", tk.error_takeaways(counts, 100, generated=sheet).sentences, [counts, 100, len(sheet)], []))
+    timing = REPO / "results" / "notebooks" / "timing.json"
+    record = json.loads(timing.read_text())
+    seconds = record["notebooks"]["01_data_split.ipynb"]["seconds"]
+    out.append(("measured time", [measured_time("01_data_split.ipynb", timing)], [record],
+                [seconds // 60, seconds % 60]))        # "8 min 56 s"
+    return out
+
+
+def test_every_number_and_comparison_in_a_generated_sentence_comes_from_its_record():
+    from crt_core.report.sentence_check import unsupported_numbers, wrong_comparisons
+
+    for name, sentences, records, derived in _rendered():
+        for s in sentences:
+            assert unsupported_numbers(s, *records, derived=derived) == [], f"{name}: {s!r}"
+            assert wrong_comparisons(s) == [], f"{name}: {s!r}"
+
+
+def test_the_sentence_check_catches_a_planted_wrong_number_or_comparison():
+    """Render from a record, then alter one number, or the direction of one comparison: the check must fail."""
+    from crt_core.report.sentence_check import numbers_in, unsupported_numbers, wrong_comparisons
+
+    caught = 0
+    for name, sentences, records, derived in _rendered():
+        for s in sentences:
+            for token in numbers_in(s):
+                if token in ("0", "1", "95%", "25%", "33.3%"):
+                    continue
+                body = token.rstrip("%").replace(",", "")
+                wrong = f"{float(body) + 317.3:.{len(body.split('.')[1]) if '.' in body else 0}f}" + "%" * token.endswith("%")
+                planted = s.replace(token, wrong, 1)
+                assert unsupported_numbers(planted, *records, derived=derived), f"{name}: {planted!r} not caught"
+                caught += 1
+                break
+            for right, wrong in (("is above", "is below"), ("is below", "is above"), ("raises", "lowers")):
+                if right in s:
+                    assert wrong_comparisons(s.replace(right, wrong, 1)), f"{name}: flipped {right!r} not caught"
+                    caught += 1
+    assert caught >= 10
+    assert wrong_comparisons("CRT's CIDEr-D 93.7 is above (f)'s 97.1.") and \
+        wrong_comparisons("reranking raises BLEU-4 from 34.5 to 34.1")
+
+
+def test_reranking_is_called_better_only_when_every_seeds_interval_says_so():
+    from crt_core.report.takeaways import rerank_takeaways
+
+    unclear = rerank_takeaways(_rerank_frame([[0.0, 6.0], [0.0, 3.1]])).sentences[0]
+    assert "not shown to differ from plain" in unclear and "excludes 0 in 0 of 2" in unclear
+    better = rerank_takeaways(_rerank_frame([[0.5, 6.0], [0.2, 3.1]])).sentences[0]
+    assert "is above plain" in better and "excludes 0 in 2 of 2" in better
+    aben = rerank_takeaways(_rerank_frame([[0.0, 6.0], [0.0, 3.1]])).sentences[1]
+    assert "raises destination accuracy from 21.9% to 96.4%" in aben and "raises BLEU-4 from 24.7 to 33.7" in aben
+
+
+def test_the_ablation_takeaway_says_when_the_full_model_is_not_best():
+    from crt_core.config import ABLATIONS
+    from crt_core.experiments.results import aggregate
+    from crt_core.report.takeaways import ablation_takeaways
+
+    abl = _ablation_frame()
+    text = " ".join(ablation_takeaways(aggregate(abl, ("CIDEr-D", "dest_accuracy"), by=("condition",)),
+                                       ABLATIONS, runs=abl).sentences)
+    assert "does not hold" in text and "(f) 97.3 is above (g) 93.9" in text
+    assert "(a) writes 1 and 2 distinct sentences" in text and "no target stream" in text
+    abl.loc[abl["condition"] == "g", "CIDEr-D"] = 120.0
+    text = " ".join(ablation_takeaways(aggregate(abl, ("CIDEr-D", "dest_accuracy"), by=("condition",)),
+                                       ABLATIONS, runs=abl).sentences)
+    assert "does not hold" not in text and "level with or above every other condition" in text
+
+
+def test_the_exercise_answer_is_true_whatever_the_numbers():
+    from crt_core.report.takeaways import change_answer
+
+    assert change_answer(93.7, 97.1, "down").endswith("does not match this run")
+    assert change_answer(93.7, 97.1, "up").endswith("'up' matches this run")
+    assert "no change" in change_answer(93.7, 93.72, "up")
+    with pytest.raises(ValueError):
+        change_answer(1.0, 2.0, "sideways")
+
+
+def test_speed_and_measured_time_are_said_from_measurements(tmp_path):
+    from crt_core.report.notebook_time import measured_time, speedup_words
+
+    assert speedup_words(0.52, 0.358) == "1.5× faster" and speedup_words(120.0, 0.36) == "333× faster"
+    assert speedup_words(0.36, 0.35).startswith("about as fast") and speedup_words(0.3, 0.6).startswith("slower")
+    record = tmp_path / "timing.json"
+    assert "no measured time" in measured_time("01_x.ipynb", record)
+    record.write_text(json.dumps({"profile": "default", "commit": "abc", "runs_finished_before_start": 0,
+                                  "machine": {"cpu": "CPU", "logical_cores": 2},
+                                  "notebooks": {"01_x.ipynb": {"seconds": 535.5}}}))
+    line = measured_time("01_x.ipynb", record)
+    assert "8 min 56 s (536 s)" in line and "profile default, commit abc" in line and "2 logical cores" in line
+    assert "no entry for 02_y.ipynb" in measured_time("02_y.ipynb", record)
+    record.write_text(json.dumps({"notebooks": {"01_x.ipynb": {"seconds": "soon"}}}))
+    with pytest.raises(ValueError, match="notebooks.01_x.ipynb.seconds"):
+        measured_time("01_x.ipynb", record)
+
+
+def test_readme_blocks_state_only_their_records_numbers():
+    """The README's generated blocks: the methods table (from the committed default runs), the timing paragraph
+    (from timing.json) and the claims paragraph (from the claims table's verdicts), each checked against the
+    record it was rendered from, and a planted wrong number caught."""
+    from crt_core.experiments.results import aggregate, load_results
+    from crt_core.jobs.job_timing import timing_paragraph
+    from crt_core.report.readme_results import methods_summary, results_paragraph
+    from crt_core.report.sentence_check import unsupported_numbers
+    from crt_core.report.table_format import Cell, Table
+
+    runs = REPO / "results" / "runs"
+    df = load_results(runs, "default")
+    if len(df):
+        df = df[df["condition"] == "g"]
+        metrics = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "dest_accuracy", "unique_id_share")
+        agg = aggregate(df, tuple(m for m in metrics if m in df.columns), by=("method",))
+        text = methods_summary(runs, "default")
+        extra = [df["unique_id_reference_share"].mean()] if "unique_id_reference_share" in df else []
+        assert unsupported_numbers(text, agg, derived=extra) == [], text
+        assert unsupported_numbers(text.replace(text.split("| CRT | ")[1].split(" ")[0], "12.3", 1), agg, derived=extra)
+    record = json.loads((REPO / "results" / "notebooks" / "timing.json").read_text())
+    text = timing_paragraph(record)
+    derived = [record["total_seconds"] / 60, (record["total_seconds"] - record["budget_seconds"]) / 60,
+               record["budget_seconds"] / 60, 2.13, *range(1, 9)]   # torch "2.13.0"; the notebooks 01-08
+    assert unsupported_numbers(text, record, derived=derived) == [], text
+    assert unsupported_numbers(text.replace("2,633 s", "2,733 s"), record, derived=derived)
+    verdicts = ["holds", "holds", "holds", "contradicted", "not shown"]
+    claims = Table(key="claims", title="claims", header=["verdict", "claim", "metric"],
+                   rows=[[Cell(v), Cell(f"CRT above ABEN (claim {k})"), Cell("CIDEr-D")] for k, v in enumerate(verdicts)],
+                   provenance={"profile": "default", "commit": "abc"})
+    counts = [verdicts.count(v) for v in set(verdicts)] + [len(verdicts), *range(len(verdicts))]
+    text = results_paragraph(claims)
+    assert unsupported_numbers(text, counts) == [], text
+    assert unsupported_numbers(text.replace("**3 hold**", "**7 hold**"), counts)

@@ -219,6 +219,11 @@ def load_rerank_results(results_dir: str | Path, profile: str | None = None) -> 
         row["plain_unique_id"] = metrics["unique_identification_gain"].get("plain_share")
         row["unique_id_gain"] = metrics["unique_identification_gain"].get("diff")
         row["gain_ci95"] = metrics["unique_identification_gain"].get("ci95")
+        plain = metrics.get("plain") if isinstance(metrics.get("plain"), dict) else {}
+        row["plain_BLEU4"] = plain.get("BLEU4")
+        plain_metrics = metrics_file.parent.parent / "metrics.json"     # the run's own plain beam search
+        row["plain_dest_accuracy"] = (read_json(plain_metrics).get("dest_accuracy") if plain_metrics.is_file()
+                                      else None)
         row.update(unit_columns(metrics))
         rows.append(row)
     return pd.DataFrame(rows)
@@ -226,11 +231,13 @@ def load_rerank_results(results_dir: str | Path, profile: str | None = None) -> 
 
 def rerank_summary(df: pd.DataFrame) -> pd.DataFrame:
     """The notebook's view: per reranked run, K, λ, the plain → reranked unique-identification share with the
-    gain's 95% interval, BLEU-4 / CIDEr-D, the evaluation listener's target accuracy and both decodings' speed."""
+    gain's 95% interval, the destination accuracy and BLEU-4 of plain beam search (the run's own metrics.json)
+    beside the reranked ones, CIDEr-D, the evaluation listener's target accuracy and both decodings' speed."""
     if df.empty:
         return df
     cols = ["run_id", "K", "lambda", "plain_unique_id", "unique_id_share", "unique_id_gain", "gain_ci95",
-            "BLEU4", "CIDEr-D", "listener_target_accuracy", "plain_sentences_per_s", "sentences_per_s", "slowdown"]
+            "plain_dest_accuracy", "dest_accuracy", "plain_BLEU4", "BLEU4", "CIDEr-D", "listener_target_accuracy",
+            "plain_sentences_per_s", "sentences_per_s", "slowdown"]
     return df[[c for c in cols if c in df.columns]].reset_index(drop=True)
 
 

@@ -8,6 +8,7 @@ Tables and claims
     :mod:`.claims`          each of the paper's orderings with a paired image-bootstrap interval and a verdict
     :mod:`.readme_results`  the README's results paragraph, generated from the claims table
     :mod:`.takeaways`       the notebooks' generated sentences
+    :mod:`.notebook_time`   a notebook's measured time in the last main job (its "How long" line)
     :mod:`.provenance`      the provenance footer of every table
 Figures and teaching
     :mod:`.viz`, :mod:`.figures`, :mod:`.attention_viz`, :mod:`.explorer`, :mod:`.primers`, :mod:`.explain`

@@ -101,13 +101,16 @@ class SampleVerdict:
         return self.key.rsplit("#", 1)[0]
 
 
+LOWEST = "lowest CIDEr-D (no destination error)"   # the third slot's kind when no sample is a failure by the rule
+
+
 @dataclass
 class Pick:
     """One scene of the qualitative figure."""
 
     key: str
     kind: str                 # "success (no look-alike)" | "success (look-alike)" | "look-alike, not identified"
-    #                           | "best available" | "failure"
+    #                           | "best available" | "failure" | LOWEST (no sample has a destination error)
     is_success: bool | None   # True/False for what the rule found; None for a "best available" fill-in
     label: str                # the caption shown above the panel
     cider: float
@@ -200,7 +203,8 @@ def pick_examples(items: Sequence[SampleVerdict], success_min: float | None = No
     if failure is not None:
         label = (f"failure: {describe(failure)}" if failure_found
                  else f"lowest CIDEr-D (no destination error found): {describe(failure)}")
-        picks.append(Pick(failure.key, "failure", False if failure_found else None, label, failure.cider,
+        picks.append(Pick(failure.key, "failure" if failure_found else LOWEST, False if failure_found else None,
+                          label, failure.cider,
                           failure.dest_gold, failure.dest_parsed))
     return picks
 

@@ -41,3 +41,17 @@ PAPER_MOS: dict[str, tuple[float, float]] = {"reference": (3.8, 1.2), "aben": (1
 PAPER_MOS_P = 8.8e-35
 PAPER_ERRORS: dict[str, int] = {"STE": 22, "MTE": 12, "DE": 0, "SE": 7, "O": 2}
 PAPER_ERROR_TOTALS = {"errors": 43, "samples with errors": 42, "samples": 100}
+
+
+def paper_errors_sentence() -> str:
+    """The paper's error analysis in one sentence, from :data:`PAPER_ERRORS` and :data:`PAPER_ERROR_TOTALS`."""
+    t = PAPER_ERROR_TOTALS
+    return (f"The paper found {t['errors']} errors in {t['samples with errors']} of {t['samples']} samples: "
+            + ", ".join(f"{k} {v}" for k, v in PAPER_ERRORS.items()) + ".")
+
+
+def paper_mos_sentence() -> str:
+    """The paper's MOS in one sentence, from :data:`PAPER_MOS` and :data:`PAPER_MOS_P`."""
+    names = {"reference": "reference", "aben": "ABEN", "crt": "CRT"}
+    return ("The paper reports MOS " + ", ".join(f"{names[k]} {m} ± {s}" for k, (m, s) in PAPER_MOS.items())
+            + f" and p = {PAPER_MOS_P:.1e} for CRT vs ABEN.")

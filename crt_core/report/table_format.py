@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -85,7 +86,7 @@ def short_spice_reason(reason: str) -> str:
         return "CoreNLP jars missing"
     if "java" in text and "path" in text:
         return "no Java"
-    return reason[:40]
+    return textwrap.shorten(reason, width=40, placeholder=" …")     # at a word boundary
 
 
 # ------------------------------------------------------------------------------------------------ rendering
@@ -153,3 +154,14 @@ def to_latex(table: Table) -> str:
                                                            for k, v in provenance_lines(table.provenance)))
     lines.append(r"\end{table}")
     return "\n".join(lines) + "\n"
+
+
+def readable_series(values: Any, keys: Sequence[str], digits: int = 3) -> Any:
+    """A pandas Series of ``values[key]`` for ``keys`` as a notebook shows it: whole numbers stay whole (no
+    "40.000000" when one value of the column is a float), other floats are rounded to ``digits``."""
+    def shown(v: Any) -> Any:
+        if isinstance(v, float) and v.is_integer():
+            return int(v)
+        return round(v, digits) if isinstance(v, float) else v
+
+    return pd.Series({k: shown(values[k]) for k in keys}, dtype=object)

@@ -9,7 +9,7 @@
 - ``table3_ablations``: CRT under (a)-(g), the paper's five metrics per condition beside ours (object unit);
 - both carry the **unique-identification share for look-alike targets** (``unique_id_share`` of
   :func:`.identification.identification_scores`, with the references' share as a row) and the **listener's
-  target accuracy** on the outputs (``RUN/listener.json``, :func:`.listener.listener_table`) with its accuracy
+  target accuracy** on the outputs (``RUN/listener.json``, :func:`crt_core.experiments.listener_runs.listener_table`) with its accuracy
   on the test references as the ceiling row (``results/listener/<profile>/report.json``);
 - ``table2_methods_per_seed`` and ``table3_ablations_per_seed``: every run's own values.
 """
@@ -48,8 +48,8 @@ ID_MISSING = {"unique_id_share": "missing (run predates the check)",
               "listener_target_accuracy": "missing (no listener.json or stale)"}
 ID_MISSING_NOTE = ("missing (run predates the check): metrics.json has no unique_id_share (written by "
                    "experiments.run_one since the identification check; re-evaluate the run). missing (no "
-                   "listener.json or stale): the run was not scored by the eval listener (listener.listener_table, "
-                   "notebook 06), no listener is trained for this profile, or its predictions changed since.")
+                   "listener.json or stale): the run was not scored by the eval listener "
+                   "(crt_core.experiments.listener_runs.listener_table, notebook 07), no listener is trained for this profile, or its predictions changed since.")
 INSTRUCTION = "@instruction"
 UNIT_OBJECT = "object"
 UNIT_INSTRUCTION = "instruction"

@@ -15,8 +15,14 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from typing import Any
 
+from crt_core.evaluation.destination import BIN_NOUNS, DEST_PREPS, HORIZONTAL, VERTICAL, WEAK_PREPS
+from crt_core.evaluation.diagnostics import blind_reason, has_spatial_expression, target_blind
 from crt_core.evaluation.error_categories import CATEGORIES
+from crt_core.report.attention_viz import LOWEST
+from crt_core.report.paper_numbers import PAPER_ERROR_TOTALS
+from crt_core.report.notebook_time import speedup_words
 from crt_core.report.provenance import collect_provenance, git_commit
+from crt_core.report.table_format import short_spice_reason
 
 ALPHA = 0.05   # the significance level the paired tests are read at
 
@@ -80,24 +86,79 @@ def data_takeaways(counts: Mapping[str, Mapping[str, Any]], shared_images: int, 
 
 # ---- 02 ---------------------------------------------------------------------------------------------------
 def features_takeaways(first_s: float, second_s: float, cache_hit: bool, feat_dim: int, n_regions: int,
-                       worked_example_error: float) -> Takeaways:
-    """Notebook 02: the cache, the feature size and the worked Λ example."""
-    speed = (f"{first_s / second_s:.0f}× faster" if second_s > 0 and first_s > second_s else "not faster")
+                       worked_example_error: float, first_hit: bool | None = None) -> Takeaways:
+    """Notebook 02: the cache, the feature size and the worked Λ example. ``first_hit``: whether the first call
+    already found the cache (it was built by an earlier run), so that neither time is a build time."""
+    times = f"{first_s:.2f} s, then {second_s:.2f} s"
+    if first_hit:
+        cache = (f"Both feature calls read the cache, which an earlier run had built ({times}); the second was "
+                 f"{speedup_words(first_s, second_s)}, and neither time includes computing features.")
+    elif first_hit is False:
+        cache = (f"The first feature call computed the features and the second {'hit' if cache_hit else 'missed'} "
+                 f"the cache ({times}): {speedup_words(first_s, second_s)}.")
+    else:
+        cache = (f"The second feature call {'hit' if cache_hit else 'missed'} the cache and was "
+                 f"{speedup_words(first_s, second_s)} ({times}).")
     return Takeaways([
         f"Each region is a {feat_dim}-d feature; the example sample has {n_regions} real regions in the CRB order "
         f"[targ, dest, cont…].",
-        f"The second feature call {'hit' if cache_hit else 'missed'} the cache and was {speed} "
-        f"({first_s:.2f} s, then {second_s:.3f} s).",
+        cache,
         f"Λ computed term by term and by `geometry.displacement` differ by at most {worked_example_error:.1e}.",
-    ])
+    ], numbers={"first_s": first_s, "second_s": second_s, "feat_dim": feat_dim, "n_regions": n_regions,
+                "worked_example_error": worked_example_error})
 
 
 # ---- 03 ---------------------------------------------------------------------------------------------------
-def methods_takeaways(agg: Any, metric: str = "CIDEr-D", paper: Mapping[str, float] | None = None) -> Takeaways:
-    """Notebook 03: which method is best on ``metric``, CRT against the others, and destination accuracy."""
+def _distinct_counts(runs: Any, key_col: str, key: str) -> list[int]:
+    rows = runs[runs[key_col] == key] if runs is not None and key_col in runs else []
+    if not len(rows) or "distinct_sentences" not in rows:
+        return []
+    return [int(v) for v in rows.sort_values("seed")["distinct_sentences"] if v is not None and v == v]
+
+
+def _blind_sentences(runs: Any, key_col: str, keys: Sequence[str], method_of: Any, condition_of: Any,
+                     name_of: Any) -> tuple[list[str], dict[str, list[int]]]:
+    """For every target-blind key (:func:`crt_core.evaluation.diagnostics.target_blind`) with runs: one sentence
+    with its distinct-sentence counts per seed, that this is by design, and where its checkpoint was chosen;
+    also {key: counts} for the comparisons."""
+    out, counts = [], {}
+    for key in keys:
+        if not target_blind(method_of(key), condition_of(key)):
+            continue
+        n = _distinct_counts(runs, key_col, key)
+        if not n:
+            continue
+        counts[key] = n
+        rows = runs[runs[key_col] == key].sort_values("seed")
+        images = int(rows["test_images"].iloc[0]) if "test_images" in rows else None
+        epochs = ([float(e) for e in rows["best_epoch"] if e is not None and e == e] if "best_epoch" in rows else [])
+        how = ("collapses to one or two sentences" if max(n) <= 2 else "writes only a few distinct sentences")
+        when = (f"; its checkpoint was chosen at epoch {_list_words([f'{e:.2f}' for e in epochs])}, which is "
+                "acceptable for an output that cannot depend on the target" if epochs else "")
+        out.append(f"{name_of(key)} writes {_list_words(n)} distinct sentences"
+                   + (f" for the {images} test images" if images else "") + f" (seed{'s' * (len(n) != 1)} in "
+                   f"order): {blind_reason(method_of(key), condition_of(key))}, so it {how} by design, with the "
+                   f"same inputs as in the paper{when}.")
+    return out, counts
+
+
+def _list_words(values: Sequence[Any]) -> str:
+    vals = [str(v) for v in values]
+    return vals[0] if len(vals) == 1 else ", ".join(vals[:-1]) + " and " + vals[-1]
+
+
+def methods_takeaways(agg: Any, metric: str = "CIDEr-D",
+                      paper: Mapping[str, Mapping[str, tuple[float, float]]] | None = None,
+                      runs: Any = None) -> Takeaways:
+    """Notebook 03: which method is best on ``metric``, CRT against the others, and destination accuracy.
+    ``paper``: the paper's Table II (:data:`crt_core.report.paper_numbers.PAPER_TABLE_II`, method → metric →
+    (mean, std)); ``runs``: the per-run rows (``load_results``), whose distinct-sentence counts say which methods
+    collapsed because they are given no target (SAT, ORT)."""
     methods = list(agg["method"])
     scores = {m: _mean(agg, "method", m, metric) for m in methods}
     finite = {m: v for m, v in scores.items() if math.isfinite(v)}
+    blind, collapsed = _blind_sentences(runs, "method", methods, lambda m: m, lambda m: "g", str.upper)
+    note = (lambda m: f" (it writes {_list_words(collapsed[m])} distinct sentences)" if m in collapsed else "")
     out = []
     if finite:
         best = max(finite, key=finite.get)
@@ -107,22 +168,28 @@ def methods_takeaways(agg: Any, metric: str = "CIDEr-D", paper: Mapping[str, flo
     if "crt" in finite:
         for other in (m for m in methods if m != "crt" and m in finite):
             out.append(f"CRT's {metric} {_num(finite['crt'])} {_compare(finite['crt'], finite[other])} "
-                       f"{other.upper()}'s {_num(finite[other])}.")
+                       f"{other.upper()}'s {_num(finite[other])}{note(other)}.")
+    out += blind
     dest = {m: _mean(agg, "method", m, "dest_accuracy") for m in methods}
     if math.isfinite(dest.get("crt", float("nan"))):
-        blind = [f"{m.upper()} {_num(v)}" for m, v in dest.items() if m != "crt" and math.isfinite(v)]
+        blind_dest = [f"{m.upper()} {_num(v)}" for m, v in dest.items() if m != "crt" and math.isfinite(v)]
         out.append(f"CRT names the requested bin in {_num(dest['crt'])}% of its sentences"
-                   + (f"; the methods that are not given the destination: {', '.join(blind)}." if blind else "."))
-    if paper and "crt" in finite and "crt" in paper:
-        out.append(f"The paper's CRT {metric} is {_num(paper['crt'])}; ours is {_num(finite['crt'])} on this "
+                   + (f"; the methods that are not given the destination: {', '.join(blind_dest)}."
+                      if blind_dest else "."))
+    paper_value = (paper or {}).get("crt", {}).get(metric)
+    if paper_value is not None and "crt" in finite:
+        out.append(f"The paper's CRT {metric} is {_num(paper_value[0])}; ours is {_num(finite['crt'])} on this "
                    f"profile's data, which is not the paper's data unless the profile reads real PFN-PIC.")
     return Takeaways(out or ["No finished run had a finite score, so nothing can be compared."],
-                     numbers={"scores": scores, "dest_accuracy": dest})
+                     numbers={"scores": scores, "dest_accuracy": dest, "distinct": collapsed})
 
 
 # ---- 04 ---------------------------------------------------------------------------------------------------
-def ablation_takeaways(agg: Any, streams: Mapping[str, Sequence[str]], metric: str = "CIDEr-D") -> Takeaways:
-    """Notebook 04: the best condition, and destination accuracy with and without x_dest against chance.
+def ablation_takeaways(agg: Any, streams: Mapping[str, Sequence[str]], metric: str = "CIDEr-D",
+                       runs: Any = None) -> Takeaways:
+    """Notebook 04: the best condition, whether the full model (g) is best and every stream helps (the paper's
+    finding) on this run, destination accuracy with and without x_dest against chance, and which conditions
+    collapsed because they have no target stream (``runs``: the per-run rows).
 
     Chance for the destination is 1/3 when a sentence names one of the three bins other than the target's
     source bin, and 1/4 over all four bins; both are stated.
@@ -135,6 +202,17 @@ def ablation_takeaways(agg: Any, streams: Mapping[str, Sequence[str]], metric: s
         best = max(finite, key=finite.get)
         out.append(f"On {metric}, the best condition is ({best}) with {_num(finite[best])}"
                    + (f"; the full model (g) has {_num(finite['g'])}." if "g" in finite and best != "g" else "."))
+        if "g" in finite:
+            above = [c for c, v in finite.items() if c != "g" and round(v, 1) > round(finite["g"], 1)]
+            if above:
+                out.append("So on this run the paper's finding (every stream helps and the full model is best) does "
+                           f"not hold on {metric}: " + ", ".join(f"({c}) {_num(finite[c])}" for c in above)
+                           + f" {'is' if len(above) == 1 else 'are'} above (g) {_num(finite['g'])}.")
+            else:
+                out.append(f"The full model (g) is level with or above every other condition on {metric}, as in "
+                           "the paper's finding that every stream helps.")
+    blind, collapsed = _blind_sentences(runs, "condition", conds, lambda c: "crt", lambda c: c, lambda c: f"({c})")
+    out += blind
     dest = {c: _mean(agg, "condition", c, "dest_accuracy") for c in conds}
     with_d = [v for c, v in dest.items() if "destination" in streams.get(c, ()) and math.isfinite(v)]
     without = [v for c, v in dest.items() if "destination" not in streams.get(c, ()) and math.isfinite(v)]
@@ -142,40 +220,102 @@ def ablation_takeaways(agg: Any, streams: Mapping[str, Sequence[str]], metric: s
         mw, mo = sum(with_d) / len(with_d), sum(without) / len(without)
         rel = "above" if mo > 100 / 3 + 1 else ("below" if mo < 25 - 1 else "between")
         out.append(f"Conditions with x_dest name the requested bin in {_num(mw)}% of sentences on average, those "
-                   f"without it in {_num(mo)}%; without x_dest that is {rel} chance "
+                   f"without it in {_num(mo)}%, which is {rel} chance "
                    + ("(25% over four bins, 33.3% over the three bins other than the source)." if rel != "between"
                       else "levels (between 25% over four bins and 33.3% over three)."))
-    return Takeaways(out or ["No finished ablation run had a finite score."], numbers={"scores": scores,
-                                                                                      "dest_accuracy": dest})
+    return Takeaways(out or ["No finished ablation run had a finite score."],
+                     numbers={"scores": scores, "dest_accuracy": dest, "distinct": collapsed})
+
+
+def change_answer(before: float, after: float, prediction: str, what: str = "CIDEr-D") -> str:
+    """The exercise's answer, true whatever the numbers: the change from ``before`` to ``after`` and whether the
+    reader's ``prediction`` ("up" or "down") matches its sign (a change under 0.05 is "no change")."""
+    if prediction not in ("up", "down"):
+        raise ValueError(f"prediction must be 'up' or 'down', got {prediction!r}")
+    change = after - before
+    went = "up" if change >= 0.05 else ("down" if change <= -0.05 else "no change")
+    verdict = ("matches" if went == prediction else "does not match")
+    return (f"{what} {before:.1f} → {after:.1f} ({change:+.1f}: {went}); your prediction '{prediction}' "
+            f"{verdict} this run")
 
 
 # ---- 05 ---------------------------------------------------------------------------------------------------
+BIN_WORDS = set(VERTICAL) | set(HORIZONTAL) | BIN_NOUNS
+
+
+def bin_tokens(tokens: Sequence[str]) -> list[int]:
+    """Positions of the words that name the bin: the bin words (``top``, ``left``, ``box`` ...) after the last
+    goal or location preposition (``to``, ``into``, ``in`` ...); none when the sentence names no bin."""
+    toks = [str(t).lower() for t in tokens]
+    start = max((i for i, t in enumerate(toks) if t in DEST_PREPS | WEAK_PREPS), default=-1)
+    return [i for i in range(start + 1, len(toks)) if toks[i] in BIN_WORDS]
+
+
 def attention_takeaways(shares: Any, picks: Sequence[Any], sentence: str) -> Takeaways:
-    """Notebook 05: where the last decoder layer looked while writing one sentence, and the picked examples."""
+    """Notebook 05: where the last decoder layer looked while writing one sentence (overall, on the word most on
+    the target, and while naming the bin), and what the picked examples are by the stated rule."""
     mean = shares.mean()
     top = mean.idxmax()
-    successes = sum(bool(p.is_success) for p in picks)
-    return Takeaways([
-        f"Writing \"{sentence}\", the last decoder layer put on average {mean['target']:.0%} of its attention on "
-        f"the target, {mean['destination']:.0%} on the destination and {mean['context']:.0%} on the context "
-        f"(most on the {top}).",
-        f"{successes} of the {len(picks)} picked examples are successes by the stated rule "
-        f"(right bin and at least the median per-sample CIDEr-D).",
-    ], numbers={"shares": mean.to_dict(), "successes": successes})
+    successes = sum(p.is_success is True for p in picks)
+    failures = sum(p.is_success is False and p.kind == "failure" for p in picks)
+    out = [f"Writing \"{sentence}\", the last decoder layer put on average {mean['target']:.0%} of its attention on "
+           f"the target, {mean['destination']:.0%} on the destination and {mean['context']:.0%} on the context "
+           f"(most on the {top})."]
+    tokens = list(shares.index)
+    most = shares["target"].idxmax() if len(shares) else None
+    if most is not None:
+        out.append(f"The word written with the most attention on the target is '{most}' "
+                   f"({float(shares['target'].max()):.0%}).")
+    where = bin_tokens(tokens)
+    numbers: dict[str, Any] = {"shares": mean.to_dict(), "successes": successes}
+    if where:
+        b = shares.iloc[where].mean()
+        role = b.idxmax()
+        words = ", ".join(f"'{tokens[i]}'" for i in where)
+        verdict = ("so it looked at the destination while naming the bin" if role == "destination" else
+                   f"so while naming the bin it looked most at the {role}, not at the destination")
+        out.append(f"While naming the bin ({words}) it put on average {b['destination']:.0%} on the destination, "
+                   f"{b['context']:.0%} on the context and {b['target']:.0%} on the target: {verdict}.")
+        numbers["bin_shares"] = b.to_dict()
+    else:
+        out.append("The sentence names no bin, so there is no bin word to read the attention of.")
+    tail = ""
+    if any(p.kind == LOWEST for p in picks):
+        tail = (" No sample names a wrong or missing destination, so the third panel is the lowest-CIDEr-D sample, "
+                "not a failure by the rule.")
+    elif failures:
+        tail = " The third panel is a failure by the rule (its parsed destination is wrong or missing)."
+    out.append(f"{successes} of the {len(picks)} picked examples are successes by the stated rule "
+               f"(right bin and at least the median per-sample CIDEr-D).{tail}")
+    return Takeaways(out, numbers=numbers)
 
 
 # ---- error analysis ---------------------------------------------------------------------------------------
-def error_takeaways(counts: Any, n_sampled: int) -> Takeaways:
-    """The error-analysis notebook: automatic counts per category, and what still needs a person."""
+def error_takeaways(counts: Any, n_sampled: int, generated: Sequence[str] | None = None) -> Takeaways:
+    """The error-analysis notebook: automatic counts per category, what still needs a person, and, given the
+    sampled ``generated`` sentences, how many hold a spatial expression at all (SE can only count those)."""
     rows = {r["category"]: r for _, r in counts.iterrows()}
     done = [f"{c} {int(r['count'])}" for c, r in rows.items() if c in CATEGORIES and r["count"] is not None
             and str(r["count"]) != "<NA>"]
     open_ = [c for c, r in rows.items() if c in CATEGORIES and r["labelled by"] == "not annotated"]
     out = [f"Of {n_sampled} sampled CRT outputs, the labelled categories count " + (", ".join(done) or "nothing")
            + "."]
+    if generated is not None:
+        spatial = sum(has_spatial_expression(str(g)) for g in generated)
+        se = rows.get("SE")
+        se_count = se["count"] if se is not None else None
+        known = se_count is not None and str(se_count) != "<NA>"
+        if spatial == 0:
+            out.append(f"None of the {len(generated)} sampled sentences holds a spatial referring expression, so no "
+                       "spatial expression can be false"
+                       + (f" and SE is {int(se_count)} for that reason, not because CRT's spatial expressions are "
+                          f"right." if known else "."))
+        else:
+            out.append(f"{spatial} of the {len(generated)} sampled sentences hold a spatial referring expression"
+                       + (f"; SE counts {int(se_count)} of them as false in the scene." if known else "."))
     if open_:
         out.append(f"{', '.join(open_)} {'is' if len(open_) == 1 else 'are'} not annotated yet: a person must label "
-                   f"{'it' if len(open_) == 1 else 'them'}, so the total is not comparable with the paper's 43 yet.")
+                   f"{'it' if len(open_) == 1 else 'them'}, so the total is not comparable with the paper's {PAPER_ERROR_TOTALS['errors']} yet.")
     return Takeaways(out)
 
 
@@ -204,9 +344,22 @@ def augmentation_takeaways(effect: Mapping[str, Any], alpha: float = ALPHA) -> T
     return Takeaways(out, numbers={k: v for k, v in effect.items() if isinstance(v, float)})
 
 
+def _interval_words(cis: Sequence[Any]) -> tuple[str, int, int]:
+    """("above" | "below" | "not different from", seeds whose interval is above 0, seeds below 0)."""
+    up = sum(float(lo) > 0 for lo, _ in cis)
+    down = sum(float(hi) < 0 for _, hi in cis)
+    n = len(cis)
+    if up == n:
+        return "above", up, down
+    if down == n:
+        return "below", up, down
+    return "not shown to differ from", up, down
+
+
 def rerank_takeaways(summary: Any) -> Takeaways:
-    """The reranking section: per method, the plain → reranked unique-identification share with the gain's
-    interval, what it cost on BLEU-4 / CIDEr-D and in speed; one sentence per method, from the numbers."""
+    """The reranking section: per method, the plain → reranked unique-identification share with what its
+    per-seed 95% intervals allow one to say (above or below plain only when every seed's interval excludes 0 on
+    that side), the destination accuracy and BLEU-4 before and after, and the cost in speed; from the numbers."""
     out = []
     if summary is None or len(summary) == 0:
         return Takeaways(["No run was reranked, so nothing can be said about reranking."])
@@ -214,14 +367,29 @@ def rerank_takeaways(summary: Any) -> Takeaways:
         sub = summary[summary["run_id"].str.contains(f"_{prefix}_g_s")]
         if sub.empty:
             continue
-        holds = sum(float(lo) > 0 for lo, _ in sub["gain_ci95"])
-        out.append(f"{name}, {len(sub)} seed(s): the reranked output {_compare(sub['unique_id_share'].mean(), sub['plain_unique_id'].mean())} "
-                   f"plain beam search on unique identification of look-alike targets "
-                   f"({_num(sub['plain_unique_id'].mean())} → {_num(sub['unique_id_share'].mean())}%; the gain's 95% "
-                   f"image-bootstrap interval excludes 0 in {holds} of {len(sub)} seed(s)), at BLEU-4 "
-                   f"{_num(sub['BLEU4'].mean())} and CIDEr-D {_num(sub['CIDEr-D'].mean())}, decoding "
-                   f"{_num(sub['slowdown'].mean())}× slower ({_num(sub['sentences_per_s'].mean(), 0)} against "
-                   f"{_num(sub['plain_sentences_per_s'].mean(), 0)} sentences/s).")
+        word, up, down = _interval_words(list(sub["gain_ci95"]))
+        n = len(sub)
+        side = (f"the gain's 95% image-bootstrap interval excludes 0 in {up + down} of {n} seed(s)"
+                + (f" ({up} above, {down} below)" if up and down else ""))
+        parts = [f"{name}, {n} seed(s): on unique identification of look-alike targets the reranked output is "
+                 f"{word} plain beam search ({_num(sub['plain_unique_id'].mean())} → "
+                 f"{_num(sub['unique_id_share'].mean())}%; {side})"]
+        changes = []
+        for plain_col, col, what, unit in (("plain_dest_accuracy", "dest_accuracy", "destination accuracy", "%"),
+                                           ("plain_BLEU4", "BLEU4", "BLEU-4", "")):
+            if plain_col in sub and col in sub and sub[plain_col].notna().all():
+                a, b = float(sub[plain_col].mean()), float(sub[col].mean())
+                verb = "raises" if b - a >= 0.05 else ("lowers" if b - a <= -0.05 else "leaves")
+                changes.append(f"{verb} {what} {'at' if verb == 'leaves' else 'from'} {_num(a)}{unit}"
+                               + ("" if verb == "leaves" else f" to {_num(b)}{unit}"))
+        if changes:
+            parts.append("reranking " + " and ".join(changes))
+        else:
+            parts.append(f"at BLEU-4 {_num(sub['BLEU4'].mean())}")
+        parts.append(f"CIDEr-D {_num(sub['CIDEr-D'].mean())} reranked, decoding {_num(sub['slowdown'].mean())}× "
+                     f"slower ({_num(sub['sentences_per_s'].mean(), 0)} against "
+                     f"{_num(sub['plain_sentences_per_s'].mean(), 0)} sentences/s)")
+        out.append("; ".join(parts) + ".")
     return Takeaways(out or ["No CRT or ABEN run was reranked."])
 
 
@@ -254,6 +422,9 @@ def provenance_footer(profile: Any, results_dir: Any = None) -> str:
              f"seeds {list(profile.seeds)}", f"device {profile.train.device}"]
     if results_dir is not None:
         prov = collect_provenance(profile.name, results_dir)
-        parts += [f"backbone {prov['backbone']}", f"SPICE {str(prov['SPICE']).split(' (')[0]}"]
+        spice = prov["SPICE"]
+        parts += [f"backbone {prov['backbone']}",
+                  "SPICE available" if spice.get("available now")
+                  else f"SPICE n/a ({short_spice_reason(str(spice.get('reason now')))})"]
     parts += [f"commit {git_commit()}", datetime.now(timezone.utc).strftime("%Y-%m-%d")]
     return "provenance: " + " | ".join(parts)
