@@ -444,3 +444,23 @@ def test_readme_blocks_state_only_their_records_numbers():
     text = results_paragraph(claims)
     assert unsupported_numbers(text, counts) == [], text
     assert unsupported_numbers(text.replace("**3 hold**", "**7 hold**"), counts)
+
+
+def test_table_notes_state_only_their_records_numbers():
+    """A generated table note (the reranking rows' note of Tables II and III) against the committed default
+    records it summarises, and a planted wrong number caught."""
+    from crt_core.experiments.rerank_runs import load_rerank_results
+    from crt_core.report.sentence_check import unsupported_numbers
+    from crt_core.report.tables_methods import rerank_note
+
+    rerank = load_rerank_results(REPO / "results" / "runs", "default")
+    if rerank.empty:
+        pytest.skip("no committed reranked runs")
+    means = [rerank[rerank["method"] == m].select_dtypes("number").mean() for m in set(rerank["method"])]
+    counts = [len(rerank[rerank["method"] == m]) for m in set(rerank["method"])]
+    structural = ("0", "1", "95%", "25%", "33.3%")
+    # "seed 1" / "seed 0" name the two listeners' seeds (crt_core.experiments.rerank_runs), not results
+    for note in rerank_note(rerank):
+        assert unsupported_numbers(note, rerank, means, counts, structural=structural) == [], note
+        planted = re.sub(r"\d+ sentences/s reranked", "4321 sentences/s reranked", note, count=1)
+        assert planted != note and unsupported_numbers(planted, rerank, means, counts, structural=structural)
