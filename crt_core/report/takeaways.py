@@ -135,9 +135,10 @@ def _blind_sentences(runs: Any, key_col: str, keys: Sequence[str], method_of: An
         how = ("collapses to one or two sentences" if max(n) <= 2 else "writes only a few distinct sentences")
         when = (f"; its checkpoint was chosen at epoch {_list_words([f'{e:.2f}' for e in epochs])}, which is "
                 "acceptable for an output that cannot depend on the target" if epochs else "")
-        out.append(f"{name_of(key)} writes {_list_words(n)} distinct sentences"
-                   + (f" for the {images} test images" if images else "") + f" (seed{'s' * (len(n) != 1)} in "
-                   f"order): {blind_reason(method_of(key), condition_of(key))}, so it {how} by design, with the "
+        out.append(f"{name_of(key)} writes {_list_words(n)} distinct sentence{'s' * (max(n) != 1)}"
+                   + (f" for the {images} test images" if images else "")
+                   + (" (one count per seed, in seed order)" if len(n) > 1 else "")
+                   + f": {blind_reason(method_of(key), condition_of(key))}, so it {how} by design, with the "
                    f"same inputs as in the paper{when}.")
     return out, counts
 
@@ -158,7 +159,8 @@ def methods_takeaways(agg: Any, metric: str = "CIDEr-D",
     scores = {m: _mean(agg, "method", m, metric) for m in methods}
     finite = {m: v for m, v in scores.items() if math.isfinite(v)}
     blind, collapsed = _blind_sentences(runs, "method", methods, lambda m: m, lambda m: "g", str.upper)
-    note = (lambda m: f" (it writes {_list_words(collapsed[m])} distinct sentences)" if m in collapsed else "")
+    note = (lambda m: f" (it writes {_list_words(collapsed[m])} distinct sentence{'s' * (max(collapsed[m]) != 1)})"
+            if m in collapsed else "")
     out = []
     if finite:
         best = max(finite, key=finite.get)
