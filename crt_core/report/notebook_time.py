@@ -52,7 +52,8 @@ def measured_time(notebook: str, record: str | Any = TIMING_RECORD) -> str:
     before = rec.get("runs_finished_before_start")
     reused = ("" if not before else f"; {before} runs were already finished before that job started, so it is not a "
               "fresh-clone time")
-    return (f"How long: {format_duration(float(seconds))} ({float(seconds):,.0f} s) in the main job recorded in "
+    took = format_duration(float(seconds)) + (f" ({float(seconds):,.0f} s)" if seconds >= 60 else "")
+    return (f"How long: {took} in the main job recorded in "
             f"{shown} (profile {rec.get('profile', '?')}, commit {rec.get('commit', '?')}, "
             f"{machine.get('cpu', '?')}, {cores if cores is not None else '?'} logical cores{gpu}{reused}). Another "
             "profile or machine takes a different time.")

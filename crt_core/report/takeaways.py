@@ -85,11 +85,16 @@ def data_takeaways(counts: Mapping[str, Mapping[str, Any]], shared_images: int, 
 
 
 # ---- 02 ---------------------------------------------------------------------------------------------------
+def _seconds(x: float) -> str:
+    """A measured time with the digits that make the ratio of two of them readable (0.104 s, 2.5 s, 120 s)."""
+    return f"{x:.0f} s" if x >= 10 else (f"{x:.1f} s" if x >= 1 else f"{x:.3f} s")
+
+
 def features_takeaways(first_s: float, second_s: float, cache_hit: bool, feat_dim: int, n_regions: int,
                        worked_example_error: float, first_hit: bool | None = None) -> Takeaways:
     """Notebook 02: the cache, the feature size and the worked Λ example. ``first_hit``: whether the first call
     already found the cache (it was built by an earlier run), so that neither time is a build time."""
-    times = f"{first_s:.2f} s, then {second_s:.2f} s"
+    times = f"{_seconds(first_s)}, then {_seconds(second_s)}"
     if first_hit:
         cache = (f"Both feature calls read the cache, which an earlier run had built ({times}); the second was "
                  f"{speedup_words(first_s, second_s)}, and neither time includes computing features.")
@@ -273,7 +278,7 @@ def attention_takeaways(shares: Any, picks: Sequence[Any], sentence: str) -> Tak
     if where:
         b = shares.iloc[where].mean()
         role = b.idxmax()
-        words = ", ".join(f"'{tokens[i]}'" for i in where)
+        words = ", ".join(f"'{w}'" for w in dict.fromkeys(tokens[i] for i in where))    # each word once
         verdict = ("so it looked at the destination while naming the bin" if role == "destination" else
                    f"so while naming the bin it looked most at the {role}, not at the destination")
         out.append(f"While naming the bin ({words}) it put on average {b['destination']:.0%} on the destination, "
