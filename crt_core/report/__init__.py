@@ -9,6 +9,7 @@ Tables and claims
     :mod:`.readme_results`  the README's results paragraph, generated from the claims table
     :mod:`.blind_rows`      the rows that see no target (SAT, ORT, CRT (a)/(b)/(d)), marked with their distinct sentences
     :mod:`.takeaways`       the notebooks' generated sentences
+    :mod:`.notebook_time`   a notebook's measured time in the last main job (its "How long" line)
     :mod:`.provenance`      the provenance footer of every table
 Figures and teaching
     :mod:`.viz`, :mod:`.figures`, :mod:`.attention_viz`, :mod:`.encoder_viz`, :mod:`.explorer`, :mod:`.primers`,

@@ -19,7 +19,7 @@ import numpy as np
 
 from crt_core.config import ABLATIONS
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET
-from crt_core.report.attention_viz import TokenAttention
+from crt_core.report.attention_viz import LOWEST, TokenAttention
 from crt_core.report.encoder_viz import key_role_shares
 from crt_core.report.figures import augmentation_intervals, target_query_row, top_keys
 from crt_core.report.takeaways import Takeaways
@@ -231,7 +231,7 @@ def attention_on_scene_caption(layer: Mapping[str, Any], roles: Sequence[int], k
 
 
 def _pick_kind(pick: Any) -> str:
-    if pick.kind == "failure" and pick.is_success is None:
+    if pick.kind == LOWEST or (pick.kind == "failure" and pick.is_success is None):
         return "the lowest per-sample CIDEr-D (no destination error was found)"
     return {"best available": "the best remaining sample, not a success",
             "look-alike, not identified": "a look-alike target no output identifies uniquely"}.get(pick.kind,
