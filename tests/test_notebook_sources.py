@@ -10,6 +10,7 @@ import re
 import shutil
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -419,6 +420,7 @@ def test_readme_blocks_state_only_their_records_numbers():
     from crt_core.report.readme_results import methods_summary, results_paragraph
     from crt_core.report.sentence_check import unsupported_numbers
     from crt_core.report.table_format import Cell, Table
+    from crt_core.report.tables_methods import load_calibration_rows
 
     runs = REPO / "results" / "runs"
     df = load_results(runs, "default")
@@ -428,6 +430,13 @@ def test_readme_blocks_state_only_their_records_numbers():
         agg = aggregate(df, tuple(m for m in metrics if m in df.columns), by=("method",))
         text = methods_summary(runs, "default")
         extra = [df["unique_id_reference_share"].mean()] if "unique_id_reference_share" in df else []
+        for column in ("distinct_sentences", "test_objects"):         # the "distinct sentences" column and note
+            if column in df:
+                extra += [float(v) for v in pd.to_numeric(df[column], errors="coerce").dropna()]
+        calibration = load_calibration_rows(REPO / "results" / "calibration" / "default.json")
+        if isinstance(calibration, dict):                             # the constant-sentence row and note
+            extra += [float(v) for v in calibration.get("constant sentence", {}).values()
+                      if isinstance(v, (int, float))]
         assert unsupported_numbers(text, agg, derived=extra) == [], text
         assert unsupported_numbers(text.replace(text.split("| CRT | ")[1].split(" ")[0], "12.3", 1), agg, derived=extra)
     record = json.loads((REPO / "results" / "notebooks" / "timing.json").read_text())
