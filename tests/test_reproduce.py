@@ -100,3 +100,8 @@ def test_the_whole_job_writes_its_stage_profile_and_table(tmp_path, monkeypatch)
     assert set(record["stages"]["stages"]) == {"notebook work", "checkpoints"}
     table = (tmp_path / "paper_tables" / "smoke" / "profile.md").read_text()
     assert "| notebook work |" in table and "| not in any stage |" in table
+
+
+def test_a_profile_other_than_default_writes_its_copies_beside_the_committed_ones():
+    assert reproduce.notebook_out_dir("default") == "results/notebooks"
+    assert reproduce.notebook_out_dir("smoke") == "results/notebooks/smoke"     # a dry run never overwrites them

@@ -325,7 +325,8 @@ def _add_reproduce_command(sub: Any) -> None:
     p = sub.add_parser("reproduce", help="the main job: run the notebooks in order with papermill")
     _profile_arg(p)
     p.add_argument("--only", action="append", default=None, help="run only notebooks whose name contains this")
-    p.add_argument("--out", default="results/notebooks", help="where executed copies go")
+    p.add_argument("--out", default=None, help="where executed copies go (default results/notebooks for the "
+                   "default profile, results/notebooks/<profile> for the others)")
     p.add_argument("--job-started", type=float, default=None, metavar="UNIX_TIME",
                    help="when the whole job started, before its setup (make paper passes it); timing.json and the "
                         "README then give the setup and the total")

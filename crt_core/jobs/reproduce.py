@@ -129,8 +129,15 @@ def expected_seconds(out_dir: Path, profile: str) -> dict[str, float]:
             if isinstance(n, dict) and isinstance(n.get("seconds"), (int, float))}
 
 
+def notebook_out_dir(profile: str) -> str:
+    """Where a profile's executed copies go by default: ``results/notebooks`` for the default profile (the committed
+    ones), ``results/notebooks/<profile>`` for any other, so that a dry run (``make paper PROFILE=smoke``) never
+    writes over the main job's committed notebooks and timing record."""
+    return "results/notebooks" if profile == "default" else f"results/notebooks/{profile}"
+
+
 def run_notebooks(profile: str = "default", only: list[str] | None = None,
-                  out_dir: str = "results/notebooks", kernel: str = "python3", job_started: float | None = None) -> int:
+                  out_dir: str | None = None, kernel: str = "python3", job_started: float | None = None) -> int:
     """Run the notebooks in order. The whole job (no ``only``) then exports the default model and writes
     ``out_dir/timing.json`` (:mod:`crt_core.jobs.job_timing`; ``job_started`` is the Unix time before setup, as
     ``make paper`` passes it) and its profile table (:mod:`crt_core.jobs.job_profile`); for the default profile
@@ -142,7 +149,7 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
     if not notebooks:
         print("crt reproduce: no notebooks found under notebooks/", file=sys.stderr)
         return 2
-    out = resolve(out_dir)
+    out = resolve(out_dir if out_dir is not None else notebook_out_dir(profile))
     out.mkdir(parents=True, exist_ok=True)
     runs_before = job_timing.finished_runs(resolve("results/runs"), profile)
     with tempfile.TemporaryDirectory(prefix="crt-stages-") as stage_root:
