@@ -121,3 +121,27 @@ def test_the_main_job_trains_the_study_rows_and_smoke_only_the_combination():
     assert default_variants("smoke") == ("best",)
     assert default_variants("default") == ("signed", "position", "relations", "best")
     assert set(default_variants("paper")) <= set(VARIANTS)
+
+
+def test_the_model_diagnostics_run_for_crt_g_and_its_variants_only(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from crt_core.experiments import grid
+    calls = []
+    monkeypatch.setattr(grid, "train_run", lambda *a, **k: {"best_epoch": 1.0})
+    monkeypatch.setattr(grid, "evaluate_run", lambda *a, **k: {"predictions": {}, "metrics": {"CIDEr-D": 1.0},
+                                                                "samples": 0, "spice_status": "n/a", "decode": {},
+                                                                "step": 1})
+    monkeypatch.setattr(grid, "write_predictions", lambda *a, **k: None)
+    monkeypatch.setattr(grid, "output_scores", lambda *a, **k: {})
+    monkeypatch.setattr(grid, "collapse_warning", lambda *a, **k: None)
+    monkeypatch.setattr(grid, "load_run_model", lambda *a, **k: (None, None, {}))
+    monkeypatch.setattr(grid, "run_diagnostics", lambda *a, **k: calls.append(1) or {"run_diagnostics_status": "ok"})
+    for spec in (grid.RunSpec("crt", "g", 0), grid.RunSpec("crt", "g", 0, "signed"), grid.RunSpec("crt", "f", 0),
+                 grid.RunSpec("aben", "g", 0)):
+        grid.run_one(get_profile("smoke"), spec, tmp_path, SimpleNamespace(test=[]), SimpleNamespace(score=None),
+                     progress=False)
+    status = {d.name: json.loads((d / "metrics.json").read_text())["run_diagnostics_status"]
+              for d in tmp_path.iterdir()}
+    assert len(calls) == 2 and status["smoke_crt_g_s0"] == "ok" and status["smoke_crt-signed_g_s0"] == "ok"
+    assert status["smoke_crt_f_s0"].startswith("n/a") and status["smoke_aben_g_s0"].startswith("n/a")

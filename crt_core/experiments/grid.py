@@ -240,10 +240,13 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     write_predictions(run_dir / "predictions.jsonl", ev["predictions"], data.test)
     metrics = dict(ev["metrics"], unit="object", samples=ev["samples"])
     metrics.update(output_scores(ev["predictions"], data.test, scorer))
-    if spec.method == "crt":      # what needs the model itself: samples, encoder probe, true-vs-flipped direction
-        with stage_timing.stage(stage_timing.RUN_DIAGNOSTICS):
+    if spec.method == "crt" and spec.condition == "g":   # what needs the model: samples, probes, direction pairs
+        with stage_timing.stage(stage_timing.RUN_DIAGNOSTICS):                   # ~14-15 s a default-profile run
             model, _, _ = load_run_model(run_dir / "best.pt")
             metrics.update(run_diagnostics(model, data, seed=spec.seed, max_len=profile.decode.max_len))
+    else:
+        metrics["run_diagnostics_status"] = ("n/a: the model diagnostics run for CRT (g) and its variants (the "
+                                             "main job's budget)")
     metrics.update({"spice_status": ev["spice_status"], "selection_metric": ev.get("selection_metric"),
                     "best_step": ev.get("step"), "best_epoch": summary.get("best_epoch"),
                     "stop_reason": summary.get("stop_reason"), "validations": summary.get("validations"),

@@ -16,6 +16,9 @@ to its ``metrics.json`` beside :func:`crt_core.evaluation.disambiguation.disambi
   reference a higher teacher-forced log-probability than the same sentence with the direction flipped
   (``direction_prefers_true`` ×100, chance 50) and over how many pairs (``direction_pairs``).
 
+The grid runs them for CRT (g) and its variants (about 14-15 s a default-profile run on one thread, measured on
+the 2-core AVX2 machine), not for the other conditions, to keep the main job's budget.
+
 Every key is always present. Where a diagnostic cannot apply (no synthetic metadata, as on the real PFN-PIC; no
 target stream; a method other than CRT) its values are None and ``run_diagnostics_status`` says why; nothing is
 skipped silently. The labels of the probe and the checks come from the synthetic metadata, which is never used

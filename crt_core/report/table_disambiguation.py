@@ -69,7 +69,7 @@ def table_disambiguation(df: pd.DataFrame, prov: dict[str, Any]) -> Table:
              "one holds for the target. description fits: the target description fits the target itself.",
              "Beam-search output, one sentence per (image, object); the synthetic metadata decides, so the columns "
              "are n/a on the real PFN-PIC.",
-             "From the trained model (CRT runs; n/a for the others): spatial in samples, the spatial shares over "
+             "From the trained model (CRT (g) and its variants; n/a for the others): spatial in samples, the spatial shares over "
              f"{SAMPLES_PER_OBJECT} sentences per test object drawn at temperature 1 (a model that has learnt when "
              "one is needed draws it more often for look-alikes, even where beam search hides it); some sample "
              "identifies, the share of look-alike targets of which at least one draw singles the target out (what "
