@@ -117,3 +117,24 @@ def test_the_shipped_default_model_generates_without_training(tmp_path, capsys):
     assert code == 0
     out = json.loads(capsys.readouterr().out)
     assert out["sentences"] and all(s.strip() for s in out["sentences"])
+
+
+def test_make_paper_ships_variant_best_and_its_card_says_what_it_adds(tmp_path, exported):
+    from crt_core.config import get_profile
+    from crt_core.experiments.export import model_card, shipped_run
+
+    assert shipped_run("default", tmp_path).name == "default_crt-best_g_s0"
+    assert shipped_run("smoke", tmp_path).name == "smoke_crt-best_g_s0"
+    assert shipped_run("paper", tmp_path).name in ("paper_crt-best_g_s0", "paper_crt_g_s0")
+    profile = get_profile("smoke")
+    manifest = {"source_run": "results/runs/smoke_crt-best_g_s0", "vocab_size": 10, "variant": "best",
+                "metrics_file": "metrics.json"}
+    card = model_card(profile, {"step": 1}, manifest, {"BLEU4": 30.0, "unique_id_share": 33.3}, {}, {})
+    assert "## What it adds to the paper's CRT" in card and "Variant `best`" in card
+    assert "crt export-model results/runs/smoke_crt_g_s0 --out models/faithful" in card
+    assert f"searched again with {profile.decode.plan_widen_to} beams" in card
+    assert "| 33.3 |" in card                                   # the look-alike row quotes the run's own number
+    faithful = model_card(profile, {"step": 1}, dict(manifest, variant=None), {"BLEU4": 30.0}, {}, {})
+    assert "What it adds" not in faithful
+    run, out = exported                                          # a faithful run's card: no variant section
+    assert "What it adds" not in (out / "MODEL_CARD.md").read_text()

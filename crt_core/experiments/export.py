@@ -25,14 +25,20 @@ from typing import Any
 import torch
 
 from crt_core.experiments.generate import GenerateError, _vocabulary_for
+from crt_core.experiments.grid import RunSpec
 from crt_core.experiments.model_folder import (CARD_FILE, CONFIG_FILE, EXPORT_FORMAT, MANIFEST_FILE, MODEL_FILE,
                                                VOCAB_FILE, ExportError, vocab_sha256)
+from crt_core.experiments.variants import VARIANTS, default_variants
 from crt_core.paths import atomic_write_text, display_path, read_json, resolve, sha256_file
 from crt_core.training import load_run_model, object_queries, prepare_run_data
 from crt_core.training.checkpoint import save_checkpoint
 from crt_core.training.validation import generate_sentences
 
 CARD_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "SPICE", "dest_accuracy", "target_both_accuracy")
+CARD_DISAMBIGUATION = (("unique_id_share", "unique id. of look-alikes"),
+                       ("unique_id_reference_share", "the test references' unique id."),
+                       ("spatial_share_lookalike", "spatial (look-alikes)"), ("spatial_share_other", "spatial (others)"),
+                       ("spatial_true_share", "spatial true"))
 
 
 def _run_metrics(run_dir: Path) -> tuple[dict[str, Any] | None, str | None]:
@@ -120,6 +126,8 @@ def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "be
                 "metrics_file": metrics_file, "weights_dtype": weights_dtype,
                 "storage_parity": storage_parity(ckpt_path, out / MODEL_FILE, profile, Path(root)),
                 "files": {}}
+    run_record = read_json(run_dir / "run.json") if (run_dir / "run.json").is_file() else {}
+    manifest["variant"] = run_record.get("variant")
     atomic_write_text(out / CARD_FILE, model_card(profile, ckpt, manifest, metrics, summary, run_config))
     for name in (MODEL_FILE, VOCAB_FILE, CONFIG_FILE, CARD_FILE):
         manifest["files"][name] = {"sha256": sha256_file(out / name), "bytes": (out / name).stat().st_size}
@@ -183,6 +191,13 @@ def model_card(profile: Any, ckpt: dict[str, Any], manifest: dict[str, Any], met
                   "| " + " | ".join(_fmt(metrics.get(k)) for k in CARD_METRICS) + " |"]
         if metrics.get("spice_status") and metrics.get("SPICE") is None:
             lines.append(f"\nSPICE n/a: {str(metrics['spice_status']).split(';')[0]}")
+        lines += ["", "Look-alike targets (a target that shares its category and colours with another object of its "
+                  "scene; crt_core.evaluation.identification):", "",
+                  "| " + " | ".join(name for _, name in CARD_DISAMBIGUATION) + " |",
+                  "|" + "---|" * len(CARD_DISAMBIGUATION),
+                  "| " + " | ".join(_fmt(metrics.get(k)) for k, _ in CARD_DISAMBIGUATION) + " |"]
+    if manifest.get("variant"):
+        lines += ["", *variant_card_lines(manifest["variant"], profile, manifest["source_run"])]
     lines += ["", "## Limits",
               "- Trained on " + ("synthetic scenes: expect poor instructions on real photos; it knows only the "
                                  "generator's object categories, colours and phrasing." if d.source == "synthetic"
@@ -199,15 +214,39 @@ def model_card(profile: Any, ckpt: dict[str, Any], manifest: dict[str, Any], met
     return "\n".join(lines)
 
 
-DEFAULT_MODEL_RUN = "results/runs/{profile}_crt_g_s0"     # the shipped model: CRT (g), seed 0
+def variant_card_lines(variant: str, profile: Any, source_run: str) -> list[str]:
+    """The model card's section on a named variant: what it adds to the paper's CRT and how to get the faithful
+    one instead (:mod:`crt_core.experiments.variants`)."""
+    v = VARIANTS[variant]
+    faithful = RunSpec("crt", "g", 0).run_id(profile.name)
+    return ["## What it adds to the paper's CRT",
+            f"- Variant `{v.name}` (ours, not the paper's): {v.description}; model options "
+            f"{json.dumps(dict(v.model_fields), sort_keys=True)} (docs/design.md, the named CRT variants).",
+            f"- Decoding: beam {profile.decode.beam_size}; the beam whose own text agrees with the model's spatial "
+            f"plan, and the samples none of whose beams agrees searched again with {profile.decode.plan_widen_to} "
+            "beams (crt_core.training.validation.plan_consistent_beam_search).",
+            f"- The paper's faithful CRT (g) stays one command away: `crt train --profile {profile.name} --condition g "
+            f"--seed 0` (or `make paper`), then `crt export-model results/runs/{faithful} --out models/faithful`; "
+            f"this model came from `{source_run}`."]
+
+
 DEFAULT_MODEL_DIR = "models/{profile}"
+SHIPPED_VARIANT = "best"        # the shipped model: the variant that adds every disambiguation option, seed 0
+
+
+def shipped_run(profile: str, results_dir: str | Path = "results/runs") -> Path:
+    """The run ``make paper`` ships: variant best's seed-0 run when the profile's main job trains it
+    (:func:`~crt_core.experiments.variants.default_variants`), else the faithful CRT (g) seed 0."""
+    spec = (RunSpec("crt", "g", 0, SHIPPED_VARIANT) if SHIPPED_VARIANT in default_variants(profile)
+            else RunSpec("crt", "g", 0))
+    return resolve(results_dir) / spec.run_id(profile)
 
 
 def export_default_model(profile: str = "default", results_dir: str = "results/runs",
                          out_dir: str | None = None) -> dict[str, Any] | None:
-    """What ``make paper`` ends with: the profile's CRT (g) seed-0 run exported to ``models/<profile>/``;
+    """What ``make paper`` ends with: the profile's :func:`shipped_run` exported to ``models/<profile>/``;
     None (with a line saying why) when that run has no checkpoint."""
-    run = resolve(results_dir) / DEFAULT_MODEL_RUN.format(profile=profile).split("/")[-1]
+    run = shipped_run(profile, results_dir)
     if not (run / "best.pt").is_file():
         print(f"export-model: {run}/best.pt not found; no model exported")
         return None

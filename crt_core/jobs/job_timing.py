@@ -43,7 +43,8 @@ BEGIN = "<!-- timing:begin -->"
 END = "<!-- timing:end -->"
 TRAIN_BEGIN = "<!-- train-time:begin -->"      # the "Your own image" section's sentence on one run's training
 TRAIN_END = "<!-- train-time:end -->"
-SHIPPED_RUN = "{profile}_crt_g_s0"              # the run models/default/ is exported from
+SHIPPED_RUN = "{profile}_crt_g_s0"              # the README's training sentence: the faithful CRT (g) that
+#                                                 `crt train` trains by default (models/default/ is variant best's)
 
 
 def notebook_durations(notebooks_dir: str | Path) -> dict[str, dict[str, Any]]:
@@ -190,8 +191,8 @@ def training_sentence(summary: dict[str, Any], record: dict[str, Any], run_id: s
 
 
 def update_readme_timing(readme: str | Path, record: dict[str, Any], results_dir: str | Path | None = None) -> bool:
-    """Rewrite the README's timing block from ``record`` and, given ``results_dir`` holding the shipped model's
-    run (:data:`SHIPPED_RUN`) with a ``summary.json``, its training sentence (:func:`training_sentence`); True
+    """Rewrite the README's timing block from ``record`` and, given ``results_dir`` holding the faithful CRT (g)
+    seed-0 run (:data:`SHIPPED_RUN`) with a ``summary.json``, its training sentence (:func:`training_sentence`); True
     when the file changed."""
     changed = update_readme(readme, timing_paragraph(record), begin=BEGIN, end=END)
     run_id = SHIPPED_RUN.format(profile=record["profile"])

@@ -156,7 +156,7 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
         rc = _execute_in_order(notebooks, out, profile, kernel, Path(stage_root))
         if rc or only:
             return rc
-        # the whole job: ship its CRT (g) seed-0 model (crt_core.experiments.export)
+        # the whole job: ship its model, variant best seed 0 (crt_core.experiments.export.shipped_run)
         before, t0 = stage_timing.snapshot(), time.perf_counter()
         export_default_model(profile)
         export_stages = stage_timing.stages_since(before, time.perf_counter() - t0, pid=os.getpid())
