@@ -93,13 +93,11 @@ def test_every_variant_names_real_model_fields():
         assert set(v.model_fields) <= fields, v.name
 
 
-def test_a_variant_runs_metrics_carry_its_held_out_checks(tmp_path, monkeypatch):
-    from types import SimpleNamespace
-
+def _fake_run_one(monkeypatch, summary, diagnostics):
+    """grid.run_one with training, evaluation and scoring faked: ``summary`` is what training returns,
+    ``diagnostics`` what the model diagnostics return (a callable)."""
     from crt_core.experiments import grid
-    held_out = {"same_kind_auc_valid": {"auc": 0.9, "pairs": 10, "positives": 2},
-                "plan_threshold_valid": {"threshold": 0.6, "rule": "rate"}}
-    monkeypatch.setattr(grid, "train_run", lambda *a, **k: {"best_epoch": 1.0, **held_out})
+    monkeypatch.setattr(grid, "train_run", lambda *a, **k: dict(summary))
     monkeypatch.setattr(grid, "evaluate_run", lambda *a, **k: {"predictions": {}, "metrics": {"CIDEr-D": 1.0},
                                                                 "samples": 0, "spice_status": "n/a", "decode": {},
                                                                 "step": 1})
@@ -107,11 +105,22 @@ def test_a_variant_runs_metrics_carry_its_held_out_checks(tmp_path, monkeypatch)
     monkeypatch.setattr(grid, "output_scores", lambda *a, **k: {})
     monkeypatch.setattr(grid, "collapse_warning", lambda *a, **k: None)
     monkeypatch.setattr(grid, "load_run_model", lambda *a, **k: (None, None, {}))
-    monkeypatch.setattr(grid, "run_diagnostics", lambda *a, **k: {"probe_lookalike": 61.0})
-    spec = grid.RunSpec("crt", "g", 0, "best")
+    monkeypatch.setattr(grid, "run_diagnostics", diagnostics)
+    return grid
+
+
+def _run_faked(grid, spec, tmp_path):
+    from types import SimpleNamespace
     grid.run_one(get_profile("smoke"), spec, tmp_path, SimpleNamespace(test=[]), SimpleNamespace(score=None),
                  progress=False)
-    metrics = json.loads((tmp_path / spec.run_id("smoke") / "metrics.json").read_text())
+    return json.loads((tmp_path / spec.run_id("smoke") / "metrics.json").read_text())
+
+
+def test_a_variant_runs_metrics_carry_its_held_out_checks(tmp_path, monkeypatch):
+    held_out = {"same_kind_auc_valid": {"auc": 0.9, "pairs": 10, "positives": 2},
+                "plan_threshold_valid": {"threshold": 0.6, "rule": "rate"}}
+    grid = _fake_run_one(monkeypatch, {"best_epoch": 1.0, **held_out}, lambda *a, **k: {"probe_lookalike": 61.0})
+    metrics = _run_faked(grid, grid.RunSpec("crt", "g", 0, "best"), tmp_path)
     assert {k: metrics[k] for k in held_out} == held_out
     assert metrics["probe_lookalike"] == 61.0                     # and the diagnostics that need the model
 
@@ -124,24 +133,11 @@ def test_the_main_job_trains_the_study_rows_and_smoke_only_the_combination():
 
 
 def test_the_model_diagnostics_run_for_crt_g_and_its_variants_only(tmp_path, monkeypatch):
-    from types import SimpleNamespace
-
-    from crt_core.experiments import grid
     calls = []
-    monkeypatch.setattr(grid, "train_run", lambda *a, **k: {"best_epoch": 1.0})
-    monkeypatch.setattr(grid, "evaluate_run", lambda *a, **k: {"predictions": {}, "metrics": {"CIDEr-D": 1.0},
-                                                                "samples": 0, "spice_status": "n/a", "decode": {},
-                                                                "step": 1})
-    monkeypatch.setattr(grid, "write_predictions", lambda *a, **k: None)
-    monkeypatch.setattr(grid, "output_scores", lambda *a, **k: {})
-    monkeypatch.setattr(grid, "collapse_warning", lambda *a, **k: None)
-    monkeypatch.setattr(grid, "load_run_model", lambda *a, **k: (None, None, {}))
-    monkeypatch.setattr(grid, "run_diagnostics", lambda *a, **k: calls.append(1) or {"run_diagnostics_status": "ok"})
-    for spec in (grid.RunSpec("crt", "g", 0), grid.RunSpec("crt", "g", 0, "signed"), grid.RunSpec("crt", "f", 0),
-                 grid.RunSpec("aben", "g", 0)):
-        grid.run_one(get_profile("smoke"), spec, tmp_path, SimpleNamespace(test=[]), SimpleNamespace(score=None),
-                     progress=False)
-    status = {d.name: json.loads((d / "metrics.json").read_text())["run_diagnostics_status"]
-              for d in tmp_path.iterdir()}
+    grid = _fake_run_one(monkeypatch, {"best_epoch": 1.0},
+                         lambda *a, **k: calls.append(1) or {"run_diagnostics_status": "ok"})
+    specs = (grid.RunSpec("crt", "g", 0), grid.RunSpec("crt", "g", 0, "signed"), grid.RunSpec("crt", "f", 0),
+             grid.RunSpec("aben", "g", 0))
+    status = {s.run_id("smoke"): _run_faked(grid, s, tmp_path)["run_diagnostics_status"] for s in specs}
     assert len(calls) == 2 and status["smoke_crt_g_s0"] == "ok" and status["smoke_crt-signed_g_s0"] == "ok"
     assert status["smoke_crt_f_s0"].startswith("n/a") and status["smoke_aben_g_s0"].startswith("n/a")

@@ -31,19 +31,25 @@ _FIX = (f"install Java 17 (e.g. apt-get install openjdk-17-jre-headless) or put 
         f"PATH; raise ${JAVA_TIMEOUT_ENV} (seconds) if the machine is just slow")
 
 
-def java_timeout() -> float:
-    """Seconds one Java call may take: ``$CRT_JAVA_TIMEOUT`` (default 600; a METEOR call covers one whole
-    scoring request, a PTB call one tokenisation of all sentences)."""
-    raw = os.environ.get(JAVA_TIMEOUT_ENV)
+def seconds_from_env(name: str, default: float) -> float:
+    """A positive number of seconds from ``$name`` (``default`` when unset or empty); ValueError naming the
+    variable otherwise."""
+    raw = os.environ.get(name)
     if raw is None or raw.strip() == "":
-        return DEFAULT_JAVA_TIMEOUT_S
+        return default
     try:
         value = float(raw)
     except ValueError:
-        raise ValueError(f"${JAVA_TIMEOUT_ENV}={raw!r}: must be a number of seconds") from None
+        raise ValueError(f"${name}={raw!r}: must be a number of seconds") from None
     if not value > 0:
-        raise ValueError(f"${JAVA_TIMEOUT_ENV}={raw!r}: must be > 0")
+        raise ValueError(f"${name}={raw!r}: must be > 0")
     return value
+
+
+def java_timeout() -> float:
+    """Seconds one Java call may take: ``$CRT_JAVA_TIMEOUT`` (default 600; a METEOR call covers one whole
+    scoring request, a PTB call one tokenisation of all sentences)."""
+    return seconds_from_env(JAVA_TIMEOUT_ENV, DEFAULT_JAVA_TIMEOUT_S)
 
 
 # ----------------------------------------------------------------------------------------------------------------

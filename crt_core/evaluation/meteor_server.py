@@ -34,7 +34,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from crt_core.errors import JavaError
-from crt_core.evaluation.java import Meteor, _pycocoevalcap_dir, java_timeout, require_java
+from crt_core.evaluation.java import Meteor, _pycocoevalcap_dir, java_timeout, require_java, seconds_from_env
 from crt_core.stage_timing import JAVA, RECORD_DIR_ENV, stage
 
 SERVER_ENV = "CRT_METEOR_SERVER"          # "1": Scorer uses the shared server
@@ -54,16 +54,8 @@ def shared_meteor_wanted() -> bool:
 
 
 def idle_seconds() -> float:
-    raw = os.environ.get(IDLE_ENV, "").strip()
-    if not raw:
-        return DEFAULT_IDLE_S
-    try:
-        value = float(raw)
-    except ValueError:
-        raise ValueError(f"${IDLE_ENV}={raw!r}: must be a number of seconds") from None
-    if not value > 0:
-        raise ValueError(f"${IDLE_ENV}={raw!r}: must be > 0")
-    return value
+    """Seconds without a request before the server exits: ``$CRT_METEOR_SERVER_IDLE`` (default 60)."""
+    return seconds_from_env(IDLE_ENV, DEFAULT_IDLE_S)
 
 
 def socket_path(java_path: str) -> Path:
