@@ -71,3 +71,29 @@ def test_the_switch_is_read_strictly(monkeypatch):
     monkeypatch.setenv(meteor_server.SERVER_ENV, "yes")
     with pytest.raises(ValueError, match="CRT_METEOR_SERVER='yes'"):
         shared_meteor_wanted()
+
+
+def test_a_malformed_answer_is_a_clear_error(private_socket, tmp_path):
+    import socket
+
+    fake = tmp_path / "java"
+    fake.write_text("#!/bin/sh\nexit 0\n")
+    fake.chmod(0o755)
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    listener.bind(str(private_socket))
+    listener.listen(1)
+
+    def answer_garbage():
+        conn, _ = listener.accept()
+        with conn:
+            conn.recv(1 << 16)
+            conn.sendall(b"not json\n")
+
+    server = threading.Thread(target=answer_garbage)
+    server.start()
+    try:
+        with pytest.raises(JavaError, match=r"malformed answer .*not json.*m\.log"):
+            SharedMeteor(java=str(fake)).score(["a"], [["a"]])
+    finally:
+        server.join()
+        listener.close()

@@ -180,7 +180,11 @@ class SharedMeteor:
         if not raw:
             raise JavaError(f"shared METEOR server closed the connection without an answer; see "
                             f"{self.path.with_suffix('.log')}")
-        answer = json.loads(raw.decode("utf-8"))
+        try:
+            answer = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError):
+            raise JavaError(f"shared METEOR server sent a malformed answer ({raw[:80]!r}); see "
+                            f"{self.path.with_suffix('.log')}") from None
         if "error" in answer:
             raise JavaError(f"shared METEOR server (log {self.path.with_suffix('.log')}): {answer['error']}")
         return float(answer["corpus"]), [float(v) for v in answer["per_sample"]]

@@ -32,6 +32,7 @@ from typing import Any
 
 import torch
 
+from crt_core.config import MAX_LEN
 from crt_core.data.records import Scene
 from crt_core.decoding.search import sample_decode
 from crt_core.evaluation.disambiguation import disambiguation_scores
@@ -40,7 +41,7 @@ from crt_core.evaluation.target_check import synthetic_meta
 from crt_core.experiments.direction_preference import direction_preference
 from crt_core.experiments.encoder_probe import labels_of, linear_probe, target_slot_states
 from crt_core.models.base import CaptionModel
-from crt_core.training.feeder import store_batch
+from crt_core.training.feeder import GRID_METHODS, store_batch
 from crt_core.training.validation import object_queries
 
 SAMPLES_PER_OBJECT = 10          # draws per test object (the issue's measurement of CRT (g): 10 at temperature 1)
@@ -56,13 +57,13 @@ def has_synthetic_metadata(scenes: Sequence[Scene]) -> bool:
 
 
 def sample_sentences(model: CaptionModel, data: Any, scenes: Sequence[Scene], num: int = SAMPLES_PER_OBJECT,
-                     seed: int = 0, max_len: int = 24, batch_size: int = 64) -> list[dict[str, str]]:
+                     seed: int = 0, max_len: int = MAX_LEN, batch_size: int = 64) -> list[dict[str, str]]:
     """``num`` prediction sets {ref_key: sentence}, draw k of every (image, object) of ``scenes`` in set k;
     temperature 1, top_p 1 (plain sampling), a generator seeded with ``seed`` (the same seed, the same draws)."""
     generator = torch.Generator().manual_seed(seed)
     queries = object_queries(scenes)
     sets: list[dict[str, str]] = [{} for _ in range(num)]
-    with_grid = getattr(model.config, "method", None) in ("sat", "aben")
+    with_grid = getattr(model.config, "method", None) in GRID_METHODS
     for start in range(0, len(queries), batch_size):
         chunk = queries[start: start + batch_size]
         tokens = sample_decode(model, store_batch(data.store, chunk, with_grid), max_len=max_len, top_p=1.0,
@@ -101,7 +102,7 @@ def encoder_probes(model: CaptionModel, data: Any, train: Sequence[Scene], test:
     return out
 
 
-def run_diagnostics(model: CaptionModel, data: Any, seed: int = 0, max_len: int = 24,
+def run_diagnostics(model: CaptionModel, data: Any, seed: int = 0, max_len: int = MAX_LEN,
                     num: int = SAMPLES_PER_OBJECT) -> dict[str, Any]:
     """All :data:`KEYS` for a trained model on ``data`` (train scenes for the probe, test scenes for the rest),
     plus ``run_diagnostics_status`` and ``run_diagnostics_seconds``."""
