@@ -36,8 +36,8 @@ from torch import nn
 from crt_core.bench.bf16_choice import bf16_choice, format_bf16_choice
 from crt_core.bench.feature_cache import bench_backbone_bf16, bench_feature_cache
 from crt_core.bench.timing import best_time, interleaved_times, random_feature_batch
-from crt_core.bench.training import (bench_lstm_fast_path, bench_training_throughput, format_lstm_fast_path,
-                                     format_training_throughput)
+from crt_core.bench.training import (bench_lstm_fast_path, bench_step_kernels, bench_training_throughput,
+                                     format_lstm_fast_path, format_step_kernels, format_training_throughput)
 from crt_core.config import BEAM_SIZE, ModelConfig, get_profile
 from crt_core.decoding.search import beam_search, greedy_decode
 from crt_core.geometry import displacement, sinusoidal_embedding
@@ -216,6 +216,7 @@ def _run_all(quick: bool, device: str, t0: float, record_bf16: bool = False) -> 
         result["bf16_choice"] = bf16_choice(result["training_throughput"], record=record_bf16)
 
     result["lstm_fast_path"] = bench_lstm_fast_path(repeats=1 if quick else 5, device=device)
+    result["step_kernels"] = bench_step_kernels(repeats=1 if quick else 8, device=device)
     result["total_s"] = time.perf_counter() - t0
     return result
 
@@ -263,5 +264,7 @@ def format_benchmarks(d: dict[str, Any]) -> str:
         lines.extend(format_lstm_fast_path(d["lstm_fast_path"]))
     if "bf16_choice" in d:
         lines.extend(format_bf16_choice(d["bf16_choice"]))
+    if "step_kernels" in d:
+        lines.extend(format_step_kernels(d["step_kernels"]))
     lines.append(f"total {d['total_s']:.1f} s")
     return "\n".join(lines)

@@ -9,6 +9,7 @@ Paper size is kept to a few steps so that ``crt bench`` stays short.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from typing import Any
 
@@ -18,6 +19,7 @@ from crt_core.bench.timing import interleaved_times, random_feature_batch
 from crt_core.config import METHODS, get_profile
 from crt_core.models import build_model
 from crt_core.models.base import FeatureBatch
+from crt_core.models.dropout import torch_dropout
 from crt_core.models.lstm_attention import prefix_inputs, stepwise_prefix
 from crt_core.tokens import PAD_ID
 from crt_core.training.distributed import autocast_context
@@ -135,4 +137,52 @@ def format_lstm_fast_path(d: dict[str, Any]) -> list[str]:
     for method, r in d["rows"].items():
         lines.append(f"    {method:4s} batch {r['batch']}: fast {r['fast_ms_per_step']:.0f} ms, reference "
                      f"{r['reference_ms_per_step']:.0f} ms → {r['speedup']:.2f}×")
+    return lines
+
+
+STEP_KERNEL_ARMS = ("ours", "torch dropout", "foreach Adam")
+
+
+def bench_step_kernels(methods: tuple[str, ...] = METHODS, profile_name: str = "default", repeats: int = 8,
+                       device: str = "cpu", grid: tuple[int, int] = (14, 14), seq_len: int = 20) -> dict[str, Any]:
+    """One training step (fwd + bwd + Adam) as the training loop takes it (the 16-bit dropout mask of
+    :mod:`crt_core.models.dropout`, fused Adam) beside the same step with ``F.dropout`` and beside torch's
+    per-tensor (foreach) Adam, the three interleaved in one run, each arm on its own copy of the same model."""
+    dev = torch.device(device)
+    profile = get_profile(profile_name)
+    batch_size = profile.train.batch_size
+    rows: dict[str, Any] = {}
+    for method in methods:
+        config = dataclasses.replace(profile.model, method=method, vocab_size=VOCAB,
+                                     streams=("context",) if method == "ort" else profile.model.streams)
+        feats, tok_in, tok_out = _batch(batch_size, config.max_regions, config.feat_dim, grid, dev, seq_len)
+        arms = {}
+        for arm in STEP_KERNEL_ARMS:
+            torch.manual_seed(0)
+            model = build_model(config).to(dev).train()
+            opt = torch.optim.Adam(model.parameters(), lr=1e-4, fused=arm != "foreach Adam")
+
+            def step(model=model, opt=opt, reference=arm == "torch dropout") -> None:
+                with torch_dropout() if reference else contextlib.nullcontext():
+                    out_ = model(feats, tok_in)
+                    loss = caption_loss(out_.logits, tok_out) + out_.aux_loss.float()
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+            arms[arm] = step
+        times = interleaved_times(arms, repeats=repeats, warmup=2)
+        rows[method] = {"batch": batch_size, **{f"{arm} ms": 1e3 * t for arm, t in times.items()},
+                        "dropout speedup": times["torch dropout"] / times["ours"],
+                        "fused Adam speedup": times["foreach Adam"] / times["ours"]}
+    return {"profile": profile_name, "threads": torch.get_num_threads(), "rows": rows}
+
+
+def format_step_kernels(d: dict[str, Any]) -> list[str]:
+    lines = [f"[9] training step, {d['profile']} size, {d['threads']} thread(s): the loop's (16-bit dropout mask, "
+             "fused Adam) beside F.dropout and beside foreach Adam:"]
+    for method, r in d["rows"].items():
+        lines.append(f"    {method:4s} batch {r['batch']}: {r['ours ms']:.0f} ms | F.dropout "
+                     f"{r['torch dropout ms']:.0f} ms ({r['dropout speedup']:.2f}×) | foreach Adam "
+                     f"{r['foreach Adam ms']:.0f} ms "
+                     f"({r['fused Adam speedup']:.2f}×)")
     return lines

@@ -31,6 +31,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from crt_core.models import kv_cache
+from crt_core.models.dropout import Dropout, dropout
 
 GEO_FLOOR = 1e-6   # ω_G is clamped at this before the log, as in ORT's released code
 
@@ -156,7 +157,7 @@ class BoxMultiHeadAttention(nn.Module):
         p_drop = self.dropout if self.training else 0.0
         if capture:
             w = box_attention_weights(visual_logits(q, k), omega_g, key_mask)            # (B, H, N, N)
-            y = head_output(F.dropout(w, p_drop, self.training), v)
+            y = head_output(dropout(w, p_drop, self.training), v)
             cap = AttentionCapture(weights=w.detach(), geo=omega_g.detach())
         else:
             bias = log_geometric_bias(omega_g, key_mask)
@@ -173,7 +174,7 @@ class FeedForward(nn.Module):
         super().__init__()
         self.fc1 = nn.Linear(d_model, d_ff)
         self.fc2 = nn.Linear(d_ff, d_model)
-        self.dropout = nn.Dropout(dropout)
+        self.dropout = Dropout(dropout)
 
     def forward(self, x: Tensor) -> Tensor:
         """x (..., d) → (..., d); the ReLU runs in place on fc1's output (no extra buffer; same values and
@@ -194,7 +195,7 @@ class BoxEncoderLayer(nn.Module):
         self.attn = BoxMultiHeadAttention(d_model, n_heads, geo_dim, dropout)
         self.norm2 = nn.LayerNorm(d_model)
         self.ffn = FeedForward(d_model, d_ff, dropout)
-        self.dropout = nn.Dropout(dropout)
+        self.dropout = Dropout(dropout)
 
     def forward(self, x: Tensor, geo_emb: Tensor, key_mask: Tensor,
                 capture: bool = False) -> tuple[Tensor, AttentionCapture | None]:
@@ -225,7 +226,7 @@ def prefix_attention(q: Tensor, k: Tensor, v: Tensor, key_mask: Tensor | None, c
         w = torch.softmax(logits, dim=-1)                               # (B, H, N, S)
         if key_mask is not None:
             w = w * query_has_keys(key_mask).to(w.dtype)
-        y = F.dropout(w, p_drop, training) @ v
+        y = dropout(w, p_drop, training) @ v
         weights = w.detach()
     elif causal and n == s:
         y = F.scaled_dot_product_attention(q, k, v, is_causal=True, dropout_p=p_drop)

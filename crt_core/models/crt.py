@@ -40,6 +40,7 @@ from torch import Tensor, nn
 from crt_core.config import STREAMS, ModelConfig
 from crt_core.geometry import displacement, sinusoidal_embedding
 from crt_core.models import kv_cache
+from crt_core.models.dropout import Dropout
 from crt_core.models.attention import (AttentionCapture, BoxEncoderLayer, FeedForward, MultiHeadAttention, padding_bias,
                                        query_has_keys)
 from crt_core.models.base import ROLE_OF_STREAM, ROLE_PAD, ROLE_TARGET, CaptionModel, FeatureBatch
@@ -117,7 +118,7 @@ class CaseRelationBlock(nn.Module):
         super().__init__()
         self.streams = tuple(s for s in STREAMS if s in config.streams)
         self.proj = nn.ModuleDict({s: nn.Sequential(nn.Linear(config.feat_dim, config.d_model), nn.ReLU(),
-                                                    nn.Dropout(config.dropout)) for s in self.streams})
+                                                    Dropout(config.dropout)) for s in self.streams})
         self.role_embedding = nn.Embedding(len(ROLE_OF_STREAM) + 1, config.d_model, padding_idx=ROLE_PAD)
         self.active_roles = tuple(ROLE_OF_STREAM[s] for s in self.streams)
         self.position = nn.Linear(4, config.d_model) if config.position_in_crb else None
@@ -173,7 +174,7 @@ class SharedRegionEmbedding(nn.Module):
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
-        self.proj = nn.Sequential(nn.Linear(config.feat_dim, config.d_model), nn.ReLU(), nn.Dropout(config.dropout))
+        self.proj = nn.Sequential(nn.Linear(config.feat_dim, config.d_model), nn.ReLU(), Dropout(config.dropout))
 
     def forward(self, feats: Tensor, roles: Tensor, boxes: Tensor | None = None) -> tuple[Tensor, Tensor]:
         valid = roles == ROLE_OF_STREAM["context"]                              # (B, R)
@@ -220,7 +221,7 @@ class DecoderLayer(nn.Module):
         self.cross_attn = MultiHeadAttention(d_model, n_heads, dropout)
         self.norm3 = nn.LayerNorm(d_model)
         self.ffn = FeedForward(d_model, d_ff, dropout)
-        self.dropout = nn.Dropout(dropout)
+        self.dropout = Dropout(dropout)
 
     def _sublayers(self, x: Tensor, self_attend: Callable[[Tensor], Tensor],
                    cross_attend: Callable[[Tensor], tuple[Tensor, Tensor | None]]) -> tuple[Tensor, Tensor | None]:
@@ -285,7 +286,7 @@ class CRTModel(CaptionModel):
         self.crb: nn.Module = SharedRegionEmbedding(config) if config.method == "ort" else CaseRelationBlock(config)
         self.encoder = BoxEncoder(config)
         self.token_embedding = nn.Embedding(config.vocab_size, config.d_model, padding_idx=PAD_ID)
-        self.embed_dropout = nn.Dropout(config.dropout)
+        self.embed_dropout = Dropout(config.dropout)
         self.decoder = nn.ModuleList(DecoderLayer(config.d_model, config.n_heads, config.d_ff, config.dropout)
                                      for _ in range(config.n_dec_layers))
         self.decoder_norm = nn.LayerNorm(config.d_model)

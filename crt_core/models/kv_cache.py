@@ -25,8 +25,9 @@ import math
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
+
+from crt_core.models.dropout import dropout
 
 
 def new_cache(n_layers: int, rows: int, n_heads: int, head_dim: int, capacity: int, like: Tensor
@@ -80,7 +81,7 @@ def self_attention_step(q: Tensor, keys: Tensor, values: Tensor, p_drop: float =
     kf = keys.permute(1, 2, 3, 0).reshape(rows * h, dk, t)                       # view: strides (dk, 1, rows·H·dk)
     w = torch.softmax(torch.bmm(qf, kf) * (1.0 / math.sqrt(dk)), dim=-1)         # (rows·H, 1, t)
     vf = values.permute(1, 2, 0, 3).reshape(rows * h, t, dk)                      # view
-    return torch.bmm(F.dropout(w, p_drop, training), vf).view(rows, h, dk)
+    return torch.bmm(dropout(w, p_drop, training), vf).view(rows, h, dk)
 
 
 def reorder(cache: dict[str, Any], index: Tensor) -> dict[str, Any]:
@@ -123,6 +124,6 @@ def grouped_cross_attention(q: Tensor, keys_t: Tensor, values: Tensor, bias: Ten
     w = torch.softmax(logits, dim=-1)                                              # (B, H, g, R)
     if has_keys is not None:
         w = w * has_keys
-    y = torch.bmm(F.dropout(w, p_drop, training).view(b * h, g, r), values.reshape(b * h, r, dk))
+    y = torch.bmm(dropout(w, p_drop, training).view(b * h, g, r), values.reshape(b * h, r, dk))
     y = y.view(b, h, g, dk).transpose(1, 2).reshape(rows, h, dk)                  # (B·g, H, dk)
     return y, (w.transpose(1, 2).reshape(rows, h, r) if need_weights else None)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from crt_core.models.dropout import Dropout
 from crt_core.tokens import PAD_ID
 
 
@@ -93,7 +94,7 @@ class Listener(nn.Module):
         self.bin_visual = nn.Linear(feat_dim, d)
         self.bin_geo = nn.Sequential(nn.Linear(4, d), nn.ReLU(), nn.Linear(d, d))
         self.relate = nn.TransformerEncoderLayer(d, cfg.n_heads, cfg.d_ff, cfg.dropout, batch_first=True)
-        self.drop = nn.Dropout(cfg.dropout)
+        self.drop = Dropout(cfg.dropout)
         self.target_head = PairScorer(d)
         self.word_query = nn.Linear(d, d) if cfg.word_attention else None
         self.lookalike = nn.Linear(LOOKALIKE_FEATURES, d) if cfg.lookalike_offsets else None

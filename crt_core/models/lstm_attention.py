@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from crt_core.models.dropout import Dropout
 from crt_core.tokens import PAD_ID
 
 
@@ -106,7 +107,7 @@ class AttentionLSTMCore(nn.Module):
             self.out_vocab = nn.Linear(embed_dim, vocab_size)         # L_o
         else:
             self.out_vocab = nn.Linear(hidden_dim, vocab_size)
-        self.dropout = nn.Dropout(dropout)
+        self.dropout = Dropout(dropout)
         self.extra_dim = extra_dim
 
     def project_features(self, feats: Tensor) -> Tensor:

@@ -174,8 +174,10 @@ class _Run:
 
         seed_everything(seed)
         self.model = build_model(self.model_cfg).to(dev)
+        # fused: one kernel for all parameters instead of torch's per-tensor loop, 7% of a default CRT step on one
+        # AVX2 core (crt bench [9]); the same update up to float rounding
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=learning_rate(train_cfg, 1),
-                                          betas=tuple(train_cfg.betas))
+                                          betas=tuple(train_cfg.betas), fused=dev.type in ("cpu", "cuda"))
         train_store = labelled_store(data.store, data.train, self.model_cfg)   # auxiliary objectives' labels
         self.batches = TrainingData.from_scenes(train_store, data.vocab, data.train, self.train_samples,
                                                 train_cfg.batch_size, seed, rank=ctx.rank,
