@@ -31,6 +31,17 @@ ABLATIONS: dict[str, tuple[str, ...]] = {
     "f": ("destination", "target"),
     "g": ("context", "destination", "target"),
 }
+TARGETLESS_METHODS = ("sat", "ort")   # the paper's baselines SAT (the whole image) and ORT (the regions): no target
+
+
+def sees_target(method: str, streams: tuple[str, ...]) -> bool:
+    """Is a model of ``method`` with input ``streams`` told which object to move? SAT and ORT never; CRT (and its
+    named variants, ``crt-<name>``) only with the target stream x_targ; ABEN always (its target crop)."""
+    if method in TARGETLESS_METHODS:
+        return False
+    if method == "crt" or method.startswith("crt-"):
+        return "target" in streams
+    return True
 
 
 # The one place of two defaults that data, decoding, generation and the CLI share.
@@ -139,6 +150,11 @@ class TrainConfig:
     evals_per_epoch: float = 0.0          # > 0: validate every ceil(train samples / this) samples
     patience: int | None = None           # stop after this many validations without a new best (None: run to cap)
     min_evals: int = 0                    # never stop on patience before this many validation points
+    # A run that sees no target (SAT, ORT, CRT (a), (b), (d)) can only say what fits every object of a scene, so
+    # it collapses to a few sentences within its first validations: these replace patience and min_evals for it
+    # (None: the same rule as every run). Its row says so (crt_core.report.blind_rows).
+    blind_patience: int | None = None
+    blind_min_evals: int | None = None
     seed: int = 0
     device: str = "auto"
     bf16: bool | str = False              # False | True | "auto" (CUDA: on; CPU: where crt bench measured a gain,
@@ -193,6 +209,12 @@ class Profile:
 DEFAULT_CAPS = {"crt": 4, "ort": 2, "sat": 2, "aben": 4}   # epoch caps
 DEFAULT_EVALS_PER_EPOCH = 8.0
 DEFAULT_PATIENCE = 12                                      # validations (1.5 epochs) without a new best
+# The runs that see no target (SAT, ORT, CRT (a), (b), (d)) stop after 4 validations without a new best, at least 4
+# in all: in the committed default runs (last trained at f3f4629) each wrote 1-8 distinct sentences for the 481 test
+# objects, 9 of the 15 picked one of their first 4 validations, and under the general rule their training took
+# 2,565 of the 30 runs' 7,454 process-seconds (SAT 368-397 s a run).
+DEFAULT_BLIND_PATIENCE = 4
+DEFAULT_BLIND_MIN_EVALS = 4
 
 
 def _smoke() -> Profile:
@@ -223,6 +245,7 @@ def _default() -> Profile:
         train=TrainConfig(epochs={"crt": DEFAULT_CAPS["crt"], "ort": DEFAULT_CAPS["ort"], "sat": DEFAULT_CAPS["sat"],
                                   "aben": DEFAULT_CAPS["aben"]},
                           evals_per_epoch=DEFAULT_EVALS_PER_EPOCH, patience=DEFAULT_PATIENCE, min_evals=8,
+                          blind_patience=DEFAULT_BLIND_PATIENCE, blind_min_evals=DEFAULT_BLIND_MIN_EVALS,
                           threads=1, parallel_runs=2),
         decode=DecodeConfig(),
         seeds=(0, 1, 2),
@@ -385,6 +408,10 @@ def validate_profile(profile: Profile) -> Profile:
     need(t.patience is None or (isinstance(t.patience, int) and t.patience >= 1), "train.patience", t.patience,
          "an integer >= 1 or null")
     need(isinstance(t.min_evals, int) and t.min_evals >= 0, "train.min_evals", t.min_evals, "an integer >= 0")
+    need(t.blind_patience is None or (isinstance(t.blind_patience, int) and t.blind_patience >= 1),
+         "train.blind_patience", t.blind_patience, "an integer >= 1 or null")
+    need(t.blind_min_evals is None or (isinstance(t.blind_min_evals, int) and t.blind_min_evals >= 0),
+         "train.blind_min_evals", t.blind_min_evals, "an integer >= 0 or null")
     need(t.warmup_fraction is None or 0.0 < t.warmup_fraction <= 1.0, "train.warmup_fraction", t.warmup_fraction,
          "in (0, 1] or null")
     need(all(v in ("constant", "noam") for v in t.method_schedule.values()), "train.method_schedule",

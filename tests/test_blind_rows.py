@@ -92,3 +92,34 @@ def test_committed_readme_results_table_is_the_generators():
         pytest.skip("no committed default runs")
     assert summary in readme_block(root / "README.md")
     assert f"| SAT {MARK} |" in summary and f"| ORT {MARK} |" in summary
+
+
+def test_the_note_states_the_blind_rows_own_stopping_rule_from_the_runs():
+    df = _df()
+    assert "stop after" not in blind_note(df, CAL)                       # runs that predate the record
+    blind = [not sees_target(m, c) for m, c in zip(df["method"], df["condition"])]
+    df["patience"] = [4 if b else 12 for b in blind]
+    df["min_evals"] = [4 if b else 8 for b in blind]
+    note = blind_note(df, CAL)
+    assert note.endswith("Their runs stop after 4 validations without a new best (at least 4 in all), the other "
+                         "rows after 12 validations without a new best (at least 8 in all): a model that cannot "
+                         "tell the objects apart is judged on its first validations, so their selected checkpoint "
+                         "is an early one.")
+    df["patience"], df["min_evals"] = 12, 8                                # one rule for all: nothing to say
+    assert "stop after" not in blind_note(df, CAL)
+
+
+def test_a_run_that_sees_no_target_takes_the_blind_stopping_rule():
+    from crt_core.config import TrainConfig, get_profile, sees_target as sees
+    from crt_core.training.plateau import run_train_config
+
+    cfg = TrainConfig(patience=12, min_evals=8, blind_patience=4, blind_min_evals=4)
+    blind = run_train_config(cfg, "sat", 100, sees_target=False)
+    assert (blind.patience, blind.min_evals) == (4, 4)
+    seeing = run_train_config(cfg, "crt", 100, sees_target=True)
+    assert (seeing.patience, seeing.min_evals) == (12, 8)
+    unset = run_train_config(TrainConfig(patience=12, min_evals=8), "sat", 100, sees_target=False)
+    assert (unset.patience, unset.min_evals) == (12, 8)
+    assert not sees("ort", ("context",)) and not sees("crt", ("context", "destination")) and sees("aben", ())
+    t = get_profile("default").train
+    assert (t.blind_patience, t.blind_min_evals) == (4, 4) and (t.patience, t.min_evals) == (12, 8)

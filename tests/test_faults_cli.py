@@ -338,9 +338,13 @@ def test_grid_reuses_its_own_finished_baseline_runs(tmp_path, smoke_dataset):
     profile.data.data_root = str(smoke_dataset)
     profile.features.cache_dir = str(tmp_path / "features")
     profile.train.epochs = {**profile.train.epochs, "ort": 1}
+    profile.train.patience, profile.train.blind_patience, profile.train.blind_min_evals = 9, 3, 2   # ORT sees no target
     data = prepare_run_data(profile)
     spec = RunSpec("ort", "g", 0)
     run_grid(profile, [spec], results_dir=tmp_path / "runs", data=data, progress=False)
-    assert finished_config_mismatch(tmp_path / "runs" / spec.run_id("smoke"), profile, spec, data) == []
+    run_dir = tmp_path / "runs" / spec.run_id("smoke")
+    stored = json.loads((run_dir / "config.json").read_text())["profile"]["train"]
+    assert (stored["patience"], stored["min_evals"]) == (3, 2)             # its own stopping rule, recorded ...
+    assert finished_config_mismatch(run_dir, profile, spec, data) == []   # ... and recognised as this grid's
     df = run_grid(profile, [spec], results_dir=tmp_path / "runs", progress=False)    # no data given: splits only
     assert list(df["method"]) == ["ort"]

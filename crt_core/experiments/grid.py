@@ -42,7 +42,7 @@ from typing import Any
 import pandas as pd
 import torch
 
-from crt_core.config import ABLATIONS, METHODS, Profile, apply_overrides, get_profile
+from crt_core.config import ABLATIONS, METHODS, Profile, apply_overrides, get_profile, sees_target
 from crt_core.data.records import Scene, ref_key
 from crt_core.data.splits import samples_of
 from crt_core.evaluation.destination import destination_accuracy
@@ -63,6 +63,7 @@ from crt_core import stage_timing
 from crt_core.training import (TrainOptions, data_fingerprint, evaluate_run, load_run_model, max_train_samples,
                                prepare_run_data, subset_samples, train_run)
 from crt_core.training.feeder import run_splits
+from crt_core.training.plateau import stopping_rule
 from crt_core.training.run_config import method_recipe, run_fingerprint
 
 
@@ -150,7 +151,8 @@ def finished_config_mismatch(run_dir: Path, profile: Profile, spec: RunSpec, dat
     schedule = dict(profile.train.method_schedule or {}).get(spec.method, profile.train.schedule)
     run_profile = dataclasses.replace(
         profile, model=dataclasses.replace(profile.model, **method_recipe(profile, spec.method, streams)),
-        train=dataclasses.replace(profile.train, schedule=schedule))
+        train=stopping_rule(dataclasses.replace(profile.train, schedule=schedule),
+                            sees_target(spec.method, run_streams(spec))))
     expected = run_fingerprint({"profile": run_profile.to_dict()})["profile"]
     run_length_warmup = schedule == "noam" and profile.train.warmup_fraction is not None
     diffs = []
@@ -250,6 +252,7 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     metrics.update({"spice_status": ev["spice_status"], "selection_metric": ev.get("selection_metric"),
                     "best_step": ev.get("step"), "best_epoch": summary.get("best_epoch"),
                     "stop_reason": summary.get("stop_reason"), "validations": summary.get("validations"),
+                    "patience": summary.get("patience"), "min_evals": summary.get("min_evals"),
                     "inputs": summary.get("inputs"), "train_seconds": round(train_s, 2),
                     "eval_seconds": round(time.perf_counter() - t1, 2), "decode": ev["decode"],
                     "train_summary": {k: v for k, v in summary.items() if isinstance(v, (int, float, str))}})

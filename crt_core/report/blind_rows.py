@@ -14,21 +14,18 @@ from typing import Any, Mapping
 
 import pandas as pd
 
-from crt_core.config import ABLATIONS
+from crt_core.config import ABLATIONS, TARGETLESS_METHODS
+from crt_core.config import sees_target as sees_target_streams
 
 MARK = "‡"
-BLIND_METHODS = ("sat", "ort")          # no target stream at all
+BLIND_METHODS = TARGETLESS_METHODS      # no target stream at all
 NAMES = {"sat": "SAT", "ort": "ORT", "crt": "CRT", "aben": "ABEN"}
 
 
 def sees_target(method: str, condition: str) -> bool:
-    """Does the model of ``method`` under ``condition`` receive the target? SAT and ORT never; CRT (and its named
-    variants, ``crt-<name>``) only under conditions with the target stream; ABEN always (its target crop)."""
-    if method in BLIND_METHODS:
-        return False
-    if method == "crt" or method.startswith("crt-"):
-        return "target" in ABLATIONS[condition]
-    return True
+    """Does the model of ``method`` under ``condition`` receive the target? (:func:`crt_core.config.sees_target`
+    with the condition's streams, the rule the training loop's stopping uses too.)"""
+    return sees_target_streams(method, ABLATIONS[condition])
 
 
 def blind_label(name: str, method: str, condition: str) -> str:
@@ -77,6 +74,34 @@ def constant_text(calibration: Mapping[str, Mapping[str, Any]] | str | None,
     return f"the constant sentence (one training sentence said for every test object) scores {values}"
 
 
+def _rule_text(runs: pd.DataFrame) -> str | None:
+    """"4 validations without a new best (at least 4 in all)" from the runs' recorded stopping rule, or None
+    when a run does not record it (it predates the record) or the runs differ."""
+    if runs.empty or not {"patience", "min_evals"} <= set(runs.columns):
+        return None
+    rules = {(p, m) for p, m in zip(runs["patience"], runs["min_evals"])}
+    if len(rules) != 1 or any(pd.isna(v) for v in next(iter(rules))):
+        return None
+    patience, min_evals = (int(v) for v in next(iter(rules)))
+    return f"{patience} validations without a new best (at least {min_evals} in all)"
+
+
+def stopping_text(df: pd.DataFrame) -> str | None:
+    """The sentence on the blind rows' own stopping rule (``train.blind_patience``, ``train.blind_min_evals``),
+    read from the runs' metrics, when it differs from the other rows'; None otherwise."""
+    if df.empty:
+        return None
+    blind = pd.Series([not sees_target(m, c) for m, c in zip(df["method"], df["condition"])], index=df.index)
+    if not blind.any():
+        return None
+    theirs, others = _rule_text(df[blind]), _rule_text(df[~blind])
+    if theirs is None or theirs == others:
+        return None
+    against = f", the other rows after {others}" if others else ""
+    return (f"Their runs stop after {theirs}{against}: a model that cannot tell the objects apart is judged on "
+            f"its first validations, so their selected checkpoint is an early one.")
+
+
 def blind_note(df: pd.DataFrame, calibration: Mapping[str, Mapping[str, Any]] | str | None) -> str | None:
     """The note under a table with input-blind rows: which they are, their distinct-sentence counts per seed and
     the constant sentence's scores beside them; None when no row of ``df`` is blind."""
@@ -93,7 +118,8 @@ def blind_note(df: pd.DataFrame, calibration: Mapping[str, Mapping[str, Any]] | 
     if conditions:
         who.append(f"CRT {', '.join(conditions)} {'runs' if len(conditions) == 1 else 'run'} without the target "
                    f"stream x_targ")
+    stop = stopping_text(df)
     return (f"{MARK} sees no target: {' and '.join(who)}. By design and faithfully to the paper such a model cannot "
             f"tell the objects of a scene apart, so on this corpus it collapses to a few sentences (the least and "
             f"the most over its seeds, from the runs' output diagnostics: {'; '.join(parts)}). Read these scores "
-            f"beside the calibration: {constant_text(calibration)}.")
+            f"beside the calibration: {constant_text(calibration)}." + (f" {stop}" if stop else ""))

@@ -45,7 +45,7 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel as DDP
 from tqdm.auto import tqdm
 
-from crt_core.config import Profile
+from crt_core.config import Profile, sees_target
 from crt_core.data.splits import references_of, samples_of
 from crt_core.models import build_model
 from crt_core.paths import atomic_write_text, display_path, display_paths, read_json
@@ -159,7 +159,8 @@ class _Run:
         global_batch = profile.train.batch_size * ctx.world_size
         padded = math.ceil(len(self.train_samples) / ctx.world_size) * ctx.world_size
         train_cfg = self.train_cfg = run_train_config(profile.train, method,
-                                                      self.epochs * math.ceil(padded / global_batch))
+                                                      self.epochs * math.ceil(padded / global_batch),
+                                                      sees_target=sees_target(method, self.model_cfg.streams))
         self.eval_interval = eval_interval(train_cfg, padded)
         self.run_profile = dataclasses.replace(profile, model=self.model_cfg, train=train_cfg)
         self.bf16, self.bf16_note = resolve_bf16(train_cfg.bf16, dev)
