@@ -305,3 +305,54 @@ def test_explorer_is_static_under_the_main_job(tiny, monkeypatch, capsys):
     monkeypatch.setenv("CRT_HEADLESS", "1")
     assert explorer(tiny["model"], tiny["store"], tiny["vocab"], tiny["scenes"], max_len=5) is None
     assert "interactive=False" in capsys.readouterr().out
+
+
+def _two_runs(monkeypatch, ours, theirs):
+    """lookalike_comparison on hand-made verdicts: {key: (cider, ambiguous, identifies)} per run."""
+    from crt_core.report import attention_viz as av
+
+    table = {"ours": ours, "theirs": theirs}
+    monkeypatch.setattr(av, "verdicts", lambda preds, scenes: [
+        v(k, c, ambiguous=a, identifies=i) for k, (c, a, i) in sorted(table[preds["run"]].items())])
+
+    class Preds(dict):
+        pass
+    a, b = Preds({k: {} for k in ours}), Preds({k: {} for k in theirs})
+    a["run"], b["run"] = "ours", "theirs"
+    return av.lookalike_comparison(a, b, [])
+
+
+def test_the_lookalike_panel_takes_a_target_only_the_variant_singles_out(monkeypatch):
+    from crt_core.report.figure_captions import check_caption, lookalike_caption
+
+    ours = {"1.png#0": (50.0, True, True), "2.png#0": (90.0, True, True), "3.png#0": (70.0, True, True),
+            "4.png#0": (99.0, False, None), "5.png#0": (10.0, True, False)}
+    theirs = {"1.png#0": (40.0, True, False), "2.png#0": (80.0, True, True), "3.png#0": (60.0, True, False),
+              "4.png#0": (99.0, False, None), "5.png#0": (10.0, True, True)}
+    c = _two_runs(monkeypatch, ours, theirs)
+    assert (c.targets, c.ours_only, c.theirs_only, c.both) == (4, 2, 1, 1)
+    assert c.pick.key == "3.png#0" and "this run only" in c.pick.kind       # 70 > 50; 2.png#0 both single out
+    assert (c.pick.rank, c.pick.of) == (3, 5)
+    caption = lookalike_caption(c, "variant", "faithful")
+    text = " ".join(caption.sentences)
+    assert "Of the 4 look-alike test targets, the variant sentence singles out the target for 3 (2 of them" in text
+    assert "the faithful sentence for 2 (1 where the variant one does not)" in text and "3.png#0" in text
+    check_caption(caption, {"targets": 4})
+
+
+def test_the_lookalike_panel_falls_back_to_one_both_single_out_then_to_none(monkeypatch):
+    both = {"1.png#0": (50.0, True, True), "2.png#0": (60.0, True, False)}
+    c = _two_runs(monkeypatch, both, {"1.png#0": (1.0, True, True), "2.png#0": (1.0, True, False)})
+    assert c.pick.key == "1.png#0" and "both" in c.pick.kind and c.ours_only == 0
+    none = {"1.png#0": (50.0, True, False)}
+    c = _two_runs(monkeypatch, none, none)
+    assert c.pick is None and c.targets == 1
+    from crt_core.report.figure_captions import lookalike_caption
+    assert "no panel to show" in " ".join(lookalike_caption(c, "a", "b").sentences)
+
+
+def test_the_lookalike_comparison_refuses_runs_over_different_objects():
+    from crt_core.report.attention_viz import lookalike_comparison
+
+    with pytest.raises(ValueError, match="different"):
+        lookalike_comparison({"1.png#0": {}}, {"2.png#0": {}}, [])

@@ -251,6 +251,30 @@ def qualitative_caption(picks: Sequence[Any]) -> Takeaways:
     return Takeaways(out, title=TITLE, numbers={"ranks": [p.rank for p in picks]})
 
 
+def lookalike_caption(comparison: Any, ours: str, theirs: str) -> Takeaways:
+    """Under the look-alike panel (:func:`.attention_viz.lookalike_comparison`): how many look-alike test targets
+    each run's sentence singles out, and why this target is shown."""
+    c = comparison
+    n = c.targets
+    if n == 0:
+        return Takeaways(["No look-alike test target with synthetic metadata: there is nothing to compare."],
+                         title=TITLE)
+    out = [f"Of the {n:,} look-alike test targets, the {ours} sentence singles out the target for "
+           f"{c.ours_only + c.both:,} ({c.ours_only:,} of them where the {theirs} sentence does not) and the "
+           f"{theirs} sentence for {c.theirs_only + c.both:,} ({c.theirs_only:,} where the {ours} one does not)."]
+    if c.pick is None:
+        out.append("Neither run singles out any look-alike target, so there is no panel to show.")
+    elif c.ours_only:
+        out.append(f"The panel, {c.pick.key}, is the one of those {c.ours_only:,} with the highest per-sample "
+                   f"CIDEr-D of the {ours} sentence (rank {c.pick.rank:,} of {c.pick.of:,}).")
+    else:
+        out.append(f"No target is singled out by the {ours} sentence alone; the panel, {c.pick.key}, is one both "
+                   f"single out, the highest per-sample CIDEr-D of the {ours} sentence (rank {c.pick.rank:,} of "
+                   f"{c.pick.of:,}).")
+    return Takeaways(out, title=TITLE, numbers={"targets": n, "ours_only": c.ours_only,
+                                                "theirs_only": c.theirs_only, "both": c.both})
+
+
 # ---- notebook 07 ------------------------------------------------------------------------------------------
 def augmentation_caption(df: Any, level: float = 0.95) -> Takeaways:
     """Under :func:`.figures.augmentation_figure`: per accuracy, each training set's mean and t-interval, and
