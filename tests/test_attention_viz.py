@@ -310,6 +310,7 @@ def test_explorer_is_static_under_the_main_job(tiny, monkeypatch, capsys):
 def _two_runs(monkeypatch, ours, theirs):
     """lookalike_comparison on hand-made verdicts: {key: (cider, ambiguous, identifies)} per run."""
     from crt_core.report import attention_viz as av
+    from crt_core.report.lookalike_panel import lookalike_comparison
 
     table = {"ours": ours, "theirs": theirs}
     monkeypatch.setattr(av, "verdicts", lambda preds, scenes: [
@@ -319,7 +320,7 @@ def _two_runs(monkeypatch, ours, theirs):
         pass
     a, b = Preds({k: {} for k in ours}), Preds({k: {} for k in theirs})
     a["run"], b["run"] = "ours", "theirs"
-    return av.lookalike_comparison(a, b, [])
+    return lookalike_comparison(a, b, [])
 
 
 def test_the_lookalike_panel_takes_a_target_only_the_variant_singles_out(monkeypatch):
@@ -352,7 +353,7 @@ def test_the_lookalike_panel_falls_back_to_one_both_single_out_then_to_none(monk
 
 
 def test_the_lookalike_comparison_refuses_runs_over_different_objects():
-    from crt_core.report.attention_viz import lookalike_comparison
+    from crt_core.report.lookalike_panel import lookalike_comparison
 
     with pytest.raises(ValueError, match="different"):
         lookalike_comparison({"1.png#0": {}}, {"2.png#0": {}}, [])

@@ -139,7 +139,8 @@ def test_crt_scst_fine_tunes_a_run_and_scores_it_like_one(smoke_crt_run, tmp_pat
     assert main(["scst", str(run), "--epochs", "1", "--samples", "2", "--quiet"]) == 0
     out = run / "scst"
     metrics = json.loads((out / "metrics.json").read_text())
-    assert {"CIDEr-D", "unique_id_share", "spatial_share_lookalike", "disambiguation_status"} <= set(metrics)
+    assert {"CIDEr-D", "unique_id_share", "spatial_share_lookalike", "disambiguation_status",
+            "run_diagnostics_status", "direction_prefers_true"} <= set(metrics)    # the model diagnostics too
     assert json.loads((out / "curve.json").read_text())["curve"][-1]["epoch"] == 1
     assert (out / "best.pt").is_file() and metrics["source_run"].endswith("run")
     stamp = (out / "metrics.json").stat().st_mtime_ns
@@ -167,3 +168,26 @@ def test_the_leave_one_out_baseline_gives_zero_mean_advantages_per_object():
     assert torch.allclose((reward - base).sum(dim=1), torch.zeros(2))
     with pytest.raises(ValueError, match="baseline"):
         ScstConfig(baseline="mean", samples=1)
+
+
+def test_a_fine_tuned_run_is_a_row_of_its_own_with_its_label(tmp_path):
+    """RUN/scst/metrics.json loads as method <method>+scst, run id <run>/scst, beside the run itself; the tables
+    name it after the run's method."""
+    import json
+
+    from crt_core.experiments.results import load_results
+    from crt_core.experiments.variants import variant_label
+    from crt_core.report.tables_methods import method_name
+
+    for name, variant in (("p_crt_g_s0", ""), ("p_crt-best_g_s1", "best")):
+        (tmp_path / name / "scst").mkdir(parents=True)
+        (tmp_path / name / "run.json").write_text(json.dumps({"profile": "p", "method": "crt", "condition": "g",
+                                                               "seed": int(name[-1]), "variant": variant}))
+        (tmp_path / name / "metrics.json").write_text(json.dumps({"CIDEr-D": 90.0}))
+        (tmp_path / name / "scst" / "metrics.json").write_text(json.dumps({"CIDEr-D": 99.0}))
+    df = load_results(tmp_path, "p").set_index("run_id")
+    assert df.loc["p_crt_g_s0", "method"] == "crt" and df.loc["p_crt_g_s0/scst", "method"] == "crt+scst"
+    assert df.loc["p_crt-best_g_s1/scst", "method"] == "crt-best+scst" and df.loc["p_crt-best_g_s1/scst", "seed"] == 1
+    assert df.loc["p_crt_g_s0/scst", "CIDEr-D"] == 99.0 and len(df) == 4
+    assert variant_label("crt+scst") == "CRT + SCST (reward CIDEr-D)"
+    assert variant_label("crt-best+scst").startswith("CRT + signed geometry") and method_name("crt+scst").startswith("[ours]")

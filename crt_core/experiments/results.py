@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from crt_core.evaluation.bootstrap import bootstrap_ci
-from crt_core.experiments.variants import variant_method
+from crt_core.experiments.variants import SCST_DIR, SCST_SUFFIX, variant_method
 from crt_core.paths import read_json
 
 
@@ -25,12 +25,18 @@ def unit_columns(metrics: dict[str, Any]) -> dict[str, Any]:
 
 
 def load_results(results_dir: str | Path, profile: str | None = None) -> pd.DataFrame:
-    """One row per finished run: method, condition, seed, profile and every number in its metrics.json; the
+    """One row per finished run: method, condition, seed, profile and every number in its metrics.json (a run
+    fine-tuned by SCST, ``RUN/scst/metrics.json``, is a row of its own: method ``<method>+scst``, run id
+    ``<run>/scst``); the
     top-level metrics are in the object unit (column ``unit``), the instruction unit's are the columns
     ``"<metric>@instruction"`` (:func:`unit_columns`; :mod:`crt_core.evaluation.units`)."""
     rows = []
-    for metrics_file in sorted(Path(results_dir).glob("*/metrics.json")):
-        run_file = metrics_file.parent / "run.json"
+    root = Path(results_dir)
+    files = [*sorted(root.glob("*/metrics.json")), *sorted(root.glob(f"*/{SCST_DIR}/metrics.json"))]
+    for metrics_file in files:
+        fine_tuned = metrics_file.parent.name == SCST_DIR and metrics_file.parent.parent.parent == root
+        run_dir = metrics_file.parent.parent if fine_tuned else metrics_file.parent
+        run_file = run_dir / "run.json"
         if not run_file.is_file():
             raise FileNotFoundError(f"{run_file}: missing beside {metrics_file}")
         run = read_json(run_file)
@@ -41,8 +47,9 @@ def load_results(results_dir: str | Path, profile: str | None = None) -> pd.Data
         if listener_file.is_file():
             metrics.update({k: v for k, v in read_json(listener_file).items()
                             if k.startswith("listener_")})
-        row = {"run_id": metrics_file.parent.name, "profile": run.get("profile"),
-               "method": variant_method(run.get("method"), run.get("variant", "")),   # a CRT variant: crt-<name>
+        method = variant_method(run.get("method"), run.get("variant", ""))       # a CRT variant: crt-<name>
+        row = {"run_id": f"{run_dir.name}/{SCST_DIR}" if fine_tuned else run_dir.name, "profile": run.get("profile"),
+               "method": method + SCST_SUFFIX if fine_tuned else method,       # fine-tuned by SCST: <method>+scst
                "condition": run.get("condition"), "seed": run.get("seed")}
         row.update({k: v for k, v in metrics.items()
                     if isinstance(v, (int, float)) or v is None

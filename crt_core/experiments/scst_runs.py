@@ -25,9 +25,11 @@ from crt_core.data.vocab import tokenize
 from crt_core.evaluation.cider_reward import CiderReward
 from crt_core.evaluation.metrics import Scorer
 from crt_core.evaluation.predictions import write_predictions
-from crt_core.experiments.grid import output_scores
+from crt_core.experiments.grid import RunSpec, output_scores, run_grid
+from crt_core.experiments.run_diagnostics import run_diagnostics
+from crt_core.experiments.variants import SCST_DIR
 from crt_core.models.listener import ListenerConfig
-from crt_core.paths import atomic_write_text, display_path, sha256_file
+from crt_core.paths import atomic_write_text, display_path, resolve, sha256_file
 from crt_core.training.checkpoint import CheckpointError, save_checkpoint
 from crt_core.training.distributed import resolve_device
 from crt_core.training.evaluate import evaluate_run, load_run_model
@@ -35,7 +37,6 @@ from crt_core.training.feeder import prepare_run_data
 from crt_core.training.listener import load_rerank_listener, train_rerank_listener
 from crt_core.training.scst import ScstConfig, ScstReward, scst_train
 
-SCST_DIR = "scst"
 
 
 def _write_json(path: Path, obj: Any) -> None:
@@ -112,6 +113,7 @@ def scst_run(run_dir: str | Path, cfg: ScstConfig | None = None, data: Any = Non
         write_predictions(out / "predictions.jsonl", ev["predictions"], data.test)
         metrics = dict(ev["metrics"], unit="object", samples=ev["samples"])
         metrics.update(output_scores(ev["predictions"], data.test, scorer))
+        metrics.update(run_diagnostics(model, data, seed=cfg.seed, max_len=profile.decode.max_len))
     finally:
         if own_scorer:
             scorer.close()
@@ -122,3 +124,28 @@ def scst_run(run_dir: str | Path, cfg: ScstConfig | None = None, data: Any = Non
                     "scst_identity": identity})
     _write_json(done, metrics)          # written last: its presence marks the fine-tuning finished
     return metrics
+
+
+# The main job's SCST rows: the faithful CRT (g) of every seed, fine-tuned with CIDEr-D as the only reward.
+# - The mean of the other samples as baseline (Luo 2020), not the greedy sentence: with the greedy baseline the
+#   default profile's valid reward fell from 0.95 to 0.09 in one epoch (results/experiments/
+#   issue25_disambiguation/scst_greedy_baseline_curve.json).
+# - No listener term: a reward listener must first pick the target of the look-alike references with a spatial
+#   expression far more often than a direction-blind one, and the one with object boxes did not (40.0% against
+#   40.4% without boxes, listeners_boxes_blind_e10.json there).
+MAIN_JOB_SCST = ScstConfig(baseline="mean")
+
+
+def ensure_scst_runs(profile: Any, results_dir: str | Path = "results/runs", seeds: tuple[int, ...] | None = None,
+                     cfg: ScstConfig = MAIN_JOB_SCST, data: Any = None, progress: bool = False) -> list[dict[str, Any]]:
+    """The SCST row's fine-tunings (:data:`MAIN_JOB_SCST`, its seed the run's): each seed's faithful CRT (g)
+    trained first where it is missing (:func:`~crt_core.experiments.grid.run_grid`), then fine-tuned where
+    ``RUN/scst/`` is missing or was made otherwise (:func:`scst_run`). Returns their metrics."""
+    seeds = tuple(profile.seeds if seeds is None else seeds)
+    specs = [RunSpec("crt", "g", seed) for seed in seeds]
+    results_dir = resolve(results_dir)
+    run_grid(profile, specs, results_dir=results_dir, data=data, progress=progress)
+    data = data if data is not None else prepare_run_data(profile, progress=progress)
+    with Scorer() as scorer:
+        return [scst_run(results_dir / spec.run_id(profile.name), dataclasses.replace(cfg, seed=spec.seed),
+                         data=data, scorer=scorer, progress=progress) for spec in specs]

@@ -77,9 +77,17 @@ def variant_method(method: str, variant: str) -> str:
     return f"{method}-{variant}" if variant else method
 
 
+SCST_DIR = "scst"                 # RUN/scst/: the run fine-tuned by SCST (crt_core.experiments.scst_runs)
+SCST_SUFFIX = "+scst"             # its method label: "crt+scst", "crt-best+scst"
+SCST_ROW = "SCST (reward CIDEr-D)"
+
+
 def variant_label(method: str) -> str | None:
-    """The row name of a variant's method label ("crt-plan" → "CRT + spatial plan"); None for the paper's
-    methods."""
+    """The row name of a variant's method label ("crt-plan" → "CRT + spatial plan", "crt+scst" → "CRT + SCST
+    (reward CIDEr-D)"); None for the paper's methods."""
+    if method.endswith(SCST_SUFFIX):
+        base = method[: -len(SCST_SUFFIX)]
+        return f"{variant_label(base) or base.upper()} + {SCST_ROW}"
     if not method.startswith("crt-"):
         return None
     v = VARIANTS.get(method[4:])

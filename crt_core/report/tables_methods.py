@@ -27,7 +27,8 @@ from crt_core.evaluation.metrics import METRIC_KEYS
 from crt_core.evaluation.object_scores import predictions_sha256
 from crt_core.experiments.calibration import LOO_MEANING
 from crt_core.experiments.results import aggregate
-from crt_core.experiments.variants import VARIANTS, variant_label
+from crt_core.experiments.scst_runs import MAIN_JOB_SCST
+from crt_core.experiments.variants import SCST_SUFFIX, VARIANTS, variant_label
 from crt_core.report.blind_rows import blind_label, blind_note
 from crt_core.report.paper_numbers import PAPER_TABLE_II, PAPER_TABLE_III
 from crt_core.report.provenance import spice_line
@@ -217,11 +218,12 @@ def rerank_note(rerank: pd.DataFrame | None) -> list[str]:
 
 def variant_rows(agg: pd.DataFrame, extras: list[str], reason: str) -> list[list[Cell]]:
     """One "[ours] CRT + <variant>" row (object unit) per named CRT variant with finished runs, in the order of
-    :data:`crt_core.experiments.variants.VARIANTS`."""
+    :data:`crt_core.experiments.variants.VARIANTS`, each fine-tuned by SCST after it (``<method>+scst``), the
+    faithful CRT's SCST row first."""
     rows = []
     present = set(agg["method"]) if len(agg) else set()
-    for name in VARIANTS:
-        method = f"crt-{name}"
+    variants = [m for name in VARIANTS for m in (f"crt-{name}", f"crt-{name}{SCST_SUFFIX}")]
+    for method in (f"crt{SCST_SUFFIX}", *variants):
         row = lookup(agg, method, "g") if method in present else None
         if row is None:
             continue
@@ -303,6 +305,15 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
     if any(variant_label(m) for m in agg.get("method", ())):
         notes.append("[ours] CRT + ...: named variants of CRT (g), this repository's extensions, not the paper's "
                      "model (crt_core.experiments.variants); mean ± std over their seeds, object unit.")
+    if any(str(m).endswith(SCST_SUFFIX) for m in agg.get("method", ())):
+        c = MAIN_JOB_SCST
+        notes.append("[ours] ... + SCST: the run of each seed fine-tuned after cross-entropy by self-critical "
+                     f"sequence training (Rennie et al. 2017; crt_core.experiments.scst_runs, the main job's "
+                     f"settings): {c.samples} sampled sentences per object rewarded by CIDEr-D against the "
+                     f"{'mean reward of the other samples' if c.baseline == 'mean' else 'greedy sentence reward'}, "
+                     f"{c.epochs} epochs at lr {c.lr:g}, the epoch with the best valid reward kept"
+                     + ("; no listener term (its reward listener has not passed its check on spatial references)."
+                        if c.listener_weight == 0 else f"; listener term λ = {c.listener_weight:g}."))
     return Table("table2_methods", "Table II: comparison of the methods (BLEU4, ROUGE-L, METEOR, CIDEr-D, SPICE; "
                  "×100; object and instruction units)", header, rows, notes, prov)
 
