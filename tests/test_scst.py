@@ -191,3 +191,36 @@ def test_a_fine_tuned_run_is_a_row_of_its_own_with_its_label(tmp_path):
     assert df.loc["p_crt_g_s0/scst", "CIDEr-D"] == 99.0 and len(df) == 4
     assert variant_label("crt+scst") == "CRT + SCST (reward CIDEr-D)"
     assert variant_label("crt-best+scst").startswith("CRT + signed geometry") and method_name("crt+scst").startswith("[ours]")
+
+
+def test_the_main_jobs_scst_rows_are_the_same_fine_tuned_side_by_side_or_one_by_one(tmp_path, smoke_dataset):
+    """ensure_scst_runs trains the missing CRT (g) runs, then fine-tunes each seed; two forked workers give the
+    numbers one process gives (each fine-tuning seeds itself and runs with train.threads), and a second call
+    reads the finished fine-tunings back."""
+    import dataclasses
+    import shutil
+
+    from crt_core.config import get_profile
+    from crt_core.experiments.scst_runs import MAIN_JOB_SCST, ensure_scst_runs
+    from crt_core.training import prepare_run_data
+
+    profile = get_profile("smoke")
+    profile.data.data_root = str(smoke_dataset)
+    profile.features.cache_dir = str(tmp_path / "features")
+    profile.seeds, profile.train.threads = (0, 1), 1
+    profile.train.epochs = {**profile.train.epochs, "crt": 1}
+    data = prepare_run_data(profile)
+    cfg = dataclasses.replace(MAIN_JOB_SCST, epochs=1, samples=2)
+    profile.train.parallel_runs = 1
+    one = ensure_scst_runs(profile, tmp_path / "one", cfg=cfg, data=data)
+    shutil.copytree(tmp_path / "one", tmp_path / "two")
+    for seed in (0, 1):
+        shutil.rmtree(tmp_path / "two" / f"smoke_crt_g_s{seed}" / "scst")
+    profile.train.parallel_runs = 2
+    two = ensure_scst_runs(profile, tmp_path / "two", cfg=cfg, data=data)
+    assert [m["scst_identity"]["scst"]["seed"] for m in two] == [0, 1]
+    for a, b in zip(one, two):
+        assert a["CIDEr-D"] == pytest.approx(b["CIDEr-D"]) and a["unique_id_share"] == b["unique_id_share"]
+    stamp = (tmp_path / "two" / "smoke_crt_g_s1" / "scst" / "metrics.json").stat().st_mtime_ns
+    ensure_scst_runs(profile, tmp_path / "two", cfg=cfg, data=data)
+    assert (tmp_path / "two" / "smoke_crt_g_s1" / "scst" / "metrics.json").stat().st_mtime_ns == stamp

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -136,16 +138,38 @@ def scst_run(run_dir: str | Path, cfg: ScstConfig | None = None, data: Any = Non
 MAIN_JOB_SCST = ScstConfig(baseline="mean")
 
 
+_FORKED: dict[str, Any] = {}
+
+
+def _scst_worker(job: tuple[str, ScstConfig]) -> dict[str, Any]:
+    """One fine-tuning in a forked worker (:func:`ensure_scst_runs`): its own METEOR client, the parent's data."""
+    torch.set_num_threads(_FORKED["threads"])
+    return scst_run(job[0], job[1], data=_FORKED["data"], progress=False)
+
+
 def ensure_scst_runs(profile: Any, results_dir: str | Path = "results/runs", seeds: tuple[int, ...] | None = None,
                      cfg: ScstConfig = MAIN_JOB_SCST, data: Any = None, progress: bool = False) -> list[dict[str, Any]]:
     """The SCST row's fine-tunings (:data:`MAIN_JOB_SCST`, its seed the run's): each seed's faithful CRT (g)
     trained first where it is missing (:func:`~crt_core.experiments.grid.run_grid`), then fine-tuned where
-    ``RUN/scst/`` is missing or was made otherwise (:func:`scst_run`). Returns their metrics."""
+    ``RUN/scst/`` is missing or was made otherwise (:func:`scst_run`), ``profile.train.parallel_runs`` at once
+    in forked processes. Each runs with ``profile.train.threads`` torch threads (where set), as the runs train,
+    so its numbers do not depend on how many run beside it. Returns their metrics, in seed order."""
     seeds = tuple(profile.seeds if seeds is None else seeds)
     specs = [RunSpec("crt", "g", seed) for seed in seeds]
     results_dir = resolve(results_dir)
     run_grid(profile, specs, results_dir=results_dir, data=data, progress=progress)
     data = data if data is not None else prepare_run_data(profile, progress=progress)
-    with Scorer() as scorer:
-        return [scst_run(results_dir / spec.run_id(profile.name), dataclasses.replace(cfg, seed=spec.seed),
-                         data=data, scorer=scorer, progress=progress) for spec in specs]
+    jobs = [(str(results_dir / spec.run_id(profile.name)), dataclasses.replace(cfg, seed=spec.seed)) for spec in specs]
+    threads, previous = profile.train.threads or torch.get_num_threads(), torch.get_num_threads()
+    workers = min(int(profile.train.parallel_runs or 1), len(jobs))
+    try:
+        if workers > 1:
+            _FORKED.update(data=data, threads=threads)
+            with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork")) as pool:
+                return list(pool.map(_scst_worker, jobs))
+        torch.set_num_threads(threads)
+        with Scorer() as scorer:
+            return [scst_run(run_dir, job_cfg, data=data, scorer=scorer, progress=progress) for run_dir, job_cfg in jobs]
+    finally:
+        _FORKED.clear()
+        torch.set_num_threads(previous)
