@@ -346,10 +346,12 @@ def test_the_lookalike_panel_falls_back_to_one_both_single_out_then_to_none(monk
     c = _two_runs(monkeypatch, both, {"1.png#0": (1.0, True, True), "2.png#0": (1.0, True, False)})
     assert c.pick.key == "1.png#0" and "both" in c.pick.kind and c.ours_only == 0
     none = {"1.png#0": (50.0, True, False)}
-    c = _two_runs(monkeypatch, none, none)
-    assert c.pick is None and c.targets == 1
+    c = _two_runs(monkeypatch, none, {"1.png#0": (50.0, True, True)})
+    assert c.pick is None and c.targets == 1 and c.theirs_only == 1
     from crt_core.report.figure_captions import lookalike_caption
-    assert "no panel to show" in " ".join(lookalike_caption(c, "a", "b").sentences)
+    text = " ".join(lookalike_caption(c, "variant", "faithful").sentences)
+    assert "the faithful sentence for 1 (1 where" in text                     # the other run's hit is stated ...
+    assert text.endswith("The variant sentence singles out no look-alike target, so there is no panel to show.")
 
 
 def test_the_lookalike_comparison_refuses_runs_over_different_objects():

@@ -116,6 +116,28 @@ def test_the_table_shows_each_condition_and_says_when_a_run_predates_the_check()
     assert frame.iloc[-1]["method"] == "test references" and frame.iloc[-1]["unique id. (look-alikes)"] == "71.0"
 
 
+def test_a_fresh_run_without_spatial_expressions_reads_n_a_not_predates(tmp_path):
+    """Through the results store, as the tables read it: a run that records its checks (the ``*_status`` strings
+    survive load_results) and wrote no spatial expression has spatial true and the model columns n/a."""
+    import json
+
+    from crt_core.experiments.results import load_results
+    from crt_core.report.table_disambiguation import NOT_APPLICABLE, table_disambiguation
+
+    run = tmp_path / "p_sat_g_s0"
+    run.mkdir()
+    (run / "run.json").write_text(json.dumps({"profile": "p", "method": "sat", "condition": "g", "seed": 0}))
+    (run / "metrics.json").write_text(json.dumps({
+        "unique_id_share": 0.0, "spatial_share_lookalike": 0.0, "spatial_share_other": 0.0, "spatial_true_share": None,
+        "description_fits_lookalike": 10.0, "disambiguation_status": "ok: 97 look-alike and 384 other targets",
+        "run_diagnostics_status": "n/a: the model diagnostics run for CRT (g) and its variants"}))
+    df = load_results(tmp_path, "p")
+    assert df.loc[0, "run_diagnostics_status"].startswith("n/a") and df.loc[0, "disambiguation_status"].startswith("ok")
+    sat = table_disambiguation(df, {}).frame().iloc[0]
+    assert sat["spatial true"] == NOT_APPLICABLE and sat["look-alike probe"] == NOT_APPLICABLE
+    assert sat["spatial (look-alikes)"] == "0.0 (n=1)"
+
+
 @pytest.mark.parametrize("sentence, flipped", [
     ("move the left red can to the top right box", "move the right red can to the top right box"),
     ("Move the red can on the left to the upper left box.", "move the red can on the right to the upper left box"),

@@ -53,7 +53,7 @@ def load_results(results_dir: str | Path, profile: str | None = None) -> pd.Data
                "condition": run.get("condition"), "seed": run.get("seed")}
         row.update({k: v for k, v in metrics.items()
                     if isinstance(v, (int, float)) or v is None
-                    or k in ("spice_status", "selection_metric", "stop_reason", "unit")})
+                    or k.endswith("_status") or k in ("selection_metric", "stop_reason", "unit")})
         row.update(unit_columns(metrics))
         rows.append(row)
     return pd.DataFrame(rows)

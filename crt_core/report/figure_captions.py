@@ -263,7 +263,7 @@ def lookalike_caption(comparison: Any, ours: str, theirs: str) -> Takeaways:
            f"{c.ours_only + c.both:,} ({c.ours_only:,} of them where the {theirs} sentence does not) and the "
            f"{theirs} sentence for {c.theirs_only + c.both:,} ({c.theirs_only:,} where the {ours} one does not)."]
     if c.pick is None:
-        out.append("Neither run singles out any look-alike target, so there is no panel to show.")
+        out.append(f"The {ours} sentence singles out no look-alike target, so there is no panel to show.")
     elif c.ours_only:
         out.append(f"The panel, {c.pick.key}, is the one of those {c.ours_only:,} with the highest per-sample "
                    f"CIDEr-D of the {ours} sentence (rank {c.pick.rank:,} of {c.pick.of:,}).")

@@ -48,11 +48,14 @@ def table_disambiguation(df: pd.DataFrame, prov: dict[str, Any]) -> Table:
         for _, r in agg.iterrows():
             cells = []
             rows_of = (df["method"] == r["method"]) & (df["condition"] == r["condition"])
-            checked = "run_diagnostics_status" in df.columns and df.loc[rows_of, "run_diagnostics_status"].notna().any()
+            def checked(status: str) -> bool:        # the runs record the check, so a None means "n/a"
+                return status in df.columns and df.loc[rows_of, status].notna().any()
+            model_checked, output_checked = checked("run_diagnostics_status"), checked("disambiguation_status")
             for m in COLUMNS:
                 mean, std = r.get(f"{m} mean"), r.get(f"{m} std")
                 recorded = m in df.columns and df.loc[rows_of, m].notna().any()
-                missing = NOT_APPLICABLE if m in MODEL_COLUMNS and checked else PREDATES
+                done = model_checked if m in MODEL_COLUMNS else output_checked
+                missing = NOT_APPLICABLE if done else PREDATES
                 cells.append(number_cell(mean, std) if recorded else Cell(missing))
             rows.append([Cell(method_name(r["method"])), Cell(f"({r['condition']})"),
                          Cell(str(int(r["n"]))), *cells])
@@ -68,7 +71,7 @@ def table_disambiguation(df: pd.DataFrame, prov: dict[str, Any]) -> Table:
              "others. spatial true: of the sentences whose spatial expressions can be checked, the share whose every "
              "one holds for the target. description fits: the target description fits the target itself.",
              "Beam-search output, one sentence per (image, object); the synthetic metadata decides, so the columns "
-             "are n/a on the real PFN-PIC.",
+             "are n/a on the real PFN-PIC. spatial true is n/a where no sentence has a spatial expression to check.",
              "From the trained model (CRT (g) and its variants; n/a for the others): spatial in samples, the spatial shares over "
              f"{SAMPLES_PER_OBJECT} sentences per test object drawn at temperature 1 (a model that has learnt when "
              "one is needed draws it more often for look-alikes, even where beam search hides it); some sample "
