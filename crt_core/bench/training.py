@@ -39,6 +39,12 @@ def _batch(batch_size: int, n_regions: int, feat_dim: int, grid: tuple[int, int]
     return feats, seq[:, :-1], seq[:, 1:]
 
 
+def bench_config(profile, method: str):
+    """The profile's model config for ``method`` on the benchmarks' vocabulary (ORT: the context stream only)."""
+    return dataclasses.replace(profile.model, method=method, vocab_size=VOCAB,
+                               streams=("context",) if method == "ort" else profile.model.streams)
+
+
 def bench_training_throughput(profiles: tuple[str, ...] = ("default", "paper"),
                               methods: tuple[str, ...] = METHODS, repeats: dict[str, int] | None = None,
                               device: str = "cpu", grid: tuple[int, int] = (14, 14)) -> dict[str, Any]:
@@ -52,8 +58,7 @@ def bench_training_throughput(profiles: tuple[str, ...] = ("default", "paper"),
         batch_size = profile.train.batch_size
         rows: dict[str, Any] = {}
         for method in methods:
-            config = dataclasses.replace(profile.model, method=method, vocab_size=VOCAB,
-                                         streams=("context",) if method == "ort" else profile.model.streams)
+            config = bench_config(profile, method)
             torch.manual_seed(0)
             model = build_model(config).to(dev).train()
             opt = torch.optim.Adam(model.parameters(), lr=1e-4)
@@ -153,8 +158,7 @@ def bench_step_kernels(methods: tuple[str, ...] = METHODS, profile_name: str = "
     batch_size = profile.train.batch_size
     rows: dict[str, Any] = {}
     for method in methods:
-        config = dataclasses.replace(profile.model, method=method, vocab_size=VOCAB,
-                                     streams=("context",) if method == "ort" else profile.model.streams)
+        config = bench_config(profile, method)
         feats, tok_in, tok_out = _batch(batch_size, config.max_regions, config.feat_dim, grid, dev, seq_len)
         arms = {}
         for arm in STEP_KERNEL_ARMS:

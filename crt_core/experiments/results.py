@@ -32,9 +32,9 @@ def load_results(results_dir: str | Path, profile: str | None = None) -> pd.Data
     ``"<metric>@instruction"`` (:func:`unit_columns`; :mod:`crt_core.evaluation.units`)."""
     rows = []
     root = Path(results_dir)
-    files = [*sorted(root.glob("*/metrics.json")), *sorted(root.glob(f"*/{SCST_DIR}/metrics.json"))]
-    for metrics_file in files:
-        fine_tuned = metrics_file.parent.name == SCST_DIR and metrics_file.parent.parent.parent == root
+    files = [*((f, False) for f in sorted(root.glob("*/metrics.json"))),
+             *((f, True) for f in sorted(root.glob(f"*/{SCST_DIR}/metrics.json")))]
+    for metrics_file, fine_tuned in files:
         run_dir = metrics_file.parent.parent if fine_tuned else metrics_file.parent
         run_file = run_dir / "run.json"
         if not run_file.is_file():
