@@ -105,3 +105,33 @@ def test_the_whole_job_writes_its_stage_profile_and_table(tmp_path, monkeypatch)
 def test_a_profile_other_than_default_writes_its_copies_beside_the_committed_ones():
     assert reproduce.notebook_out_dir("default") == "results/notebooks"
     assert reproduce.notebook_out_dir("smoke") == "results/notebooks/smoke"     # a dry run never overwrites them
+
+
+def test_the_whole_job_restates_each_copys_how_long_line_from_its_own_record(tmp_path, monkeypatch):
+    """While a notebook runs it can only read the previous job's timing.json, which this job then replaces: the
+    job re-renders each copy's "How long" line from the new record, so no copy names a commit or a time that no
+    committed file holds. Other outputs, even one that happens to start the same way, stay as they ran."""
+    from crt_core.report.notebook_time import measured_time
+
+    (tmp_path / "notebooks").mkdir()
+    (tmp_path / "pyproject.toml").write_text('[project]\nname = "crt-core"\n')
+    out_dir = tmp_path / "results" / "notebooks"
+    out_dir.mkdir(parents=True)
+    stale = {"profile": "smoke", "commit": "old1234", "notebooks": {"01_only.ipynb": {"seconds": 999.0}},
+             "machine": {"cpu": "an older machine", "logical_cores": 64}}
+    (out_dir / "timing.json").write_text(json.dumps(stale))
+    _nb(tmp_path / "notebooks" / "01_only.ipynb", 'profile = "smoke"',
+        "from crt_core.report.notebook_time import measured_time\nprint(measured_time('01_only.ipynb'))",
+        "print('How long: this line is not a measured time')")
+    monkeypatch.setenv("CRT_ROOT", str(tmp_path))
+    monkeypatch.setattr(reproduce, "export_default_model", lambda profile: None)
+    assert reproduce.run_notebooks(profile="smoke", out_dir="results/notebooks") == 0
+
+    record = json.loads((out_dir / "timing.json").read_text())
+    assert record["commit"] != "old1234" and record["notebooks"]["01_only.ipynb"]["seconds"] < 999.0
+    copy = nbformat.read(out_dir / "01_only.ipynb", as_version=4)
+    texts = ["".join(o.get("text", "")) for c in copy.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert measured_time("01_only.ipynb", out_dir / "timing.json") + "\n" in texts
+    assert not any("old1234" in t or "999" in t for t in texts), texts
+    assert "How long: this line is not a measured time\n" in texts
+    assert abs(copy.metadata["papermill"]["duration"] - record["notebooks"]["01_only.ipynb"]["seconds"]) < 0.1

@@ -33,6 +33,7 @@ from crt_core.experiments.progress import LoopProgress
 from crt_core import stage_timing
 from crt_core.jobs import job_profile, job_timing
 from crt_core.paths import display_path, project_root, resolve
+from crt_core.report.notebook_time import HOW_LONG, measured_time
 from crt_core.report.provenance import git_commit
 
 
@@ -105,6 +106,29 @@ def mark_executed_copy(target: Path, source: Path, profile: str, commit: str) ->
     nbformat.write(nb, target)
 
 
+def restate_measured_times(out: Path, record: Path) -> list[str]:
+    """Re-render the "How long" line of every executed copy in ``out`` from ``record``, the timing this job has
+    just written: while a notebook ran it could only read the previous job's record, which the new one replaces,
+    so without this its line would name a commit and a time that no committed file holds any more. Only the
+    stream outputs that begin with "How long:" of cells calling ``measured_time`` change; the papermill
+    metadata (the durations the record was read from) stays as it was. Returns the names of the copies changed."""
+    changed = []
+    for path in sorted(out.glob("[0-9][0-9]_*.ipynb")):
+        nb = nbformat.read(path, as_version=4)
+        touched = False
+        for cell in nb.cells:
+            if cell.cell_type != "code" or "measured_time(" not in cell.source:
+                continue
+            for output in cell.get("outputs", []):
+                if output.get("output_type") == "stream" and str(output.get("text", "")).startswith(HOW_LONG):
+                    output["text"] = measured_time(path.name, record) + "\n"
+                    touched = True
+        if touched:
+            nbformat.write(nb, path)
+            changed.append(path.name)
+    return changed
+
+
 def execute_notebook(nb: Path, target: Path, profile: str, kernel: str, stage_dir: Path | None = None) -> None:
     """Run one notebook headless into ``target`` with the profile injected (papermill; the kernel's output is
     kept in the notebook, not echoed here). With ``stage_dir``, the kernel and its processes write their stage
@@ -163,7 +187,10 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
         record = job_timing.job_timing(out, profile, job_started, time.time(), runs_before, git_commit(),
                                        stage_dir=stage_root, results_dir=resolve("results/runs"),
                                        export_stages=export_stages)
-    print(f"timing: {job_timing.write_job_timing(out, record)}")
+    timing_path = job_timing.write_job_timing(out, record)
+    print(f"timing: {timing_path}")
+    restated = restate_measured_times(out, Path(timing_path))
+    print(f"'How long' lines restated from this job's record in {len(restated)} executed copies")
     project_job = out.resolve() == (project_root() / "results" / "notebooks").resolve()
     print(f"profile: {job_profile.write_profile_table(record, project_root() / 'paper_tables' if project_job else out)}")
     if profile == "default" and project_job:

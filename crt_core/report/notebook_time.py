@@ -12,6 +12,7 @@ from typing import Any
 from crt_core.experiments.progress import format_duration
 from crt_core.paths import display_path, read_json, resolve
 
+HOW_LONG = "How long:"                          # how every line of measured_time begins
 TIMING_RECORD = "results/notebooks/timing.json"   # the main job's measured times (crt_core.jobs.job_timing)
 
 
@@ -38,11 +39,11 @@ def measured_time(notebook: str, record: str | Any = TIMING_RECORD) -> str:
     path = resolve(record)
     shown = display_path(path)
     if not path.is_file():
-        return f"How long: no measured time ({shown} does not exist; the main job `crt reproduce` writes it)."
+        return f"{HOW_LONG} no measured time ({shown} does not exist; the main job `crt reproduce` writes it)."
     rec = read_json(path)
     entry = (rec.get("notebooks") or {}).get(notebook) if isinstance(rec, dict) else None
     if entry is None:
-        return f"How long: no measured time ({shown} has no entry for {notebook})."
+        return f"{HOW_LONG} no measured time ({shown} has no entry for {notebook})."
     seconds = entry.get("seconds") if isinstance(entry, dict) else None
     if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not math.isfinite(seconds):
         raise ValueError(f"{shown}: field 'notebooks.{notebook}.seconds' is {seconds!r}, not a number of seconds")
@@ -53,7 +54,7 @@ def measured_time(notebook: str, record: str | Any = TIMING_RECORD) -> str:
     reused = ("" if not before else f"; {before} runs were already finished before that job started, so it is not a "
               "fresh-clone time")
     took = format_duration(float(seconds)) + (f" ({float(seconds):,.0f} s)" if seconds >= 60 else "")
-    return (f"How long: {took} in the main job recorded in "
+    return (f"{HOW_LONG} {took} in the main job recorded in "
             f"{shown} (profile {rec.get('profile', '?')}, commit {rec.get('commit', '?')}, "
             f"{machine.get('cpu', '?')}, {cores if cores is not None else '?'} logical cores{gpu}{reused}). Another "
             "profile or machine takes a different time.")
