@@ -505,3 +505,33 @@ def test_the_practice_item_comes_first_and_is_never_scored(fresh_mos_study, tmp_
     exported = pd.read_csv(csv_path, dtype=str, keep_default_na=False)
     assert list(exported["row_id"]) == list(key["row_id"]) and (exported["rating"] != "").sum() == 1
     assert set(exported["rating"]) == {"", "2"}
+
+
+def test_a_study_drawn_from_predictions_since_retrained_is_rebuilt_unless_someone_rated_it(tmp_path, runs):
+    """study.json records the sha256 of each run's predictions.jsonl: the same predictions reuse the study, new
+    ones (a rerun of the main job) rebuild it while nobody has rated it, and once raters' CSVs sit beside it a
+    change is an error naming study.json rather than a key the answers no longer match."""
+    import shutil as _shutil
+
+    from crt_core.errors import UserError
+    from crt_core.report.human_pages import STUDY_FILE, existing_study
+
+    run = tmp_path / runs["crt"].name
+    _shutil.copytree(runs["crt"], run)
+    out = tmp_path / "errors-study"
+    build_error_study(run, out, n=3, seed=0)
+    assert existing_study(out, [run])["page"] == out / "page" / "index.html"
+    assert existing_study(out) is not None                       # without runs: any study there is reused
+
+    lines = (run / "predictions.jsonl").read_text().splitlines()
+    first = json.loads(lines[0])
+    first["prediction"] = "pick up the retrained sentence and put it in the box"
+    (run / "predictions.jsonl").write_text("\n".join([json.dumps(first)] + lines[1:]) + "\n")
+    assert existing_study(out, [run]) is None
+    build_error_study(run, out, n=3, seed=0, overwrite=True)
+    assert existing_study(out, [run]) is not None
+
+    (run / "predictions.jsonl").write_text("\n".join(lines) + "\n")
+    (out / "rater_a.csv").write_text("row_id,STE\n")
+    with pytest.raises(UserError, match=f"{STUDY_FILE}: field 'predictions_sha256'.*1 rater CSV"):
+        existing_study(out, [run])

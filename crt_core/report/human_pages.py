@@ -162,13 +162,44 @@ def page_html(study: dict[str, Any]) -> str:
     return PAGE_TEMPLATE.replace("__TITLE__", title).replace("__STUDY_JSON__", blob)
 
 
-def existing_study(out_dir: str | Path) -> dict[str, Path] | None:
-    """The paths of the study already in ``out_dir`` (None when there is none): rerunning a notebook reuses a
-    study rather than replacing a key whose answers may be out with raters."""
+def predictions_digest(runs: Sequence[str | Path]) -> dict[str, str]:
+    """{run folder (repo-relative): sha256 of its ``predictions.jsonl``}: what a study's sentences were drawn
+    from, recorded in its ``study.json`` so that a later job can tell whether the study still shows them."""
+    digest = {}
+    for run in runs:
+        path = Path(run) / "predictions.jsonl"
+        digest[str(run)] = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
+    return {display_paths(run): sha for run, sha in digest.items()}
+
+
+def rater_files(out_dir: str | Path) -> list[Path]:
+    """The raters' exported CSVs collected into a study folder (every CSV there but the key)."""
+    return sorted(p for p in Path(out_dir).glob("*.csv") if p.name != KEY_FILE)
+
+
+def existing_study(out_dir: str | Path, runs: Sequence[str | Path] | None = None) -> dict[str, Path] | None:
+    """The paths of the study already in ``out_dir``; None when there is none, or (with ``runs``) when it was
+    drawn from other predictions than those runs' current ones and no rater has answered it yet, so the caller
+    rebuilds it (``overwrite=True``) and a committed page never shows the sentences of runs since retrained.
+    Rerunning a notebook otherwise reuses a study rather than replacing a key whose answers may be out with
+    raters; a study whose predictions changed after raters' CSVs were collected into it is a UserError naming
+    its study.json, since those answers rate sentences no run holds any more."""
     out = Path(out_dir)
     if not ((out / KEY_FILE).is_file() and (out / STUDY_FILE).is_file() and (out / PAGE_DIR / "index.html").is_file()):
         return None
-    return {"page": out / PAGE_DIR / "index.html", "key": out / KEY_FILE, "study": out / STUDY_FILE}
+    found = {"page": out / PAGE_DIR / "index.html", "key": out / KEY_FILE, "study": out / STUDY_FILE}
+    if runs is None:
+        return found
+    recorded = json.loads((out / STUDY_FILE).read_text(encoding="utf-8")).get("predictions_sha256")
+    if isinstance(recorded, dict) and sorted(recorded.values()) == sorted(predictions_digest(runs).values()):
+        return found
+    answered = rater_files(out)
+    if answered:
+        raise UserError(f"{out / STUDY_FILE}: field 'predictions_sha256' does not match the current predictions of "
+                        f"{[str(r) for r in runs]}, but {len(answered)} rater CSV(s) are collected beside it "
+                        f"({answered[0].name}, ...): they rate sentences that no run holds any more; import them "
+                        "first or move the study folder away, then rebuild")
+    return None
 
 
 def _prepare_out(out: Path, overwrite: bool) -> None:
@@ -214,6 +245,7 @@ def _write_study(out: Path, kind: str, key: pd.DataFrame, items: list[dict[str, 
     meta = {"id": sid, "kind": kind, "seed": seed, "items": len(items), "runs": [str(r) for r in runs],
             "results_dir": str(Path(runs[0]).resolve().parent), "profile": profiles[0] if profiles else None,
             **extra}
+    meta["predictions_sha256"] = predictions_digest(runs)
     meta = display_paths(meta)     # repo-relative run and data folders: the study folder gets committed
     (out / STUDY_FILE).write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
     return {"page": page, "key": out / KEY_FILE, "study": out / STUDY_FILE}
