@@ -145,3 +145,18 @@ def test_committed_readme_training_sentence_is_generated():
         job_timing.training_sentence(summary, record, run_id)
     text = readme.read_text(encoding="utf-8")
     assert "about a minute" not in text and "AMX CPU" not in text
+
+
+def test_a_fresh_clone_counts_no_reused_runs_though_the_committed_metrics_are_there(tmp_path):
+    """A fresh clone holds each committed run's run.json and metrics.json but no checkpoint, so the grid retrains
+    it: such a run is not "already finished", and only a run with its best.pt beside its metrics counts."""
+    for name, checkpoint in (("default_crt_g_s0", False), ("default_crt_g_s1", True), ("smoke_crt_g_s0", True)):
+        run = tmp_path / name
+        run.mkdir()
+        (run / "run.json").write_text(json.dumps({"profile": name.split("_")[0]}))
+        (run / "metrics.json").write_text("{}")
+        if checkpoint:
+            (run / "best.pt").write_bytes(b"")
+    assert job_timing.finished_runs(tmp_path, "default") == 1
+    (tmp_path / "default_crt_g_s1" / "best.pt").unlink()
+    assert job_timing.finished_runs(tmp_path, "default") == 0

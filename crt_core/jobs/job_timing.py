@@ -32,6 +32,7 @@ import nbformat
 import torch
 
 from crt_core.config import get_profile
+from crt_core.experiments.grid import is_finished
 from crt_core.experiments.results import run_dirs
 from crt_core.jobs.job_profile import job_stage_profile
 from crt_core.paths import atomic_write_text
@@ -90,9 +91,10 @@ def machine_facts() -> dict[str, Any]:
 
 
 def finished_runs(results_dir: str | Path, profile: str) -> int:
-    """How many of ``profile``'s runs under ``results_dir`` are finished now
-    (:func:`crt_core.experiments.results.run_dirs`)."""
-    return len(run_dirs(results_dir, profile))
+    """How many of ``profile``'s runs under ``results_dir`` the job would reuse now: finished in the grid's sense
+    (:func:`crt_core.experiments.grid.is_finished`, metrics *and* checkpoint). A fresh clone holds the committed
+    metrics without checkpoints and retrains every run, so it counts 0 there."""
+    return sum(is_finished(run) for run in run_dirs(results_dir, profile))
 
 
 def _iso(ts: str | None) -> datetime | None:
