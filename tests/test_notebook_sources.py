@@ -444,7 +444,9 @@ def test_readme_blocks_state_only_their_records_numbers():
     derived = [record["total_seconds"] / 60, (record["total_seconds"] - record["budget_seconds"]) / 60,
                record["budget_seconds"] / 60, 2.13, *range(1, 9)]   # torch "2.13.0"; the notebooks 01-08
     assert unsupported_numbers(text, record, derived=derived) == [], text
-    assert unsupported_numbers(text.replace("2,633 s", "2,733 s"), record, derived=derived)
+    seconds = f"03 {record['notebooks']['03_train_crt_and_baselines.ipynb']['seconds']:,.0f} s"
+    planted = text.replace(seconds, "03 " + f"{float(seconds[3:-2].replace(',', '')) + 100:,.0f} s")
+    assert planted != text and unsupported_numbers(planted, record, derived=derived)      # a wrong time is caught
     verdicts = ["holds", "holds", "holds", "contradicted", "not shown"]
     claims = Table(key="claims", title="claims", header=["verdict", "claim", "metric"],
                    rows=[[Cell(v), Cell(f"CRT above ABEN (claim {k})"), Cell("CIDEr-D")] for k, v in enumerate(verdicts)],
