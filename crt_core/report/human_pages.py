@@ -45,7 +45,7 @@ from crt_core.data.prepare import ensure_dataset
 from crt_core.data.records import Scene, ref_key
 from crt_core.errors import UserError
 from crt_core.experiments.progress import progress_bar
-from crt_core.paths import display_paths, resolve
+from crt_core.paths import display_paths, read_json, resolve
 from crt_core.report.attention_viz import scene_bins, scene_image
 from crt_core.report.error_analysis import REFERENCE_SEPARATOR, error_sheet, read_predictions
 from crt_core.report.human_template import PAGE_TEMPLATE
@@ -165,11 +165,8 @@ def page_html(study: dict[str, Any]) -> str:
 def predictions_digest(runs: Sequence[str | Path]) -> dict[str, str]:
     """{run folder (repo-relative): sha256 of its ``predictions.jsonl``}: what a study's sentences were drawn
     from, recorded in its ``study.json`` so that a later job can tell whether the study still shows them."""
-    digest = {}
-    for run in runs:
-        path = Path(run) / "predictions.jsonl"
-        digest[str(run)] = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
-    return {display_paths(run): sha for run, sha in digest.items()}
+    files = {display_paths(str(run)): Path(run) / "predictions.jsonl" for run in runs}
+    return {run: hashlib.sha256(f.read_bytes()).hexdigest() if f.is_file() else "missing" for run, f in files.items()}
 
 
 def rater_files(out_dir: str | Path) -> list[Path]:
@@ -190,7 +187,8 @@ def existing_study(out_dir: str | Path, runs: Sequence[str | Path] | None = None
     found = {"page": out / PAGE_DIR / "index.html", "key": out / KEY_FILE, "study": out / STUDY_FILE}
     if runs is None:
         return found
-    recorded = json.loads((out / STUDY_FILE).read_text(encoding="utf-8")).get("predictions_sha256")
+    meta = read_json(out / STUDY_FILE)              # ValueError naming the file, line and column if malformed
+    recorded = meta.get("predictions_sha256") if isinstance(meta, dict) else None
     if isinstance(recorded, dict) and sorted(recorded.values()) == sorted(predictions_digest(runs).values()):
         return found
     answered = rater_files(out)
