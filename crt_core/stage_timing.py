@@ -51,6 +51,7 @@ from typing import Any
 FEATURE_EXTRACTION = "feature extraction"     # features.cache.build_feature_store: the backbone over every crop
 FEATURE_CACHE = "feature cache"               # features.cache.load_or_build_features: hashing, loading, saving
 TRAINING_STEPS = "training steps"             # training.loop: each optimiser step (batch, forward, backward, Adam)
+SCST_STEPS = "SCST steps"                     # training.scst.scst_train: each step (samples, rewards, backward, Adam)
 VALIDATION = "validation"                     # training.loop: periodic greedy decoding of the valid split
 CHECKPOINTS = "checkpoints"                   # training.checkpoint.save_checkpoint: last.pt, best.pt
 BEAM_SEARCH = "beam search"                   # decoding.search.beam_search

@@ -126,6 +126,26 @@ def test_claims_from_cached_object_scores(runs: Path) -> None:
     assert "Scoring unit: object" in to_markdown(table) and r"\begin{tabular}" in to_latex(table)
 
 
+def test_a_row_states_the_papers_direction_where_its_numbers_reverse_the_group_claim(runs: Path) -> None:
+    """Table II has ABEN ahead of CRT on BLEU-4, against "CRT above the baselines": that row is named "ABEN above
+    CRT", its paper and ours columns are ABEN − CRT, so its verdict reads on that name. No row carries a negative
+    paper difference."""
+    from crt_core.report.claims import reversed_claim
+
+    _, rows, _ = _claims(runs)
+    by = {(r.claim, r.metric): r for r in rows}
+    assert ("CRT above ABEN", "BLEU4") not in by
+    row = by[("ABEN above CRT", "BLEU4")]
+    assert row.paper > 0 and row.group == "CRT above the baselines (Table II)"
+    crt = by[("CRT above ABEN", "ROUGE-L")]
+    assert row.ours is not None and crt.ours is not None
+    assert "ABEN (g) ahead of CRT (g)" in row.detail and "ahead of" not in crt.detail
+    assert all(r.paper is None or r.paper >= 0 for r in rows)
+    assert reversed_claim("CRT (g) above (f)") == "(f) above CRT (g)"
+    with pytest.raises(ValueError, match="A above B"):
+        reversed_claim("CRT beats ABEN")
+
+
 def test_paper_evidence_column_weighs_the_papers_own_numbers(runs: Path) -> None:
     """Welch's t on the paper's mean ± std over its 5 runs: (g) − (f) on CIDEr-D (+4.5, stds 12.0 and 6.1, t 0.75)
     is not separated by the paper itself; CRT − SAT on CIDEr-D (+81.2, stds 12.0 and 0.7) is."""

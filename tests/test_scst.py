@@ -117,7 +117,14 @@ def test_training_keeps_a_curve_and_resumes_at_the_next_epoch(tmp_path, smoke_da
         torch.manual_seed(0)
         return build_model(config)
 
+    from crt_core.stage_timing import SCST_STEPS, VALIDATION, snapshot, stages_since
+
+    before = snapshot()
     whole = scst_train(fresh(), data, cfg, reward, torch.device("cpu"))
+    timed = stages_since(before, 0.0)
+    n_batches = -(-sum(len(s.objects) for s in data.train) // cfg.batch_size)
+    assert timed["calls"][SCST_STEPS] == cfg.epochs * n_batches       # each step in the job's profile
+    assert timed["calls"][VALIDATION] == cfg.epochs + 1                # epoch 0 (the CE model) and each epoch
     last = tmp_path / "last.pt"
     scst_train(fresh(), data, dataclasses.replace(cfg, epochs=1), reward, torch.device("cpu"), last_path=last)
     resumed = scst_train(fresh(), data, cfg, reward, torch.device("cpu"), last_path=last)

@@ -2,9 +2,11 @@
 
 A claim compares side *a* with side *b* on one metric ("CRT above SAT on CIDEr-D"). Per row:
 
-- **paper**: the paper's difference a − b (Tables II/III, MOS, error analysis; :mod:`.paper_numbers`); its sign
-  is the paper's direction (a difference of 0.0 in the paper, e.g. (g) vs (f) on BLEU-4, keeps the claim's own
-  direction "a above b" and is marked "tie in the paper");
+- **paper**: the paper's difference a − b (Tables II/III, MOS, error analysis; :mod:`.paper_numbers`). A row
+  states the paper's direction: where the paper's numbers reverse the ordering a group claims (ABEN ahead of CRT
+  on BLEU-4 in Table II), that metric's row swaps the sides ("ABEN above CRT", :func:`reversed_claim`) and says
+  so, so a verdict always reads on the claim as named; a difference of 0.0 in the paper, e.g. (g) vs (f) on
+  BLEU-4, keeps the claim's own direction "a above b" and is marked "tie in the paper";
 - **ours**: a − b, each side the mean over its seeds of the corpus metric (test split, object unit);
 - **95% CI**: a paired bootstrap over **test images** (:func:`.bootstrap.paired_seeds_bootstrap`): draw the
   test images with replacement, take every object of each drawn image for every run of both sides, recompute
@@ -165,9 +167,13 @@ def metric_claim_rows(results_dir: Path, df: pd.DataFrame, n_boot: int = N_BOOT,
 
     rows = []
     try:
-        for a, b, claim, group in metric_claims():
-            ra, rb = _runs_of(df, a), _runs_of(df, b)
+        for claim_a, claim_b, claim_text, group in metric_claims():
             for metric in CLAIM_METRICS:
+                a, b, claim = claim_a, claim_b, claim_text
+                reversed_in_paper = _paper(a, metric) - _paper(b, metric) < 0
+                if reversed_in_paper:           # the row states the paper's own direction on this metric
+                    a, b, claim = b, a, reversed_claim(claim)
+                ra, rb = _runs_of(df, a), _runs_of(df, b)
                 row = ClaimRow(claim, group, metric, round(_paper(a, metric) - _paper(b, metric), 1),
                                paper_evidence=paper_evidence(_paper_cell(a, metric), _paper_cell(b, metric)))
                 if not ra or not rb:
@@ -188,13 +194,23 @@ def metric_claim_rows(results_dir: Path, df: pd.DataFrame, n_boot: int = N_BOOT,
                 row.verdict = verdict(row.paper, res["low"], res["high"])
                 row.detail = (f"seeds {len(ra)}/{len(rb)}, {res['n_samples']} objects, {res['n_images']} images"
                               + ("; tie in the paper" if row.paper == 0 else "")
-                              + (f"; the paper has {_side_text(b)} ahead, so its direction is b above a"
-                                 if row.paper < 0 else ""))
+                              + (f"; on {metric} the paper has {_side_text(a)} ahead of {_side_text(b)}, "
+                                 f"against its group's claim, so this row states the paper's direction"
+                                 if reversed_in_paper else ""))
                 rows.append(row)
     finally:
         if own:
             scorer.close()
     return rows
+
+
+def reversed_claim(claim: str) -> str:
+    """"CRT above ABEN" → "ABEN above CRT": the claim as the paper's numbers state it where they reverse the
+    ordering its group claims (on BLEU-4 Table II has ABEN ahead of CRT)."""
+    a, sep, b = claim.partition(" above ")
+    if not sep or not a or not b:
+        raise ValueError(f"a claim reads 'A above B', got {claim!r}")
+    return f"{b} above {a}"
 
 
 def _side_text(side: Side) -> str:

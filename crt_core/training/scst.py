@@ -43,6 +43,7 @@ from crt_core.decoding.search import greedy_decode, sample_decode
 from crt_core.evaluation.cider_reward import CiderReward
 from crt_core.features.listener_batch import ListenerExample, collate, listener_inputs
 from crt_core.models.base import CaptionModel, FeatureBatch
+from crt_core.stage_timing import SCST_STEPS, VALIDATION, stage
 from crt_core.training.checkpoint import load_checkpoint, save_checkpoint
 from crt_core.training.validation import queries_of
 
@@ -172,6 +173,7 @@ def object_batches(scenes: Sequence[Any], batch_size: int, generator: torch.Gene
             for chunk in (order[start: start + batch_size] for start in range(0, len(order), batch_size))]
 
 
+@stage(VALIDATION)
 def valid_reward(model: CaptionModel, data: Any, reward: ScstReward, cfg: ScstConfig, device: torch.device,
                  batch_size: int = 64) -> dict[str, float]:
     """The mean reward of the greedy sentences of the valid split: SCST's selection metric (the objective itself,
@@ -211,12 +213,13 @@ def scst_train(model: CaptionModel, data: Any, cfg: ScstConfig, reward: ScstRewa
         records = []
         batches = object_batches(data.train, cfg.batch_size, generator)
         for k, (samples, queries) in enumerate(batches, 1):
-            batch = data.store.batch(samples).to(device)
-            loss, record = scst_step(model, batch, [s.ref_key for s in samples], queries, data.vocab, reward, cfg,
-                                     generator)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
+            with stage(SCST_STEPS):
+                batch = data.store.batch(samples).to(device)
+                loss, record = scst_step(model, batch, [s.ref_key for s in samples], queries, data.vocab, reward,
+                                         cfg, generator)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
             records.append(record)
             steps += 1
             if progress and (k % 20 == 0 or k == len(batches)):
