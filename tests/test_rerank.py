@@ -3,7 +3,7 @@ reranking and evaluation listeners have different seeds and never see the test s
 import pytest
 import torch
 
-from crt_core.data.vocab import EOS_ID
+from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID
 from crt_core.decoding.search import beam_search
 from crt_core.models.listener import ListenerConfig
 from crt_core.experiments.listener_runs import load_or_train_listener
@@ -240,3 +240,71 @@ def test_load_rerank_results_names_the_file_and_field_of_bad_input(tmp_path):
                                                                        "condition": "g", "seed": 0}))
     with pytest.raises(ValueError, match=r"metrics\.json: field 'rerank' is missing"):
         load_rerank_results(tmp_path, "smoke")
+
+
+def test_a_plan_model_reranks_only_the_candidates_that_agree_with_its_plan(data, monkeypatch):
+    """A spatial-plan model: a listener that prefers the sentence without a spatial expression gets it only where
+    the plan says none is needed; where the plan asks for one the agreeing candidate wins; a model without a plan
+    (and a row where nothing agrees) leaves every candidate in play."""
+    import crt_core.decoding.rerank as rerank
+    from crt_core.decoding.rerank import Candidates, plan_agreement, restrict_to_plan
+    from crt_core.evaluation.identification import plan_label
+
+    refs = [t for s in data.train for o in s.objects for t in o.instructions]
+    texts = [next(t for t in refs if plan_label(t) == 1), next(t for t in refs if plan_label(t) == 0)]
+    ids = [[i for i in data.vocab.encode(t)[0] if i != BOS_ID] for t in texts]
+    length = max(map(len, ids))
+    tokens = torch.tensor([[row + [PAD_ID] * (length - len(row)) for row in ids]] * 2)      # (B=2, C=2, T)
+    decoded = [data.vocab.decode(row) for row in ids]
+    assert [plan_label(t) for t in decoded] == [1, 0]                  # spatial first, the listener's pick second
+
+    monkeypatch.setattr(rerank, "make_candidates", lambda *a, **k: Candidates(tokens, torch.tensor(
+        [[-1.0, -2.0], [-1.0, -2.0]]), ["beam", "beam"]))
+    monkeypatch.setattr(rerank, "listener_logprob", lambda *a, **k: (torch.tensor([[-30.0, 0.0], [-30.0, 0.0]]),
+                                                                     torch.ones(2, 2, dtype=torch.bool)))
+
+    class PlanModel:
+        def __init__(self, plans):
+            self.plan, self.plans = object(), plans
+
+        def encode(self, batch):
+            return {"plan": torch.tensor(self.plans)}
+
+    class NoPlan:
+        plan = None
+
+    batch, queries = _queries(data, 2)
+    cfg = RerankConfig(rerank_lambda=8.0, rerank_candidates=2, max_len=12)
+    pick = (lambda m: [e["sentences"][0] for e in rerank_decode(m, batch, queries, data.store, data.vocab, None, cfg)])
+    assert pick(PlanModel([1, 0])) == [decoded[0], decoded[1]]
+    assert pick(NoPlan()) == [decoded[1], decoded[1]]
+
+    agree = plan_agreement(PlanModel([1, 0]), batch, [decoded, decoded])
+    assert agree.tolist() == [[True, False], [False, True]] and plan_agreement(NoPlan(), batch, [decoded]) is None
+    valid = torch.tensor([[False, True], [True, True]])
+    assert restrict_to_plan(valid, agree).tolist() == [[False, True], [False, True]]   # row 0: none valid agrees
+    with pytest.raises(ValueError, match="agreement"):
+        restrict_to_plan(valid, agree[:1])
+
+
+def test_the_plain_side_of_a_plan_models_comparison_is_its_own_plan_consistent_decoding(data):
+    """compare_on_test on a spatial-plan model: "plain beam" is what the run's test evaluation writes (the
+    plan-consistent beam search, widened as decode.plan_widen_to), and its reranked side only offers candidates
+    that agree with the plan where some do."""
+    from crt_core.config import ModelConfig
+    from crt_core.experiments.rerank_study import compare_on_test
+    from crt_core.models import build_model
+    from crt_core.training.validation import plan_consistent_beam_search, queries_of
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(feat_dim=data.store.feat_dim, d_model=32, n_heads=2, n_enc_layers=1, n_dec_layers=1, d_ff=48,
+                      dropout=0.0, vocab_size=len(data.vocab), spatial_plan=True)
+    planner = build_model(cfg).eval()
+    listener, _ = train_rerank_listener(data, ListenerConfig(seed=1, **TINY))
+    rerank_cfg = RerankConfig(rerank_lambda=1.0, rerank_candidates=3, rerank_samples=2, max_len=10)
+    out = compare_on_test(planner, data, listener, listener, rerank_cfg, plain_beam=3, max_len=10, plan_widen_to=5)
+    samples, _ = queries_of(data.test)
+    toks = plan_consistent_beam_search(planner, data.store.batch(samples), data.vocab, 3, 10, 0.0, widen_to=5)
+    want = {s.ref_key: data.vocab.decode(r) for s, r in zip(samples, toks.tolist())}
+    assert out["predictions"]["plain beam"] == want
+    assert set(out["predictions"]["reranked"]) == set(want)

@@ -13,6 +13,15 @@ Luo et al. 2018) keeps the speaker but re-scores its candidates with a listener 
   way). Duplicates and unfinished sentences are not candidates (unless nothing else is left).
 - **Listener term**: log softmax of the listener's target logits at the queried object plus that of its
   destination logits at the queried bin, over the whole scene (every annotated object, the four bins).
+- **A spatial-plan model** (``model.plan``, the variants' "this sentence needs a spatial expression" decision,
+  :mod:`crt_core.models.spatial_plan`): only the candidates whose own text label
+  (:func:`crt_core.evaluation.identification.plan_label`) agrees with the model's plan for the query compete,
+  as its beam output honours the plan (``crt_core.training.validation.plan_consistent_beam_search``); a query
+  none of whose candidates agrees keeps them all (:func:`restrict_to_plan`). Without this the listener, which
+  reads canonical descriptions best, prefers the candidate that drops the planned spatial expression: measured
+  on the default profile's variant best (test split, 3 seeds, K and λ chosen on valid), reranking that ignored
+  the plan identified 32.0 / 22.7 / 18.6% of the look-alike targets uniquely, the plan-aware one 34.0 / 26.8 /
+  36.1% against the run's own 37.1 / 24.7 / 35.1% (results/experiments/issue25_disambiguation/).
 - With λ = 0 and beam candidates only, the choice is exactly beam search's output (tested).
 
 It works for every method through :class:`~crt_core.models.base.CaptionModel` (CRT, ORT, SAT, ABEN).
@@ -35,6 +44,7 @@ from torch import Tensor
 from crt_core.config import MAX_LEN
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID, Vocabulary
 from crt_core.decoding.search import beam_search, length_penalty_factor, sample_decode
+from crt_core.evaluation.identification import plan_label
 from crt_core.features.listener_batch import ListenerExample, collate, listener_inputs
 from crt_core.models.base import CaptionModel, FeatureBatch
 from crt_core.stage_timing import LISTENER, stage
@@ -174,6 +184,31 @@ def valid_candidates(sentences: Sequence[Sequence[str]], speaker: Tensor) -> Ten
     return valid
 
 
+@torch.no_grad()
+def plan_agreement(model: CaptionModel, batch: FeatureBatch, sentences: Sequence[Sequence[str]]) -> Tensor | None:
+    """(B, C) bool: whether each candidate's text label (:func:`~crt_core.evaluation.identification.plan_label`)
+    equals the model's spatial plan for its query (``model.encode(batch)["plan"]``); None for a model without a
+    plan (the paper's models), whose candidates all compete."""
+    if getattr(model, "plan", None) is None:
+        return None
+    plans = model.encode(batch)["plan"].tolist()                                     # (B,) 0/1
+    if len(plans) != len(sentences):
+        raise ValueError(f"plan_agreement: {len(plans)} plans for {len(sentences)} rows of candidates")
+    return torch.tensor([[plan_label(s) == int(p) for s in row] for row, p in zip(sentences, plans)],
+                        dtype=torch.bool).reshape(len(sentences), -1)
+
+
+def restrict_to_plan(valid: Tensor, agree: Tensor | None) -> Tensor:
+    """(B, C) bool: ``valid`` and ``agree`` in each row where some valid candidate agrees with the plan; a row
+    where none does keeps ``valid`` (every query gets a sentence). ``agree`` None: ``valid`` unchanged."""
+    if agree is None:
+        return valid
+    if agree.shape != valid.shape:
+        raise ValueError(f"restrict_to_plan: agreement {tuple(agree.shape)} for candidates {tuple(valid.shape)}")
+    both = valid & agree
+    return torch.where(both.any(dim=1, keepdim=True), both, valid)
+
+
 def rerank_select(speaker: Tensor, listener_lp: Tensor, valid: Tensor, lam: float, top_n: int = 1) -> Tensor:
     """Indices (B, top_n) of the best candidates by speaker + λ·listener among the valid ones, best first
     (-1 where a row has fewer valid candidates). λ = 0 ranks by the speaker score alone (ties: lower index)."""
@@ -194,7 +229,7 @@ def rerank_decode(model: CaptionModel, batch: FeatureBatch, queries: Sequence[Qu
     sentences = [[vocab.decode(r) for r in rows] for rows in cand.tokens.cpu().tolist()]
     speaker = cand.speaker.cpu()
     lis, _ = listener_logprob(listener, sentences, queries, scenes, vocab)
-    valid = valid_candidates(sentences, speaker)
+    valid = restrict_to_plan(valid_candidates(sentences, speaker), plan_agreement(model, batch, sentences))
     chosen = rerank_select(speaker, lis, valid, cfg.rerank_lambda, top_n)
     out = []
     for i, row in enumerate(sentences):

@@ -246,6 +246,13 @@ def spatial_expression_kinds(sentence: str, metas: Sequence[Mapping[str, Any]]) 
     return kinds
 
 
+def plan_label(sentence: str) -> int:
+    """1 when the sentence singles its target out in space (any kind of spatial referring expression), else 0:
+    the text label of the spatial plan (:mod:`crt_core.models.spatial_plan`), read from the words alone, never
+    from a scene."""
+    return int(bool(spatial_expression_kinds(sentence, ())))
+
+
 OPPOSITE_DIRECTION = {"left": "right", "right": "left", "leftmost": "rightmost", "rightmost": "leftmost",
                       "top": "bottom", "bottom": "top", "upper": "lower", "lower": "upper", "topmost": "bottommost",
                       "bottommost": "topmost", "uppermost": "lowermost", "lowermost": "uppermost",

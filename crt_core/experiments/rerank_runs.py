@@ -120,7 +120,8 @@ def rerank_run(run_dir: str | Path, data: Any, rerank: tuple[Any, dict[str, Any]
                                plain_beam=profile.decode.beam_size, device=device)
     tune_s = time.perf_counter() - t0
     cmp = compare_on_test(model, data, r_listener, e_listener, chosen, plain_beam=profile.decode.beam_size,
-                          max_len=profile.decode.max_len, device=device, score_fn=scorer.score)
+                          max_len=profile.decode.max_len, device=device, score_fn=scorer.score,
+                          plan_widen_to=profile.decode.plan_widen_to)
     preds = cmp["predictions"]["reranked"]
     plain, reranked = cmp["plain beam"], cmp["reranked"]
     metrics: dict[str, Any] = {k: v for k, v in reranked.items() if k not in ("examples", "seconds")

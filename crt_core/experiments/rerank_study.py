@@ -15,18 +15,18 @@ from typing import Any, Sequence
 
 import torch
 
-from crt_core.config import BEAM_SIZE, MAX_LEN
+from crt_core.config import BEAM_SIZE, MAX_LEN, PLAN_WIDEN_TO
 from crt_core.data.records import ref_key
 from crt_core.data.splits import references_of
-from crt_core.decoding.rerank import (RerankConfig, listener_logprob, make_candidates, rerank_decode,
-                                      rerank_select, valid_candidates)
+from crt_core.decoding.rerank import (RerankConfig, listener_logprob, make_candidates, plan_agreement,
+                                      rerank_decode, rerank_select, restrict_to_plan, valid_candidates)
 from crt_core.decoding.search import beam_search
 from crt_core.evaluation.bootstrap import paired_image_bootstrap
 from crt_core.evaluation.identification import identification_scores, identifies_target
 from crt_core.evaluation.metrics import fast_cider_d, score
 from crt_core.evaluation.target_check import synthetic_meta
 from crt_core.features.listener_batch import ListenerExample, examples_from_scenes
-from crt_core.training.validation import queries_of
+from crt_core.training.validation import plan_consistent_beam_search, queries_of
 from crt_core.training.listener import listener_accuracy
 
 
@@ -36,7 +36,7 @@ def candidate_table(model: Any, data: Any, scenes: Sequence[Any], listener: Any,
     "speaker", "listener", "listener_ok", "valid"} (tensors (B, C))."""
     samples, queries = queries_of(scenes)
     gen = torch.Generator(device=device).manual_seed(cfg.seed)
-    sents, spk, lis, ok = [], [], [], []
+    sents, spk, lis, ok, valid = [], [], [], [], []
     for start in range(0, len(samples), batch_size):
         batch = data.store.batch(samples[start: start + batch_size]).to(device)
         cand = make_candidates(model, batch, cfg, gen)
@@ -46,9 +46,9 @@ def candidate_table(model: Any, data: Any, scenes: Sequence[Any], listener: Any,
         spk.append(cand.speaker.cpu())
         lis.append(lp)
         ok.append(good)
-    speaker = torch.cat(spk)
-    return {"keys": [s.ref_key for s in samples], "sentences": sents, "speaker": speaker,
-            "listener": torch.cat(lis), "listener_ok": torch.cat(ok), "valid": valid_candidates(sents, speaker)}
+        valid.append(restrict_to_plan(valid_candidates(rows, spk[-1]), plan_agreement(model, batch, rows)))
+    return {"keys": [s.ref_key for s in samples], "sentences": sents, "speaker": torch.cat(spk),
+            "listener": torch.cat(lis), "listener_ok": torch.cat(ok), "valid": torch.cat(valid)}
 
 
 def _choose(table: dict[str, Any], lam: float) -> tuple[dict[str, str], float]:
@@ -112,11 +112,13 @@ def unique_identification_gain(reranked: dict[str, str], plain: dict[str, str], 
 
 def compare_on_test(model: Any, data: Any, rerank_listener: Any, eval_listener: Any, cfg: RerankConfig,
                     plain_beam: int = BEAM_SIZE, max_len: int = MAX_LEN, device: str = "cpu", batch_size: int = 64,
-                    spice: str = "off", score_fn: Any = None) -> dict[str, Any]:
+                    spice: str = "off", score_fn: Any = None, plan_widen_to: int | None = PLAN_WIDEN_TO
+                    ) -> dict[str, Any]:
     """Plain beam search vs reranked decoding on the test split, timed in the same run: per decoding the
     evaluation listener's accuracies, BLEU-4 and CIDEr-D (``metrics.score``; every metric of ``score_fn``
     when given), sentences/s; ``out["predictions"]`` holds both decodings ({"plain beam"|"reranked": {key:
-    sentence}})."""
+    sentence}}). For a spatial-plan model "plain beam" is the run's own decoding, the plan-consistent beam
+    search (widened to ``plan_widen_to`` beams where no beam agrees, as ``decode.plan_widen_to``)."""
 
     samples, queries = queries_of(data.test)
     refs = references_of(data.test)
@@ -130,8 +132,12 @@ def compare_on_test(model: Any, data: Any, rerank_listener: Any, eval_listener: 
             chunk = samples[start: start + batch_size]
             batch = data.store.batch(chunk).to(device)
             if name == "plain beam":
-                toks = beam_search(model, batch, beam_size=plain_beam, max_len=max_len,
-                                   length_penalty=cfg.length_penalty)
+                if getattr(model, "plan", None) is not None:                           # the run's own decoding
+                    toks = plan_consistent_beam_search(model, batch, data.vocab, plain_beam, max_len,
+                                                       cfg.length_penalty, widen_to=plan_widen_to)
+                else:
+                    toks = beam_search(model, batch, beam_size=plain_beam, max_len=max_len,
+                                       length_penalty=cfg.length_penalty)
                 sents = [data.vocab.decode(r) for r in toks.cpu().tolist()]
             else:
                 sents = [e["sentences"][0] for e in rerank_decode(model, batch, queries[start: start + batch_size],

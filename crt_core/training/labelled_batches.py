@@ -19,14 +19,9 @@ import torch
 
 from crt_core.config import ModelConfig
 from crt_core.data.records import Sample, Scene
-from crt_core.evaluation.identification import spatial_expression_kinds
+from crt_core.evaluation.identification import plan_label  # re-exported: the plan's text label lives there
 from crt_core.models.base import FeatureBatch
 from crt_core.training.same_kind import kind_table, rank_auc, region_kinds
-
-
-def plan_label(sentence: str) -> int:
-    """1 when the sentence singles its target out in space (any kind of spatial referring expression), else 0."""
-    return int(bool(spatial_expression_kinds(sentence, ())))
 
 
 class LabelledStore:
