@@ -275,12 +275,16 @@ def test_a_plan_model_reranks_only_the_candidates_that_agree_with_its_plan(data,
 
     batch, queries = _queries(data, 2)
     cfg = RerankConfig(rerank_lambda=8.0, rerank_candidates=2, max_len=12)
-    pick = (lambda m: [e["sentences"][0] for e in rerank_decode(m, batch, queries, data.store, data.vocab, None, cfg)])
+    pick = (lambda m: [e["sentences"][0] for e in rerank_decode(m, batch, queries, data.store, data.vocab, None, cfg,
+                                                                 plan_label=plan_label)])
     assert pick(PlanModel([1, 0])) == [decoded[0], decoded[1]]
     assert pick(NoPlan()) == [decoded[1], decoded[1]]
+    with pytest.raises(ValueError, match="plan_label"):                 # never a silent plan-blind choice
+        rerank_decode(PlanModel([1, 0]), batch, queries, data.store, data.vocab, None, cfg)
 
-    agree = plan_agreement(PlanModel([1, 0]), batch, [decoded, decoded])
-    assert agree.tolist() == [[True, False], [False, True]] and plan_agreement(NoPlan(), batch, [decoded]) is None
+    agree = plan_agreement(PlanModel([1, 0]), batch, [decoded, decoded], plan_label)
+    assert agree.tolist() == [[True, False], [False, True]]
+    assert plan_agreement(NoPlan(), batch, [decoded], None) is None
     valid = torch.tensor([[False, True], [True, True]])
     assert restrict_to_plan(valid, agree).tolist() == [[False, True], [False, True]]   # row 0: none valid agrees
     with pytest.raises(ValueError, match="agreement"):

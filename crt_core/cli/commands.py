@@ -233,10 +233,9 @@ def _decoding_args(p: argparse.ArgumentParser, num: bool) -> None:
     p.add_argument("--max-len", type=int, default=MAX_LEN, help=f"most words per sentence (default {MAX_LEN})")
     p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
     p.add_argument("--rerank", default=None, metavar="LISTENER.pt",
-                   help="listener-reranked decoding with this reranking listener (crt_core.decoding.rerank): "
-                        "the best of --rerank-k beams and --rerank-samples nucleus samples by log p + "
-                        "λ log p_listener; with a spatial-plan model (the shipped variant) only the candidates "
-                        "that agree with its plan compete, where some do")
+                   help="listener-reranked decoding with this reranking listener (crt_core.decoding.rerank): the best "
+                        "of --rerank-k beams and --rerank-samples nucleus samples by log p + λ log p_listener; with a "
+                        "spatial-plan model (the shipped variant) only the candidates that agree with its plan compete")
     p.add_argument("--rerank-lambda", type=float, default=1.0, help="λ of the listener term (default 1)")
     p.add_argument("--rerank-k", type=int, default=5, help="beam candidates for --rerank (default 5)")
     p.add_argument("--rerank-samples", type=int, default=0, help="nucleus-sample candidates for --rerank (default 0)")

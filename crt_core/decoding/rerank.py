@@ -15,9 +15,10 @@ Luo et al. 2018) keeps the speaker but re-scores its candidates with a listener 
   destination logits at the queried bin, over the whole scene (every annotated object, the four bins).
 - **A spatial-plan model** (``model.plan``, the variants' "this sentence needs a spatial expression" decision,
   :mod:`crt_core.models.spatial_plan`): only the candidates whose own text label
-  (:func:`crt_core.evaluation.identification.plan_label`) agrees with the model's plan for the query compete,
-  as its beam output honours the plan (``crt_core.training.validation.plan_consistent_beam_search``); a query
-  none of whose candidates agrees keeps them all (:func:`restrict_to_plan`). Without this the listener, which
+  (:func:`crt_core.evaluation.identification.plan_label`, passed in by the callers) agrees with the model's
+  plan for the query compete, as its beam output honours the plan
+  (``crt_core.training.validation.plan_consistent_beam_search``); a query none of whose candidates agrees keeps
+  them all (:func:`restrict_to_plan`). Without this the listener, which
   reads canonical descriptions best, prefers the candidate that drops the planned spatial expression: measured
   on the default profile's variant best (test split, 3 seeds, K and λ chosen on valid), reranking that ignored
   the plan identified 32.0 / 22.7 / 18.6% of the look-alike targets uniquely, the plan-aware one 34.0 / 26.8 /
@@ -36,7 +37,7 @@ provenance of every result says which listener did what. λ and K are chosen on 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import torch
 from torch import Tensor
@@ -44,7 +45,6 @@ from torch import Tensor
 from crt_core.config import MAX_LEN
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID, Vocabulary
 from crt_core.decoding.search import beam_search, length_penalty_factor, sample_decode
-from crt_core.evaluation.identification import plan_label
 from crt_core.features.listener_batch import ListenerExample, collate, listener_inputs
 from crt_core.models.base import CaptionModel, FeatureBatch
 from crt_core.stage_timing import LISTENER, stage
@@ -184,13 +184,22 @@ def valid_candidates(sentences: Sequence[Sequence[str]], speaker: Tensor) -> Ten
     return valid
 
 
+PlanLabel = Callable[[str], int]     # a sentence → 1 when it has a spatial expression (evaluation.identification)
+
+
 @torch.no_grad()
-def plan_agreement(model: CaptionModel, batch: FeatureBatch, sentences: Sequence[Sequence[str]]) -> Tensor | None:
-    """(B, C) bool: whether each candidate's text label (:func:`~crt_core.evaluation.identification.plan_label`)
-    equals the model's spatial plan for its query (``model.encode(batch)["plan"]``); None for a model without a
-    plan (the paper's models), whose candidates all compete."""
+def plan_agreement(model: CaptionModel, batch: FeatureBatch, sentences: Sequence[Sequence[str]],
+                   plan_label: PlanLabel | None) -> Tensor | None:
+    """(B, C) bool: whether each candidate's text label (``plan_label``, the callers pass
+    :func:`crt_core.evaluation.identification.plan_label`, a layer above this one) equals the model's spatial plan
+    for its query (``model.encode(batch)["plan"]``); None for a model without a plan (the paper's models), whose
+    candidates all compete. A plan model without ``plan_label`` is a ValueError, never a silent plan-blind
+    choice."""
     if getattr(model, "plan", None) is None:
         return None
+    if plan_label is None:
+        raise ValueError("reranking a spatial-plan model needs plan_label "
+                         "(crt_core.evaluation.identification.plan_label) to keep the candidates its plan allows")
     plans = model.encode(batch)["plan"].tolist()                                     # (B,) 0/1
     if len(plans) != len(sentences):
         raise ValueError(f"plan_agreement: {len(plans)} plans for {len(sentences)} rows of candidates")
@@ -220,16 +229,17 @@ def rerank_select(speaker: Tensor, listener_lp: Tensor, valid: Tensor, lam: floa
 
 def rerank_decode(model: CaptionModel, batch: FeatureBatch, queries: Sequence[Query], scenes: Any, vocab: Vocabulary,
                   listener: Any, cfg: RerankConfig, generator: torch.Generator | None = None, top_n: int = 1,
-                  keep_candidates: bool = False) -> list[dict[str, Any]]:
+                  keep_candidates: bool = False, plan_label: PlanLabel | None = None) -> list[dict[str, Any]]:
     """One entry per query: ``{"sentences": best top_n by the reranking score[, "candidates": [{"sentence",
-    "source", "speaker", "listener", "combined", "chosen"}]]}``."""
+    "source", "speaker", "listener", "combined", "chosen"}]]}``. ``plan_label``: needed for a spatial-plan
+    model (:func:`plan_agreement`)."""
     if len(queries) != batch.batch_size:
         raise ValueError(f"rerank_decode: {len(queries)} queries for a batch of {batch.batch_size}")
     cand = make_candidates(model, batch, cfg, generator)
     sentences = [[vocab.decode(r) for r in rows] for rows in cand.tokens.cpu().tolist()]
     speaker = cand.speaker.cpu()
     lis, _ = listener_logprob(listener, sentences, queries, scenes, vocab)
-    valid = restrict_to_plan(valid_candidates(sentences, speaker), plan_agreement(model, batch, sentences))
+    valid = restrict_to_plan(valid_candidates(sentences, speaker), plan_agreement(model, batch, sentences, plan_label))
     chosen = rerank_select(speaker, lis, valid, cfg.rerank_lambda, top_n)
     out = []
     for i, row in enumerate(sentences):

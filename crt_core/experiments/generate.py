@@ -42,6 +42,7 @@ from crt_core.data.vocab import Vocabulary
 from crt_core.decoding.rerank import Query, rerank_decode
 from crt_core.decoding.search import beam_search, greedy_decode, sample_decode
 from crt_core.errors import UserError
+from crt_core.evaluation.identification import plan_label
 from crt_core.experiments.model_folder import ExportError, checkpoint_file, shipped_vocabulary
 from crt_core.features import features_for_query, load_backbone, load_image
 from crt_core.features.cache import extract_image_features
@@ -207,7 +208,7 @@ def decode_batch(gen: Generator, batch: FeatureBatch, decoding: Decoding,
         top_n = decoding.num if decoding.method == "sample" else 1
         return [e["sentences"] for e in rerank_decode(gen.model, batch, queries, scenes, gen.vocab,
                                                       gen.rerank_listener(cfg.rerank_listener), cfg,
-                                                      generator=generator, top_n=top_n)]
+                                                      generator=generator, top_n=top_n, plan_label=plan_label)]
     if decoding.method == "greedy":
         tokens = greedy_decode(gen.model, batch, max_len=decoding.max_len)[:, None]             # (B, 1, T)
     elif decoding.method == "beam":
@@ -372,7 +373,8 @@ def _decode_query(gen: Generator, img: torch.Tensor, batch: FeatureBatch, target
     entry = rerank_decode(gen.model, batch.to(gen.device), [Query("query", 0, dest)],
                           SimpleNamespace(images={"query": scene}), gen.vocab,
                           gen.rerank_listener(cfg.rerank_listener), cfg, generator=rng,
-                          top_n=decoding.num if decoding.method == "sample" else 1, keep_candidates=True)[0]
+                          top_n=decoding.num if decoding.method == "sample" else 1, keep_candidates=True,
+                          plan_label=plan_label)[0]
     rerank_info = {"listener": cfg.rerank_listener,
                    "listener_meta": gen.rerank_listeners[cfg.rerank_listener][1],
                    "candidates": entry["candidates"]}

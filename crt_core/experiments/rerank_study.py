@@ -22,7 +22,7 @@ from crt_core.decoding.rerank import (RerankConfig, listener_logprob, make_candi
                                       rerank_decode, rerank_select, restrict_to_plan, valid_candidates)
 from crt_core.decoding.search import beam_search
 from crt_core.evaluation.bootstrap import paired_image_bootstrap
-from crt_core.evaluation.identification import identification_scores, identifies_target
+from crt_core.evaluation.identification import identification_scores, identifies_target, plan_label
 from crt_core.evaluation.metrics import fast_cider_d, score
 from crt_core.evaluation.target_check import synthetic_meta
 from crt_core.features.listener_batch import ListenerExample, examples_from_scenes
@@ -46,7 +46,7 @@ def candidate_table(model: Any, data: Any, scenes: Sequence[Any], listener: Any,
         spk.append(cand.speaker.cpu())
         lis.append(lp)
         ok.append(good)
-        valid.append(restrict_to_plan(valid_candidates(rows, spk[-1]), plan_agreement(model, batch, rows)))
+        valid.append(restrict_to_plan(valid_candidates(rows, spk[-1]), plan_agreement(model, batch, rows, plan_label)))
     return {"keys": [s.ref_key for s in samples], "sentences": sents, "speaker": torch.cat(spk),
             "listener": torch.cat(lis), "listener_ok": torch.cat(ok), "valid": torch.cat(valid)}
 
@@ -142,7 +142,7 @@ def compare_on_test(model: Any, data: Any, rerank_listener: Any, eval_listener: 
             else:
                 sents = [e["sentences"][0] for e in rerank_decode(model, batch, queries[start: start + batch_size],
                                                                   data.store, data.vocab, rerank_listener, cfg,
-                                                                  generator=gen)]
+                                                                  generator=gen, plan_label=plan_label)]
             preds.update({s.ref_key: t for s, t in zip(chunk, sents)})
         seconds = time.perf_counter() - t0
         examples = [ListenerExample(q.image_file, q.target, q.dest, preds[s.ref_key]) for s, q in zip(samples, queries)]
@@ -180,7 +180,7 @@ def rerank_example(model: Any, data: Any, scenes: Sequence[Any], listener: Any, 
         idx = looks[start: start + batch_size]
         batch = data.store.batch([samples[i] for i in idx]).to(device)
         entries = rerank_decode(model, batch, [queries[i] for i in idx], data.store, data.vocab, listener, cfg,
-                                keep_candidates=True)
+                                keep_candidates=True, plan_label=plan_label)
         for i, entry in zip(idx, entries):
             cands = entry["candidates"]
             for rank, c in enumerate(cands):
