@@ -155,6 +155,9 @@ class TrainConfig:
     # (None: the same rule as every run). Its row says so (crt_core.report.blind_rows).
     blind_patience: int | None = None
     blind_min_evals: int | None = None
+    # At the end, average best.pt's weights with the final ones and keep the average as best.pt when validation
+    # scores it higher (crt_core.training.weight_average; the variant best sets it)
+    average_best_last: bool = False
     seed: int = 0
     device: str = "auto"
     bf16: bool | str = False              # False | True | "auto" (CUDA: on; CPU: where crt bench measured a gain,
@@ -397,6 +400,7 @@ def validate_profile(profile: Profile) -> Profile:
     need(all(isinstance(v, int) and v >= 0 for v in t.epochs.values()), "train.epochs", t.epochs,
          "integers >= 0 per method")
     need(t.schedule in ("constant", "noam"), "train.schedule", t.schedule, "'constant' or 'noam'")
+    need(isinstance(t.average_best_last, bool), "train.average_best_last", t.average_best_last, "true or false")
     need(t.warmup >= 1, "train.warmup", t.warmup, ">= 1")
     need(t.checkpoint_every_steps >= 1, "train.checkpoint_every_steps", t.checkpoint_every_steps, ">= 1")
     need(t.checkpoint_every_minutes is None or t.checkpoint_every_minutes > 0, "train.checkpoint_every_minutes",

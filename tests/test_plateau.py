@@ -194,3 +194,57 @@ def test_collapse_of_a_run_without_target_is_a_note_printed_once_and_rounded(cap
     assert "SAT sees the whole image only, no target" in out[0] and "1 distinct sentence for" in out[0]
     assert table.loc["t_sat_g_s0", "distinct_per_object"] == 0.2 and table.loc["t_sat_g_s0", "best_epoch"] == 0.38
     assert table.loc["t_sat_g_s0", "distinct_per_image"] == 15.5   # 1550 (×100 in metrics.json)
+
+
+def test_the_best_final_weight_average_becomes_best_pt_only_when_validation_scores_it_higher(tmp_path):
+    """train.average_best_last: one run without it gives best.pt (the first validation, the scores falling after)
+    and last.pt; the same run with it scores one more validation, of the average. Scored above the best point it
+    becomes best.pt, exactly the average of the first run's best.pt and last.pt; scored below, best.pt stays."""
+    from crt_core.training.checkpoint import load_checkpoint
+    from crt_core.training.weight_average import average_states
+
+    profile, data = _plateau_profile(patience=None, cap=2)
+
+    def falling(then):
+        calls = []
+
+        def score(candidates, references):
+            calls.append(1)
+            return {"CIDEr-D": then if len(calls) > n_plain else 10.0 - len(calls)}
+        return score
+
+    n_plain = 10 ** 6
+    plain = train_run(profile, "crt", None, 0, tmp_path / "plain", data,
+                      options=TrainOptions(log_every=3, score_fn=falling(0.0), progress=False))
+    n_plain = plain["validations"]
+    assert "best_last_average" not in plain and plain["best_step"] < plain["steps"]
+    averaged = dataclasses.replace(profile, train=dataclasses.replace(profile.train, average_best_last=True))
+    runs = {}
+    for name, then in (("kept", 100.0), ("dropped", -100.0)):
+        runs[name] = train_run(averaged, "crt", None, 0, tmp_path / name, data,
+                               options=TrainOptions(log_every=3, score_fn=falling(then), progress=False))
+    assert runs["kept"]["best_last_average"] == {"value": 100.0, "best_value": 9.0, "kept": True}
+    assert runs["dropped"]["best_last_average"]["kept"] is False
+
+    def weights(name, file):
+        return load_checkpoint(tmp_path / name / file)["model"]
+
+    want = average_states(weights("plain", "best.pt"), weights("plain", "last.pt"))
+    got = weights("kept", "best.pt")
+    assert all(torch.equal(got[k], want[k]) for k in want)
+    assert load_checkpoint(tmp_path / "kept" / "best.pt")["averaged_with_final"] is True
+    assert all(torch.equal(weights("dropped", "best.pt")[k], v) for k, v in weights("plain", "best.pt").items())
+    assert all(torch.equal(weights("kept", "last.pt")[k], v) for k, v in weights("plain", "last.pt").items())
+
+
+def test_average_states_averages_floats_and_names_a_mismatch():
+    from crt_core.training.weight_average import average_states
+
+    a = {"w": torch.tensor([1.0, 3.0]), "n": torch.tensor([7])}
+    b = {"w": torch.tensor([3.0, 5.0]), "n": torch.tensor([9])}
+    out = average_states(a, b)
+    assert out["w"].tolist() == [2.0, 4.0] and out["n"].tolist() == [9]
+    with pytest.raises(ValueError, match="names"):
+        average_states(a, {"w": b["w"]})
+    with pytest.raises(ValueError, match="shape"):
+        average_states(a, {"w": torch.zeros(3), "n": b["n"]})

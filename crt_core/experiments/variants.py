@@ -33,6 +33,7 @@ class Variant:
     description: str
     model_fields: Mapping[str, Any]
     epoch_factor: int = 1          # its CRT epoch cap as a multiple of the profile's
+    train_fields: Mapping[str, Any] = dataclasses.field(default_factory=dict)   # TrainConfig fields it sets
 
 
 _ALL = {"displacement_variant": "signed", "position_in_crb": True, "relations": "learned", "spatial_plan": True,
@@ -47,8 +48,12 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
     # and 1), its valid CIDEr-D stood at 97-98 at the 4-epoch cap and 112 at 8, its unique identification of
     # look-alike test targets at 12-14% and 28-41%. The faithful CRT (g) trained 8 epochs too reaches test CIDEr-D
     # 103.7-107.2 against the variant's 94.1-96.0 (results/experiments/issue25_disambiguation/)
+    # and its best.pt may be the average of its best and final weights, kept when validation scores it higher
+    # (measured: the average scored higher on valid and identified 34.0/29.9/43.3% of the look-alike test targets
+    # against best.pt's 37.1/24.7/35.1%, seeds 0-2, results/experiments/issue25_disambiguation/)
     Variant("best", "signed geometry + position + relations + spatial plan on the look-alike score + source bin, "
-            "2x the epochs", _ALL, epoch_factor=2),
+            "2x the epochs, best/final weight average", _ALL, epoch_factor=2,
+            train_fields={"average_best_last": True}),
 )}
 
 
@@ -64,7 +69,7 @@ def variant_profile(profile: Profile, variant: str) -> Profile:
     if not variant:
         return profile
     v = check_variant(variant)
-    train = profile.train
+    train = dataclasses.replace(profile.train, **v.train_fields)
     if v.epoch_factor != 1:
         train = dataclasses.replace(train, epochs={**train.epochs, "crt": v.epoch_factor * train.epochs["crt"]})
     return dataclasses.replace(profile, model=dataclasses.replace(profile.model, **v.model_fields), train=train)

@@ -65,6 +65,7 @@ from crt_core.training.run_config import (check_same_run, data_fingerprint, mode
                                           run_model_config)
 from crt_core.training.runlock import run_lock
 from crt_core.training.labelled_batches import labelled_store, plan_threshold_on_valid
+from crt_core.training.weight_average import average_states
 from crt_core.training.same_kind import same_kind_auc
 from crt_core.training.validation import (choose_selection_metric, default_validation_scorer, finite_scores,
                                           generate_sentences, object_queries)
@@ -275,8 +276,27 @@ class _Run:
         if state.stop_reason is None:
             state.stop_reason = "epoch_cap"
         self.write_last(finished=True)
+        self.average_best_and_final()
         self.calibrate_plan()
         return self.write_summary(seconds, steps_here)
+
+    def average_best_and_final(self) -> None:
+        """With ``train.average_best_last``: the average of ``best.pt``'s and the final weights (:mod:`.weight_average`)
+        becomes ``best.pt`` when this loop's validation scores it above the best point (the outcome in the summary)."""
+        self.best_last_average = None
+        if not self.train_cfg.average_best_last or not self.ctx.is_main or not self.best_path.is_file():
+            return
+        best = load_checkpoint(self.best_path, map_location="cpu")
+        final = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+        self.model.load_state_dict(average_states(best["model"], final))
+        _, result = self.score_valid()
+        value, best_value = float(result[self.state.selection_metric]), self.state.best_value
+        if value > best_value:
+            save_checkpoint(self.best_path, {**{k: v for k, v in best.items() if k != "format"},
+                                             "model": self.model.state_dict(), "value": value,
+                                             "scores": finite_scores(result), "averaged_with_final": True})
+        self.model.load_state_dict(final)
+        self.best_last_average = {"value": value, "best_value": best_value, "kept": value > best_value}
 
     def calibrate_plan(self) -> None:
         """With ``model.spatial_plan``: choose the plan threshold on the valid split with the best checkpoint's
@@ -326,10 +346,7 @@ class _Run:
         state = self.state
         if self.ctx.is_main:
             t0 = time.perf_counter()
-            candidates = generate_sentences(self.model, self.data.store, self.data.vocab, self.queries,
-                                            self.profile.decode, self.dev, batch_size=self.eval_batch_size,
-                                            beam=False, autocast_bf16=self.bf16)
-            result = self.score_fn(candidates, {k: self.references[k] for k in candidates})
+            candidates, result = self.score_valid()
             metric = choose_selection_metric(result)
             if state.selection_metric is None:
                 state.selection_metric = metric
@@ -360,6 +377,13 @@ class _Run:
         state.stop_reason = broadcast_object(self.ctx, state.stop_reason)
         state.last_eval_step = state.step
         barrier(self.ctx)
+
+    def score_valid(self) -> tuple[dict[str, str], Any]:
+        """The current weights' greedy sentences for the valid objects and their scores (the selection rule)."""
+        candidates = generate_sentences(self.model, self.data.store, self.data.vocab, self.queries,
+                                        self.profile.decode, self.dev, batch_size=self.eval_batch_size,
+                                        beam=False, autocast_bf16=self.bf16)
+        return candidates, self.score_fn(candidates, {k: self.references[k] for k in candidates})
 
     def checkpoint_due_by_time(self) -> bool:
         """``train.checkpoint_every_minutes`` has passed since the last ``last.pt`` (single-process runs only:
@@ -413,6 +437,8 @@ class _Run:
             "seconds_this_process": round(seconds, 3),
             "seconds_per_step_this_process": round(seconds / steps_here, 5) if steps_here else None,
         }
+        if getattr(self, "best_last_average", None) is not None:
+            summary["best_last_average"] = self.best_last_average
         if getattr(self, "plan_calibration", None) is not None:
             summary["plan_threshold_valid"] = self.plan_calibration
         if self.model_cfg.relations == "learned":   # the pairwise objective's held-out AUC (final weights)

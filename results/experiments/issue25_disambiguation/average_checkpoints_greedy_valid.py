@@ -1,6 +1,6 @@
 """Issue 25, short experiment, beside average_checkpoints.py: the training loop's own selection rule (greedy valid
 decoding scored by crt_core.evaluation.metrics.fast_cider_d, crt_core.training.loop.Trainer.validate) applied to
-best.pt and to the average of best.pt and last.pt, both decoded with best.pt's calibrated plan threshold. Writes
+best.pt and to the average of best.pt and last.pt, both decoded with best.pt's calibrated plan threshold (the loop itself scores before calibrating, at the training-time threshold). Writes
 average_checkpoints_greedy_valid.json here. From the repository root:
     .venv/bin/python results/experiments/issue25_disambiguation/average_checkpoints_greedy_valid.py
 """
