@@ -19,6 +19,7 @@ from crt_core.training import prepare_run_data
 from crt_core.training.checkpoint import load_checkpoint, save_checkpoint
 from crt_core.training.evaluate import evaluate_run, load_run_model
 from crt_core.training.labelled_batches import plan_threshold_on_valid
+from crt_core.training.weight_average import average_states
 
 HERE = Path(__file__).parent
 AVERAGE = "average_best_last.pt"
@@ -31,7 +32,7 @@ if __name__ == "__main__":
     for seed in (0, 1, 2):
         run = Path(f"results/runs/default_crt-best_g_s{seed}")
         best, last = load_checkpoint(run / "best.pt"), load_checkpoint(run / "last.pt")
-        avg = {k: (v + last["model"][k]) / 2 if v.is_floating_point() else v for k, v in best["model"].items()}
+        avg = average_states(best["model"], last["model"])
         payload = {k: v for k, v in best.items() if k != "format"}
         payload["model"] = avg
         save_checkpoint(run / AVERAGE, payload)

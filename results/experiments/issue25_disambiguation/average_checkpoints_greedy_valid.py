@@ -16,6 +16,7 @@ from crt_core.training import object_queries, prepare_run_data
 from crt_core.training.checkpoint import load_checkpoint
 from crt_core.training.evaluate import load_run_model
 from crt_core.training.validation import generate_sentences
+from crt_core.training.weight_average import average_states
 
 if __name__ == "__main__":
     torch.set_num_threads(1)
@@ -30,8 +31,7 @@ if __name__ == "__main__":
         out = {}
         for name in ("best", "average"):
             if name == "average":
-                model.load_state_dict({k: (v + last["model"][k]) / 2 if v.is_floating_point() else v
-                                       for k, v in best["model"].items()})
+                model.load_state_dict(average_states(best["model"], last["model"]))
             c = generate_sentences(model, data.store, data.vocab, q, prof.decode, torch.device("cpu"), beam=False)
             out[name] = fast_cider_d(c, {k: refs[k] for k in c})["CIDEr-D"]
         rows[run.name] = {"valid_greedy_CIDEr-D": out, "stored_best_value": best["value"],

@@ -23,6 +23,7 @@ from crt_core.training import prepare_run_data
 from crt_core.training.checkpoint import load_checkpoint, save_checkpoint
 from crt_core.training.evaluate import evaluate_run, load_run_model
 from crt_core.training.labelled_batches import plan_threshold_on_valid
+from crt_core.training.weight_average import average_states
 
 HERE = Path(__file__).parent
 
@@ -42,8 +43,7 @@ if __name__ == "__main__":
         else:
             best, last = load_checkpoint(run / "best.pt"), load_checkpoint(run / "last.pt")
             payload = {k: v for k, v in best.items() if k != "format"}
-            payload["model"] = {k: (v + last["model"][k]) / 2 if v.is_floating_point() else v
-                                for k, v in best["model"].items()}
+            payload["model"] = average_states(best["model"], last["model"])
             save_checkpoint(out / "average.pt", payload)
             model, _, _ = load_run_model(out / "average.pt")
             payload["config"]["model"]["plan_threshold"] = plan_threshold_on_valid(model, data.store, data.valid)["threshold"]
