@@ -20,6 +20,9 @@
    the default and paper model sizes, fp32 beside bf16 autocast (paper size: a few steps).
 6. :func:`crt_core.bench.bf16_choice.bf16_choice`: the CPU's capability (model, AVX2 / AVX512 / AMX flags) and
    the default-size bf16/fp32 step ratio of 5., which ``train.bf16=auto`` follows on this CPU model once recorded.
+7. :func:`crt_core.bench.runs_at_once.bench_runs_at_once` (CPU only): a default-profile CRT training step alone and
+   in as many processes at once as the main job trains runs (``train.parallel_runs``, here 2 when there are two
+   logical CPUs), and the throughput that gains.
 
 Also ``paper_parameter_count``: the paper-size CRT's trainable parameters for an assumed vocabulary, beside
 the paper's 59M.
@@ -27,6 +30,7 @@ the paper's 59M.
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from typing import Any
 
@@ -35,6 +39,7 @@ from torch import nn
 
 from crt_core.bench.bf16_choice import bf16_choice, format_bf16_choice
 from crt_core.bench.feature_cache import bench_backbone_bf16, bench_feature_cache
+from crt_core.bench.runs_at_once import bench_runs_at_once, format_runs_at_once
 from crt_core.bench.timing import best_time, interleaved_times, random_feature_batch
 from crt_core.bench.training import (bench_lstm_fast_path, bench_step_kernels, bench_training_throughput,
                                      format_lstm_fast_path, format_step_kernels, format_training_throughput)
@@ -217,6 +222,9 @@ def _run_all(quick: bool, device: str, t0: float, record_bf16: bool = False) -> 
 
     result["lstm_fast_path"] = bench_lstm_fast_path(repeats=1 if quick else 5, device=device)
     result["step_kernels"] = bench_step_kernels(repeats=1 if quick else 8, device=device)
+    if torch.device(device).type == "cpu":
+        result["runs_at_once"] = bench_runs_at_once(max_processes=max(1, min(2, os.cpu_count() or 1)),
+                                                    repeats=2 if quick else 10)
     result["total_s"] = time.perf_counter() - t0
     return result
 
@@ -266,5 +274,7 @@ def format_benchmarks(d: dict[str, Any]) -> str:
         lines.extend(format_bf16_choice(d["bf16_choice"]))
     if "step_kernels" in d:
         lines.extend(format_step_kernels(d["step_kernels"]))
+    if "runs_at_once" in d:
+        lines.extend(format_runs_at_once(d["runs_at_once"]))
     lines.append(f"total {d['total_s']:.1f} s")
     return "\n".join(lines)
