@@ -158,6 +158,9 @@ class TrainConfig:
     # At the end, average best.pt's weights with the final ones and keep the average as best.pt when validation
     # scores it higher (crt_core.training.weight_average; the variant best sets it)
     average_best_last: bool = False
+    # An exponential moving average of the weights, updated after every optimiser step with this decay (None:
+    # none); validation, best.pt and the final weights are then the average's (crt_core.training.weight_average)
+    weight_ema: float | None = None
     seed: int = 0
     device: str = "auto"
     bf16: bool | str = False              # False | True | "auto" (CUDA: on; CPU: where crt bench measured a gain,
@@ -401,6 +404,8 @@ def validate_profile(profile: Profile) -> Profile:
          "integers >= 0 per method")
     need(t.schedule in ("constant", "noam"), "train.schedule", t.schedule, "'constant' or 'noam'")
     need(isinstance(t.average_best_last, bool), "train.average_best_last", t.average_best_last, "true or false")
+    need(t.weight_ema is None or (isinstance(t.weight_ema, float) and 0.0 < t.weight_ema < 1.0), "train.weight_ema",
+         t.weight_ema, "a decay in (0, 1) or null")
     need(t.warmup >= 1, "train.warmup", t.warmup, ">= 1")
     need(t.checkpoint_every_steps >= 1, "train.checkpoint_every_steps", t.checkpoint_every_steps, ">= 1")
     need(t.checkpoint_every_minutes is None or t.checkpoint_every_minutes > 0, "train.checkpoint_every_minutes",

@@ -16,7 +16,7 @@ from crt_core.models import build_model
 from crt_core.training import TrainOptions, train_run
 from crt_core.training.plateau import eval_interval, patience_exhausted, run_train_config
 from crt_core.training.precision import resolve_bf16
-from crt_core.training.tiny import tiny_job, tiny_score
+from crt_core.training.tiny import crash_then_resume, tiny_job, tiny_score
 
 
 def constant_score(candidates, references):
@@ -81,16 +81,7 @@ def test_resume_after_crash_stops_at_the_same_step(tmp_path):
     opts = TrainOptions(checkpoint_every=4, log_every=3, score_fn=constant_score, progress=False)
     ref = train_run(profile, "crt", None, 0, tmp_path / "ref", data, options=opts)
 
-    class Crash(Exception):
-        pass
-
-    def hook(step, model):
-        if step == 10:
-            raise Crash
-
-    with pytest.raises(Crash):
-        train_run(profile, "crt", None, 0, tmp_path / "run", data, options=dataclasses.replace(opts, step_hook=hook))
-    got = train_run(profile, "crt", None, 0, tmp_path / "run", data, options=opts)
+    got = crash_then_resume(profile, data, tmp_path / "run", opts, crash_step=10)
     assert got["resumed_from_step"] == 8
     for key in ("steps", "stop_reason", "best_step", "best_epoch", "validations", "final_valid"):
         assert got[key] == ref[key], key

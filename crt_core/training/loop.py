@@ -12,7 +12,8 @@ What a run does (the paper's section V-A and Table I unless said otherwise):
 - Every :func:`.plateau.eval_interval` training samples (``evals_per_epoch`` per epoch, or every
   ``eval_every_samples``), and once at the end, the valid split is greedy-decoded (one sentence per (image,
   object)) and scored (:mod:`.validation`); the checkpoint with the best selection metric is kept as ``best.pt``.
-  The selection metric is SPICE when it can be computed and CIDEr-D otherwise. The run stops on its plateau rule
+  The selection metric is SPICE when it can be computed and CIDEr-D otherwise. With ``train.weight_ema`` the
+  weights validated and kept are a moving average of the trajectory (:mod:`.weight_average`; ours, not the paper's). The run stops on its plateau rule
   (``patience`` validations without a new best) or at its epoch cap (:mod:`.plateau`); summary.json says which
   (``stop_reason``) and where the best checkpoint is (``best_step``, ``best_epoch``).
 - ``last.pt`` is written every ``train.checkpoint_every_steps`` optimiser steps (and every
@@ -36,7 +37,7 @@ import dataclasses
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -63,39 +64,13 @@ from crt_core.training.plateau import check_plateau_config, eval_interval, patie
 from crt_core.training.precision import resolve_bf16
 from crt_core.training.run_config import (check_same_run, data_fingerprint, model_inputs, run_fingerprint,
                                           run_model_config)
+from crt_core.training.run_state import RunState, write_curves
 from crt_core.training.runlock import run_lock
 from crt_core.training.labelled_batches import labelled_store, plan_threshold_on_valid
-from crt_core.training.weight_average import average_states
+from crt_core.training.weight_average import WeightEMA, average_states, averaged_weights
 from crt_core.training.same_kind import same_kind_auc
 from crt_core.training.validation import (choose_selection_metric, default_validation_scorer, finite_scores,
                                           generate_sentences, object_queries)
-
-
-@dataclass
-class RunState:
-    """The loop's bookkeeping that a checkpoint carries (beside model, optimiser, data and RNG states)."""
-
-    step: int = 0
-    samples_seen: int = 0
-    next_eval_at: int = 0
-    best_value: float = -math.inf
-    best_step: int = -1
-    selection_metric: str | None = None
-    selection_note: str | None = None          # why: the scorer's SPICE status
-    loss_curve: list[dict[str, Any]] = field(default_factory=list)
-    valid_curve: list[dict[str, Any]] = field(default_factory=list)
-    loss_window: list[list[float]] = field(default_factory=list)   # [total, caption, aux] since the last log
-    last_eval_step: int = -1
-    best_epoch: float | None = None            # fractional epoch of the best checkpoint
-    evals_since_best: int = 0                  # validations since the last new best (the patience counter)
-    stop_reason: str | None = None             # "patience" | "epoch_cap" | "max_steps" once the run has stopped
-
-
-def write_curves(run_dir: Path, state: RunState) -> None:
-    curves = run_dir / "curves"
-    curves.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(curves / "loss.jsonl", "".join(json.dumps(r) + "\n" for r in state.loss_curve))
-    atomic_write_text(curves / "valid.jsonl", "".join(json.dumps(r) + "\n" for r in state.valid_curve))
 
 
 def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed: int, run_dir: str | Path,
@@ -180,6 +155,7 @@ class _Run:
         # AVX2 core (crt bench [9]); the same update up to float rounding
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=learning_rate(train_cfg, 1),
                                           betas=tuple(train_cfg.betas), fused=dev.type in ("cpu", "cuda"))
+        self.ema = WeightEMA(self.model, train_cfg.weight_ema) if train_cfg.weight_ema else None
         train_store = labelled_store(data.store, data.train, self.model_cfg)   # auxiliary objectives' labels
         self.batches = TrainingData.from_scenes(train_store, data.vocab, data.train, self.train_samples,
                                                 train_cfg.batch_size, seed, rank=ctx.rank,
@@ -207,6 +183,8 @@ class _Run:
             return read_json((self.run_dir / "summary.json"))
         try:
             self.model.load_state_dict(ckpt["model"])
+            if self.ema is not None:
+                self.ema.load_state_dict(ckpt["ema"])
             self.optimizer.load_state_dict(ckpt["optimizer"])
             self.batches.load_state_dict(ckpt["data"])
             self.state = RunState(**ckpt["run_state"])
@@ -276,7 +254,8 @@ class _Run:
         if state.stop_reason is None:
             state.stop_reason = "epoch_cap"
         self.write_last(finished=True)
-        self.average_best_and_final()
+        with averaged_weights(self.ema, self.model):     # the final weights: the moving average's, when kept
+            self.average_best_and_final()
         self.calibrate_plan()
         return self.write_summary(seconds, steps_here)
 
@@ -334,6 +313,8 @@ class _Run:
         if train_cfg.grad_clip is not None:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), train_cfg.grad_clip)
         self.optimizer.step()
+        if self.ema is not None:
+            self.ema.update(self.model)
         state.samples_seen += n_global
         loss_value = float(loss.detach())
         state.loss_window.append([loss_value, float(cap.detach()), float(out.aux_loss.detach())])
@@ -342,7 +323,12 @@ class _Run:
     # ----------------------------------------------------------------------------- validate and checkpoint
     @stage(VALIDATION)        # its scoring and best.pt are timed apart, as "scoring" and "checkpoints"
     def validate(self) -> None:
-        """Decode and score the valid split; keep ``best.pt`` when the selection metric improves."""
+        """Decode and score the valid split; keep ``best.pt`` when the selection metric improves. With
+        ``train.weight_ema`` the weights validated and kept are the moving average's."""
+        with averaged_weights(self.ema, self.model):
+            self.validate_weights()
+
+    def validate_weights(self) -> None:
         state = self.state
         if self.ctx.is_main:
             t0 = time.perf_counter()
@@ -400,6 +386,7 @@ class _Run:
             save_checkpoint(self.last_path, {
                 "config": self.run_profile.to_dict(), "run_config": self.fingerprint,
                 "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "ema": None if self.ema is None else self.ema.state_dict(),
                 "schedule": {**schedule_record(self.train_cfg), "step": self.state.step},
                 "data": self.batches.state_dict(), "rng": rng, "run_state": asdict(self.state),
                 "finished": finished})

@@ -109,8 +109,9 @@ def run_fingerprint(run_config: Mapping[str, Any]) -> dict[str, Any]:
             node = node.get(key, {})
         node.pop(path[-1], None)
     train = out.get("profile", {}).get("train", {})
-    if isinstance(train, dict) and train.get("max_steps", 0) is None:
-        train.pop("max_steps")      # no cap: the same run as one saved before the field existed
+    for name in ("max_steps", "weight_ema"):      # unset: the same run as one saved before the field existed
+        if isinstance(train, dict) and train.get(name, 0) is None:
+            train.pop(name)
     return out
 
 

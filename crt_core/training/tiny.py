@@ -113,6 +113,25 @@ def tiny_score(candidates: Mapping[str, str], references: Mapping[str, list[str]
     return {"CIDEr-D": 100.0 * cider_d(cand, refs)[0]}
 
 
+class Crash(Exception):
+    """Raised by :func:`crash_then_resume`'s step hook: a run killed in the middle of its training."""
+
+
+def crash_then_resume(profile: Profile, data: RunData, run_dir: Path, options: TrainOptions,
+                      crash_step: int) -> dict:
+    """Train into ``run_dir`` until a crash right after step ``crash_step``, then run again with ``options``
+    (which resumes from the last ``last.pt``); the resumed run's summary."""
+    def hook(step: int, model: torch.nn.Module) -> None:
+        if step == crash_step:
+            raise Crash(f"step {step}")
+
+    try:
+        train_run(profile, "crt", None, 0, run_dir, data, options=dataclasses.replace(options, step_hook=hook))
+    except Crash:
+        return train_run(profile, "crt", None, 0, run_dir, data, options=options)
+    raise AssertionError(f"crash_then_resume: the run ended before step {crash_step}")
+
+
 def _main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m crt_core.training.tiny",
                                      description="Run the tiny in-memory training job (tests: resume, DDP).")
