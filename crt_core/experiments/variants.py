@@ -50,10 +50,12 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
     # 103.7-107.2 against the variant's 94.1-96.0 (results/experiments/issue25_disambiguation/)
     # and its best.pt may be the average of its best and final weights, kept when validation scores it higher
     # (measured: the average scored higher on valid and identified 34.0/29.9/43.3% of the look-alike test targets
-    # against best.pt's 37.1/24.7/35.1%, seeds 0-2, results/experiments/issue25_disambiguation/)
+    # against best.pt's 37.1/24.7/35.1%, seeds 0-2, results/experiments/issue25_disambiguation/), and it validates
+    # and keeps a moving average of its weights (decay 0.999; train.weight_ema): measured on seeds 0-2 against the
+    # faithful CRT (g), 37.5% against 35.7% without it, CIDEr-D +5.0 against +0.3 (weight_ema_runs.json there)
     Variant("best", "signed geometry + position + relations + spatial plan on the look-alike score + source bin, "
-            "2x the epochs, best/final weight average", _ALL, epoch_factor=2,
-            train_fields={"average_best_last": True}),
+            "2x the epochs, moving weight average, best/final weight average", _ALL, epoch_factor=2,
+            train_fields={"average_best_last": True, "weight_ema": 0.999}),
 )}
 
 

@@ -1,6 +1,6 @@
 """Issue 25, short experiment, after weight_averages_train.py: for each seed's run folder, best.pt (the loop's pick:
 the best point or the best/final average), ema.pt and swa.pt, the plan threshold re-chosen on valid for ema.pt and
-swa.pt as a run calibrates its best.pt; valid and test decoded as a run decodes (plan-consistent beam search);
+swa.pt as a run calibrates its best.pt (``--best-only``: best.pt alone, for runs trained with train.weight_ema); valid and test decoded as a run decodes (plan-consistent beam search);
 then, per kind of checkpoint, the 3-seed paired image bootstrap (2,000 draws) against the faithful CRT (g)'s
 committed test outputs: BLEU-4, CIDEr-D, unique identification of look-alikes. From the repository root:
     .venv/bin/python results/experiments/issue25_disambiguation/weight_averages.py \
@@ -24,7 +24,9 @@ from crt_core.training.labelled_batches import plan_threshold_on_valid
 if __name__ == "__main__":
     torch.set_num_threads(1)
     t0 = time.time()
-    out_file = Path(sys.argv[1]); runs = [Path(p) for p in sys.argv[2:]]
+    args = [a for a in sys.argv[1:] if a != "--best-only"]
+    kinds = ("best.pt",) if "--best-only" in sys.argv else ("best.pt", "ema.pt", "swa.pt")
+    out_file = Path(args[0]); runs = [Path(p) for p in args[1:]]
     data = prepare_run_data(get_profile("default"), progress=False)
     result = {"runs": {}}
     dirs = {}
@@ -32,11 +34,11 @@ if __name__ == "__main__":
         cached = run / "eval_rows.json"
         if cached.is_file():
             result["runs"][run.name] = json.loads(cached.read_text())
-            for name in ("best.pt", "ema.pt", "swa.pt"):
+            for name in kinds:
                 dirs.setdefault(name, []).append(run / ("eval_" + name[:-3]))
             continue
         row = {"best_pt": {k: load_checkpoint(run / "best.pt").get(k) for k in ("step", "value", "averaged_with_final")}}
-        for name in ("best.pt", "ema.pt", "swa.pt"):
+        for name in kinds:
             if name != "best.pt":
                 ck = load_checkpoint(run / name); payload = {k: v for k, v in ck.items() if k != "format"}
                 model, _, _ = load_run_model(run / name)
