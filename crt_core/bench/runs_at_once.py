@@ -2,11 +2,12 @@
 then in ``k`` processes at once, for k = 1 … ``max_processes``.
 
 The main job trains ``train.parallel_runs`` runs at once, one process and one torch thread each
-(:mod:`crt_core.experiments.parallel_runs`). That pays as much as the cores are really independent: two logical
-CPUs that share one physical core, or one memory bus, slow each other down. Measured on this repository's
-2-vCPU AMD EPYC machines: a default-profile CRT step took 90 ms alone and 131 ms with a second training process
-on the other vCPU, so two runs at once gave 1.38× the throughput of one, not 2×; on such a machine the main job
-takes about 1.4× its recorded time. This benchmark measures that factor in one run, before a long job starts.
+(:mod:`crt_core.experiments.parallel_runs`). That pays as much as the machine lets two processes run at full
+speed, which a shared host does not always do. Measured on this repository's 2-vCPU AMD EPYC machine in one
+session: early on, a default-profile CRT step took 90 ms alone and 131 ms beside a training run on the other
+vCPU, and the main job's training ran about 1.35× slower than its record; two hours later this benchmark gave
+79.7 ms alone and 78.4 ms with two processes at once (2.03× the throughput). So it measures the machine as it is
+when it runs, before a long job starts, not a fixed property of its CPU model.
 
 Each process builds the same model and random batch (:func:`crt_core.bench.training.bench_config`), waits at a
 barrier so that all start together, and reports its best-of-``repeats`` step time after ``warmup`` steps. The
