@@ -28,3 +28,10 @@ def test_no_processes_is_an_error(bad):
         bench_runs_at_once(max_processes=bad)
     with pytest.raises(ValueError, match="must be >= 1"):
         step_time_at_once(bad)
+
+
+def test_a_benchmark_process_that_fails_is_reported_at_once():
+    """An unknown profile makes every spawned process fail before it times anything: a RuntimeError naming the
+    exit codes, not a wait for the timeout."""
+    with pytest.raises(RuntimeError, match="0 of 2 benchmark processes reported a time \\(exit codes"):
+        step_time_at_once(2, profile_name="no-such-profile", repeats=1, warmup=0, timeout_s=120)

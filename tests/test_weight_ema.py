@@ -95,7 +95,8 @@ def test_the_loop_validates_and_keeps_the_average_and_resumes_it(tmp_path, monke
         thetas[step] = {k: v.detach().clone() for k, v in model.state_dict().items() if k in starts[0]}
 
     opts = TrainOptions(checkpoint_every=3, log_every=3, score_fn=tiny_score, progress=False)
-    summary = train_run(profile, "crt", None, 0, tmp_path / "ref", data, options=dataclasses.replace(opts, step_hook=hook))
+    summary = train_run(profile, "crt", None, 0, tmp_path / "ref", data,
+                        options=dataclasses.replace(opts, step_hook=hook))
     last, best = load_checkpoint(tmp_path / "ref" / "last.pt"), load_checkpoint(tmp_path / "ref" / "best.pt")
     steps = sorted(thetas)
     assert steps == list(range(1, summary["steps"] + 1))

@@ -17,6 +17,8 @@ k × t(1) / t(k) (the samples per second of k runs over one run's).
 from __future__ import annotations
 
 import multiprocessing as mp
+import queue
+import time
 from typing import Any
 
 import torch
@@ -62,17 +64,23 @@ def step_time_at_once(k: int, profile_name: str = "default", method: str = "crt"
              for _ in range(k)]
     for p in procs:
         p.start()
+    times: list[float] = []
+    deadline = time.monotonic() + timeout_s
     try:
-        times = [out.get(timeout=timeout_s) for _ in procs]
+        while len(times) < k:           # a process that dies is reported at once, not after the timeout
+            try:
+                times.append(out.get(timeout=0.5))
+            except queue.Empty:
+                dead = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
+                if dead or time.monotonic() > deadline:
+                    why = f"exit codes {dead}" if dead else f"the others not within {timeout_s:.0f} s"
+                    raise RuntimeError(f"step_time_at_once: {len(times)} of {k} benchmark processes reported a "
+                                       f"time ({why})") from None
     finally:
         for p in procs:
-            p.join(timeout=timeout_s)
+            p.join(timeout=5 if len(times) < k else timeout_s)
             if p.is_alive():
                 p.terminate()
-    failed = [p.exitcode for p in procs if p.exitcode != 0]
-    if failed:
-        raise RuntimeError(f"step_time_at_once: {len(failed)} of {k} benchmark processes failed "
-                           f"(exit codes {failed})")
     return max(times)
 
 

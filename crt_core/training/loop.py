@@ -13,9 +13,10 @@ What a run does (the paper's section V-A and Table I unless said otherwise):
   ``eval_every_samples``), and once at the end, the valid split is greedy-decoded (one sentence per (image,
   object)) and scored (:mod:`.validation`); the checkpoint with the best selection metric is kept as ``best.pt``.
   The selection metric is SPICE when it can be computed and CIDEr-D otherwise. With ``train.weight_ema`` the
-  weights validated and kept are a moving average of the trajectory (:mod:`.weight_average`; ours, not the paper's). The run stops on its plateau rule
-  (``patience`` validations without a new best) or at its epoch cap (:mod:`.plateau`); summary.json says which
-  (``stop_reason``) and where the best checkpoint is (``best_step``, ``best_epoch``).
+  weights validated and kept are a moving average of the trajectory (:mod:`.weight_average`; ours, not the
+  paper's). The run stops on its plateau rule (``patience`` validations without a new best) or at its epoch cap
+  (:mod:`.plateau`); summary.json says which (``stop_reason``) and where the best checkpoint is (``best_step``,
+  ``best_epoch``).
 - ``last.pt`` is written every ``train.checkpoint_every_steps`` optimiser steps (and every
   ``checkpoint_every_minutes`` when set), and at the end. It holds everything needed to
   continue *bit-identically*: configs, model, optimiser, schedule step, every RNG state (per rank under DDP), the

@@ -74,7 +74,8 @@ class WeightEMA:
     def load_state_dict(self, state: Mapping[str, Tensor]) -> None:
         """Restore a saved average (``last.pt``); ValueError when its names or shapes are not this model's."""
         if set(state) != set(self.shadow):
-            raise ValueError(f"WeightEMA: the saved average differs in names: {sorted(set(state) ^ set(self.shadow))[:5]}")
+            differ = sorted(set(state) ^ set(self.shadow))[:5]
+            raise ValueError(f"WeightEMA: the saved average differs in names: {differ}")
         for name, value in state.items():
             if value.shape != self.shadow[name].shape:
                 raise ValueError(f"WeightEMA: {name} has shape {tuple(value.shape)}, the model's "
