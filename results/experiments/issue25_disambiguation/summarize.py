@@ -277,6 +277,30 @@ if new_seeds.is_file():
               "it (weight_ema_new_seeds.py):", "", *TEST_HEADER]
     lines += [test_row(run, row["test"]) for run, row in d["runs"].items()]
     lines += ["", *bootstrap_rows(d["ema minus plain"], "with / without the moving average")]
+committed = HERE / "committed_versus_faithful.json"
+if committed.is_file():
+    d = json.loads(committed.read_text())
+    lines += ["", f"The committed runs of the main job ({d['runs_dir']}; committed_versus_faithful.py, nothing retrained):",
+              "", "| side | run | unique id. | BLEU-4 | CIDEr-D | spatial look-alikes / others | ratio | spatial true | "
+              "best epoch | seconds (run) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for side, rows in d["runs"].items():
+        lines += [f"| {side} | {run} | {f(r['unique_id_share'])} | {f(r['BLEU4'])} | {f(r['CIDEr-D'])} | "
+                  f"{f(r['spatial_share_lookalike'])} / {f(r['spatial_share_other'])} | {f(r['spatial_ratio'])} | "
+                  f"{f(r['spatial_true_share'])} | {f(r['best_epoch'])} | {r['run_seconds']:.0f} |" for run, r in rows.items()]
+    c = d["variant best vs faithful CRT (g)"]
+    lines += ["", *bootstrap_rows(c, "variant best / faithful CRT (g)")]
+    best = list(d["runs"]["variant best"].values())
+    checks = [("unique id. at least 35 and its interval above 0",
+               c["unique_id"]["a"] >= 35 and c["unique_id"]["low"] > 0,
+               f"{f(c['unique_id']['a'])}, {interval(c['unique_id'])}"),
+              ("spatial true at least 80 on every seed", all(r["spatial_true_share"] >= 80 for r in best),
+               " / ".join(f(r["spatial_true_share"]) for r in best)),
+              ("spatial share on look-alikes at least 3x the others' on every seed",
+               all(r["spatial_ratio"] >= 3 for r in best), " / ".join(f"{r['spatial_ratio']:.2f}" for r in best)),
+              ("BLEU-4 not below beyond its interval", c["BLEU4"]["high"] >= 0, interval(c["BLEU4"])),
+              ("CIDEr-D not below beyond its interval", c["CIDEr-D"]["high"] >= 0, interval(c["CIDEr-D"]))]
+    lines += ["", "The issue's done-when on these runs:", ""]
+    lines += [f"- {name}: {value}, **{'holds' if ok else 'fails'}**" for name, ok, value in checks]
 curve = HERE / "scst_greedy_baseline_curve.json"
 if curve.is_file():
     c = json.loads(curve.read_text())["curve"]
