@@ -24,15 +24,11 @@ from crt_core.data.prepare import ensure_dataset
 from crt_core.evaluation.bootstrap import paired_seeds_bootstrap
 from crt_core.evaluation.identification import identification_hits
 from crt_core.evaluation.object_scores import metric_statistic, object_vectors, run_object_scores
+from crt_core.report.error_analysis import read_predictions
 
 SEEDS = (0, 1, 2)
 PER_RUN = ("unique_id_share", "spatial_share_lookalike", "spatial_share_other", "spatial_ratio",
            "spatial_true_share", "BLEU4", "CIDEr-D", "best_epoch", "train_seconds")
-
-
-def read_predictions(run_dir: Path) -> dict[str, str]:
-    rows = [json.loads(line) for line in (run_dir / "predictions.jsonl").read_text().splitlines() if line.strip()]
-    return {r["key"]: r["prediction"] for r in rows}
 
 
 def run_row(run_dir: Path) -> dict:
