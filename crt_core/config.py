@@ -378,63 +378,12 @@ def apply_overrides(obj: Any, overrides: list[str]) -> Any:
 
 
 def validate_profile(profile: Profile) -> Profile:
-    """Range checks of the values a run cannot work with; ValueError naming the field (``model.d_model``)."""
-    problems = []
+    """Range, type and choice checks of every config field a run uses (the table of
+    :mod:`crt_core.config_checks`), before any work starts; one UserError listing each failed field
+    (``model.relations='foo': must be one of 'none', 'cosine', 'learned'``)."""
+    from crt_core.config_checks import profile_problems     # it imports this module
 
-    def need(ok: bool, field_name: str, value: Any, what: str) -> None:
-        if not ok:
-            problems.append(f"{field_name}={value!r}: must be {what}")
-
-    m, t, d, dec = profile.model, profile.train, profile.data, profile.decode
-    for name in ("d_model", "n_heads", "d_ff", "feat_dim", "lstm_hidden", "att_dim", "embed_dim", "max_len",
-                 "max_regions", "geo_dim"):
-        need(getattr(m, name) >= 1, f"model.{name}", getattr(m, name), ">= 1")
-    for name in ("n_enc_layers", "n_dec_layers"):
-        need(getattr(m, name) >= 1, f"model.{name}", getattr(m, name), ">= 1")
-    if m.d_model >= 1 and m.n_heads >= 1:
-        need(m.d_model % m.n_heads == 0, "model.d_model", m.d_model, f"a multiple of model.n_heads={m.n_heads}")
-    need(0.0 <= m.dropout < 1.0, "model.dropout", m.dropout, "in [0, 1)")
-    need(m.displacement_variant in ("paper", "ort", "signed"), "model.displacement_variant", m.displacement_variant,
-         "'paper', 'ort' or 'signed'")
-    need(isinstance(m.position_in_crb, bool), "model.position_in_crb", m.position_in_crb, "true or false")
-    need(t.lr > 0 and t.lr == t.lr, "train.lr", t.lr, "> 0")
-    need(t.batch_size >= 1, "train.batch_size", t.batch_size, ">= 1")
-    need(len(t.betas) == 2 and all(0 <= b < 1 for b in t.betas), "train.betas", t.betas, "two numbers in [0, 1)")
-    need(all(isinstance(v, int) and v >= 0 for v in t.epochs.values()), "train.epochs", t.epochs,
-         "integers >= 0 per method")
-    need(t.schedule in ("constant", "noam"), "train.schedule", t.schedule, "'constant' or 'noam'")
-    need(isinstance(t.average_best_last, bool), "train.average_best_last", t.average_best_last, "true or false")
-    need(t.weight_ema is None or (isinstance(t.weight_ema, float) and 0.0 < t.weight_ema < 1.0), "train.weight_ema",
-         t.weight_ema, "a decay in (0, 1) or null")
-    need(t.warmup >= 1, "train.warmup", t.warmup, ">= 1")
-    need(t.checkpoint_every_steps >= 1, "train.checkpoint_every_steps", t.checkpoint_every_steps, ">= 1")
-    need(t.checkpoint_every_minutes is None or t.checkpoint_every_minutes > 0, "train.checkpoint_every_minutes",
-         t.checkpoint_every_minutes, "> 0 or null")
-    need(t.max_steps is None or (isinstance(t.max_steps, int) and t.max_steps >= 1), "train.max_steps",
-         t.max_steps, "an integer >= 1 or null")
-    need(0.0 <= t.label_smoothing < 1.0, "train.label_smoothing", t.label_smoothing, "in [0, 1)")
-    need(t.evals_per_epoch >= 0, "train.evals_per_epoch", t.evals_per_epoch, ">= 0 (0: every eval_every_samples)")
-    need(t.patience is None or (isinstance(t.patience, int) and t.patience >= 1), "train.patience", t.patience,
-         "an integer >= 1 or null")
-    need(isinstance(t.min_evals, int) and t.min_evals >= 0, "train.min_evals", t.min_evals, "an integer >= 0")
-    need(t.blind_patience is None or (isinstance(t.blind_patience, int) and t.blind_patience >= 1),
-         "train.blind_patience", t.blind_patience, "an integer >= 1 or null")
-    need(t.blind_min_evals is None or (isinstance(t.blind_min_evals, int) and t.blind_min_evals >= 0),
-         "train.blind_min_evals", t.blind_min_evals, "an integer >= 0 or null")
-    need(t.warmup_fraction is None or 0.0 < t.warmup_fraction <= 1.0, "train.warmup_fraction", t.warmup_fraction,
-         "in (0, 1] or null")
-    need(all(v in ("constant", "noam") for v in t.method_schedule.values()), "train.method_schedule",
-         t.method_schedule, "'constant' or 'noam' per method")
-    need(t.bf16 in (False, True, "auto"), "train.bf16", t.bf16, "false, true or 'auto'")
-    need(d.source in ("synthetic", "pfnpic"), "data.source", d.source, "'synthetic' or 'pfnpic'")
-    need(0.0 < d.valid_fraction < 1.0, "data.valid_fraction", d.valid_fraction, "in (0, 1)")
-    need(d.max_len >= 1, "data.max_len", d.max_len, ">= 1")
-    need(d.min_freq >= 1, "data.min_freq", d.min_freq, ">= 1")
-    need(d.max_context >= 0, "data.max_context", d.max_context, ">= 0")
-    need(dec.beam_size >= 1, "decode.beam_size", dec.beam_size, ">= 1 (1 is greedy)")
-    need(dec.max_len >= 1, "decode.max_len", dec.max_len, ">= 1")
-    need(dec.plan_widen_to is None or (isinstance(dec.plan_widen_to, int) and dec.plan_widen_to >= 1),
-         "decode.plan_widen_to", dec.plan_widen_to, "an integer >= 1, or null")
+    problems = profile_problems(profile)
     if problems:
         raise UserError(f"profile {profile.name!r}: " + "; ".join(problems))
     return profile
