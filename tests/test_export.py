@@ -44,7 +44,7 @@ def test_generate_from_export_needs_no_dataset(exported, tmp_path, monkeypatch, 
     def no_rebuild(*args, **kwargs):
         raise AssertionError("the vocabulary must come from the model folder, not the dataset")
 
-    monkeypatch.setattr(generate, "_vocabulary_for", no_rebuild)
+    monkeypatch.setattr(generate, "vocabulary_for", no_rebuild)
     image = tmp_path / "my_scene.png"            # an image in no dataset
     shutil.copy(next((smoke_dataset / "image_file").glob("*.png")), image)
     code = main(["generate", "--checkpoint", str(out / "model.pt"), "--image", str(image), "--target",

@@ -24,7 +24,7 @@ from typing import Any
 import torch
 
 from crt_core.bench.timing import best_time
-from crt_core.bench.training import _batch, bench_config
+from crt_core.bench.training import bench_config, synthetic_batch
 from crt_core.config import get_profile
 from crt_core.models import build_model
 from crt_core.training.objective import caption_loss
@@ -38,7 +38,7 @@ def _timed_steps(profile_name: str, method: str, repeats: int, warmup: int, barr
     torch.manual_seed(0)
     model = build_model(config).train()
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
-    feats, tok_in, tok_out = _batch(profile.train.batch_size, config.max_regions, config.feat_dim, (14, 14),
+    feats, tok_in, tok_out = synthetic_batch(profile.train.batch_size, config.max_regions, config.feat_dim, (14, 14),
                                     torch.device("cpu"))
 
     def step() -> None:

@@ -29,8 +29,8 @@ from crt_core.training.precision import cpu_bf16_support
 VOCAB = 1000
 
 
-def _batch(batch_size: int, n_regions: int, feat_dim: int, grid: tuple[int, int], device: torch.device,
-           seq_len: int = 16) -> tuple[FeatureBatch, torch.Tensor, torch.Tensor]:
+def synthetic_batch(batch_size: int, n_regions: int, feat_dim: int, grid: tuple[int, int], device: torch.device,
+                    seq_len: int = 16) -> tuple[FeatureBatch, torch.Tensor, torch.Tensor]:
     feats = random_feature_batch(batch_size, n_regions, feat_dim, device=device)
     g = torch.Generator().manual_seed(1)
     feats.grid = torch.randn(batch_size, grid[0], grid[1], feat_dim, generator=g).to(device)
@@ -62,7 +62,7 @@ def bench_training_throughput(profiles: tuple[str, ...] = ("default", "paper"),
             torch.manual_seed(0)
             model = build_model(config).to(dev).train()
             opt = torch.optim.Adam(model.parameters(), lr=1e-4)
-            feats, tok_in, tok_out = _batch(batch_size, config.max_regions, config.feat_dim, grid, dev)
+            feats, tok_in, tok_out = synthetic_batch(batch_size, config.max_regions, config.feat_dim, grid, dev)
 
             def step(bf16: bool) -> None:
                 with autocast_context(dev, bf16):
@@ -112,7 +112,7 @@ def bench_lstm_fast_path(methods: tuple[str, ...] = ("sat", "aben"), profile_nam
         torch.manual_seed(0)
         model = build_model(config).to(dev).train()
         opt = torch.optim.Adam(model.parameters(), lr=1e-4)
-        feats, tok_in, tok_out = _batch(batch_size, config.max_regions, config.feat_dim, grid, dev, seq_len)
+        feats, tok_in, tok_out = synthetic_batch(batch_size, config.max_regions, config.feat_dim, grid, dev, seq_len)
         lengths = torch.linspace(seq_len // 2, seq_len, batch_size).long()            # (B,)
         pad = torch.arange(seq_len)[None, :] >= lengths[:, None]                        # (B, T)
         tok_in, tok_out = tok_in.masked_fill(pad.to(dev), PAD_ID), tok_out.masked_fill(pad.to(dev), PAD_ID)
@@ -159,7 +159,7 @@ def bench_step_kernels(methods: tuple[str, ...] = METHODS, profile_name: str = "
     rows: dict[str, Any] = {}
     for method in methods:
         config = bench_config(profile, method)
-        feats, tok_in, tok_out = _batch(batch_size, config.max_regions, config.feat_dim, grid, dev, seq_len)
+        feats, tok_in, tok_out = synthetic_batch(batch_size, config.max_regions, config.feat_dim, grid, dev, seq_len)
         arms = {}
         for arm in STEP_KERNEL_ARMS:
             torch.manual_seed(0)

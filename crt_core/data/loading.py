@@ -9,7 +9,7 @@ import errno
 import warnings
 from pathlib import Path
 
-from crt_core.data.pfnpic import (FILE_FIELD, IMAGE_DIR, SPLITS, DataError, DataWarning, _warn_all,
+from crt_core.data.pfnpic import (FILE_FIELD, IMAGE_DIR, SPLITS, DataError, DataWarning, warn_all,
                                   missing_file_problem, split_path)
 from crt_core.data.records import Scene
 from crt_core.data.validate import check_split_file, first_lines, mark_cross_split_duplicates
@@ -46,7 +46,7 @@ def load_scenes(data_dir: str | Path, name: str, clip_partial: bool = True, lang
         raise DataError(first.file, first.line, first.field, first.message + more)
     clipped = [p for p in check.warnings if p.field.endswith(".bbox")]  # box_bounds_problem's warnings
     others = [p for p in check.warnings if p not in clipped]
-    _warn_all(others)
+    warn_all(others)
     if clipped:
         action = "clipped them to the image" if clip_partial else "kept them unclipped (clip_partial=False)"
         warnings.warn(f"{path}: {len(clipped)} boxes partly outside their image; {action}; first: {clipped[0]}",

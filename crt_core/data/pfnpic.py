@@ -329,7 +329,7 @@ def iter_parsed_lines(path: str | Path, image_dir: str | Path | None = None) -> 
             yield out
 
 
-def _warn_all(problems: list[Problem]) -> None:
+def warn_all(problems: list[Problem]) -> None:
     for p in problems:
         if p.severity == WARNING:
             warnings.warn(str(p), DataWarning, stacklevel=3)
@@ -351,7 +351,7 @@ def read_jsonl(path: str | Path, image_dir: str | Path | None = None) -> list[Sc
             for p in parsed.problems:
                 if p.severity == ERROR:
                     raise p.to_error()
-            _warn_all(parsed.problems)
+            warn_all(parsed.problems)
             if parsed.scene is not None:
                 scenes.append(parsed.scene)
     except OSError as err:

@@ -21,7 +21,7 @@ from typing import Any
 import pycocoevalcap
 from pycocoevalcap.tokenizer.ptbtokenizer import PUNCTUATIONS, STANFORD_CORENLP_3_4_1_JAR
 
-from crt_core.errors import JavaError
+from crt_core.errors import JavaError, UserError
 from crt_core.stage_timing import JAVA, stage
 
 JAVA_TIMEOUT_ENV = "CRT_JAVA_TIMEOUT"
@@ -32,7 +32,7 @@ _FIX = (f"install Java 17 (e.g. apt-get install openjdk-17-jre-headless) or put 
 
 
 def seconds_from_env(name: str, default: float) -> float:
-    """A positive number of seconds from ``$name`` (``default`` when unset or empty); ValueError naming the
+    """A positive number of seconds from ``$name`` (``default`` when unset or empty); UserError naming the
     variable otherwise."""
     raw = os.environ.get(name)
     if raw is None or raw.strip() == "":
@@ -40,9 +40,9 @@ def seconds_from_env(name: str, default: float) -> float:
     try:
         value = float(raw)
     except ValueError:
-        raise ValueError(f"${name}={raw!r}: must be a number of seconds") from None
-    if not value > 0:
-        raise ValueError(f"${name}={raw!r}: must be > 0")
+        raise UserError(f"${name}={raw!r}: must be a number of seconds") from None
+    if not 0 < value < float("inf"):
+        raise UserError(f"${name}={raw!r}: must be a finite number of seconds > 0")
     return value
 
 
@@ -56,7 +56,7 @@ def java_timeout() -> float:
 # Java helpers
 
 
-def _pycocoevalcap_dir() -> Path:
+def pycocoevalcap_dir() -> Path:
     return Path(next(iter(pycocoevalcap.__path__))).resolve()
 
 
@@ -104,7 +104,7 @@ def ptb_tokenize(sentences: Sequence[str], java: str = "java") -> list[str]:
     if not sentences:
         return []
     java_path = require_java(java)
-    jar = _pycocoevalcap_dir() / "tokenizer" / STANFORD_CORENLP_3_4_1_JAR
+    jar = pycocoevalcap_dir() / "tokenizer" / STANFORD_CORENLP_3_4_1_JAR
     if not jar.is_file():
         raise JavaError(f"PTBTokenizer jar missing: {jar} (reinstall pycocoevalcap)")
     lines = [_LINE_BREAKS.sub(" ", s) for s in sentences]
@@ -146,7 +146,7 @@ class Meteor:
     @stage(JAVA)                          # the JVM's start (about 7-10 s)
     def __init__(self, java: str = "java", max_heap: str = "2G") -> None:
         java_path = require_java(java)
-        meteor_dir = _pycocoevalcap_dir() / "meteor"
+        meteor_dir = pycocoevalcap_dir() / "meteor"
         jar = meteor_dir / "meteor-1.5.jar"
         if not jar.is_file():
             raise JavaError(f"METEOR jar missing: {jar} (reinstall pycocoevalcap)")

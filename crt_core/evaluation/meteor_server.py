@@ -33,8 +33,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from crt_core.errors import JavaError
-from crt_core.evaluation.java import Meteor, _pycocoevalcap_dir, java_timeout, require_java, seconds_from_env
+from crt_core.errors import JavaError, UserError
+from crt_core.evaluation.java import Meteor, pycocoevalcap_dir, java_timeout, require_java, seconds_from_env
 from crt_core.stage_timing import JAVA, RECORD_DIR_ENV, stage
 
 SERVER_ENV = "CRT_METEOR_SERVER"          # "1": Scorer uses the shared server
@@ -50,7 +50,7 @@ def shared_meteor_wanted() -> bool:
         return False
     if raw == "1":
         return True
-    raise ValueError(f"${SERVER_ENV}={raw!r}: must be 1 (share one METEOR process) or 0 / unset")
+    raise UserError(f"${SERVER_ENV}={raw!r}: must be 1 (share one METEOR process) or 0 / unset")
 
 
 def idle_seconds() -> float:
@@ -61,7 +61,7 @@ def idle_seconds() -> float:
 def socket_path(java_path: str) -> Path:
     """The server's socket for this user, Java executable and METEOR jar (a short path: Unix sockets allow ~100
     bytes)."""
-    jar = _pycocoevalcap_dir() / "meteor" / "meteor-1.5.jar"
+    jar = pycocoevalcap_dir() / "meteor" / "meteor-1.5.jar"
     size = jar.stat().st_size if jar.is_file() else 0
     key = hashlib.sha256(f"{PROTOCOL}\n{java_path}\n{jar}\n{size}".encode()).hexdigest()
     return Path(tempfile.gettempdir()) / f"crt-meteor-{os.getuid()}-{key[:12]}.sock"

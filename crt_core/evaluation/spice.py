@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from crt_core.errors import JavaError
-from crt_core.evaluation.java import _pycocoevalcap_dir, java_major_version, java_timeout, require_java
+from crt_core.evaluation.java import pycocoevalcap_dir, java_major_version, java_timeout, require_java
 from crt_core.paths import display_path
 from crt_core.stage_timing import JAVA, stage
 
@@ -43,7 +43,7 @@ def spice_lib_dir() -> Path:
     env = os.environ.get(SPICE_LIB_ENV)
     if env:
         return Path(env).expanduser()
-    return _pycocoevalcap_dir() / "spice" / "lib"
+    return pycocoevalcap_dir() / "spice" / "lib"
 
 
 def spice_status(lib_dir: str | Path | None = None, java: str = "java") -> tuple[bool, str]:
@@ -51,7 +51,7 @@ def spice_status(lib_dir: str | Path | None = None, java: str = "java") -> tuple
     lib = Path(lib_dir) if lib_dir is not None else spice_lib_dir()
     if shutil.which(java) is None:
         return False, f"SPICE unavailable: {java!r} not found on PATH"
-    spice_jar = _pycocoevalcap_dir() / "spice" / SPICE_JAR
+    spice_jar = pycocoevalcap_dir() / "spice" / SPICE_JAR
     if not spice_jar.is_file():
         return False, f"SPICE unavailable: {display_path(spice_jar)} is missing (reinstall pycocoevalcap)"
     if not lib.is_dir():
@@ -100,7 +100,7 @@ def run_spice(candidates: Mapping[str, str], references: Mapping[str, list[str]]
     if not available:
         raise RuntimeError(reason)
     lib = Path(lib_dir) if lib_dir is not None else spice_lib_dir()
-    spice_jar = _pycocoevalcap_dir() / "spice" / SPICE_JAR
+    spice_jar = pycocoevalcap_dir() / "spice" / SPICE_JAR
     ids = list(candidates)
     with tempfile.TemporaryDirectory(prefix="crt_spice_") as tmp:
         in_file, out_file = Path(tmp) / "input.json", Path(tmp) / "output.json"

@@ -24,7 +24,7 @@ from typing import Any
 
 import torch
 
-from crt_core.experiments.generate import GenerateError, _vocabulary_for
+from crt_core.experiments.generate import GenerateError, vocabulary_for
 from crt_core.experiments.grid import RunSpec
 from crt_core.experiments.model_folder import (CARD_FILE, CONFIG_FILE, EXPORT_FORMAT, MANIFEST_FILE, MODEL_FILE,
                                                VOCAB_FILE, ExportError, vocab_sha256)
@@ -105,7 +105,7 @@ def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "be
     _model, profile, ckpt = load_run_model(ckpt_path)          # the weights fit the config
     root = resolve(data_dir) if data_dir is not None else resolve(profile.data.data_root)
     try:
-        vocab = _vocabulary_for(profile, ckpt, ckpt_path, Path(root))
+        vocab = vocabulary_for(profile, ckpt, ckpt_path, Path(root))
     except GenerateError as err:
         raise ExportError(str(err)) from None
     out.mkdir(parents=True, exist_ok=True)

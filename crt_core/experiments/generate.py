@@ -136,7 +136,7 @@ class Generator:
         return self.method in ("sat", "aben")
 
 
-def _vocabulary_for(profile: Profile, ckpt: dict[str, Any], ckpt_path: Path, data_dir: Path) -> Vocabulary:
+def vocabulary_for(profile: Profile, ckpt: dict[str, Any], ckpt_path: Path, data_dir: Path) -> Vocabulary:
     """The run's vocabulary rebuilt from ``data_dir``, checked against the checkpoint (size and fingerprint)."""
     if not (data_dir / "en.train.jsonl").is_file():
         raise GenerateError(f"{ckpt_path}: field 'config.data.data_root': the training data {data_dir} is not "
@@ -180,7 +180,7 @@ def load_generator(checkpoint: str | Path, data_dir: str | Path | None = None, d
     except ExportError as err:
         raise GenerateError(str(err)) from None
     if vocab is None:
-        vocab = _vocabulary_for(profile, ckpt, path, root)
+        vocab = vocabulary_for(profile, ckpt, path, root)
     try:
         backbone = load_backbone(profile.features, device=device)
     except Exception as err:  # noqa: BLE001 - any weights problem is reported as bad input

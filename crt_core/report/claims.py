@@ -41,7 +41,7 @@ from crt_core.evaluation.metrics import Scorer
 from crt_core.evaluation.object_scores import metric_statistic, object_vectors, run_object_scores
 from crt_core.experiments.rerank_runs import pooled_identification_hits
 from crt_core.report.error_analysis import read_predictions, read_sheet
-from crt_core.report.mos import KEY_COLUMNS, _read_csv, parse_ratings, ratings_collected
+from crt_core.report.mos import KEY_COLUMNS, parse_ratings, ratings_collected, read_csv_columns
 from crt_core.evaluation.welch import welch_t
 from crt_core.report.paper_numbers import (PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P, PAPER_RUNS, PAPER_TABLE_II,
                                            PAPER_TABLE_III)
@@ -236,7 +236,7 @@ def mos_rows(ratings_csv: Path | None, key_csv: Path | None, n_boot: int = N_BOO
             r.detail = "no data: no human ratings collected (crt human mos, notebook 06)"
         return rows
     ratings = parse_ratings(ratings_csv)
-    key = _read_csv(key_csv, KEY_COLUMNS)
+    key = read_csv_columns(key_csv, KEY_COLUMNS)
     joined = ratings[["row_id", "rating"]].merge(key[list(KEY_COLUMNS)], on="row_id", how="left")
     joined = joined[joined["rating"].notna()]
     per = joined.groupby(["system", "key"])["rating"].mean()

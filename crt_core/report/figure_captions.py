@@ -23,7 +23,7 @@ from crt_core.report.attention_viz import LOWEST, TokenAttention
 from crt_core.report.encoder_viz import key_role_shares
 from crt_core.report.figures import augmentation_intervals, target_query_row, top_keys
 from crt_core.report.takeaways import Takeaways
-from crt_core.report.viz import _read_jsonl, run_aux_loss
+from crt_core.report.viz import read_jsonl, run_aux_loss
 
 TITLE = "What to see in the figure"
 CONCENTRATED = 2.0   # a key column "stands out" in a caption when it gets at least this many times an even share
@@ -107,8 +107,8 @@ def training_curves_caption(run_dirs: Mapping[str, str | Path], seed: int) -> Ta
     metric = "selection metric"
     for label, run_dir in run_dirs.items():
         run_dir = Path(run_dir)
-        valid = _read_jsonl(run_dir / "curves" / "valid.jsonl")
-        loss = _read_jsonl(run_dir / "curves" / "loss.jsonl")
+        valid = read_jsonl(run_dir / "curves" / "valid.jsonl")
+        loss = read_jsonl(run_dir / "curves" / "loss.jsonl")
         if valid:
             metric = valid[0]["selection_metric"]
             best[label] = _best(valid)
@@ -138,7 +138,7 @@ def ablation_curves_caption(run_dirs: Mapping[str, str | Path], seed: int, refer
     ranked, and the gap of the best condition without each stream to the full model."""
     best, metric = {}, "selection metric"
     for cond, run_dir in run_dirs.items():
-        valid = _read_jsonl(Path(run_dir) / "curves" / "valid.jsonl")
+        valid = read_jsonl(Path(run_dir) / "curves" / "valid.jsonl")
         if valid:
             metric = valid[0]["selection_metric"]
             best[cond] = _best(valid)

@@ -27,7 +27,7 @@ from scipy import stats
 
 from crt_core.config import ABLATIONS
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET
-from crt_core.report.viz import CONTEXT_COLOUR, DESTINATION_COLOUR, SAMPLES_FORMAT, TARGET_COLOUR, _read_jsonl
+from crt_core.report.viz import CONTEXT_COLOUR, DESTINATION_COLOUR, SAMPLES_FORMAT, TARGET_COLOUR, read_jsonl
 
 ROLE_NAMES = {ROLE_TARGET: "target", ROLE_DESTINATION: "destination"}
 ROLE_COLOURS = {ROLE_TARGET: TARGET_COLOUR, ROLE_DESTINATION: DESTINATION_COLOUR, ROLE_CONTEXT: CONTEXT_COLOUR}
@@ -161,7 +161,7 @@ def ablation_curves_figure(run_dirs: Mapping[str, str | Path], reference: str = 
     metric, xmax = None, 0
     for ax, (group, conditions) in zip(axes[0], STREAM_GROUPS.items()):
         for cond in (*conditions, reference):
-            valid = _read_jsonl(Path(run_dirs[cond]) / "curves" / "valid.jsonl") if cond in run_dirs else []
+            valid = read_jsonl(Path(run_dirs[cond]) / "curves" / "valid.jsonl") if cond in run_dirs else []
             if not valid:
                 continue
             metric = valid[0]["selection_metric"]

@@ -96,7 +96,8 @@ def write_mos_files(sheet: pd.DataFrame, key: pd.DataFrame, out_dir: str | Path,
     return paths
 
 
-def _read_csv(path: str | Path, required: Sequence[str]) -> pd.DataFrame:
+def read_csv_columns(path: str | Path, required: Sequence[str]) -> pd.DataFrame:
+    """A CSV sheet as strings; FileNotFoundError when absent, ValueError naming the missing ``required`` columns."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: not found")
@@ -110,7 +111,7 @@ def _read_csv(path: str | Path, required: Sequence[str]) -> pd.DataFrame:
 def parse_ratings(path: str | Path) -> pd.DataFrame:
     """The ratings CSV with ``rating`` as float (NaN = not rated yet). Anything but an integer 1-5 or empty
     raises, naming the file, line and field."""
-    table = _read_csv(path, ("row_id", "rating"))
+    table = read_csv_columns(path, ("row_id", "rating"))
     values = []
     for i, raw in enumerate(table["rating"]):
         text = raw.strip()
@@ -144,7 +145,7 @@ def analyse_mos(ratings_csv: str | Path, key_csv: str | Path, n_boot: int = 2000
     ``raters``, ``items`` (rated), ``unrated`` (rows still empty, reported, not silently dropped) and ``table``,
     a DataFrame of system, mean, std, n, low, high."""
     ratings = parse_ratings(ratings_csv)
-    key = _read_csv(key_csv, KEY_COLUMNS)
+    key = read_csv_columns(key_csv, KEY_COLUMNS)
     bad_systems = sorted(set(key["system"]) - set(SYSTEMS))
     if bad_systems:
         raise ValueError(f"{key_csv}: field 'system': unknown system(s) {bad_systems}; expected {SYSTEMS}")

@@ -168,7 +168,8 @@ def heatmap(matrix, row_labels: list[str], col_labels: list[str], title: str, ax
     return fig
 
 
-def _read_jsonl(path: Path) -> list[dict]:
+def read_jsonl(path: Path) -> list[dict]:
+    """The records of a JSON-lines file (a run's ``curves/*.jsonl``), [] when the file is absent."""
     if not path.is_file():
         return []
     return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
@@ -183,7 +184,7 @@ def run_aux_loss(run_dir: str | Path) -> tuple[str, str, Any] | None:
     """(method, what the run's auxiliary loss is, its weight) when the run's logged ``aux_loss`` is not all
     zero, else None; read from ``config.json`` (method, profile.model) and ``curves/loss.jsonl``."""
     run_dir = Path(run_dir)
-    loss = _read_jsonl(run_dir / "curves" / "loss.jsonl")
+    loss = read_jsonl(run_dir / "curves" / "loss.jsonl")
     if not any(r.get("aux_loss", 0) for r in loss):
         return None
     path = run_dir / "config.json"
@@ -209,8 +210,8 @@ def training_curves(run_dirs: dict[str, str | Path], seed: int | None = None):
     for k, (label, run_dir) in enumerate(run_dirs.items()):
         run_dir = Path(run_dir)
         colour = f"C{k}"
-        loss = _read_jsonl(run_dir / "curves" / "loss.jsonl")
-        valid = _read_jsonl(run_dir / "curves" / "valid.jsonl")
+        loss = read_jsonl(run_dir / "curves" / "loss.jsonl")
+        valid = read_jsonl(run_dir / "curves" / "valid.jsonl")
         if loss:
             x = [r["samples"] for r in loss]
             xmax = max(xmax, x[-1])
