@@ -1,3 +1,5 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit a30929d). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 10 budget lever: ABEN trained on 4,000 samples (the paper's ABEN recipe, train.aben_max_samples) under the
 default profile, beside the committed full-data ABEN runs. Run from a checkout that has the default data and
 feature cache: `python aben_4000.py OUT_DIR SEED`. Writes OUT_DIR/aben4000_s<SEED>.json."""

@@ -1,6 +1,8 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit d04dae5). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """How much does the mean context-region feature of an image tell about the target's colour and category,
 learnable from the default train split? A linear softmax probe (Adam, 300 full-batch steps, weight decay 1e-3),
-its best valid NLL against the train prior's. Usage: .venv/bin/python results/curves_issue10/session_2026-12-17/image_information_probe.py"""
+its best valid NLL against the train prior's. Usage: .venv/bin/python results/experiments/caps_and_validation_rate/image_information_probe.py"""
 import torch
 torch.set_num_threads(1); torch.manual_seed(0)
 from crt_core.config import get_profile

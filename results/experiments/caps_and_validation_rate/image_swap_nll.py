@@ -1,6 +1,8 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit d04dae5). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Does a run's model use its image? Mean NLL per valid sentence (first 600) with each sample's own features
 and with the features of the next valid image (same object index modulo its count).
-Usage: .venv/bin/python results/curves_issue10/session_2026-12-17/image_swap_nll.py RUN/best.pt"""
+Usage: .venv/bin/python results/experiments/caps_and_validation_rate/image_swap_nll.py RUN/best.pt"""
 import sys, torch
 torch.set_num_threads(2)
 from crt_core.training.evaluate import load_run_model

@@ -1,5 +1,7 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit d04dae5). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Distinct beam-search sentences per test object of one or more checkpoints (the profile's beam, object unit).
-Usage: .venv/bin/python results/curves_issue10/session_2026-12-17/test_distinct.py RUN/best.pt [...]"""
+Usage: .venv/bin/python results/experiments/caps_and_validation_rate/test_distinct.py RUN/best.pt [...]"""
 import sys, torch
 torch.set_num_threads(1)
 from crt_core.training.evaluate import load_run_model

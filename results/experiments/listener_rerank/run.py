@@ -1,3 +1,5 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 83dddcd). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Usage: python run.py CRT_BEST_PT OUT_DIR DATA_DIR FEATURE_CACHE_DIR (the data: crt data synth --profile default
 --seed 0, generator version 3).
 

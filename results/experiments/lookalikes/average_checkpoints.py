@@ -1,3 +1,5 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 3adb80f). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: does averaging the weights of a run's best.pt and last.pt (its final state)
 steady the variant best, whose test identification swings by about 10 points between neighbouring
 checkpoints? Per seed: the average's plan threshold is re-chosen on valid
@@ -5,7 +7,7 @@ checkpoints? Per seed: the average's plan threshold is re-chosen on valid
 test are decoded as the run decodes them (crt_core.training.evaluate.evaluate_run, plan-consistent beam search)
 for best.pt and for the average; the choice between them would be made on valid CIDEr-D (the runs' selection
 metric), never on identification. Needs the runs' best.pt and last.pt. Writes average_checkpoints.json here.
-From the repository root: .venv/bin/python results/experiments/issue25_disambiguation/average_checkpoints.py
+From the repository root: .venv/bin/python results/experiments/lookalikes/average_checkpoints.py
 """
 import json
 import time

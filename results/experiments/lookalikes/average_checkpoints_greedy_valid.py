@@ -1,8 +1,10 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 3adb80f). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment, beside average_checkpoints.py: the training loop's own selection rule (greedy valid
 decoding scored by crt_core.evaluation.metrics.fast_cider_d, crt_core.training.loop.Trainer.validate) applied to
 best.pt and to the average of best.pt and last.pt, both decoded with best.pt's calibrated plan threshold (the loop itself scores before calibrating, at the training-time threshold). Writes
 average_checkpoints_greedy_valid.json here. From the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/average_checkpoints_greedy_valid.py
+    .venv/bin/python results/experiments/lookalikes/average_checkpoints_greedy_valid.py
 """
 import json
 from pathlib import Path

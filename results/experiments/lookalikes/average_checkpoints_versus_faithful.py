@@ -1,9 +1,11 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 3adb80f). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment, after average_checkpoints.py: the variant best with the checkpoint the training
 loop's rule would keep (average_checkpoints_greedy_valid.json: best.pt or the best/last average, per seed) against
 the faithful CRT (g), on the test split: BLEU-4, CIDEr-D and unique identification of look-alikes, each as the
 mean over seeds with a paired image bootstrap (crt_core.evaluation.bootstrap.paired_seeds_bootstrap, 2,000 draws,
 the claims table's statistics). Needs the runs' best.pt and last.pt. Writes average_checkpoints_versus_faithful.json.
-From the repository root: .venv/bin/python results/experiments/issue25_disambiguation/average_checkpoints_versus_faithful.py
+From the repository root: .venv/bin/python results/experiments/lookalikes/average_checkpoints_versus_faithful.py
 """
 import json
 import shutil

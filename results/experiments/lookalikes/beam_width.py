@@ -1,10 +1,12 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 1d66977). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: how wide the plan-consistent beam must be. A spatial-plan model's output is the best
 finished beam whose own text label agrees with its plan (training.validation.plan_consistent_beam_search); with
 3 beams none agrees for many targets, so the plan is not followed. This decodes the test split of each run with
 several beam widths (no retraining, each run's own best.pt and plan threshold) and scores identification of
 look-alike targets, spatial shares, spatial truth and n-gram metrics. Writes beam_width_<name>.json beside this
 script. From the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/beam_width.py NAME RUN [RUN ...] --widths 3 5 8
+    .venv/bin/python results/experiments/lookalikes/beam_width.py NAME RUN [RUN ...] --widths 3 5 8
 """
 import argparse
 import dataclasses

@@ -1,3 +1,5 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit f7fd112). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, its done-when on the committed runs: variant best against the faithful CRT (g), both as the main job
 wrote them (``results/runs/default_crt-best_g_s{0,1,2}`` and ``default_crt_g_s{0,1,2}``). Nothing is retrained or
 decoded: the runs' own ``predictions.jsonl`` and ``metrics.json`` are read.
@@ -8,8 +10,8 @@ decoded: the runs' own ``predictions.jsonl`` and ``metrics.json`` are read.
   their ratio, and the measured seconds of the run (``stage_timing.json``).
 
 From the repository root, after ``make paper``:
-    .venv/bin/python results/experiments/issue25_disambiguation/committed_versus_faithful.py \\
-        results/experiments/issue25_disambiguation/committed_versus_faithful.json
+    .venv/bin/python results/experiments/lookalikes/committed_versus_faithful.py \\
+        results/experiments/lookalikes/committed_versus_faithful.json
 ``--data DIR`` names the synthetic dataset folder (default: the default profile's, made when absent).
 """
 import argparse

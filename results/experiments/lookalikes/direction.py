@@ -1,7 +1,9 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit e7eec9c). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: true-versus-flipped direction preference (crt_core.experiments.direction_preference)
 of runs on the test references of look-alike targets that say a direction. Writes direction.json beside this
 script. Run from the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/direction.py NAME=RUN [NAME=RUN ...]
+    .venv/bin/python results/experiments/lookalikes/direction.py NAME=RUN [NAME=RUN ...]
 """
 import json
 import sys

@@ -1,3 +1,5 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit c2e827b). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: can a reward listener resolve the references' spatial expressions?
 
 Trains reranking-style listeners on the default profile's train split only (seed 1, never the evaluation
@@ -6,7 +8,7 @@ cannot know where an object is), with "word", one whose objects each attend over
 "lookalike", one that also sees where each object's look-alikes lie (models.listener.lookalike_offsets). Reports each one's target accuracy on all test references of look-alike
 targets that carry a spatial expression, on all look-alike references, and on all test references.
 Writes listeners_<variants>_e<epochs>.json beside this script. Run from the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/listeners.py [epochs] [boxes,blind,word,lookalike]
+    .venv/bin/python results/experiments/lookalikes/listeners.py [epochs] [boxes,blind,word,lookalike]
 """
 import dataclasses
 import json

@@ -1,10 +1,12 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 237c712). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: the spatial plan's threshold chosen on the valid split, then beam output on test.
 
 For RUN (a spatial-plan model): τ = plan_threshold_on_valid (the most balanced accuracy of the plan head on the
 valid references' own text labels; the identification checker is not read), then beam search of the test split
 as the profile decodes with model.plan_threshold = τ, scored like score_run.py's beam part. Writes
 plan_threshold_<name>.json beside this script. Run from the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/plan_threshold.py RUN [name]
+    .venv/bin/python results/experiments/lookalikes/plan_threshold.py RUN [name]
 """
 import json
 import sys

@@ -1,3 +1,5 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 380754d). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: reranking with the speaker as its own listener (crt_core.decoding.pragmatic).
 
 For RUN: candidates per object = 3 beams + 10 samples (temperature 1, top_p 1, seed 0), scored by
@@ -5,7 +7,7 @@ log p_S(y | t)/lp + λ · log L_S(t | y) with L_S the speaker normalised over th
 λ is chosen on the valid split as the largest of the grid whose valid CIDEr-D (fast, Python) stays within
 TOLERANCE points of λ = 0; the identification checker is only read on the outputs, never for the choice.
 Writes pragmatic_<name>.json beside this script. Run from the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/pragmatic.py RUN [name]
+    .venv/bin/python results/experiments/lookalikes/pragmatic.py RUN [name]
 """
 import json
 import sys

@@ -1,7 +1,9 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit e7eec9c). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: linear probes on the encoder's target slot (crt_core.experiments.encoder_probe),
 trained on the train objects, balanced accuracy on the test objects: "a look-alike is in the scene" and, as the
 positive control, the target's category. Writes probe.json beside this script. Run from the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/probe.py NAME=RUN [NAME=RUN ...]
+    .venv/bin/python results/experiments/lookalikes/probe.py NAME=RUN [NAME=RUN ...]
 """
 import json
 import sys

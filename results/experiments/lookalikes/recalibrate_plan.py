@@ -1,3 +1,5 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 64aab5e). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: re-choose a spatial-plan run's threshold τ on the valid split with the current code,
 writing a copy of the run whose best.pt carries the new τ (the run itself is left as it is).
 
@@ -7,7 +9,7 @@ only through the relations' detached input, and the head's loss reaches no other
 model is what a run with the increasing head trains; only the head's decision changes, and with τ chosen on valid
 by the rate rule (crt_core.training.labelled_batches.plan_threshold_on_valid) it is a threshold on the score. From
 the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/recalibrate_plan.py RUN OUT_RUN
+    .venv/bin/python results/experiments/lookalikes/recalibrate_plan.py RUN OUT_RUN
 """
 import json
 import shutil

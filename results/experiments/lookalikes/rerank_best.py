@@ -1,3 +1,5 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit babfdb2). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: listener reranking of the variant best (default profile, seeds 0-2), with the
 library's plan-aware candidates (crt_core.decoding.rerank.restrict_to_plan: only the candidates whose text label
 agrees with the model's spatial plan compete). K and λ are chosen on valid as the main job chooses them for CRT
@@ -5,7 +7,7 @@ agrees with the model's spatial plan compete). K and λ are chosen on valid as t
 seed 1, train split only); the test comparison's "plain beam" is the run's own decoding. Needs the three runs'
 best.pt (train them with `crt grid --profile default --method crt --condition g --variant best`). Writes
 best_rerank_plan_aware.json here. From the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/rerank_best.py
+    .venv/bin/python results/experiments/lookalikes/rerank_best.py
 """
 import json
 import time

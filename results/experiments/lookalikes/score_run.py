@@ -1,3 +1,5 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit e565069). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: a run's test outputs, beam and sampled, through the disambiguation diagnostics.
 
 For RUN (a folder with best.pt, or RUN/scst with its best.pt): beam search as the run's profile decodes (every
@@ -5,7 +7,7 @@ metric, unique identification, the disambiguation diagnostics of crt_core.evalua
 samples per test object at temperature 1 (top_p 1): their spatial shares (all samples pooled) and the share of
 look-alike targets for which at least one of the ten identifies the target. Prints and writes
 <name>.json beside this script. Run from the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/score_run.py RUN [name]
+    .venv/bin/python results/experiments/lookalikes/score_run.py RUN [name]
 """
 import json
 import sys

@@ -1,10 +1,12 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 64aab5e). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: a variant against the faithful CRT (g) over seeds, from the versus_faithful_<PREFIX>
 _seed<k>.json files here (each written by versus_faithful.py with the per-target values). Unique identification
 of look-alike targets and per-object CIDEr-D are the mean over seeds of each side, with a paired image bootstrap
 interval that resamples the same images for every run of both sides (crt_core.evaluation.bootstrap.
 paired_seeds_bootstrap, 2,000 draws, seed 0); the corpus metrics and shares are per-seed values and their mean.
 Writes seeds_<PREFIX>.json. From the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/seeds.py PREFIX
+    .venv/bin/python results/experiments/lookalikes/seeds.py PREFIX
 """
 import json
 import statistics

@@ -1,5 +1,7 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 859b9c2). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: summary.md from the JSON files beside this script (nothing typed by hand).
-Run from the repository root: .venv/bin/python results/experiments/issue25_disambiguation/summarize.py"""
+Run from the repository root: .venv/bin/python results/experiments/lookalikes/summarize.py"""
 import json
 from pathlib import Path
 

@@ -1,9 +1,11 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 1d66977). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: choose, on the VALID split, how many finished beams a spatial-plan model picks its
 plan-consistent output from (training.validation.plan_consistent_beam_search). For each run and width: the share
 of valid objects whose output's own text label (labelled_batches.plan_label, the training label; never the
 identification checker) agrees with the model's plan, and valid CIDEr-D (fast_cider_d, the selection metric).
 Writes valid_beam_width_<name>.json beside this script. From the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/valid_beam_width.py NAME RUN [RUN ...] --widths 3 8 16
+    .venv/bin/python results/experiments/lookalikes/valid_beam_width.py NAME RUN [RUN ...] --widths 3 8 16
 """
 import argparse
 import dataclasses

@@ -1,9 +1,11 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 1d66977). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: a variant against the faithful CRT (g) on the same test objects, with paired image
 bootstrap intervals (2,000 resamples, seed 0) of the difference in unique identification of look-alike targets
 (hits 0/100 per target) and in per-object CIDEr-D, with the per-target values kept for pooling seeds
 (seeds.py). Each run decodes with its own best.pt (a spatial-plan run with
 the threshold it chose on valid). Writes versus_faithful_<name>.json beside this script. From the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/versus_faithful.py VARIANT_RUN FAITHFUL_RUN [name]
+    .venv/bin/python results/experiments/lookalikes/versus_faithful.py VARIANT_RUN FAITHFUL_RUN [name]
         [--widen-to N]
 ``--widen-to N`` decodes the variant with decode.plan_widen_to = N (the samples whose beams all disobey the plan
 searched again with N beams; training.validation.plan_consistent_beam_search).

@@ -1,10 +1,12 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 63d0389). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment, after weight_averages_train.py: for each seed's run folder, best.pt (the loop's pick:
 the best point or the best/final average), ema.pt and swa.pt, the plan threshold re-chosen on valid for ema.pt and
 swa.pt as a run calibrates its best.pt (``--best-only``: best.pt alone, for runs trained with train.weight_ema); valid and test decoded as a run decodes (plan-consistent beam search);
 then, per kind of checkpoint, the 3-seed paired image bootstrap (2,000 draws) against the faithful CRT (g)'s
 committed test outputs: BLEU-4, CIDEr-D, unique identification of look-alikes. From the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/weight_averages.py \
-        results/experiments/issue25_disambiguation/weight_averages.json my_runs/issue25_averages/avg_s{0,1,2}
+    .venv/bin/python results/experiments/lookalikes/weight_averages.py \
+        results/experiments/lookalikes/weight_averages.json my_runs/averages/avg_s{0,1,2}
 """
 import json, sys, time
 from pathlib import Path

@@ -1,8 +1,10 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit cb9da84). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment, after weight_averages_train.py: the training loop's selection rule (greedy valid
 decoding, fast CIDEr-D, at the training-time plan threshold) applied to best.pt, ema.pt and swa.pt of each run
 folder given; which one the rule would keep. From the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/weight_averages_greedy_valid.py \
-        results/experiments/issue25_disambiguation/weight_averages_greedy_valid.json my_runs/issue25_averages/avg_s{0,1,2}
+    .venv/bin/python results/experiments/lookalikes/weight_averages_greedy_valid.py \
+        results/experiments/lookalikes/weight_averages_greedy_valid.json my_runs/averages/avg_s{0,1,2}
 """
 import json, sys, tempfile
 from pathlib import Path

@@ -1,12 +1,14 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit cb9da84). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment: train variant best (seed argv[1]) exactly as the main job does (its best.pt is the
 loop's own: best point or best/final average), with a step hook that also keeps, beside the loop,
 (a) an exponential moving average of the weights after every step (decay argv[2], default 0.999; the first
     update starts from the weights after step 1) and
 (b) a uniform average of the weights every 50 steps from half the step budget on (stochastic weight averaging),
 and writes RUN/ema.pt and RUN/swa.pt (best.pt's payload with those end-of-training weights; their plan threshold
-is re-chosen by weight_averages.py). RUN is argv[3] (default my_runs/issue25_averages/avg_s<seed>). Then
+is re-chosen by weight_averages.py). RUN is argv[3] (default my_runs/averages/avg_s<seed>). Then
 weight_averages.py and weight_averages_greedy_valid.py. From the repository root:
-    .venv/bin/python results/experiments/issue25_disambiguation/weight_averages_train.py 0 0.999
+    .venv/bin/python results/experiments/lookalikes/weight_averages_train.py 0 0.999
 """
 import sys
 from pathlib import Path
@@ -20,7 +22,7 @@ from crt_core.training.checkpoint import load_checkpoint, save_checkpoint
 
 if __name__ == "__main__":
     seed = int(sys.argv[1]); decay = float(sys.argv[2]) if len(sys.argv) > 2 else 0.999
-    run = Path(sys.argv[3]) if len(sys.argv) > 3 else Path(f"my_runs/issue25_averages/avg_s{seed}")
+    run = Path(sys.argv[3]) if len(sys.argv) > 3 else Path(f"my_runs/averages/avg_s{seed}")
     profile = variant_profile(get_profile("default"), "best")
     data = prepare_run_data(profile, progress=False)
     ema, swa, n_swa = {}, {}, [0]

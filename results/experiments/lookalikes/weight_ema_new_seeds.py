@@ -1,10 +1,12 @@
+# Frozen record: kept to show how the results beside it were made (last changed at commit 63d0389). It is not
+# run by `make paper` or the tests and is not kept in step with crt_core; see README.md in this folder.
 """Issue 25, short experiment on seeds the choice never saw: variant best with and without train.weight_ema=0.999
 (trained by `crt train --profile default --variant best [--set train.weight_ema=0.999] --seed S`), each best.pt
 decoded on valid and test as a run decodes; per seed the test metrics and the diagnostics, and over the seeds the
 paired image bootstrap (2,000 draws, 95%) of the moving-average runs minus the plain ones. From the repository
 root, with the run folders as pairs EMA_RUN:PLAIN_RUN:
-    .venv/bin/python results/experiments/issue25_disambiguation/weight_ema_new_seeds.py \\
-        results/experiments/issue25_disambiguation/weight_ema_new_seeds.json my_runs/ema_s3:my_runs/plain_s3 ...
+    .venv/bin/python results/experiments/lookalikes/weight_ema_new_seeds.py \\
+        results/experiments/lookalikes/weight_ema_new_seeds.json my_runs/ema_s3:my_runs/plain_s3 ...
 """
 import json
 import sys
