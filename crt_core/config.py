@@ -4,7 +4,8 @@ A config is saved with every checkpoint and every run (``asdict``), so a result 
 Profiles (docs/design.md §3):
 
 - ``smoke``: CI and nbval; tiny data and models, seconds to minutes.
-- ``default``: the main job (``make paper``) on a 2-core CPU, at most 60 minutes for all notebooks and the 30 runs.
+- ``default``: the main job (``make paper``) on a 2-core CPU: every notebook and run of the committed results (its
+  measured time is the README's generated timing paragraph).
 - ``paper``: the paper's Table I on real PFN-PIC, 5 seeds; for GPUs.
 """
 from __future__ import annotations
@@ -48,10 +49,7 @@ def sees_target(method: str, streams: tuple[str, ...]) -> bool:
 MAX_LEN = 24      # most tokens of an instruction, without BOS/EOS (vocabulary, training and every decoder)
 BEAM_SIZE = 3     # beam search's default width (evaluation, ``crt generate``, the primers)
 # A spatial-plan model's second search: the samples none of whose BEAM_SIZE beams agrees with the model's plan are
-# searched again with this many beams (training.validation.plan_consistent_beam_search). Chosen on the valid split
-# of variant best (default profile, seeds 0-2; results/experiments/issue25_disambiguation/valid_beam_width.py),
-# by the share of the objects planned spatial whose output says one: seeds 0 and 1 at >= 98.9% with 3 beams,
-# seed 2 at 57.3% with 3, 71.9% with 8, 84.3% with 16 and 87.6% with 24.
+# searched again with this many beams (plan_consistent_beam_search). Why 16: docs/decisions.md.
 PLAN_WIDEN_TO = 16
 
 
@@ -197,28 +195,15 @@ class Profile:
         return asdict(self)
 
 
-# The default profile's plateau rule, from the validation curves committed in results/curves_issue10/ (v3 corpus,
-# CRT/ORT/SAT/ABEN (g) seed 0, 4 validations per epoch, patience off, 8-epoch cap):
-# - ORT and SAT peak in their first two epochs (valid CIDEr-D 25 / 23 at epoch 0.5, 21 / 18 at 2.0) and stay flat
-#   at 16-22 to epoch 8: cap 2 epochs = the 8 validation points the selection needs.
-# - CRT climbs fast to epoch 3 (29, 76, 97 at epochs 1, 2, 3) and then slowly (99, 105, 106, 107, 114 at 4-8);
-#   ABEN climbs to epoch 4.75 (1, 32, 65, 85 at epochs 1-4). Both are capped at 3 epochs by the 60-minute budget
-#   of `make paper` on 2 cores (issue 10), not by a plateau: their runs stop on the cap (stop_reason "epoch_cap"),
-#   about 15% below CRT's 8-epoch validation score. A machine with more time sets train.epochs higher.
-# - Session 2026-12-17 (results/curves_issue10/session_2026-12-17/, 8 validations per epoch): at the 3-epoch cap
-#   the committed test outputs of ABEN (41-47%) and CRT (c) (42-55%), (e) s1 (49.9%) had fewer than 50% distinct
-#   sentences per test object. Trained longer, CRT (c) s2 reaches 57.0% at a 4-epoch cap (75.7% at 6), (e) s1
-#   70.7% at 6, ABEN s0 65.1% at epoch 3.9: caps 4 for CRT and ABEN. SAT/ABEN pay for it with the teacher-
-#   forced fast path (crt bench [7], 1.3-1.5x per step).
-# - Validating 8x per epoch (the first at epoch 0.125) moves the best checkpoint of every run that picked its first
-#   of 4-per-epoch validations (CRT (a) s0, (b) s0, ORT s1, s2) to a later one: step 183, 183, 183 and 122.
+# The default profile's stopping rule: validate DEFAULT_EVALS_PER_EPOCH times an epoch, stop after DEFAULT_PATIENCE
+# validations without a new best, and at most DEFAULT_CAPS[method] epochs. The rule aims at each run's plateau; a
+# run that reaches its cap first stops there (stop_reason "epoch_cap"), and a machine with more time sets
+# train.epochs higher. The measurements behind each value: docs/decisions.md.
 DEFAULT_CAPS = {"crt": 4, "ort": 2, "sat": 2, "aben": 4}   # epoch caps
 DEFAULT_EVALS_PER_EPOCH = 8.0
 DEFAULT_PATIENCE = 12                                      # validations (1.5 epochs) without a new best
-# The runs that see no target (SAT, ORT, CRT (a), (b), (d)) stop after 4 validations without a new best, at least 4
-# in all: in the committed default runs (last trained at f3f4629) each wrote 1-8 distinct sentences for the 481 test
-# objects, 9 of the 15 picked one of their first 4 validations, and under the general rule their training took
-# 2,565 of the 30 runs' 7,454 process-seconds (SAT 368-397 s a run).
+# The runs that see no target (SAT, ORT, CRT (a), (b), (d); sees_target above) stop after DEFAULT_BLIND_PATIENCE
+# validations without a new best, at least DEFAULT_BLIND_MIN_EVALS in all (why: docs/decisions.md).
 DEFAULT_BLIND_PATIENCE = 4
 DEFAULT_BLIND_MIN_EVALS = 4
 
@@ -240,8 +225,9 @@ def _smoke() -> Profile:
 
 def _default() -> Profile:
     """The main job on a 2-core CPU. The paper's 59M models do not fit the CPU budget (docs/design.md §2), so the
-    models are small; validation 4x per epoch (>= 8 points per run), stop after ``patience`` validations without
-    a new best, at most ``epochs[method]`` epochs (DEFAULT_CAPS above, from the committed curves and the budget).
+    models are small; validation DEFAULT_EVALS_PER_EPOCH (8) times an epoch (at least ``min_evals`` points per run),
+    stop after ``patience`` validations without a new best, at most ``epochs[method]`` epochs (DEFAULT_CAPS above;
+    why these values: docs/decisions.md).
     Two runs train at once, one torch thread each (crt_core.experiments.parallel_runs)."""
     return Profile(
         name="default",

@@ -22,7 +22,7 @@ Luo et al. 2018) keeps the speaker but re-scores its candidates with a listener 
   reads canonical descriptions best, prefers the candidate that drops the planned spatial expression: measured
   on the default profile's variant best (test split, 3 seeds, K and λ chosen on valid), reranking that ignored
   the plan identified 32.0 / 22.7 / 18.6% of the look-alike targets uniquely, the plan-aware one 34.0 / 26.8 /
-  36.1% against the run's own 37.1 / 24.7 / 35.1% (results/experiments/issue25_disambiguation/).
+  36.1% against the run's own 37.1 / 24.7 / 35.1% (results/experiments/lookalikes/).
 - With λ = 0 and beam candidates only, the choice is exactly beam search's output (tested).
 
 It works for every method through :class:`~crt_core.models.base.CaptionModel` (CRT, ORT, SAT, ABEN).

@@ -131,7 +131,7 @@ def scst_run(run_dir: str | Path, cfg: ScstConfig | None = None, data: Any = Non
 # The main job's SCST rows: the faithful CRT (g) of every seed, fine-tuned with CIDEr-D as the only reward.
 # - The mean of the other samples as baseline (Luo 2020), not the greedy sentence: with the greedy baseline the
 #   default profile's valid reward fell from 0.95 to 0.09 in one epoch (results/experiments/
-#   issue25_disambiguation/scst_greedy_baseline_curve.json).
+#   lookalikes/scst_greedy_baseline_curve.json).
 # - No listener term: a reward listener must first pick the target of the look-alike references with a spatial
 #   expression far more often than a direction-blind one, and the one with object boxes did not (40.0% against
 #   40.4% without boxes, listeners_boxes_blind_e10.json there).

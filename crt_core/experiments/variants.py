@@ -44,15 +44,9 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
     Variant("relations", "learned relations", {"relations": "learned"}),
     Variant("plan", "spatial plan", {"spatial_plan": True}),
     Variant("source_bin", "source bin", {"source_bin": True}),
-    # best trains twice the faithful CRT's epochs, and its row says so: measured on the default profile (seeds 0
-    # and 1), its valid CIDEr-D stood at 97-98 at the 4-epoch cap and 112 at 8, its unique identification of
-    # look-alike test targets at 12-14% and 28-41%. The faithful CRT (g) trained 8 epochs too reaches test CIDEr-D
-    # 103.7-107.2 against the variant's 94.1-96.0 (results/experiments/issue25_disambiguation/)
-    # and its best.pt may be the average of its best and final weights, kept when validation scores it higher
-    # (measured: the average scored higher on valid and identified 34.0/29.9/43.3% of the look-alike test targets
-    # against best.pt's 37.1/24.7/35.1%, seeds 0-2, results/experiments/issue25_disambiguation/), and it validates
-    # and keeps a moving average of its weights (decay 0.999; train.weight_ema): measured on seeds 0-2 against the
-    # faithful CRT (g), 37.5% against 35.7% without it, CIDEr-D +5.0 against +0.3 (weight_ema_runs.json there)
+    # best trains twice the faithful CRT's epochs (its row says so), keeps the average of its best and final
+    # weights as best.pt when its validation scores it higher (train.average_best_last), and validates and keeps a
+    # moving average of its weights (train.weight_ema). The measurements behind each: docs/decisions.md.
     Variant("best", "signed geometry + position + relations + spatial plan on the look-alike score + source bin, "
             "2x the epochs, moving weight average, best/final weight average", _ALL, epoch_factor=2,
             train_fields={"average_best_last": True, "weight_ema": 0.999}),

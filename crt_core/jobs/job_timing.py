@@ -14,7 +14,7 @@ end, :func:`write_job_timing` writes ``results/notebooks/timing.json``:
   (:func:`crt_core.jobs.job_profile.job_stage_profile`), from which ``paper_tables/<profile>/profile.md`` is
   rendered (:func:`crt_core.jobs.job_profile.write_profile_table`).
 
-:func:`timing_paragraph` renders it against the 60-minute budget of the default job (issue 10), and
+:func:`timing_paragraph` renders it against the default job's time budget (:data:`BUDGET_SECONDS`), and
 :func:`update_readme_timing` puts it between ``<!-- timing:begin -->`` and ``<!-- timing:end -->`` of the README,
 so that no timing sentence there is typed by hand.
 """
@@ -38,7 +38,7 @@ from crt_core.jobs.job_profile import job_stage_profile
 from crt_core.paths import atomic_write_text
 from crt_core.report.readme_results import update_readme
 
-BUDGET_SECONDS = 3600.0          # issue 10: the default `make paper` in at most 60 minutes on 2 cores
+BUDGET_SECONDS = 3600.0          # the default `make paper`'s time budget on 2 cores (docs/decisions.md)
 TIMING_FILE = "timing.json"
 BEGIN = "<!-- timing:begin -->"
 END = "<!-- timing:end -->"

@@ -1,4 +1,4 @@
-"""Readable figures for the notebooks (issue 12, item 9; issue 28): encoder attention tied to the scene,
+"""Readable figures for the notebooks: encoder attention tied to the scene,
 ablation curves that can be told apart, and the augmentation study's accuracies with their intervals.
 
 - :func:`attention_on_scene_figure`: for one encoder layer, the target's query: on the image, every region's box

@@ -1,7 +1,7 @@
 """The look-alike panel of notebook 05: which look-alike test target to show with two runs' sentences.
 
-Issue 25 of this repository asks the qualitative figure to show a variant naming a look-alike target uniquely,
-with the faithful CRT's sentence beside it. The target is chosen by the rule of :func:`lookalike_comparison`, not
+The qualitative figure shows a variant naming a look-alike target uniquely, with the faithful CRT's sentence
+beside it. The target is chosen by the rule of :func:`lookalike_comparison`, not
 by eye; :func:`crt_core.report.attention_viz.qualitative_figure` draws it and
 :func:`crt_core.report.figure_captions.lookalike_caption` counts what each run singles out.
 """
@@ -29,8 +29,8 @@ class LookalikeComparison:
 
 def lookalike_comparison(ours: Mapping[str, dict[str, Any]], theirs: Mapping[str, dict[str, Any]],
                          scenes: Sequence[Scene]) -> LookalikeComparison:
-    """The look-alike panel's rule (issue 25 asks it to show a variant naming a look-alike target uniquely, with
-    the faithful CRT's sentence beside it): among the look-alike test targets whose ``ours`` sentence singles the
+    """The look-alike panel's rule (it shows a variant naming a look-alike target uniquely, with the faithful
+    CRT's sentence beside it): among the look-alike test targets whose ``ours`` sentence singles the
     target out (:func:`crt_core.evaluation.identification.identifies_target`) and whose ``theirs`` sentence does not, the one with
     the highest per-sample CIDEr-D of ``ours``; failing that, one both single out; failing that, None. ``ours``
     and ``theirs``: :func:`crt_core.report.attention_viz.load_predictions` rows of two runs on the same test split."""

@@ -72,7 +72,7 @@ def length_histograms(lengths_by_split: dict[str, Iterable[int]], max_len: int |
 
 
 SAVE_DPI = 110            # save_figure's resolution; also the notebooks' inline figure.dpi
-MAX_WIDTH_PX = 1600       # a figure at most this wide reads at 100% zoom in JupyterLab (issue 28)
+MAX_WIDTH_PX = 1600       # a figure at most this wide reads at 100% zoom in JupyterLab
 
 
 def saved_size_px(fig) -> tuple[int, int]:

@@ -87,7 +87,7 @@ def plan_consistent_choice(candidates: Sequence[Sequence[str]], plans: Sequence[
     default corpus (variant best, seed 2, beam 3), the decoder wrote a spatial expression for only 35% of the
     test targets whose plan asked for one, against 88% for a seed-0 run whose plan read the target slot;
     choosing the agreeing beam raised its spatial share on look-alike targets from 24.7% to 34.0% and their
-    unique identification from 12.4% to 14.4% (results/experiments/issue25_disambiguation/). Over seeds 0-2
+    unique identification from 12.4% to 14.4% (results/experiments/lookalikes/). Over seeds 0-2
     the identification went from 24.7% to 27.8%, and the share of the spatial expressions that are true in the
     scene from 82.1% to 77.9%; with the second, wider search of the samples none of whose beams agrees
     (config.PLAN_WIDEN_TO = 16) to 33.3% and 83.4%. The text label is the training label, never the
@@ -116,7 +116,7 @@ def plan_threshold_on_valid(model: Any, store: Any, scenes: Sequence[Scene], bat
       balanced accuracy picked the score thresholds 0.61 and 0.31, and 10.9% and 32.8% of the other test
       targets' beam outputs had a spatial expression; the rate picked 0.64 and 0.52, and 10.2% and 17.7%. The
       balanced optimum is flat, so where it falls wanders from seed to seed.
-    - ``rule="balanced"``: the most balanced accuracy (the rule of the first issue-25 experiments).
+    - ``rule="balanced"``: the most balanced accuracy (the rule of the first look-alike experiments).
 
     ValueError for a model without a plan, a split with one class only or an unknown rule."""
     plan = getattr(model, "plan", None)

@@ -1,6 +1,8 @@
 """The training loop: one function trains every method, because the models share one interface.
 
-    summary = train_run(get_profile("default"), "crt", None, seed=0, run_dir="results/runs/crt/g/seed0")
+    summary = train_run(get_profile("default"), "crt", None, seed=0, run_dir="my_runs/default_crt_g_s0")
+
+(the grid's folder name, ``<profile>_<method>_<condition>_s<seed>``: :meth:`crt_core.experiments.grid.RunSpec.run_id`).
 
 What a run does (the paper's section V-A and Table I unless said otherwise):
 
