@@ -6,6 +6,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
 import crt_core
 
 PACKAGE = Path(crt_core.__file__).parent
@@ -182,3 +184,112 @@ def test_display_path_never_shows_a_machines_absolute_path(tmp_path):
     assert display_path("results/runs") == "results/runs"
     assert display_path("/opt/venv/lib/python3.11/site-packages/pycocoevalcap/spice/lib") == \
         "<site-packages>/pycocoevalcap/spice/lib"
+
+
+# ---- no private name crosses a module boundary; every search lives in decoding/ ----------------------------------
+REPO = PACKAGE.parent
+EXPERIMENT_SCRIPTS = REPO / "results" / "experiments"      # frozen records, scanned all the same
+# A search function: one that turns a model's step into a sentence (decoding/search.py's beam_search, greedy_decode,
+# sample_decode) or that chooses or re-searches among its beams by the spatial plan (plan_consistent_*).
+SEARCH_NAME_PARTS = ("beam_search", "greedy_decode", "sample_decode", "plan_consistent")
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_imports(root: Path, paths) -> list[str]:
+    """"file:line imports NAME from MODULE" for every import of a private name (leading underscore, not a dunder)
+    of a crt_core module by another file: ``from crt_core.a import _x``, ``from . import _x``, ``import
+    crt_core.a._b``. ``root`` holds the crt_core package; an alias (``import x as _x``) is not a private name."""
+    bad = []
+    for path in sorted(paths):
+        rel = path.relative_to(root)
+        parts = list(rel.with_suffix("").parts)
+        own = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        package = own if path.name == "__init__.py" else own.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    anchor = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                    base = ".".join(anchor + ([base] if base else []))
+                if not base.startswith("crt_core"):
+                    continue
+                names = [a.name for a in node.names if _private(a.name)]
+                if any(_private(p) for p in base.split(".")):
+                    names.append("the private module")
+            elif isinstance(node, ast.Import):
+                base = "crt_core"
+                names = [a.name for a in node.names
+                         if a.name.startswith("crt_core") and any(_private(p) for p in a.name.split("."))]
+            else:
+                continue
+            bad += [f"{rel}:{node.lineno} imports {n} from {base}" for n in names]
+    return bad
+
+
+def search_functions_outside_decoding(root: Path) -> list[str]:
+    """"file:line defines NAME" for every function or method of ``root``/crt_core outside crt_core/decoding/ whose
+    name holds one of SEARCH_NAME_PARTS."""
+    package = root / "crt_core"
+    bad = []
+    for path in sorted(package.rglob("*.py")):
+        if package / "decoding" in path.parents:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and \
+                    any(part in node.name.lower() for part in SEARCH_NAME_PARTS):
+                bad.append(f"{path.relative_to(root)}:{node.lineno} defines {node.name}")
+    return bad
+
+
+def _plant(root: Path, files: dict[str, str]) -> None:
+    for rel, text in files.items():
+        path = root / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="utf-8")
+
+
+def test_private_import_check_finds_a_planted_one(tmp_path) -> None:
+    _plant(tmp_path, {
+        "crt_core/__init__.py": "",
+        "crt_core/training/__init__.py": "",
+        "crt_core/training/loop.py": ("from crt_core.report.viz import _read_jsonl, read_jsonl\n"
+                                      "from .feeder import store_batch as _store_batch\n"
+                                      "from . import _hidden\n"
+                                      "import crt_core.evaluation._java\n"),
+        "crt_core/training/feeder.py": "from crt_core.config import MAX_LEN\nimport torch._C\n",
+        "results/experiments/x/run.py": "from crt_core.experiments.rerank_study import _choose\n",
+    })
+    found = private_imports(tmp_path, list(tmp_path.rglob("*.py")))
+    assert found == ["crt_core/training/loop.py:1 imports _read_jsonl from crt_core.report.viz",
+                     "crt_core/training/loop.py:3 imports _hidden from crt_core.training",
+                     "crt_core/training/loop.py:4 imports crt_core.evaluation._java from crt_core",
+                     "results/experiments/x/run.py:1 imports _choose from crt_core.experiments.rerank_study"]
+
+
+def test_no_module_imports_a_private_name_of_another() -> None:
+    scripts = list(EXPERIMENT_SCRIPTS.rglob("*.py"))
+    assert scripts                                   # the experiment scripts are scanned too
+    assert private_imports(REPO, list(PACKAGE.rglob("*.py")) + scripts) == []
+
+
+def test_search_check_finds_a_planted_search_function(tmp_path) -> None:
+    _plant(tmp_path, {
+        "crt_core/decoding/search.py": "def beam_search(model, batch):\n    pass\n",
+        "crt_core/training/planted.py": ("def beam_search(model, batch):\n    pass\n\n\n"
+                                         "class Run:\n    def _plan_consistent_pass(self):\n        pass\n\n\n"
+                                         "def train_step():\n    pass\n"),
+        "crt_core/experiments/generate.py": "def my_greedy_decode(model):\n    pass\n",
+    })
+    assert search_functions_outside_decoding(tmp_path) == [
+        "crt_core/experiments/generate.py:1 defines my_greedy_decode",
+        "crt_core/training/planted.py:1 defines beam_search",
+        "crt_core/training/planted.py:6 defines _plan_consistent_pass"]
+
+
+@pytest.mark.xfail(strict=False, reason="plan_consistent_beam_search (training/validation.py) and "
+                                        "plan_consistent_choice (training/labelled_batches.py) are moving to decoding/")
+def test_no_search_function_outside_decoding() -> None:
+    assert search_functions_outside_decoding(REPO) == []
