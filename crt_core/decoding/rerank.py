@@ -19,10 +19,8 @@ Luo et al. 2018) keeps the speaker but re-scores its candidates with a listener 
   plan for the query compete, as its beam output honours the plan
   (``crt_core.training.validation.plan_consistent_beam_search``); a query none of whose candidates agrees keeps
   them all (:func:`restrict_to_plan`). Without this the listener, which
-  reads canonical descriptions best, prefers the candidate that drops the planned spatial expression: measured
-  on the default profile's variant best (test split, 3 seeds, K and λ chosen on valid), reranking that ignored
-  the plan identified 32.0 / 22.7 / 18.6% of the look-alike targets uniquely, the plan-aware one 34.0 / 26.8 /
-  36.1% against the run's own 37.1 / 24.7 / 35.1% (results/experiments/lookalikes/).
+  reads canonical descriptions best, prefers the candidate that drops the planned spatial expression (measured:
+  docs/decisions.md).
 - With λ = 0 and beam candidates only, the choice is exactly beam search's output (tested).
 
 It works for every method through :class:`~crt_core.models.base.CaptionModel` (CRT, ORT, SAT, ABEN).

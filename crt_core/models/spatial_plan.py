@@ -37,13 +37,9 @@ class SpatialPlan(nn.Module):
     With ``reads_slot`` False (``model.plan_inputs = "score"``) the head is a logistic regression on the extra
     inputs alone (the look-alike score), logit = softplus(w) · score + b: two parameters, so it cannot memorise the
     training objects through the target slot, and increasing in the score by construction, so a threshold chosen
-    on valid is a threshold on the score itself. Measured on the default corpus (variant best, seed 0): the
-    slot-reading head separates look-alike targets from the others at AUC 0.98 on train objects and 0.73 on test
-    objects, the look-alike score alone at 0.93 and 0.82 (results/experiments/lookalikes/). An
-    unconstrained slope did not learn its sign: while the embedding is still untrained every score is high (mean
-    0.87 on the first batch), so the slope first falls with the bias (0.47 to 0.37 over the first few hundred
-    steps); it stood at −0.016 after 3,052 steps (the selected checkpoint), ranking the valid references backwards
-    (AUC 0.28)."""
+    on valid is a threshold on the score itself. The slope is kept positive because an unconstrained one did not
+    learn its sign: while the embedding is still untrained every score is high, so the slope first falls with the
+    bias (the measurements behind both choices: docs/decisions.md)."""
 
     def __init__(self, d_model: int, threshold: float = 0.5, extra: int = 0, reads_slot: bool = True) -> None:
         super().__init__()

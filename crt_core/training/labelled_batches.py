@@ -20,7 +20,7 @@ import torch
 from crt_core.config import ModelConfig
 from crt_core.data.records import Sample, Scene
 from crt_core.evaluation.identification import plan_label  # re-exported: the plan's text label lives there
-from crt_core.models.base import FeatureBatch
+from crt_core.models.base import CaptionModel, FeatureBatch
 from crt_core.training.same_kind import kind_table, rank_auc, region_kinds
 
 
@@ -78,49 +78,23 @@ def labelled_store(store: Any, scenes: Sequence[Scene], model_cfg: ModelConfig) 
     return LabelledStore(store, scenes, kinds=kinds, plans=plans) if (kinds or plans) else store
 
 
-def plan_consistent_choice(candidates: Sequence[Sequence[str]], plans: Sequence[int]) -> list[int]:
-    """For each sample, the index of the first candidate (best first) whose own text label (:func:`plan_label`)
-    agrees with the model's plan, 0 when none does. candidates: the finished beams of each sample, plans: its
-    plan 0/1 (``state["plan"]``).
-
-    The plan is a decision of the model, and a spatial-plan model's beam output honours it: measured on the
-    default corpus (variant best, seed 2, beam 3), the decoder wrote a spatial expression for only 35% of the
-    test targets whose plan asked for one, against 88% for a seed-0 run whose plan read the target slot;
-    choosing the agreeing beam raised its spatial share on look-alike targets from 24.7% to 34.0% and their
-    unique identification from 12.4% to 14.4% (results/experiments/lookalikes/). Over seeds 0-2
-    the identification went from 24.7% to 27.8%, and the share of the spatial expressions that are true in the
-    scene from 82.1% to 77.9%; with the second, wider search of the samples none of whose beams agrees
-    (config.PLAN_WIDEN_TO = 16) to 33.3% and 83.4%. The text label is the training label, never the
-    identification checker."""
-    if len(candidates) != len(plans):
-        raise ValueError(f"plan_consistent_choice: {len(candidates)} samples of candidates, {len(plans)} plans")
-    picks = []
-    for texts, plan in zip(candidates, plans):
-        picks.append(next((i for i, t in enumerate(texts) if plan_label(t) == int(plan)), 0))
-    return picks
-
-
 PLAN_THRESHOLD_RULES = ("rate", "balanced")
 
 
 @torch.no_grad()
-def plan_threshold_on_valid(model: Any, store: Any, scenes: Sequence[Scene], batch_size: int = 128,
+def plan_threshold_on_valid(model: CaptionModel, store: Any, scenes: Sequence[Scene], batch_size: int = 128,
                             rule: str = "rate") -> dict[str, Any]:
     """The plan threshold τ, chosen over the plan head's own probabilities on the valid references, with the
     head's balanced accuracy (TPR + TNR) / 2 at τ, its AUC and the counts. Labels come from the references' text
     (:func:`plan_label`), never from the identification checker; the scene is each reference's own.
 
     - ``rule="rate"`` (the default): the model plans a spatial expression as often as the valid references carry
-      one, τ making the share of references with P > τ closest to the share labelled 1. Measured on the default
-      corpus with the plan on the look-alike score (checkpoints of variant best, seeds 0 and 1): the most
-      balanced accuracy picked the score thresholds 0.61 and 0.31, and 10.9% and 32.8% of the other test
-      targets' beam outputs had a spatial expression; the rate picked 0.64 and 0.52, and 10.2% and 17.7%. The
-      balanced optimum is flat, so where it falls wanders from seed to seed.
+      one, τ making the share of references with P > τ closest to the share labelled 1. The balanced optimum is
+      flat, so where it falls wanders from seed to seed (measured: docs/decisions.md).
     - ``rule="balanced"``: the most balanced accuracy (the rule of the first look-alike experiments).
 
     ValueError for a model without a plan, a split with one class only or an unknown rule."""
-    plan = getattr(model, "plan", None)
-    if plan is None:
+    if model.plan is None:
         raise ValueError("plan_threshold_on_valid: the model has no spatial plan (model.spatial_plan)")
     if rule not in PLAN_THRESHOLD_RULES:       # before the encoder runs
         raise ValueError(f"plan_threshold_on_valid: rule must be one of {PLAN_THRESHOLD_RULES}, got {rule!r}")

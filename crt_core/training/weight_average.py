@@ -6,14 +6,14 @@ valid images) that choice is noisy: two checkpoints of the variant best half an 
 "Averaging weights leads to wider optima and better generalization") gives one model between them. With
 ``train.average_best_last`` the training loop (:meth:`crt_core.training.loop._Run.average_best_and_final`)
 scores the average of ``best.pt`` and the final weights with its own validation and keeps it as ``best.pt`` only
-when it scores higher: the selection rule stays the run's own, never the identification checker. Measured on
-the variant best, seeds 0-2 (results/experiments/lookalikes/average_checkpoints*.json; docs/decisions.md).
+when it scores higher: the selection rule stays the run's own, never the identification checker (measured:
+docs/decisions.md).
 
 With ``train.weight_ema`` = d the loop also keeps :class:`WeightEMA`, the exponential moving average
 θ̄ ← d θ̄ + (1 − d) θ after every optimiser step (Polyak and Juditsky 1992; the form of Polyak averaging that
 most transformer and image-model training code keeps), and validates, selects and saves the average instead of
 the raw weights. With d = 0.999 the average spans about the last 1,000 steps (two epochs of the default
-profile). Measured on the variant best, seeds 0-2: results/experiments/lookalikes/weight_averages*.json.
+profile). Measured: docs/decisions.md.
 """
 from __future__ import annotations
 
