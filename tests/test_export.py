@@ -21,8 +21,8 @@ def exported(tmp_path_factory, smoke_dataset):
 
 def test_export_writes_weights_only_checkpoint_vocab_config_and_card(exported):
     run, out = exported
-    assert sorted(p.name for p in out.iterdir()) == ["MODEL_CARD.md", "config.json", "export.json", "model.pt",
-                                                     "vocab.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".crt-folder.json", "MODEL_CARD.md", "config.json", "export.json",
+                                                     "model.pt", "vocab.json"]
     ckpt = torch.load(out / "model.pt", weights_only=True)            # plain types only
     assert set(ckpt["model"]) == set(torch.load(run / "best.pt", weights_only=True)["model"])
     assert "optimizer" not in ckpt

@@ -77,7 +77,11 @@ def test_synth_refuses_a_folder_it_did_not_make_and_regenerates_its_own(tmp_path
     ours = tmp_path / "ours"
     generate_dataset(ours, cfg, seed=0, progress=False)
     assert (ours / MARKER).is_file()
-    generate_dataset(ours, cfg, seed=1, progress=False)       # marked as ours: may be rewritten
+    generate_dataset(ours, cfg, seed=0, progress=False)       # ours, same settings: rewritten (the same bytes)
+    with pytest.raises(NotOurFolder, match="seed: 0 there, 1 asked"):
+        generate_dataset(ours, cfg, seed=1, progress=False)   # other settings: runs point at it, never regenerated
+    (ours / "synthetic_config.json").unlink()                  # as a generation killed half-way leaves it
+    generate_dataset(ours, cfg, seed=1, progress=False)
 
 
 def test_splits_are_written_under_the_cache_not_into_the_dataset(smoke_dataset, tmp_path_factory):

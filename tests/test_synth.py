@@ -334,22 +334,28 @@ def test_language_variety_settings() -> None:
     assert 0 < AMBIGUITY_NOISE["no_disambiguation"] < 0.5 and 0 < AMBIGUITY_NOISE["wrong_spatial"] < 0.2
 
 
-def test_generator_version_change_forces_regeneration(tmp_path: Path) -> None:
+def test_a_synthetic_folder_of_other_settings_is_refused_not_regenerated(tmp_path: Path) -> None:
+    """Every run trained on a data folder points at it: a complete folder made by another generator version or
+    with other sizes is refused (naming the field), never regenerated in place."""
     from crt_core.data import synth
+    from crt_core.data.ownership import NotOurFolder
     from crt_core.data.prepare import STAMP, ensure_dataset
 
     cfg = replace(SMALL, train_images=2, test_images=1, data_root=str(tmp_path / "d"))
     root = ensure_dataset(cfg, seed=0, progress=False)
     stamp = json.loads((root / STAMP).read_text())
     assert stamp["generator_version"] == synth.GENERATOR_VERSION
-    good = (root / "en.train.jsonl").read_bytes()
     (root / "en.train.jsonl").write_text("stale\n")
-    ensure_dataset(cfg, seed=0, progress=False)                     # same version: reused as it is
+    ensure_dataset(cfg, seed=0, progress=False)                     # same settings: reused as it is
     assert (root / "en.train.jsonl").read_text() == "stale\n"
     (root / STAMP).write_text(json.dumps({**stamp, "generator_version": synth.GENERATOR_VERSION - 1}))
-    ensure_dataset(cfg, seed=0, progress=False)                     # older generator: regenerated
-    assert (root / "en.train.jsonl").read_bytes() == good
-    assert json.loads((root / STAMP).read_text())["generator_version"] == synth.GENERATOR_VERSION
+    with pytest.raises(NotOurFolder, match="generator_version"):
+        ensure_dataset(cfg, seed=0, progress=False)                 # older generator: refused
+    assert (root / "en.train.jsonl").read_text() == "stale\n"      # nothing written
+    (root / STAMP).write_text(json.dumps(stamp))
+    with pytest.raises(NotOurFolder, match="train_images: 2 there, 3 asked"):
+        ensure_dataset(replace(cfg, train_images=3), seed=0, progress=False)
+    assert (root / "en.train.jsonl").read_text() == "stale\n"
 
 
 def test_a_folder_written_by_crt_data_synth_is_reused_by_training(tmp_path):

@@ -132,7 +132,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_export_model(args: argparse.Namespace) -> int:
     manifest = export_model(args.run_dir, args.out, checkpoint=args.checkpoint, data_dir=args.data,
-                            weights_dtype=args.weights_dtype)
+                            weights_dtype=args.weights_dtype, overwrite=args.overwrite)
     print(f"wrote {Path(args.out) / MODEL_FILE} ({manifest['method']}, step {manifest['step']}, vocabulary "
           f"{manifest['vocab_size']}) with config.json, vocab.json, export.json and MODEL_CARD.md; try\n"
           f"  crt generate --checkpoint {Path(args.out) / MODEL_FILE} --image IMG --target X,Y,W,H --dest tr")
@@ -351,8 +351,8 @@ def _add_export_command(sub: Any) -> None:
     p.add_argument("--checkpoint", default="best.pt", help="file name in RUN (default best.pt)")
     p.add_argument("--data", default=None, metavar="DIR", help="the run's dataset when not at its data_root")
     p.add_argument("--weights-dtype", default="float16", choices=("float16", "float32"),
-                   help="how model.pt stores the weights (default float16: half the size, cast back to float32 on "
-                        "loading; export.json records the measured output parity)")
+                   help="model.pt's weights: float16 (default; half the size, float32 again on loading) or float32")
+    p.add_argument("--overwrite", action="store_true", help="replace a model crt exported to --out before")
     p.set_defaults(func=cmd_export_model)
 
 

@@ -17,6 +17,7 @@ from crt_core.config import DataConfig
 from crt_core.data.loading import load_scenes
 from crt_core.data.records import Sample, Scene, ref_key
 from crt_core.data.vocab import Vocabulary
+from crt_core.folders import claim_folder
 from crt_core.paths import atomic_write_text, resolve, sha256_file
 
 SPLIT_NAMES = ("train", "valid", "test")
@@ -109,7 +110,8 @@ def build_splits(data_dir: str | Path, data_cfg: DataConfig, out_dir: str | Path
                           if k in ("oov_rate", "truncated")}},
     }
     out = Path(out_dir) if out_dir is not None else splits_cache_dir(data_dir, data_cfg)
-    out.mkdir(parents=True, exist_ok=True)
+    claim_folder(out, "splits", "--out", inputs=[("DIR", data_dir)],
+                 legacy=lambda f: (f / "manifest.json").is_file())     # never into the dataset or a user's folder
     # two run workers may build the same split at once (crt_core.experiments.parallel_runs): a temp file of its own each
 
     atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=1, sort_keys=True))

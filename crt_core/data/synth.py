@@ -25,8 +25,9 @@ from PIL import Image
 from tqdm import tqdm
 
 from crt_core.config import DataConfig
+from crt_core.errors import UserError
 from crt_core.data.bins import BINS_FILE
-from crt_core.data.ownership import check_generation_target, mark_as_ours
+from crt_core.data.ownership import NotOurFolder, check_generation_target, mark_as_ours
 from crt_core.data.records import DEST_CODES, BBox, Scene, SceneObject
 from crt_core.data.stats import dataset_statistics
 from crt_core.data.synth_language import (INSTRUCTIONS_PER_OBJECT, NOISE_RATES, STYLES, SceneItem, language_settings,
@@ -136,6 +137,26 @@ def synth_stamp(cfg: DataConfig, seed: int) -> dict[str, Any]:
             "image_height": cfg.image_height, "seed": seed, "generator_version": GENERATOR_VERSION}
 
 
+def check_same_settings(out: Path, stamp: dict[str, Any]) -> None:
+    """A complete synthetic folder (its stamp written) made with other settings is never regenerated in place:
+    every run trained on it points at it. :class:`NotOurFolder` naming the fields that differ."""
+    stamp_file = out / STAMP_FILE
+    if not stamp_file.is_file():
+        return
+    try:
+        saved = json.loads(stamp_file.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        saved = {}
+    if not isinstance(saved, dict):
+        saved = {}
+    differ = [f"{k}: {saved.get(k)!r} there, {v!r} asked" for k, v in stamp.items() if saved.get(k) != v]
+    if differ:
+        raise NotOurFolder(f"{stamp_file}: {out} holds synthetic data made with other settings ({'; '.join(differ)})"
+                           f"; runs trained on it would point at different data if it were regenerated. Set "
+                           f"data.data_root (--set data.data_root=DIR, or --out) to a new folder, or delete {out} "
+                           f"to regenerate it")
+
+
 def generate_dataset(out_dir: str | Path, data_cfg: DataConfig, seed: int, progress: bool = True) -> dict:
     """Write the synthetic PFN-PIC to ``out_dir`` and return its statistics plus timing.
 
@@ -146,6 +167,7 @@ def generate_dataset(out_dir: str | Path, data_cfg: DataConfig, seed: int, progr
     _check_config(data_cfg)
     out = Path(out_dir)
     check_generation_target(out)     # never overwrite a folder the generator did not make (a user's data)
+    check_same_settings(out, synth_stamp(data_cfg, seed))
     mark_as_ours(out)
     img_dir = out / IMAGE_DIR
     img_dir.mkdir(parents=True, exist_ok=True)

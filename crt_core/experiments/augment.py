@@ -40,6 +40,7 @@ from crt_core.evaluation.destination import parse_destination
 from crt_core.experiments.generate import PARTIAL_SUFFIX, Decoding, GenerateError, Generator, decode_batch
 from crt_core.features import assemble_regions, load_or_build_features, stack_batch
 from crt_core.features.cache import image_path_of
+from crt_core.folders import claim_folder
 from crt_core.paths import atomic_write_text, display_path, sha256_file
 
 
@@ -163,6 +164,11 @@ def _check_source(split: str, data_dir: str | Path, out_dir: str | Path) -> tupl
     return data_dir, out_dir
 
 
+def _older_export(folder: Path) -> bool:
+    """A folder an earlier version of this command wrote (before folder markers): its summary or partial file."""
+    return (folder / "augment.json").is_file() or any(folder.glob("en.*.jsonl" + PARTIAL_SUFFIX))
+
+
 def _source_scenes(gen: Generator, data_dir: Path, split: str, progress: bool, only_images: set[str] | None,
                    max_images: int | None) -> tuple[list[Scene], Any]:
     """The split's scenes to augment (``only_images``, then the first ``max_images``) and the feature store of
@@ -227,7 +233,10 @@ class _Export:
             chunk = queries[start: start + self.batch_size]
             rows = [query_batch(self.store, scene.image_file, i, d) for i, d in chunk]
             grids = [self.store.images[scene.image_file].grid] * len(rows) if self.gen.needs_grid else None
-            sentences += decode_batch(self.gen, stack_batch(rows, grids), self.decoding, generator=rng,
+            batch = stack_batch(rows, grids)
+            if self.gen.profile.model.source_bin:      # the bin holding each target, as crt generate gives it
+                batch = self.store.with_source_bins(batch, [(scene.image_file, i) for i, _ in chunk])
+            sentences += decode_batch(self.gen, batch, self.decoding, generator=rng,
                                       scenes=self.store, queries=[Query(scene.image_file, i, d) for i, d in chunk])
         return sentences
 
@@ -303,11 +312,11 @@ def augment_dataset(gen: Generator, data_dir: str | Path, out_dir: str | Path, n
     train split, not valid) and ``max_images`` the first N of them.
     """
     data_dir, out_dir = _check_source(split, data_dir, out_dir)
+    claim_folder(out_dir, "augmented dataset", "--out", inputs=[("--data", data_dir)], legacy=_older_export)
     decoding = decoding or Decoding(method="sample", num=num, max_len=gen.profile.decode.max_len)
     if decoding.method == "sample":
         decoding.num = num
     scenes, store = _source_scenes(gen, data_dir, split, progress, only_images, max_images)
-    out_dir.mkdir(parents=True, exist_ok=True)
     final = out_dir / f"en.{split}.jsonl"
     partial = out_dir / (final.name + PARTIAL_SUFFIX)
     previous = _finished_export(out_dir, final, partial, gen, decoding)

@@ -29,6 +29,7 @@ from crt_core.experiments.grid import RunSpec
 from crt_core.experiments.model_folder import (CARD_FILE, CONFIG_FILE, EXPORT_FORMAT, MANIFEST_FILE, MODEL_FILE,
                                                VOCAB_FILE, ExportError, vocab_sha256)
 from crt_core.experiments.variants import VARIANTS, default_variants
+from crt_core.folders import claim_folder
 from crt_core.paths import atomic_write_text, display_path, read_json, resolve, sha256_file
 from crt_core.training import load_run_model, object_queries, prepare_run_data
 from crt_core.training.checkpoint import save_checkpoint
@@ -86,7 +87,8 @@ def storage_parity(ckpt_path: Path, stored_path: Path, profile: Any, data_dir: P
 
 
 def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "best.pt",
-                 data_dir: str | Path | None = None, weights_dtype: str = "float16") -> dict[str, Any]:
+                 data_dir: str | Path | None = None, weights_dtype: str = "float16",
+                 overwrite: bool = False) -> dict[str, Any]:
     """Write ``run_dir/checkpoint`` as a model folder ``out_dir`` (see the module docstring); returns the
     manifest. The vocabulary is rebuilt from the run's data (or ``data_dir``) and checked against the checkpoint
     exactly as ``crt generate`` does, so a folder is only written for a model whose vocabulary is right.
@@ -94,7 +96,10 @@ def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "be
     ``weights_dtype`` "float16" (the default) stores the weights at half the size (the default CRT: 3.2 MB
     instead of 6.4 MB, so the shipped model fits in git); they are cast back to float32 on loading, and
     ``export.json``'s ``storage_parity`` records how many test-split beam outputs stay identical to the float32
-    checkpoint's (:func:`storage_parity`)."""
+    checkpoint's (:func:`storage_parity`).
+
+    ``out_dir`` must be new, empty or a model folder of ours (:mod:`crt_core.folders`), and never the run folder
+    or inside it; one that already holds an exported model is replaced only with ``overwrite``."""
 
     if weights_dtype not in WEIGHT_DTYPES:
         raise ExportError(f"weights dtype {weights_dtype!r}: choose one of {sorted(WEIGHT_DTYPES)}")
@@ -102,18 +107,18 @@ def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "be
     ckpt_path = run_dir / checkpoint
     if not ckpt_path.is_file():
         raise ExportError(f"{ckpt_path}: checkpoint not found (train the run first: `crt train`, or `make paper`)")
+    check_model_folder(out, run_dir, overwrite)
     _model, profile, ckpt = load_run_model(ckpt_path)          # the weights fit the config
     root = resolve(data_dir) if data_dir is not None else resolve(profile.data.data_root)
     try:
         vocab = vocabulary_for(profile, ckpt, ckpt_path, Path(root))
     except GenerateError as err:
         raise ExportError(str(err)) from None
-    out.mkdir(parents=True, exist_ok=True)
     keep = ("config", "run_config", "model", "step", "selection_metric", "value", "scores")
     stored = {k: ckpt[k] for k in keep if k in ckpt}
     stored["model"] = cast_weights(stored["model"], weights_dtype)
     stored["weights_dtype"] = weights_dtype
-    save_checkpoint(out / MODEL_FILE, stored)
+    save_checkpoint(out / MODEL_FILE, stored, digest=False)   # export.json records its sha256
     vocab.save(out / VOCAB_FILE)
     atomic_write_text(out / CONFIG_FILE, json.dumps({"profile": ckpt["config"], "run_config": ckpt.get("run_config")},
                                                     indent=1, sort_keys=True, default=str))
@@ -133,6 +138,24 @@ def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "be
         manifest["files"][name] = {"sha256": sha256_file(out / name), "bytes": (out / name).stat().st_size}
     atomic_write_text(out / MANIFEST_FILE, json.dumps(manifest, indent=1, sort_keys=True))
     return manifest
+
+
+def _older_model_folder(folder: Path) -> bool:
+    """A model folder exported before folder markers: its ``export.json`` of this format."""
+    try:
+        return (folder / MANIFEST_FILE).is_file() and read_json(folder / MANIFEST_FILE).get("format") == EXPORT_FORMAT
+    except (ValueError, AttributeError):
+        return False
+
+
+def check_model_folder(out: Path, run_dir: Path, overwrite: bool) -> None:
+    """Claim ``out`` for a model (:func:`crt_core.folders.claim_folder`: new, empty or a model folder of ours,
+    not the run folder nor inside it), before any work; one that holds an exported model only with
+    ``overwrite``."""
+    claim_folder(out, "model", "--out", inputs=[("RUN", run_dir)], legacy=_older_model_folder)
+    if (out / MODEL_FILE).exists() and not overwrite:
+        raise ExportError(f"--out {out}: already holds an exported model ({MODEL_FILE}); pass --overwrite to "
+                          f"replace it, or choose a new folder for --out")
 
 
 def _fmt(value: Any) -> str:
@@ -251,6 +274,6 @@ def export_default_model(profile: str = "default", results_dir: str = "results/r
         print(f"export-model: {run}/best.pt not found; no model exported")
         return None
     out = resolve(out_dir or DEFAULT_MODEL_DIR.format(profile=profile))
-    manifest = export_model(run, out)
+    manifest = export_model(run, out, overwrite=True)     # the job replaces the model it shipped before
     print(f"export-model: {run.name} -> {out} ({manifest['files'][MODEL_FILE]['bytes'] / 1e6:.1f} MB)")
     return manifest

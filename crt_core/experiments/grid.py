@@ -58,13 +58,14 @@ from crt_core.experiments.progress import LoopProgress
 from crt_core.experiments.results import load_results
 from crt_core.experiments.run_diagnostics import run_diagnostics
 from crt_core.experiments.variants import check_variant, variant_method, variant_profile
+from crt_core.folders import claim_folder
 from crt_core.paths import atomic_write_text, read_json, resolve
 from crt_core import stage_timing
 from crt_core.training import (TrainOptions, data_fingerprint, evaluate_run, load_run_model, max_train_samples,
                                prepare_run_data, subset_samples, train_run)
 from crt_core.training.feeder import run_splits
 from crt_core.training.plateau import stopping_rule
-from crt_core.training.run_config import method_recipe, run_fingerprint
+from crt_core.training.run_config import is_older_run_folder, method_recipe, run_fingerprint
 
 
 @dataclass(frozen=True)
@@ -230,7 +231,7 @@ def run_one(profile: Profile, spec: RunSpec, results_dir: str | Path, data, scor
     if is_finished(run_dir):
         check_finished_run(run_dir, profile, spec, data)
         return read_json((run_dir / "metrics.json"))
-    run_dir.mkdir(parents=True, exist_ok=True)
+    claim_folder(run_dir, "run", "--results", legacy=is_older_run_folder)    # ours or new, before run.json
     _write_json(run_dir / "run.json", {"profile": profile.name, **asdict(spec), "streams": list(run_streams(spec))})
     stages_before, t0 = stage_timing.snapshot(), time.perf_counter()
     streams = spec.streams if spec.method == "crt" else None

@@ -28,8 +28,10 @@ from pathlib import Path
 import nbformat
 import papermill as pm
 
+from crt_core.errors import UserError
 from crt_core.experiments.export import export_default_model
 from crt_core.experiments.progress import LoopProgress
+from crt_core.folders import claim_folder
 from crt_core import stage_timing
 from crt_core.jobs import job_profile, job_timing
 from crt_core.paths import display_path, project_root, resolve
@@ -169,12 +171,17 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
 
     notebooks = notebook_paths()
     if only:
-        notebooks = [p for p in notebooks if any(o in p.name for o in only)]
+        chosen = [p for p in notebooks if any(o in p.name for o in only)]
+        if notebooks and not chosen:
+            raise UserError(f"--only {' '.join(only)}: no notebook name contains it; the notebooks are "
+                            f"{', '.join(p.name for p in notebooks)}")
+        notebooks = chosen
     if not notebooks:
         print("crt reproduce: no notebooks found under notebooks/", file=sys.stderr)
         return 2
     out = resolve(out_dir if out_dir is not None else notebook_out_dir(profile))
-    out.mkdir(parents=True, exist_ok=True)
+    claim_folder(out, "executed notebooks", "--out",       # ours or new (crt_core.folders), before any notebook runs
+                 legacy=lambda f: (f / job_timing.TIMING_FILE).is_file() or any(f.glob("*.ipynb")))
     runs_before = job_timing.finished_runs(resolve("results/runs"), profile)
     with tempfile.TemporaryDirectory(prefix="crt-stages-") as stage_root:
         rc = _execute_in_order(notebooks, out, profile, kernel, Path(stage_root))

@@ -43,7 +43,8 @@ from crt_core.config import get_profile
 from crt_core.data.loading import load_scenes
 from crt_core.data.prepare import ensure_dataset
 from crt_core.data.records import Scene, ref_key
-from crt_core.errors import UserError
+from crt_core.errors import InputNotFound, UserError
+from crt_core.folders import claim_folder
 from crt_core.experiments.progress import progress_bar
 from crt_core.paths import display_paths, read_json, resolve
 from crt_core.report.attention_viz import scene_bins, scene_image
@@ -201,6 +202,10 @@ def existing_study(out_dir: str | Path, runs: Sequence[str | Path] | None = None
 
 
 def _prepare_out(out: Path, overwrite: bool) -> None:
+    """``out`` claimed for a study (:func:`crt_core.folders.claim_folder`: new, empty or a study folder of ours);
+    one that holds a study's key only with ``overwrite``."""
+    claim_folder(out, "human study", "--out",
+                 legacy=lambda f: (f / KEY_FILE).is_file() or (f / "study.json").is_file())
     if (out / KEY_FILE).is_file() and not overwrite:
         raise StudyExists(f"{out / KEY_FILE}: a study is already there (its ratings would no longer match a new "
                           "key); choose another --out or pass --overwrite")

@@ -11,12 +11,17 @@ that builds only tensors and plain containers (dict, list, tuple, str, numbers, 
 only plain types (:func:`to_plain` converts numpy values and paths on the way in); a crafted file whose pickle
 would call a function is rejected as :class:`CheckpointError` before anything in it runs.
 
+Each save writes the file's sha256 beside it (``best.pt.sha256``), and loading checks it, as it checks the sha256
+an exported model's ``export.json`` records: a damaged file that would still unpickle is refused, never decoded.
+
 A file that cannot be read back (truncated, garbage, a different kind of file, missing keys) raises
 :class:`CheckpointError` naming the file: a run never silently restarts from scratch over a broken checkpoint.
 """
 from __future__ import annotations
 
+import hashlib
 import io
+import json
 import os
 import pickle
 import random
@@ -27,7 +32,7 @@ import numpy as np
 import torch
 
 from crt_core.errors import UserError
-from crt_core.paths import atomic_write_bytes
+from crt_core.paths import atomic_write_bytes, sha256_file
 from crt_core.stage_timing import CHECKPOINTS, stage
 
 CHECKPOINT_FORMAT = "crt_core.checkpoint/1"
@@ -57,13 +62,56 @@ def to_plain(obj: Any, where: str = "payload") -> Any:
     raise TypeError(f"{where}: a {type(obj).__name__} cannot go into a checkpoint (plain types only)")
 
 
+DIGEST_SUFFIX = ".sha256"          # best.pt.sha256 beside best.pt: the sha256 of its bytes, written after it
+MANIFEST_FILE = "export.json"      # an exported model folder's manifest (crt_core.experiments.export): files.*.sha256
+
+
 @stage(CHECKPOINTS)
-def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
+def save_checkpoint(path: str | Path, payload: dict[str, Any], digest: bool = True) -> None:
     """``torch.save`` ``payload`` (plus the format tag; plain types only, :func:`to_plain`) to ``path``
-    atomically."""
+    atomically, and with ``digest`` its sha256 beside it (``<path>.sha256``, which :func:`load_checkpoint`
+    checks; an exported model records it in its ``export.json`` instead). The old digest goes first, so a kill
+    between the two writes leaves no digest, never a wrong one."""
+    path = Path(path)
     buffer = io.BytesIO()
     torch.save(to_plain({"format": CHECKPOINT_FORMAT, **payload}), buffer)
-    atomic_write_bytes(path, buffer.getvalue())
+    data = buffer.getvalue()
+    digest_file = path.with_name(path.name + DIGEST_SUFFIX)
+    digest_file.unlink(missing_ok=True)
+    atomic_write_bytes(path, data)
+    if digest:
+        atomic_write_bytes(digest_file, (hashlib.sha256(data).hexdigest() + "\n").encode("ascii"))
+
+
+def recorded_sha256(path: Path) -> tuple[str, str] | None:
+    """(sha256, where it is recorded) for a checkpoint file: its ``<path>.sha256``, else the ``files`` entry of
+    an ``export.json`` beside it; None when none is recorded."""
+    digest_file = path.with_name(path.name + DIGEST_SUFFIX)
+    if digest_file.is_file():
+        return digest_file.read_text(encoding="ascii", errors="replace").strip(), str(digest_file)
+    manifest = path.with_name(MANIFEST_FILE)
+    if manifest.is_file():
+        try:
+            entry = json.loads(manifest.read_text(encoding="utf-8")).get("files", {}).get(path.name, {})
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+            raise CheckpointError(f"{manifest}: not a valid export manifest (its files' sha256 cannot be "
+                                  f"read); re-export the model with `crt export-model`") from None
+        if isinstance(entry, dict) and isinstance(entry.get("sha256"), str):
+            return entry["sha256"], f"{manifest}: field 'files.{path.name}.sha256'"
+    return None
+
+
+def check_recorded_sha256(path: Path) -> None:
+    """:class:`CheckpointError` when ``path``'s bytes do not match the sha256 recorded beside it."""
+    recorded = recorded_sha256(path)
+    if recorded is None:
+        return
+    expected, where = recorded
+    actual = sha256_file(path)
+    if actual != expected:
+        raise CheckpointError(f"{path}: checkpoint is corrupt or was changed after it was written: its sha256 "
+                              f"{actual[:16]}... does not match {expected[:16]}... recorded in {where}; delete it "
+                              f"to start the run afresh, or restore it (re-export an exported model)")
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
@@ -78,6 +126,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     size = path.stat().st_size
     if size == 0:
         raise CheckpointError(f"{path}: checkpoint is empty (0 bytes); delete it to start the run afresh")
+    check_recorded_sha256(path)
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as err:

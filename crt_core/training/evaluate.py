@@ -11,7 +11,7 @@ from typing import Any
 import torch
 
 from crt_core.config import DecodeConfig, Profile
-from crt_core.data.splits import references_of
+from crt_core.data.splits import references_of, samples_of
 from crt_core.evaluation.metrics import score
 from crt_core.evaluation.units import check_unit, score_in_unit
 from crt_core.models import build_model
@@ -20,8 +20,8 @@ from crt_core.paths import atomic_write_text, display_path
 from crt_core.stage_timing import RUN_STAGE_FILE
 from crt_core.training.checkpoint import CheckpointError, load_checkpoint
 from crt_core.training.distributed import resolve_device
-from crt_core.training.feeder import RunData, prepare_run_data
-from crt_core.training.run_config import profile_from_dict
+from crt_core.training.feeder import RunData, max_train_samples, prepare_run_data, subset_samples
+from crt_core.training.run_config import data_fingerprint, profile_from_dict
 from crt_core.training.validation import ScoreFn, generate_sentences, object_queries
 
 
@@ -35,6 +35,25 @@ def load_run_model(path: str | Path, device: str | torch.device = "cpu") -> tupl
     except RuntimeError as err:
         raise CheckpointError(f"{path}: field 'model' does not fit the saved config ({err})") from None
     return model.to(device).eval(), profile, ckpt
+
+
+def check_data_fingerprint(path: Path, ckpt: dict[str, Any], data: RunData, profile: Profile) -> None:
+    """The data a checkpoint meets is the data it was trained on: the fingerprint of its training samples and
+    vocabulary (:func:`~crt_core.training.run_config.data_fingerprint`), as resuming and ``crt generate`` check.
+    :class:`CheckpointError` naming the field when the dataset changed since (decoding would use another
+    vocabulary and score silently different numbers)."""
+    run_config = ckpt.get("run_config") or {}
+    saved = run_config.get("data_fingerprint")
+    if saved is None:
+        return
+    samples = subset_samples(samples_of(data.train), max_train_samples(profile.train, profile.model.method),
+                             int(run_config.get("seed", 0)))
+    here = data_fingerprint(samples, data.vocab)
+    if here != saved:
+        raise CheckpointError(f"{path}: field 'run_config.data_fingerprint': {saved} does not match {here} of the "
+                              f"data at {display_path(profile.data.data_root)} (its training split or vocabulary "
+                              f"changed since the run was trained); evaluate on the data it was trained on, or "
+                              f"retrain the run")
 
 
 def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None = None, *,
@@ -57,6 +76,7 @@ def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None 
     decode = decode or profile.decode
     if data is None:
         data = prepare_run_data(profile, device=str(dev))
+    check_data_fingerprint(run_dir / checkpoint, ckpt, data, profile)
     scenes = data.scenes(split)
     if not scenes:
         raise ValueError(f"split {split!r} is empty")

@@ -51,6 +51,7 @@ from tqdm.auto import tqdm
 
 from crt_core.config import Profile, sees_target
 from crt_core.data.splits import references_of, samples_of
+from crt_core.folders import claim_folder
 from crt_core.models import build_model
 from crt_core.paths import atomic_write_text, display_path, display_paths, read_json
 from crt_core.stage_timing import TRAINING_STEPS, VALIDATION, stage
@@ -59,14 +60,14 @@ from crt_core.training.checkpoint import (CheckpointError, capture_rng_states, l
 from crt_core.training.distributed import (DistContext, autocast_context, barrier, broadcast_object, gather_objects,
                                            init_distributed, mean_over_ranks, resolve_device)
 from crt_core.training.evaluate import remove_stale_outputs
-from crt_core.training.feeder import (GRID_METHODS, RunData, TrainingData, epochs_for, max_train_samples,
+from crt_core.training.feeder import (RunData, TrainingData, epochs_for, max_train_samples,
                                       prepare_run_data, subset_samples)
 from crt_core.training.objective import caption_loss, learning_rate, schedule_record
 from crt_core.training.options import StepHook, TrainOptions
 from crt_core.training.plateau import check_plateau_config, eval_interval, patience_exhausted, run_train_config
 from crt_core.training.precision import resolve_bf16
-from crt_core.training.run_config import (check_same_run, data_fingerprint, model_inputs, run_fingerprint,
-                                          run_model_config)
+from crt_core.training.run_config import (check_same_run, data_fingerprint, is_older_run_folder, model_inputs,
+                                         run_fingerprint, run_model_config)
 from crt_core.training.run_state import RunState, write_curves
 from crt_core.training.runlock import run_lock
 from crt_core.training.labelled_batches import labelled_store, plan_threshold_on_valid
@@ -98,6 +99,8 @@ def train_run(profile: Profile, method: str, streams: Sequence[str] | None, seed
         raise ValueError(f"checkpoint_every and log_every must be >= 1, got {checkpoint_every}, {log_every}")
     ctx = init_distributed(opts.device or profile.train.device)
     dev = resolve_device(opts.device or profile.train.device, ctx.local_rank)
+    if ctx.is_main:       # a run writes only into a run folder of ours or a new one (crt_core.folders)
+        claim_folder(run_dir, "run", "--run-dir", legacy=is_older_run_folder)
     with run_lock(run_dir, enabled=ctx.is_main):      # one process per run folder (crt_core.training.runlock)
         if data is None:
             data = prepare_run_data(profile, device=str(dev))

@@ -14,6 +14,7 @@ from crt_core.data.records import Sample
 from crt_core.data.vocab import Vocabulary
 from crt_core.training.checkpoint import CheckpointError
 from crt_core.training.feeder import RunData
+from crt_core.training.runlock import LOCK_NAME
 
 
 def json_normal(obj: Any) -> Any:
@@ -132,3 +133,20 @@ def check_same_run(path: Path, ckpt: Mapping[str, Any], fingerprint: Mapping[str
     diffs = sorted(k for k in set(saved) | set(fingerprint) if saved.get(k) != fingerprint.get(k))
     raise CheckpointError(f"{path}: made by a different configuration (differs in {diffs}); use another run "
                           f"directory or delete the checkpoint to start afresh")
+
+
+def _json_keys(path: Path) -> set[str]:
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return set()
+    return set(obj) if isinstance(obj, dict) else set()
+
+
+def is_older_run_folder(folder: Path) -> bool:
+    """A run folder made before folder markers (:mod:`crt_core.folders`): a checkpoint, its run lock, a ``config.json`` that
+    is a run's fingerprint (it carries ``data_fingerprint`` and ``method``) or the grid's ``run.json``. A folder
+    that merely has files of those names (a user's ``config.json``) is not one."""
+    return ((folder / "last.pt").is_file() or (folder / "best.pt").is_file() or (folder / LOCK_NAME).is_file()
+            or {"data_fingerprint", "method"} <= _json_keys(folder / "config.json")
+            or {"method", "seed", "streams"} <= _json_keys(folder / "run.json"))
