@@ -289,7 +289,5 @@ def test_search_check_finds_a_planted_search_function(tmp_path) -> None:
         "crt_core/training/planted.py:6 defines _plan_consistent_pass"]
 
 
-@pytest.mark.xfail(strict=False, reason="plan_consistent_beam_search (training/validation.py) and "
-                                        "plan_consistent_choice (training/labelled_batches.py) are moving to decoding/")
 def test_no_search_function_outside_decoding() -> None:
     assert search_functions_outside_decoding(REPO) == []

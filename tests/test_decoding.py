@@ -172,3 +172,67 @@ def test_beam_return_all_puts_the_best_beam_first():
     torch.testing.assert_close(scores[:, 0], best_score)
     finite = torch.isfinite(scores)
     assert (scores[:, :-1][finite[:, 1:]] >= scores[:, 1:][finite[:, 1:]]).all()       # best first
+
+
+def test_plan_decoding_matches_the_pinned_outputs():
+    """The plan-consistent search (crt_core.decoding.plan) and validation's decoding give, on tiny models with a
+    fixed seed, exactly the token ids and sentences they gave before the search moved out of crt_core.training
+    (tests/fixtures/plan_decoding_golden.json, computed at f7fd112): a pure move, no output changed."""
+    import dataclasses
+    import json
+
+    from crt_core.config import DecodeConfig
+    from crt_core.decoding.plan import beam_decode, plan_consistent_beam_search
+    from crt_core.evaluation.identification import plan_label
+    from crt_core.training.tiny import tiny_job
+    from crt_core.training.validation import generate_sentences, object_queries
+
+    golden = json.loads((Path(__file__).parent / "fixtures" / "plan_decoding_golden.json").read_text())
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        profile, data = tiny_job(images=8, objects=4)
+        torch.manual_seed(0)
+        model = build_model(dataclasses.replace(profile.model, spatial_plan=True, vocab_size=len(data.vocab))).eval()
+        with torch.no_grad():
+            model.generator.bias[data.vocab.stoi["left"]] += 0.5
+        model.plan.threshold = 1e-6
+        queries = object_queries(data.train)
+        batch = data.store.batch(queries)
+        for widen in (None, 8):
+            for min_len in (0, 1):
+                got = plan_consistent_beam_search(model, batch, data.vocab, 2, 12, 0.0, min_len=min_len,
+                                                  widen_to=widen, plan_label=plan_label)
+                want = golden["plan_consistent_beam_search"][f"widen={widen},min_len={min_len}"]
+                assert [" ".join(map(str, r)) for r in got.tolist()] == want
+                assert torch.equal(beam_decode(model, batch, data.vocab, 2, 12, 0.0, min_len=min_len, widen_to=widen,
+                                               plan_label=plan_label), got)
+        sentences = golden["generate_sentences"]
+        assert generate_sentences(model, data.store, data.vocab, queries,
+                                  DecodeConfig(beam_size=2, max_len=12, plan_widen_to=8),
+                                  torch.device("cpu")) == sentences["generate_sentences plan"]
+        with pytest.raises(ValueError, match="plan_label"):         # a plan model never decodes plan-blind
+            beam_decode(model, batch, data.vocab, 2, 12)
+        torch.manual_seed(0)
+        plain = build_model(dataclasses.replace(profile.model, vocab_size=len(data.vocab))).eval()
+        for beam, key in ((2, "generate_sentences plain"), (1, "generate_sentences plain greedy")):
+            assert generate_sentences(plain, data.store, data.vocab, queries, DecodeConfig(beam_size=beam, max_len=12),
+                                      torch.device("cpu")) == sentences[key]
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_a_model_declares_what_it_reads_as_typed_attributes():
+    """needs_grid, needs_source_bin and plan are CaptionModel attributes (no getattr, no branch on the method)."""
+    from crt_core.models.base import CaptionModel
+    from crt_core.models.spatial_plan import SpatialPlan
+
+    base = dict(feat_dim=FEAT, d_model=16, n_heads=2, n_enc_layers=1, n_dec_layers=1, d_ff=16, lstm_hidden=16,
+                att_dim=16, embed_dim=16, vocab_size=20)
+    for method, grid in (("crt", False), ("ort", False), ("sat", True), ("aben", True)):
+        model = build_model(ModelConfig(method=method, **base))
+        assert isinstance(model, CaptionModel)
+        assert (model.needs_grid, model.needs_source_bin, model.plan) == (grid, False, None)
+    both = build_model(ModelConfig(method="crt", spatial_plan=True, source_bin=True, **base))
+    assert isinstance(both.plan, SpatialPlan) and both.needs_source_bin
+    assert "plan" in dict(both.named_children())                  # still a registered submodule (its weights)

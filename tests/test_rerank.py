@@ -298,7 +298,9 @@ def test_the_plain_side_of_a_plan_models_comparison_is_its_own_plan_consistent_d
     from crt_core.config import ModelConfig
     from crt_core.experiments.rerank_study import compare_on_test
     from crt_core.models import build_model
-    from crt_core.training.validation import plan_consistent_beam_search, queries_of
+    from crt_core.decoding.plan import plan_consistent_beam_search
+    from crt_core.evaluation.identification import plan_label
+    from crt_core.training.validation import queries_of
 
     torch.manual_seed(0)
     cfg = ModelConfig(feat_dim=data.store.feat_dim, d_model=32, n_heads=2, n_enc_layers=1, n_dec_layers=1, d_ff=48,
@@ -308,7 +310,8 @@ def test_the_plain_side_of_a_plan_models_comparison_is_its_own_plan_consistent_d
     rerank_cfg = RerankConfig(rerank_lambda=1.0, rerank_candidates=3, rerank_samples=2, max_len=10)
     out = compare_on_test(planner, data, listener, listener, rerank_cfg, plain_beam=3, max_len=10, plan_widen_to=5)
     samples, _ = queries_of(data.test)
-    toks = plan_consistent_beam_search(planner, data.store.batch(samples), data.vocab, 3, 10, 0.0, widen_to=5)
+    toks = plan_consistent_beam_search(planner, data.store.batch(samples), data.vocab, 3, 10, 0.0, widen_to=5,
+                                       plan_label=plan_label)
     want = {s.ref_key: data.vocab.decode(r) for s, r in zip(samples, toks.tolist())}
     assert out["predictions"]["plain beam"] == want
     assert set(out["predictions"]["reranked"]) == set(want)

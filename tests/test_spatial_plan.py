@@ -224,14 +224,15 @@ def test_the_rate_rule_plans_as_often_as_the_references_and_the_balanced_rule_ma
 
 
 def test_a_plan_models_beam_output_honours_its_plan():
-    from crt_core.training.labelled_batches import plan_consistent_choice
+    from crt_core.decoding.plan import plan_consistent_choice
+    from crt_core.evaluation.identification import plan_label
     beams = [["move the red can to the top left box.", "move the left red can to the top left box."],
              ["move the left red can to the top left box.", "move the red can to the top left box."],
              ["move the red can to the top left box."]]
-    assert plan_consistent_choice(beams, [1, 0, 1]) == [1, 1, 0]      # the first that agrees; none: the best
-    assert plan_consistent_choice(beams[:1], [0]) == [0]
+    assert plan_consistent_choice(beams, [1, 0, 1], plan_label) == [1, 1, 0]   # the first that agrees; none: the best
+    assert plan_consistent_choice(beams[:1], [0], plan_label) == [0]
     with pytest.raises(ValueError, match="3 samples of candidates, 2 plans"):
-        plan_consistent_choice(beams, [1, 0])
+        plan_consistent_choice(beams, [1, 0], plan_label)
 
 
 def test_generate_sentences_gives_a_plan_model_the_beam_that_agrees_with_its_plan():
@@ -295,7 +296,8 @@ def test_the_wider_second_search_changes_only_the_outputs_that_disobeyed_the_pla
     from crt_core.models import build_model
     from crt_core.training.labelled_batches import plan_label
     from crt_core.training.tiny import tiny_job
-    from crt_core.training.validation import object_queries, plan_consistent_beam_search
+    from crt_core.decoding.plan import plan_consistent_beam_search
+    from crt_core.training.validation import object_queries
 
     profile, data = tiny_job(images=8, objects=4)
     torch.manual_seed(0)
@@ -305,7 +307,7 @@ def test_the_wider_second_search_changes_only_the_outputs_that_disobeyed_the_pla
     model.plan.threshold = 1e-6                                                # the plan asks every target for one
     batch = data.store.batch(object_queries(data.train))
     decode = lambda widen: [data.vocab.decode(r) for r in plan_consistent_beam_search(   # noqa: E731
-        model, batch, data.vocab, 2, 12, widen_to=widen).tolist()]
+        model, batch, data.vocab, 2, 12, widen_to=widen, plan_label=plan_label).tolist()]
     narrow, wide = decode(None), decode(16)
     tokens, scores = beam_search(model, batch, beam_size=16, max_len=12, return_scores=True, return_all=True)
     changed = 0

@@ -17,7 +17,7 @@ Luo et al. 2018) keeps the speaker but re-scores its candidates with a listener 
   :mod:`crt_core.models.spatial_plan`): only the candidates whose own text label
   (:func:`crt_core.evaluation.identification.plan_label`, passed in by the callers) agrees with the model's
   plan for the query compete, as its beam output honours the plan
-  (``crt_core.training.validation.plan_consistent_beam_search``); a query none of whose candidates agrees keeps
+  (:func:`crt_core.decoding.plan.plan_consistent_beam_search`); a query none of whose candidates agrees keeps
   them all (:func:`restrict_to_plan`). Without this the listener, which
   reads canonical descriptions best, prefers the candidate that drops the planned spatial expression (measured:
   docs/decisions.md).
@@ -35,13 +35,14 @@ provenance of every result says which listener did what. λ and K are chosen on 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import torch
 from torch import Tensor
 
 from crt_core.config import MAX_LEN
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID, Vocabulary
+from crt_core.decoding.plan import PlanLabel
 from crt_core.decoding.search import beam_search, length_penalty_factor, sample_decode
 from crt_core.features.listener_batch import ListenerExample, collate, listener_inputs
 from crt_core.models.base import CaptionModel, FeatureBatch
@@ -182,9 +183,6 @@ def valid_candidates(sentences: Sequence[Sequence[str]], speaker: Tensor) -> Ten
     return valid
 
 
-PlanLabel = Callable[[str], int]     # a sentence → 1 when it has a spatial expression (evaluation.identification)
-
-
 @torch.no_grad()
 def plan_agreement(model: CaptionModel, batch: FeatureBatch, sentences: Sequence[Sequence[str]],
                    plan_label: PlanLabel | None) -> Tensor | None:
@@ -193,7 +191,7 @@ def plan_agreement(model: CaptionModel, batch: FeatureBatch, sentences: Sequence
     for its query (``model.encode(batch)["plan"]``); None for a model without a plan (the paper's models), whose
     candidates all compete. A plan model without ``plan_label`` is a ValueError, never a silent plan-blind
     choice."""
-    if getattr(model, "plan", None) is None:
+    if model.plan is None:
         return None
     if plan_label is None:
         raise ValueError("reranking a spatial-plan model needs plan_label "

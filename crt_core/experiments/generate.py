@@ -39,8 +39,9 @@ from crt_core.data.pfnpic import read_jsonl
 from crt_core.data.records import DEST_CODES, BBox, Scene
 from crt_core.data.splits import build_splits, samples_of
 from crt_core.data.vocab import Vocabulary
+from crt_core.decoding.plan import beam_decode
 from crt_core.decoding.rerank import Query, rerank_decode
-from crt_core.decoding.search import beam_search, greedy_decode, sample_decode
+from crt_core.decoding.search import greedy_decode, sample_decode
 from crt_core.errors import UserError
 from crt_core.evaluation.identification import plan_label
 from crt_core.experiments.model_folder import ExportError, checkpoint_file, shipped_vocabulary
@@ -53,7 +54,6 @@ from crt_core.paths import resolve, sha256_file
 from crt_core.training import data_fingerprint, load_run_model, max_train_samples, subset_samples
 from crt_core.training.checkpoint import CheckpointError
 from crt_core.training.listener import load_rerank_listener
-from crt_core.training.validation import plan_consistent_beam_search
 
 DECODING_METHODS = ("greedy", "beam", "sample")
 PARTIAL_SUFFIX = ".partial"
@@ -133,7 +133,7 @@ class Generator:
 
     @property
     def needs_grid(self) -> bool:
-        return self.method in ("sat", "aben")
+        return self.model.needs_grid
 
 
 def vocabulary_for(profile: Profile, ckpt: dict[str, Any], ckpt_path: Path, data_dir: Path) -> Vocabulary:
@@ -213,14 +213,11 @@ def decode_batch(gen: Generator, batch: FeatureBatch, decoding: Decoding,
         tokens = greedy_decode(gen.model, batch, max_len=decoding.max_len)[:, None]             # (B, 1, T)
     elif decoding.method == "beam":
         # min_len=1: an instruction has at least one word; without it a wide beam keeps the empty hypothesis
-        # (EOS first, one cheap log-probability) and prints an empty sentence
-        if getattr(gen.model, "plan", None) is not None:      # a spatial-plan model honours its plan
-            tokens = plan_consistent_beam_search(gen.model, batch, gen.vocab, decoding.beam_size, decoding.max_len,
-                                                 decoding.length_penalty, min_len=1,
-                                                 widen_to=decoding.plan_widen_to)[:, None]        # (B, 1, T)
-        else:
-            tokens = beam_search(gen.model, batch, beam_size=decoding.beam_size, max_len=decoding.max_len,
-                                 length_penalty=decoding.length_penalty, min_len=1)[:, None]    # (B, 1, T)
+        # (EOS first, one cheap log-probability) and prints an empty sentence. A spatial-plan model gets the beam
+        # that agrees with its plan (crt_core.decoding.plan).
+        tokens = beam_decode(gen.model, batch, gen.vocab, decoding.beam_size, decoding.max_len,
+                             decoding.length_penalty, min_len=1, widen_to=decoding.plan_widen_to,
+                             plan_label=plan_label)[:, None]                                     # (B, 1, T)
     else:
         tokens = sample_decode(gen.model, batch, max_len=decoding.max_len, top_p=decoding.top_p,
                                num=decoding.num, generator=generator)                          # (B, num, T)
@@ -411,7 +408,7 @@ def generate_for_image(gen: Generator, image: str | Path, target: BBox, dest: st
     t0 = time.perf_counter()
     batch = features_for_query(img, target, dest, ctx, gen.backbone, gen.profile.features, gen.profile.data,
                                bins=bins, with_grid=gen.needs_grid, context_includes_target=includes_target,
-                               with_source_bin=bool(getattr(gen.model.config, "source_bin", False)))
+                               with_source_bin=gen.model.needs_source_bin)
     n_context = int((batch.region_roles[0] == ROLE_CONTEXT).sum())
     regions = query_context(target, ctx, gen.profile.data, includes_target)    # what features_for_query read
     if len(regions) != n_context:

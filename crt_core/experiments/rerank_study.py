@@ -18,15 +18,15 @@ import torch
 from crt_core.config import BEAM_SIZE, MAX_LEN, PLAN_WIDEN_TO
 from crt_core.data.records import ref_key
 from crt_core.data.splits import references_of
+from crt_core.decoding.plan import beam_decode
 from crt_core.decoding.rerank import (RerankConfig, listener_logprob, make_candidates, plan_agreement,
                                       rerank_decode, rerank_select, restrict_to_plan, valid_candidates)
-from crt_core.decoding.search import beam_search
 from crt_core.evaluation.bootstrap import paired_image_bootstrap
 from crt_core.evaluation.identification import identification_scores, identifies_target, plan_label
 from crt_core.evaluation.metrics import fast_cider_d, score
 from crt_core.evaluation.target_check import synthetic_meta
 from crt_core.features.listener_batch import ListenerExample, examples_from_scenes
-from crt_core.training.validation import plan_consistent_beam_search, queries_of
+from crt_core.training.validation import queries_of
 from crt_core.training.listener import listener_accuracy
 
 
@@ -131,13 +131,9 @@ def compare_on_test(model: Any, data: Any, rerank_listener: Any, eval_listener: 
         for start in range(0, len(samples), batch_size):
             chunk = samples[start: start + batch_size]
             batch = data.store.batch(chunk).to(device)
-            if name == "plain beam":
-                if getattr(model, "plan", None) is not None:                           # the run's own decoding
-                    toks = plan_consistent_beam_search(model, batch, data.vocab, plain_beam, max_len,
-                                                       cfg.length_penalty, widen_to=plan_widen_to)
-                else:
-                    toks = beam_search(model, batch, beam_size=plain_beam, max_len=max_len,
-                                       length_penalty=cfg.length_penalty)
+            if name == "plain beam":                                                    # the run's own decoding
+                toks = beam_decode(model, batch, data.vocab, plain_beam, max_len, cfg.length_penalty,
+                                   widen_to=plan_widen_to, plan_label=plan_label)
                 sents = [data.vocab.decode(r) for r in toks.cpu().tolist()]
             else:
                 sents = [e["sentences"][0] for e in rerank_decode(model, batch, queries[start: start + batch_size],

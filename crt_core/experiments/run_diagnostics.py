@@ -41,7 +41,7 @@ from crt_core.evaluation.target_check import synthetic_meta
 from crt_core.experiments.direction_preference import direction_preference
 from crt_core.experiments.encoder_probe import labels_of, linear_probe, target_slot_states
 from crt_core.models.base import CaptionModel
-from crt_core.training.feeder import GRID_METHODS, store_batch
+from crt_core.training.feeder import store_batch
 from crt_core.training.validation import object_queries
 
 SAMPLES_PER_OBJECT = 10          # draws per test object (the measurement of CRT (g): 10 at temperature 1)
@@ -63,10 +63,9 @@ def sample_sentences(model: CaptionModel, data: Any, scenes: Sequence[Scene], nu
     generator = torch.Generator().manual_seed(seed)
     queries = object_queries(scenes)
     sets: list[dict[str, str]] = [{} for _ in range(num)]
-    with_grid = getattr(model.config, "method", None) in GRID_METHODS
     for start in range(0, len(queries), batch_size):
         chunk = queries[start: start + batch_size]
-        tokens = sample_decode(model, store_batch(data.store, chunk, with_grid), max_len=max_len, top_p=1.0,
+        tokens = sample_decode(model, store_batch(data.store, chunk, model.needs_grid), max_len=max_len, top_p=1.0,
                                num=num, generator=generator)                             # (B, num, T)
         for query, rows in zip(chunk, tokens.tolist()):
             for k, row in enumerate(rows):

@@ -146,6 +146,8 @@ class AttentionBranch(nn.Module):
 class ABEN(CaptionModel):
     """Attention branch over the grid conditioned on the target, then a soft-attention LSTM decoder."""
 
+    needs_grid = True
+
     def __init__(self, config: ModelConfig, deep_output: bool = True) -> None:
         super().__init__()
         if config.vocab_size <= len(SPECIALS):

@@ -1,4 +1,7 @@
-"""The one interface all four methods share, so training, decoding and evaluation never branch on the method.
+"""The one interface all four methods share, so decoding and validation run any of them without asking which it
+is: a model declares what it reads beyond the regions and whether it has a spatial plan as typed attributes of
+:class:`CaptionModel` (``needs_grid``, ``needs_source_bin``, ``plan``), and the callers read those, never
+``config.method``.
 
 A model sees a :class:`FeatureBatch` and token ids. Decoding is split in two so beam search can be generic:
 
@@ -26,6 +29,7 @@ import torch
 from torch import Tensor, nn
 
 from crt_core.config import ModelConfig
+from crt_core.models.spatial_plan import SpatialPlan
 
 # Region roles in the CRB order [targ, dest, cont...] (docs/design.md §1). 0 marks padding.
 ROLE_PAD, ROLE_TARGET, ROLE_DESTINATION, ROLE_CONTEXT = 0, 1, 2, 3
@@ -79,9 +83,27 @@ def map_state(state: Any, fn) -> Any:
 
 
 class CaptionModel(nn.Module):
-    """Base class of CRT, ORT, SAT and ABEN."""
+    """Base class of CRT, ORT, SAT and ABEN.
+
+    What a model needs, declared by the model and read by feature batching and decoding:
+
+    - ``needs_grid``: it reads ``FeatureBatch.grid``, the whole-image grid (SAT, ABEN); the others are given
+      batches without it (most of a batch's bytes).
+    - ``needs_source_bin``: it reads ``FeatureBatch.source_bin_feat/box``, the bin holding the target
+      (CRT with ``model.source_bin``).
+    - ``plan``: its spatial plan (:class:`~crt_core.models.spatial_plan.SpatialPlan`, CRT with
+      ``model.spatial_plan``), or None. A model with a plan puts its 0/1 decision in ``encode(...)["plan"]``,
+      and decoding gives it the beam that agrees with it (:mod:`crt_core.decoding.plan`).
+    """
 
     config: ModelConfig
+    needs_grid: bool = False
+    needs_source_bin: bool = False
+    plan: SpatialPlan | None     # set in __init__ (None); a class-level None would hide a registered submodule
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.plan = None
 
     def encode(self, batch: FeatureBatch, capture_attention: bool = False) -> dict[str, Any]:
         raise NotImplementedError

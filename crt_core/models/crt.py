@@ -291,6 +291,7 @@ class CRTModel(CaptionModel):
                                      for _ in range(config.n_dec_layers))
         self.decoder_norm = nn.LayerNorm(config.d_model)
         self.generator = nn.Linear(config.d_model, config.vocab_size)
+        self.needs_source_bin = bool(config.source_bin)
         self.plan = (SpatialPlan(config.d_model, config.plan_threshold, extra=int(config.relations != "none"),
                                  reads_slot=config.plan_inputs == "slot")
                      if config.spatial_plan else None)

@@ -33,6 +33,8 @@ from crt_core.models.lstm_attention import (AttentionLSTMCore, InitialState, che
 class SAT(CaptionModel):
     """Show, Attend and Tell over the grid features."""
 
+    needs_grid = True
+
     def __init__(self, config: ModelConfig, deep_output: bool = True) -> None:
         super().__init__()
         if config.vocab_size <= 4:

@@ -20,7 +20,7 @@ import torch
 from crt_core.config import ModelConfig
 from crt_core.data.records import Sample, Scene
 from crt_core.evaluation.identification import plan_label  # re-exported: the plan's text label lives there
-from crt_core.models.base import FeatureBatch
+from crt_core.models.base import CaptionModel, FeatureBatch
 from crt_core.training.same_kind import kind_table, rank_auc, region_kinds
 
 
@@ -78,27 +78,11 @@ def labelled_store(store: Any, scenes: Sequence[Scene], model_cfg: ModelConfig) 
     return LabelledStore(store, scenes, kinds=kinds, plans=plans) if (kinds or plans) else store
 
 
-def plan_consistent_choice(candidates: Sequence[Sequence[str]], plans: Sequence[int]) -> list[int]:
-    """For each sample, the index of the first candidate (best first) whose own text label (:func:`plan_label`)
-    agrees with the model's plan, 0 when none does. candidates: the finished beams of each sample, plans: its
-    plan 0/1 (``state["plan"]``).
-
-    The plan is a decision of the model, and a spatial-plan model's beam output honours it (the measurements
-    behind this choice: docs/decisions.md). The text label is the training label, never the identification
-    checker."""
-    if len(candidates) != len(plans):
-        raise ValueError(f"plan_consistent_choice: {len(candidates)} samples of candidates, {len(plans)} plans")
-    picks = []
-    for texts, plan in zip(candidates, plans):
-        picks.append(next((i for i, t in enumerate(texts) if plan_label(t) == int(plan)), 0))
-    return picks
-
-
 PLAN_THRESHOLD_RULES = ("rate", "balanced")
 
 
 @torch.no_grad()
-def plan_threshold_on_valid(model: Any, store: Any, scenes: Sequence[Scene], batch_size: int = 128,
+def plan_threshold_on_valid(model: CaptionModel, store: Any, scenes: Sequence[Scene], batch_size: int = 128,
                             rule: str = "rate") -> dict[str, Any]:
     """The plan threshold τ, chosen over the plan head's own probabilities on the valid references, with the
     head's balanced accuracy (TPR + TNR) / 2 at τ, its AUC and the counts. Labels come from the references' text
@@ -110,8 +94,7 @@ def plan_threshold_on_valid(model: Any, store: Any, scenes: Sequence[Scene], bat
     - ``rule="balanced"``: the most balanced accuracy (the rule of the first look-alike experiments).
 
     ValueError for a model without a plan, a split with one class only or an unknown rule."""
-    plan = getattr(model, "plan", None)
-    if plan is None:
+    if model.plan is None:
         raise ValueError("plan_threshold_on_valid: the model has no spatial plan (model.spatial_plan)")
     if rule not in PLAN_THRESHOLD_RULES:       # before the encoder runs
         raise ValueError(f"plan_threshold_on_valid: rule must be one of {PLAN_THRESHOLD_RULES}, got {rule!r}")

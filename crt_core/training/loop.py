@@ -166,7 +166,7 @@ class _Run:
         self.batches = TrainingData.from_scenes(train_store, data.vocab, data.train, self.train_samples,
                                                 train_cfg.batch_size, seed, rank=ctx.rank,
                                                 world_size=ctx.world_size)
-        self.batches.with_grid = method in GRID_METHODS
+        self.batches.with_grid = self.model.needs_grid
         if ctx.rank > 0:   # different dropout masks per rank; the weights come from rank 0 through DDP's broadcast
             torch.manual_seed(seed + 104729 * ctx.rank)
         self.state = RunState(next_eval_at=self.eval_interval if self.eval_interval > 0 else -1)

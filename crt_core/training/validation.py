@@ -6,20 +6,19 @@ import math
 from typing import Callable, Mapping, Sequence
 
 import torch
-import torch.nn.functional as F
 
 from crt_core.config import DecodeConfig
 from crt_core.data.records import Sample, Scene
 from crt_core.data.vocab import Vocabulary
-from crt_core.decoding.search import beam_search, greedy_decode
-from crt_core.evaluation import metrics
+from crt_core.decoding.plan import beam_decode
 from crt_core.decoding.rerank import Query
+from crt_core.decoding.search import greedy_decode
+from crt_core.evaluation import metrics
+from crt_core.evaluation.identification import plan_label
 from crt_core.evaluation.metrics import selection_metric
 from crt_core.models.base import CaptionModel
-from crt_core.tokens import PAD_ID
 from crt_core.training.distributed import autocast_context
-from crt_core.training.feeder import GRID_METHODS, FeatureSource, store_batch
-from crt_core.training.labelled_batches import plan_consistent_choice, plan_label
+from crt_core.training.feeder import FeatureSource, store_batch
 
 ScoreFn = Callable[[Mapping[str, str], Mapping[str, list[str]]], Mapping[str, float]]
 
@@ -42,23 +41,20 @@ def queries_of(scenes: Sequence[Scene]) -> tuple[list[Sample], list[Query]]:
 def generate_sentences(model: CaptionModel, store: FeatureSource, vocab: Vocabulary, queries: Sequence[Sample],
                        decode: DecodeConfig, device: torch.device, batch_size: int = 64,
                        beam: bool = True, autocast_bf16: bool = False) -> dict[str, str]:
-    """Decode one sentence per query → {ref_key: sentence}. Greedy when ``beam`` is False or beam_size == 1.
-    The grid is stacked only for the methods that read it (:data:`.feeder.GRID_METHODS`)."""
+    """Decode one sentence per query → {ref_key: sentence}. Greedy when ``beam`` is False or beam_size == 1, else
+    the model's own beam output (:func:`crt_core.decoding.plan.beam_decode`: plan-consistent for a spatial-plan
+    model). The grid is stacked only for a model that reads it (``model.needs_grid``)."""
     was_training = model.training
     model.eval()
     out: dict[str, str] = {}
     try:
         for start in range(0, len(queries), batch_size):
             chunk = list(queries[start: start + batch_size])
-            method = getattr(getattr(model, "config", None), "method", None)
-            feats = store_batch(store, chunk, None if method is None else method in GRID_METHODS).to(device)
+            feats = store_batch(store, chunk, model.needs_grid).to(device)
             with autocast_context(device, autocast_bf16):
-                if beam and decode.beam_size > 1 and getattr(model, "plan", None) is not None:
-                    tokens = plan_consistent_beam_search(model, feats, vocab, decode.beam_size, decode.max_len,
-                                                         decode.length_penalty, widen_to=decode.plan_widen_to)
-                elif beam and decode.beam_size > 1:
-                    tokens = beam_search(model, feats, beam_size=decode.beam_size, max_len=decode.max_len,
-                                         length_penalty=decode.length_penalty)
+                if beam and decode.beam_size > 1:
+                    tokens = beam_decode(model, feats, vocab, decode.beam_size, decode.max_len, decode.length_penalty,
+                                         widen_to=decode.plan_widen_to, plan_label=plan_label)
                 else:
                     tokens = greedy_decode(model, feats, max_len=decode.max_len)
             tokens = tokens[0] if isinstance(tokens, tuple) else tokens                 # (B, T)
@@ -67,47 +63,6 @@ def generate_sentences(model: CaptionModel, store: FeatureSource, vocab: Vocabul
     finally:
         model.train(was_training)
     return out
-
-
-def plan_consistent_beam_search(model: CaptionModel, feats, vocab: Vocabulary, beam_size: int, max_len: int,
-                                length_penalty: float = 0.0, min_len: int = 0,
-                                widen_to: int | None = None) -> torch.Tensor:
-    """A spatial-plan model's beam output (the test evaluation and ``crt generate``): per sample, the best
-    finished beam whose text agrees with the model's plan
-    (:func:`crt_core.training.labelled_batches.plan_consistent_choice`), the best beam when none does.
-
-    ``widen_to`` (> beam_size, or None: off): the samples of which no beam agrees are searched again with this many
-    beams, and take the best agreeing beam of that search when there is one; every other sample keeps its output
-    of the first search, so a wider search changes only the outputs that disobeyed the plan. → tokens (B, T)."""
-    with torch.no_grad():
-        plans = model.encode(feats)["plan"].tolist()                                 # (B,)
-    tokens, picks, agreed = _plan_consistent_pass(model, feats, vocab, plans, beam_size, max_len, length_penalty,
-                                                  min_len)
-    rows = list(tokens[torch.arange(tokens.shape[0]), torch.tensor(picks, device=tokens.device)])  # B × (T,)
-    failed = [i for i, ok in enumerate(agreed) if not ok]
-    if widen_to is not None and widen_to > beam_size and failed:
-        index = torch.tensor(failed, device=tokens.device)
-        wide, wide_picks, wide_agreed = _plan_consistent_pass(model, feats.index_select(index), vocab,
-                                                              [plans[i] for i in failed], widen_to, max_len,
-                                                              length_penalty, min_len)
-        for row, (i, pick, ok) in enumerate(zip(failed, wide_picks, wide_agreed)):
-            if ok:
-                rows[i] = wide[row, pick]                                            # (T',)
-    length = max(r.shape[0] for r in rows)
-    return torch.stack([F.pad(r, (0, length - r.shape[0]), value=PAD_ID) for r in rows])   # (B, T)
-
-
-def _plan_consistent_pass(model: CaptionModel, feats, vocab: Vocabulary, plans: Sequence[int], beam_size: int,
-                          max_len: int, length_penalty: float, min_len: int
-                          ) -> tuple[torch.Tensor, list[int], list[bool]]:
-    """One beam search → (all beams (B, k, T), the pick per sample, whether the pick agrees with the plan)."""
-    tokens, scores = beam_search(model, feats, beam_size=beam_size, max_len=max_len, length_penalty=length_penalty,
-                                 min_len=min_len, return_scores=True, return_all=True)
-    texts = [[vocab.decode(row) for row, sc in zip(rows, row_scores) if math.isfinite(sc)]
-             for rows, row_scores in zip(tokens.cpu().tolist(), scores.cpu().tolist())]   # (B, ≤k) finished beams
-    picks = plan_consistent_choice(texts, plans)
-    agreed = [bool(t) and plan_label(t[p]) == int(plan) for t, p, plan in zip(texts, picks, plans)]
-    return tokens, picks, agreed
 
 
 def default_validation_scorer() -> tuple[ScoreFn, tuple[str, ...], str]:
