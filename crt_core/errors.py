@@ -9,10 +9,14 @@
   :func:`crt_core.evaluation.java.java_timeout`.
 
 Any other exception is a bug in the library: the CLI exits 1 and says to rerun with ``--debug`` for the traceback
-(:func:`crt_core.cli.commands.main`; disk full, an ``OSError`` with ``ENOSPC``/``EDQUOT``, is classified there).
+(:func:`crt_core.cli.commands.main`, which also classifies the ``OSError``s of the machine: disk full, a read-only
+folder and a permission denied exit 3, an existing path where a new one is needed exits 2).
 :data:`EXIT_CODES` lists every exit code the command uses; ``crt --help`` and the README's table print it.
 """
 from __future__ import annotations
+
+import stat
+from pathlib import Path
 
 
 class UserError(ValueError):
@@ -45,9 +49,37 @@ EXIT_CODES: dict[int, str] = {
     EXIT_BAD_INPUT: "bad input: one line naming the file, line and field, or the option; also a usage error "
                     "(unknown option or subcommand), `crt data validate` finding problems (all listed) and "
                     "`crt reproduce` finding no notebooks",
-    EXIT_ENVIRONMENT: "the environment failed: disk full, Java missing or hung (`$CRT_JAVA_TIMEOUT`)",
+    EXIT_ENVIRONMENT: "the environment failed: disk full, a read-only folder or a permission denied (the path "
+                      "named), Java missing or hung (`$CRT_JAVA_TIMEOUT`)",
     EXIT_INTERRUPTED: "interrupted (Ctrl-C)",
 }
+
+
+def checked_file(path: str | Path, what: str = "file") -> Path:
+    """``path`` when it is a regular file; else :class:`InputNotFound` ("not found") or :class:`UserError` ("is a
+    directory", "is not a regular file"), naming the path and ``what`` it should be."""
+    p = Path(path)
+    try:
+        mode = p.stat().st_mode
+    except FileNotFoundError:
+        raise InputNotFound(f"{p}: {what} not found") from None
+    except NotADirectoryError:
+        raise InputNotFound(f"{p}: {what} not found (a parent of it is a file)") from None
+    if stat.S_ISDIR(mode):
+        raise UserError(f"{p}: is a directory, not a {what}")
+    if not stat.S_ISREG(mode):
+        raise UserError(f"{p}: is not a regular file (a device, pipe or socket), not a {what}")
+    return p
+
+
+def checked_folder(path: str | Path, what: str = "folder") -> Path:
+    """``path`` when it is a directory; else :class:`InputNotFound` or :class:`UserError` ("is a file")."""
+    p = Path(path)
+    if p.is_dir():
+        return p
+    if p.exists():
+        raise UserError(f"{p}: is a file, not a {what}")
+    raise InputNotFound(f"{p}: {what} not found")
 
 
 def exit_codes_text() -> str:

@@ -111,20 +111,23 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 
 
 def read_json(path: str | Path) -> Any:
-    """A JSON file's content; a missing, truncated or non-JSON file raises ValueError naming the file and the
-    line and column (``metrics.json: not valid JSON at line 3, column 1 ...``)."""
-    path = Path(path)
+    """A JSON file's content; a missing file raises :class:`crt_core.errors.InputNotFound`, a folder, a device, a
+    truncated or non-JSON file :class:`crt_core.errors.UserError`, each naming the file (and the line and column:
+    ``metrics.json: line 3, column 1: not valid JSON ...``)."""
+    from crt_core.errors import UserError, checked_file
+
+    path = checked_file(path, "JSON file")
     try:
         text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ValueError(f"{path}: file not found") from None
     except UnicodeDecodeError as err:
-        raise ValueError(f"{path}: not UTF-8 text ({err})") from None
+        raise UserError(f"{path}: not UTF-8 text ({err})") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as err:
-        raise ValueError(f"{path}: line {err.lineno}, column {err.colno}: not valid JSON ({err.msg}); the file is "
-                         f"truncated or corrupt: delete it (and rerun what wrote it)") from None
+        raise UserError(f"{path}: line {err.lineno}, column {err.colno}: not valid JSON ({err.msg}); the file is "
+                        f"truncated or corrupt: delete it (and rerun what wrote it)") from None
+    except RecursionError:
+        raise UserError(f"{path}: line 1: JSON nested too deep to read; the file is corrupt") from None
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from crt_core.config import DataConfig
 from crt_core.errors import UserError
+from crt_core.errors import UserError
 from crt_core.data.bins import BINS_FILE
 from crt_core.data.ownership import NotOurFolder, check_generation_target, mark_as_ours
 from crt_core.data.records import DEST_CODES, BBox, Scene, SceneObject
@@ -109,7 +110,7 @@ def _check_config(cfg: DataConfig) -> None:
     for name in ("train_images", "test_images", "image_width", "image_height"):
         v = getattr(cfg, name)
         if not isinstance(v, int) or v <= 0:
-            raise ValueError(f"DataConfig.{name} must be a positive integer for synthetic data, got {v!r}")
+            raise UserError(f"data.{name}={v!r}: must be a positive integer for synthetic data")
 
 
 def bins_json(layout: BinLayout) -> dict[str, Any]:

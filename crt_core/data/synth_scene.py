@@ -20,6 +20,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFilter
 
 from crt_core.data.records import DEST_CODES, BBox
+from crt_core.errors import UserError
 from crt_core.data.synth_objects import (CATEGORIES, COLOURS, PALETTE, PATTERNS, SCALE_RANGE, Category,  # noqa: F401
                                          ObjectSpec, sample_colours, sample_object_types, sample_type, weighted_choice)
 from crt_core.data.synth_sprites import SUPERSAMPLE, render_sprite  # noqa: F401
@@ -51,7 +52,8 @@ def default_bin_layout(width: int, height: int) -> BinLayout:
     """The 2x2 bins as in the reference photograph: the bin area spans 10.5-87.5 % of the width and 4.5-96.5 % of
     the height, with a small gap between bins; walls take 8.5 % of a bin on each side."""
     if width < 64 or height < 48:
-        raise ValueError(f"image size {width}x{height} is too small for a synthetic scene (min 64x48)")
+        raise UserError(f"data.image_width/data.image_height {width}x{height}: too small for a synthetic scene "
+                        f"(min 64x48)")
     x0, x1, y0, y1 = 0.105 * width, 0.875 * width, 0.045 * height, 0.965 * height
     gap = 0.008 * width
     mx, my = (x0 + x1) / 2, (y0 + y1) / 2

@@ -42,7 +42,7 @@ from crt_core.data.vocab import Vocabulary
 from crt_core.decoding.plan import beam_decode
 from crt_core.decoding.rerank import Query, rerank_decode
 from crt_core.decoding.search import greedy_decode, sample_decode
-from crt_core.errors import UserError
+from crt_core.errors import UserError, checked_file
 from crt_core.evaluation.identification import plan_label
 from crt_core.experiments.model_folder import ExportError, checkpoint_file, shipped_vocabulary
 from crt_core.features import features_for_query, load_backbone, load_image
@@ -269,13 +269,13 @@ def check_box_in_image(box: BBox, width: int, height: int, where: str) -> None:
 def load_context_boxes(path: str | Path) -> list[BBox]:
     """A JSON file of context boxes: a list of ``{"x","y","width","height"}`` objects or ``[x, y, w, h]`` lists
     (or ``{"boxes": [...]}``)."""
-    p = Path(path)
-    if not p.is_file():
-        raise GenerateError(f"{p}: context file not found")
+    p = checked_file(path, "--context file")
     try:
         spec = json.loads(p.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise GenerateError(f"{p}: line {getattr(err, 'lineno', 1)}: not valid JSON ({err})") from None
+    except RecursionError:
+        raise GenerateError(f"{p}: --context file: JSON nested too deep (expected a list of boxes)") from None
     if isinstance(spec, dict):
         spec = spec.get("boxes")
     if not isinstance(spec, list):

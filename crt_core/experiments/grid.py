@@ -43,6 +43,7 @@ import pandas as pd
 import torch
 
 from crt_core.config import ABLATIONS, METHODS, Profile, apply_overrides, get_profile, sees_target
+from crt_core.errors import UserError
 from crt_core.data.records import Scene, ref_key
 from crt_core.data.splits import samples_of
 from crt_core.evaluation.destination import destination_accuracy
@@ -115,9 +116,9 @@ def parse_shard(text: str) -> tuple[int, int]:
     try:
         i, n = (int(x) for x in text.split("/"))
     except ValueError:
-        raise ValueError(f"--shard {text!r}: expected i/n, e.g. 1/4") from None
+        raise UserError(f"--shard {text!r}: expected i/n, e.g. 1/4") from None
     if not 1 <= i <= n:
-        raise ValueError(f"--shard {text!r}: need 1 <= i <= n")
+        raise UserError(f"--shard {text!r}: need 1 <= i <= n")
     return i, n
 
 
@@ -182,11 +183,11 @@ def finished_config_mismatch(run_dir: Path, profile: Profile, spec: RunSpec, dat
 
 
 def check_finished_run(run_dir: Path, profile: Profile, spec: RunSpec, data: Any = None) -> None:
-    """Refuse (ValueError, exit 2) a finished run made with other settings (or other data) instead of reporting
+    """Refuse (UserError, exit 2) a finished run made with other settings (or other data) instead of reporting
     it as this profile's result."""
     diffs = finished_config_mismatch(run_dir, variant_profile(profile, spec.variant), spec, data)
     if diffs:
-        raise ValueError(f"{run_dir}: finished, but with other settings than this grid's: {'; '.join(diffs)}. "
+        raise UserError(f"{run_dir}: finished, but with other settings than this grid's: {'; '.join(diffs)}. "
                          f"It is not reused; delete the folder to rerun it, or give another --results folder")
 
 

@@ -15,6 +15,8 @@ from typing import Any
 import pandas as pd
 
 from crt_core.config import get_profile
+from crt_core.data.records import ref_key
+from crt_core.errors import InputNotFound, UnknownKey
 from crt_core.evaluation.disambiguation import spatial_lookalike_references
 from crt_core.evaluation.object_scores import predictions_sha256
 from crt_core.evaluation.predictions import load_predictions
@@ -88,15 +90,36 @@ def spatial_lookalike_examples(scenes: Any) -> list[ListenerExample]:
             for scene, i, text in spatial_lookalike_references(scenes)]
 
 
+def run_examples(run_dir: Path, data: Any) -> list[ListenerExample]:
+    """A run's ``predictions.jsonl`` as listener examples, each key checked against the test split of ``data``
+    (:class:`UnknownKey` naming the file and the first unknown key)."""
+    path = run_dir / "predictions.jsonl"
+    if not path.is_file():
+        raise InputNotFound(f"{path}: not found (the run has not been evaluated)")
+    examples = examples_from_predictions(path)
+    known = {ref_key(s.image_file, i) for s in data.test for i in range(len(s.objects))}
+    unknown = [ref_key(e.image_file, e.target) for e in examples if ref_key(e.image_file, e.target) not in known]
+    if unknown:
+        raise UnknownKey(f"{path}: field 'key': {len(unknown)} prediction(s) name an (image, object) not in the "
+                         f"test split, e.g. {unknown[0]!r}: the run was tested on other data")
+    return examples
+
+
+def check_runs_for_listener(results_dir: str | Path, profile: Any, data: Any) -> None:
+    """Every finished run of ``profile`` in ``results_dir`` has predictions the listener can score: checked before
+    a listener is trained."""
+    results_dir = resolve(results_dir)
+    runs = load_results(results_dir, profile.name)
+    for run_id in ([] if runs.empty else runs["run_id"]):
+        run_examples(results_dir / run_id, data)
+
+
 def score_run_with_listener(run_dir: str | Path, listener: Listener, data: Any) -> dict[str, Any]:
     """Listener accuracy on one run's generated test sentences (``predictions.jsonl``): is each sentence
     specific enough to pick its target and its bin? ×100."""
     run_dir = Path(run_dir)
     path = run_dir / "predictions.jsonl"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: not found (the run has not been evaluated)")
-
-    result = listener_accuracy(listener, examples_from_predictions(path), data.store, data.vocab)
+    result = listener_accuracy(listener, run_examples(run_dir, data), data.store, data.vocab)
     return {"run_id": run_dir.name, "predictions_sha256": predictions_sha256(path),     # a later change is seen
             **{f"listener_{k}" if k != "n" else k: v for k, v in result.items()}}
 
@@ -114,6 +137,7 @@ def listener_table(results_dir: str | Path, profile: Any, data: Any = None, list
     if runs.empty:
         return pd.DataFrame()
     data = data if data is not None else prepare_run_data(profile)
+    check_runs_for_listener(results_dir, profile, data)
     report: dict[str, Any] = {}
     if listener is None:
         listener, report = load_or_train_listener(profile, data, cfg)

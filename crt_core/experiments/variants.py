@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from crt_core.config import Profile
+from crt_core.errors import UserError
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,7 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
 
 def check_variant(name: str) -> Variant:
     if name not in VARIANTS:
-        raise ValueError(f"unknown CRT variant {name!r}; choose one of {sorted(VARIANTS)}")
+        raise UserError(f"--variant {name!r}: unknown CRT variant; choose one of {sorted(VARIANTS)}")
     return VARIANTS[name]
 
 
@@ -74,7 +75,7 @@ def variant_profile(profile: Profile, variant: str) -> Profile:
 def variant_method(method: str, variant: str) -> str:
     """The method label a variant's results load with: ``crt-<variant>`` (the method itself without one)."""
     if variant and method != "crt":
-        raise ValueError(f"variant {variant!r} is a CRT variant; method {method!r} has none")
+        raise UserError(f"--variant {variant!r}: a CRT variant; --method {method!r} has none")
     return f"{method}-{variant}" if variant else method
 
 

@@ -38,6 +38,7 @@ import torch
 from torch import Tensor, nn
 
 from crt_core.config import STREAMS, ModelConfig
+from crt_core.errors import UserError
 from crt_core.geometry import displacement, sinusoidal_embedding
 from crt_core.models import kv_cache
 from crt_core.models.dropout import Dropout
@@ -50,35 +51,37 @@ from crt_core.tokens import PAD_ID
 
 
 def _check_config(config: ModelConfig) -> None:
+    """The config's model options that do not go together (UserError naming the field): a config (a profile with
+    ``--set``, or a run's config.json) sets them."""
     if config.vocab_size <= 4:
-        raise ValueError(f"model.vocab_size must be set from the vocabulary (> 4), got {config.vocab_size}")
+        raise UserError(f"model.vocab_size must be set from the vocabulary (> 4), got {config.vocab_size}")
     unknown = [s for s in config.streams if s not in STREAMS]
     if unknown or not config.streams:
-        raise ValueError(f"model.streams must be a non-empty subset of {STREAMS}, got {config.streams}")
+        raise UserError(f"model.streams must be a non-empty subset of {STREAMS}, got {config.streams}")
     if config.d_model % config.n_heads != 0:
-        raise ValueError(f"model.d_model {config.d_model} must be divisible by model.n_heads {config.n_heads}")
+        raise UserError(f"model.d_model {config.d_model} must be divisible by model.n_heads {config.n_heads}")
     if config.position_in_crb and config.method == "ort":
-        raise ValueError("model.position_in_crb: ORT's shared region embedding has no position path; it is a CRT "
-                         "option")
+        raise UserError("model.position_in_crb: ORT's shared region embedding has no position path; it is a CRT "
+                        "option")
     if config.relations not in RELATION_KINDS:
-        raise ValueError(f"model.relations must be one of {RELATION_KINDS}, got {config.relations!r}")
+        raise UserError(f"model.relations must be one of {RELATION_KINDS}, got {config.relations!r}")
     if config.relations != "none" and (config.method == "ort" or "target" not in config.streams):
-        raise ValueError("model.relations compares the context with the target slot: a CRT option that needs the "
-                         "target stream")
+        raise UserError("model.relations compares the context with the target slot: a CRT option that needs the "
+                        "target stream")
     if config.source_bin and (config.method == "ort" or not {"target", "destination"} <= set(config.streams)):
-        raise ValueError("model.source_bin adds the target's bin through the destination's projection: a CRT "
-                         "option that needs the target and destination streams")
+        raise UserError("model.source_bin adds the target's bin through the destination's projection: a CRT "
+                        "option that needs the target and destination streams")
     if config.spatial_plan and (config.method == "ort" or "target" not in config.streams):
-        raise ValueError("model.spatial_plan reads the encoder's target slot: a CRT option that needs the target "
-                         "stream")
+        raise UserError("model.spatial_plan reads the encoder's target slot: a CRT option that needs the target "
+                        "stream")
     if config.plan_inputs not in PLAN_INPUTS:
-        raise ValueError(f"model.plan_inputs must be one of {PLAN_INPUTS}, got {config.plan_inputs!r}")
+        raise UserError(f"model.plan_inputs must be one of {PLAN_INPUTS}, got {config.plan_inputs!r}")
     if config.spatial_plan and config.plan_inputs == "score" and config.relations == "none":
-        raise ValueError("model.plan_inputs='score' reads the look-alike score of model.relations; set "
-                         "model.relations to 'cosine' or 'learned'")
+        raise UserError("model.plan_inputs='score' reads the look-alike score of model.relations; set "
+                        "model.relations to 'cosine' or 'learned'")
     if config.relations == "learned" and not config.same_kind_weight > 0:
-        raise ValueError(f"model.relations='learned' trains its embedding by the pairwise objective alone: "
-                         f"model.same_kind_weight must be > 0, got {config.same_kind_weight}")
+        raise UserError(f"model.relations='learned' trains its embedding by the pairwise objective alone: "
+                        f"model.same_kind_weight must be > 0, got {config.same_kind_weight}")
 
 
 def sinusoidal_positions(positions: Tensor, d_model: int) -> Tensor:

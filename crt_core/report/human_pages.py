@@ -86,13 +86,11 @@ def run_method(run_dir: Path) -> str:
     """The method of a run folder (``run.json``'s ``method``, e.g. "crt")."""
     run_file = run_dir / "run.json"
     if not run_file.is_file():
-        raise FileNotFoundError(f"{run_file}: not found (is {run_dir} a run folder of results/runs/?)")
-    try:
-        method = json.loads(run_file.read_text(encoding="utf-8")).get("method")
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{run_file}: line {err.lineno}: not valid JSON ({err.msg})") from None
+        raise InputNotFound(f"--run: {run_file}: not found (is {run_dir} a run folder of results/runs/?)")
+    stored = read_json(run_file)
+    method = stored.get("method") if isinstance(stored, dict) else None
     if not isinstance(method, str) or not method:
-        raise ValueError(f"{run_file}: line 1: field 'method' is missing")
+        raise UserError(f"{run_file}: line 1: field 'method' is missing")
     return method
 
 
@@ -110,14 +108,21 @@ def run_data_dir(run_dir: Path, data: str | Path | None = None) -> Path:
         return Path(data)
     cfg_file = run_dir / "config.json"
     if cfg_file.is_file():
-        recorded = (json.loads(cfg_file.read_text(encoding="utf-8")).get("data_provenance") or {}).get("data_dir")
+        stored = read_json(cfg_file)
+        recorded = ((stored.get("data_provenance") if isinstance(stored, dict) else None) or {}).get("data_dir")
         if recorded and (resolve(recorded) / "en.validation.jsonl").is_file():   # repo-relative when inside
             return resolve(recorded)
     profile = run_profile(run_dir)
     if profile is None:
-        raise FileNotFoundError(f"{run_dir}: cannot tell which dataset the run used; pass --data DIR")
+        raise InputNotFound(f"{run_dir}: cannot tell which dataset the run used; pass --data DIR")
 
     return ensure_dataset(get_profile(profile).data, progress=False)
+
+
+def check_sample_size(n: int, got: int) -> None:
+    """``--n`` items asked for, ``got`` sampled: fewer means the runs have fewer test items than asked."""
+    if got < n:
+        raise UserError(f"--n {n}: the runs have only {got} test items to sample; ask for at most {got}")
 
 
 def test_scenes(data_dir: Path) -> list[Scene]:
@@ -265,8 +270,8 @@ def build_mos_study(run_dirs: Sequence[str | Path], out_dir: str | Path, n: int 
     for r in runs:
         method = run_method(r)
         if method in by_method:
-            raise ValueError(f"{r}: a second {method!r} run (first: {by_method[method]}); give one ABEN and one "
-                             "CRT run")
+            raise UserError(f"--run {r}: a second {method!r} run (first: {by_method[method]}); give one ABEN and "
+                            "one CRT run")
         by_method[method] = r
     if set(by_method) != {"aben", "crt"}:
         raise UserError(f"--run: the MOS study compares the reference, ABEN and CRT (the paper's design); got "
@@ -276,6 +281,7 @@ def build_mos_study(run_dirs: Sequence[str | Path], out_dir: str | Path, n: int 
     refs = {ref_key(s.image_file, i): list(o.instructions) for s in scenes for i, o in enumerate(s.objects)}
     sheet, key = mos_sheet(refs, read_predictions(by_method["aben"]), read_predictions(by_method["crt"]), scenes,
                            n=n, seed=seed)
+    check_sample_size(n, int(key["item_id"].nunique()))
     out = Path(out_dir)
     _prepare_out(out, overwrite)
     first = key.drop_duplicates("item_id").sort_values("item_id")
@@ -305,6 +311,7 @@ def build_error_study(run_dir: str | Path, out_dir: str | Path, n: int = 100, se
     data_dir = run_data_dir(run, data)
     scenes = test_scenes(data_dir)
     sheet = error_sheet(run, scenes, n=n, seed=seed)
+    check_sample_size(n, len(sheet))
     sheet.insert(0, "row_id", [f"e{k:04d}" for k in sheet["sample"]])
     out = Path(out_dir)
     _prepare_out(out, overwrite)

@@ -29,7 +29,8 @@ def resolve_device(name: str, local_rank: int = 0) -> torch.device:
         raise UserError(f"--device/train.device {name!r}: only auto, cpu, cuda and cuda:N are supported")
     if device.type == "cuda":
         if not torch.cuda.is_available():
-            raise ValueError(f"train.device={name!r} but CUDA is not available; use 'auto' or 'cpu'")
+            raise UserError(f"--device/train.device {name!r}: CUDA is not available on this machine; use auto "
+                            f"or cpu")
         if device.index is None:
             device = torch.device(f"cuda:{local_rank}")
     return device

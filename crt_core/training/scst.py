@@ -37,6 +37,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from crt_core.config import MAX_LEN
+from crt_core.errors import UserError
 from crt_core.data.vocab import BOS_ID, PAD_ID, Vocabulary, tokenize
 from crt_core.decoding.rerank import Query
 from crt_core.decoding.search import greedy_decode, sample_decode
@@ -65,13 +66,17 @@ class ScstConfig:
 
     def __post_init__(self) -> None:
         if self.baseline not in ("greedy", "mean") or (self.baseline == "mean" and self.samples < 2):
-            raise ValueError(f"scst: baseline must be 'greedy' or 'mean' (the latter needs samples >= 2), got "
-                             f"{self.baseline!r} with {self.samples} sample(s)")
-        if self.samples < 1 or self.epochs < 0 or self.batch_size < 1:
-            raise ValueError(f"scst: samples ({self.samples}) and batch_size ({self.batch_size}) must be >= 1 and "
-                             f"epochs ({self.epochs}) >= 0")
+            raise UserError(f"--baseline {self.baseline!r}: must be 'greedy' or 'mean' (the latter needs --samples "
+                            f">= 2, got {self.samples})")
+        for option, value, low in (("--samples", self.samples, 1), ("--epochs", self.epochs, 0),
+                                   ("batch_size", self.batch_size, 1)):
+            if value < low:
+                raise UserError(f"{option} {value}: must be >= {low}")
+        if not self.lr > 0 or self.lr == float("inf"):
+            raise UserError(f"--lr {self.lr}: must be a finite number > 0")
         if self.listener_weight < 0 or (self.listener_weight > 0 and not self.listener):
-            raise ValueError(f"scst: listener_weight {self.listener_weight} needs a reward listener (scst.listener)")
+            raise UserError(f"--listener-weight {self.listener_weight}: must be >= 0, and > 0 needs a reward "
+                            f"listener (--listener)")
 
 
 def repeat_rows(batch: FeatureBatch, k: int) -> FeatureBatch:
