@@ -26,7 +26,6 @@ from tqdm import tqdm
 
 from crt_core.config import DataConfig
 from crt_core.errors import UserError
-from crt_core.errors import UserError
 from crt_core.data.bins import BINS_FILE
 from crt_core.data.ownership import NotOurFolder, check_generation_target, mark_as_ours
 from crt_core.data.records import DEST_CODES, BBox, Scene, SceneObject

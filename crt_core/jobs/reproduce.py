@@ -29,7 +29,6 @@ import nbformat
 import papermill as pm
 
 from crt_core.errors import UserError
-from crt_core.errors import UserError
 from crt_core.experiments.export import export_default_model
 from crt_core.experiments.progress import LoopProgress
 from crt_core.folders import claim_folder
