@@ -6,8 +6,6 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
-
 import crt_core
 
 PACKAGE = Path(crt_core.__file__).parent
