@@ -8,8 +8,17 @@ from pathlib import Path
 import pytest
 
 from crt_core.cli import main
+from crt_core.errors import UserError
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def _exit_code(argv: list[str]) -> int:
+    """main's exit code; a flag that argparse's type refuses exits 2 through SystemExit."""
+    try:
+        return main(argv)
+    except SystemExit as stop:
+        return stop.code
 
 
 def _no_traceback(capsys) -> str:
@@ -41,7 +50,7 @@ def test_grid_refuses_a_finished_run_made_with_other_settings(tmp_path):
 
     profile, spec = get_profile("smoke"), RunSpec("crt", "g", 0)
     _finished_run(tmp_path, profile, spec, {**profile.train.epochs, "crt": 1})
-    with pytest.raises(ValueError, match=r"other settings.*train\.epochs"):
+    with pytest.raises(UserError, match=r"other settings.*train\.epochs"):
         run_grid(profile, [spec], results_dir=tmp_path, progress=False)
 
 
@@ -64,7 +73,7 @@ def test_grid_refuses_a_finished_run_trained_on_other_data(tmp_path):
     run_dir = _finished_run(tmp_path, profile, spec, dict(profile.train.epochs))
     config = json.loads((run_dir / "config.json").read_text())
     (run_dir / "config.json").write_text(json.dumps({**config, "data_fingerprint": "0123456789abcdef"}))
-    with pytest.raises(ValueError, match=r"data_fingerprint: the run was trained on other data"):
+    with pytest.raises(UserError, match=r"data_fingerprint: the run was trained on other data"):
         run_grid(profile, [spec], results_dir=tmp_path, progress=False)
 
 
@@ -85,7 +94,7 @@ def test_bad_device_and_threads_exit_2(tmp_path, capsys):
             "--dest", "tl"]
     assert main(args + ["--device", "banana"]) == 2
     assert "--device" in _no_traceback(capsys)
-    assert main(args + ["--threads", "0"]) == 2
+    assert _exit_code(args + ["--threads", "0"]) == 2
     assert "--threads" in _no_traceback(capsys)
 
 
@@ -187,7 +196,7 @@ def test_unknown_prediction_keys_and_object_indices_exit_2(smoke_dataset, capsys
 def test_beam_zero_and_num_without_sample_are_rejected(smoke_crt_run, capsys):
     base = ["generate", "--checkpoint", str(smoke_crt_run / "best.pt"), "--image", "x.png", "--target",
             "1,1,2,2", "--dest", "tl"]
-    assert main(base + ["--beam", "0"]) == 2
+    assert _exit_code(base + ["--beam", "0"]) == 2
     assert "--beam" in _no_traceback(capsys)
     assert main(base + ["--num", "3"]) == 2
     assert "--sample" in _no_traceback(capsys)

@@ -15,6 +15,8 @@ import torch
 from crt_core.bench.suite import format_benchmarks, run_benchmarks
 from crt_core.cli.human import add_human_commands
 from crt_core.cli.runs import add_run_commands
+from crt_core.cli.types import (finite_float, int_at_least, non_negative_float, non_negative_int, positive_int,
+                                probability_mass)
 from crt_core.config import BEAM_SIZE, MAX_LEN, PAPER_SCALE, apply_overrides, get_profile, paper_scale_data
 from crt_core.data.loading import load_scenes
 from crt_core.data.records import DEST_CODES
@@ -24,14 +26,14 @@ from crt_core.data.synth import generate_dataset
 from crt_core.data.validate import validate_command
 from crt_core.decoding.rerank import RerankConfig
 from crt_core.errors import (EXIT_BAD_INPUT, EXIT_BUG, EXIT_ENVIRONMENT, EXIT_INTERRUPTED, EXIT_OK, EnvironmentFailure,
-                             UserError, exit_codes_text)
+                             UserError, checked_folder, exit_codes_text)
 from crt_core.experiments.augment import augment_dataset
 from crt_core.experiments.calibration import LOO_MEANING, calibrate_dataset
 from crt_core.experiments.export import MODEL_FILE, export_model
 from crt_core.experiments.model_folder import CHECKPOINT_HELP
 from crt_core.experiments.generate import (Decoding, GenerateError, generate_for_image, load_context_boxes,
                                            load_generator, parse_box)
-from crt_core.experiments.listener_runs import listener_table, load_or_train_listener
+from crt_core.experiments.listener_runs import check_runs_for_listener, listener_table, load_or_train_listener
 from crt_core.jobs.reproduce import run_notebooks
 from crt_core.jobs.scale import report_markdown, run_dry_run
 from crt_core.models.listener import ListenerConfig
@@ -40,6 +42,33 @@ from crt_core.training import prepare_run_data
 from crt_core.training.distributed import resolve_device
 
 DEBUG_HINT = "this is a bug in crt_core, not in your input: rerun with --debug for the traceback and report it"
+# What torch's RuntimeError says when a checkpoint or cache write meets a full disk (torch.save's zip writer)
+TORCH_DISK_FULL = ("No space left on device", "file write failed", "unexpected pos")
+DISK_FULL_HINT = "free space (or point the run/cache folder elsewhere) and rerun; finished work is kept and runs resume"
+
+
+def _where(err: OSError) -> str:
+    return f"{err.filename}: " if err.filename else ""
+
+
+def _classify_os_error(err: OSError) -> tuple[int, str] | None:
+    """Disk full, a read-only folder or a permission denied (3), or a path that exists or is a folder where a new
+    file is needed (2), naming the path; None for any other ``OSError``."""
+    if err.errno in (errno.ENOSPC, errno.EDQUOT):
+        return EXIT_ENVIRONMENT, f"{_where(err)}disk full ({err.strerror or err}): {DISK_FULL_HINT}"
+    if err.errno == errno.EROFS:
+        return EXIT_ENVIRONMENT, (f"{_where(err)}read-only file system ({err.strerror or err}): point the output "
+                                  f"option at a writable folder")
+    if err.errno in (errno.EACCES, errno.EPERM):
+        return EXIT_ENVIRONMENT, (f"{_where(err)}permission denied ({err.strerror or err}): make it readable and "
+                                  f"writable for you, or point the option at another folder")
+    if isinstance(err, FileExistsError):
+        return EXIT_BAD_INPUT, f"{_where(err)}already exists ({err.strerror or err}): remove it or choose another path"
+    if isinstance(err, IsADirectoryError):
+        return EXIT_BAD_INPUT, f"{_where(err)}is a directory, not a file ({err.strerror or err})"
+    if isinstance(err, NotADirectoryError):
+        return EXIT_BAD_INPUT, f"{_where(err)}a part of this path is a file, not a folder ({err.strerror or err})"
+    return None
 
 
 def _classify(err: BaseException) -> tuple[int, str] | None:
@@ -47,10 +76,12 @@ def _classify(err: BaseException) -> tuple[int, str] | None:
     which is a bug of the library (crt_core.errors says which is which)."""
     if isinstance(err, EnvironmentFailure):
         return EXIT_ENVIRONMENT, str(err)
-    if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EDQUOT):
-        where = f"{err.filename}: " if err.filename else ""
-        return EXIT_ENVIRONMENT, (f"{where}disk full ({err.strerror or err}): free space (or point the run/cache "
-                                  f"folder elsewhere) and rerun; finished work is kept and runs resume")
+    if isinstance(err, OSError) and not isinstance(err, UserError):
+        verdict = _classify_os_error(err)
+        if verdict is not None:
+            return verdict
+    if isinstance(err, RuntimeError) and any(text in str(err) for text in TORCH_DISK_FULL):
+        return EXIT_ENVIRONMENT, f"disk full while writing a file ({str(err).strip()}): {DISK_FULL_HINT}"
     if isinstance(err, UserError):
         text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
         if isinstance(err, OSError) and err.filename and str(err.filename) not in text:
@@ -164,6 +195,10 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
     if args.dest not in DEST_CODES:
         raise UserError(f"--dest: {args.dest!r} is not one of {'|'.join(DEST_CODES)}")
+    if args.context and args.no_context:
+        raise UserError("choose one of --context BOXES.json and --no-context, not both")
+    if args.data is not None:
+        checked_folder(args.data, "--data dataset folder")
     _set_threads(args)
     try:
         decoding = _decoding_from_args(args, "greedy")
@@ -213,8 +248,12 @@ def cmd_augment(args: argparse.Namespace) -> int:
 
 def cmd_listener(args: argparse.Namespace) -> int:
 
+    if args.results:
+        checked_folder(args.results, "--results runs folder")
     profile = apply_overrides(get_profile(args.profile), args.set)
     data = prepare_run_data(profile)
+    if args.results:
+        check_runs_for_listener(args.results, profile, data)    # before a listener is trained
     listener, report = load_or_train_listener(profile, data, ListenerConfig(epochs=args.epochs, seed=args.seed),
                                               progress=True)
     print(json.dumps({k: report[k] for k in ("train_examples", "valid", "test_references", "chance_test")},
@@ -225,22 +264,24 @@ def cmd_listener(args: argparse.Namespace) -> int:
 
 
 def _decoding_args(p: argparse.ArgumentParser, num: bool) -> None:
-    p.add_argument("--beam", type=int, default=None, metavar="K", help="beam search with K beams")
+    p.add_argument("--beam", type=positive_int, default=None, metavar="K", help="beam search with K beams")
     p.add_argument("--sample", action="store_true", help="nucleus sampling (see --top-p)")
-    p.add_argument("--top-p", type=float, default=0.9, help="nucleus mass for --sample (default 0.9)")
+    p.add_argument("--top-p", type=probability_mass, default=0.9, help="nucleus mass for --sample (default 0.9)")
     if num:
-        p.add_argument("--num", type=int, default=1, help="sentences to sample with --sample (default 1)")
-    p.add_argument("--max-len", type=int, default=MAX_LEN, help=f"most words per sentence (default {MAX_LEN})")
+        p.add_argument("--num", type=positive_int, default=1, help="sentences to sample with --sample (default 1)")
+    p.add_argument("--max-len", type=positive_int, default=MAX_LEN,
+                   help=f"most words per sentence (default {MAX_LEN})")
     p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
     p.add_argument("--rerank", default=None, metavar="LISTENER.pt",
                    help="listener-reranked decoding with this reranking listener (crt_core.decoding.rerank): the best "
                         "of --rerank-k beams and --rerank-samples nucleus samples by log p + λ log p_listener; with a "
                         "spatial-plan model (the shipped variant) only the candidates that agree with its plan compete")
-    p.add_argument("--rerank-lambda", type=float, default=1.0, help="λ of the listener term (default 1)")
-    p.add_argument("--rerank-k", type=int, default=5, help="beam candidates for --rerank (default 5)")
-    p.add_argument("--rerank-samples", type=int, default=0, help="nucleus-sample candidates for --rerank (default 0)")
+    p.add_argument("--rerank-lambda", type=non_negative_float, default=1.0, help="λ of the listener term (default 1)")
+    p.add_argument("--rerank-k", type=non_negative_int, default=5, help="beam candidates for --rerank (default 5)")
+    p.add_argument("--rerank-samples", type=non_negative_int, default=0,
+                   help="nucleus-sample candidates for --rerank (default 0)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=None,
+    p.add_argument("--threads", type=positive_int, default=None,
                    help="torch CPU threads (default: torch's); 1 is much faster on a busy 2-core machine")
 
 
@@ -270,9 +311,10 @@ def _add_data_synth_command(dsub: Any) -> None:
     p.add_argument("--profile", default="default", choices=["smoke", "default", "paper", "paper-scale"],
                    help="named profile's data sizes; paper-scale = PFN-PIC's size (1,180 images: 1,160 en.train "
                         "split 90/10 + 20 test, 1245 x 982 px)")
-    p.add_argument("--images", type=int, default=None, help="images in all (paper-scale sizing; 20 are the test)")
-    p.add_argument("--width", type=int, default=None, help="image width in px (paper-scale sizing)")
-    p.add_argument("--height", type=int, default=None, help="image height in px (paper-scale sizing)")
+    p.add_argument("--images", type=int_at_least(3), default=None,
+                   help="images in all (paper-scale sizing; 20 are the test)")
+    p.add_argument("--width", type=int_at_least(64), default=None, help="image width in px (paper-scale sizing)")
+    p.add_argument("--height", type=int_at_least(64), default=None, help="image height in px (paper-scale sizing)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. data.train_images=50")
     p.add_argument("--quiet", action="store_true")
@@ -327,14 +369,15 @@ def _add_reproduce_command(sub: Any) -> None:
     p.add_argument("--only", action="append", default=None, help="run only notebooks whose name contains this")
     p.add_argument("--out", default=None, help="where executed copies go (default results/notebooks for the "
                    "default profile, results/notebooks/<profile> for the others)")
-    p.add_argument("--job-started", type=float, default=None, metavar="UNIX_TIME",
+    p.add_argument("--job-started", type=finite_float, default=None, metavar="UNIX_TIME",
                    help="when the whole job started, before its setup (make paper passes it); timing.json and the "
                         "README then give the setup and the total")
     p.add_argument("--dry-run", action="store_true",
                    help="paper profile only: every stage on synthetic PFN-PIC-sized data, --steps steps a run, "
                         "random ResNet-50 weights; writes a scale report (crt_core/jobs/scale.py)")
-    p.add_argument("--steps", type=int, default=20, help="--dry-run: optimiser steps per run (default 20)")
-    p.add_argument("--images", type=int, default=1180, help="--dry-run: images in all (default 1180, PFN-PIC's)")
+    p.add_argument("--steps", type=positive_int, default=20, help="--dry-run: optimiser steps per run (default 20)")
+    p.add_argument("--images", type=int_at_least(3), default=1180,
+                   help="--dry-run: images in all (default 1180, PFN-PIC's)")
     p.add_argument("--work", default="cache/scale", help="--dry-run: data, caches and runs go here")
     p.add_argument("--report-dir", default="results/scale", help="--dry-run: where scale_report.json/.md go")
     p.add_argument("--tracemalloc", action="store_true", help="--dry-run: also the Python heap peak (slower)")
@@ -384,9 +427,9 @@ def _add_augment_command(sub: Any) -> None:
     p.add_argument("--data", required=True, metavar="DIR", help="source PFN-PIC-format folder")
     p.add_argument("--out", required=True, metavar="OUT_DIR",
                    help="output folder: en.<split>.jsonl (generated), the other split copied, image_file linked")
-    p.add_argument("--num", type=int, default=5, help="instructions sampled per (object, destination)")
+    p.add_argument("--num", type=positive_int, default=5, help="instructions sampled per (object, destination)")
     p.add_argument("--split", default="train", choices=["train", "validation"])
-    p.add_argument("--max-images", type=int, default=None, help="only the first N images (a quick look)")
+    p.add_argument("--max-images", type=positive_int, default=None, help="only the first N images (a quick look)")
     p.add_argument("--quiet", action="store_true")
     _decoding_args(p, num=False)
     p.set_defaults(func=cmd_augment)
@@ -396,7 +439,7 @@ def _add_listener_command(sub: Any) -> None:
     """``crt listener``."""
     p = sub.add_parser("listener", help="train (or load) the listener; print its test-reference accuracy, score runs")
     _profile_arg(p)
-    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--epochs", type=positive_int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--results", default=None, metavar="RUNS_DIR", help="score every finished run in RUNS_DIR")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")

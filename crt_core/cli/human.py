@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from crt_core.cli.types import positive_int
+from crt_core.errors import UserError, checked_file
 from crt_core.report.human_import import import_study
 from crt_core.report.human_pages import build_error_study, build_mos_study
 
@@ -25,7 +27,7 @@ def cmd_human_mos(args: argparse.Namespace) -> int:
 
 def cmd_human_errors(args: argparse.Namespace) -> int:
     if len(args.run) != 1:
-        raise ValueError(f"--run: the error annotation takes one run, got {len(args.run)}")
+        raise UserError(f"--run: the error annotation takes one run, got {len(args.run)}")
     paths = build_error_study(args.run[0], args.out, n=args.n, seed=args.seed, data=args.data,
                               overwrite=args.overwrite, progress=not args.quiet)
     _say_written(paths, "the error-annotation page")
@@ -33,6 +35,8 @@ def cmd_human_errors(args: argparse.Namespace) -> int:
 
 
 def cmd_human_import(args: argparse.Namespace) -> int:
+    for csv in args.csv:
+        checked_file(csv, "raters' CSV file")
     result = import_study(args.csv, study_dir=args.study, replace=args.replace)
     for warning in result["warnings"]:
         print(f"crt: warning: {warning}", file=sys.stderr)
@@ -51,7 +55,7 @@ def add_human_commands(sub) -> None:
                        help="a run folder with predictions.jsonl" + (" (one ABEN and one CRT run)" if name == "mos"
                                                                     else " (the CRT run)"))
         p.add_argument("--out", required=True, metavar="DIR", help="study folder: page/, key.csv, study.json")
-        p.add_argument("--n", type=int, default=n, help=f"test items to sample (default {n}, the paper's)")
+        p.add_argument("--n", type=positive_int, default=n, help=f"test items to sample (default {n}, the paper's)")
         p.add_argument("--seed", type=int, default=0, help="sampling and shuffling seed (default 0)")
         p.add_argument("--data", default=None, metavar="DATA_DIR",
                        help="the PFN-PIC-format dataset the runs were tested on (default: the run's own)")

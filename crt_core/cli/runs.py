@@ -10,14 +10,18 @@ import argparse
 import json
 from pathlib import Path
 
+from crt_core.cli.types import non_negative_float, non_negative_int, positive_float, positive_int, shard
 from crt_core.config import ABLATIONS, METHODS, apply_overrides, get_profile
-from crt_core.errors import InputNotFound
+from crt_core.errors import InputNotFound, UserError, checked_folder
+from crt_core.evaluation.java import java_timeout
+from crt_core.evaluation.meteor_server import shared_meteor_wanted
 from crt_core.evaluation.units import UNITS
-from crt_core.experiments.grid import RunSpec, grid, parse_shard, run_grid, take_shard
+from crt_core.experiments.grid import RunSpec, grid, run_grid, take_shard
 from crt_core.experiments.scst_runs import SCST_DIR, scst_run
 from crt_core.experiments.variants import VARIANTS, variant_profile
 from crt_core.training import TrainOptions, evaluate_run, train_run
 from crt_core.training.evaluate import metrics_file_name
+from crt_core.training.distributed import resolve_device
 from crt_core.training.scst import ScstConfig
 
 
@@ -25,9 +29,32 @@ def _profile(args: argparse.Namespace):
     return apply_overrides(get_profile(args.profile), args.set)
 
 
+def _check_environment(args: argparse.Namespace, device: str | None = None) -> None:
+    """``--device`` (else ``device``, the profile's) and the Java settings (``$CRT_JAVA_TIMEOUT``,
+    ``$CRT_METEOR_SERVER``) a command scores with, checked before any work (a bad value would otherwise fail after
+    training or decoding)."""
+    device = getattr(args, "device", None) or device
+    if device:
+        resolve_device(device)
+    java_timeout()
+    shared_meteor_wanted()
+
+
+def _check_train_options(args: argparse.Namespace) -> None:
+    """The ablation conditions (a)-(f) and the named variants are CRT's: refuse them with another method (they
+    would be ignored; a baseline's run is condition g, all the inputs it can see)."""
+    if args.method != "crt" and args.condition not in (None, "g"):
+        raise UserError(f"--condition {args.condition}: the ablation conditions are CRT's; --method {args.method} "
+                        f"always sees all its inputs (its run is condition g): drop --condition")
+    if args.method != "crt" and args.variant:
+        raise UserError(f"--variant {args.variant}: the named variants are CRT's; --method {args.method} has none")
+
+
 def cmd_train(args: argparse.Namespace) -> int:
+    _check_train_options(args)
     profile = _profile(args)
-    spec = RunSpec(args.method, args.condition, args.seed, args.variant or "")
+    _check_environment(args, profile.train.device)
+    spec = RunSpec(args.method, args.condition or "g", args.seed, args.variant or "")
     run_dir = Path(args.run_dir) if args.run_dir else Path("results/runs") / spec.run_id(profile.name)
     streams = spec.streams if args.method == "crt" else None
     summary = train_run(variant_profile(profile, spec.variant), args.method, streams, args.seed, run_dir,
@@ -38,7 +65,11 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_scst(args: argparse.Namespace) -> int:
-    run_dir = Path(args.run_dir)
+    run_dir = checked_folder(args.run_dir, "run folder")
+    _check_environment(args)
+    if args.listener and not args.listener_weight > 0:
+        raise UserError(f"--listener {args.listener}: the reward listener is used only with --listener-weight > 0 "
+                        f"(got {args.listener_weight:g}); give both, or neither")
     listener = args.listener or (str(run_dir / SCST_DIR / "reward_listener.pt") if args.listener_weight > 0 else None)
     cfg = ScstConfig(epochs=args.epochs, samples=args.samples, lr=args.lr, listener_weight=args.listener_weight,
                      listener=listener, seed=args.seed, baseline=args.baseline)
@@ -49,9 +80,8 @@ def cmd_scst(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    run_dir = Path(args.run_dir)
-    if not run_dir.is_dir():
-        raise ValueError(f"{run_dir}: run folder not found")
+    run_dir = checked_folder(args.run_dir, "run folder")
+    _check_environment(args)
     ckpt = run_dir / args.checkpoint
     if not ckpt.is_file():
         raise InputNotFound(f"{ckpt}: checkpoint not found (checkpoints are not committed; train the run with "
@@ -68,12 +98,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_grid(args: argparse.Namespace) -> int:
     profile = _profile(args)
+    _check_environment(args, profile.train.device)
     specs = grid(profile, methods=tuple(args.method or METHODS), conditions=tuple(args.condition or ABLATIONS),
                  variants=tuple(args.variant or ()))
     if args.condition:      # restrict: (g) only when asked for
         specs = [s for s in specs if s.condition in args.condition or s.variant]
     if args.shard:
-        specs = take_shard(specs, *parse_shard(args.shard))
+        specs = take_shard(specs, *args.shard)
     print(f"{len(specs)} runs in this shard")
     df = run_grid(profile, specs, results_dir=args.results, progress=not args.quiet)
     print(df.to_string(max_cols=12))
@@ -90,7 +121,8 @@ def add_run_commands(sub) -> None:
     p = sub.add_parser("train", help="train one run (method × ablation condition × seed); resumes if interrupted")
     _common(p)
     p.add_argument("--method", default="crt", choices=list(METHODS))
-    p.add_argument("--condition", default="g", choices=list(ABLATIONS), help="ablation (a)-(g); CRT only")
+    p.add_argument("--condition", default=None, choices=list(ABLATIONS),
+                   help="ablation (a)-(g), default g; CRT only")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--variant", default=None, choices=sorted(VARIANTS),
                    help="a named CRT variant (ours, not the paper's): " + "; ".join(
@@ -118,10 +150,10 @@ def add_run_commands(sub) -> None:
     p = sub.add_parser("scst", help="fine-tune a finished run with self-critical training (ours, not the "
                                     "paper's); writes RUN/scst/")
     p.add_argument("run_dir", help="a finished run folder (results/runs/<run-id>) with best.pt")
-    p.add_argument("--epochs", type=int, default=ScstConfig.epochs)
-    p.add_argument("--samples", type=int, default=ScstConfig.samples, help="sampled sentences per object")
-    p.add_argument("--lr", type=float, default=ScstConfig.lr)
-    p.add_argument("--listener-weight", type=float, default=ScstConfig.listener_weight,
+    p.add_argument("--epochs", type=non_negative_int, default=ScstConfig.epochs)
+    p.add_argument("--samples", type=positive_int, default=ScstConfig.samples, help="sampled sentences per object")
+    p.add_argument("--lr", type=positive_float, default=ScstConfig.lr)
+    p.add_argument("--listener-weight", type=non_negative_float, default=ScstConfig.listener_weight,
                    help="lambda of the listener's probability of the true target in the reward (0: CIDEr-D only)")
     p.add_argument("--listener", default=None, help="reward listener checkpoint (trained on train if missing; "
                                                     "default RUN/scst/reward_listener.pt)")
@@ -139,7 +171,8 @@ def add_run_commands(sub) -> None:
                    help="restrict to these conditions (repeatable); (g) runs only when named")
     p.add_argument("--variant", action="append", choices=sorted(VARIANTS),
                    help="add a named CRT variant's runs, condition (g), every seed (repeatable; ours)")
-    p.add_argument("--shard", default=None, metavar="I/N", help="run every N-th spec starting at I (1-based)")
+    p.add_argument("--shard", type=shard, default=None, metavar="I/N",
+                   help="run every N-th spec starting at I (1-based)")
     p.add_argument("--results", default="results/runs")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_grid)
