@@ -122,7 +122,7 @@ def test_feature_cache_streams_to_and_from_disk(tmp_path):
 
 
 def test_beam_search_over_a_split_batches_itself(monkeypatch):
-    import crt_core.training.validation as decoding     # the validation module's own binding of beam_search
+    import crt_core.decoding.plan as decoding     # beam_decode's own binding of beam_search (validation decodes there)
     from crt_core.config import DecodeConfig, ModelConfig
     from crt_core.data.vocab import Vocabulary
     from crt_core.models import build_model
