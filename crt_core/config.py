@@ -127,7 +127,8 @@ class ModelConfig:
     aben_att_loss: float = 1.0         # ABEN attention-branch auxiliary loss weight
     aben_box_inputs: bool = False      # ABEN extras not in the published model: target box coords + coverage map
     vocab_size: int = 0                # set from the vocabulary at build time
-    max_len: int = 26                  # decoder positions (tokens incl. BOS/EOS)
+    max_len: int = MAX_LEN + 2         # decoder positions the KV cache holds at first (MAX_LEN words + BOS + EOS;
+    #                                    it grows past them, so a longer decode.max_len is safe)
 
 
 @dataclass
@@ -171,13 +172,17 @@ class TrainConfig:
                                           # (crt_core.experiments.parallel_runs)
 
 
-@dataclass
+@dataclass(kw_only=True)
 class DecodeConfig:
+    """How a run's sentences are searched (validation, the test evaluation); ``crt generate``'s
+    :class:`crt_core.experiments.generate.Decoding` extends it with the method, sampling and reranking.
+    Keyword-only, so a subclass can put its own fields first."""
+
     beam_size: int = BEAM_SIZE
-    max_len: int = MAX_LEN
+    max_len: int = MAX_LEN                      # most words per sentence, without BOS/EOS (as data.max_len)
     length_penalty: float = 0.0
     plan_widen_to: int | None = PLAN_WIDEN_TO   # a spatial-plan model: re-search the samples no beam of which
-    #                                             agrees with the plan with this many beams (training.validation
+    #                                             agrees with the plan with this many beams (decoding.plan
     #                                             .plan_consistent_beam_search); None, or <= beam_size: off
 
 

@@ -275,3 +275,25 @@ def test_the_shipped_model_folder_is_a_valid_checkpoint():
     if not (folder / "model.pt").is_file():
         pytest.skip("models/default/ not exported yet")
     assert checkpoint_file(folder) == folder / "model.pt"
+
+
+def test_one_decode_config_and_each_length_defined_once():
+    """crt generate's Decoding is the run's DecodeConfig plus method, sampling and reranking (one source for the
+    search fields and their defaults); its record keeps the key order crt generate has always written; reranking
+    takes the decoding's max_len; the model's decoder positions derive from MAX_LEN."""
+    import dataclasses
+
+    from crt_core.config import MAX_LEN, DataConfig, DecodeConfig, ModelConfig
+    from crt_core.decoding.rerank import RerankConfig
+
+    dec = Decoding("beam", beam_size=2)
+    assert isinstance(dec, DecodeConfig)
+    assert {f.name for f in dataclasses.fields(DecodeConfig)} <= {f.name for f in dataclasses.fields(Decoding)}
+    assert {k: getattr(Decoding(), k) for k in ("beam_size", "max_len", "length_penalty", "plan_widen_to")} == \
+        dataclasses.asdict(DecodeConfig())
+    assert list(dec.record()) == ["method", "beam_size", "max_len", "length_penalty", "plan_widen_to"]
+    assert list(Decoding("sample").record()) == ["method", "top_p", "num", "max_len", "seed"]
+    assert list(Decoding().record()) == ["method", "max_len"]
+    with_rerank = Decoding("beam", max_len=7, rerank=RerankConfig(max_len=30))
+    assert with_rerank.rerank_config().max_len == 7 and with_rerank.rerank.max_len == 30
+    assert DataConfig().max_len == DecodeConfig().max_len == MAX_LEN and ModelConfig().max_len == MAX_LEN + 2

@@ -26,14 +26,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any, Sequence
 
 import torch
 
-from crt_core.config import BEAM_SIZE, MAX_LEN, PLAN_WIDEN_TO, Profile
+from crt_core.config import DecodeConfig, Profile
 from crt_core.data.bins import load_bin_layout, quadrant_bins
 from crt_core.data.pfnpic import read_jsonl
 from crt_core.data.records import DEST_CODES, BBox, Scene
@@ -64,16 +64,14 @@ class GenerateError(UserError):
 
 
 @dataclass
-class Decoding:
-    """How sentences are decoded: greedy, beam search (``beam_size``) or nucleus sampling (``top_p``, ``num``)."""
+class Decoding(DecodeConfig):
+    """How sentences are decoded: greedy, beam search or nucleus sampling (``top_p``, ``num``). The search fields
+    (``beam_size``, ``max_len``, ``length_penalty``, ``plan_widen_to``) are the run's :class:`DecodeConfig`'s,
+    keyword-only; ``method`` comes first."""
 
     method: str = "greedy"
-    beam_size: int = BEAM_SIZE
     top_p: float = 0.9
     num: int = 1
-    max_len: int = MAX_LEN
-    length_penalty: float = 0.0
-    plan_widen_to: int | None = PLAN_WIDEN_TO   # a spatial-plan model's second, wider search (config.PLAN_WIDEN_TO)
     seed: int = 0
     rerank: Any = None     # a decoding.rerank.RerankConfig: listener-reranked candidates instead of ``method``'s output
 
@@ -90,10 +88,14 @@ class Decoding:
         """The settings that matter for this method (what the ``generated`` key stores)."""
         keep = {"greedy": ("method", "max_len"), "beam": ("method", "beam_size", "max_len", "length_penalty", "plan_widen_to"),
                 "sample": ("method", "top_p", "num", "max_len", "seed")}[self.method]
-        out = {k: v for k, v in asdict(self).items() if k in keep}
+        out = {k: getattr(self, k) for k in keep}
         if self.rerank is not None:
             out["rerank"] = self.rerank.record()
         return out
+
+    def rerank_config(self) -> Any:
+        """``rerank`` with this decoding's ``max_len`` (the one length both searches use)."""
+        return dataclasses.replace(self.rerank, max_len=self.max_len)
 
 
 # ----------------------------------------------------------------------------------------------- the generator
@@ -204,7 +206,7 @@ def decode_batch(gen: Generator, batch: FeatureBatch, decoding: Decoding,
     if decoding.rerank is not None:
         if queries is None or scenes is None:
             raise GenerateError("decoding: reranking needs each query's target, destination and scene")
-        cfg = dataclasses.replace(decoding.rerank, max_len=decoding.max_len)
+        cfg = decoding.rerank_config()
         top_n = decoding.num if decoding.method == "sample" else 1
         return [e["sentences"] for e in rerank_decode(gen.model, batch, queries, scenes, gen.vocab,
                                                       gen.rerank_listener(cfg.rerank_listener), cfg,
@@ -366,7 +368,7 @@ def _decode_query(gen: Generator, img: torch.Tensor, batch: FeatureBatch, target
     # the listener reads the whole scene: the target (object 0), the context objects, the four bins
     scene = extract_image_features(img, [target, *ctx], bins, gen.backbone, gen.profile.features,
                                    with_grid=False)
-    cfg = dataclasses.replace(decoding.rerank, max_len=decoding.max_len)
+    cfg = decoding.rerank_config()
     entry = rerank_decode(gen.model, batch.to(gen.device), [Query("query", 0, dest)],
                           SimpleNamespace(images={"query": scene}), gen.vocab,
                           gen.rerank_listener(cfg.rerank_listener), cfg, generator=rng,
