@@ -28,7 +28,7 @@ from crt_core.experiments.generate import GenerateError, vocabulary_for
 from crt_core.experiments.grid import RunSpec
 from crt_core.experiments.model_folder import (CARD_FILE, CONFIG_FILE, EXPORT_FORMAT, MANIFEST_FILE, MODEL_FILE,
                                                VOCAB_FILE, ExportError, vocab_sha256)
-from crt_core.experiments.variants import VARIANTS, default_variants
+from crt_core.experiments.variants import VARIANTS, default_variants, variant_of
 from crt_core.folders import claim_folder
 from crt_core.paths import atomic_write_text, display_path, read_json, resolve, sha256_file
 from crt_core.training import load_run_model, object_queries, prepare_run_data
@@ -132,7 +132,8 @@ def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "be
                 "storage_parity": storage_parity(ckpt_path, out / MODEL_FILE, profile, Path(root)),
                 "files": {}}
     run_record = read_json(run_dir / "run.json") if (run_dir / "run.json").is_file() else {}
-    manifest["variant"] = run_record.get("variant")
+    default_variant = variant_of(profile.model) if profile.model.method == "crt" else None   # a `crt train` run
+    manifest["variant"] = run_record.get("variant", default_variant)
     atomic_write_text(out / CARD_FILE, model_card(profile, ckpt, manifest, metrics, summary, run_config))
     for name in (MODEL_FILE, VOCAB_FILE, CONFIG_FILE, CARD_FILE):
         manifest["files"][name] = {"sha256": sha256_file(out / name), "bytes": (out / name).stat().st_size}

@@ -24,7 +24,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from crt_core.config import Profile
+from crt_core.config import ModelConfig, Profile
 from crt_core.errors import UserError
 
 
@@ -52,6 +52,20 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
             "2x the epochs, moving weight average, best/final weight average", _ALL, epoch_factor=2,
             train_fields={"average_best_last": True, "weight_ema": 0.999}),
 )}
+
+
+ADDON_FIELDS = tuple(sorted({k for v in VARIANTS.values() for k in v.model_fields}))
+
+
+def variant_of(model: ModelConfig) -> str:
+    """The name of the variant whose add-on fields ``model`` has ("" for the faithful CRT or a combination that no
+    variant names): what a checkpoint says it is when no ``run.json`` came with it (a run ``crt train`` made)."""
+    default = ModelConfig()
+    changed = {k for k in ADDON_FIELDS if getattr(model, k) != getattr(default, k)}
+    for v in VARIANTS.values():
+        if set(v.model_fields) == changed and all(getattr(model, k) == val for k, val in v.model_fields.items()):
+            return v.name
+    return ""
 
 
 def check_variant(name: str) -> Variant:
