@@ -17,6 +17,7 @@ import typing
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from crt_core.config_checks import profile_problems
 from crt_core.errors import UserError
 
 METHODS = ("crt", "ort", "sat", "aben")
@@ -372,9 +373,7 @@ def validate_profile(profile: Profile) -> Profile:
     """Range, type and choice checks of every config field a run uses (the table of
     :mod:`crt_core.config_checks`), before any work starts; one UserError listing each failed field
     (``model.relations='foo': must be one of 'none', 'cosine', 'learned'``)."""
-    from crt_core.config_checks import profile_problems     # it imports this module
-
-    problems = profile_problems(profile)
+    problems = profile_problems(profile, METHODS, STREAMS)
     if problems:
         raise UserError(f"profile {profile.name!r}: " + "; ".join(problems))
     return profile

@@ -1,18 +1,23 @@
 """The range, type and choice checks of a profile (:func:`crt_core.config.validate_profile`), as a table: one row
 per config field a run uses, each naming the field and what it must be. A profile that passes them trains,
 decodes and scores without failing on a value later (``train.lr=Infinity`` would give "loss is nan" at step 2,
-``model.relations='foo'`` would fail after the feature cache is built)."""
+``model.relations='foo'`` would fail after the feature cache is built).
+
+A foundation like :mod:`crt_core.config`, it imports nothing of ours: the choices of the modules that dispatch on
+a field are repeated here (tests/test_bad_inputs.py checks that they are the same tuples)."""
 from __future__ import annotations
 
 import math
 import re
 from typing import Any, Callable
 
-from crt_core.config import METHODS, STREAMS, Profile
-
 Check = tuple[str, Callable[[Any], bool], str]     # (field, predicate on its value, what it must be)
 
 DEVICE_PATTERN = re.compile(r"auto|cpu|cuda(:\d+)?")
+CONTEXT_MODES = ("detector", "annotated_nearest")       # crt_core.features.detector.CONTEXT_MODES
+BACKBONE_NAMES = ("efficientnet_lite0", "resnet50")      # crt_core.features.backbones.BACKBONES
+RELATION_KINDS = ("none", "cosine", "learned")           # crt_core.models.relations.RELATION_KINDS
+PLAN_INPUTS = ("slot", "score")                          # crt_core.models.spatial_plan.PLAN_INPUTS
 MIN_SYNTH_WIDTH, MIN_SYNTH_HEIGHT = 64, 48       # crt_core.data.synth_scene.default_bin_layout's smallest image
 
 
@@ -46,31 +51,22 @@ def _choice_text(choices: tuple[str, ...]) -> str:
     return "one of " + ", ".join(repr(c) for c in choices)
 
 
-def _streams_ok(v: Any) -> bool:
-    return (isinstance(v, (tuple, list)) and len(v) >= 1 and len(set(v)) == len(v)
-            and all(s in STREAMS for s in v))
+def _streams_ok(streams: tuple[str, ...]) -> Callable[[Any], bool]:
+    return lambda v: (isinstance(v, (tuple, list)) and len(v) >= 1 and len(set(v)) == len(v)
+                      and all(s in streams for s in v))
 
 
-def _epochs_ok(v: Any) -> bool:
-    return isinstance(v, dict) and all(k in METHODS and is_int(n, 0) for k, n in v.items())
-
-
-def _schedules_ok(v: Any) -> bool:
-    return isinstance(v, dict) and all(k in METHODS and v[k] in ("constant", "noam") for k in v)
+def _per_method(methods: tuple[str, ...], pred: Callable[[Any], bool]) -> Callable[[Any], bool]:
+    """A dict of method → a value that passes ``pred``."""
+    return lambda v: isinstance(v, dict) and all(k in methods and pred(n) for k, n in v.items())
 
 
 def _pair(pred: Callable[[Any], bool]) -> Callable[[Any], bool]:
     return lambda v: isinstance(v, (tuple, list)) and len(v) == 2 and all(pred(x) for x in v)
 
 
-def _table() -> list[Check]:
-    """Every row. The choices come from the modules that dispatch on them (imported here, as they import the
-    config)."""
-    from crt_core.features.backbones import BACKBONES
-    from crt_core.features.detector import CONTEXT_MODES
-    from crt_core.models.relations import RELATION_KINDS
-    from crt_core.models.spatial_plan import PLAN_INPUTS
-
+def _table(methods: tuple[str, ...], streams: tuple[str, ...]) -> list[Check]:
+    """Every row; ``methods`` and ``streams`` are the config's METHODS and STREAMS."""
     pos, nonneg = (lambda v: is_int(v, 1)), (lambda v: is_int(v, 0))
     weight = lambda v: is_num(v, 0.0)                                   # noqa: E731 - a loss weight
     rows: list[Check] = [
@@ -85,7 +81,7 @@ def _table() -> list[Check]:
         ("data.detector_iou", lambda v: is_num(v, 0.0, 1.0, low_open=True), "in (0, 1]"),
         ("data.detector_miss_rate", lambda v: is_num(v, 0.0, 1.0, high_open=True), "in [0, 1)"),
         ("data.detector_seed", is_int, "an integer"),
-        ("features.backbone", one_of(*BACKBONES), _choice_text(tuple(BACKBONES))),
+        ("features.backbone", one_of(*BACKBONE_NAMES), _choice_text(BACKBONE_NAMES)),
         ("features.weights", optional(lambda v: isinstance(v, str) and v != ""), "a weights file or null"),
         ("features.allow_random_weights", is_bool, "true or false"),
         ("features.crop_margin", lambda v: is_num(v, 0.0), "a number >= 0"),
@@ -94,8 +90,8 @@ def _table() -> list[Check]:
         ("features.batch_size", pos, "an integer >= 1"),
         ("features.cache_dir", lambda v: isinstance(v, str) and v != "", "a folder name"),
         ("features.bf16", is_bool, "true or false"),
-        ("model.method", one_of(*METHODS), _choice_text(METHODS)),
-        ("model.streams", _streams_ok, f"a non-empty list of distinct streams of {list(STREAMS)}"),
+        ("model.method", one_of(*methods), _choice_text(methods)),
+        ("model.streams", _streams_ok(streams), f"a non-empty list of distinct streams of {list(streams)}"),
         ("model.dropout", lambda v: is_num(v, 0.0, 1.0, high_open=True), "in [0, 1)"),
         ("model.geo_wave_len", lambda v: is_num(v, 0.0, low_open=True), "a number > 0"),
         ("model.geo_scale", lambda v: is_num(v, 0.0, low_open=True), "a number > 0"),
@@ -116,10 +112,11 @@ def _table() -> list[Check]:
         ("train.lr", lambda v: is_num(v, 0.0, low_open=True), "a finite number > 0"),
         ("train.betas", _pair(lambda b: is_num(b, 0.0, 1.0, high_open=True)), "two numbers in [0, 1)"),
         ("train.batch_size", pos, "an integer >= 1"),
-        ("train.epochs", _epochs_ok, f"integers >= 0 per method of {list(METHODS)}"),
+        ("train.epochs", _per_method(methods, nonneg), f"integers >= 0 per method of {list(methods)}"),
         ("train.aben_max_samples", optional(pos), "an integer >= 1 or null"),
         ("train.schedule", one_of("constant", "noam"), "'constant' or 'noam'"),
-        ("train.method_schedule", _schedules_ok, f"'constant' or 'noam' per method of {list(METHODS)}"),
+        ("train.method_schedule", _per_method(methods, one_of("constant", "noam")),
+         f"'constant' or 'noam' per method of {list(methods)}"),
         ("train.warmup", pos, "an integer >= 1"),
         ("train.warmup_fraction", optional(lambda v: is_num(v, 0.0, 1.0, low_open=True)), "in (0, 1] or null"),
         ("train.grad_clip", optional(lambda v: is_num(v, 0.0, low_open=True)), "a number > 0 or null"),
@@ -164,14 +161,14 @@ def _synthetic_rows() -> list[Check]:
              f"an integer >= {MIN_SYNTH_HEIGHT} px for synthetic data")]
 
 
-def _value(profile: Profile, field: str) -> Any:
+def _value(profile: Any, field: str) -> Any:
     obj: Any = profile
     for part in field.split("."):
         obj = getattr(obj, part)
     return obj
 
 
-def _cross_field_problems(profile: Profile) -> list[str]:
+def _cross_field_problems(profile: Any) -> list[str]:
     """Values that are each fine but do not go together."""
     m, problems = profile.model, []
     if is_int(m.d_model, 1) and is_int(m.n_heads, 1) and m.d_model % m.n_heads:
@@ -185,9 +182,10 @@ def _cross_field_problems(profile: Profile) -> list[str]:
     return problems
 
 
-def profile_problems(profile: Profile) -> list[str]:
-    """Every failed check of ``profile``, each ``field=value: must be ...``; empty when it is fine."""
-    rows = _table() + (_synthetic_rows() if profile.data.source == "synthetic" else [])
+def profile_problems(profile: Any, methods: tuple[str, ...], streams: tuple[str, ...]) -> list[str]:
+    """Every failed check of ``profile`` (a :class:`crt_core.config.Profile`), each ``field=value: must be ...``;
+    empty when it is fine. ``methods`` and ``streams``: the config's METHODS and STREAMS."""
+    rows = _table(methods, streams) + (_synthetic_rows() if profile.data.source == "synthetic" else [])
     problems = []
     for field, ok, what in rows:
         value = _value(profile, field)

@@ -15,6 +15,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from crt_core.errors import UserError, checked_file
+
 
 def project_root() -> Path:
     """``$CRT_ROOT`` if set, else the nearest folder above the cwd holding this project's pyproject.toml,

@@ -246,8 +246,6 @@ CONFLICT_ROWS = [
     row("generate-context-and-no-context", GEN + " --context {tmp}/boxes.json --no-context", 2, "--context",
         "--no-context", setup="boxes"),
     row("generate-data-missing", GEN + " --data {tmp}/no-such-dataset", 2, "--data", "no-such-dataset"),
-    row("split-out-is-a-file", "data split {data} --profile smoke --out {tmp}/boxes.json", 2, "boxes.json",
-        setup="boxes"),
     row("generate-data-is-a-file", GEN + " --data {tmp}/boxes.json", 2, "--data", "is a file", setup="boxes"),
     row("generate-sample-and-beam", GEN + " --sample --beam 3", 2, "--beam", "--sample"),
     row("generate-num-without-sample", GEN + " --num 3", 2, "--num", "--sample"),
@@ -286,6 +284,8 @@ FILE_ROWS = [
     row("generate-checkpoint-missing", GEN.replace("{ckpt}", "{tmp}/none.pt"), 2, "none.pt"),
     row("generate-checkpoint-empty-folder", GEN.replace("{ckpt}", "{tmp}"), 2, "{tmp}"),
     row("generate-image-missing", GEN.replace("{img}", "{tmp}/none.png"), 2, "none.png"),
+    row("split-out-is-a-file", "data split {data} --profile smoke --out {tmp}/boxes.json", 2, "boxes.json",
+        setup="boxes"),
     row("data-validate-missing", "data validate {tmp}/no-data", 2, "no-data", "not found", stream="out"),
     row("data-split-missing", "data split {tmp}/no-data --out {tmp}/s", 2, "no-data"),
     row("data-stats-missing", "data stats {tmp}/no-data", 2, "no-data"),
@@ -300,7 +300,7 @@ FILE_ROWS = [
         "run.json", "method", setup="fake_run:no-method"),
     row("human-errors-n-too-large", "human errors --run {tmp}/run --out {tmp}/study --data {data} --n 100000", 2,
         "--n 100000", "only 1", setup="fake_run:"),
-    row("human-import-missing-csv", "human import {tmp}/none.csv", 2, "none.csv"),
+    row("human-import-no-study", "human import {tmp}/none.csv", 2, "study.json", "--study"),
     row("listener-results-missing", "listener --profile smoke --results {tmp}/none", 2, "--results", "none"),
     row("listener-metrics-truncated", ["listener", "--profile", "smoke", *SMOKE_SET, "--results", "{tmp}/results"],
         2, "metrics.json", "line 1, column", setup="results:truncated-metrics.json"),
@@ -462,6 +462,20 @@ def test_the_table_is_big_and_its_rows_distinct():
     assert all(r.code in (2, 3) and r.words for r in ROWS)
 
 
+def test_the_config_checks_know_the_choices_of_the_modules_that_dispatch_on_them():
+    """crt_core.config_checks is a foundation and repeats these tuples: they must stay the same."""
+    from crt_core import config_checks
+    from crt_core.features.backbones import BACKBONES
+    from crt_core.features.detector import CONTEXT_MODES
+    from crt_core.models.relations import RELATION_KINDS
+    from crt_core.models.spatial_plan import PLAN_INPUTS
+
+    assert config_checks.CONTEXT_MODES == CONTEXT_MODES
+    assert config_checks.BACKBONE_NAMES == tuple(BACKBONES)
+    assert config_checks.RELATION_KINDS == RELATION_KINDS
+    assert config_checks.PLAN_INPUTS == PLAN_INPUTS
+
+
 # ------------------------------------------------------------------ faults no command line can make on demand
 def _os_error(cls: type[OSError], code: int, path: str) -> OSError:
     return cls(code, os.strerror(code), path)
@@ -482,19 +496,19 @@ def _os_error(cls: type[OSError], code: int, path: str) -> OSError:
     (RuntimeError("write failed: No space left on device"), 3, ("disk full",)),
 ])
 def test_machine_faults_are_classified(err, code, words):
-    from crt_core.cli.commands import _classify
+    from crt_core.cli.failures import classify
 
-    verdict = _classify(err)
+    verdict = classify(err)
     assert verdict is not None and verdict[0] == code
     for word in words:
         assert word in verdict[1]
 
 
 def test_other_runtime_errors_stay_bugs():
-    from crt_core.cli.commands import _classify
+    from crt_core.cli.failures import classify
 
-    assert _classify(RuntimeError("shape mismatch")) is None
-    assert _classify(OSError(5, "Input/output error")) is None
+    assert classify(RuntimeError("shape mismatch")) is None
+    assert classify(OSError(5, "Input/output error")) is None
 
 
 def test_a_command_that_fails_on_a_full_disk_exits_3(monkeypatch, capsys, tmp_path, smoke_dataset):

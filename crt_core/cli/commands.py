@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import errno
 import json
 import sys
 import traceback
@@ -13,6 +12,7 @@ from typing import Any
 import torch
 
 from crt_core.bench.suite import format_benchmarks, run_benchmarks
+from crt_core.cli.failures import classify
 from crt_core.cli.human import add_human_commands
 from crt_core.cli.runs import add_run_commands
 from crt_core.cli.types import (finite_float, int_at_least, non_negative_float, non_negative_int, positive_int,
@@ -25,8 +25,7 @@ from crt_core.data.stats import column_sources_text, dataset_statistics, statist
 from crt_core.data.synth import generate_dataset
 from crt_core.data.validate import validate_command
 from crt_core.decoding.rerank import RerankConfig
-from crt_core.errors import (EXIT_BAD_INPUT, EXIT_BUG, EXIT_ENVIRONMENT, EXIT_INTERRUPTED, EXIT_OK, EnvironmentFailure,
-                             UserError, checked_folder, exit_codes_text)
+from crt_core.errors import EXIT_BUG, EXIT_INTERRUPTED, EXIT_OK, UserError, checked_folder, exit_codes_text
 from crt_core.experiments.augment import augment_dataset
 from crt_core.experiments.calibration import LOO_MEANING, calibrate_dataset
 from crt_core.experiments.export import MODEL_FILE, export_model
@@ -42,52 +41,6 @@ from crt_core.training import prepare_run_data
 from crt_core.training.distributed import resolve_device
 
 DEBUG_HINT = "this is a bug in crt_core, not in your input: rerun with --debug for the traceback and report it"
-# What torch's RuntimeError says when a checkpoint or cache write meets a full disk (torch.save's zip writer)
-TORCH_DISK_FULL = ("No space left on device", "file write failed", "unexpected pos")
-DISK_FULL_HINT = "free space (or point the run/cache folder elsewhere) and rerun; finished work is kept and runs resume"
-
-
-def _where(err: OSError) -> str:
-    return f"{err.filename}: " if err.filename else ""
-
-
-def _classify_os_error(err: OSError) -> tuple[int, str] | None:
-    """Disk full, a read-only folder or a permission denied (3), or a path that exists or is a folder where a new
-    file is needed (2), naming the path; None for any other ``OSError``."""
-    if err.errno in (errno.ENOSPC, errno.EDQUOT):
-        return EXIT_ENVIRONMENT, f"{_where(err)}disk full ({err.strerror or err}): {DISK_FULL_HINT}"
-    if err.errno == errno.EROFS:
-        return EXIT_ENVIRONMENT, (f"{_where(err)}read-only file system ({err.strerror or err}): point the output "
-                                  f"option at a writable folder")
-    if err.errno in (errno.EACCES, errno.EPERM):
-        return EXIT_ENVIRONMENT, (f"{_where(err)}permission denied ({err.strerror or err}): make it readable and "
-                                  f"writable for you, or point the option at another folder")
-    if isinstance(err, FileExistsError):
-        return EXIT_BAD_INPUT, f"{_where(err)}already exists ({err.strerror or err}): remove it or choose another path"
-    if isinstance(err, IsADirectoryError):
-        return EXIT_BAD_INPUT, f"{_where(err)}is a directory, not a file ({err.strerror or err})"
-    if isinstance(err, NotADirectoryError):
-        return EXIT_BAD_INPUT, f"{_where(err)}a part of this path is a file, not a folder ({err.strerror or err})"
-    return None
-
-
-def _classify(err: BaseException) -> tuple[int, str] | None:
-    """(exit code, one-line message) of a user error (2) or an environment failure (3); None for anything else,
-    which is a bug of the library (crt_core.errors says which is which)."""
-    if isinstance(err, EnvironmentFailure):
-        return EXIT_ENVIRONMENT, str(err)
-    if isinstance(err, OSError) and not isinstance(err, UserError):
-        verdict = _classify_os_error(err)
-        if verdict is not None:
-            return verdict
-    if isinstance(err, RuntimeError) and any(text in str(err) for text in TORCH_DISK_FULL):
-        return EXIT_ENVIRONMENT, f"disk full while writing a file ({str(err).strip()}): {DISK_FULL_HINT}"
-    if isinstance(err, UserError):
-        text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
-        if isinstance(err, OSError) and err.filename and str(err.filename) not in text:
-            text = f"{err.filename}: {text}"
-        return EXIT_BAD_INPUT, text
-    return None
 
 
 def _profile_arg(p: argparse.ArgumentParser) -> None:
@@ -483,7 +436,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as err:
         if debug:
             traceback.print_exc()
-        verdict = _classify(err)
+        verdict = classify(err)
         if verdict is None:
             print(f"crt: internal error: {type(err).__name__}: {err}", file=sys.stderr)
             print(f"crt: {DEBUG_HINT}", file=sys.stderr)

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from crt_core.cli.types import positive_int
-from crt_core.errors import UserError, checked_file
+from crt_core.errors import UserError
 from crt_core.report.human_import import import_study
 from crt_core.report.human_pages import build_error_study, build_mos_study
 
@@ -35,8 +35,6 @@ def cmd_human_errors(args: argparse.Namespace) -> int:
 
 
 def cmd_human_import(args: argparse.Namespace) -> int:
-    for csv in args.csv:
-        checked_file(csv, "raters' CSV file")
     result = import_study(args.csv, study_dir=args.study, replace=args.replace)
     for warning in result["warnings"]:
         print(f"crt: warning: {warning}", file=sys.stderr)
