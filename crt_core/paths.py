@@ -116,8 +116,6 @@ def read_json(path: str | Path) -> Any:
     """A JSON file's content; a missing file raises :class:`crt_core.errors.InputNotFound`, a folder, a device, a
     truncated or non-JSON file :class:`crt_core.errors.UserError`, each naming the file (and the line and column:
     ``metrics.json: line 3, column 1: not valid JSON ...``)."""
-    from crt_core.errors import UserError, checked_file
-
     path = checked_file(path, "JSON file")
     try:
         text = path.read_text(encoding="utf-8")
