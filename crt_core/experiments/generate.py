@@ -78,11 +78,11 @@ class Decoding(DecodeConfig):
     def __post_init__(self) -> None:
         if self.method not in DECODING_METHODS:
             raise GenerateError(f"decoding: method {self.method!r} is not one of {DECODING_METHODS}")
-        if self.beam_size < 1 or self.num < 1 or self.max_len < 1:
-            raise GenerateError(f"decoding: beam_size, num and max_len must be >= 1 "
-                                f"(got {self.beam_size}, {self.num}, {self.max_len})")
+        for option, value in (("--beam", self.beam_size), ("--num", self.num), ("--max-len", self.max_len)):
+            if value < 1:
+                raise GenerateError(f"{option} {value}: must be >= 1")
         if not 0.0 < self.top_p <= 1.0:
-            raise GenerateError(f"decoding: top_p must be in (0, 1], got {self.top_p}")
+            raise GenerateError(f"--top-p {self.top_p}: must be in (0, 1]")
 
     def record(self) -> dict[str, Any]:
         """The settings that matter for this method (what the ``generated`` key stores)."""
