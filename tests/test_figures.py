@@ -121,9 +121,12 @@ def test_ablation_curves_start_at_zero_with_legends_off_the_data(tmp_path):
     for k, c in enumerate("abcdefg"):
         rows = [{"samples": s, "value": 10 * k + s / 1000, "selection_metric": "CIDEr-D"}
                 for s in (5000, 20000, 30000)]
-        dirs[c] = write_run(tmp_path / c, rows)
+        dirs[c] = write_run(tmp_path / c, rows, stop="patience" if c in "ag" else "epoch_cap")
     fig = ablation_curves_figure(dirs, seed=0)
-    assert len(fig.axes) == 2 and all(len(ax.lines) == 4 for ax in fig.axes)
+    curves = [[ln for ln in ax.lines if not ln.get_label().startswith("_")] for ax in fig.axes]
+    assert len(fig.axes) == 2 and all(len(c) == 4 for c in curves)
+    markers = [ln.get_marker() for ln in fig.axes[0].lines if ln.get_label().startswith("_")]
+    assert sorted(markers) == sorted(["*"] * 4 + ["s", "^", "^", "s"])   # best of each; (a), (g) patience; (b), (c) cap
     for ax in fig.axes:
         assert ax.get_xlim()[0] == 0 and ax.get_xlim()[1] == pytest.approx(30000 * 1.02)
         assert not ax.texts                                        # no end-of-line labels to collide
@@ -131,7 +134,8 @@ def test_ablation_curves_start_at_zero_with_legends_off_the_data(tmp_path):
         assert legend.get_bbox_to_anchor().y1 < ax.get_window_extent().y0   # below the panel, off the data
         assert "seed 0" in ax.get_title()
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
-    assert labels == ["(a) cont", "(b) dest", "(c) targ", "(g) cont+dest+targ"]
+    assert labels == ["(a) cont", "(b) dest", "(c) targ", "(g) cont+dest+targ", "the checkpoint it kept (best "
+                      "validation)", "stopped on its patience rule (plateau)", "stopped on its epoch cap"]
     assert fig.axes[0].get_ylabel() == "valid CIDEr-D"
     assert fits_notebook(fig)
     caption = fc.ablation_curves_caption(dirs, 0)

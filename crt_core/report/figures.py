@@ -27,7 +27,8 @@ from scipy import stats
 
 from crt_core.config import ABLATIONS
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET
-from crt_core.report.viz import CONTEXT_COLOUR, DESTINATION_COLOUR, SAMPLES_FORMAT, TARGET_COLOUR, read_jsonl
+from crt_core.report.viz import (CONTEXT_COLOUR, DESTINATION_COLOUR, SAMPLES_FORMAT, TARGET_COLOUR, mark_stop,
+                                 read_jsonl, stop_legend_handles)
 
 ROLE_NAMES = {ROLE_TARGET: "target", ROLE_DESTINATION: "destination"}
 ROLE_COLOURS = {ROLE_TARGET: TARGET_COLOUR, ROLE_DESTINATION: DESTINATION_COLOUR, ROLE_CONTEXT: CONTEXT_COLOUR}
@@ -155,8 +156,9 @@ def _condition_label(condition: str) -> str:
 def ablation_curves_figure(run_dirs: Mapping[str, str | Path], reference: str = "g", seed: int | None = None):
     """Validation selection metric against training samples, one panel per stream group of ``STREAM_GROUPS``;
     ``run_dirs`` maps a condition letter to its run folder (``curves/valid.jsonl``). The ``reference`` condition
-    (the full model) is drawn in every panel in black, dashed. The x axis runs from 0 to the longest run; the
-    legend sits below each panel, off the data; ``seed`` names the one seed shown in the titles."""
+    (the full model) is drawn in every panel in black, dashed. Each curve marks its best point and its last one
+    by why the run stopped (:func:`.viz.mark_stop`). The x axis runs from 0 to the longest run; the legend sits
+    below each panel, off the data; ``seed`` names the one seed shown in the titles."""
     fig, axes = plt.subplots(1, len(STREAM_GROUPS), figsize=(12, 4.2), sharey=True, squeeze=False)
     metric, xmax = None, 0
     for ax, (group, conditions) in zip(axes[0], STREAM_GROUPS.items()):
@@ -168,12 +170,14 @@ def ablation_curves_figure(run_dirs: Mapping[str, str | Path], reference: str = 
             x, y = [r["samples"] for r in valid], [r["value"] for r in valid]
             xmax = max(xmax, x[-1])
             style = {"color": "black", "linestyle": "--", "zorder": 3} if cond == reference else {}
-            ax.plot(x, y, marker="o", markersize=3, linewidth=1.4, label=_condition_label(cond), **style)
+            line, = ax.plot(x, y, marker="o", markersize=3, linewidth=1.4, label=_condition_label(cond), **style)
+            mark_stop(ax, run_dirs[cond], valid, line.get_color())
         where = "" if seed is None else f", seed {seed}"
         ax.set_title(f"{group} against all three (g){where}", fontsize=10)
         ax.set_xlabel("training samples")
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=4, fontsize=8, frameon=False)
+        ax.legend(handles=ax.get_legend_handles_labels()[0] + stop_legend_handles(), loc="upper center",
+                  bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=8, frameon=False)
     for ax in axes[0]:
         ax.set_xlim(0, max(xmax, 1) * 1.02)
         ax.xaxis.set_major_formatter(SAMPLES_FORMAT)

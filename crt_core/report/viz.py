@@ -197,14 +197,43 @@ def run_aux_loss(run_dir: str | Path) -> tuple[str, str, Any] | None:
 
 SAMPLES_FORMAT = StrMethodFormatter("{x:,.0f}")   # "25,000" on a training-samples axis
 
+# How a validation curve's end is marked: why the run stopped (summary.json's stop_reason) and its best checkpoint.
+STOP_MARKERS = {"patience": ("s", "stopped on its patience rule (plateau)"),
+                "epoch_cap": ("^", "stopped on its epoch cap")}
+BEST_MARKER = ("*", "the checkpoint it kept (best validation)")
+
+
+def mark_stop(ax: Any, run_dir: str | Path, valid: list[dict[str, Any]], colour: str) -> None:
+    """On ``ax``, a run's best validation point (a star) and its last one, marked by why the run stopped
+    (:data:`STOP_MARKERS`; nothing when ``summary.json`` does not say)."""
+    if not valid:
+        return
+    best = max(valid, key=lambda r: r["value"])
+    ax.plot([best["samples"]], [best["value"]], marker=BEST_MARKER[0], markersize=11, color=colour,
+            markeredgecolor="black", markeredgewidth=0.6, linestyle="none", zorder=5)
+    summary = Path(run_dir) / "summary.json"
+    reason = json.loads(summary.read_text(encoding="utf-8")).get("stop_reason") if summary.is_file() else None
+    if reason in STOP_MARKERS:
+        ax.plot([valid[-1]["samples"]], [valid[-1]["value"]], marker=STOP_MARKERS[reason][0], markersize=8,
+                color="white", markeredgecolor=colour, markeredgewidth=1.8, linestyle="none", zorder=5)
+
+
+def stop_legend_handles() -> list[Any]:
+    """Legend entries for the markers of :func:`mark_stop`."""
+    from_markers = [(BEST_MARKER[0], BEST_MARKER[1], "grey", "black")]
+    from_markers += [(m, text, "white", "grey") for m, text in STOP_MARKERS.values()]
+    return [plt.Line2D([], [], marker=m, linestyle="none", markersize=8, markerfacecolor=face, markeredgecolor=edge,
+                       label=text) for m, text, face, edge in from_markers]
+
 
 def training_curves(run_dirs: dict[str, str | Path], seed: int | None = None):
     """Two panels per run (``{label: run_dir}``, reading ``curves/loss.jsonl`` and ``curves/valid.jsonl``):
     left, the caption loss of eq. (13) per sample (summed over tokens) against training samples; right, the
     validation selection metric at each periodic evaluation. A run whose logged loss has a non-zero
     ``aux_loss`` part (:func:`run_aux_loss`; ABEN's attention-branch loss, SAT's doubly stochastic penalty) also
-    gets its total training loss, dashed and named with its weight, so the two are not confused. One legend for both panels sits below them; ``seed`` names the seed
-    the runs share in the title."""
+    gets its total training loss, dashed and named with its weight, so the two are not confused. Each validation
+    curve marks its best point and its last one by why the run stopped (:func:`mark_stop`). One legend for both
+    panels sits below them; ``seed`` names the seed the runs share in the title."""
     fig, (ax_loss, ax_val) = plt.subplots(1, 2, figsize=(10.5, 3.6))
     metric, xmax, totals = None, 0, []
     for k, (label, run_dir) in enumerate(run_dirs.items()):
@@ -225,6 +254,7 @@ def training_curves(run_dirs: dict[str, str | Path], seed: int | None = None):
             xmax = max(xmax, valid[-1]["samples"])
             ax_val.plot([r["samples"] for r in valid], [r["value"] for r in valid], marker="o", markersize=3,
                         color=colour, linewidth=1.1, label=label if not loss else None)
+            mark_stop(ax_val, run_dir, valid, colour)
     for x, y, colour, label in totals:       # after the solid lines, so the legend lists the methods first
         ax_loss.plot(x, y, color=colour, linewidth=0.9, linestyle="--", label=label)
     for ax in (ax_loss, ax_val):
@@ -235,10 +265,12 @@ def training_curves(run_dirs: dict[str, str | Path], seed: int | None = None):
     ax_loss.set_ylabel("training loss per sample\n(eq. 13, summed over tokens)")
     ax_loss.set_title("caption loss (solid); total with an auxiliary loss (dashed)", fontsize=10)
     ax_val.set_ylabel(f"valid {metric or 'selection metric'}")
-    ax_val.set_title("validation score at each periodic evaluation", fontsize=10)
+    ax_val.set_title("validation score at each periodic evaluation; where and why each run stopped", fontsize=10)
     handles, labels = ax_loss.get_legend_handles_labels()
     extra = [(h, lab) for h, lab in zip(*ax_val.get_legend_handles_labels()) if lab not in labels]
     handles, labels = handles + [h for h, _ in extra], labels + [lab for _, lab in extra]
+    handles += stop_legend_handles()
+    labels += [h.get_label() for h in stop_legend_handles()]
     if seed is not None:
         fig.suptitle(f"one run per method: seed {seed} only", fontsize=10)
     fig.tight_layout()
