@@ -185,3 +185,15 @@ def test_a_damaged_exported_model_is_refused_by_export_json(capsys, run_on_own_d
     image, target = _image_and_target(data)
     code, err = _crt(capsys, "generate", "--checkpoint", out, "--image", image, "--target", target, "--dest", "tr")
     assert code == 2 and "sha256" in err and "export.json" in err
+
+
+def test_evaluate_out_into_a_user_folder_or_onto_a_file_is_refused_before_decoding(capsys, smoke_crt_run, tmp_path):
+    mine = _user_folder(tmp_path)
+    before = _snapshot(mine)
+    code, err = _crt(capsys, "evaluate", smoke_crt_run, "--split", "valid", "--out", mine)
+    assert code == 2 and "--out" in err and "did not make" in err
+    assert _snapshot(mine) == before
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("mine\n")
+    code, err = _crt(capsys, "evaluate", smoke_crt_run, "--split", "valid", "--out", a_file)
+    assert code == 2 and "is a file" in err and a_file.read_text() == "mine\n"

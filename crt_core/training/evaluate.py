@@ -16,6 +16,7 @@ from crt_core.evaluation.metrics import score
 from crt_core.evaluation.units import check_unit, score_in_unit
 from crt_core.models import build_model
 from crt_core.models.base import CaptionModel
+from crt_core.folders import claim_folder
 from crt_core.paths import atomic_write_text, display_path
 from crt_core.stage_timing import RUN_STAGE_FILE
 from crt_core.training.checkpoint import CheckpointError, load_checkpoint
@@ -71,6 +72,9 @@ def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None 
     """
     run_dir = Path(run_dir)
     check_unit(unit)
+    if write and out_dir is not None and Path(out_dir).resolve() != (run_dir / checkpoint).parent.resolve():
+        claim_folder(out_dir, "evaluation", "--out",        # before any decoding: ours, new or empty
+                     legacy=lambda f: any(f.glob("metrics_*.json")) or any(f.glob("predictions_*.json")))
     dev = resolve_device(device or "auto")
     model, profile, ckpt = load_run_model(run_dir / checkpoint, device=dev)
     decode = decode or profile.decode
@@ -96,7 +100,6 @@ def evaluate_run(run_dir: str | Path, split: str = "test", data: RunData | None 
            "selection_metric": ckpt.get("selection_metric")}
     if write:
         target = Path(out_dir) if out_dir is not None else (run_dir / checkpoint).parent
-        target.mkdir(parents=True, exist_ok=True)
         atomic_write_text(target / f"predictions_{split}.json",
                           json.dumps({k: out[k] for k in ("split", "checkpoint", "step", "decode", "predictions")},
                                      indent=1, sort_keys=True))
