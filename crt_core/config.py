@@ -155,6 +155,10 @@ class TrainConfig:
     # (None: the same rule as every run). Its row says so (crt_core.report.blind_rows).
     blind_patience: int | None = None
     blind_min_evals: int | None = None
+    # Per method, in place of patience / min_evals for the runs that see the target (ABEN's curve stays low for
+    # its first epochs and then climbs, so a short patience would judge it there; docs/decisions.md)
+    method_patience: dict[str, int] = field(default_factory=dict)
+    method_min_evals: dict[str, int] = field(default_factory=dict)
     # At the end, average best.pt's weights with the final ones and keep the average as best.pt when validation
     # scores it higher (crt_core.training.weight_average; the variant best sets it)
     average_best_last: bool = False

@@ -127,6 +127,8 @@ def _table(methods: tuple[str, ...], streams: tuple[str, ...]) -> list[Check]:
         ("train.min_evals", nonneg, "an integer >= 0"),
         ("train.blind_patience", optional(pos), "an integer >= 1 or null"),
         ("train.blind_min_evals", optional(nonneg), "an integer >= 0 or null"),
+        ("train.method_patience", _per_method(methods, pos), f"integers >= 1 per method of {list(methods)}"),
+        ("train.method_min_evals", _per_method(methods, nonneg), f"integers >= 0 per method of {list(methods)}"),
         ("train.average_best_last", is_bool, "true or false"),
         ("train.weight_ema", optional(lambda v: is_num(v, 0.0, 1.0, True, True)), "a decay in (0, 1) or null"),
         ("train.seed", is_int, "an integer"),

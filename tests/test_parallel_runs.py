@@ -47,4 +47,4 @@ def test_longest_runs_first():
     p = get_profile("default")
     assert expected_cost(p, RunSpec("aben", "g", 0)) > expected_cost(p, RunSpec("crt", "g", 0)) \
         > expected_cost(p, RunSpec("ort", "g", 0))
-    assert expected_cost(p, RunSpec("crt", "g", 0, "best")) == 2 * expected_cost(p, RunSpec("crt", "g", 0))
+    assert expected_cost(p, RunSpec("crt", "g", 0, "best")) == expected_cost(p, RunSpec("crt", "g", 0))   # one rule

@@ -239,3 +239,15 @@ def test_average_states_averages_floats_and_names_a_mismatch():
         average_states(a, {"w": b["w"]})
     with pytest.raises(ValueError, match="shape"):
         average_states(a, {"w": torch.zeros(3), "n": b["n"]})
+
+
+def test_a_method_of_its_own_patience_takes_it_and_the_others_keep_the_profiles():
+    from crt_core.config import TrainConfig
+    from crt_core.training.plateau import run_train_config, stopping_rule
+
+    cfg = TrainConfig(patience=12, min_evals=8, blind_patience=4, blind_min_evals=4,
+                      method_patience={"aben": 24}, method_min_evals={"aben": 48})
+    assert (stopping_rule(cfg, True, "aben").patience, stopping_rule(cfg, True, "aben").min_evals) == (24, 48)
+    assert (stopping_rule(cfg, True, "crt").patience, stopping_rule(cfg, True, "crt").min_evals) == (12, 8)
+    assert (stopping_rule(cfg, False, "sat").patience, stopping_rule(cfg, False, "sat").min_evals) == (4, 4)
+    assert run_train_config(cfg, "aben", cap_steps=100).patience == 24

@@ -19,8 +19,11 @@ def test_a_variant_is_a_profile_change_with_its_own_run_id():
             best.model.spatial_plan) == ("signed", True, "learned", True)
     assert variant_profile(profile, "") is profile
     assert profile.model.displacement_variant == "paper" and not profile.model.spatial_plan   # untouched
-    assert best.train.epochs == {**profile.train.epochs, "crt": 2 * profile.train.epochs["crt"]}   # trains longer
+    assert best.train == profile.train                        # one training rule for the faithful CRT and best
     assert variant_profile(profile, "signed").train.epochs == profile.train.epochs
+    averaged = variant_profile(profile, "best_averaged")      # the one variant with a recipe of its own
+    assert averaged.model == best.model and (averaged.train.weight_ema, averaged.train.average_best_last) == (
+        0.999, True) and averaged.train.epochs == profile.train.epochs
     assert profile.train.epochs["crt"] == get_profile("smoke").train.epochs["crt"]                  # untouched
     assert RunSpec("crt", "g", 1, "plan").run_id("default") == "default_crt-plan_g_s1"
     assert RunSpec("crt", "g", 1).run_id("default") == "default_crt_g_s1"
@@ -141,3 +144,11 @@ def test_the_model_diagnostics_run_for_crt_g_and_its_variants_only(tmp_path, mon
     status = {s.run_id("smoke"): _run_faked(grid, s, tmp_path)["run_diagnostics_status"] for s in specs}
     assert len(calls) == 2 and status["smoke_crt_g_s0"] == "ok" and status["smoke_crt-signed_g_s0"] == "ok"
     assert status["smoke_crt_f_s0"].startswith("n/a") and status["smoke_aben_g_s0"].startswith("n/a")
+
+
+def test_a_checkpoint_without_a_run_record_names_its_variant():
+    from crt_core.experiments.variants import variant_of
+
+    profile = get_profile("default")
+    assert variant_of(profile) == ""
+    assert {name: variant_of(variant_profile(profile, name)) for name in VARIANTS} == {n: n for n in VARIANTS}

@@ -132,7 +132,7 @@ def export_model(run_dir: str | Path, out_dir: str | Path, checkpoint: str = "be
                 "storage_parity": storage_parity(ckpt_path, out / MODEL_FILE, profile, Path(root)),
                 "files": {}}
     run_record = read_json(run_dir / "run.json") if (run_dir / "run.json").is_file() else {}
-    default_variant = variant_of(profile.model) if profile.model.method == "crt" else None   # a `crt train` run
+    default_variant = variant_of(profile) if profile.model.method == "crt" else None   # a `crt train` run
     manifest["variant"] = run_record.get("variant", default_variant)
     atomic_write_text(out / CARD_FILE, model_card(profile, ckpt, manifest, metrics, summary, run_config))
     for name in (MODEL_FILE, VOCAB_FILE, CONFIG_FILE, CARD_FILE):

@@ -154,7 +154,7 @@ def finished_config_mismatch(run_dir: Path, profile: Profile, spec: RunSpec, dat
     run_profile = dataclasses.replace(
         profile, model=dataclasses.replace(profile.model, **method_recipe(profile, spec.method, streams)),
         train=stopping_rule(dataclasses.replace(profile.train, schedule=schedule),
-                            sees_target(spec.method, run_streams(spec))))
+                            sees_target(spec.method, run_streams(spec)), spec.method))
     expected = run_fingerprint({"profile": run_profile.to_dict()})["profile"]
     run_length_warmup = schedule == "noam" and profile.train.warmup_fraction is not None
     diffs = []

@@ -16,7 +16,9 @@ so every table keyed by method gives it its own row.
 - ``source_bin``: the bin holding the target, through the destination's projection, on the target slot, so
   "the red can in the top left box" can be said of the target's own bin;
 - ``best``: all of them together, the plan head reading the look-alike score alone (``model.plan_inputs``), which
-  tells look-alike targets from the others better on new objects than a head on the target slot.
+  tells look-alike targets from the others better on new objects than a head on the target slot;
+- ``best_averaged``: ``best`` trained with weight averaging (:data:`WEIGHT_AVERAGING`), the one variant whose
+  training recipe differs from the faithful CRT's, so its row measures what the averaging adds.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from crt_core.config import ModelConfig, Profile
+from crt_core.config import ModelConfig, Profile, TrainConfig
 from crt_core.errors import UserError
 
 
@@ -33,37 +35,45 @@ class Variant:
     name: str
     description: str
     model_fields: Mapping[str, Any]
-    epoch_factor: int = 1          # its CRT epoch cap as a multiple of the profile's
     train_fields: Mapping[str, Any] = dataclasses.field(default_factory=dict)   # TrainConfig fields it sets
 
 
 _ALL = {"displacement_variant": "signed", "position_in_crb": True, "relations": "learned", "spatial_plan": True,
         "plan_inputs": "score", "source_bin": True}
+# Weight averaging, a training recipe of its own row: a moving average of the weights validated and kept
+# (train.weight_ema), and the average of the best and final weights kept when validation scores it higher
+# (train.average_best_last). The measurements behind it: docs/decisions.md.
+WEIGHT_AVERAGING = {"weight_ema": 0.999, "average_best_last": True}
+# Every variant trains under the faithful CRT's rule (the same caps, patience, schedule and no weight averaging),
+# so that a comparison of two rows never rests on one being trained longer or averaged; a variant that changes
+# the training recipe is its own row, named by it.
 VARIANTS: dict[str, Variant] = {v.name: v for v in (
     Variant("signed", "signed geometry", {"displacement_variant": "signed"}),
     Variant("position", "position in the CRB", {"position_in_crb": True}),
     Variant("relations", "learned relations", {"relations": "learned"}),
     Variant("plan", "spatial plan", {"spatial_plan": True}),
     Variant("source_bin", "source bin", {"source_bin": True}),
-    # best trains twice the faithful CRT's epochs (its row says so), keeps the average of its best and final
-    # weights as best.pt when its validation scores it higher (train.average_best_last), and validates and keeps a
-    # moving average of its weights (train.weight_ema). The measurements behind each: docs/decisions.md.
-    Variant("best", "signed geometry + position + relations + spatial plan on the look-alike score + source bin, "
-            "2x the epochs, moving weight average, best/final weight average", _ALL, epoch_factor=2,
-            train_fields={"average_best_last": True, "weight_ema": 0.999}),
+    Variant("best", "signed geometry + position + relations + spatial plan on the look-alike score + source bin",
+            _ALL),
+    Variant("best_averaged", "variant best + moving weight average + best/final weight average", _ALL,
+            train_fields=WEIGHT_AVERAGING),
 )}
 
 
 ADDON_FIELDS = tuple(sorted({k for v in VARIANTS.values() for k in v.model_fields}))
+TRAIN_FIELDS = tuple(sorted({k for v in VARIANTS.values() for k in v.train_fields}))
 
 
-def variant_of(model: ModelConfig) -> str:
-    """The name of the variant whose add-on fields ``model`` has ("" for the faithful CRT or a combination that no
-    variant names): what a checkpoint says it is when no ``run.json`` came with it (a run ``crt train`` made)."""
-    default = ModelConfig()
-    changed = {k for k in ADDON_FIELDS if getattr(model, k) != getattr(default, k)}
+def variant_of(profile: Profile) -> str:
+    """The name of the variant whose add-on model fields and training fields ``profile`` has ("" for the faithful
+    CRT or a combination that no variant names): what a checkpoint says it is when no ``run.json`` came with it
+    (a run ``crt train`` made)."""
+    model_default, train_default = ModelConfig(), TrainConfig()
+    changed = {k for k in ADDON_FIELDS if getattr(profile.model, k) != getattr(model_default, k)}
+    changed_train = {k for k in TRAIN_FIELDS if getattr(profile.train, k) != getattr(train_default, k)}
     for v in VARIANTS.values():
-        if set(v.model_fields) == changed and all(getattr(model, k) == val for k, val in v.model_fields.items()):
+        if (set(v.model_fields), set(v.train_fields)) == (changed, changed_train) and all(
+                getattr(profile.model, k) == val for k, val in v.model_fields.items()):
             return v.name
     return ""
 
@@ -75,15 +85,13 @@ def check_variant(name: str) -> Variant:
 
 
 def variant_profile(profile: Profile, variant: str) -> Profile:
-    """``profile`` with the variant's model fields set and its CRT epoch cap scaled by its ``epoch_factor`` ("" is
-    the faithful CRT: the profile itself)."""
+    """``profile`` with the variant's model fields and training fields set ("" is the faithful CRT: the profile
+    itself)."""
     if not variant:
         return profile
     v = check_variant(variant)
-    train = dataclasses.replace(profile.train, **v.train_fields)
-    if v.epoch_factor != 1:
-        train = dataclasses.replace(train, epochs={**train.epochs, "crt": v.epoch_factor * train.epochs["crt"]})
-    return dataclasses.replace(profile, model=dataclasses.replace(profile.model, **v.model_fields), train=train)
+    return dataclasses.replace(profile, model=dataclasses.replace(profile.model, **v.model_fields),
+                               train=dataclasses.replace(profile.train, **v.train_fields))
 
 
 def variant_method(method: str, variant: str) -> str:

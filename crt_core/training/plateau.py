@@ -7,7 +7,8 @@ A run validates every :func:`eval_interval` training samples and stops at the fi
 - ``"epoch_cap"``: ``TrainConfig.epochs[method]`` epochs done (the cap; the paper's 10/20/20/30 in ``paper``).
 
 A run that sees no target (SAT, ORT, CRT (a), (b), (d)) takes ``TrainConfig.blind_patience`` and
-``blind_min_evals`` instead, where set (:func:`run_train_config`).
+``blind_min_evals`` instead, where set, and a run of a method in ``TrainConfig.method_patience`` /
+``method_min_evals`` takes that method's (:func:`stopping_rule`).
 
 The counters live in the loop's ``RunState`` (``evals_since_best``, ``stop_reason``), so a resumed run stops at
 exactly the step it would have stopped at without the interruption.
@@ -35,14 +36,20 @@ def eval_interval(train_cfg: TrainConfig, samples_per_epoch: int) -> int:
     return max(0, int(train_cfg.eval_every_samples))
 
 
-def stopping_rule(train_cfg: TrainConfig, sees_target: bool) -> TrainConfig:
-    """``train_cfg`` with ``blind_patience`` / ``blind_min_evals`` as ``patience`` / ``min_evals`` (where set) for
-    a run that does not see the target; unchanged for one that does."""
+def stopping_rule(train_cfg: TrainConfig, sees_target: bool, method: str = "") -> TrainConfig:
+    """``train_cfg`` with the run's own ``patience`` and ``min_evals``: ``blind_patience`` / ``blind_min_evals``
+    (where set) for a run that does not see the target, ``method_patience[method]`` /
+    ``method_min_evals[method]`` (where set) for one of ``method`` that does."""
     if not sees_target:
         if train_cfg.blind_patience is not None:
             train_cfg = dataclasses.replace(train_cfg, patience=int(train_cfg.blind_patience))
         if train_cfg.blind_min_evals is not None:
             train_cfg = dataclasses.replace(train_cfg, min_evals=int(train_cfg.blind_min_evals))
+        return train_cfg
+    if method in (train_cfg.method_patience or {}):
+        train_cfg = dataclasses.replace(train_cfg, patience=int(train_cfg.method_patience[method]))
+    if method in (train_cfg.method_min_evals or {}):
+        train_cfg = dataclasses.replace(train_cfg, min_evals=int(train_cfg.method_min_evals[method]))
     return train_cfg
 
 
@@ -51,7 +58,7 @@ def run_train_config(train_cfg: TrainConfig, method: str, cap_steps: int, sees_t
     of this run's cap (at least 1); for a run that does not see the target (``sees_target`` False,
     :func:`crt_core.config.sees_target`), ``blind_patience`` and ``blind_min_evals`` in place of ``patience`` and
     ``min_evals`` where they are set."""
-    train_cfg = stopping_rule(train_cfg, sees_target)
+    train_cfg = stopping_rule(train_cfg, sees_target, method)
     schedule = dict(train_cfg.method_schedule or {}).get(method, train_cfg.schedule)
     warmup = train_cfg.warmup
     if schedule == "noam" and train_cfg.warmup_fraction is not None:

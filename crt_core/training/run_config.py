@@ -113,6 +113,9 @@ def run_fingerprint(run_config: Mapping[str, Any]) -> dict[str, Any]:
     for name in ("max_steps", "weight_ema"):      # unset: the same run as one saved before the field existed
         if isinstance(train, dict) and train.get(name, 0) is None:
             train.pop(name)
+    for name in ("method_patience", "method_min_evals"):      # the same when empty
+        if isinstance(train, dict) and train.get(name) == {}:
+            train.pop(name)
     return out
 
 
