@@ -248,7 +248,7 @@ def variant_card_lines(variant: str, profile: Any, source_run: str) -> list[str]
             f"{json.dumps(dict(v.model_fields), sort_keys=True)} (docs/design.md, the named CRT variants).",
             f"- Decoding: beam {profile.decode.beam_size}; the beam whose own text agrees with the model's spatial "
             f"plan, and the samples none of whose beams agrees searched again with {profile.decode.plan_widen_to} "
-            "beams (crt_core.training.validation.plan_consistent_beam_search).",
+            "beams (crt_core.decoding.plan.plan_consistent_beam_search).",
             f"- The paper's faithful CRT (g) stays one command away: `crt train --profile {profile.name} --condition g "
             f"--seed 0` (or `make paper`), then `crt export-model results/runs/{faithful} --out models/faithful`; "
             f"this model came from `{source_run}`."]
