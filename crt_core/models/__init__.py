@@ -2,7 +2,9 @@
 
 - :mod:`.base`: the model input (a batch of regions with roles, eq. 1) and the interface every method implements
 - :mod:`.attention`: box multi-head attention, eqs. (3)-(9), and the decoder's multi-head attention
-- :mod:`.crt`: CRT (and ORT, its context-only recipe with a shared region embedding)
+- :mod:`.crt`: CRT (and ORT, its context-only recipe with a shared region embedding), the paper's model in one pass
+- :mod:`.crt_addons`: this repository's add-ons to CRT (:mod:`.crb_hook`, :mod:`.crb_position`, :mod:`.relations`,
+  :mod:`.source_bin`, :mod:`.spatial_plan`), all off by default
 - :mod:`.kv_cache`: preallocated keys and values for incremental decoding
 - :mod:`.lstm_attention`, :mod:`.sat`, :mod:`.aben`: Show, Attend and Tell and ABEN
 - :mod:`.listener`: the comprehension model that picks the target and the bin from a sentence and the scene

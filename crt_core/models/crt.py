@@ -1,21 +1,18 @@
-"""The Case Relation Transformer (CRT) and ORT, which is CRT over the context regions only.
+"""The Case Relation Transformer (CRT) of Kambara & Sugiura (2021), and ORT, which is CRT over the context regions
+only. Read top to bottom, this module is the paper's model in one pass:
 
-CRT = Case Relation Block → N box-attention encoder layers → a standard Transformer decoder (eqs. (10)-(11))
-→ generator (eq. (12)):
+- the input x = (x_targ, x_dest, X_cont), x_i = (x_V, x_G), eqs. (1)-(2): :class:`~crt_core.models.base.FeatureBatch`;
+- the CRB, h_V = {f_FC(x_V^targ), f_FC(x_V^dest), f_FC(x_V^cont)} (unnumbered): :class:`CaseRelationBlock`;
+- the displacement Λ of the region boxes and f_em(Λ) (unnumbered, Λ): :meth:`BoxEncoder.geometry`;
+- N_E box multi-head attention layers, eqs. (3)-(9): :class:`BoxEncoder` (its layers: :mod:`crt_core.models.attention`);
+- the decoder, masked self-attention over y_1:k and cross-attention, eqs. (10)-(11): :class:`DecoderLayer`;
+- the generator p(ŷ) = softmax(f_FC(h_g)), eq. (12): :meth:`CRTModel.generate` (the loss, eq. (13), is training's).
 
 - **CRB**: one ``Linear → ReLU → Dropout`` projection per role (target, destination, context; the ReLU and
   dropout follow ORT's ``att_embed``) plus a learned role embedding, over regions already ordered
   [targ, dest, cont...]. Without the per-role projection or the role embedding the target would be
   indistinguishable from its copy among the context regions. Regions of roles not in ``config.streams`` are
   masked out entirely (ablations a-g): they are never a key of any attention, so they cannot change the output.
-  With ``position_in_crb`` (this repository's extension, not the paper's) each valid region also adds a linear
-  projection of its own box x_G (eq. 2) to h_V, so the encoder knows where in the image a region is; the paper's
-  x_G feeds only Λ. With ``relations`` (ours too) each context slot adds its similarity to the target and an
-  own-detection flag, and the target slot whether any other region looks like it (:mod:`crt_core.models.relations`).
-- With ``source_bin`` (ours) the target slot also gets the bin holding the target, through the destination's
-  projection, so the decoder can name the source bin as it names the destination.
-- With ``spatial_plan`` (ours) a head on the encoder's target slot decides whether the sentence needs a spatial
-  expression, and BOS carries that decision (:mod:`crt_core.models.spatial_plan`).
 - **Encoder**: box multi-head attention (eqs. 3-9) with the pairwise displacement Λ of the region boxes,
   pre-norm layers as in ORT's code, and a final LayerNorm. There is no positional encoding: the encoder is
   permutation-equivariant over regions, and only the role embedding tells the target from the context.
@@ -27,6 +24,11 @@ ORT (Herdade et al. 2019) as its released code has it: the same encoder-decoder 
 with :class:`SharedRegionEmbedding` (ORT's ``att_embed``: one ``Linear → ReLU → Dropout`` for every region, no
 role embedding) instead of the CRB, and (set by the run's recipe, ``training.run_config.run_model_config``) ORT's
 displacement variant. Ablation (a) stays CRT with only the context stream: CRB projection + role embedding.
+
+This repository's add-ons (signed geometry, position, relations, source bin, spatial plan; all off by default) are
+not in this module: :mod:`crt_core.models.crt_addons` lists them. The CRB meets them in one loop
+(:class:`~crt_core.models.crb_hook.CRBAddon`), ``encode`` in one call (``crt_addons.encoded_state``), the decoder
+where BOS carries the spatial plan; each such line is marked "add-ons".
 """
 from __future__ import annotations
 
@@ -44,9 +46,10 @@ from crt_core.models import kv_cache
 from crt_core.models.dropout import Dropout
 from crt_core.models.attention import (AttentionCapture, BoxEncoderLayer, FeedForward, MultiHeadAttention, padding_bias,
                                        query_has_keys)
-from crt_core.models.base import ROLE_OF_STREAM, ROLE_PAD, ROLE_TARGET, CaptionModel, FeatureBatch
-from crt_core.models.relations import RELATION_KINDS, RelationInput, same_kind_loss
-from crt_core.models.spatial_plan import PLAN_INPUTS, SpatialPlan, plan_loss, plan_rows, with_plan
+from crt_core.models.base import ROLE_OF_STREAM, ROLE_PAD, CaptionModel, FeatureBatch
+from crt_core.models.crb_hook import CRBInputs
+from crt_core.models.crt_addons import ADDON_LOSSES, attach_crb_addons, check_addons, encoded_state, spatial_plan_for
+from crt_core.models.spatial_plan import plan_rows, with_plan
 from crt_core.tokens import PAD_ID
 
 
@@ -60,41 +63,62 @@ def _check_config(config: ModelConfig) -> None:
         raise UserError(f"model.streams must be a non-empty subset of {STREAMS}, got {config.streams}")
     if config.d_model % config.n_heads != 0:
         raise UserError(f"model.d_model {config.d_model} must be divisible by model.n_heads {config.n_heads}")
-    if config.position_in_crb and config.method == "ort":
-        raise UserError("model.position_in_crb: ORT's shared region embedding has no position path; it is a CRT "
-                        "option")
-    if config.relations not in RELATION_KINDS:
-        raise UserError(f"model.relations must be one of {RELATION_KINDS}, got {config.relations!r}")
-    if config.relations != "none" and (config.method == "ort" or "target" not in config.streams):
-        raise UserError("model.relations compares the context with the target slot: a CRT option that needs the "
-                        "target stream")
-    if config.source_bin and (config.method == "ort" or not {"target", "destination"} <= set(config.streams)):
-        raise UserError("model.source_bin adds the target's bin through the destination's projection: a CRT "
-                        "option that needs the target and destination streams")
-    if config.spatial_plan and (config.method == "ort" or "target" not in config.streams):
-        raise UserError("model.spatial_plan reads the encoder's target slot: a CRT option that needs the target "
-                        "stream")
-    if config.plan_inputs not in PLAN_INPUTS:
-        raise UserError(f"model.plan_inputs must be one of {PLAN_INPUTS}, got {config.plan_inputs!r}")
-    if config.spatial_plan and config.plan_inputs == "score" and config.relations == "none":
-        raise UserError("model.plan_inputs='score' reads the look-alike score of model.relations; set "
-                        "model.relations to 'cosine' or 'learned'")
-    if config.relations == "learned" and not config.same_kind_weight > 0:
-        raise UserError(f"model.relations='learned' trains its embedding by the pairwise objective alone: "
-                        f"model.same_kind_weight must be > 0, got {config.same_kind_weight}")
+    check_addons(config)                                                        # add-ons
 
 
-def sinusoidal_positions(positions: Tensor, d_model: int) -> Tensor:
-    """Vaswani et al.'s fixed positional encoding: positions (T,) long → (T, d_model)."""
-    half = torch.arange(0, d_model, 2, device=positions.device, dtype=torch.float32)
-    inv_freq = torch.exp(-math.log(10000.0) * half / d_model)                 # (d/2,)
-    angles = positions.to(torch.float32)[:, None] * inv_freq[None, :]         # (T, d/2)
-    pe = torch.zeros(positions.shape[0], d_model, device=positions.device)
-    pe[:, 0::2] = torch.sin(angles)
-    pe[:, 1::2] = torch.cos(angles[:, : d_model // 2])
-    return pe
+# ---- Case Relation Block -------------------------------------------------------------------------------------
+class CaseRelationBlock(nn.Module):
+    """(unnumbered, CRB): per-role projection plus role embedding, h_V = {f_FC(x_V^targ), f_FC(x_V^dest),
+    f_FC(x_V^cont)} in this order; (B, R, D) features → h_V (B, R, d) and the valid mask. The add-ons on
+    (:func:`~crt_core.models.crt_addons.attach_crb_addons`) then add their terms to h_V, in one loop."""
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.streams = tuple(s for s in STREAMS if s in config.streams)
+        self.proj = nn.ModuleDict({s: nn.Sequential(nn.Linear(config.feat_dim, config.d_model), nn.ReLU(),
+                                                    Dropout(config.dropout)) for s in self.streams})
+        self.role_embedding = nn.Embedding(len(ROLE_OF_STREAM) + 1, config.d_model, padding_idx=ROLE_PAD)
+        self.active_roles = tuple(ROLE_OF_STREAM[s] for s in self.streams)
+        self.addons = attach_crb_addons(self, config)                           # add-ons: () in the paper's CRT
+
+    def forward(self, feats: Tensor, roles: Tensor, boxes: Tensor | None = None,
+                source_bin: tuple[Tensor | None, Tensor | None] = (None, None)) -> tuple[Tensor, Tensor]:
+        """feats (B, R, D), roles (B, R) long, boxes (B, R, 4) normalised xyxy (read by the add-ons only),
+        source_bin (feat (B, D), box (B, 4)) of the bin holding the target (read by ``model.source_bin`` only)
+        → h (B, R, d), valid (B, R) bool (active, non-padding roles)."""
+        b, r, _ = feats.shape
+        d = self.role_embedding.embedding_dim
+        h = feats.new_zeros(b, r, d)
+        valid = torch.zeros(b, r, dtype=torch.bool, device=feats.device)
+        for stream in self.streams:
+            is_role = roles == ROLE_OF_STREAM[stream]                           # (B, R)
+            proj = self.proj[stream](feats[is_role])                           # (n_role, d)
+            # under autocast the projection is bf16 while the buffer is fp32; masked_scatter needs one dtype
+            h = h.to(proj.dtype).masked_scatter(is_role[..., None], proj)
+            valid = valid | is_role
+        h = h + self.role_embedding(roles.masked_fill(~valid, ROLE_PAD))       # (B, R, d)
+        inputs = CRBInputs(feats, roles, boxes, valid, source_bin)
+        for addon in self.addons:                                               # add-ons
+            h = addon.add(self, h, inputs)                                      # (B, R, d)
+        return h, valid
 
 
+class SharedRegionEmbedding(nn.Module):
+    """ORT's input embedding: one ``Linear → ReLU → Dropout`` shared by all regions, no role embedding; only the
+    regions of the context stream (ORT's detections) are valid. feats (B, R, D) → h (B, R, d), valid (B, R)."""
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.proj = nn.Sequential(nn.Linear(config.feat_dim, config.d_model), nn.ReLU(), Dropout(config.dropout))
+
+    def forward(self, feats: Tensor, roles: Tensor, boxes: Tensor | None = None,
+                source_bin: tuple[Tensor | None, Tensor | None] = (None, None)) -> tuple[Tensor, Tensor]:
+        valid = roles == ROLE_OF_STREAM["context"]                              # (B, R)
+        h = self.proj(feats) * valid[..., None].to(feats.dtype)                # (B, R, d), padding rows 0
+        return h, valid
+
+
+# ---- encoder, eqs. (3)-(9) -----------------------------------------------------------------------------------
 def drop_empty_slots(h: Tensor, boxes: Tensor, valid: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """Remove the region slots that no sample of the batch uses (another stream's slots in an ablation, context
     padding beyond the batch's largest scene), keeping the CRB order. Exact: a masked key adds exp(−inf) = 0
@@ -111,80 +135,6 @@ def drop_empty_slots(h: Tensor, boxes: Tensor, valid: Tensor) -> tuple[Tensor, T
     return h[:, keep], boxes[:, keep], valid[:, keep]
 
 
-class CaseRelationBlock(nn.Module):
-    """(unnumbered, CRB): per-role projection plus role embedding, h_V = {f_FC(x_V^targ), f_FC(x_V^dest),
-    f_FC(x_V^cont)} in this order; (B, R, D) features → h_V (B, R, d) and the valid mask. With
-    ``config.position_in_crb`` (ours), h_V also gets W_pos x_G for each valid region; with ``config.relations``
-    (ours), the relation term of :class:`~crt_core.models.relations.RelationInput`."""
-
-    def __init__(self, config: ModelConfig) -> None:
-        super().__init__()
-        self.streams = tuple(s for s in STREAMS if s in config.streams)
-        self.proj = nn.ModuleDict({s: nn.Sequential(nn.Linear(config.feat_dim, config.d_model), nn.ReLU(),
-                                                    Dropout(config.dropout)) for s in self.streams})
-        self.role_embedding = nn.Embedding(len(ROLE_OF_STREAM) + 1, config.d_model, padding_idx=ROLE_PAD)
-        self.active_roles = tuple(ROLE_OF_STREAM[s] for s in self.streams)
-        self.position = nn.Linear(4, config.d_model) if config.position_in_crb else None
-        self.relation = (RelationInput(config.relations, config.feat_dim, config.d_model, config.relation_dim)
-                         if config.relations != "none" else None)
-        # source_bin (ours): the target's bin through the destination's projection, so the decoder names it with
-        # what it learned naming destinations; a learned tag tells it apart from the destination
-        self.source_tag = nn.Parameter(torch.zeros(config.d_model)) if config.source_bin else None
-
-    def forward(self, feats: Tensor, roles: Tensor, boxes: Tensor | None = None,
-                source_bin: tuple[Tensor | None, Tensor | None] = (None, None)) -> tuple[Tensor, Tensor]:
-        """feats (B, R, D), roles (B, R) long, boxes (B, R, 4) normalised xyxy (needed with ``position_in_crb``),
-        source_bin (feat (B, D), box (B, 4)) of the bin holding the target (needed with ``source_bin``)
-        → h (B, R, d), valid (B, R) bool (active, non-padding roles)."""
-        b, r, _ = feats.shape
-        d = self.role_embedding.embedding_dim
-        h = feats.new_zeros(b, r, d)
-        valid = torch.zeros(b, r, dtype=torch.bool, device=feats.device)
-        for stream in self.streams:
-            is_role = roles == ROLE_OF_STREAM[stream]                           # (B, R)
-            proj = self.proj[stream](feats[is_role])                           # (n_role, d)
-            # under autocast the projection is bf16 while the buffer is fp32; masked_scatter needs one dtype
-            h = h.to(proj.dtype).masked_scatter(is_role[..., None], proj)
-            valid = valid | is_role
-        h = h + self.role_embedding(roles.masked_fill(~valid, ROLE_PAD))
-        if self.position is not None:
-            if boxes is None:
-                raise ValueError("model.position_in_crb needs the region boxes")
-            h = h + self.position(boxes.to(h.dtype)) * valid[..., None].to(h.dtype)   # (B, R, d)
-        if self.relation is not None:
-            if boxes is None:
-                raise ValueError("model.relations needs the region boxes (own-detection flag)")
-            h = h + (self.relation(feats, boxes, roles) * valid[..., None]).to(h.dtype)   # (B, R, d)
-        if self.source_tag is not None:
-            h = h + self._source_bin_term(source_bin, roles).to(h.dtype)            # (B, R, d)
-        return h, valid
-
-    def _source_bin_term(self, source_bin: tuple[Tensor | None, Tensor | None], roles: Tensor) -> Tensor:
-        """f_FC^dest(x_V^source) + tag (+ W_pos x_G^source with ``position``) on the target slot: (B, R, d)."""
-        feat, box = source_bin
-        if feat is None or box is None:
-            raise ValueError("model.source_bin needs the batch's source_bin_feat and source_bin_box (the bin "
-                             "holding each target; FeatureStore.batch fills them)")
-        term = self.proj["destination"](feat) + self.source_tag                    # (B, d)
-        if self.position is not None:
-            term = term + self.position(box.to(term.dtype))
-        return term[:, None, :] * (roles == ROLE_TARGET)[..., None].to(term.dtype)
-
-
-class SharedRegionEmbedding(nn.Module):
-    """ORT's input embedding: one ``Linear → ReLU → Dropout`` shared by all regions, no role embedding; only the
-    regions of the context stream (ORT's detections) are valid. feats (B, R, D) → h (B, R, d), valid (B, R)."""
-
-    def __init__(self, config: ModelConfig) -> None:
-        super().__init__()
-        self.proj = nn.Sequential(nn.Linear(config.feat_dim, config.d_model), nn.ReLU(), Dropout(config.dropout))
-
-    def forward(self, feats: Tensor, roles: Tensor, boxes: Tensor | None = None) -> tuple[Tensor, Tensor]:
-        valid = roles == ROLE_OF_STREAM["context"]                              # (B, R)
-        h = self.proj(feats) * valid[..., None].to(feats.dtype)                # (B, R, d), padding rows 0
-        return h, valid
-
-
 class BoxEncoder(nn.Module):
     """N box-attention layers and a final LayerNorm; Λ and Emb(Λ) are computed once and shared by all layers."""
 
@@ -196,20 +146,34 @@ class BoxEncoder(nn.Module):
         self.norm = nn.LayerNorm(config.d_model)
 
     def geometry(self, boxes: Tensor) -> Tensor:
-        """boxes (B, R, 4) → f_em(Λ) (B, R, R, G) (unnumbered Λ, then f_em of eq. 3)."""
+        """boxes (B, R, 4) → f_em(Λ) (B, R, R, G) (unnumbered Λ, then f_em of eq. 3); ``model.displacement_variant``
+        picks the paper's Λ, ORT's, or the signed one (an add-on), all in :func:`crt_core.geometry.displacement`."""
         c = self.config
         return sinusoidal_embedding(displacement(boxes, c.displacement_variant), c.geo_dim, c.geo_wave_len,
                                     c.geo_scale)
 
     def forward(self, x: Tensor, boxes: Tensor, key_mask: Tensor,
                 capture: bool = False) -> tuple[Tensor, list[AttentionCapture]]:
-        geo = self.geometry(boxes).to(x.dtype)
+        """Eqs. (3)-(9), N_E times: h_V (B, R, d), boxes (B, R, 4), key_mask (B, R) → (B, R, d), the captures."""
+        geo = self.geometry(boxes).to(x.dtype)                                     # (B, R, R, G)
         captures: list[AttentionCapture] = []
         for layer in self.layers:
-            x, cap = layer(x, geo, key_mask, capture)
+            x, cap = layer(x, geo, key_mask, capture)                              # (B, R, d)
             if cap is not None:
                 captures.append(cap)
         return self.norm(x), captures
+
+
+# ---- decoder, eqs. (10)-(11) ---------------------------------------------------------------------------------
+def sinusoidal_positions(positions: Tensor, d_model: int) -> Tensor:
+    """Vaswani et al.'s fixed positional encoding: positions (T,) long → (T, d_model)."""
+    half = torch.arange(0, d_model, 2, device=positions.device, dtype=torch.float32)
+    inv_freq = torch.exp(-math.log(10000.0) * half / d_model)                 # (d/2,)
+    angles = positions.to(torch.float32)[:, None] * inv_freq[None, :]         # (T, d/2)
+    pe = torch.zeros(positions.shape[0], d_model, device=positions.device)
+    pe[:, 0::2] = torch.sin(angles)
+    pe[:, 1::2] = torch.cos(angles[:, : d_model // 2])
+    return pe
 
 
 class DecoderLayer(nn.Module):
@@ -274,12 +238,12 @@ class CRTModel(CaptionModel):
     """CRT (and ORT with ``streams=("context",)``) behind the :class:`CaptionModel` interface.
 
     ``encode`` returns the state ``{"memory", "memory_mask", "cross_kv", "cross_keys_t", "memory_bias",
-    "memory_has_keys", "capture_attention", "rows_per_sample"}`` (``expand_state`` raises ``rows_per_sample`` instead of repeating) (plus
-    ``"encoder_attention"``: per layer {"weights": ω, "geo": ω_G}, each (B, H, R, R), when capturing). The
-    decoder cache is ``kv_cache.new_cache``'s preallocated, time-major buffers (``"kv"``, per layer
-    (capacity, 2, rows, H, dk), ``"length"`` positions filled) plus the position table; when the state was encoded
-    with ``capture_attention=True``, each step also puts its cross-attention, (B, L, H, R), in
-    ``cache["attention"]``.
+    "memory_has_keys", "capture_attention", "rows_per_sample"}`` (``expand_state`` raises ``rows_per_sample``
+    instead of repeating), what the add-ons add (``crt_addons.encoded_state``), and ``"encoder_attention"``: per
+    layer {"weights": ω, "geo": ω_G}, each (B, H, R, R), when capturing. The decoder cache is
+    ``kv_cache.new_cache``'s preallocated, time-major buffers (``"kv"``, per layer (capacity, 2, rows, H, dk),
+    ``"length"`` positions filled) plus the position table; when the state was encoded with
+    ``capture_attention=True``, each step also puts its cross-attention, (B, L, H, R), in ``cache["attention"]``.
     """
 
     def __init__(self, config: ModelConfig) -> None:
@@ -294,10 +258,8 @@ class CRTModel(CaptionModel):
                                      for _ in range(config.n_dec_layers))
         self.decoder_norm = nn.LayerNorm(config.d_model)
         self.generator = nn.Linear(config.d_model, config.vocab_size)
-        self.needs_source_bin = bool(config.source_bin)
-        self.plan = (SpatialPlan(config.d_model, config.plan_threshold, extra=int(config.relations != "none"),
-                                 reads_slot=config.plan_inputs == "slot")
-                     if config.spatial_plan else None)
+        self.needs_source_bin = bool(config.source_bin)                         # add-ons
+        self.plan = spatial_plan_for(config)                                    # add-ons: None in the paper's CRT
         self._init_weights()
 
     def _init_weights(self) -> None:
@@ -311,74 +273,101 @@ class CRTModel(CaptionModel):
 
     # ---- encoder -------------------------------------------------------------------------------------------
     def encode(self, batch: FeatureBatch, capture_attention: bool = False) -> dict[str, Any]:
+        """Eqs. (1)-(9): the regions of ``batch`` → CRB → box-attention encoder → the decoder's state."""
         feats, boxes, roles = batch.region_feats, batch.region_boxes, batch.region_roles
-        boxes_in = boxes                  # drop_empty_slots below narrows ``boxes``; the relations read all slots
         if feats.dim() != 3 or boxes.shape != feats.shape[:2] + (4,) or roles.shape != feats.shape[:2]:
             raise ValueError(f"FeatureBatch shapes disagree: region_feats {tuple(feats.shape)}, region_boxes "
                              f"{tuple(boxes.shape)}, region_roles {tuple(roles.shape)}")
         if feats.shape[-1] != self.config.feat_dim:
             raise ValueError(f"region_feats has D={feats.shape[-1]}, model.feat_dim is {self.config.feat_dim}")
-        if self.config.source_bin:
-            h, valid = self.crb(feats, roles, boxes, (batch.source_bin_feat, batch.source_bin_box))
-        else:
-            h, valid = self.crb(feats, roles, boxes)                               # (B, R, d), (B, R)
-        pair_loss = self._same_kind_loss(batch)
+        h, valid = self.crb(feats, roles, boxes, (batch.source_bin_feat, batch.source_bin_box))   # (B, R, d), (B, R)
         if not capture_attention:       # figures index attention by region slot, so they keep all R slots
             h, boxes, valid = drop_empty_slots(h, boxes, valid)                    # (B, R', ...), R' <= R
-        memory, captures = self.encoder(h, boxes, valid, capture_attention)
-        cross_kv = [(k, v.contiguous()) for k, v in                                   # (B, H, R, dk) each
+        memory, captures = self.encoder(h, boxes, valid, capture_attention)        # (B, R', d)
+        cross_kv = [(k, v.contiguous()) for k, v in                                   # (B, H, R', dk) each
                     (layer.cross_attn.project_kv(memory) for layer in self.decoder)]
         state: dict[str, Any] = {
             "memory": memory,
             "memory_mask": valid,
             "cross_kv": cross_kv,
-            "cross_keys_t": [k.transpose(-2, -1).contiguous() for k, _ in cross_kv],  # (B, H, dk, R)
-            "memory_bias": padding_bias(valid, memory.dtype),                      # (B, 1, 1, R)
+            "cross_keys_t": [k.transpose(-2, -1).contiguous() for k, _ in cross_kv],  # (B, H, dk, R')
+            "memory_bias": padding_bias(valid, memory.dtype),                      # (B, 1, 1, R')
             "memory_has_keys": query_has_keys(valid).to(memory.dtype),            # (B, 1, 1, 1)
             "capture_attention": capture_attention,
             "rows_per_sample": 1,
         }
-        if pair_loss is not None:
-            state["same_kind_loss"] = pair_loss
-        if self.plan is not None:     # the target is slot 0 of the CRB order, kept by drop_empty_slots
-            relation = getattr(self.crb, "relation", None)
-            extra = None if relation is None else relation.similarities(feats, boxes_in, roles)[2]   # (B, 1)
-            logit = self.plan.logit(memory[:, 0], extra)                         # (B,)
-            state["plan"] = self.plan.choose(logit, batch.plan_labels)            # (B,) long
-            state["plan_logit"] = logit
-            if batch.plan_labels is not None:
-                state["plan_loss"] = self.config.plan_weight * plan_loss(logit, batch.plan_labels)
+        state.update(encoded_state(self.config, self.crb, self.plan, batch, memory))   # add-ons
         if capture_attention:
             state["encoder_attention"] = [{"weights": c.weights, "geo": c.geo} for c in captures]
         return state
 
-    def _same_kind_loss(self, batch: FeatureBatch) -> Tensor | None:
-        """model.same_kind_weight × the pairwise same-kind objective over the batch's labelled regions, when the
-        model learns its relations and the batch carries ``region_kinds`` (training batches); None otherwise."""
-        relation = getattr(self.crb, "relation", None)
-        if relation is None or relation.embedding is None or batch.region_kinds is None:
-            return None
-        loss, _ = same_kind_loss(relation.embedding, batch.region_feats, batch.region_kinds)
-        return self.config.same_kind_weight * loss
-
     def aux_loss(self, state: dict[str, Any]) -> Tensor:
-        """The weighted pairwise same-kind objective of :meth:`_same_kind_loss` plus the weighted plan loss (0
-        without either)."""
-        parts = [state[k] for k in ("same_kind_loss", "plan_loss") if state.get(k) is not None]
+        """The add-ons' weighted auxiliary losses (the same-kind objective, the plan's BCE) summed; 0 without any
+        (the paper's CRT)."""
+        parts = [state[k] for k in ADDON_LOSSES if state.get(k) is not None]
         return torch.stack(parts).sum() if parts else super().aux_loss(state)
 
     # ---- decoder -------------------------------------------------------------------------------------------
     def _embed(self, tokens: Tensor, start: int, state: dict[str, Any] | None = None) -> Tensor:
-        """tokens (B, T) at positions start..start+T-1 → (B, T, d); position 0 (BOS) also gets the state's plan
-        embedding with ``spatial_plan``."""
+        """tokens (B, T) at positions start..start+T-1 → (B, T, d): token embedding ×√d plus sinusoidal positions;
+        position 0 (BOS) also gets the state's plan embedding with ``spatial_plan``."""
         pos = torch.arange(start, start + tokens.shape[1], device=tokens.device)
         x = self.token_embedding(tokens) * math.sqrt(self.config.d_model) + sinusoidal_positions(
-            pos, self.config.d_model).to(self.token_embedding.weight.dtype)
-        if self.plan is not None and start == 0 and state is not None:
+            pos, self.config.d_model).to(self.token_embedding.weight.dtype)        # (B, T, d)
+        if self.plan is not None and start == 0 and state is not None:           # add-ons: the plan on BOS
             x = torch.cat([with_plan(x[:, 0], plan_rows(state["plan"], x.shape[0]), self.plan.embedding)[:, None],
                            x[:, 1:]], dim=1)
         return self.embed_dropout(x)
 
+    def generate(self, h_dec: Tensor) -> Tensor:
+        """Eq. (12), the generator before its softmax: h_dec (..., d) → logits f_FC(h_g) (..., V); p(ŷ) = softmax of
+        these (the loss, eq. (13), applies it)."""
+        return self.generator(self.decoder_norm(h_dec))
+
+    def decode_prefix(self, state: dict[str, Any], tokens: Tensor) -> Tensor:
+        """Eqs. (10)-(12) over the whole prefix: tokens (B, T) → logits (B, T, V) (teacher forcing)."""
+        x = self._embed(tokens, 0, state)                                          # (B, T, d)
+        cross_kv, memory_mask = self._per_row(state)
+        for layer, kv in zip(self.decoder, cross_kv):
+            x, _, _ = layer(x, kv, memory_mask)
+        return self.generate(x)                                                    # (B, T, V)
+
+    def decode_step(self, prev_tokens: Tensor, step: int, state: dict[str, Any],
+                    cache: Any | None) -> tuple[Tensor, Any]:
+        """Eqs. (10)-(12) for one new position, through the KV cache: prev_tokens (rows,) → logits (rows, V)."""
+        if (cache is None) != (step == 0):
+            raise ValueError(f"decode_step: step {step} with {'no' if cache is None else 'a'} cache")
+        c = self.config
+        if cache is None:
+            cache = kv_cache.new_cache(c.n_dec_layers, prev_tokens.shape[0], c.n_heads, c.d_model // c.n_heads,
+                                       max(c.max_len, 1), self.token_embedding.weight)
+            cache["positions"] = sinusoidal_positions(torch.arange(max(c.max_len, 1), device=prev_tokens.device),
+                                                      c.d_model).to(self.token_embedding.weight.dtype)
+        if cache["length"] != step:
+            raise ValueError(f"decode_step: step {step} but the cache holds {cache['length']} positions")
+        if step >= cache["positions"].shape[0]:
+            cache["positions"] = sinusoidal_positions(torch.arange(2 * step + 1, device=prev_tokens.device),
+                                                      c.d_model).to(self.token_embedding.weight.dtype)
+        x = self.token_embedding(prev_tokens) * math.sqrt(c.d_model) + cache["positions"][step]
+        if self.plan is not None and step == 0:                                    # add-ons: the plan on BOS
+            x = with_plan(x, plan_rows(state["plan"], x.shape[0]), self.plan.embedding)
+        x = self.embed_dropout(x)                                                  # (rows, d)
+        capture = bool(state.get("capture_attention", False))
+        if step == 0:   # a + 0 bias (no padding) and a · 1 (every sample has a key) change no bit: skip them
+            cache["cross_bias"] = state["memory_bias"] if bool(state["memory_bias"].any()) else None
+            has_keys = state["memory_has_keys"]
+            cache["has_keys"] = None if bool((has_keys == 1).all()) else has_keys
+        weights = []
+        for i, (layer, (_, v), kt) in enumerate(zip(self.decoder, state["cross_kv"], state["cross_keys_t"])):
+            x, w = layer.step(x, i, cache, kt, v, cache["cross_bias"], cache["has_keys"], capture)
+            weights.append(w)                                                      # (rows, H, R)
+        cache["length"] = step + 1
+        if capture:
+            cache["attention"] = torch.stack(weights, dim=1)                       # (rows, L, H, R)
+        logits = self.generate(x)                                                  # (rows, V)
+        return logits, cache
+
+    # ---- decoding plumbing: n rows per sample, beam reordering -------------------------------------------------
     def expand_state(self, state: dict[str, Any], n: int) -> dict[str, Any]:
         """n decoder rows per sample that share the sample's encoder keys/values (not repeated; see
         ``kv_cache.grouped_cross_attention``)."""
@@ -396,49 +385,3 @@ class CRTModel(CaptionModel):
             return state["cross_kv"], state["memory_mask"]
         rep = lambda t: t.repeat_interleave(g, dim=0)  # noqa: E731
         return [(rep(k), rep(v)) for k, v in state["cross_kv"]], rep(state["memory_mask"])
-
-    def generate(self, h_dec: Tensor) -> Tensor:
-        """Eq. (12), the generator before its softmax: h_dec (..., d) → logits f_FC(h_g) (..., V); p(ŷ) = softmax of
-        these (the loss, eq. (13), applies it)."""
-        return self.generator(self.decoder_norm(h_dec))
-
-    def decode_prefix(self, state: dict[str, Any], tokens: Tensor) -> Tensor:
-        x = self._embed(tokens, 0, state)
-        cross_kv, memory_mask = self._per_row(state)
-        for layer, kv in zip(self.decoder, cross_kv):
-            x, _, _ = layer(x, kv, memory_mask)
-        return self.generate(x)                                                    # (B, T, V)
-
-    def decode_step(self, prev_tokens: Tensor, step: int, state: dict[str, Any],
-                    cache: Any | None) -> tuple[Tensor, Any]:
-        if (cache is None) != (step == 0):
-            raise ValueError(f"decode_step: step {step} with {'no' if cache is None else 'a'} cache")
-        c = self.config
-        if cache is None:
-            cache = kv_cache.new_cache(c.n_dec_layers, prev_tokens.shape[0], c.n_heads, c.d_model // c.n_heads,
-                                       max(c.max_len, 1), self.token_embedding.weight)
-            cache["positions"] = sinusoidal_positions(torch.arange(max(c.max_len, 1), device=prev_tokens.device),
-                                                      c.d_model).to(self.token_embedding.weight.dtype)
-        if cache["length"] != step:
-            raise ValueError(f"decode_step: step {step} but the cache holds {cache['length']} positions")
-        if step >= cache["positions"].shape[0]:
-            cache["positions"] = sinusoidal_positions(torch.arange(2 * step + 1, device=prev_tokens.device),
-                                                      c.d_model).to(self.token_embedding.weight.dtype)
-        x = self.token_embedding(prev_tokens) * math.sqrt(c.d_model) + cache["positions"][step]
-        if self.plan is not None and step == 0:
-            x = with_plan(x, plan_rows(state["plan"], x.shape[0]), self.plan.embedding)
-        x = self.embed_dropout(x)                                                  # (rows, d)
-        capture = bool(state.get("capture_attention", False))
-        if step == 0:   # a + 0 bias (no padding) and a · 1 (every sample has a key) change no bit: skip them
-            cache["cross_bias"] = state["memory_bias"] if bool(state["memory_bias"].any()) else None
-            has_keys = state["memory_has_keys"]
-            cache["has_keys"] = None if bool((has_keys == 1).all()) else has_keys
-        weights = []
-        for i, (layer, (_, v), kt) in enumerate(zip(self.decoder, state["cross_kv"], state["cross_keys_t"])):
-            x, w = layer.step(x, i, cache, kt, v, cache["cross_bias"], cache["has_keys"], capture)
-            weights.append(w)                                                      # (rows, H, R)
-        cache["length"] = step + 1
-        if capture:
-            cache["attention"] = torch.stack(weights, dim=1)                       # (rows, L, H, R)
-        logits = self.generate(x)                                                  # (rows, V)
-        return logits, cache

@@ -22,7 +22,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from crt_core.config import ModelConfig
 from crt_core.models.base import ROLE_CONTEXT, ROLE_TARGET
+from crt_core.models.crb_hook import CRBAddon, CRBInputs
 
 RELATION_KINDS = ("none", "cosine", "learned")
 OWN_DETECTION_IOU = 0.5        # a context box this close to the target box is the target's own detection
@@ -119,6 +121,25 @@ class RelationInput(nn.Module):
         tgt = self.target_term(best[..., None]).expand(-1, s.shape[1], -1)     # (B, R, d)
         return (ctx * is_context[..., None].to(ctx.dtype)
                 + tgt * (roles == ROLE_TARGET)[..., None].to(ctx.dtype))
+
+
+class RelationsInCRB(CRBAddon):
+    """h_V + the relation term of :class:`RelationInput` (``crb.relation``) on every valid slot."""
+
+    name = "relation"
+
+    @staticmethod
+    def enabled(config: ModelConfig) -> bool:
+        return config.relations != "none"
+
+    def weights(self, config: ModelConfig) -> nn.Module:
+        return RelationInput(config.relations, config.feat_dim, config.d_model, config.relation_dim)
+
+    def add(self, crb: nn.Module, h: Tensor, x: CRBInputs) -> Tensor:
+        """h (B, R, d) → h + W_rel [s, own] on the context slots, W_any · best on the target slot (B, R, d)."""
+        if x.boxes is None:
+            raise ValueError("model.relations needs the region boxes (own-detection flag)")
+        return h + (crb.relation(x.feats, x.boxes, x.roles) * x.valid[..., None]).to(h.dtype)   # (B, R, d)
 
 
 def same_kind_loss(embedding: SameKindEmbedding, feats: Tensor, kinds: Tensor) -> tuple[Tensor, int]:
