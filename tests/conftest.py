@@ -23,6 +23,20 @@ def pytest_configure(config):
         ensure_dataset(get_profile("smoke").data, progress=False)
 
 
+def cpu_signature() -> dict:
+    """What bit-for-bit float results depend on: the torch build and the CPU's vector capability (AVX2, AVX512,
+    ...): matmul kernels differ between them, so exact values pinned on one need not hold on another."""
+    return {"torch": torch.__version__, "cpu_capability": torch.backends.cpu.get_cpu_capability()}
+
+
+def skip_unless_pinned_here(golden: dict) -> None:
+    """Skip the exact-value checks of a golden file pinned on another kind of machine (its ``machine`` key)."""
+    if golden.get("machine") != cpu_signature():
+        pytest.skip(f"exact values pinned on {golden.get('machine')}; this machine is {cpu_signature()} (float "
+                    f"results differ across CPU kinds; rewrite the golden file here only before a change that must "
+                    f"keep outputs)")
+
+
 @pytest.fixture(scope="session")
 def smoke_dataset(tmp_path_factory) -> Path:
     from crt_core.config import get_profile

@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests.conftest import cpu_signature, skip_unless_pinned_here
 from crt_core.config import ModelConfig
 from crt_core.decoding.search import beam_search, greedy_decode
 from crt_core.experiments.variants import VARIANTS
@@ -168,7 +169,8 @@ def compute() -> dict:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        return {"configs": {name: config_record(name) for name in CONFIGS}, "shipped": shipped_record()}
+        return {"configs": {name: config_record(name) for name in CONFIGS}, "shipped": shipped_record(),
+                "machine": cpu_signature()}
     finally:
         torch.set_num_threads(threads)
 
@@ -188,11 +190,16 @@ def golden() -> dict:
 
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 def test_every_configuration_gives_the_golden_values_bit_for_bit(name, golden, one_thread):
-    assert json.loads(json.dumps(config_record(name))) == golden["configs"][name]
+    got = json.loads(json.dumps(config_record(name)))
+    assert got["state_dict"] == golden["configs"][name]["state_dict"]     # names, shapes, order: on any machine
+    skip_unless_pinned_here(golden)
+    assert got == golden["configs"][name]
 
 
 def test_the_shipped_model_loads_strictly_and_gives_the_golden_values(golden, one_thread):
-    assert json.loads(json.dumps(shipped_record())) == golden["shipped"]
+    got = json.loads(json.dumps(shipped_record()))
+    skip_unless_pinned_here(golden)
+    assert got == golden["shipped"]
 
 
 def test_the_golden_values_are_not_trivial(golden):

@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests.conftest import skip_unless_pinned_here
 from crt_core.config import ModelConfig
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID
 from crt_core.decoding.search import beam_search, greedy_decode, length_penalty_factor, sample_decode
@@ -188,6 +189,7 @@ def test_plan_decoding_matches_the_pinned_outputs():
     from crt_core.training.validation import generate_sentences, object_queries
 
     golden = json.loads((Path(__file__).parent / "fixtures" / "plan_decoding_golden.json").read_text())
+    skip_unless_pinned_here(golden)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
