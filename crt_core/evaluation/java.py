@@ -22,6 +22,7 @@ import pycocoevalcap
 from pycocoevalcap.tokenizer.ptbtokenizer import PUNCTUATIONS, STANFORD_CORENLP_3_4_1_JAR
 
 from crt_core.errors import JavaError, UserError
+from crt_core.evaluation.lifetime import kill_group, reaped, run_group, start_group
 from crt_core.stage_timing import JAVA, stage
 
 JAVA_TIMEOUT_ENV = "CRT_JAVA_TIMEOUT"
@@ -74,10 +75,10 @@ def java_major_version(java: str = "java") -> int | None:
     if shutil.which(java) is None:
         return None
     try:
-        out = subprocess.run([java, "-version"], capture_output=True, text=True, timeout=60)
+        out = run_group([java, "-version"], None, 60)                  # a wrapper script: killed with its group
     except (OSError, subprocess.TimeoutExpired):
         return None
-    return parse_java_version(out.stderr + out.stdout)
+    return parse_java_version((out.stderr + out.stdout).decode("utf-8", "replace"))
 
 
 def parse_java_version(text: str) -> int | None:
@@ -112,8 +113,7 @@ def ptb_tokenize(sentences: Sequence[str], java: str = "java") -> list[str]:
            "-encoding", "utf-8"]
     timeout = java_timeout()
     try:
-        proc = subprocess.run(cmd, input="\n".join(lines).encode("utf-8") + b"\n", capture_output=True,
-                              timeout=timeout)
+        proc = run_group(cmd, "\n".join(lines).encode("utf-8") + b"\n", timeout)   # killed with its group
     except subprocess.TimeoutExpired:
         raise JavaError(f"PTBTokenizer ({java_path}) did not finish within {timeout:g} s and was killed: "
                         f"{_FIX}") from None
@@ -153,7 +153,7 @@ class Meteor:
         self._stderr = tempfile.TemporaryFile()
         self._java, self._timed_out = java_path, False
         try:
-            self._proc: subprocess.Popen | None = subprocess.Popen(
+            self._proc: subprocess.Popen | None = start_group(      # own group: killed with it (lifetime)
                 [java_path, "-jar", f"-Xmx{max_heap}", jar.name, "-", "-", "-stdio", "-l", "en", "-norm"],
                 cwd=meteor_dir, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr)
         except OSError as err:
@@ -189,7 +189,7 @@ class Meteor:
         proc = self._proc
         if proc is not None and proc.poll() is None:
             self._timed_out = True
-            proc.kill()
+            kill_group(proc, wait=False)
 
     @stage(JAVA)
     def score(self, candidates: Sequence[str], references: Sequence[Sequence[str]]) -> tuple[float, list[float]]:
@@ -228,11 +228,11 @@ class Meteor:
             return
         with contextlib.suppress(OSError):
             proc.stdin.close()
-        try:
-            proc.wait(timeout=10)
+        try:                        # METEOR ends at EOF once loaded; every answer is in, so a kill loses nothing
+            proc.wait(timeout=1)
+            reaped(proc)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            kill_group(proc)
         with contextlib.suppress(OSError):
             proc.stdout.close()
         self._stderr.close()

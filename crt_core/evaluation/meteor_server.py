@@ -11,7 +11,8 @@ protocol: the server only relays), and a parity test pins it.
 - The server (``python -m crt_core.evaluation.meteor_server SOCKET``) answers one request per connection, in the
   order they come: a JSON line ``{"candidates": [...], "references": [[...], ...]}`` → ``{"corpus": x,
   "per_sample": [...]}`` or ``{"error": "..."}``. It exits after ``$CRT_METEOR_SERVER_IDLE`` seconds without a
-  request (default 60) or when its METEOR process dies, and removes its socket.
+  request (default 60), when its METEOR process dies, or within a second of the job's owner ending (``--owner``:
+  the client's ``$CRT_JOB_PID``, else the client itself; :mod:`.lifetime`), and removes its socket.
 - The client connects to the socket named after the user, the Java executable and the jar
   (:func:`socket_path`); when nothing answers there it starts the server, under a file lock so that two
   processes never start two, and waits until the socket accepts (no fixed sleep). A server that fails raises
@@ -35,6 +36,7 @@ from pathlib import Path
 
 from crt_core.errors import JavaError, UserError
 from crt_core.evaluation.java import Meteor, pycocoevalcap_dir, java_timeout, require_java, seconds_from_env
+from crt_core.evaluation.lifetime import JOB_PID_ENV, pid_alive, sigterm_raises
 from crt_core.stage_timing import JAVA, RECORD_DIR_ENV, stage
 
 SERVER_ENV = "CRT_METEOR_SERVER"          # "1": Scorer uses the shared server
@@ -85,23 +87,39 @@ def _read_line(conn: socket.socket) -> bytes:
     return b"".join(chunks)
 
 
-def serve(path: Path, java: str = "java", idle: float | None = None) -> int:
-    """Run the server on ``path`` until idle or its METEOR process fails; returns the exit code."""
+def _unlink_own(path: Path, inode: int) -> None:
+    """Remove the socket at ``path`` if it is still this server's (a successor may have bound a new one)."""
+    with contextlib.suppress(OSError):
+        if path.stat().st_ino == inode:
+            path.unlink()
+
+
+def serve(path: Path, java: str = "java", idle: float | None = None, owner: int | None = None) -> int:
+    """Run the server on ``path`` until idle, its METEOR process fails or process ``owner`` is gone (the
+    connections already queued are answered first); returns the exit code."""
     idle = idle_seconds() if idle is None else idle
     meteor = Meteor(java=java)
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     with contextlib.suppress(FileNotFoundError):
         path.unlink()
     listener.bind(str(path))
+    inode = path.stat().st_ino
     listener.listen(64)
-    listener.settimeout(idle)
-    code = 0
+    listener.settimeout(min(idle, 0.5))
+    code, last, draining = 0, time.monotonic(), False
     try:
         while True:
+            if not draining and owner is not None and not pid_alive(owner):
+                _unlink_own(path, inode)              # new clients start a new server; the queued ones are answered
+                listener.settimeout(0.0)
+                draining = True
             try:
                 conn, _ = listener.accept()
-            except socket.timeout:
-                break                                                     # idle: done
+            except (socket.timeout, BlockingIOError):
+                if draining or time.monotonic() - last >= idle:
+                    break                                                 # idle, or the owner gone: done
+                continue
+            last = time.monotonic()
             with conn:
                 conn.settimeout(java_timeout())
                 try:
@@ -118,8 +136,7 @@ def serve(path: Path, java: str = "java", idle: float | None = None) -> int:
                         _send(conn, {"error": f"bad request: {err}"})
     finally:
         listener.close()
-        with contextlib.suppress(FileNotFoundError):
-            path.unlink()
+        _unlink_own(path, inode)
         meteor.close()
     return code
 
@@ -153,8 +170,9 @@ class SharedMeteor:
                 self.path.unlink()                           # a stale socket of a server that died
             env = {k: v for k, v in os.environ.items() if k != RECORD_DIR_ENV}   # it outlives the notebook
             with open(log, "w") as out:
+                owner = os.environ.get(JOB_PID_ENV, "").strip() or str(os.getpid())  # it ends with the job
                 proc = subprocess.Popen([sys.executable, "-m", "crt_core.evaluation.meteor_server", str(self.path),
-                                         "--java", self.java], stdin=subprocess.DEVNULL, stdout=out,
+                                         "--java", self.java, "--owner", owner], stdin=subprocess.DEVNULL, stdout=out,
                                         stderr=subprocess.STDOUT, start_new_session=True, close_fds=True, env=env)
             deadline = time.monotonic() + java_timeout()
             while time.monotonic() < deadline:              # wait for the socket, or for the server to fail
@@ -198,8 +216,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("socket", type=Path)
     parser.add_argument("--java", default="java")
     parser.add_argument("--idle", type=float, default=None, help=f"seconds (default ${IDLE_ENV} or 60)")
+    parser.add_argument("--owner", type=int, default=None, help="exit once this process is gone")
     args = parser.parse_args(argv)
-    return serve(args.socket, args.java, args.idle)
+    with sigterm_raises():                     # SIGTERM: the finally of serve() ends METEOR first
+        return serve(args.socket, args.java, args.idle, args.owner)
 
 
 if __name__ == "__main__":
