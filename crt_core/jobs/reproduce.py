@@ -14,6 +14,11 @@ Profile: each notebook's kernel (and every process it starts) writes its stage r
 ``$CRT_STAGE_TIMING_DIR``; the whole job adds them up with the runs' records into ``timing.json`` and renders
 ``paper_tables/<profile>/profile.md`` (:mod:`crt_core.jobs.job_profile`; beside ``timing.json`` when the
 notebooks go elsewhere than the project's ``results/notebooks``).
+
+No orphans: SIGTERM unwinds the job as an interrupt, then ends it as SIGTERM does, after one line
+(:func:`~crt_core.evaluation.lifetime.sigterm_raises`), and the job is the owner (``$CRT_JOB_PID``) of every
+process its kernels start. A kernel ends within a second of this process (ipykernel's parent poller), its grid
+workers with it, their Java and the shared METEOR server with the owner (:mod:`crt_core.evaluation.lifetime`).
 """
 from __future__ import annotations
 
@@ -29,6 +34,7 @@ import nbformat
 import papermill as pm
 
 from crt_core.errors import UserError
+from crt_core.evaluation.lifetime import job_owner, sigterm_raises
 from crt_core.experiments.export import export_default_model
 from crt_core.experiments.progress import LoopProgress
 from crt_core.folders import claim_folder
@@ -183,7 +189,8 @@ def run_notebooks(profile: str = "default", only: list[str] | None = None,
     claim_folder(out, "executed notebooks", "--out",       # ours or new (crt_core.folders), before any notebook runs
                  legacy=lambda f: (f / job_timing.TIMING_FILE).is_file() or any(f.glob("*.ipynb")))
     runs_before = job_timing.finished_runs(resolve("results/runs"), profile)
-    with tempfile.TemporaryDirectory(prefix="crt-stages-") as stage_root:
+    with sigterm_raises("crt reproduce: terminated (SIGTERM); its kernels end with it"), job_owner(), \
+            tempfile.TemporaryDirectory(prefix="crt-stages-") as stage_root:
         rc = _execute_in_order(notebooks, out, profile, kernel, Path(stage_root))
         if rc or only:
             return rc
