@@ -205,13 +205,17 @@ class Profile:
         return asdict(self)
 
 
-# The default profile's stopping rule: validate DEFAULT_EVALS_PER_EPOCH times an epoch, stop after DEFAULT_PATIENCE
-# validations without a new best, and at most DEFAULT_CAPS[method] epochs. The rule aims at each run's plateau; a
-# run that reaches its cap first stops there (stop_reason "epoch_cap"), and a machine with more time sets
-# train.epochs higher. The measurements behind each value: docs/decisions.md.
-DEFAULT_CAPS = {"crt": 4, "ort": 2, "sat": 2, "aben": 4}   # epoch caps
+# The default profile's stopping rule: validate DEFAULT_EVALS_PER_EPOCH times an epoch and stop after
+# DEFAULT_PATIENCE validations without a new best (ABEN: DEFAULT_METHOD_PATIENCE, after at least
+# DEFAULT_METHOD_MIN_EVALS). A run that sees the target stops on that rule at its plateau; DEFAULT_CAPS[method] is
+# only a safety net, set well past each method's measured plateau (results/experiments/plateau/). ABEN trains on
+# DEFAULT_ABEN_SAMPLES training samples, as the paper's recipe does. The measurements: docs/decisions.md.
+DEFAULT_CAPS = {"crt": 20, "ort": 2, "sat": 2, "aben": 30}   # epoch caps (ABEN: the paper's 30)
 DEFAULT_EVALS_PER_EPOCH = 8.0
 DEFAULT_PATIENCE = 12                                      # validations (1.5 epochs) without a new best
+DEFAULT_METHOD_PATIENCE = {"aben": 24}                     # 3 epochs: ABEN's curve dips before it climbs
+DEFAULT_METHOD_MIN_EVALS = {"aben": 48}                    # 6 epochs
+DEFAULT_ABEN_SAMPLES = 4000                                # the paper's (Section V-B)
 # The runs that see no target (SAT, ORT, CRT (a), (b), (d); sees_target above) stop after DEFAULT_BLIND_PATIENCE
 # validations without a new best, at least DEFAULT_BLIND_MIN_EVALS in all (why: docs/decisions.md).
 DEFAULT_BLIND_PATIENCE = 4
@@ -236,8 +240,9 @@ def _smoke() -> Profile:
 def _default() -> Profile:
     """The main job on a 2-core CPU. The paper's 59M models do not fit the CPU budget (docs/design.md §2), so the
     models are small; validation DEFAULT_EVALS_PER_EPOCH (8) times an epoch (at least ``min_evals`` points per run),
-    stop after ``patience`` validations without a new best, at most ``epochs[method]`` epochs (DEFAULT_CAPS above;
-    why these values: docs/decisions.md).
+    stop after ``patience`` validations without a new best (ABEN: its own), at most ``epochs[method]`` epochs
+    (DEFAULT_CAPS above, a safety net past each plateau; ABEN on the paper's 4,000 samples; why these values:
+    docs/decisions.md).
     Two runs train at once, one torch thread each (crt_core.experiments.parallel_runs)."""
     return Profile(
         name="default",
@@ -248,6 +253,8 @@ def _default() -> Profile:
                                   "aben": DEFAULT_CAPS["aben"]},
                           evals_per_epoch=DEFAULT_EVALS_PER_EPOCH, patience=DEFAULT_PATIENCE, min_evals=8,
                           blind_patience=DEFAULT_BLIND_PATIENCE, blind_min_evals=DEFAULT_BLIND_MIN_EVALS,
+                          method_patience=dict(DEFAULT_METHOD_PATIENCE),
+                          method_min_evals=dict(DEFAULT_METHOD_MIN_EVALS), aben_max_samples=DEFAULT_ABEN_SAMPLES,
                           threads=1, parallel_runs=2),
         decode=DecodeConfig(),
         seeds=(0, 1, 2),

@@ -64,6 +64,7 @@ def test_train_with_default_source_leaves_a_real_dataset_byte_identical(real_for
 
 
 def test_synth_refuses_a_folder_it_did_not_make_and_regenerates_its_own(tmp_path, real_format_copy):
+    """Never into someone's data; into its own folder only with the same settings, or to finish a half-made one."""
     from crt_core.config import get_profile
     from crt_core.data.ownership import MARKER, NotOurFolder
     from crt_core.data.synth import generate_dataset

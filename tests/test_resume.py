@@ -120,3 +120,16 @@ def test_in_process_crash_at_every_kind_of_point_resumes_identically(tmp_path):
         summary = train_run(profile, "crt", None, 0, run_dir, data, options=opts)
         assert summary["resumed_from_step"] == crash_step // 3 * 3
         _assert_same_outcome(ref_dir, run_dir)
+
+
+def test_a_resume_mismatch_names_each_field_and_both_values():
+    from crt_core.training.checkpoint import CheckpointError
+    from crt_core.training.run_config import check_same_run, differing_fields
+
+    saved = {"profile": {"train": {"schedule": "noam", "lr": 5e-4}, "name": "default"}, "seed": 0}
+    now = {"profile": {"train": {"schedule": "constant", "lr": 5e-4}, "name": "smoke"}, "seed": 0, "extra": 1}
+    assert differing_fields(saved, now) == [("extra", "<not set>", 1), ("profile.name", "default", "smoke"),
+                                            ("profile.train.schedule", "noam", "constant")]
+    with pytest.raises(CheckpointError, match=r"profile.train.schedule: checkpoint has 'noam', this run has "
+                                              r"'constant'.*--restart"):
+        check_same_run(Path("last.pt"), {"run_config": saved}, now)

@@ -133,9 +133,25 @@ def check_same_run(path: Path, ckpt: Mapping[str, Any], fingerprint: Mapping[str
         return
     if not isinstance(saved, dict):
         raise CheckpointError(f"{path}: field 'run_config' is missing or malformed")
-    diffs = sorted(k for k in set(saved) | set(fingerprint) if saved.get(k) != fingerprint.get(k))
-    raise CheckpointError(f"{path}: made by a different configuration (differs in {diffs}); use another run "
-                          f"directory or delete the checkpoint to start afresh")
+    diffs = differing_fields(saved, fingerprint)
+    shown = "; ".join(f"{name}: checkpoint has {a!r}, this run has {b!r}" for name, a, b in diffs[:6])
+    more = f" (and {len(diffs) - 6} more)" if len(diffs) > 6 else ""
+    raise CheckpointError(f"{path}: made by a different configuration: {shown}{more}; use another run directory "
+                          f"(--run-dir) or --restart to start afresh")
+
+
+_MISSING = "<not set>"
+
+
+def differing_fields(saved: Any, now: Any, prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """Every leaf field where two JSON-like configs differ, as (dotted name, saved value, current value)."""
+    if isinstance(saved, Mapping) and isinstance(now, Mapping):
+        out = []
+        for key in sorted(set(saved) | set(now), key=str):
+            name = f"{prefix}.{key}" if prefix else str(key)
+            out += differing_fields(saved.get(key, _MISSING), now.get(key, _MISSING), name)
+        return out
+    return [] if saved == now else [(prefix or "run_config", saved, now)]
 
 
 def _json_keys(path: Path) -> set[str]:
