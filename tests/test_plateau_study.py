@@ -38,3 +38,19 @@ def test_a_missing_or_broken_curve_names_the_file(tmp_path):
     (tmp_path / "curves" / "valid.jsonl").write_text('{"epoch": 1, "value": 2}\n{broken\n')
     with pytest.raises(UserError, match="valid.jsonl: line 2"):
         plateau_rows({"x": tmp_path}, {"x": (1, 0, 1.0)})
+
+
+def test_write_study_writes_one_table_per_rule_from_the_manifest(tmp_path):
+    from crt_core.experiments.plateau_study import write_study
+
+    _run(tmp_path / "a", [10, 50, 90, 100, 99, 98, 97, 96])
+    manifest = {"metric": "CIDEr-D", "runs": {"A": "a"},
+                "comparisons": [{"rule": "old", "rules": {"A": [1, 0, 0.5]}},
+                                {"rule": "new", "rules": {"A": [4, 0, 9]}}]}
+    (tmp_path / "runs.json").write_text(json.dumps(manifest))
+    text = write_study(tmp_path).read_text()
+    assert text.count("| A |") == 2 and "The rule compared: old." in text and "The rule compared: new." in text
+    manifest["comparisons"][1]["rules"] = {}
+    (tmp_path / "runs.json").write_text(json.dumps(manifest))
+    with pytest.raises(UserError, match="runs.json: field 'A'"):
+        write_study(tmp_path)

@@ -10,6 +10,7 @@ stopping rule (its patience and cap) would have stopped the same curve and what 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -72,3 +73,28 @@ def plateau_markdown(rows: list[dict[str, Any]], metric: str, rule_text: str) ->
     for row in rows:
         lines.append("| " + " | ".join("n/a" if row[key] is None else str(row[key]) for key, _ in COLUMNS) + " |")
     return "\n".join(lines) + "\n"
+
+
+# {"metric": ..., "runs": {label: folder}, "comparisons": [{"rule": text, "rules": {label: [patience, min, cap]}}]}
+MANIFEST = "runs.json"
+
+
+def write_study(folder: str | Path) -> Path:
+    """``folder/summary.md`` from ``folder/runs.json``: the runs it names, one table per stopping rule they are
+    compared with; returns the path written."""
+    folder = Path(folder)
+    manifest = read_json(folder / MANIFEST)
+    try:
+        runs = {label: folder / sub for label, sub in manifest["runs"].items()}
+        tables = [plateau_markdown(plateau_rows(runs, {k: tuple(v) for k, v in c["rules"].items()}),
+                                   manifest["metric"], c["rule"]) for c in manifest["comparisons"]]
+    except (KeyError, TypeError) as err:
+        raise UserError(f"{folder / MANIFEST}: field {err}: expected metric, runs and comparisons[].rule/.rules "
+                        f"with a rule for every run") from None
+    out = folder / "summary.md"
+    out.write_text("\n".join(tables), encoding="utf-8")
+    return out
+
+
+if __name__ == "__main__":       # python -m crt_core.experiments.plateau_study results/experiments/plateau
+    print(f"wrote {write_study(sys.argv[1])}")
