@@ -152,3 +152,15 @@ def test_a_checkpoint_without_a_run_record_names_its_variant():
     profile = get_profile("default")
     assert variant_of(profile) == ""
     assert {name: variant_of(variant_profile(profile, name)) for name in VARIANTS} == {n: n for n in VARIANTS}
+
+
+def test_the_main_job_trains_the_diagnostic_variants_on_one_seed_and_the_readme_says_so():
+    from pathlib import Path
+
+    from crt_core.experiments.variants import DIAGNOSTIC_VARIANTS, main_job_seeds
+
+    assert main_job_seeds("default", "signed", (0, 1, 2)) == (0,)
+    assert main_job_seeds("default", "best", (0, 1, 2)) == (0, 1, 2)       # a row the claims test: every seed
+    assert main_job_seeds("paper", "signed", (0, 1, 2, 3, 4)) == (0, 1, 2, 3, 4)
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    assert "DIAGNOSTIC_VARIANTS" in readme and all(VARIANTS[v].description in readme for v in DIAGNOSTIC_VARIANTS)

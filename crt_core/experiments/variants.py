@@ -119,6 +119,15 @@ def variant_label(method: str) -> str | None:
 
 
 MAIN_JOB_VARIANTS = ("signed", "position", "relations", "best")
+# The single-component rows are diagnostics (no claim tests them): the main job trains them on its first seed only,
+# so that every run can train to its plateau within the job's budget; `crt grid --variant NAME` trains every seed.
+DIAGNOSTIC_VARIANTS = ("signed", "position", "relations")
+
+
+def main_job_seeds(profile_name: str, variant: str, seeds: tuple[int, ...]) -> tuple[int, ...]:
+    """The seeds the main job of ``profile_name`` trains ``variant`` on: the first for a diagnostic variant under
+    the default profile, else all of ``seeds``."""
+    return seeds[:1] if profile_name == "default" and variant in DIAGNOSTIC_VARIANTS else seeds
 
 
 def default_variants(profile_name: str) -> tuple[str, ...]:
