@@ -103,8 +103,10 @@ def test_cli_augment_and_bad_input(smoke_crt_run, smoke_dataset, tmp_path, capsy
     assert main(["augment", "--checkpoint", str(ckpt), "--data", str(tmp_path / "nope"), "--out", str(out / "x"),
                  "--num", "2"]) == 2
     assert "en.train.jsonl" in capsys.readouterr().err
-    assert main(["augment", "--checkpoint", str(ckpt), "--data", str(smoke_dataset), "--out", str(out / "y"),
-                 "--num", "0"]) == 2
+    with pytest.raises(SystemExit) as stop:          # refused by argparse, naming the flag
+        main(["augment", "--checkpoint", str(ckpt), "--data", str(smoke_dataset), "--out", str(out / "y"),
+              "--num", "0"])
+    assert stop.value.code == 2 and "--num" in capsys.readouterr().err
 
 
 def test_kill_during_the_copy_leaves_no_truncated_file_and_a_rerun_repairs_it(gen, smoke_dataset, tmp_path,

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 
@@ -175,7 +176,8 @@ def test_checkpoint_round_trip_and_corrupt_files(tmp_path):
     path = tmp_path / "x.pt"
     save_checkpoint(path, {"config": {"a": 1}, "model": {"w": torch.arange(3)}})
     assert torch.equal(load_checkpoint(path)["model"]["w"], torch.arange(3))
-    assert not [p for p in tmp_path.iterdir() if p.name != "x.pt"]        # no temp file left behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.pt", "x.pt.sha256"]   # no temp file left behind
+    assert (tmp_path / "x.pt.sha256").read_text().strip() == hashlib.sha256(path.read_bytes()).hexdigest()
     raw = path.read_bytes()
     for name, data in (("truncated", raw[: len(raw) // 2]), ("garbage", b"\x00not a checkpoint" * 10),
                        ("empty", b"")):
