@@ -19,6 +19,7 @@ import numpy as np
 
 from crt_core.errors import JavaError
 from crt_core.evaluation.java import pycocoevalcap_dir, java_major_version, java_timeout, require_java
+from crt_core.evaluation.lifetime import run_group
 from crt_core.paths import display_path
 from crt_core.stage_timing import JAVA, stage
 
@@ -111,7 +112,7 @@ def run_spice(candidates: Mapping[str, str], references: Mapping[str, list[str]]
 
         timeout = java_timeout() if timeout is None else timeout
         try:
-            proc = subprocess.run(cmd, capture_output=True, timeout=timeout, cwd=spice_jar.parent)
+            proc = run_group(cmd, None, timeout, cwd=spice_jar.parent)     # killed with its group, never orphaned
         except subprocess.TimeoutExpired:
             raise JavaError(f"SPICE timed out after {timeout:g} s and was killed (raise $CRT_JAVA_TIMEOUT if the "
                             f"machine is just slow)") from None
