@@ -159,3 +159,46 @@ def test_sigterm_is_left_alone_outside_the_main_thread_and_the_job_owner_is_set_
     with job_owner() as owner, job_owner() as inner:
         assert owner == inner == os.getpid() == int(os.environ[JOB_PID_ENV])
     assert JOB_PID_ENV not in os.environ
+
+
+def test_sigterm_to_a_sequential_grid_ends_it_with_its_java_and_says_so(smoke_dataset, tmp_path, tmp_path_factory):
+    """train.parallel_runs=1: the grid trains in its own process; SIGTERM closes its scorer's METEOR and ends it."""
+    base = tmp_path_factory.getbasetemp()
+    env = {k: v for k, v in os.environ.items() if k != JOB_PID_ENV}
+    env.update({SERVER_ENV: "0", "PYTHONUNBUFFERED": "1"})
+    cmd = [sys.executable, "-m", "crt_core.cli", "grid", "--profile", "smoke", "--method", "crt", "--condition", "g",
+           "--results", str(tmp_path / "runs"), "--set", f"data.data_root={smoke_dataset}",
+           "--set", f"features.cache_dir={base / 'crt-features'}", "--set", "train.parallel_runs=1",
+           "--set", "train.threads=1"]
+    log = open(tmp_path / "grid.log", "w")
+    grid = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+    root = psutil.Process(grid.pid)
+    seen: dict = {}
+    try:
+        deadline = time.monotonic() + STARTUP_S
+        while not list((tmp_path / "runs").glob("*/run.json")):     # training has begun: the handler is in place
+            assert grid.poll() is None, (tmp_path / "grid.log").read_text()
+            assert time.monotonic() < deadline, f"no run started after {STARTUP_S:.0f} s"
+            _record(root, seen)
+            time.sleep(0.1)
+        grid.send_signal(signal.SIGTERM)
+        t_signal = time.monotonic()
+        while True:
+            _record(root, seen)
+            grid.poll()
+            left = _alive([root, *seen.values()])
+            if not left or time.monotonic() - t_signal > DEADLINE_S:
+                break
+            time.sleep(0.1)
+        assert not left, f"alive after SIGTERM: {_describe(left)}"
+        assert grid.wait(timeout=5) == -signal.SIGTERM
+        log.flush()
+        assert "crt grid: terminated (SIGTERM); finished runs are kept" in (tmp_path / "grid.log").read_text()
+    finally:
+        for p in _alive([root, *seen.values()]):
+            try:
+                p.kill()
+            except psutil.Error:
+                pass
+        grid.wait(timeout=30)
+        log.close()

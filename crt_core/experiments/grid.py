@@ -50,6 +50,7 @@ from crt_core.evaluation.destination import destination_accuracy
 from crt_core.evaluation.diagnostics import collapse_warning, output_diagnostics
 from crt_core.evaluation.disambiguation import disambiguation_scores
 from crt_core.evaluation.identification import identification_scores
+from crt_core.evaluation.lifetime import sigterm_raises
 from crt_core.evaluation.metrics import Scorer
 from crt_core.evaluation.predictions import destination_gold, write_predictions
 from crt_core.evaluation.target_check import target_check_scores
@@ -298,7 +299,8 @@ def run_grid(profile: Profile, specs: list[RunSpec], results_dir: str | Path = "
             ids = [s.run_id(profile.name) for s in todo]
             eta = LoopProgress("crt grid", ids, {i: expected_cost(profile, s) for i, s in zip(ids, todo)},
                                enabled=progress)
-            with Scorer() as scorer:
+            with sigterm_raises("crt grid: terminated (SIGTERM); finished runs are kept, the next call resumes"), \
+                    Scorer() as scorer:                      # on SIGTERM the scorer's METEOR is closed first
                 for k, spec in enumerate(todo, 1):
                     if progress:
                         print(f"[{k}/{len(todo)}] {spec.run_id(profile.name)}", flush=True)
