@@ -247,3 +247,14 @@ def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path):
     assert json.loads(path.read_text())["pid"] == os.getpid()
     release(path)
     assert not path.exists()
+
+
+def test_grid_without_java_exits_3_before_training_anything(smoke_dataset, tmp_path):
+    no_java = tmp_path / "empty-bin"
+    no_java.mkdir()
+    proc = subprocess.run([sys.executable, "-m", "crt_core.cli", "grid", "--profile", "smoke", "--method", "crt",
+                           "--condition", "g", "--results", str(tmp_path / "runs"),
+                           "--set", f"data.data_root={smoke_dataset}"], capture_output=True, text=True,
+                          env={**os.environ, "PATH": str(no_java), "CRT_METEOR_SERVER": "0"}, cwd=REPO, timeout=300)
+    assert proc.returncode == 3, proc.stderr
+    assert "not found on PATH" in proc.stderr and not (tmp_path / "runs").exists()

@@ -50,6 +50,7 @@ from crt_core.evaluation.destination import destination_accuracy
 from crt_core.evaluation.diagnostics import collapse_warning, output_diagnostics
 from crt_core.evaluation.disambiguation import disambiguation_scores
 from crt_core.evaluation.identification import identification_scores
+from crt_core.evaluation.java import require_java
 from crt_core.evaluation.lifetime import sigterm_raises
 from crt_core.evaluation.metrics import Scorer
 from crt_core.evaluation.predictions import destination_gold, write_predictions
@@ -284,6 +285,8 @@ def run_grid(profile: Profile, specs: list[RunSpec], results_dir: str | Path = "
         reference = data if data is not None else run_splits(profile)[1]     # train scenes and vocabulary
         for spec in finished:
             check_finished_run(results_dir / spec.run_id(profile.name), profile, spec, reference)
+    if todo:
+        require_java()          # every run is scored with METEOR (Java): refuse before training, not after it
     workers = max(1, int(profile.train.parallel_runs))
     if len(todo) > 1 and workers > 1:       # side by side in worker processes (crt_core.experiments.parallel_runs)
 
