@@ -212,7 +212,7 @@ class Profile:
 # DEFAULT_ABEN_SAMPLES training samples, as the paper's recipe does. The measurements: docs/decisions.md.
 DEFAULT_CAPS = {"crt": 20, "ort": 2, "sat": 2, "aben": 30}   # epoch caps (ABEN: the paper's 30)
 DEFAULT_EVALS_PER_EPOCH = 8.0
-DEFAULT_PATIENCE = 16                                      # validations (2 epochs) without a new best
+DEFAULT_PATIENCE = 20                                      # validations (2.5 epochs) without a new best
 DEFAULT_METHOD_PATIENCE = {"aben": 24}                     # 3 epochs: ABEN's curve dips before it climbs
 DEFAULT_METHOD_MIN_EVALS = {"aben": 48}                    # 6 epochs
 DEFAULT_ABEN_SAMPLES = 4000                                # the paper's (Section V-B)
