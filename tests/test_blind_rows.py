@@ -110,7 +110,7 @@ def test_the_note_states_the_blind_rows_own_stopping_rule_from_the_runs():
 
 
 def test_a_run_that_sees_no_target_takes_the_blind_stopping_rule():
-    from crt_core.config import TrainConfig, get_profile, sees_target as sees
+    from crt_core.config import DEFAULT_PATIENCE, TrainConfig, get_profile, sees_target as sees
     from crt_core.training.plateau import run_train_config
 
     cfg = TrainConfig(patience=12, min_evals=8, blind_patience=4, blind_min_evals=4)
@@ -122,4 +122,5 @@ def test_a_run_that_sees_no_target_takes_the_blind_stopping_rule():
     assert (unset.patience, unset.min_evals) == (12, 8)
     assert not sees("ort", ("context",)) and not sees("crt", ("context", "destination")) and sees("aben", ())
     t = get_profile("default").train
-    assert (t.blind_patience, t.blind_min_evals) == (4, 4) and (t.patience, t.min_evals) == (12, 8)
+    assert (t.blind_patience, t.blind_min_evals) == (4, 4) and (t.patience, t.min_evals) == (DEFAULT_PATIENCE, 8)
+    assert DEFAULT_PATIENCE > t.blind_patience            # the runs that see the target are judged longer
