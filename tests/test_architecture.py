@@ -17,6 +17,15 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+def _absolute_base(node: ast.ImportFrom, package: str) -> str:
+    """The absolute module a ``from ... import`` reads from, a relative one resolved against ``package``."""
+    base = node.module or ""
+    if node.level:
+        anchor = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+        base = ".".join(anchor + ([base] if base else []))
+    return base
+
+
 def _imports(path: Path) -> set[str]:
     """Every crt_core module that ``path`` imports, at module level or inside a function."""
     name = _module_name(path)
@@ -26,10 +35,7 @@ def _imports(path: Path) -> set[str]:
         if isinstance(node, ast.Import):
             out |= {a.name for a in node.names if a.name.startswith("crt_core")}
         elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                anchor = package.split(".")[: len(package.split(".")) - (node.level - 1)]
-                base = ".".join(anchor + ([base] if base else []))
+            base = _absolute_base(node, package)
             if not base.startswith("crt_core"):
                 continue
             for alias in node.names:          # ``from . import metrics`` imports a module, not a name
@@ -208,10 +214,7 @@ def private_imports(root: Path, paths) -> list[str]:
         package = own if path.name == "__init__.py" else own.rpartition(".")[0]
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ImportFrom):
-                base = node.module or ""
-                if node.level:
-                    anchor = package.split(".")[: len(package.split(".")) - (node.level - 1)]
-                    base = ".".join(anchor + ([base] if base else []))
+                base = _absolute_base(node, package)
                 if not base.startswith("crt_core"):
                     continue
                 names = [a.name for a in node.names if _private(a.name)]

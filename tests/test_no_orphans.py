@@ -77,6 +77,21 @@ def _describe(procs) -> list[str]:
     return out
 
 
+def _signal_and_wait(grid, root, seen: dict, sig: int) -> tuple[list, float]:
+    """Send ``sig`` to the grid this test started (nothing else), then poll until none of it or its recorded
+    descendants is alive, or DEADLINE_S passed → (those still alive, seconds since the signal)."""
+    grid.send_signal(sig)
+    t_signal = time.monotonic()
+    while True:
+        _record(root, seen)
+        grid.poll()                                     # reap it: a zombie is not alive
+        left = _alive([root, *seen.values()])
+        elapsed = time.monotonic() - t_signal
+        if not left or elapsed > DEADLINE_S:
+            return left, elapsed
+        time.sleep(0.1)
+
+
 # SIGTERM as soon as both workers run (the issue's case); SIGTERM once the workers' shared METEOR server and its JVM
 # run too (a worker has started scoring: the server, its Java and the workers' PTB Java must end as well); SIGKILL,
 # which nothing can catch (the workers' parent-death watch ends them, the server follows its owner).
@@ -104,16 +119,7 @@ def test_a_signal_to_a_two_worker_grid_leaves_no_process_behind(smoke_dataset, t
             _record(root, seen)
             time.sleep(0.1)
         _record(root, seen)
-        grid.send_signal(sig)                               # the process this test started, nothing else
-        t_signal = time.monotonic()
-        while True:
-            _record(root, seen)
-            grid.poll()                                     # reap it: a zombie is not alive
-            left = _alive([root, *seen.values()])
-            elapsed = time.monotonic() - t_signal
-            if not left or elapsed > DEADLINE_S:
-                break
-            time.sleep(0.1)
+        left, elapsed = _signal_and_wait(grid, root, seen, sig)
         print(f"{sig.name}, shared_meteor={shared_meteor}: {len(seen)} descendants recorded, none alive "
               f"{elapsed:.2f} s after the signal" if not left else f"alive after {elapsed:.1f} s: {_describe(left)}")
         assert not left, f"alive {elapsed:.1f} s after {sig.name}: {_describe(left)}"
@@ -181,15 +187,7 @@ def test_sigterm_to_a_sequential_grid_ends_it_with_its_java_and_says_so(smoke_da
             assert time.monotonic() < deadline, f"no run started after {STARTUP_S:.0f} s"
             _record(root, seen)
             time.sleep(0.1)
-        grid.send_signal(signal.SIGTERM)
-        t_signal = time.monotonic()
-        while True:
-            _record(root, seen)
-            grid.poll()
-            left = _alive([root, *seen.values()])
-            if not left or time.monotonic() - t_signal > DEADLINE_S:
-                break
-            time.sleep(0.1)
+        left, _ = _signal_and_wait(grid, root, seen, signal.SIGTERM)
         assert not left, f"alive after SIGTERM: {_describe(left)}"
         assert grid.wait(timeout=5) == -signal.SIGTERM
         log.flush()

@@ -38,6 +38,9 @@ def test_a_missing_or_broken_curve_names_the_file(tmp_path):
     (tmp_path / "curves" / "valid.jsonl").write_text('{"epoch": 1, "value": 2}\n{broken\n')
     with pytest.raises(UserError, match="valid.jsonl: line 2"):
         plateau_rows({"x": tmp_path}, {"x": (1, 0, 1.0)})
+    (tmp_path / "curves" / "valid.jsonl").write_text('{"epoch": 1, "value": 2}\n{"epoch": 2, "value": NaN}\n')
+    with pytest.raises(UserError, match="valid.jsonl: line 2: field 'value' must be a finite number"):
+        plateau_rows({"x": tmp_path}, {"x": (1, 0, 1.0)})
 
 
 def test_write_study_writes_one_table_per_rule_from_the_manifest(tmp_path):

@@ -10,6 +10,7 @@ stopping rule (its patience and cap) would have stopped the same curve and what 
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any, Mapping
@@ -25,10 +26,17 @@ def _curve(run_dir: Path) -> list[dict[str, Any]]:
         raise UserError(f"{path}: validation curve not found (a run folder of crt train has curves/valid.jsonl)")
     rows = []
     for n, raw in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        if not raw.strip():
+            continue
         try:
-            rows.append(json.loads(raw))
+            point = json.loads(raw)
         except json.JSONDecodeError as err:
             raise UserError(f"{path}: line {n}: not valid JSON ({err.msg})") from None
+        for name in ("epoch", "value"):
+            value = point.get(name) if isinstance(point, dict) else None
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise UserError(f"{path}: line {n}: field {name!r} must be a finite number, got {value!r}")
+        rows.append(point)
     if not rows:
         raise UserError(f"{path}: no validation point")
     return rows
@@ -51,7 +59,8 @@ def plateau_row(label: str, run_dir: str | Path, rule_patience: int, rule_min_ev
             "plateau_epoch": round(plateau_epoch(curve), 2),
             "last_epoch_gain_pct": None if last_epoch_gain(curve) is None else round(100 * last_epoch_gain(curve), 1),
             "rule_stop_epoch": round(replay.epoch, 2), "rule_best": round(replay.best_value, 1),
-            "rule_shortfall_pct": round(100 * (best["value"] - replay.best_value) / best["value"], 1)}
+            "rule_shortfall_pct": (round(100 * (best["value"] - replay.best_value) / best["value"], 1)
+                                   if best["value"] > 0 else None)}
 
 
 COLUMNS = (("run", "run"), ("train_samples", "train samples"), ("epochs", "epochs trained"), ("stop", "stopped on"),
