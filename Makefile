@@ -27,7 +27,7 @@ paper:
 # Both share one METEOR process across their processes (crt_core/evaluation/meteor_server.py).
 test: setup
 	CRT_METEOR_SERVER=1 $(VPY) -m pytest -q -n auto --dist loadfile tests
-	CRT_METEOR_SERVER=1 $(VPY) -m pytest -q --nbval-lax --nbval-current-env -p no:cacheprovider notebooks/ --nbval-kernel-name python3
+	CRT_METEOR_SERVER=1 CRT_SOLUTIONS=1 $(VPY) -m pytest -q --nbval-lax --nbval-current-env -p no:cacheprovider notebooks/ --nbval-kernel-name python3
 
 lab: setup
 	$(VENV)/bin/jupyter lab --notebook-dir=notebooks --no-browser $$( [ "$$(id -u)" = 0 ] && echo --allow-root )
