@@ -55,6 +55,7 @@ SCST_STEPS = "SCST steps"                     # training.scst.scst_train: each s
 VALIDATION = "validation"                     # training.loop: periodic greedy decoding of the valid split
 CHECKPOINTS = "checkpoints"                   # training.checkpoint.save_checkpoint: last.pt, best.pt
 BEAM_SEARCH = "beam search"                   # decoding.search.beam_search
+SAMPLING = "sampling"                         # decoding.search.sample_decode and rerank.speaker_logprob (its scores)
 SCORING = "scoring"                           # evaluation.metrics: BLEU, ROUGE-L, CIDEr-D in Python, input checks
 JAVA = "METEOR/Java"                          # evaluation.java / spice: PTB tokenizer, METEOR start + calls, SPICE
 LISTENER = "listener"                         # training.listener: training and scoring the listeners

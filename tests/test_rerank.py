@@ -315,3 +315,24 @@ def test_the_plain_side_of_a_plan_models_comparison_is_its_own_plan_consistent_d
     want = {s.ref_key: data.vocab.decode(r) for s, r in zip(samples, toks.tolist())}
     assert out["predictions"]["plain beam"] == want
     assert set(out["predictions"]["reranked"]) == set(want)
+
+
+def test_shared_candidate_tables_equal_the_tables_built_one_by_one(data, model):
+    """rerank_study.candidate_tables decodes each query once (one beam search per width, one set of samples
+    shared by every K) and gives exactly what candidate_table gives per K, the plain-beam table included."""
+    import dataclasses
+
+    from crt_core.experiments.rerank_study import candidate_table, candidate_tables
+
+    listener, _ = train_rerank_listener(data, ListenerConfig(seed=1, **TINY))
+    base = RerankConfig(rerank_samples=3, max_len=12, seed=0)
+    plain, tables = candidate_tables(model, data, data.valid, listener, base, ks=(2, 3), plain_beam=2, batch_size=5)
+    want_plain = candidate_table(model, data, data.valid, listener,
+                                 dataclasses.replace(base, rerank_candidates=2, rerank_samples=0), batch_size=5)
+    wants = {k: candidate_table(model, data, data.valid, listener, dataclasses.replace(base, rerank_candidates=k),
+                                batch_size=5) for k in (2, 3)}
+    for got, want in [(plain, want_plain), *((tables[k], wants[k]) for k in (2, 3))]:
+        assert got["keys"] == want["keys"] and got["sentences"] == want["sentences"]
+        for name in ("speaker", "listener", "listener_ok", "valid"):
+            assert torch.equal(got[name], want[name]), name
+    assert tables[3]["speaker"].shape[1] == 3 + 3 and plain["speaker"].shape[1] == 2

@@ -46,7 +46,7 @@ from crt_core.decoding.plan import PlanLabel
 from crt_core.decoding.search import beam_search, length_penalty_factor, sample_decode
 from crt_core.features.listener_batch import ListenerExample, collate, listener_inputs
 from crt_core.models.base import CaptionModel, FeatureBatch
-from crt_core.stage_timing import LISTENER, stage
+from crt_core.stage_timing import LISTENER, SAMPLING, stage
 
 
 @dataclass
@@ -97,6 +97,7 @@ def _pad_to(t: Tensor, length: int) -> Tensor:
     return torch.nn.functional.pad(t, (0, length - t.shape[-1]), value=PAD_ID) if t.shape[-1] < length else t
 
 
+@stage(SAMPLING)
 def speaker_logprob(model: CaptionModel, batch: FeatureBatch, tokens: Tensor, length_penalty: float = 0.0) -> Tensor:
     """Teacher-forced log p_speaker of each candidate up to its EOS, / lp(len): tokens (B, C, T) → (B, C);
     -inf for a candidate without EOS (unfinished)."""

@@ -35,7 +35,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from crt_core.models.base import CaptionModel, FeatureBatch, map_state
-from crt_core.stage_timing import BEAM_SEARCH, stage
+from crt_core.stage_timing import BEAM_SEARCH, SAMPLING, stage
 from crt_core.tokens import BOS_ID, EOS_ID, PAD_ID
 
 
@@ -200,6 +200,7 @@ def _nucleus_filter(probs: Tensor, top_p: float) -> Tensor:
     return kept / kept.sum(dim=-1, keepdim=True)
 
 
+@stage(SAMPLING)
 def sample_decode(model: CaptionModel, batch: FeatureBatch, max_len: int, top_p: float = 0.9, num: int = 1,
                   generator: torch.Generator | None = None, temperature: float = 1.0) -> Tensor:
     """Nucleus (top-p) sampling of ``num`` sentences per sample → tokens (B, num, T).

@@ -51,6 +51,48 @@ def candidate_table(model: Any, data: Any, scenes: Sequence[Any], listener: Any,
             "listener": torch.cat(lis), "listener_ok": torch.cat(ok), "valid": torch.cat(valid)}
 
 
+def candidate_tables(model: Any, data: Any, scenes: Sequence[Any], listener: Any, base: RerankConfig,
+                     ks: Sequence[int], plain_beam: int, device: str = "cpu", batch_size: int = 64
+                     ) -> tuple[dict[str, Any], dict[int, dict[str, Any]]]:
+    """:func:`candidate_table` for plain beam search (``plain_beam`` beams, no samples) and for every K of ``ks``
+    (K beams and ``base.rerank_samples`` samples), each query decoded once: one beam search per distinct width
+    and one set of nucleus samples, shared by every K (the generator is re-seeded per table in
+    :func:`candidate_table`, so every K draws the same samples anyway). Returns (plain table, {K: table}), equal
+    to the tables :func:`candidate_table` builds one by one (``tests/test_rerank.py`` pins it)."""
+    samples, queries = queries_of(scenes)
+    gen = torch.Generator(device=device).manual_seed(base.seed)
+    widths = sorted({plain_beam, *ks})
+    cols: dict[Any, dict[str, list]] = {key: {"sents": [], "spk": [], "lis": [], "ok": [], "valid": []}
+                                        for key in ("plain", *ks)}
+    for start in range(0, len(samples), batch_size):
+        batch = data.store.batch(samples[start: start + batch_size]).to(device)
+        chunk_queries = queries[start: start + batch_size]
+        beams = {k: make_candidates(model, batch, dataclasses.replace(base, rerank_candidates=k, rerank_samples=0))
+                 for k in widths}
+        drawn = (make_candidates(model, batch, dataclasses.replace(base, rerank_candidates=0), gen)
+                 if base.rerank_samples else None)
+        for key in ("plain", *ks):
+            parts = [beams[plain_beam if key == "plain" else key]] + ([drawn] if drawn is not None and key != "plain"
+                                                                      else [])
+            rows = [sum(per_part, []) for per_part in zip(*[[[data.vocab.decode(r) for r in row]
+                                                             for row in part.tokens.cpu().tolist()]
+                                                            for part in parts])]
+            spk = torch.cat([part.speaker.cpu() for part in parts], dim=1)
+            lp, good = listener_logprob(listener, rows, chunk_queries, data.store, data.vocab)
+            c = cols[key]
+            c["sents"] += rows
+            c["spk"].append(spk)
+            c["lis"].append(lp)
+            c["ok"].append(good)
+            c["valid"].append(restrict_to_plan(valid_candidates(rows, spk), plan_agreement(model, batch, rows,
+                                                                                          plan_label)))
+    keys = [s.ref_key for s in samples]
+    tables = {key: {"keys": keys, "sentences": c["sents"], "speaker": torch.cat(c["spk"]),
+                    "listener": torch.cat(c["lis"]), "listener_ok": torch.cat(c["ok"]),
+                    "valid": torch.cat(c["valid"])} for key, c in cols.items()}
+    return tables.pop("plain"), tables
+
+
 def _choose(table: dict[str, Any], lam: float) -> tuple[dict[str, str], float]:
     """Chosen sentence per key and the reranking listener's both-right share (×100) on them."""
     idx = rerank_select(table["speaker"], table["listener"], table["valid"], lam)[:, 0]
@@ -65,16 +107,14 @@ def tune_rerank(model: Any, data: Any, listener: Any, base: RerankConfig, ks: Se
     """The grid on the valid split → (chosen config, grid rows). Plain beam search (size ``plain_beam``) is the
     CIDEr-D reference of the selection rule (module docstring)."""
     refs = references_of(data.valid)
-    plain = candidate_table(model, data, data.valid, listener,
-                            dataclasses.replace(base, rerank_candidates=plain_beam, rerank_samples=0), device)
+    plain, tables = candidate_tables(model, data, data.valid, listener, base, ks, plain_beam, device)
     plain_preds, plain_acc = _choose(plain, 0.0)
     plain_cider = fast_cider_d(plain_preds, refs)["CIDEr-D"]
     rows = [{"K": plain_beam, "lambda": None, "plain_beam": True, "valid_CIDEr-D": plain_cider,
              "valid_rerank_listener_both": plain_acc}]
     best = None
     for k in ks:
-        table = candidate_table(model, data, data.valid, listener, dataclasses.replace(base, rerank_candidates=k),
-                                device)
+        table = tables[k]
         for lam in lambdas:
             preds, acc = _choose(table, lam)
             cider = fast_cider_d(preds, refs)["CIDEr-D"]
