@@ -103,8 +103,7 @@ def test_the_note_states_the_blind_rows_own_stopping_rule_from_the_runs():
     note = blind_note(df, CAL)
     assert note.endswith("Their runs stop after 4 validations without a new best (at least 4 in all), the other "
                          "rows after 12 validations without a new best (at least 8 in all): a model that cannot "
-                         "tell the objects apart is judged on its first validations, so their selected checkpoint "
-                         "is an early one.")
+                         "tell the objects apart is judged on its first validations.")
     df["patience"], df["min_evals"] = 12, 8                                # one rule for all: nothing to say
     assert "stop after" not in blind_note(df, CAL)
 
@@ -124,3 +123,27 @@ def test_a_run_that_sees_no_target_takes_the_blind_stopping_rule():
     t = get_profile("default").train
     assert (t.blind_patience, t.blind_min_evals) == (4, 4) and (t.patience, t.min_evals) == (DEFAULT_PATIENCE, 8)
     assert DEFAULT_PATIENCE > t.blind_patience            # the runs that see the target are judged longer
+
+
+def test_the_note_says_which_blind_rows_beat_the_constant_and_when_their_checkpoints_were_chosen():
+    """The constant row is the best training sentence tried, by train CIDEr-D, not the best constant: a blind
+    row that scores above it is said so, with both numbers; the selected checkpoints' epochs come from the runs."""
+    from crt_core.report.blind_rows import above_constant_text, early_checkpoint_text
+    from crt_core.report.sentence_check import unsupported_numbers, wrong_comparisons
+
+    df = _df()
+    df.loc[df["method"] == "sat", "CIDEr-D"] = [26.0, 27.8]
+    note = blind_note(df, CAL)
+    assert "SAT BLEU4 10.0 against 6.8, CIDEr-D 26.9 against 19.6" in note
+    assert "not the best a constant sentence can score" in note
+    below = df.assign(**{"CIDEr-D": 10.0, "BLEU4": 5.0})
+    assert above_constant_text(below, [("sat", "g"), ("ort", "g")], CAL) is None
+    assert "Their one or few sentences score above" not in blind_note(below, CAL)
+    assert early_checkpoint_text(df, [("sat", "g")]) is None                # runs without the record
+    df["best_epoch"] = [0.125 + 0.25 * i for i in range(len(df))]
+    text = early_checkpoint_text(df, [("sat", "g"), ("crt", "a")])
+    sat = df[df["method"] == "sat"]["best_epoch"]
+    assert f"SAT at epoch {sat.min():.2f}-{sat.max():.2f}" in text and "not input-blindness alone" in text
+    assert unsupported_numbers(text, df["best_epoch"], derived=[]) == [] and not wrong_comparisons(text)
+    planted = text.replace(f"{sat.min():.2f}", "0.99", 1)
+    assert unsupported_numbers(planted, df["best_epoch"], derived=[])

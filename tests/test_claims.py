@@ -187,7 +187,9 @@ def test_readme_paragraph_marks_claims_the_paper_does_not_separate(runs: Path) -
                         f"{NOT_SEPARATED} (t = +0.75)"),
                ClaimRow("Z above W", "g", "BLEU4", 5.0, -2.0, -3.0, -1.0, "contradicted", "", "separated (t = +9)")]
     text = results_paragraph(table_claims(planted, {"profile": "p", "commit": "c"}, n_boot=10))
-    assert "Not shown: X above Y on CIDEr-D (†)." in text and "Contradicted: Z above W on BLEU4." in text
+    assert "Not shown: X above Y on CIDEr-D (†)." in text
+    assert "Contradicted: Z above W on BLEU4: here W is ahead of Z by 2.0 (95% CI 1.0 to 3.0); the paper's Z lead " \
+        "of +5.0." in text
     assert "(†) 1 of these the paper's own numbers do not separate either" in text
 
 
@@ -226,19 +228,64 @@ def test_readme_paragraph_is_made_from_the_claims_table(runs: Path, tmp_path: Pa
 
 
 def test_repository_readme_matches_its_claims_table() -> None:
-    """Once paper_tables/default/claims.md exists, the README's block carries its verdict counts."""
+    """Once paper_tables/default/claims.md exists, the README's paragraph is results_paragraph of that committed
+    table (read back from its Markdown) and the annotation sheet, and its counts add up: the paper's claims and
+    the repository's own rows make the tested rows."""
     from crt_core.paths import project_root
+    from crt_core.report.claims_tally import claims_table_from_markdown, claim_lines, is_own
 
-    claims_md, readme = project_root() / "paper_tables" / "default" / "claims.md", project_root() / "README.md"
+    root = project_root()
+    claims_md, readme = root / "paper_tables" / "default" / "claims.md", root / "README.md"
     block = readme_block(readme)
     if not claims_md.is_file():
         pytest.skip("paper_tables/default/claims.md not generated yet (the clean rerun writes it)")
-    lines = [ln for ln in claims_md.read_text().splitlines() if ln.startswith("| ") and "**" in ln]
-    for verdict_word, phrase in (("holds", "{hold}**"), ("not shown", "{are} not shown**"),
-                                 ("contradicted", "{are} contradicted**")):
-        n = sum(f"| **{verdict_word}** |" in ln for ln in lines)
-        words = {"hold": "holds" if n == 1 else "hold", "are": "is" if n == 1 else "are"}
-        assert f"**{n} {phrase.format(**words)}" in block
+    table = claims_table_from_markdown(claims_md)
+    sheet = root / "results" / "error_analysis" / "default_sheet.csv"
+    assert block.endswith(results_paragraph(table, "paper_tables/default/claims.md", sheet_csv=sheet))
+    tested = [ln for ln in claim_lines(table) if ln.verdict in ("holds", "not shown", "contradicted")]
+    own = [ln for ln in tested if is_own(ln)]
+    assert f"tests {len(tested)} rows: {len(tested) - len(own)} of the paper's claims" in block
+    paper_holds = sum(ln.verdict == "holds" and not is_own(ln) for ln in tested)
+    assert f"**{paper_holds} hold" in block
+
+
+def test_the_tally_separates_own_rows_names_trivial_claims_and_both_margins(tmp_path: Path) -> None:
+    """Planted rows: a repository row is counted apart, an error claim whose side b is 0 in the sheet is named
+    as trivial (with the sheet's spatial-expression count), a contradicted row carries both margins, and the
+    numbers are the rows'; a wrong number is caught."""
+    from crt_core.report.claims import ClaimRow, NOT_SEPARATED
+    from crt_core.report.claims_tally import claims_table_from_markdown
+    from crt_core.report.sentence_check import unsupported_numbers
+
+    rows = [ClaimRow("CRT above ABEN", "g", "CIDEr-D", 78.4, 13.6, 9.6, 17.5, "holds", "", "separated (p = 1e-4)"),
+            ClaimRow("ABEN above CRT", "g", "BLEU4", 0.3, -10.3, -11.3, -9.3, "contradicted", "",
+                     f"{NOT_SEPARATED} (t = +0.49, df 7.3, p = 0.64)"),
+            ClaimRow("CRT above SAT", "g", "BLEU4", 5.3, 11.7, 10.2, 13.3, "holds", "", "separated"),
+            ClaimRow("serious target errors outnumber spatial-expression errors", "errors", "STE − SE", 15.0, 28.0,
+                     19.8, 35.0, "holds"),
+            ClaimRow("[ours] CRT + all the variants above CRT (g)", "ours", "unique id. (look-alikes)", None, 31.6,
+                     22.6, 40.0, "holds"),
+            ClaimRow("CRT above ABEN", "MOS", "MOS", 1.4, detail="no data")]
+    sheet = tmp_path / "sheet.csv"
+    pd.DataFrame({"generated": ["move the red can to the top left box", "put the cup left of the box in the bin"],
+                  "STE": [1, 0], "MTE": [0, 0], "DE": [0, 0], "SE": [0, 0], "O": [0, 0]}).to_csv(sheet, index=False)
+    table = table_claims(rows, {"profile": "p", "commit": "c"}, n_boot=10)
+    md = tmp_path / "claims.md"
+    md.write_text(to_markdown(table))
+    text = results_paragraph(claims_table_from_markdown(md), sheet_csv=sheet)
+    assert text == results_paragraph(table, sheet_csv=sheet)            # the Markdown reads back the same
+    assert "tests 5 rows: 4 of the paper's claims" in text and "1 of this repository's own" in text
+    assert "Of the paper's 4, **3 hold**, **0 are not shown** and **1 is contradicted**." in text
+    assert "here CRT is ahead of ABEN by 10.3 (95% CI 9.3 to 11.3); the paper's ABEN lead of +0.3 is inside " \
+        "its own spread (its numbers do not separate the two: Welch p = 0.64)" in text
+    assert "1 holds only trivially: serious target errors outnumber spatial-expression errors (SE is 0 in all 2 " \
+        "sampled outputs (1 of them holds a spatial expression at all)" in text
+    assert "1 of those that hold compares with a side that sees no target (SAT;" in text
+    assert "[ours] CRT + all the variants above CRT (g) on unique id. (look-alikes) holds" in text
+    values = [r.paper for r in rows if r.paper] + [abs(v) for r in rows for v in (r.ours, r.low, r.high) if v] \
+        + [0.64, 0.05, 2, 5, 4, 3, 1, 0, 7.3, 0.49, 1e-4, 95]
+    assert unsupported_numbers(text, values) == [], text
+    assert unsupported_numbers(text.replace("by 10.3", "by 12.3"), values)
 
 
 # ------------------------------------------------------------------------------------------------ Tables II, III

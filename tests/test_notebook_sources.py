@@ -430,7 +430,7 @@ def test_readme_blocks_state_only_their_records_numbers():
         agg = aggregate(df, tuple(m for m in metrics if m in df.columns), by=("method",))
         text = methods_summary(runs, "default")
         extra = [df["unique_id_reference_share"].mean()] if "unique_id_reference_share" in df else []
-        for column in ("distinct_sentences", "test_objects"):         # the "distinct sentences" column and note
+        for column in ("distinct_sentences", "test_objects", "best_epoch"):   # distinct sentences; the note's epochs
             if column in df:
                 extra += [float(v) for v in pd.to_numeric(df[column], errors="coerce").dropna()]
         calibration = load_calibration_rows(REPO / "results" / "calibration" / "default.json")

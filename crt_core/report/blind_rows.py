@@ -42,7 +42,8 @@ def blind_sides(df: pd.DataFrame) -> list[tuple[str, str]]:
     return [p for p in order if p in pairs]
 
 
-def _side_name(method: str, condition: str) -> str:
+def side_name(method: str, condition: str) -> str:
+    """"CRT (a)" for a CRT condition, the method's name otherwise."""
     return f"CRT ({condition})" if method == "crt" else NAMES.get(method, method)
 
 
@@ -64,6 +65,10 @@ def distinct_text(df: pd.DataFrame, method: str, condition: str, short: bool = F
     return f"{span} distinct sentence{'s' if high != 1 else ''}{of}"
 
 
+CONSTANT_WHAT = ("the constant sentence (the training sentence with the best CIDEr-D on the train split among "
+                 "those tried, crt_core.experiments.calibration, said for every test object)")
+
+
 def constant_text(calibration: Mapping[str, Mapping[str, Any]] | str | None,
                   metrics: tuple[str, ...] = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D")) -> str:
     """The constant-sentence calibration row's scores in words, or why they are missing."""
@@ -71,7 +76,53 @@ def constant_text(calibration: Mapping[str, Mapping[str, Any]] | str | None,
     if not row:
         return "the constant-sentence calibration row is missing (notebook 01 writes it)"
     values = ", ".join(f"{m} {float(row[m]):.1f}" for m in metrics if isinstance(row.get(m), (int, float)))
-    return f"the constant sentence (one training sentence said for every test object) scores {values}"
+    return f"{CONSTANT_WHAT} scores {values}"
+
+
+def above_constant_text(df: pd.DataFrame, sides: list[tuple[str, str]],
+                        calibration: Mapping[str, Mapping[str, Any]] | str | None,
+                        metrics: tuple[str, ...] = ("BLEU4", "CIDEr-D")) -> str | None:
+    """Which blind sides score above the constant-sentence row (their mean over seeds, on ``metrics``), and so
+    what that row is not: the best any constant sentence can score; None when none is above it."""
+    row = calibration.get("constant sentence") if isinstance(calibration, Mapping) else None
+    if not row:
+        return None
+    above = []
+    for method, condition in sides:
+        runs = df[(df["method"] == method) & (df["condition"] == condition)]
+        means = {m: float(pd.to_numeric(runs[m], errors="coerce").mean()) for m in metrics
+                 if m in runs.columns and isinstance(row.get(m), (int, float))}
+        higher = [m for m, v in means.items() if v > float(row[m])]
+        if higher:
+            above.append(f"{side_name(method, condition)} " + ", ".join(
+                f"{m} {means[m]:.1f} against {float(row[m]):.1f}" for m in higher))
+    if not above:
+        return None
+    return (f"Their one or few sentences score above that row ({'; '.join(above)}): the row is not the best a "
+            "constant sentence can score, only the best of the training sentences tried, by one metric on the "
+            "train split, while a model that sees no target learns a wording of its own that fits many references at once.")
+
+
+def early_checkpoint_text(df: pd.DataFrame, sides: list[tuple[str, str]]) -> str | None:
+    """At which epochs the blind sides' checkpoints were selected (``best_epoch`` of the runs' training
+    summaries, the least and the most over seeds), and what that means for reading their collapse; None
+    without the record."""
+    if "best_epoch" not in df.columns:
+        return None
+    parts = []
+    for method, condition in sides:
+        runs = df[(df["method"] == method) & (df["condition"] == condition)]
+        epochs = pd.to_numeric(runs["best_epoch"], errors="coerce").dropna()
+        if len(epochs):
+            low, high = float(epochs.min()), float(epochs.max())
+            span = f"{low:.2f}" if f"{low:.2f}" == f"{high:.2f}" else f"{low:.2f}-{high:.2f}"
+            parts.append(f"{side_name(method, condition)} at epoch {span}")
+    if not parts:
+        return None
+    return (f"So their selected checkpoints come from early in training ({'; '.join(parts)}, the least and the "
+            "most over seeds; one epoch is one pass over the training instructions): a collapsed row is also an "
+            "early checkpoint, not input-blindness alone. For ORT an earlier measurement found its sentences as likely with another image's regions as "
+            "with its own (docs/decisions.md, 'Runs that see no target'); SAT, which reads the whole image, was not measured so.")
 
 
 def _rule_text(runs: pd.DataFrame) -> str | None:
@@ -99,7 +150,7 @@ def stopping_text(df: pd.DataFrame) -> str | None:
         return None
     against = f", the other rows after {others}" if others else ""
     return (f"Their runs stop after {theirs}{against}: a model that cannot tell the objects apart is judged on "
-            f"its first validations, so their selected checkpoint is an early one.")
+            f"its first validations.")
 
 
 def blind_note(df: pd.DataFrame, calibration: Mapping[str, Mapping[str, Any]] | str | None) -> str | None:
@@ -111,15 +162,16 @@ def blind_note(df: pd.DataFrame, calibration: Mapping[str, Mapping[str, Any]] | 
     parts = []
     for method, condition in sides:
         distinct = distinct_text(df, method, condition)
-        parts.append(f"{_side_name(method, condition)}: {distinct or 'distinct sentences not recorded'}")
+        parts.append(f"{side_name(method, condition)}: {distinct or 'distinct sentences not recorded'}")
     baselines = [NAMES[m] for m in BLIND_METHODS if any(s[0] == m for s in sides)]
     conditions = [f"({c})" for m, c in sides if m == "crt"]
     who = [f"{' and '.join(baselines)} {'has' if len(baselines) == 1 else 'have'} no target input"] if baselines else []
     if conditions:
         who.append(f"CRT {', '.join(conditions)} {'runs' if len(conditions) == 1 else 'run'} without the target "
                    f"stream x_targ")
-    stop = stopping_text(df)
+    extra = [t for t in (above_constant_text(df, sides, calibration), stopping_text(df),
+                         early_checkpoint_text(df, sides)) if t]
     return (f"{MARK} sees no target: {' and '.join(who)}. By design and faithfully to the paper such a model cannot "
             f"tell the objects of a scene apart, so on this corpus it collapses to a few sentences (the least and "
             f"the most over its seeds, from the runs' output diagnostics: {'; '.join(parts)}). Read these scores "
-            f"beside the calibration: {constant_text(calibration)}." + (f" {stop}" if stop else ""))
+            f"beside the calibration: {constant_text(calibration)}." + "".join(f" {t}" for t in extra))

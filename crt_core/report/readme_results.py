@@ -1,7 +1,8 @@
 """The README's results paragraph, generated from the claims table (:mod:`.claims`), never written by hand.
 
-:func:`results_paragraph` renders how many of the paper's claims hold, are not shown or are contradicted on
-the default profile, naming each one that does not hold; :func:`update_readme` rewrites the text between the
+:func:`results_paragraph` renders how many rows test the paper's claims and how many are this repository's own,
+and how many of the paper's hold, are not shown or are contradicted on the default profile, naming each one that
+does not hold and each that holds only trivially (:mod:`.claims_tally`); :func:`update_readme` rewrites the text between the
 markers ``<!-- results:begin -->`` and ``<!-- results:end -->`` of ``README.md`` with it.
 """
 from __future__ import annotations
@@ -10,7 +11,8 @@ from pathlib import Path
 
 from crt_core.experiments.results import aggregate, format_mean_std, load_results
 from crt_core.report.blind_rows import blind_label, blind_note, distinct_text
-from crt_core.report.claims import PAPER_ALPHA, not_separated_in_paper, verdict_counts
+from crt_core.report.claims import PAPER_ALPHA, VERDICTS, not_separated_in_paper
+from crt_core.report.claims_tally import blind_comparisons, claim_lines, contradicted_text, is_own, trivial_claims
 from crt_core.report.paper_numbers import PAPER_RUNS
 from crt_core.report.table_format import Table
 from crt_core.report.tables_methods import METHOD_NAMES, METHOD_ORDER, load_calibration_rows
@@ -19,30 +21,54 @@ BEGIN = "<!-- results:begin -->"
 END = "<!-- results:end -->"
 
 
-def results_paragraph(claims: Table, table_path: str = "paper_tables/default/claims.md") -> str:
-    """A short Markdown paragraph from a claims :class:`Table` (its verdict, claim and metric cells)."""
-    by = verdict_counts(claims)
-    tested = sum(len(by[v]) for v in ("holds", "not shown", "contradicted"))
+def results_paragraph(claims: Table, table_path: str = "paper_tables/default/claims.md",
+                      sheet_csv: str | Path | None = None) -> str:
+    """A short Markdown paragraph from a claims :class:`Table`: how many rows test the paper's claims and how many
+    are this repository's own (:func:`.claims_tally.is_own`); of the paper's, how many hold, are not shown or are
+    contradicted, naming each one that does not hold (a contradicted one with both margins), the ones that hold
+    only trivially (from the annotation sheet ``sheet_csv``) and the ones that compare with a side that sees no
+    target; then the repository's own rows with their verdicts."""
+    lines = claim_lines(claims)
+    tested = [ln for ln in lines if ln.verdict in VERDICTS]
+    paper = [ln for ln in tested if not is_own(ln)]
+    own = [ln for ln in tested if is_own(ln)]
+    by = {v: [ln for ln in paper if ln.verdict == v] for v in VERDICTS}
     prov = claims.provenance
-    are = (lambda n: f"{n} holds" if n == 1 else f"{n} hold")
-    lines = [f"Of {tested} tested claims (the paper's orderings and its stated goal of unambiguous instructions; "
-             f"`{table_path}`: paired bootstrap over test images, all seeds, 95% interval; profile "
-             f"{prov.get('profile', '?')}, commit {prov.get('commit', '?')}), **{are(len(by['holds']))}**, "
-             f"**{len(by['not shown'])} {'is' if len(by['not shown']) == 1 else 'are'} not shown** and "
-             f"**{len(by['contradicted'])} {'is' if len(by['contradicted']) == 1 else 'are'} contradicted**."]
+    are = (lambda n, word: f"{n} {word}" if n == 1 else f"{n} {'hold' if word == 'holds' else 'are ' + word}")
+    be = (lambda n: "is" if n == 1 else "are")
+    out = [f"The claims table (`{table_path}`: paired bootstrap over test images, all seeds, 95% interval; profile "
+           f"{prov.get('profile', '?')}, commit {prov.get('commit', '?')}) tests {len(tested)} rows: {len(paper)} of "
+           f"the paper's claims (the orderings of its Tables II and III, its error analysis and its stated aims)"
+           + (f" and {len(own)} of this repository's own, which test no claim of the paper ("
+              f"{'; '.join(ln.name for ln in own)})" if own else "") + "."]
+    out.append(f"Of the paper's {len(paper)}, **{are(len(by['holds']), 'holds')}**, "
+               f"**{len(by['not shown'])} {be(len(by['not shown']))} not shown** and "
+               f"**{len(by['contradicted'])} {be(len(by['contradicted']))} contradicted**.")
     unseparated = not_separated_in_paper(claims)
     mark = (lambda name: f"{name} (†)" if name in unseparated else name)
-    for verdict, word in (("contradicted", "Contradicted"), ("not shown", "Not shown")):
-        if by[verdict]:
-            lines.append(f"{word}: {'; '.join(map(mark, by[verdict]))}.")
-    marked = [n for v in ("contradicted", "not shown") for n in by[v] if n in unseparated]
+    if by["contradicted"]:
+        out.append(f"Contradicted: {'; '.join(contradicted_text(ln, mark(ln.name)) for ln in by['contradicted'])}.")
+    if by["not shown"]:
+        out.append(f"Not shown: {'; '.join(mark(ln.name) for ln in by['not shown'])}.")
+    marked = [ln for v in ("contradicted", "not shown") for ln in by[v] if ln.name in unseparated]
     if marked:
-        lines.append(f"(†) {len(marked)} of these the paper's own numbers do not separate either (Welch's t on its "
-                     f"mean ± std over {PAPER_RUNS} runs, p ≥ {PAPER_ALPHA:g}; crt_core.evaluation.welch).")
-    untested = by.get("no data", []) + by.get("n/a", [])
+        out.append(f"(†) {len(marked)} of these the paper's own numbers do not separate either (Welch's t on its "
+                   f"mean ± std over {PAPER_RUNS} runs, p ≥ {PAPER_ALPHA:g}; crt_core.evaluation.welch).")
+    trivial = trivial_claims(by["holds"], Path(sheet_csv) if sheet_csv else None)
+    if trivial:
+        out.append(f"{are(len(trivial), 'holds')} only trivially: "
+                   + "; ".join(f"{ln.claim} ({why})" for ln, why in trivial) + ".")
+    blind, blind_names = blind_comparisons(by["holds"])
+    if blind:
+        out.append(f"{len(blind)} of those that hold {'compares' if len(blind) == 1 else 'compare'} with a side that sees no target "
+                   f"({', '.join(blind_names)}; crt_core.report.blind_rows), which writes one or a few sentences "
+                   f"for every test object.")
+    if own:
+        out.append("This repository's own rows: " + "; ".join(f"{ln.name} {ln.verdict}" for ln in own) + ".")
+    untested = [ln.name for ln in lines if ln.verdict not in VERDICTS]
     if untested:
-        lines.append(f"Not testable here ({len(untested)}): {'; '.join(untested)}.")
-    return " ".join(lines)
+        out.append(f"Not testable here ({len(untested)}): {'; '.join(untested)}.")
+    return " ".join(out)
 
 
 SUMMARY_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D", "dest_accuracy", "unique_id_share")
@@ -86,6 +112,19 @@ def methods_summary(results_dir: str | Path, profile: str, calibration_file: str
         lines.append(f"The test references themselves identify {df['unique_id_reference_share'].mean():.1f}% of "
                      f"the look-alike targets uniquely.")
     return "\n".join(lines)
+
+
+RESULTS_INTRO = ("Test split, one sentence per test object against all its instructions (object unit), ×100, "
+                 "mean ± std over seeds (SPICE n/a: CoreNLP jars absent; checkpoints selected on CIDEr-D):")
+
+
+def results_block(results_dir: str | Path, profile: str, claims: Table, sheet_csv: str | Path | None = None,
+                  table_path: str | None = None) -> str:
+    """The README's whole results block: :data:`RESULTS_INTRO`, :func:`methods_summary` of the runs and
+    :func:`results_paragraph` of the claims table (``sheet_csv``: the annotation sheet its error claims read)."""
+    summary = methods_summary(results_dir, profile)
+    paragraph = results_paragraph(claims, table_path or f"paper_tables/{profile}/claims.md", sheet_csv=sheet_csv)
+    return f"{RESULTS_INTRO}\n\n{summary}\n\n{paragraph}" if summary else paragraph
 
 
 def update_readme(readme: str | Path, paragraph: str, begin: str = BEGIN, end: str = END) -> bool:

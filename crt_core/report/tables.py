@@ -46,7 +46,7 @@ from crt_core.report.mos import analyse_mos, ratings_collected
 from crt_core.report.paper_numbers import (PAPER_ERROR_TOTALS, PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P, PAPER_TABLE_I,
                                            PAPER_TABLE_II)
 from crt_core.report.provenance import collect_provenance
-from crt_core.report.readme_results import methods_summary, results_paragraph, update_readme
+from crt_core.report.readme_results import results_block, update_readme
 from crt_core.report.table_disambiguation import table_disambiguation
 from crt_core.report.table_format import (MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
                                           paper_cell, to_latex, to_markdown)
@@ -272,11 +272,8 @@ def write_all_tables(results_dir: str | Path = "results/runs", out_dir: str | Pa
     if readme is None and out.resolve() == (project_root() / "paper_tables" / "default").resolve():
         readme = project_root() / "README.md"
     if profile == "default" and claims_table is not None and readme is not None:
-        summary = methods_summary(results_dir, profile)
-        intro = ("Test split, one sentence per test object against all its instructions (object unit), ×100, "
-                 "mean ± std over seeds (SPICE n/a: CoreNLP jars absent; checkpoints selected on CIDEr-D):")
-        paragraph = results_paragraph(claims_table, f"paper_tables/{profile}/claims.md")
-        update_readme(readme, f"{intro}\n\n{summary}\n\n{paragraph}" if summary else paragraph)
+        sheet = paths.get("error_sheet") or default_paths(results_dir, profile)["error_sheet"]
+        update_readme(readme, results_block(results_dir, profile, claims_table, sheet_csv=sheet))
     return written
 
 

@@ -29,7 +29,7 @@ from crt_core.experiments.calibration import LOO_MEANING
 from crt_core.experiments.results import aggregate
 from crt_core.experiments.scst_runs import MAIN_JOB_SCST
 from crt_core.experiments.variants import SCST_SUFFIX, VARIANTS, variant_label
-from crt_core.report.blind_rows import blind_label, blind_note
+from crt_core.report.blind_rows import CONSTANT_WHAT, MARK, blind_label, blind_note
 from crt_core.report.paper_numbers import PAPER_TABLE_II, PAPER_TABLE_III
 from crt_core.report.provenance import spice_line
 from crt_core.report.table_format import (CHECK, MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
@@ -285,7 +285,8 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
              "(instruction unit) separately; calibration and reference rows are not bolded.",
              f"SPICE: {spice_note(prov)}",
              "[ours] rows and columns are not in the paper. Calibration (results/calibration/<profile>.json, "
-             "crt_core.experiments.calibration): the best constant training sentence said for every test object, "
+             "crt_core.experiments.calibration): " + CONSTANT_WHAT + " (not the best constant there is: see the "
+             "note on the rows marked " + MARK + "), "
              "the nearest-neighbour copy of a training instruction by target crop feature, and the human "
              "leave-one-out row. " + LOO_NOTE,
              "[ours] unique id. (look-alikes): share of outputs for targets with a look-alike that pick the target "
