@@ -51,6 +51,30 @@ def test_paragraph_says_within_or_over_the_budget_and_whether_runs_were_reused(t
     assert "**6.5 min over** the 60-minute budget" in text and "4 runs were already finished" in text
 
 
+def test_the_paragraph_says_whether_setup_built_the_venv_or_found_it(tmp_path):
+    import os
+
+    venv = tmp_path / ".venv"
+    venv.mkdir()
+    assert job_timing.setup_state(tmp_path, 1_000.0) is None                  # no stamp: not known
+    (venv / "pyvenv.cfg").write_text("home = x\n")
+    (venv / ".setup-done").write_text("")
+    os.utime(venv / "pyvenv.cfg", (500.0, 500.0))
+    os.utime(venv / ".setup-done", (500.0, 500.0))
+    assert job_timing.setup_state(tmp_path, 1_000.0) == "found"
+    os.utime(venv / ".setup-done", (1_010.0, 1_010.0))
+    assert job_timing.setup_state(tmp_path, 1_000.0) == "reinstalled"
+    os.utime(venv / "pyvenv.cfg", (1_005.0, 1_005.0))
+    assert job_timing.setup_state(tmp_path, 1_000.0) == "built"
+    t0, last_end = _job(tmp_path / "nb" if (tmp_path / "nb").mkdir() is None else tmp_path)
+    rec = job_timing.job_timing(tmp_path / "nb", "default", t0, last_end + 5.0, 0, "abc1234")
+    for state in ("built", "found"):
+        assert f"setup 30 s ({job_timing.SETUP_WORDS[state]})" in job_timing.timing_paragraph(dict(rec, setup_state=state))
+    old = {k: v for k, v in rec.items() if k != "setup_state"}                 # a record from before the field
+    assert "setup 30 s (whether make setup built the venv or found it was not recorded)" in \
+        job_timing.timing_paragraph(old)
+
+
 def test_without_a_job_start_only_the_notebooks_are_timed(tmp_path):
     _, last_end = _job(tmp_path)
     rec = job_timing.job_timing(tmp_path, "default", None, last_end, 0, "abc1234")

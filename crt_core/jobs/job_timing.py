@@ -35,7 +35,7 @@ from crt_core.config import get_profile
 from crt_core.experiments.grid import is_finished
 from crt_core.experiments.results import run_dirs
 from crt_core.jobs.job_profile import job_stage_profile
-from crt_core.paths import atomic_write_text
+from crt_core.paths import atomic_write_text, project_root
 from crt_core.report.readme_results import update_readme
 
 BUDGET_SECONDS = 3600.0          # the default `make paper`'s time budget on 2 cores (docs/decisions.md)
@@ -97,6 +97,26 @@ def finished_runs(results_dir: str | Path, profile: str) -> int:
     return sum(is_finished(run) for run in run_dirs(results_dir, profile))
 
 
+SETUP_STAMP = ".venv/.setup-done"               # make setup touches it last; .venv/pyvenv.cfg is the venv's birth
+SETUP_WORDS = {"built": "make setup built the venv from scratch",
+               "reinstalled": "make setup reinstalled the lock into an existing venv",
+               "found": "make setup found the venv built and up to date before the job, so this is not a fresh "
+                        "clone's setup time"}
+
+
+def setup_state(root: str | Path, job_started: float | None) -> str | None:
+    """What ``make setup`` did in this job, from its files' times against ``job_started``: "built" (the venv's
+    ``pyvenv.cfg`` is newer), "reinstalled" (only the stamp :data:`SETUP_STAMP` is newer: the lock or
+    pyproject changed), "found" (both are older: nothing to do); None when the job start or the stamp is
+    unknown."""
+    stamp, created = Path(root) / SETUP_STAMP, Path(root) / ".venv" / "pyvenv.cfg"
+    if job_started is None or not stamp.is_file():
+        return None
+    if created.is_file() and created.stat().st_mtime >= job_started:
+        return "built"
+    return "reinstalled" if stamp.stat().st_mtime >= job_started else "found"
+
+
 def _iso(ts: str | None) -> datetime | None:
     return datetime.fromisoformat(ts) if ts else None
 
@@ -128,6 +148,7 @@ def job_timing(notebooks_dir: str | Path, profile: str, job_started: float | Non
         record["total_seconds"] = round(finished - job_started, 1)
         if first is not None:
             record["setup_seconds"] = round(first.timestamp() - job_started, 1)
+        record["setup_state"] = setup_state(project_root(), job_started)
     if last is not None:
         record["export_seconds"] = round(max(finished - last.timestamp(), 0.0), 1)
     if stage_dir is not None and results_dir is not None:
@@ -166,7 +187,9 @@ def timing_paragraph(record: dict[str, Any]) -> str:
     budget = record.get("budget_seconds", BUDGET_SECONDS)
     verdict = (f"That is within the {budget / 60:.0f}-minute budget." if total <= budget else
                f"That is **{(total - budget) / 60:.1f} min over** the {budget / 60:.0f}-minute budget.")
-    parts = [f"setup {record['setup_seconds']:,.0f} s" if record.get("setup_seconds") is not None else None,
+    state = SETUP_WORDS.get(record.get("setup_state"), "whether make setup built the venv or found it was not "
+                            "recorded")
+    parts = [f"setup {record['setup_seconds']:,.0f} s ({state})" if record.get("setup_seconds") is not None else None,
              f"notebooks {nbs}",
              f"model export {record['export_seconds']:,.0f} s" if record.get("export_seconds") is not None else None]
     return (f"`make paper` took **{total / 60:.1f} min** ({total:,.0f} s: "
