@@ -5,6 +5,7 @@ shows no exercise solved unless its output says it is the teacher's copy."""
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -113,3 +114,12 @@ def test_the_committed_executed_copy_shows_no_solved_exercise(path):
         pytest.xfail(f"{executed.relative_to(REPO)} was executed before the exercises opened "
                      f"(parameters {params}); the next clean make paper regenerates it")
     assert solved_exercise_outputs(nb) == [], f"{executed.relative_to(REPO)}: solved exercises shown"
+
+
+def test_the_paired_t_solution_is_scipys_statistic():
+    import pandas as pd
+    from scipy import stats
+
+    wide = pd.DataFrame({"train": [50.0, 52.5, 49.0, 51.0], "aug": [53.0, 52.0, 51.5, 55.0]})
+    assert math.isclose(SOLUTIONS["07.paired_t"](wide=wide, arm="aug", base="train"),
+                        float(stats.ttest_rel(wide["aug"], wide["train"]).statistic), rel_tol=1e-12)

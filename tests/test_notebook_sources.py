@@ -356,15 +356,26 @@ def test_the_sentence_check_catches_a_planted_wrong_number_or_comparison():
         wrong_comparisons("reranking raises BLEU-4 from 34.5 to 34.1")
 
 
-def test_reranking_is_called_better_only_when_every_seeds_interval_says_so():
-    from crt_core.report.takeaways import rerank_takeaways
+def test_the_reranking_takeaway_takes_its_verdict_from_the_claims_row_and_says_why_seeds_differ():
+    """Per seed it only counts the intervals that exclude 0; the verdict is the claims row's (pooled over seeds),
+    with the reason a pooled 'holds' can sit beside seeds that each show nothing; ABEN's reranked destination is
+    said to come from the listener."""
+    from crt_core.report.claims import ClaimRow, VERDICTS
+    from crt_core.report.takeaways import RERANK_CLAIM, rerank_takeaways
 
-    unclear = rerank_takeaways(_rerank_frame([[0.0, 6.0], [0.0, 3.1]])).sentences[0]
-    assert "not shown to differ from plain" in unclear and "excludes 0 in 0 of 2" in unclear
-    better = rerank_takeaways(_rerank_frame([[0.5, 6.0], [0.2, 3.1]])).sentences[0]
-    assert "is above plain" in better and "excludes 0 in 2 of 2" in better
-    aben = rerank_takeaways(_rerank_frame([[0.0, 6.0], [0.0, 3.1]])).sentences[1]
+    frame = _rerank_frame([[0.0, 6.0], [0.0, 3.1]])
+    bare = rerank_takeaways(frame).sentences[0]
+    assert "excludes 0 in 0 of 2" in bare and "the verdict is the claims table's" in bare
+    assert not any(re.search(rf"\b{v}\b", bare) for v in VERDICTS)
+    claim = ClaimRow(RERANK_CLAIM[0], "goal", RERANK_CLAIM[1], None, ours=2.7, low=0.4, high=5.5, verdict="holds")
+    pooled = rerank_takeaways(frame, claim).sentences[0]
+    assert "unique id. (look-alikes): holds (ours +2.7, 95% CI [+0.4, +5.5])" in pooled
+    assert "a difference too small for a single seed can still show" in pooled
+    claim.verdict, claim.low = "not shown", -0.4
+    assert "too small for a single seed" not in rerank_takeaways(frame, claim).sentences[0]
+    aben = rerank_takeaways(frame).sentences[1]
     assert "raises destination accuracy from 21.9% to 96.4%" in aben and "raises BLEU-4 from 24.7 to 33.7" in aben
+    assert "the reranked bin comes from the reranking listener" in aben
 
 
 def test_the_ablation_takeaway_says_when_the_full_model_is_not_best():

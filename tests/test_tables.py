@@ -86,11 +86,32 @@ def test_table3_missing_rows_and_paper_cells(results):
     assert g[col["CIDEr-D"]].bold and not a[col["CIDEr-D"]].bold
 
 
+def test_table1_describes_the_faithful_crt_not_a_variant(results):
+    """A named variant's run (variant best: more epochs, more parameters) sorts before the faithful CRT (g)'s
+    folder; Table I still reads the faithful run's epochs and parameters, and says which run it read."""
+    from crt_core.report.tables import table_parameters
+
+    variant = results / "fake_crt-best_g_s0"
+    _write_run(results, "crt-best", "g", 0, 70.0, 50.0)
+    run = json.loads((variant / "run.json").read_text())
+    (variant / "run.json").write_text(json.dumps(dict(run, method="crt", variant="best")))
+    cfg = json.loads((variant / "config.json").read_text())
+    (variant / "config.json").write_text(json.dumps(dict(cfg, method="crt", epochs=8)))
+    (variant / "metrics.json").write_text(json.dumps({"CIDEr-D": 70.0, "train_summary": {"parameters": 1_754_946}}))
+    for seed in (0, 1):
+        faithful = results / f"fake_crt_g_s{seed}" / "config.json"
+        faithful.write_text(json.dumps(dict(json.loads(faithful.read_text()), epochs=4)))
+    t1 = table_parameters(results, "fake", {})
+    ours = t1.frame().set_index("parameter")["ours"]
+    assert ours["epochs (CRT)"] == "4" and ours["trainable parameters (CRT)"] == "1,234,567 (1.23M)"
+    assert t1.notes[0].startswith("Ours: from fake_crt_g_s0/config.json (the faithful CRT (g)")
+
+
 def test_table1_mos_and_errors(results, tmp_path):
     tabs = _tables(results)
     t1 = tabs["table1_parameters"].frame().set_index("parameter")
     assert t1.loc["learning rate", "paper"] == "5e-4" and t1.loc["d_model", "ours"] == "32"
-    assert t1.loc["trainable parameters (CRT)", "ours"] == "1.23M"
+    assert t1.loc["trainable parameters (CRT)", "ours"] == "1,234,567 (1.23M)"
     mos = tabs["table_mos"].frame()
     assert (mos["ours MOS"] == "not collected").all()
     assert list(tabs["table_errors"].frame()["ours"]) == ["missing"] * 7      # 5 categories, errors, samples
@@ -156,3 +177,36 @@ def test_no_runs_means_missing_everywhere(tmp_path):
     assert all(c.text == "missing" for r in ours for c in r[3:])
     assert "No finished run" in tabs["table1_parameters"].notes[0]
     assert to_latex(tabs["table2_methods"]).count(r"\textbf{") >= 5     # paper bests + Provenance label
+
+
+def test_the_run_count_says_what_the_runs_are_and_why_the_footer_differs():
+    import pandas as pd
+
+    from crt_core.report.sentence_check import unsupported_numbers
+    from crt_core.report.tables import run_counts_text
+
+    runs = pd.DataFrame({"run_id": ["p_crt_g_s0", "p_sat_g_s0", "p_crt-best_g_s0", "p_crt_g_s0/scst"],
+                         "method": ["crt", "sat", "crt-best", "crt+scst"]})
+    text = run_counts_text(runs, ["p_crt_g_s0", "p_sat_g_s0", "p_ort_g_s0"], 3, "p")
+    assert text.startswith("4 finished runs of profile 'p': 2 of the grid's 3 (Tables II and III; 1 missing")
+    assert "1 of the named CRT variants" in text and "1 SCST fine-tuning (" in text
+    assert "'runs: 3': it counts run folders, 3 here, and not the fine-tunings inside them." in text
+    assert unsupported_numbers(text, [4, 2, 3, 1]) == []
+    assert "against 3 run folders" in run_counts_text(runs, ["p_crt_g_s0"], 5, "p")
+
+
+def test_the_reranking_note_explains_a_destination_the_speaker_never_had():
+    import pandas as pd
+
+    from crt_core.report.sentence_check import unsupported_numbers, wrong_comparisons
+    from crt_core.report.tables_methods import rerank_destination_text
+
+    rerank = pd.DataFrame({"method": ["aben", "aben", "crt", "crt"], "condition": "g",
+                           "plain_dest_accuracy": [22.0, 25.0, 100.0, 100.0], "dest_accuracy": [99.0, 98.0, 100.0, 100.0]})
+    text = rerank_destination_text(rerank)
+    assert "reranking raises ABEN's from 23.5 to 98.5; CRT's stays at 100.0" in text
+    assert "ABEN is never given the destination (Table II), so that destination comes from the listener" in text
+    means = [23.5, 98.5, 100.0]
+    assert unsupported_numbers(text, means) == [] and wrong_comparisons(text) == []
+    assert wrong_comparisons(text.replace("from 23.5 to 98.5", "from 98.5 to 23.5"))        # a flipped change
+    assert rerank_destination_text(rerank.drop(columns="plain_dest_accuracy")) is None

@@ -7,7 +7,7 @@ import pandas as pd
 from crt_core.experiments.calibration import CALIBRATION_METRICS, Calibration
 from crt_core.report.paper_numbers import PAPER_TABLE_II
 
-PAPER_ROWS = ("ort", "crt")     # printed beside ours (docs/design.md §1, Table II)
+PAPER_ROWS = ("ort", "crt")     # printed beside ours (the paper's Table II)
 
 
 def calibration_table(cal: Calibration) -> pd.DataFrame:

@@ -6,8 +6,14 @@ executed copies of the main job leave every exercise open. The key is ``"<notebo
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable
 from typing import Any
+
+from crt_core.evaluation.error_categories import CORRECT, PRIORITY
+from crt_core.geometry import displacement, sinusoidal_embedding
+from crt_core.models.attention import geometric_weights
+from crt_core.models.base import ROLE_TARGET
 
 
 def test_instructions(test: Iterable[Any]) -> int:
@@ -15,6 +21,70 @@ def test_instructions(test: Iterable[Any]) -> int:
     return sum(len(obj.instructions) for scene in test for obj in scene.objects)
 
 
+def context_direction(runs: Any) -> str:
+    """04: "up" or "down", the sign of (f) − (g) in mean CIDEr-D over the per-run rows (context removed)."""
+    change = context_change(runs)
+    return "up" if change >= 0.05 else ("down" if change <= -0.05 else "no change")
+
+
+def context_change(runs: Any) -> float:
+    """04: mean CIDEr-D of condition (f) minus that of (g), from the per-run rows."""
+    per = runs.groupby("condition")["CIDEr-D"].mean()
+    return float(per["f"] - per["g"])
+
+
+def label_row(row: Any) -> str:
+    """06: a sheet row's main cause: its first category marked 1 in the paper's priority order, else "correct"."""
+    marked = [c for c in PRIORITY if str(row[c]).strip() == "1"]
+    return marked[0] if marked else CORRECT
+
+
+def paired_t(wide: Any, arm: str, base: str) -> float:
+    """07: the paired t statistic t = mean(d) / (sd(d) / sqrt(n)) of the per-seed differences d = arm - base
+    (``wide``: one row per seed, one column per training set), the sample standard deviation (n - 1)."""
+    d = [float(a) - float(b) for a, b in zip(wide[arm], wide[base])]
+    n = len(d)
+    mean = sum(d) / n
+    sd = (sum((x - mean) ** 2 for x in d) / (n - 1)) ** 0.5
+    return mean / (sd / n ** 0.5)
+
+
+def ort_size_terms(boxes: Any) -> str:
+    """02: "smaller" or "larger", the largest |log size ratio| of Λ's size terms once ORT adds 1 to every
+    normalised width and height, against the paper's, by hand from the boxes (R, 4) normalised xyxy."""
+    widths = [float(x1 - x0) for x0, _, x1, _ in boxes.tolist()]
+    heights = [float(y1 - y0) for _, y0, _, y1 in boxes.tolist()]
+
+    def largest(sizes: list[float], plus: float) -> float:
+        return max(abs(math.log((a + plus) / (b + plus))) for a in sizes for b in sizes)
+
+    paper, ort = (max(largest(widths, plus), largest(heights, plus)) for plus in (0.0, 1.0))
+    return "smaller" if ort < paper else ("larger" if ort > paper else "the same")
+
+
+def ort_omega_change(boxes: Any, w_g: Any, geo_dim: int) -> float:
+    """02: the largest |ω_G(ORT's Λ) − ω_G(the paper's Λ)| over head 1's pairs of encoder layer 1, eq. (3) with
+    the same W_G (``w_g``, the layer's ``attn.w_g``) on the boxes (R, 4)."""
+    heads = [geometric_weights(sinusoidal_embedding(displacement(boxes, variant=v), dim=geo_dim)[None], w_g)[0]
+             for v in ("ort", "paper")]                                              # each (H, R, R)
+    return float((heads[0] - heads[1])[0].abs().max())
+
+
+def target_token(attention: Any) -> str:
+    """05: the token whose cross-attention puts the most weight on the target region (role 1), from the weights
+    (T, R) and the regions' roles of a :class:`crt_core.report.attention_viz.TokenAttention`."""
+    on_target = [sum(w for w, role in zip(row, attention.roles) if role == ROLE_TARGET)
+                 for row in attention.weights.tolist()]
+    return attention.tokens[on_target.index(max(on_target))]
+
+
 SOLUTIONS: dict[str, Callable[..., Any]] = {
+    "02.ort_size_terms": ort_size_terms,
+    "02.ort_omega_change": ort_omega_change,
+    "05.target_token": target_token,
     "01.test_instructions": test_instructions,
+    "07.paired_t": paired_t,
+    "04.context_direction": context_direction,
+    "04.context_change": context_change,
+    "06.label_row": label_row,
 }

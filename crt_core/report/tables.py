@@ -1,4 +1,5 @@
-"""Results → the paper's tables, as Markdown and LaTeX, beside the paper's published numbers (docs/design.md §1).
+"""Results → the paper's tables, as Markdown and LaTeX, beside the paper's published numbers (its Tables I-III,
+Sections V-C and V-D; :mod:`.paper_numbers`).
 
 :func:`write_all_tables` reads the run folders of one profile (:func:`crt_core.experiments.results.load_results`,
 aggregated by :func:`crt_core.experiments.results.aggregate`: mean ± sample std over seeds) and writes into
@@ -39,6 +40,7 @@ from crt_core.config import get_profile
 from crt_core.evaluation.error_categories import PRIORITY
 from crt_core.experiments.rerank_runs import load_rerank_results
 from crt_core.experiments.results import aggregate, load_results, run_dirs
+from crt_core.experiments.variants import SCST_DIR, SCST_SUFFIX, variant_label
 from crt_core.paths import display_path, project_root, read_json, resolve
 from crt_core.report.claims import N_BOOT, claim_rows, table_claims
 from crt_core.report.error_analysis import MEANINGS as meaning, SAMPLES_ROW, error_counts, read_sheet
@@ -61,11 +63,16 @@ def _display_path(path: Path) -> str:
 
 
 def _parameters_run(results_dir: Path, profile: str) -> Path | None:
-    """The run whose config fills Table I: CRT (g) with the lowest seed, else any run of the profile."""
+    """The run whose config fills Table I: the faithful CRT (g) (no named variant) with the lowest seed, else any
+    run of the profile."""
     dirs = [d for d in run_dirs(results_dir, profile) if (d / "config.json").is_file()] \
         if results_dir.is_dir() else []
-    crt = [d for d in dirs if read_json((d / "run.json")).get("method") == "crt"
-           and read_json((d / "run.json")).get("condition") == "g"]
+
+    def faithful_crt_g(run_dir: Path) -> bool:
+        run = read_json(run_dir / "run.json")
+        return run.get("method") == "crt" and run.get("condition") == "g" and not run.get("variant")
+
+    crt = sorted((d for d in dirs if faithful_crt_g(d)), key=lambda d: int(read_json(d / "run.json").get("seed", 0)))
     return (crt or dirs or [None])[0]
 
 
@@ -81,19 +88,24 @@ def table_parameters(results_dir: Path, profile: str, prov: dict[str, Any]) -> T
         if metrics_file.is_file():
             summary = read_json(metrics_file).get("train_summary", {})
             if is_number(summary.get("parameters")):
-                params = f"{summary['parameters'] / 1e6:.2f}M" + ("" if cfg.get("method") == "crt" else
+                params = f"{summary['parameters']:,} ({summary['parameters'] / 1e6:.2f}M)" + ("" if cfg.get("method") == "crt" else
                                                                  f" ({cfg.get('method')})")
         schedule = (cfg.get("schedule") or {}).get("name", prof["train"].get("schedule"))
-        notes.append(f"Ours: from {run.name}/config.json.")
+        what = ("the faithful CRT (g), no named variant, its lowest seed" if cfg.get("method") == "crt"
+                and not read_json(run / "run.json").get("variant") else "no faithful CRT (g) run: another run")
+        notes.append(f"Ours: from {run.name}/config.json ({what}): its epoch cap, its trainable parameters "
+                     "(metrics.json) and its profile's settings.")
     else:
         prof = get_profile(profile).to_dict()
         schedule = prof["train"]["schedule"]
         notes.append(f"No finished run: ours are the '{profile}' profile's settings, not a run's.")
     t, m, f, d = prof["train"], prof["model"], prof["features"], prof["data"]
     ep = t["epochs"]
+    run_epochs = cfg.get("epochs") if run is not None and cfg.get("method") == "crt" else None
     ours = {
         "optimiser": f"Adam (β1 = {t['betas'][0]}, β2 = {t['betas'][1]})", "learning rate": f"{t['lr']:g}",
-        "batch size": str(t["batch_size"]), "epochs (CRT)": str(ep.get("crt", MISSING)),
+        "batch size": str(t["batch_size"]), "epochs (CRT)": str(run_epochs if run_epochs is not None
+                                                              else ep.get("crt", MISSING)),
         "epochs (ORT / SAT / ABEN)": f"{ep.get('ort', '?')} / {ep.get('sat', '?')} / {ep.get('aben', '?')}",
         "encoder layers": str(m["n_enc_layers"]), "decoder layers": str(m["n_dec_layers"]),
         "attention heads": str(m["n_heads"]), "d_model": str(m["d_model"]), "trainable parameters (CRT)": params,
@@ -275,6 +287,34 @@ def write_all_tables(results_dir: str | Path = "results/runs", out_dir: str | Pa
         sheet = paths.get("error_sheet") or default_paths(results_dir, profile)["error_sheet"]
         update_readme(readme, results_block(results_dir, profile, claims_table, sheet_csv=sheet))
     return written
+
+
+def run_counts_text(runs: pd.DataFrame, grid_ids: Sequence[str], footer_runs: int, profile: str) -> str:
+    """What the finished runs of ``runs`` (:func:`crt_core.experiments.results.load_results`) are, against the
+    grid's run ids (Tables II and III) and the provenance footer's "runs" (``footer_runs``: finished run folders):
+    the grid's, the named CRT variants', the SCST fine-tunings (a row each, kept inside their run's folder) and
+    any other; so the two counts differ by the fine-tunings."""
+    ids = list(runs["run_id"]) if len(runs) else []
+    methods = list(runs["method"]) if len(runs) else []
+    scst = [i for i, m in zip(ids, methods) if str(m).endswith(SCST_SUFFIX)]
+    grid_done = [i for i in ids if i in set(grid_ids)]
+    variants = [i for i, m in zip(ids, methods) if variant_label(m) and i not in scst and i not in grid_done]
+    other = len(ids) - len(scst) - len(grid_done) - len(variants)
+    missing = len(set(grid_ids) - set(grid_done))
+    parts = [f"{len(grid_done)} of the grid's {len(set(grid_ids))} (Tables II and III"
+             + (f"; {missing} missing, their cells say 'missing')" if missing else ")"),
+             f"{len(variants)} of the named CRT variants (crt_core.experiments.variants)",
+             f"{len(scst)} SCST fine-tuning{'' if len(scst) == 1 else 's'} (a finished run fine-tuned after "
+             f"cross-entropy by self-critical sequence training, Table II's '+ SCST' rows, each kept inside its "
+             f"run's {SCST_DIR}/ folder)"]
+    if other:
+        parts.append(f"{other} other run{'' if other == 1 else 's'}")
+    folders = len(ids) - len(scst)
+    footer = (f"The tables' provenance footer says 'runs: {footer_runs}': it counts run folders, {folders} here, "
+              f"and not the fine-tunings inside them." if footer_runs == folders else
+              f"The tables' provenance footer says 'runs: {footer_runs}' (finished run folders), against {folders} "
+              f"run folders read here.")
+    return f"{len(ids)} finished runs of profile {profile!r}: {', '.join(parts)}. {footer}"
 
 
 def plot_methods(results_dir: str | Path, profile: str, metrics: Sequence[str] = ("CIDEr-D", "ROUGE-L")):

@@ -197,8 +197,45 @@ def rerank_rows(rerank: pd.DataFrame | None, lead: Any, extras: list[str], reaso
     return rows
 
 
+DESTINATION_INPUT = {"sat": False, "aben": False, "ort": False, "crt": True}   # Table II: who is given the bin
+
+
+def rerank_destination_text(rerank: pd.DataFrame) -> str | None:
+    """What reranking does to each method's destination accuracy (the parser's, plain beam search against
+    reranked, means over the reranked seeds), and why: the reranking score adds the listener's log-probability of
+    the *requested* bin, so among a run's beam candidates one that names that bin wins, even for a method that is
+    never given the destination. None without the plain runs' values."""
+    if "plain_dest_accuracy" not in rerank.columns or "dest_accuracy" not in rerank.columns:
+        return None
+    parts, gained = [], []
+    for m in METHOD_ORDER:
+        sub = rerank[(rerank["method"] == m) & (rerank["condition"] == "g")]
+        plain = pd.to_numeric(sub["plain_dest_accuracy"], errors="coerce").dropna()
+        reranked = pd.to_numeric(sub["dest_accuracy"], errors="coerce").dropna()
+        if plain.empty or reranked.empty:
+            continue
+        before, after = float(plain.mean()), float(reranked.mean())
+        if f"{after:.1f}" == f"{before:.1f}":
+            parts.append(f"{METHOD_NAMES[m]}'s stays at {after:.1f}")
+        else:
+            parts.append(f"reranking {'raises' if after > before else 'lowers'} {METHOD_NAMES[m]}'s from "
+                         f"{before:.1f} to {after:.1f}")
+            if after > before and not DESTINATION_INPUT.get(m, True):
+                gained.append(METHOD_NAMES[m])
+    if not parts:
+        return None
+    why = ("The score adds λ · log p_listener(destination | sentence) for the requested bin, so among the K beam "
+           "candidates, which may name different bins, one that names the requested bin wins")
+    if gained:
+        why += (f": {' and '.join(gained)} {'is' if len(gained) == 1 else 'are'} never given the destination "
+                "(Table II), so that destination comes from the listener, not from the speaker")
+    return (f"Destination accuracy (the parser's, ×100, mean over the reranked seeds, plain beam search → reranked): "
+            f"{'; '.join(parts)}. {why}.")
+
+
 def rerank_note(rerank: pd.DataFrame | None) -> list[str]:
-    """What the reranking rows are, with their chosen K and λ and the decoding cost, from the numbers."""
+    """What the reranking rows are, with their chosen K and λ and the decoding cost, from the numbers; then what
+    reranking does to the destination (:func:`rerank_destination_text`)."""
     if rerank is None or rerank.empty:
         return []
     parts = []
@@ -213,7 +250,8 @@ def rerank_note(rerank: pd.DataFrame | None) -> list[str]:
     return ["[ours] '+ listener reranking' rows (crt_core.experiments.rerank_runs): the run's beam candidates "
             "rescored by log p_speaker + λ · log p_listener(target, destination); the reranking listener (seed 1) "
             "and the evaluation listener that fills the listener columns (seed 0) are both trained on the train split "
-            "only; K and λ are chosen on the valid split per run. " + "; ".join(parts) + ". Not bolded."]
+            "only; K and λ are chosen on the valid split per run. " + "; ".join(parts) + ". Not bolded."
+            + (f" {dest}" if (dest := rerank_destination_text(rerank)) else "")]
 
 
 def variant_rows(agg: pd.DataFrame, extras: list[str], reason: str) -> list[list[Cell]]:

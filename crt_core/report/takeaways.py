@@ -19,6 +19,7 @@ from crt_core.evaluation.destination import BIN_NOUNS, DEST_PREPS, HORIZONTAL, V
 from crt_core.evaluation.diagnostics import blind_reason, has_spatial_expression, target_blind
 from crt_core.evaluation.error_categories import CATEGORIES
 from crt_core.report.attention_viz import LOWEST
+from crt_core.report.claims import verdict_phrase
 from crt_core.report.paper_numbers import PAPER_ERROR_TOTALS
 from crt_core.report.notebook_time import speedup_words
 from crt_core.report.provenance import collect_provenance, git_commit
@@ -351,22 +352,21 @@ def augmentation_takeaways(effect: Mapping[str, Any], alpha: float = ALPHA) -> T
     return Takeaways(out, numbers={k: v for k, v in effect.items() if isinstance(v, float)})
 
 
-def _interval_words(cis: Sequence[Any]) -> tuple[str, int, int]:
-    """("above" | "below" | "not different from", seeds whose interval is above 0, seeds below 0)."""
-    up = sum(float(lo) > 0 for lo, _ in cis)
-    down = sum(float(hi) < 0 for _, hi in cis)
-    n = len(cis)
-    if up == n:
-        return "above", up, down
-    if down == n:
-        return "below", up, down
-    return "not shown to differ from", up, down
+def _interval_words(cis: Sequence[Any]) -> tuple[int, int]:
+    """(seeds whose interval lies above 0, seeds whose interval lies below 0)."""
+    return sum(float(lo) > 0 for lo, _ in cis), sum(float(hi) < 0 for _, hi in cis)
 
 
-def rerank_takeaways(summary: Any) -> Takeaways:
-    """The reranking section: per method, the plain → reranked unique-identification share with what its
-    per-seed 95% intervals allow one to say (above or below plain only when every seed's interval excludes 0 on
-    that side), the destination accuracy and BLEU-4 before and after, and the cost in speed; from the numbers."""
+RERANK_CLAIM = ("CRT + listener reranking above CRT", "unique id. (look-alikes)")   # claims.rerank_rows' row
+CHANCE_DEST = 25.0              # a guess among the four bins
+
+
+def rerank_takeaways(summary: Any, claim: Any = None) -> Takeaways:
+    """The reranking section: per method, the plain → reranked unique-identification share and how many seeds'
+    own 95% intervals exclude 0, the verdict only from the claims row ``claim`` (``claims.rerank_rows``: each
+    target's hit averaged over the seeds, one paired image bootstrap; :func:`claims.verdict_phrase`), why the two
+    can differ, the destination accuracy and BLEU-4 before and after (and where a destination comes from the
+    listener alone), and the cost in speed; from the numbers."""
     out = []
     if summary is None or len(summary) == 0:
         return Takeaways(["No run was reranked, so nothing can be said about reranking."])
@@ -374,13 +374,21 @@ def rerank_takeaways(summary: Any) -> Takeaways:
         sub = summary[summary["run_id"].str.contains(f"_{prefix}_g_s")]
         if sub.empty:
             continue
-        word, up, down = _interval_words(list(sub["gain_ci95"]))
+        up, down = _interval_words(list(sub["gain_ci95"]))
         n = len(sub)
-        side = (f"the gain's 95% image-bootstrap interval excludes 0 in {up + down} of {n} seed(s)"
+        side = (f"each seed's own 95% image-bootstrap interval of the gain excludes 0 in {up + down} of {n} seed(s)"
                 + (f" ({up} above, {down} below)" if up and down else ""))
-        parts = [f"{name}, {n} seed(s): on unique identification of look-alike targets the reranked output is "
-                 f"{word} plain beam search ({_num(sub['plain_unique_id'].mean())} → "
-                 f"{_num(sub['unique_id_share'].mean())}%; {side})"]
+        parts = [f"{name}, {n} seed(s): unique identification of look-alike targets goes from "
+                 f"{_num(sub['plain_unique_id'].mean())}% with plain beam search to "
+                 f"{_num(sub['unique_id_share'].mean())}% reranked; {side}"]
+        if prefix == "crt" and claim is not None:
+            parts.append("the claims table tests all seeds at once (each target's hit averaged over the seeds, "
+                         f"then one paired bootstrap over images): {verdict_phrase(claim)}")
+            if up + down < n and claim.verdict != "not shown":
+                parts.append("one seed alone gives a wider interval than the seeds averaged per target, so a "
+                             "difference too small for a single seed can still show over all of them")
+        elif prefix == "crt":
+            parts.append("the verdict is the claims table's (notebook 08), which tests all seeds at once")
         changes = []
         for plain_col, col, what, unit in (("plain_dest_accuracy", "dest_accuracy", "destination accuracy", "%"),
                                            ("plain_BLEU4", "BLEU4", "BLEU-4", "")):
@@ -393,6 +401,13 @@ def rerank_takeaways(summary: Any) -> Takeaways:
             parts.append("reranking " + " and ".join(changes))
         else:
             parts.append(f"at BLEU-4 {_num(sub['BLEU4'].mean())}")
+        if prefix == "aben" and "plain_dest_accuracy" in sub and sub["plain_dest_accuracy"].notna().all():
+            a, b = float(sub["plain_dest_accuracy"].mean()), float(sub["dest_accuracy"].mean())
+            if b - a >= 20.0 and a <= CHANCE_DEST + 10.0:
+                parts.append(f"ABEN reads the image and the target but no destination, so its own sentences name "
+                             f"the right bin about as often as a guess among four ({_num(CHANCE_DEST, 0)}%); the "
+                             "reranked bin comes from the reranking listener, which is given the requested "
+                             "destination and prefers the candidates that name it")
         parts.append(f"CIDEr-D {_num(sub['CIDEr-D'].mean())} reranked, decoding {_num(sub['slowdown'].mean())}× "
                      f"slower ({_num(sub['sentences_per_s'].mean(), 0)} against "
                      f"{_num(sub['plain_sentences_per_s'].mean(), 0)} sentences/s)")
