@@ -79,6 +79,16 @@ class ClaimRow:
                 num(self.ours), ci, Cell(self.verdict, bold=self.verdict in VERDICTS), Cell(self.detail)]
 
 
+def verdict_phrase(row: ClaimRow) -> str:
+    """The one form in which a generated sentence states a claims row's verdict, its words from
+    :data:`VERDICTS`: "CRT (g) above (f) on CIDEr-D: not shown (ours -1.2, 95% CI [-4.4, +2.4])".
+    :func:`crt_core.report.sentence_check.wrong_verdicts` reads it back against the claims table."""
+    if row.ours is None or row.low is None or row.high is None:
+        return f"{row.claim} on {row.metric}: {row.verdict} ({row.detail or 'no interval'})"
+    return (f"{row.claim} on {row.metric}: {row.verdict} (ours {row.ours:+.1f}, 95% CI "
+            f"[{row.low:+.1f}, {row.high:+.1f}])")
+
+
 def paper_evidence(a: tuple[float, float], b: tuple[float, float], n: int = PAPER_RUNS,
                    alpha: float = PAPER_ALPHA) -> str:
     """Do the paper's own mean ± std (over ``n`` runs each) of sides ``a`` and ``b`` separate them? Welch's t

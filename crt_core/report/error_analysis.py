@@ -31,6 +31,7 @@ from crt_core.data.loading import load_scenes
 from crt_core.data.prepare import ensure_dataset
 from crt_core.data.records import DEST_NAMES, Scene, ref_key
 from crt_core.errors import UnknownKey
+from crt_core.evaluation.diagnostics import has_spatial_expression
 from crt_core.evaluation.error_categories import CATEGORIES, classify_output
 from crt_core.evaluation.predictions import load_predictions
 from crt_core.evaluation.target_check import synthetic_meta
@@ -213,20 +214,49 @@ def make_error_sheet(profile: "str | object", results_dir: str | Path = "results
     return read_sheet(path), path, status
 
 
-def plot_counts(counts: pd.DataFrame, paper: dict[str, int] | None = None):
-    """Bars of our counts per category beside the paper's (categories nobody annotated are left out)."""
+def labelled_by_words(counts: pd.DataFrame) -> str:
+    """Who labelled the annotated categories of ``counts`` (:func:`error_counts`): "automatic", "human",
+    "automatic + human", or several of these joined by " / "."""
+    rows = counts[counts["category"].isin(CATEGORIES)]
+    who = list(dict.fromkeys(str(w) for w in rows["labelled by"] if str(w) != "not annotated"))
+    return " / ".join(who) or "nobody"
+
+
+def zero_se_reason(counts: pd.DataFrame, generated: Sequence[str] | None) -> str | None:
+    """Why SE counts 0, when it does because no sampled sentence holds a spatial expression to be false
+    (:func:`crt_core.evaluation.diagnostics.has_spatial_expression`); None otherwise."""
+    se = counts[counts["category"] == "SE"]["count"]
+    if generated is None or not len(se) or se.iloc[0] is None or pd.isna(se.iloc[0]) or int(se.iloc[0]) != 0:
+        return None
+    spatial = sum(has_spatial_expression(str(g)) for g in generated)
+    return None if spatial else (f"0: none of the {len(generated)} sentences\nholds a spatial expression,\n"
+                                 "so none can be false")
+
+
+def plot_counts(counts: pd.DataFrame, paper: dict[str, int] | None = None, generated: Sequence[str] | None = None):
+    """Bars of our counts per category beside the paper's (categories nobody annotated are left out); the legend
+    and title say who labelled ours (:func:`labelled_by_words`), and given the sampled ``generated`` sentences a
+    zero SE says why (:func:`zero_se_reason`)."""
     paper = paper if paper is not None else {"STE": 22, "MTE": 12, "DE": 0, "SE": 7, "O": 2}
     rows = counts[counts["category"].isin(CATEGORIES)]
     x = np.arange(len(rows))
-    fig, ax = plt.subplots(figsize=(5, 3))
-    ax.bar(x - 0.2, [paper[c] for c in rows["category"]], 0.4, label="paper (of 100)", color="#999999")
+    who = labelled_by_words(counts)
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    ax.bar(x - 0.2, [paper[c] for c in rows["category"]], 0.4, label="paper (of 100, human labels)", color="#999999")
     ours = [float(v) if v is not None and not pd.isna(v) else 0.0 for v in rows["count"]]
-    bars = ax.bar(x + 0.2, ours, 0.4, label=f"ours (of {int(counts.iloc[-1]['annotated'])})", color="#3b7dd8")
+    bars = ax.bar(x + 0.2, ours, 0.4, label=f"ours (of {int(counts.iloc[-1]['annotated'])}, {who} labels)",
+                  color="#3b7dd8")
     for b, v in zip(bars, rows["count"]):
         if v is None or pd.isna(v):
             ax.annotate("not\nannotated", (b.get_x() + b.get_width() / 2, 0.2), ha="center", fontsize=7)
+    reason = zero_se_reason(counts, generated)
+    if reason is not None:
+        k = list(rows["category"]).index("SE")
+        ax.annotate(reason, (x[k] + 0.2, 0.3), xytext=(x[k] + 0.2, max(ours + [1.0]) * 0.45), ha="center",
+                    fontsize=7, arrowprops={"arrowstyle": "->", "lw": 0.6})
     ax.set_xticks(x, list(rows["category"]))
     ax.set_ylabel("errors")
+    ax.set_title(f"Error categories of sampled CRT outputs (ours: {who} labels)", fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
