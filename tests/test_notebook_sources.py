@@ -256,7 +256,8 @@ def _ablation_frame():
 
     scores = {"a": 16.1, "b": 26.5, "c": 88.9, "d": 29.9, "e": 93.6, "f": 97.1, "g": 93.7}
     return pd.DataFrame([{"run_id": f"t_crt_{c}_s{s}", "method": "crt", "condition": c, "seed": s,
-                          "CIDEr-D": v + 0.4 * s, "dest_accuracy": 100.0 if "destination" in ABLATIONS[c] else 18.0 + s,
+                          "CIDEr-D": v + 0.4 * s, "dest_accuracy": 100.0 if "destination" in ABLATIONS[c] else 18.0 * s,
+                          "dest_coverage": 100.0 if "destination" in ABLATIONS[c] or s else 0.0,
                           "distinct_sentences": 1 + s if "target" not in ABLATIONS[c] else 380 + s, "test_images": 20,
                           "test_objects": 481, "best_epoch": 0.25 * (s + 1)} for c, v in scores.items() for s in (0, 1)])
 
@@ -279,6 +280,7 @@ def _rendered():
 
     from crt_core.config import ABLATIONS
     from crt_core.experiments.results import aggregate
+    from crt_core.report import ablation_takeaways as at
     from crt_core.report import takeaways as tk
     from crt_core.report.attention_viz import LOWEST, Pick
     from crt_core.report.notebook_time import measured_time
@@ -291,11 +293,13 @@ def _rendered():
                 [agg, runs, PAPER_TABLE_II["crt"]["CIDEr-D"]], []))
     abl = _ablation_frame()
     agg4 = aggregate(abl, ("CIDEr-D", "dest_accuracy"), by=("condition",))
-    with_d = [v for c, v in zip(agg4["condition"], agg4["dest_accuracy mean"]) if "destination" in ABLATIONS[c]]
-    without = [v for c, v in zip(agg4["condition"], agg4["dest_accuracy mean"]) if "destination" not in ABLATIONS[c]]
-    out.append(("ablations", tk.ablation_takeaways(agg4, ABLATIONS, "CIDEr-D", runs=abl).sentences, [agg4, abl],
-                [np.mean(with_d), np.mean(without)]))
-    out.append(("exercise", [tk.change_answer(93.7, 97.1, "down"), tk.change_answer(93.7, 90.0, "down")],
+    blind = abl[~abl["condition"].map(lambda c: "destination" in ABLATIONS[c])]
+    seen = abl[abl["condition"].map(lambda c: "destination" in ABLATIONS[c])]
+    dest = [seen["dest_accuracy"].mean(), blind["dest_accuracy"].mean(), blind["dest_coverage"].mean(),
+            100 * blind["dest_accuracy"].sum() / blind["dest_coverage"].sum(), (blind["dest_coverage"] == 0).sum()]
+    out.append(("ablations", at.ablation_takeaways(agg4, ABLATIONS, "CIDEr-D", runs=abl).sentences, [agg4, abl],
+                [*dest, len(blind)]))
+    out.append(("exercise", [at.change_answer(93.7, 97.1, "down"), at.change_answer(93.7, 90.0, "down")],
                 [93.7, 97.1, 90.0], [97.1 - 93.7, 90.0 - 93.7]))
     summary = _rerank_frame([[0.0, 6.0], [-1.0, 3.1]])
     means = [summary[summary["run_id"].str.contains(f"_{m}_")].select_dtypes("number").mean()   # seed means
@@ -378,24 +382,28 @@ def test_the_reranking_takeaway_takes_its_verdict_from_the_claims_row_and_says_w
     assert "the reranked bin comes from the reranking listener" in aben
 
 
-def test_the_ablation_takeaway_says_when_the_full_model_is_not_best():
+def test_the_ablation_takeaway_takes_its_verdicts_from_the_claims_rows():
+    """Without a claims table the closing cell says the means and no verdict; with one, each of Table III's
+    orderings gets the claims row's own verdict (here a (g) below (f) on the means that is only 'not shown')."""
     from crt_core.config import ABLATIONS
     from crt_core.experiments.results import aggregate
-    from crt_core.report.takeaways import ablation_takeaways
+    from crt_core.report.ablation_takeaways import ablation_takeaways
+    from crt_core.report.claims import ClaimRow
 
     abl = _ablation_frame()
-    text = " ".join(ablation_takeaways(aggregate(abl, ("CIDEr-D", "dest_accuracy"), by=("condition",)),
-                                       ABLATIONS, runs=abl).sentences)
-    assert "does not hold" in text and "(f) 97.3 is above (g) 93.9" in text
+    agg = aggregate(abl, ("CIDEr-D", "dest_accuracy"), by=("condition",))
+    text = " ".join(ablation_takeaways(agg, ABLATIONS, runs=abl).sentences)
+    assert "best condition is (f) with 97.3; the full model (g) has 93.9" in text
+    assert not re.search(r"\bhold|not shown|contradicted", text) and "claims table's verdict" in text
     assert "(a) writes 1 and 2 distinct sentences" in text and "no target stream" in text
-    abl.loc[abl["condition"] == "g", "CIDEr-D"] = 120.0
-    text = " ".join(ablation_takeaways(aggregate(abl, ("CIDEr-D", "dest_accuracy"), by=("condition",)),
-                                       ABLATIONS, runs=abl).sentences)
-    assert "does not hold" not in text and "level with or above every other condition" in text
+    rows = {("CRT (g) above (f)", "CIDEr-D"): ClaimRow("CRT (g) above (f)", "all streams best (Table III); context "
+                                                       "helps", "CIDEr-D", 4.5, -3.4, -7.0, 0.2, "not shown")}
+    text = " ".join(ablation_takeaways(agg, ABLATIONS, runs=abl, claims=rows).sentences)
+    assert "CRT (g) above (f) on CIDEr-D: not shown (ours -3.4, 95% CI [-7.0, +0.2])" in text
 
 
 def test_the_exercise_answer_is_true_whatever_the_numbers():
-    from crt_core.report.takeaways import change_answer
+    from crt_core.report.ablation_takeaways import change_answer
 
     assert change_answer(93.7, 97.1, "down").endswith("does not match this run")
     assert change_answer(93.7, 97.1, "up").endswith("'up' matches this run")

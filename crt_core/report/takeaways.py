@@ -122,7 +122,7 @@ def _distinct_counts(runs: Any, key_col: str, key: str) -> list[int]:
     return [int(v) for v in rows.sort_values("seed")["distinct_sentences"] if v is not None and v == v]
 
 
-def _blind_sentences(runs: Any, key_col: str, keys: Sequence[str], method_of: Any, condition_of: Any,
+def blind_sentences(runs: Any, key_col: str, keys: Sequence[str], method_of: Any, condition_of: Any,
                      name_of: Any) -> tuple[list[str], dict[str, list[int]]]:
     """For every target-blind key (:func:`crt_core.evaluation.diagnostics.target_blind`) with runs: one sentence
     with its distinct-sentence counts per seed, that this is by design, and where its checkpoint was chosen;
@@ -164,7 +164,7 @@ def methods_takeaways(agg: Any, metric: str = "CIDEr-D",
     methods = list(agg["method"])
     scores = {m: _mean(agg, "method", m, metric) for m in methods}
     finite = {m: v for m, v in scores.items() if math.isfinite(v)}
-    blind, collapsed = _blind_sentences(runs, "method", methods, lambda m: m, lambda m: "g", str.upper)
+    blind, collapsed = blind_sentences(runs, "method", methods, lambda m: m, lambda m: "g", str.upper)
     note = (lambda m: f" (it writes {_list_words(collapsed[m])} distinct sentence{'s' * (max(collapsed[m]) != 1)})"
             if m in collapsed else "")
     out = []
@@ -193,58 +193,7 @@ def methods_takeaways(agg: Any, metric: str = "CIDEr-D",
 
 
 # ---- 04 ---------------------------------------------------------------------------------------------------
-def ablation_takeaways(agg: Any, streams: Mapping[str, Sequence[str]], metric: str = "CIDEr-D",
-                       runs: Any = None) -> Takeaways:
-    """Notebook 04: the best condition, whether the full model (g) is best and every stream helps (the paper's
-    finding) on this run, destination accuracy with and without x_dest against chance, and which conditions
-    collapsed because they have no target stream (``runs``: the per-run rows).
-
-    Chance for the destination is 1/3 when a sentence names one of the three bins other than the target's
-    source bin, and 1/4 over all four bins; both are stated.
-    """
-    conds = list(agg["condition"])
-    scores = {c: _mean(agg, "condition", c, metric) for c in conds}
-    finite = {c: v for c, v in scores.items() if math.isfinite(v)}
-    out = []
-    if finite:
-        best = max(finite, key=finite.get)
-        out.append(f"On {metric}, the best condition is ({best}) with {_num(finite[best])}"
-                   + (f"; the full model (g) has {_num(finite['g'])}." if "g" in finite and best != "g" else "."))
-        if "g" in finite:
-            above = [c for c, v in finite.items() if c != "g" and round(v, 1) > round(finite["g"], 1)]
-            if above:
-                out.append("So on this run the paper's finding (every stream helps and the full model is best) does "
-                           f"not hold on {metric}: " + ", ".join(f"({c}) {_num(finite[c])}" for c in above)
-                           + f" {'is' if len(above) == 1 else 'are'} above (g) {_num(finite['g'])}.")
-            else:
-                out.append(f"The full model (g) is level with or above every other condition on {metric}, as in "
-                           "the paper's finding that every stream helps.")
-    blind, collapsed = _blind_sentences(runs, "condition", conds, lambda c: "crt", lambda c: c, lambda c: f"({c})")
-    out += blind
-    dest = {c: _mean(agg, "condition", c, "dest_accuracy") for c in conds}
-    with_d = [v for c, v in dest.items() if "destination" in streams.get(c, ()) and math.isfinite(v)]
-    without = [v for c, v in dest.items() if "destination" not in streams.get(c, ()) and math.isfinite(v)]
-    if with_d and without:
-        mw, mo = sum(with_d) / len(with_d), sum(without) / len(without)
-        rel = "above" if mo > 100 / 3 + 1 else ("below" if mo < 25 - 1 else "between")
-        out.append(f"Conditions with x_dest name the requested bin in {_num(mw)}% of sentences on average, those "
-                   f"without it in {_num(mo)}%, which is {rel} chance "
-                   + ("(25% over four bins, 33.3% over the three bins other than the source)." if rel != "between"
-                      else "levels (between 25% over four bins and 33.3% over three)."))
-    return Takeaways(out or ["No finished ablation run had a finite score."],
-                     numbers={"scores": scores, "dest_accuracy": dest, "distinct": collapsed})
-
-
-def change_answer(before: float, after: float, prediction: str, what: str = "CIDEr-D") -> str:
-    """The exercise's answer, true whatever the numbers: the change from ``before`` to ``after`` and whether the
-    reader's ``prediction`` ("up" or "down") matches its sign (a change under 0.05 is "no change")."""
-    if prediction not in ("up", "down"):
-        raise ValueError(f"prediction must be 'up' or 'down', got {prediction!r}")
-    change = after - before
-    went = "up" if change >= 0.05 else ("down" if change <= -0.05 else "no change")
-    verdict = ("matches" if went == prediction else "does not match")
-    return (f"{what} {before:.1f} → {after:.1f} ({change:+.1f}: {went}); your prediction '{prediction}' "
-            f"{verdict} this run")
+# ablation_takeaways and change_answer live in crt_core.report.ablation_takeaways (verdicts from the claims rows)
 
 
 # ---- 05 ---------------------------------------------------------------------------------------------------
