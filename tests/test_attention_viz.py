@@ -32,8 +32,9 @@ FEAT_DIM = 8
 SENTENCES = ["move the red can to the top left box", "put the blue bottle in the lower right bin"]
 
 
-def v(key, cider, gold="tl", parsed="tl", ambiguous=False, identifies=None):
-    return SampleVerdict(key, cider, gold, parsed, ambiguous, identifies)
+def v(key, cider, gold="tl", parsed="tl", ambiguous=False, identifies=None, error=None, spatial=()):
+    return SampleVerdict(key, cider, gold, parsed, ambiguous, identifies, error, f"{error}: planted" if error else "",
+                         spatial)
 
 
 # ---- the pick rule ---------------------------------------------------------------------------------------------
@@ -48,7 +49,7 @@ def test_picks_two_kinds_of_success_and_one_failure_from_different_images():
     # 1.png#1 loses: same image as 1.png#0; 2.png#1 scores higher but does not identify its target
     assert [p.key for p in picks] == ["1.png#0", "2.png#0", "5.png#0"]
     assert [p.is_success for p in picks] == [True, True, False]
-    assert "identifies the target uniquely" in picks[1].label
+    assert "singles its target out with no spatial referring expression" in picks[1].label
     assert len({p.image_file for p in picks}) == 3
     # titles give the rank among the samples, never the per-sample CIDEr-D itself (no fixed scale)
     assert [(p.rank, p.of) for p in picks] == [(1, 8), (4, 8), (7, 8)]
@@ -64,7 +65,7 @@ def test_look_alike_panel_says_when_no_output_identifies_its_target():
              v("3.png#0", 70.0, ambiguous=True), v("4.png#0", 5.0, parsed="br")]
     picks = pick_examples(items)
     assert picks[1].kind == "look-alike, not identified" and picks[1].is_success is False
-    assert picks[1].key == "2.png#0" and "no output identifies its target uniquely" in picks[1].label
+    assert picks[1].key == "2.png#0" and "no success singles its target out" in picks[1].label
 
 
 def test_success_needs_the_right_destination_and_a_score_at_the_threshold():
@@ -80,7 +81,35 @@ def test_success_needs_the_right_destination_and_a_score_at_the_threshold():
 def test_without_any_destination_error_the_failure_slot_says_so():
     picks = pick_examples([v("1.png#0", 50.0), v("2.png#0", 20.0), v("3.png#0", 3.0)], success_min=10.0)
     assert picks[-1].key == "3.png#0" and picks[-1].is_success is None
-    assert "no destination error" in picks[-1].label and picks[-1].kind != "failure"   # not called a failure
+    assert "not a failure" in picks[-1].label and picks[-1].kind != "failure"   # not called a failure
+    assert fc.qualitative_title(picks) == ("What the 3 panels are: 2 successes, no failure (the error checker finds "
+                                           "none)")
+    assert "not a failure" in fc.qualitative_caption(picks).sentences[-1]
+
+
+def test_the_failure_is_an_error_by_the_checker_of_the_most_serious_category_found():
+    items = [v("1.png#0", 90.0, error="correct"), v("2.png#0", 80.0, ambiguous=True, identifies=True, error="correct"),
+             v("3.png#0", 60.0, error="STE"), v("4.png#0", 40.0, error="correct"), v("5.png#0", 1.0, error="O"),
+             v("6.png#0", 0.5, error="correct")]
+    picks = pick_examples(items)
+    # the lowest CIDEr-D sample (6) is correct by the checker and the O (5) is less serious than the STE (3)
+    assert picks[-1].key == "3.png#0" and picks[-1].kind == "failure" and picks[-1].is_success is False
+    assert "serious target error (STE; STE: planted)" in picks[-1].label
+    caption = fc.qualitative_caption(picks)
+    assert caption.title == "What the 3 panels are: 2 successes, 1 failure (STE)"
+    assert "a failure, a serious target error (STE) by the error checker" in caption.sentences[-1]
+
+
+def test_a_success_has_no_error_by_the_checker_and_a_lookalike_success_says_where_first():
+    items = [v("1.png#0", 99.0, error="MTE"), v("2.png#0", 90.0, error="correct"),
+             v("3.png#0", 85.0, ambiguous=True, identifies=True, error="correct"),
+             v("4.png#0", 70.0, ambiguous=True, identifies=True, error="correct", spatial=("position",)),
+             v("5.png#0", 1.0, error="DE")]
+    picks = pick_examples(items, success_min=10.0)
+    assert picks[0].key == "2.png#0"              # 1.png#0 scores higher, but the checker finds an MTE
+    assert picks[1].key == "4.png#0" and "with a spatial referring expression (position)" in picks[1].label
+    assert "with a spatial referring expression (position)" in fc.qualitative_caption(picks).sentences[2]
+    assert picks[2].key == "5.png#0" and picks[2].error == "DE"
 
 
 def test_pick_rule_rejects_nan_and_empty():
@@ -100,6 +129,9 @@ def test_verdicts_parse_destinations_and_read_ambiguity(tmp_path):
     out = {x.key: x for x in verdicts(preds, scenes)}
     assert out["1.png#0"].dest_ok and not out["1.png#0"].ambiguous
     assert out["1.png#1"].dest_parsed == "br" and out["1.png#1"].ambiguous
+    # the project's error checker: the wrong bin is a DE (no metadata here, so only DE and O are decidable)
+    assert out["1.png#0"].error == "correct" and not out["1.png#0"].failed
+    assert out["1.png#1"].error == "DE" and out["1.png#1"].failed and "asked for tl" in out["1.png#1"].error_reason
     cider = per_sample_cider({k: r["prediction"] for k, r in preds.items()},
                              {k: r["references"] for k, r in preds.items()})
     assert cider["1.png#0"] > cider["1.png#1"]
@@ -359,3 +391,41 @@ def test_the_lookalike_comparison_refuses_runs_over_different_objects():
 
     with pytest.raises(ValueError, match="different"):
         lookalike_comparison({"1.png#0": {}}, {"2.png#0": {}}, [])
+
+
+# ---- reading the attention: the sum by role against the heaviest single region -------------------------------
+
+def _planted_attention(bin_row):
+    """7 tokens over [targ, dest, c1..c28]; the bin words 'left' and 'box' get ``bin_row``, the others look at the
+    target."""
+    from crt_core.report.attention_viz import region_labels
+
+    roles = np.array([ROLE_TARGET, ROLE_DESTINATION] + [ROLE_CONTEXT] * 28)
+    other = np.r_[0.9, 0.05, np.full(28, 0.05 / 28)]
+    tokens = ["move", "the", "tape", "to", "the", "left", "box"]
+    weights = np.stack([bin_row if t in ("left", "box") else other for t in tokens])
+    return TokenAttention(tokens, weights, np.zeros((30, 4)), roles, region_labels(roles),
+                          "move the tape to the left box")
+
+
+def test_the_bin_sentence_compares_regions_not_sums_when_they_disagree():
+    from crt_core.report.attention_reading import attention_takeaways, read_attention
+    from crt_core.report.sentence_check import unsupported_numbers
+
+    spread = _planted_attention(np.r_[0.0, 0.3, np.full(28, 0.7 / 28)])    # context 70% in sum, 2.5% per region
+    reading = read_attention(spread, [5, 6])
+    assert reading.most_in_sum == "context" and reading.most_per_region == "destination"
+    text = attention_takeaways(spread, []).sentences[2]
+    assert "Per region the destination holds the most" in text and "looked most at the context" not in text
+    assert "the context's larger sum is spread over its 28 regions" in text
+    assert unsupported_numbers(text, spread.weights.ravel().tolist(), [0.3, 0.7, 0.7 / 28, 28]) == []
+    one = np.r_[0.0, 0.3, np.full(28, 0.2 / 27)]
+    one[4] = 0.5                                                              # c3 alone outweighs the destination
+    text = attention_takeaways(_planted_attention(one), []).sentences[2]
+    assert "looked most at the context region c3, not at the destination" in text
+    assert attention_takeaways(spread, []).sentences[3] == "At 'left' the destination holds 30% of the attention."
+
+
+def test_most_attended_reads_the_unrounded_weights():
+    att = _planted_attention(np.r_[0.0, 0.3, np.full(28, 0.7 / 28)])
+    assert att.most_attended(ROLE_TARGET) == "move" and att.most_attended(ROLE_DESTINATION) == "left"

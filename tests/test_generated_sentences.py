@@ -29,8 +29,8 @@ STALE_COMMIT = "e801b19"          # the commit the committed executed copies wer
 KNOWN_STALE = {
     # 04: a verdict made from the means; crt_core.report.ablation_takeaways now says the claims rows' verdicts
     ("04_ablations.ipynb", "does not hold"),
-    # 07: reranking's verdict from per-seed intervals (crt_core.report.takeaways.rerank_takeaways, notebook 07's
-    # owner), where the claims row "CRT + listener reranking above CRT" says holds
+    # 07: reranking's verdict from per-seed intervals, where the claims row "CRT + listener reranking above CRT"
+    # says holds; crt_core.report.takeaways.rerank_takeaways now states that row with claims.verdict_phrase
     ("07_augmentation.ipynb", "not shown to differ from"),
 }
 

@@ -307,13 +307,21 @@ def _rendered():
     out.append(("rerank", tk.rerank_takeaways(summary).sentences, [summary, means], [len(summary) // 2]))
     out.append(("features", tk.features_takeaways(0.52, 0.358, True, 1280, 29, 0.0, first_hit=True).sentences,
                 [0.52, 0.358, 1280, 29, 0.0], [0.52 / 0.358]))
-    shares = pd.DataFrame({"target": [0.04, 0.73, 0.0, 0.03], "destination": [0.22, 0.01, 0.25, 0.2],
-                           "context": [0.74, 0.26, 0.75, 0.77]},
-                          index=pd.Index(["move", "tape", "left", "box"], name="token"))
+    from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET
+    from crt_core.report.attention_reading import attention_takeaways
+    from crt_core.report.attention_viz import TokenAttention, region_labels
+
+    roles = np.array([ROLE_TARGET, ROLE_DESTINATION] + [ROLE_CONTEXT] * 28)
+    by_token = [[0.04, 0.22], [0.73, 0.01], [0.0, 0.25], [0.03, 0.2]]          # (target, destination) per token
+    weights = np.array([[t, d] + [(1 - t - d) / 28] * 28 for t, d in by_token])  # the context spread evenly
+    attention = TokenAttention(["move", "tape", "left", "box"], weights, np.zeros((30, 4)), roles,
+                               region_labels(roles), "move the tape to the left box")
     picks = [Pick("1.png#0", "success (no look-alike)", True, "", 500.0, "bl", "bl"),
              Pick("2.png#1", LOWEST, None, "", 2.7, "tr", "tr")]
-    out.append(("attention", tk.attention_takeaways(shares, picks, "move the tape to the left box").sentences,
-                [shares, shares.mean(), shares.iloc[[2, 3]].mean(), len(picks), 1], []))
+    means = [weights.mean(axis=0), weights[[2, 3]].mean(axis=0)]              # all tokens, the bin words
+    out.append(("attention", attention_takeaways(attention, picks).sentences,
+                [weights.ravel().tolist(), [m.tolist() for m in means], [m[2:].sum() for m in means], len(picks),
+                 1, 28], []))
     counts = pd.DataFrame([{"category": c, "count": n, "labelled by": "automatic"}
                            for c, n in (("STE", 39), ("MTE", 14), ("DE", 0), ("SE", 0), ("O", 4))])
     sheet = ["move the red can to the top left box", "put the cup in the bottom right box"]

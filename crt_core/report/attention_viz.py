@@ -3,29 +3,15 @@ encoder's ω_G and ω are in :mod:`.encoder_viz`, the interactive explorer in :m
 
 Choices (documented here once, cited by the notebook):
 
-- **Qualitative picks** (:func:`pick_examples`). Every test (image, object) of the CRT run gets its per-sample
-  CIDEr-D against all of that object's references (pycocoevalcap's CIDEr-D on PTB-style tokens, document
-  frequencies from the test references, ×100) and the destination parser's verdict on the CRT sentence. A
-  *success* is a sample whose parsed destination is right and whose CIDEr-D is at least ``success_min``
-  (default: the test set's median per-sample CIDEr-D, and above 0). The two successes are of two kinds: one
-  whose target has no look-alike in its scene, and one whose target has (from the synthetic metadata's
-  ``ambiguous`` flag) *and* whose sentence identifies it uniquely in the scene
-  (:func:`.identification.identifies_target`). When look-alike targets exist but no output identifies one, that
-  panel shows the best look-alike sample labelled "look-alike: no output identifies its target uniquely"; on data
-  without look-alikes the second success is simply the next best one. Among candidates the
-  highest CIDEr-D wins, ties by key. The *failure* is the lowest-CIDEr-D sample whose parsed destination is
-  wrong (or missing); if the destination is right everywhere, the lowest-CIDEr-D sample. Picks come from three
-  different images when possible. When no sample qualifies as a success (an under-trained smoke model), the
-  slot is filled with the best remaining sample and labelled "best available, not a success": a label never
-  claims more than the rule found.
+- **Qualitative picks**: the rule is :mod:`crt_core.report.pick_rule` (:func:`pick_examples`, re-exported here).
 - **Per-token cross-attention** (:func:`token_attention`). Each generated token's cross-attention over the
   regions, from the **last decoder layer, averaged over its heads** (the last layer feeds the generator
   directly; single heads are noisier and specialise). :func:`token_attention_figure` shows it three ways, one
   row per token: the share on the target, the destination and all context regions together (a region's box
   area says nothing about its weight, and the context's mass is spread thinly over many boxes, so it is summed
   rather than painted); the weight of every region as a heatmap; and the scene with the regions named.
-- **Qualitative titles** name each pick's rank by per-sample CIDEr-D among the test samples, not the score:
-  a single sentence's CIDEr-D has no fixed scale (hundreds when it repeats a reference's rare words).
+- **Qualitative titles** are the picks' labels (:mod:`crt_core.report.pick_rule`): what the rule found, the
+  bin the sentence names and the rank by per-sample CIDEr-D.
 """
 from __future__ import annotations
 
@@ -40,176 +26,27 @@ import pandas as pd
 from matplotlib.patches import Patch, Rectangle
 
 from crt_core.data.bins import load_bin_layout
-from crt_core.data.records import BBox, Scene, ref_key
-from crt_core.data.vocab import EOS_ID, PAD_ID, Vocabulary, tokenize
+from crt_core.data.records import BBox, Scene
+from crt_core.data.vocab import EOS_ID, PAD_ID, Vocabulary
 from crt_core.decoding.search import greedy_decode
-from crt_core.evaluation.destination import parse_destination
-from crt_core.evaluation.identification import identifies_target
-from crt_core.evaluation.metrics import cider_d
 from crt_core.evaluation.predictions import PREDICTION_FIELDS, load_predictions as _load_predictions
 from crt_core.features import image_path_of, load_image
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, CaptionModel, FeatureBatch
+from crt_core.report.pick_rule import (LOWEST, Pick, SampleVerdict, per_sample_cider,  # noqa: F401 (re-exported)
+                                       pick_examples, verdicts)
 from crt_core.report.viz import CONTEXT_COLOUR, DESTINATION_COLOUR, TARGET_COLOUR, draw_scene
 
 ROLE_COLOURS = {ROLE_TARGET: TARGET_COLOUR, ROLE_DESTINATION: DESTINATION_COLOUR, ROLE_CONTEXT: CONTEXT_COLOUR}
 
 
 # ================================================================================================================
-# predictions and the pick rule
+# predictions (the pick rule is crt_core.report.pick_rule, re-exported here for the notebook's ``av.``)
 
 
 def load_predictions(path: str | Path) -> dict[str, dict[str, Any]]:
     """A run's ``predictions.jsonl`` → {key: {"key", "dest_box", "prediction", "references"}}
     (:func:`crt_core.evaluation.predictions.load_predictions`, every field required)."""
     return _load_predictions(path, PREDICTION_FIELDS)
-
-
-def per_sample_cider(predictions: Mapping[str, str], references: Mapping[str, Sequence[str]]) -> dict[str, float]:
-    """Per-sample CIDEr-D ×100 (:func:`crt_core.evaluation.metrics.cider_d`) on PTB-style tokens (``vocab.tokenize``,
-    the tokenisation the scorer applies), without starting Java."""
-    keys = sorted(predictions)
-    missing = [k for k in keys if k not in references]
-    if missing:
-        raise KeyError(f"per_sample_cider: no references for {missing[:3]}")
-    cand = {k: " ".join(tokenize(predictions[k])) for k in keys}
-    refs = {k: [" ".join(tokenize(r)) for r in references[k]] for k in keys}
-    _, per = cider_d(cand, refs)
-    return {k: 100.0 * v for k, v in zip(keys, per)}
-
-
-@dataclass
-class SampleVerdict:
-    """What the pick rule knows about one test (image, object)."""
-
-    key: str
-    cider: float
-    dest_gold: str
-    dest_parsed: str | None
-    ambiguous: bool
-    identifies: bool | None = None    # does the sentence pick out the target alone? None: not checked
-
-    @property
-    def dest_ok(self) -> bool:
-        return self.dest_parsed == self.dest_gold
-
-    @property
-    def image_file(self) -> str:
-        return self.key.rsplit("#", 1)[0]
-
-
-LOWEST = "lowest CIDEr-D (no destination error)"   # the third slot's kind when no sample is a failure by the rule
-
-
-@dataclass
-class Pick:
-    """One scene of the qualitative figure."""
-
-    key: str
-    kind: str                 # "success (no look-alike)" | "success (look-alike)" | "look-alike, not identified"
-    #                           | "best available" | "failure" | LOWEST (no sample has a destination error)
-    is_success: bool | None   # True/False for what the rule found; None for a "best available" fill-in
-    label: str                # the caption shown above the panel
-    cider: float
-    dest_gold: str
-    dest_parsed: str | None
-    rank: int | None = None   # the sample's rank by per-sample CIDEr-D among ``of`` test samples (1 = highest)
-    of: int | None = None
-
-    @property
-    def image_file(self) -> str:
-        return self.key.rsplit("#", 1)[0]
-
-    @property
-    def object_index(self) -> int:
-        return int(self.key.rsplit("#", 1)[1])
-
-
-def verdicts(predictions: Mapping[str, dict[str, Any]], scenes: Sequence[Scene] | None = None,
-             cider: Mapping[str, float] | None = None) -> list[SampleVerdict]:
-    """Per-sample verdicts of one run's predictions (``load_predictions`` rows). ``ambiguous`` comes from the
-    scenes' synthetic metadata when given, and for look-alike targets ``identifies`` from
-    :func:`.identification.identifies_target`; ``cider`` defaults to :func:`per_sample_cider`."""
-    if cider is None:
-        cider = per_sample_cider({k: r["prediction"] for k, r in predictions.items()},
-                                 {k: r["references"] for k, r in predictions.items()})
-    ambiguous: dict[str, bool] = {}
-    where: dict[str, tuple[Scene, int]] = {}
-    for s in scenes or ():
-        for i, o in enumerate(s.objects):
-            ambiguous[ref_key(s.image_file, i)] = bool(o.extra.get("synthetic", {}).get("ambiguous", False))
-            where[ref_key(s.image_file, i)] = (s, i)
-    return [SampleVerdict(k, float(cider[k]), r["dest_box"], parse_destination(r["prediction"]),
-                          ambiguous.get(k, False),
-                          identifies_target(r["prediction"], *where[k]) if ambiguous.get(k) else None)
-            for k, r in sorted(predictions.items())]
-
-
-def pick_examples(items: Sequence[SampleVerdict], success_min: float | None = None) -> list[Pick]:
-    """The rule of the module docstring: [success without look-alike, success with look-alike, failure]."""
-    if len(items) == 0:
-        raise ValueError("pick_examples: no samples")
-    for v in items:
-        if not np.isfinite(v.cider):
-            raise ValueError(f"pick_examples: sample {v.key!r} has a non-finite CIDEr-D ({v.cider})")
-    if success_min is None:
-        success_min = float(np.median([v.cider for v in items]))
-    best_first = sorted(items, key=lambda v: (-v.cider, v.key))
-    used_keys: set[str] = set()
-    used_images: set[str] = set()
-
-    def take(candidates: list[SampleVerdict]) -> SampleVerdict | None:
-        fresh = [v for v in candidates if v.key not in used_keys]
-        chosen = next((v for v in fresh if v.image_file not in used_images), fresh[0] if fresh else None)
-        if chosen is not None:
-            used_keys.add(chosen.key)
-            used_images.add(chosen.image_file)
-        return chosen
-
-    rank = {v.key: r + 1 for r, v in enumerate(best_first)}
-
-    def describe(v: SampleVerdict) -> str:
-        # the rank, not the per-sample CIDEr-D itself: one sentence's CIDEr-D has no fixed scale (it can exceed
-        # 500 when the sentence repeats a reference's rare words), while its rank among the test samples reads
-        return (f"the sentence names bin {v.dest_parsed or 'none'} (asked {v.dest_gold}); per-sample CIDEr-D "
-                f"rank {rank[v.key]:,} of {len(best_first):,}")
-
-    def make(v: SampleVerdict, kind: str, is_success: bool | None, label: str) -> Pick:
-        return Pick(v.key, kind, is_success, label, v.cider, v.dest_gold, v.dest_parsed, rank[v.key],
-                    len(best_first))
-
-    successes = [v for v in best_first if v.dest_ok and v.cider >= success_min and v.cider > 0]
-    failures = [v for v in reversed(best_first) if not v.dest_ok]
-    picks: list[Pick] = []
-    lookalikes = [v for v in best_first if v.ambiguous]
-    for want_ambiguous in (False, True):
-        preferred = [v for v in successes if v.ambiguous == want_ambiguous
-                     and (not want_ambiguous or v.identifies is True)]
-        if want_ambiguous and lookalikes and not preferred:
-            chosen = take(lookalikes)
-            if chosen is not None:
-                picks.append(make(chosen, "look-alike, not identified", False,
-                                  "look-alike: no output identifies its target uniquely; best look-alike sample: "
-                                  + describe(chosen)))
-                continue
-        chosen = take(preferred) or (None if want_ambiguous and lookalikes else take(successes))
-        if chosen is not None:
-            kind = "success (look-alike)" if chosen.ambiguous else "success (no look-alike)"
-            unique = ", identifies the target uniquely" if chosen.ambiguous else ""
-            picks.append(make(chosen, kind, True, f"{kind}: {describe(chosen)}{unique}"))
-            continue
-        chosen = take(best_first)
-        if chosen is None:    # fewer samples than picks
-            continue
-        picks.append(make(chosen, "best available", None, f"best available, not a success: {describe(chosen)}"))
-    failure = take(failures)
-    failure_found = failure is not None
-    if failure is None:
-        failure = take(list(reversed(best_first)))
-    if failure is not None:
-        label = (f"failure: {describe(failure)}" if failure_found
-                 else f"lowest CIDEr-D (no destination error found): {describe(failure)}")
-        picks.append(make(failure, "failure" if failure_found else LOWEST, False if failure_found else None, label))
-    return picks
 
 
 # ================================================================================================================
@@ -310,6 +147,13 @@ class TokenAttention:
         cols = {"target": ROLE_TARGET, "destination": ROLE_DESTINATION, "context": ROLE_CONTEXT}
         data = {name: self.weights[:, self.roles == role].sum(axis=1) for name, role in cols.items()}
         return pd.DataFrame(data, index=pd.Index(self.tokens, name="token")).round(3)
+
+    def most_attended(self, role: int = ROLE_TARGET) -> str:
+        """The token whose attention puts the most weight on the regions of ``role`` (unrounded weights)."""
+        mass = self.weights[:, self.roles == role].sum(axis=1)                 # (T,)
+        if not len(mass):
+            raise ValueError("most_attended: no tokens")
+        return self.tokens[int(np.argmax(mass))]
 
 
 def region_labels(roles: Sequence[int]) -> list[str]:

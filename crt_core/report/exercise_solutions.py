@@ -67,7 +67,7 @@ def ort_omega_change(boxes: Any, w_g: Any, geo_dim: int) -> float:
     the same W_G (``w_g``, the layer's ``attn.w_g``) on the boxes (R, 4)."""
     heads = [geometric_weights(sinusoidal_embedding(displacement(boxes, variant=v), dim=geo_dim)[None], w_g)[0]
              for v in ("ort", "paper")]                                              # each (H, R, R)
-    return float((heads[0] - heads[1])[0].abs().max())
+    return float((heads[0] - heads[1])[0].abs().max().detach())
 
 
 def target_token(attention: Any) -> str:

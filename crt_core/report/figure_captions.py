@@ -19,8 +19,9 @@ import numpy as np
 
 from crt_core.config import ABLATIONS
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET
-from crt_core.report.attention_viz import LOWEST, TokenAttention
+from crt_core.report.attention_viz import TokenAttention
 from crt_core.report.encoder_viz import key_role_shares
+from crt_core.report.pick_rule import CATEGORY_NAMES, LOWEST
 from crt_core.report.figures import augmentation_intervals, target_query_row, top_keys
 from crt_core.report.takeaways import Takeaways
 from crt_core.report.viz import read_jsonl, run_aux_loss
@@ -231,16 +232,39 @@ def attention_on_scene_caption(layer: Mapping[str, Any], roles: Sequence[int], k
 
 
 def _pick_kind(pick: Any) -> str:
-    if pick.kind == LOWEST or (pick.kind == "failure" and pick.is_success is None):
-        return "the lowest per-sample CIDEr-D (no destination error was found)"
+    """What one panel is, by the pick rule (:mod:`.pick_rule`), in words."""
+    if pick.kind == LOWEST:
+        return "the lowest per-sample CIDEr-D, not a failure: the error checker finds no error in any test sample"
+    if pick.kind == "failure":
+        return (f"a failure, a {CATEGORY_NAMES[pick.error]} ({pick.error}) by the error checker"
+                if pick.error in CATEGORY_NAMES else "a failure, a wrong or missing destination")
+    if pick.kind == "success (look-alike)":
+        how = (f"with a spatial referring expression ({', '.join(pick.spatial)})" if pick.spatial
+               else "with no spatial referring expression (its other words leave only the target)")
+        return f"a success on a look-alike target: the sentence singles it out {how}"
     return {"best available": "the best remaining sample, not a success",
-            "look-alike, not identified": "a look-alike target no output identifies uniquely"}.get(pick.kind,
-                                                                                                 pick.kind)
+            "success (no look-alike)": "a success on a target without a look-alike",
+            "look-alike, not identified": "a look-alike target no success singles out"}.get(pick.kind, pick.kind)
+
+
+def qualitative_title(picks: Sequence[Any]) -> str:
+    """The caption's title, from the selection: how many panels are successes and whether one is a failure."""
+    successes = sum(p.is_success is True for p in picks)
+    failure = next((p for p in picks if p.kind == "failure"), None)
+    parts = [f"{successes} success{'es' * (successes != 1)}"]
+    others = len(picks) - successes - (failure is not None)
+    if failure is not None:
+        parts.append("1 failure" + (f" ({failure.error})" if failure.error in CATEGORY_NAMES else ""))
+    elif any(p.kind == LOWEST for p in picks):
+        parts.append("no failure (the error checker finds none)")
+    if others and not any(p.kind == LOWEST for p in picks):
+        parts.append(f"{others} other{'s' * (others != 1)}")
+    return f"What the {len(picks)} panels are: " + ", ".join(parts)
 
 
 def qualitative_caption(picks: Sequence[Any]) -> Takeaways:
-    """Under :func:`.attention_viz.qualitative_figure`: what each panel is, by the pick rule, and how to read
-    its rank."""
+    """Under :func:`.attention_viz.qualitative_figure`: what each panel is, by the pick rule
+    (:mod:`.pick_rule`), in a title generated from the selection, and how to read its rank."""
     if not picks:
         return Takeaways(["No picks."], title=TITLE)
     n = picks[0].of
@@ -248,7 +272,7 @@ def qualitative_caption(picks: Sequence[Any]) -> Takeaways:
            f"highest), not the score itself: one sentence's CIDEr-D has no fixed scale."]
     out += [f"{p.key} is rank {p.rank:,} of {p.of:,}: {_pick_kind(p)}; the CRT sentence names bin "
             f"{p.dest_parsed or 'none'} for {p.dest_gold}." for p in picks]
-    return Takeaways(out, title=TITLE, numbers={"ranks": [p.rank for p in picks]})
+    return Takeaways(out, title=qualitative_title(picks), numbers={"ranks": [p.rank for p in picks]})
 
 
 def lookalike_caption(comparison: Any, ours: str, theirs: str) -> Takeaways:
