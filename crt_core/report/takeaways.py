@@ -15,10 +15,8 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from typing import Any
 
-from crt_core.evaluation.destination import BIN_NOUNS, DEST_PREPS, HORIZONTAL, VERTICAL, WEAK_PREPS
 from crt_core.evaluation.diagnostics import blind_reason, has_spatial_expression, target_blind
 from crt_core.evaluation.error_categories import CATEGORIES
-from crt_core.report.attention_viz import LOWEST
 from crt_core.report.claims import verdict_phrase
 from crt_core.report.paper_numbers import PAPER_ERROR_TOTALS
 from crt_core.report.notebook_time import speedup_words
@@ -197,54 +195,7 @@ def methods_takeaways(agg: Any, metric: str = "CIDEr-D",
 
 
 # ---- 05 ---------------------------------------------------------------------------------------------------
-BIN_WORDS = set(VERTICAL) | set(HORIZONTAL) | BIN_NOUNS
-
-
-def bin_tokens(tokens: Sequence[str]) -> list[int]:
-    """Positions of the words that name the bin: the bin words (``top``, ``left``, ``box`` ...) after the last
-    goal or location preposition (``to``, ``into``, ``in`` ...); none when the sentence names no bin."""
-    toks = [str(t).lower() for t in tokens]
-    start = max((i for i, t in enumerate(toks) if t in DEST_PREPS | WEAK_PREPS), default=-1)
-    return [i for i in range(start + 1, len(toks)) if toks[i] in BIN_WORDS]
-
-
-def attention_takeaways(shares: Any, picks: Sequence[Any], sentence: str) -> Takeaways:
-    """Notebook 05: where the last decoder layer looked while writing one sentence (overall, on the word most on
-    the target, and while naming the bin), and what the picked examples are by the stated rule."""
-    mean = shares.mean()
-    top = mean.idxmax()
-    successes = sum(p.is_success is True for p in picks)
-    failures = sum(p.is_success is False and p.kind == "failure" for p in picks)
-    out = [f"Writing \"{sentence}\", the last decoder layer put on average {mean['target']:.0%} of its attention on "
-           f"the target, {mean['destination']:.0%} on the destination and {mean['context']:.0%} on the context "
-           f"(most on the {top})."]
-    tokens = list(shares.index)
-    most = shares["target"].idxmax() if len(shares) else None
-    if most is not None:
-        out.append(f"The word written with the most attention on the target is '{most}' "
-                   f"({float(shares['target'].max()):.0%}).")
-    where = bin_tokens(tokens)
-    numbers: dict[str, Any] = {"shares": mean.to_dict(), "successes": successes}
-    if where:
-        b = shares.iloc[where].mean()
-        role = b.idxmax()
-        words = ", ".join(f"'{w}'" for w in dict.fromkeys(tokens[i] for i in where))    # each word once
-        verdict = ("so it looked at the destination while naming the bin" if role == "destination" else
-                   f"so while naming the bin it looked most at the {role}, not at the destination")
-        out.append(f"While naming the bin ({words}) it put on average {b['destination']:.0%} on the destination, "
-                   f"{b['context']:.0%} on the context and {b['target']:.0%} on the target: {verdict}.")
-        numbers["bin_shares"] = b.to_dict()
-    else:
-        out.append("The sentence names no bin, so there is no bin word to read the attention of.")
-    tail = ""
-    if any(p.kind == LOWEST for p in picks):
-        tail = (" No sample names a wrong or missing destination, so the third panel is the lowest-CIDEr-D sample, "
-                "not a failure by the rule.")
-    elif failures:
-        tail = " The third panel is a failure by the rule (its parsed destination is wrong or missing)."
-    out.append(f"{successes} of the {len(picks)} picked examples are successes by the stated rule "
-               f"(right bin and at least the median per-sample CIDEr-D).{tail}")
-    return Takeaways(out, numbers=numbers)
+# attention_takeaways lives in crt_core.report.attention_reading (it reads TokenAttention records)
 
 
 # ---- error analysis ---------------------------------------------------------------------------------------
