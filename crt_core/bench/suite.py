@@ -23,6 +23,8 @@
 7. :func:`crt_core.bench.runs_at_once.bench_runs_at_once` (CPU only): a default-profile CRT training step alone and
    in as many processes at once as the main job trains runs (``train.parallel_runs``, here 2 when there are two
    logical CPUs), and the throughput that gains.
+8. :func:`crt_core.bench.activations.bench_tanh`: tanh as 2σ(2x) − 1 (:mod:`crt_core.models.activations`) against
+   ``torch.tanh``: the kernel, and the default-size ABEN's greedy decoding and training step with each.
 
 Also ``paper_parameter_count``: the paper-size CRT's trainable parameters for an assumed vocabulary, beside
 the paper's 59M.
@@ -37,6 +39,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from crt_core.bench.activations import bench_tanh, format_tanh
 from crt_core.bench.bf16_choice import bf16_choice, format_bf16_choice
 from crt_core.bench.feature_cache import bench_backbone_bf16, bench_feature_cache
 from crt_core.bench.runs_at_once import bench_runs_at_once, format_runs_at_once
@@ -225,6 +228,7 @@ def _run_all(quick: bool, device: str, t0: float, record_bf16: bool = False) -> 
     if torch.device(device).type == "cpu":
         result["runs_at_once"] = bench_runs_at_once(max_processes=max(1, min(2, os.cpu_count() or 1)),
                                                     repeats=2 if quick else 10)
+    result["tanh"] = bench_tanh(repeats=3 if quick else 7, batch_size=8 if quick else 32)
     result["total_s"] = time.perf_counter() - t0
     return result
 
@@ -276,5 +280,7 @@ def format_benchmarks(d: dict[str, Any]) -> str:
         lines.extend(format_step_kernels(d["step_kernels"]))
     if "runs_at_once" in d:
         lines.extend(format_runs_at_once(d["runs_at_once"]))
+    if "tanh" in d:
+        lines.extend(format_tanh(d["tanh"]))
     lines.append(f"total {d['total_s']:.1f} s")
     return "\n".join(lines)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from crt_core.models.activations import tanh
 from crt_core.models.dropout import Dropout
 from crt_core.tokens import PAD_ID
 
@@ -79,7 +80,7 @@ class PairScorer(nn.Module):
         """cand (B, N, d), s (B, d) (one sentence vector) or (B, N, d) (one per candidate) → logits (B, N)."""
         if s.dim() == 2:
             s = s[:, None].expand_as(cand)                               # (B, N, d)
-        return self.out(torch.tanh(self.hidden(torch.cat([cand, s, cand * s], dim=-1))))[..., 0]  # (B, N)
+        return self.out(tanh(self.hidden(torch.cat([cand, s, cand * s], dim=-1))))[..., 0]  # (B, N)
 
 
 class Listener(nn.Module):

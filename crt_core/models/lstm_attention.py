@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from crt_core.models.activations import tanh
 from crt_core.models.dropout import Dropout
 from crt_core.tokens import PAD_ID
 
@@ -34,7 +35,7 @@ def soft_attention(feats_proj: Tensor, hidden_proj: Tensor, score_weight: Tensor
     feats_proj (B, L, A) is W_a a_i (+ bias), precomputed once per image; hidden_proj (B, A) is W_h h_{t-1};
     score_weight (A,) is w. Returns α (B, L), rows summing to 1.
     """
-    scores = torch.tanh(feats_proj + hidden_proj.unsqueeze(1)) @ score_weight  # (B, L)
+    scores = tanh(feats_proj + hidden_proj.unsqueeze(1)) @ score_weight        # (B, L); tanh: activations.py
     return torch.softmax(scores, dim=-1)
 
 
