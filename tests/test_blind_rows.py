@@ -141,9 +141,12 @@ def test_the_note_says_which_blind_rows_beat_the_constant_and_when_their_checkpo
     assert "Their one or few sentences score above" not in blind_note(below, CAL)
     assert early_checkpoint_text(df, [("sat", "g")]) is None                # runs without the record
     df["best_epoch"] = [0.125 + 0.25 * i for i in range(len(df))]
-    text = early_checkpoint_text(df, [("sat", "g"), ("crt", "a")])
+    text = early_checkpoint_text(df, [("sat", "g"), ("ort", "g")])
     sat = df[df["method"] == "sat"]["best_epoch"]
     assert f"SAT at epoch {sat.min():.2f}-{sat.max():.2f}" in text and "not input-blindness alone" in text
+    assert "those of the runs that see the target at epoch 1.12-3.38" in text
+    late = early_checkpoint_text(df, [("sat", "g"), ("crt", "a")])              # (a) ends after ABEN's first
+    assert "not input-blindness alone" not in late and late.endswith("at epoch 1.12-3.38.")
     assert unsupported_numbers(text, df["best_epoch"], derived=[]) == [] and not wrong_comparisons(text)
     planted = text.replace(f"{sat.min():.2f}", "0.99", 1)
     assert unsupported_numbers(planted, df["best_epoch"], derived=[])

@@ -103,26 +103,39 @@ def above_constant_text(df: pd.DataFrame, sides: list[tuple[str, str]],
             "train split, while a model that sees no target learns a wording of its own that fits many references at once.")
 
 
+def _epoch_span(epochs: pd.Series) -> str:
+    low, high = float(epochs.min()), float(epochs.max())
+    return f"{low:.2f}" if f"{low:.2f}" == f"{high:.2f}" else f"{low:.2f}-{high:.2f}"
+
+
 def early_checkpoint_text(df: pd.DataFrame, sides: list[tuple[str, str]]) -> str | None:
     """At which epochs the blind sides' checkpoints were selected (``best_epoch`` of the runs' training
-    summaries, the least and the most over seeds), and what that means for reading their collapse; None
-    without the record."""
+    summaries, the least and the most over seeds) beside those of the runs in ``df`` that see the target, and,
+    when every blind one comes before every seeing one, what that means for reading their collapse; None without
+    the record."""
     if "best_epoch" not in df.columns:
         return None
-    parts = []
+    parts, blind_high = [], []
     for method, condition in sides:
         runs = df[(df["method"] == method) & (df["condition"] == condition)]
         epochs = pd.to_numeric(runs["best_epoch"], errors="coerce").dropna()
         if len(epochs):
-            low, high = float(epochs.min()), float(epochs.max())
-            span = f"{low:.2f}" if f"{low:.2f}" == f"{high:.2f}" else f"{low:.2f}-{high:.2f}"
-            parts.append(f"{side_name(method, condition)} at epoch {span}")
+            parts.append(f"{side_name(method, condition)} at epoch {_epoch_span(epochs)}")
+            blind_high.append(float(epochs.max()))
     if not parts:
         return None
-    return (f"So their selected checkpoints come from early in training ({'; '.join(parts)}, the least and the "
-            "most over seeds; one epoch is one pass over the training instructions): a collapsed row is also an "
-            "early checkpoint, not input-blindness alone. For ORT an earlier measurement found its sentences as likely with another image's regions as "
-            "with its own (docs/decisions.md, 'Runs that see no target'); SAT, which reads the whole image, was not measured so.")
+    seeing = pd.Series([sees_target(m, c) and not str(m).endswith("+scst")     # a fine-tuning counts its own epochs
+                        for m, c in zip(df["method"], df["condition"])], index=df.index)
+    others = pd.to_numeric(df.loc[seeing, "best_epoch"], errors="coerce").dropna()
+    text = f"Their selected checkpoints: {'; '.join(parts)} (the least and the most over seeds"
+    if others.empty:
+        return text + ")."
+    text += f"), those of the runs that see the target at epoch {_epoch_span(others)}"
+    if max(blind_high) >= float(others.min()):
+        return text + "."
+    return (text + ": a collapsed row is also an early checkpoint, not input-blindness alone. For ORT an earlier "
+            "measurement found its sentences as likely with another image's regions as with its own "
+            "(docs/decisions.md, 'Runs that see no target'); SAT, which reads the whole image, was not measured so.")
 
 
 def _rule_text(runs: pd.DataFrame) -> str | None:

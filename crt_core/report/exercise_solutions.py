@@ -78,11 +78,36 @@ def target_token(attention: Any) -> str:
     return attention.tokens[on_target.index(max(on_target))]
 
 
+def bleu_by_hand(worked: Any) -> float:
+    """03: sentence BLEU-4 = BP · exp(¼ Σ_n log p_n) from the worked table's clipped matches and candidate n-grams
+    (plus pycocoevalcap's 1e-15 and 1e-9, so a zero match is not log 0)."""
+    p_n = [(r["clipped matches"] + 1e-15) / (r["candidate n-grams"] + 1e-9) for r in worked["rows"]]
+    return worked["BP"] * math.exp(sum(math.log(p) for p in p_n) / 4)
+
+
+def read_destination(sentence: str) -> str:
+    """03: the bin a reader takes from an instruction: top/upper or bottom/lower with left or right ("tl", "tr",
+    "bl", "br"); "none" when it names no bin."""
+    words = sentence.lower().replace("-", " ").split()
+    vertical = "t" if {"top", "upper"} & set(words) else "b" if {"bottom", "lower"} & set(words) else ""
+    horizontal = "l" if "left" in words else "r" if "right" in words else ""
+    return vertical + horizontal if vertical and horizontal else "none"
+
+
+def table_cell(runs: Any) -> float:
+    """08: the CRT (g) row's CIDEr-D in Table II, recomputed: the mean over its finished runs, to one decimal."""
+    crt = runs[(runs["method"] == "crt") & (runs["condition"] == "g")]
+    return round(float(crt["CIDEr-D"].mean()), 1)
+
+
 SOLUTIONS: dict[str, Callable[..., Any]] = {
     "02.ort_size_terms": ort_size_terms,
     "02.ort_omega_change": ort_omega_change,
     "05.target_token": target_token,
     "01.test_instructions": test_instructions,
+    "03.bleu_by_hand": bleu_by_hand,
+    "03.read_destination": read_destination,
+    "08.table_cell": table_cell,
     "07.paired_t": paired_t,
     "04.context_direction": context_direction,
     "04.context_change": context_change,

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib.pyplot as plt
+from matplotlib.patches import Patch
 import numpy as np
 import pandas as pd
 
@@ -42,6 +43,7 @@ from crt_core.experiments.rerank_runs import load_rerank_results
 from crt_core.experiments.results import aggregate, load_results, run_dirs
 from crt_core.experiments.variants import SCST_DIR, SCST_SUFFIX, variant_label
 from crt_core.paths import display_path, project_root, read_json, resolve
+from crt_core.report.blind_rows import MARK, blind_label, distinct_text, sees_target
 from crt_core.report.claims import N_BOOT, claim_rows, table_claims
 from crt_core.report.error_analysis import MEANINGS as meaning, SAMPLES_ROW, error_counts, read_sheet
 from crt_core.report.mos import analyse_mos, ratings_collected
@@ -318,17 +320,23 @@ def run_counts_text(runs: pd.DataFrame, grid_ids: Sequence[str], footer_runs: in
 
 
 def plot_methods(results_dir: str | Path, profile: str, metrics: Sequence[str] = ("CIDEr-D", "ROUGE-L")):
-    """Bars: ours (mean ± std over seeds) beside the paper's Table II, per method; a metric with no value of
-    ours is drawn as an empty bar labelled "missing"."""
+    """Bars: ours (mean ± std over seeds, object unit) beside the paper's Table II, per method, each axis labelled
+    with its metric; the legend names the data of each side (ours: the profile's data source, e.g. synthetic; the
+    paper: real PFN-PIC) and the scoring unit, and the methods that see no target are marked (:mod:`.blind_rows`),
+    hatched, with their distinct sentences over the test objects above their bars. A metric with no value of ours
+    is drawn as an empty bar labelled "missing"."""
     results_dir = resolve(results_dir)
     df = load_results(results_dir, profile) if results_dir.is_dir() else pd.DataFrame()
     agg = aggregate(df, tuple(metrics)) if not df.empty else pd.DataFrame()
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.0), squeeze=False)
+    source = str(collect_provenance(profile, results_dir).get("data source", "?")).split(" (")[0]
+    seeds = sorted({int(n) for n in agg["n"]}) if len(agg) else []
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.6 * len(metrics), 3.6), squeeze=False)
     x = np.arange(len(METHOD_ORDER))
+    names = [blind_label(METHOD_NAMES[m], m, "g") for m in METHOD_ORDER]
     for ax, metric in zip(axes[0], metrics):
         paper = [PAPER_TABLE_II[m][metric][0] for m in METHOD_ORDER]
         paper_err = [PAPER_TABLE_II[m][metric][1] for m in METHOD_ORDER]
-        ax.bar(x - 0.2, paper, 0.4, yerr=paper_err, color="#999999", label="paper")
+        ax.bar(x - 0.2, paper, 0.4, yerr=paper_err, color="#999999", label="paper: real PFN-PIC (5 runs)")
         means, errs = [], []
         for m in METHOD_ORDER:
             row = lookup(agg, m, "g")
@@ -338,9 +346,28 @@ def plot_methods(results_dir: str | Path, profile: str, metrics: Sequence[str] =
             errs.append(float(std) if is_number(std) else 0.0)
             if not is_number(mean):
                 ax.annotate(MISSING, (x[len(means) - 1] + 0.2, 0.5), ha="center", fontsize=7, rotation=90)
-        ax.bar(x + 0.2, means, 0.4, yerr=errs, color="#3b7dd8", label=f"ours ({profile})")
-        ax.set_xticks(x, [METHOD_NAMES[m] for m in METHOD_ORDER])
-        ax.set_title(f"{metric} (×100)", fontsize=9)
-    axes[0][0].legend(fontsize=8)
+        blind = [not sees_target(m, "g") for m in METHOD_ORDER]
+        bars = ax.bar(x + 0.2, means, 0.4, yerr=np.nan_to_num(errs), color="#3b7dd8")
+        for k, bar in enumerate(bars):
+            if blind[k]:
+                bar.set_hatch("///")
+                bar.set_facecolor("#9dbbe8")
+                distinct = distinct_text(df, METHOD_ORDER[k], "g", short=True) if len(df) else None
+                if distinct:
+                    ax.annotate(f"{distinct}\nsentences", (x[k] + 0.2, means[k] + errs[k]), ha="center",
+                                va="bottom", fontsize=6.5, xytext=(0, 4), textcoords="offset points")
+        ax.set_xticks(x, names)
+        ax.set_ylabel(f"{metric} (×100)")
+        ax.set_title(f"{metric}: object unit (ours); the paper's unit is not stated", fontsize=8.5)
+        ax.margins(y=0.18)
+    n_seeds = "/".join(map(str, seeds)) or "0"
+    handles = [Patch(color="#999999", label="paper: real PFN-PIC, mean ± std of 5 runs"),
+               Patch(color="#3b7dd8", label=f"ours: {source} data, {profile} profile, {n_seeds} "
+                                            f"seed{'' if n_seeds == '1' else 's'}"),
+               Patch(facecolor="#9dbbe8", hatch="///", label=f"ours, {MARK} sees no target")]
+    axes[0][0].legend(handles=handles, fontsize=7, loc="upper left")
+    fig.text(0.01, -0.02, f"{MARK} sees no target (hatched): such a run collapses to the few distinct sentences "
+             "printed above its bar for all test objects. Ours are not the paper's numbers: other data, another "
+             "scale.", fontsize=7, ha="left", va="top")
     fig.tight_layout()
     return fig
