@@ -397,3 +397,37 @@ def test_teacher_forced_fast_path_equals_step_by_step_reference(method, deep_out
     assert set(fast_grads) == set(ref_grads)
     for name in ref_grads:
         torch.testing.assert_close(fast_grads[name], ref_grads[name], rtol=1e-5, atol=1e-6, msg=name)
+
+
+def test_decoding_projects_each_images_grid_once_with_the_same_values():
+    """lstm_attention.grid_linear under no_grad projects a row equal to the one before it once; every row equals
+    the plain product's, and ABEN's and SAT's encodings are the same with and without it."""
+    import dataclasses
+
+    import torch.nn.functional as F
+
+    from crt_core.bench.training import synthetic_batch
+    from crt_core.config import ModelConfig
+    from crt_core.models import build_model
+    from crt_core.models.lstm_attention import grid_linear
+
+    g = torch.Generator().manual_seed(0)
+    rows = torch.randn(3, 49, 64, generator=g)
+    feats = rows[torch.tensor([0, 0, 0, 1, 2, 2])]                                    # 3 images, 6 objects
+    w, b = torch.randn(16, 64, generator=g), torch.randn(16, generator=g)
+    with torch.no_grad():
+        fast = grid_linear(feats, w, b)
+    assert torch.allclose(fast, F.linear(feats, w, b), rtol=1e-6, atol=1e-6)
+    assert torch.equal(fast[0], fast[2]) and torch.equal(grid_linear(feats[:1], w, b), F.linear(feats[:1], w, b))
+    for method in ("aben", "sat"):
+        cfg = dataclasses.replace(ModelConfig(), method=method, vocab_size=50, feat_dim=64, lstm_hidden=32,
+                                  att_dim=16, embed_dim=16)
+        model = build_model(cfg).eval()
+        batch, _, _ = synthetic_batch(6, 8, 64, (7, 7), torch.device("cpu"))
+        batch.grid = batch.grid[torch.tensor([0, 0, 0, 1, 2, 2])]
+        with torch.no_grad():
+            deduped = model.encode(batch)
+        with torch.enable_grad():
+            plain = model.encode(batch)
+        for key in ("feats_proj", "h0", "c0"):
+            assert torch.allclose(deduped[key], plain[key].detach(), rtol=1e-5, atol=1e-6), (method, key)

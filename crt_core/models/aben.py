@@ -58,7 +58,8 @@ from torch import Tensor, nn
 
 from crt_core.config import ModelConfig
 from crt_core.models.base import CaptionModel, FeatureBatch
-from crt_core.models.lstm_attention import AttentionLSTMCore, InitialState, check_grid, check_tokens, prefix_inputs
+from crt_core.models.lstm_attention import (AttentionLSTMCore, InitialState, check_grid, check_tokens, grid_linear,
+                                           prefix_inputs)
 from crt_core.tokens import SPECIALS
 
 BOW_BIAS_INIT = -4.0
@@ -118,7 +119,7 @@ class AttentionBranch(nn.Module):
         """
         D, E = feats.shape[-1], code.shape[-1]
         w_u = self.hidden.weight                                       # (A, D + E (+ 1))
-        pre = F.linear(feats, w_u[:, :D]) + F.linear(code, w_u[:, D:D + E], self.hidden.bias).unsqueeze(1)
+        pre = grid_linear(feats, w_u[:, :D]) + F.linear(code, w_u[:, D:D + E], self.hidden.bias).unsqueeze(1)
         if self.use_box_map:
             pre = pre + box_map.unsqueeze(-1) * w_u[:, D + E]           # (B, L, A)
         hidden = torch.relu(pre)                                       # (B, L, A) u_i
@@ -196,7 +197,7 @@ class ABEN(CaptionModel):
         gain = 1.0 + att_map                                                           # (B, L)
         mean_modulated = torch.bmm(gain.unsqueeze(1), feats).squeeze(1) / feats.shape[1]  # (B, D) mean_i a'_i
         h0, c0 = self.init_state(torch.cat([mean_modulated, code], dim=-1))           # (B, H) each
-        feats_proj = gain.unsqueeze(-1) * F.linear(feats, self.core.att_feat.weight) + self.core.att_feat.bias
+        feats_proj = gain.unsqueeze(-1) * grid_linear(feats, self.core.att_feat.weight) + self.core.att_feat.bias
         return {"feats": feats, "cell_gain": gain, "feats_proj": feats_proj, "target_code": code,
                 "h0": h0, "c0": c0, "bow_logits": bow_logits, "att_map": att_map}
 

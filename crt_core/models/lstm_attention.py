@@ -39,6 +39,23 @@ def soft_attention(feats_proj: Tensor, hidden_proj: Tensor, score_weight: Tensor
     return torch.softmax(scores, dim=-1)
 
 
+def grid_linear(feats: Tensor, weight: Tensor, bias: Tensor | None = None) -> Tensor:
+    """``F.linear(feats, weight, bias)`` over the grid cells: feats (B, L, D) → (B, L, A).
+
+    Under ``torch.no_grad`` (decoding), a row equal to the row before it (the objects of one image: validation,
+    test and augmentation batches list each image's objects together) is projected once and copied, which cuts the
+    largest matrix product of SAT and ABEN's decoding by the number of objects per image. Each row's values are
+    those of the plain product (``tests/test_sat_aben.py``). While training, the plain product."""
+    if torch.is_grad_enabled() or feats.shape[0] < 2:
+        return F.linear(feats, weight, bias)
+    repeats = (feats[1:] == feats[:-1]).flatten(1).all(dim=1)                        # (B - 1,) row i + 1 == row i
+    if not bool(repeats.any()):
+        return F.linear(feats, weight, bias)
+    new = torch.cat([repeats.new_ones(1), ~repeats])                                   # (B,) starts a new image
+    which = torch.cumsum(new.long(), dim=0) - 1                                       # (B,) its distinct row
+    return F.linear(feats[new], weight, bias).index_select(0, which)
+
+
 def gated_context(feats: Tensor, alpha: Tensor, gate: Tensor) -> Tensor:
     """Xu et al. eq. 6, soft φ (sec. 4.2) and the gating scalar (sec. 4.2.1): ẑ_t = β_t Σ_i α_ti a_i.
 
@@ -113,7 +130,7 @@ class AttentionLSTMCore(nn.Module):
 
     def project_features(self, feats: Tensor) -> Tensor:
         """feats (B, L, D) → W_a a_i + b (B, L, A), computed once per image and kept in the state."""
-        return self.att_feat(feats)
+        return grid_linear(feats, self.att_feat.weight, self.att_feat.bias)
 
     def step(self, prev_tokens: Tensor, h: Tensor, c: Tensor, feats: Tensor, feats_proj: Tensor,
              extra: Tensor | None = None, cell_gain: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -292,5 +309,5 @@ def masked_steps(tokens: Tensor) -> Tensor:
     return tokens != PAD_ID
 
 
-__all__ = ["soft_attention", "gated_context", "deep_output", "doubly_stochastic_penalty", "InitialState",
+__all__ = ["grid_linear", "soft_attention", "gated_context", "deep_output", "doubly_stochastic_penalty", "InitialState",
            "AttentionLSTMCore", "DeferredWeightGrad", "prefix_inputs", "stepwise_prefix", "check_tokens", "check_grid", "masked_steps"]
