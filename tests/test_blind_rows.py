@@ -10,7 +10,7 @@ import pytest
 
 from crt_core.report import readme_results
 from crt_core.report.blind_rows import MARK, blind_label, blind_note, distinct_text, sees_target
-from crt_core.report.tables_methods import table_ablations, table_methods
+from crt_core.report.tables.tables_methods import table_ablations, table_methods
 
 CAL = {"constant sentence": {"BLEU4": 6.82, "ROUGE-L": 36.89, "METEOR": 15.43, "CIDEr-D": 19.6}}
 

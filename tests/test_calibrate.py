@@ -9,7 +9,7 @@ import pytest
 
 from crt_core.config import get_profile
 from crt_core.experiments.calibration import ConstantCider, calibrate_dataset, candidate_sentences, leave_one_out
-from crt_core.report.calibration_table import calibration_table
+from crt_core.report.tables.calibration_table import calibration_table
 from crt_core.data.records import BBox, Scene, SceneObject
 from crt_core.data.vocab import tokenize
 from crt_core.evaluation.metrics import cider_d

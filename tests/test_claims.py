@@ -13,12 +13,12 @@ import pandas as pd
 import pytest
 
 from crt_core.evaluation.bootstrap import paired_seeds_bootstrap
-from crt_core.report.claims import claim_rows, metric_claims, table_claims, verdict, verdict_counts
+from crt_core.report.tables.claims import claim_rows, metric_claims, table_claims, verdict, verdict_counts
 from crt_core.evaluation.object_scores import (CACHE_VERSION, OBJECT_SCORES_FILE, bleu_statistics, corpus_bleu4,
                                                metric_statistic, object_vectors, run_object_scores)
 from crt_core.report.readme_results import BEGIN, END, readme_block, results_paragraph, update_readme
-from crt_core.report.table_format import to_latex, to_markdown
-from crt_core.report.tables_methods import per_seed_table, table_ablations, table_methods
+from crt_core.report.tables.table_format import to_latex, to_markdown
+from crt_core.report.tables.tables_methods import per_seed_table, table_ablations, table_methods
 
 CANDS = {"1.png#0": "move the red can to the top left box", "1.png#1": "put the blue cup in the box",
          "2.png#0": "take the white and white bottle", "2.png#1": "a", "3.png#0": "the green marker to the right bin"}
@@ -130,7 +130,7 @@ def test_a_row_states_the_papers_direction_where_its_numbers_reverse_the_group_c
     """Table II has ABEN ahead of CRT on BLEU-4, against "CRT above the baselines": that row is named "ABEN above
     CRT", its paper and ours columns are ABEN − CRT, so its verdict reads on that name. No row carries a negative
     paper difference."""
-    from crt_core.report.claims import reversed_claim
+    from crt_core.report.tables.claims import reversed_claim
 
     _, rows, _ = _claims(runs)
     by = {(r.claim, r.metric): r for r in rows}
@@ -149,7 +149,8 @@ def test_a_row_states_the_papers_direction_where_its_numbers_reverse_the_group_c
 def test_paper_evidence_column_weighs_the_papers_own_numbers(runs: Path) -> None:
     """Welch's t on the paper's mean ± std over its 5 runs: (g) − (f) on CIDEr-D (+4.5, stds 12.0 and 6.1, t 0.75)
     is not separated by the paper itself; CRT − SAT on CIDEr-D (+81.2, stds 12.0 and 0.7) is."""
-    from crt_core.report.claims import CLAIMS_HEADER, NOT_SEPARATED, SEPARATED, not_separated_in_paper, paper_evidence
+    from crt_core.report.tables.claims import (CLAIMS_HEADER, NOT_SEPARATED, SEPARATED, not_separated_in_paper,
+                                               paper_evidence)
 
     _, rows, table = _claims(runs)
     by = {(r.claim, r.metric): r for r in rows}
@@ -168,7 +169,7 @@ def test_paper_evidence_column_weighs_the_papers_own_numbers(runs: Path) -> None
 
 
 def test_readme_paragraph_marks_claims_the_paper_does_not_separate(runs: Path) -> None:
-    from crt_core.report.claims import NOT_SEPARATED, not_separated_in_paper
+    from crt_core.report.tables.claims import NOT_SEPARATED, not_separated_in_paper
 
     _, rows, table = _claims(runs)
     paragraph = results_paragraph(table)
@@ -181,7 +182,7 @@ def test_readme_paragraph_marks_claims_the_paper_does_not_separate(runs: Path) -
         assert f"(†) {len(marked)} of these the paper's own numbers do not separate" in paragraph
     assert NOT_SEPARATED not in paragraph or "(†)" in paragraph
     # planted: one unseparated "not shown" and one separated "contradicted" row
-    from crt_core.report.claims import ClaimRow
+    from crt_core.report.tables.claims import ClaimRow
 
     planted = [ClaimRow("X above Y", "g", "CIDEr-D", 4.5, 1.0, -1.0, 3.0, "not shown", "",
                         f"{NOT_SEPARATED} (t = +0.75)"),
@@ -232,7 +233,7 @@ def test_repository_readme_matches_its_claims_table() -> None:
     table (read back from its Markdown) and the annotation sheet, and its counts add up: the paper's claims and
     the repository's own rows make the tested rows."""
     from crt_core.paths import project_root
-    from crt_core.report.claims_tally import claims_table_from_markdown, claim_lines, is_own
+    from crt_core.report.tables.claims_tally import claims_table_from_markdown, claim_lines, is_own
 
     root = project_root()
     claims_md, readme = root / "paper_tables" / "default" / "claims.md", root / "README.md"
@@ -253,8 +254,8 @@ def test_the_tally_separates_own_rows_names_trivial_claims_and_both_margins(tmp_
     """Planted rows: a repository row is counted apart, an error claim whose side b is 0 in the sheet is named
     as trivial (with the sheet's spatial-expression count), a contradicted row carries both margins, and the
     numbers are the rows'; a wrong number is caught."""
-    from crt_core.report.claims import ClaimRow, NOT_SEPARATED
-    from crt_core.report.claims_tally import claims_table_from_markdown
+    from crt_core.report.tables.claims import ClaimRow, NOT_SEPARATED
+    from crt_core.report.tables.claims_tally import claims_table_from_markdown
     from crt_core.report.sentence_check import unsupported_numbers
 
     rows = [ClaimRow("CRT above ABEN", "g", "CIDEr-D", 78.4, 13.6, 9.6, 17.5, "holds", "", "separated (p = 1e-4)"),
@@ -325,7 +326,7 @@ def test_table2_both_units_calibration_and_identification(tmp_path: Path) -> Non
     assert row[("CRT", "ours", "object")][col["[ours] unique id. (look-alikes)"]].text == "30.5 ± 0.7"
     assert row[("CRT", "ours", "object")][col["[ours] listener target"]].text == "missing (no listener.json or stale)"
     # the human leave-one-out row says its own unit, and neither it nor the references' row is called a ceiling
-    from crt_core.report.tables_methods import LOO_UNIT, REFERENCE_VALUES
+    from crt_core.report.tables.tables_methods import LOO_UNIT, REFERENCE_VALUES
 
     loo = next(r for r in t.rows if r[0].text == "[ours] human leave-one-out")
     assert loo[2].text == LOO_UNIT and "n − 1" in LOO_UNIT and ref[1].text == REFERENCE_VALUES
@@ -358,7 +359,7 @@ def test_table3_and_per_seed_tables() -> None:
 
 
 def test_write_all_tables_rewrites_the_readme_only_for_default(tmp_path: Path) -> None:
-    from crt_core.report.tables import write_all_tables
+    from crt_core.report.tables.tables import write_all_tables
 
     readme = tmp_path / "README.md"
     readme.write_text(f"{BEGIN}\nhand-written\n{END}\n")
@@ -375,7 +376,7 @@ def test_write_all_tables_rewrites_the_readme_only_for_default(tmp_path: Path) -
 
 def test_a_stale_listener_score_is_dropped(runs: Path) -> None:
     from crt_core.evaluation.object_scores import predictions_sha256
-    from crt_core.report.tables_methods import drop_stale_listener
+    from crt_core.report.tables.tables_methods import drop_stale_listener
     from crt_core.experiments.results import load_results
 
     fresh, stale = runs / "fake_crt_g_s0", runs / "fake_crt_g_s1"
@@ -394,7 +395,7 @@ def test_identification_claims_bootstrap_the_look_alike_hits_over_images(tmp_pat
     import pandas as pd
 
     from crt_core.data.records import BBox, Scene, SceneObject
-    from crt_core.report.claims import identification_claim_rows
+    from crt_core.report.tables.claims import identification_claim_rows
 
     def obj(x, colour="red"):
         meta = {"category": "can", "colours": [colour], "bin": "bl", "ambiguous": colour == "red"}

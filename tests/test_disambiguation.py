@@ -94,7 +94,7 @@ def test_the_spatial_references_of_look_alike_targets(scene):
 def test_the_table_shows_each_condition_and_says_when_a_run_predates_the_check():
     import pandas as pd
 
-    from crt_core.report.table_disambiguation import PREDATES, table_disambiguation
+    from crt_core.report.tables.table_disambiguation import PREDATES, table_disambiguation
 
     df = pd.DataFrame([
         {"method": "crt", "condition": "g", "seed": s, "unique_id_share": u, "unique_id_reference_share": 71.0,
@@ -122,7 +122,7 @@ def test_a_fresh_run_without_spatial_expressions_reads_n_a_not_predates(tmp_path
     import json
 
     from crt_core.experiments.results import load_results
-    from crt_core.report.table_disambiguation import NOT_APPLICABLE, table_disambiguation
+    from crt_core.report.tables.table_disambiguation import NOT_APPLICABLE, table_disambiguation
 
     run = tmp_path / "p_sat_g_s0"
     run.mkdir()

@@ -112,7 +112,7 @@ def test_save_sheet_never_overwrites_human_labels(tmp_path):
 
 
 def test_error_table_has_the_papers_categories_and_numbers(tmp_path):
-    from crt_core.report.tables import PAPER_ERRORS, table_errors, to_markdown
+    from crt_core.report.tables.tables import PAPER_ERRORS, table_errors, to_markdown
 
     path = write_sheet(error_sheet(PREDS, SCENES), tmp_path / "sheet.csv")
     table = table_errors({}, path)
@@ -130,7 +130,7 @@ def test_error_table_has_the_papers_categories_and_numbers(tmp_path):
 
 def test_several_categories_of_one_sample_count_as_errors_not_samples(tmp_path):
     """A person marked STE and SE on one sample and DE on another: 3 errors in 2 samples, stated so."""
-    from crt_core.report.tables import table_errors, to_markdown
+    from crt_core.report.tables.tables import table_errors, to_markdown
 
     sheet = error_sheet(PREDS, SCENES)
     for c in ("STE", "MTE", "DE", "SE", "O"):

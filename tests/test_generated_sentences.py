@@ -1,5 +1,5 @@
 """Every generated sentence says only what its records hold: its numbers, its comparisons ("is above" where the
-numbers are above) and its verdict words, which must be the claims table's own (crt_core.report.claims VERDICTS,
+numbers are above) and its verdict words, which must be the claims table's own (crt_core.report.tables.claims VERDICTS,
 in the form claims.verdict_phrase writes; crt_core.report.sentence_check.wrong_verdicts).
 
 Checked three ways: notebook 04's and 06's generators rendered from hand-made records, with a planted wrong
@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from crt_core.report.claims import ClaimRow
+from crt_core.report.tables.claims import ClaimRow
 from crt_core.report.sentence_check import numbers_in, unsupported_numbers, wrong_comparisons, wrong_verdicts
 
 REPO = Path(__file__).resolve().parents[1]
@@ -151,7 +151,7 @@ def test_the_destination_sentence_splits_chance_from_silence():
 # ---- the committed records ----------------------------------------------------------------------------------------
 def _committed():
     from crt_core.experiments.results import load_results
-    from crt_core.report.claims_record import read_claims_markdown
+    from crt_core.report.tables.claims_record import read_claims_markdown
 
     if not CLAIMS_MD.is_file() or not RUNS.is_dir():
         pytest.skip("no committed default records")
@@ -232,7 +232,7 @@ def readme_blocks() -> list[tuple[str, str]]:
 def executed_findings() -> list[tuple[str, str]]:
     """(where, what) for every verdict word that differs from claims.md or lies outside its vocabulary and every
     comparison its own numbers contradict, in the executed copies and the README's generated blocks."""
-    from crt_core.report.claims_record import read_claims_markdown
+    from crt_core.report.tables.claims_record import read_claims_markdown
     from crt_core.report.sentence_check import OFF_VOCABULARY
 
     claims = read_claims_markdown(CLAIMS_MD)
@@ -293,7 +293,7 @@ def test_the_executed_copies_numbers_of_04_and_06_are_the_records():
 
 
 def test_the_readme_claims_block_agrees_with_claims_md_and_a_flipped_verdict_is_caught():
-    from crt_core.report.claims_record import read_claims_markdown
+    from crt_core.report.tables.claims_record import read_claims_markdown
 
     if not CLAIMS_MD.is_file():
         pytest.skip("no committed claims table")

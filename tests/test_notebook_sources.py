@@ -180,7 +180,7 @@ def test_the_module_check_catches_a_moved_module():
 def _paper_values() -> set[str]:
     """How the paper's numbers would look when typed: Tables II-III as "mean" (from 10 up, so that a λ of 8.0 is
     not mistaken for one) and "mean ± std", the MOS, its p-value, the error counts and the parameter count."""
-    from crt_core.report import paper_numbers as pn
+    from crt_core.report.tables import paper_numbers as pn
 
     values = {pn.PAPER_TABLE_I["trainable parameters (CRT)"], f"{pn.PAPER_MOS_P:.1e}",
               f"{pn.PAPER_ERROR_TOTALS['errors']} errors"}
@@ -221,7 +221,7 @@ def _hand_written_lines() -> dict[str, list[str]]:
 
 
 def test_no_notebook_or_readme_line_types_a_result_or_a_paper_value():
-    """Results are printed by code from the records and paper values come from crt_core.report.paper_numbers;
+    """Results are printed by code from the records and paper values come from crt_core.report.tables.paper_numbers;
     a hand-written line with one of them goes stale the moment a rerun or a correction changes it."""
     from crt_core.report.sentence_check import typed_values
 
@@ -284,7 +284,7 @@ def _rendered():
     from crt_core.report import takeaways as tk
     from crt_core.report.attention_viz import LOWEST, Pick
     from crt_core.report.notebook_time import measured_time
-    from crt_core.report.paper_numbers import PAPER_TABLE_II
+    from crt_core.report.tables.paper_numbers import PAPER_TABLE_II
 
     out = []
     runs = _runs_frame()
@@ -372,7 +372,7 @@ def test_the_reranking_takeaway_takes_its_verdict_from_the_claims_row_and_says_w
     """Per seed it only counts the intervals that exclude 0; the verdict is the claims row's (pooled over seeds),
     with the reason a pooled 'holds' can sit beside seeds that each show nothing; ABEN's reranked destination is
     said to come from the listener."""
-    from crt_core.report.claims import ClaimRow, VERDICTS
+    from crt_core.report.tables.claims import ClaimRow, VERDICTS
     from crt_core.report.takeaways import RERANK_CLAIM, rerank_takeaways
 
     frame = _rerank_frame([[0.0, 6.0], [0.0, 3.1]])
@@ -396,7 +396,7 @@ def test_the_ablation_takeaway_takes_its_verdicts_from_the_claims_rows():
     from crt_core.config import ABLATIONS
     from crt_core.experiments.results import aggregate
     from crt_core.report.ablation_takeaways import ablation_takeaways
-    from crt_core.report.claims import ClaimRow
+    from crt_core.report.tables.claims import ClaimRow
 
     abl = _ablation_frame()
     agg = aggregate(abl, ("CIDEr-D", "dest_accuracy"), by=("condition",))
@@ -446,8 +446,8 @@ def test_readme_blocks_state_only_their_records_numbers():
     from crt_core.jobs.job_timing import timing_paragraph
     from crt_core.report.readme_results import methods_summary, results_paragraph
     from crt_core.report.sentence_check import unsupported_numbers
-    from crt_core.report.table_format import Cell, Table
-    from crt_core.report.tables_methods import load_calibration_rows
+    from crt_core.report.tables.table_format import Cell, Table
+    from crt_core.report.tables.tables_methods import load_calibration_rows
 
     runs = REPO / "results" / "runs"
     df = load_results(runs, "default")
@@ -489,7 +489,7 @@ def test_table_notes_state_only_their_records_numbers():
     records it summarises, and a planted wrong number caught."""
     from crt_core.experiments.rerank_runs import load_rerank_results
     from crt_core.report.sentence_check import unsupported_numbers
-    from crt_core.report.tables_methods import rerank_note
+    from crt_core.report.tables.tables_methods import rerank_note
 
     rerank = load_rerank_results(REPO / "results" / "runs", "default")
     if rerank.empty:

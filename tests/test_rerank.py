@@ -177,9 +177,9 @@ def test_rerank_run_scores_writes_reads_back_and_fills_the_tables(smoke_crt_run,
     import shutil
     import types
 
-    from crt_core.report.claims import VERDICTS, rerank_rows as claim_rerank_rows
+    from crt_core.report.tables.claims import VERDICTS, rerank_rows as claim_rerank_rows
     from crt_core.evaluation.metrics import Scorer
-    from crt_core.report.tables_methods import rerank_note, rerank_rows
+    from crt_core.report.tables.tables_methods import rerank_note, rerank_rows
     from crt_core.experiments.rerank_runs import (KS, LAMBDAS, load_rerank_results, pooled_identification_hits,
                                                   rerank_run, rerank_summary)
 

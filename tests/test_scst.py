@@ -184,7 +184,7 @@ def test_a_fine_tuned_run_is_a_row_of_its_own_with_its_label(tmp_path):
 
     from crt_core.experiments.results import load_results
     from crt_core.experiments.variants import variant_label
-    from crt_core.report.tables_methods import method_name
+    from crt_core.report.tables.tables_methods import method_name
 
     for name, variant in (("p_crt_g_s0", ""), ("p_crt-best_g_s1", "best")):
         (tmp_path / name / "scst").mkdir(parents=True)

@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 
 from crt_core.config import get_profile
-from crt_core.report.provenance import PROVENANCE_KEYS, collect_provenance
-from crt_core.report.tables import build_tables, to_latex, to_markdown, write_all_tables
+from crt_core.report.tables.provenance import PROVENANCE_KEYS, collect_provenance
+from crt_core.report.tables.tables import build_tables, to_latex, to_markdown, write_all_tables
 
 FIXTURE = Path(__file__).parent / "fixtures" / "mos"
 
@@ -89,7 +89,7 @@ def test_table3_missing_rows_and_paper_cells(results):
 def test_table1_describes_the_faithful_crt_not_a_variant(results):
     """A named variant's run (variant best: more epochs, more parameters) sorts before the faithful CRT (g)'s
     folder; Table I still reads the faithful run's epochs and parameters, and says which run it read."""
-    from crt_core.report.tables import table_parameters
+    from crt_core.report.tables.tables import table_parameters
 
     variant = results / "fake_crt-best_g_s0"
     _write_run(results, "crt-best", "g", 0, 70.0, 50.0)
@@ -183,7 +183,7 @@ def test_the_run_count_says_what_the_runs_are_and_why_the_footer_differs():
     import pandas as pd
 
     from crt_core.report.sentence_check import unsupported_numbers
-    from crt_core.report.tables import run_counts_text
+    from crt_core.report.tables.tables import run_counts_text
 
     runs = pd.DataFrame({"run_id": ["p_crt_g_s0", "p_sat_g_s0", "p_crt-best_g_s0", "p_crt_g_s0/scst"],
                          "method": ["crt", "sat", "crt-best", "crt+scst"]})
@@ -199,7 +199,7 @@ def test_the_reranking_note_explains_a_destination_the_speaker_never_had():
     import pandas as pd
 
     from crt_core.report.sentence_check import unsupported_numbers, wrong_comparisons
-    from crt_core.report.tables_methods import rerank_destination_text
+    from crt_core.report.tables.tables_methods import rerank_destination_text
 
     rerank = pd.DataFrame({"method": ["aben", "aben", "crt", "crt"], "condition": "g",
                            "plain_dest_accuracy": [22.0, 25.0, 100.0, 100.0], "dest_accuracy": [99.0, 98.0, 100.0, 100.0]})

@@ -9,7 +9,7 @@ from crt_core.config import get_profile
 from crt_core.experiments.grid import RunSpec, finished_config_mismatch, grid
 from crt_core.experiments.results import load_results
 from crt_core.experiments.variants import VARIANTS, variant_label, variant_method, variant_profile
-from crt_core.report.tables import build_tables
+from crt_core.report.tables.tables import build_tables
 
 
 def test_a_variant_is_a_profile_change_with_its_own_run_id():

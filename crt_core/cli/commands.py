@@ -36,7 +36,7 @@ from crt_core.experiments.listener_runs import check_runs_for_listener, listener
 from crt_core.jobs.reproduce import run_notebooks
 from crt_core.jobs.scale import report_markdown, run_dry_run
 from crt_core.models.listener import ListenerConfig
-from crt_core.report.calibration_table import calibration_table
+from crt_core.report.tables.calibration_table import calibration_table
 from crt_core.training import prepare_run_data
 from crt_core.training.distributed import resolve_device
 

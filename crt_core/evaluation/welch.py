@@ -2,7 +2,7 @@
 rows of its table?
 
 The paper reports each cell of Tables II and III as the mean ± std of 5 runs. Those numbers alone decide whether
-the paper's *own* evidence separates two rows, which the claims table (:mod:`crt_core.report.claims`) states
+the paper's *own* evidence separates two rows, which the claims table (:mod:`crt_core.report.tables.claims`) states
 beside our bootstrap verdict: a claim that is "not shown" here may be one the paper did not show either.
 """
 from __future__ import annotations

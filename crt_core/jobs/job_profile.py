@@ -24,7 +24,7 @@ from typing import Any
 
 from crt_core.experiments.results import run_dirs
 from crt_core.paths import atomic_write_text, read_json
-from crt_core.report.table_format import Cell, Table, to_markdown
+from crt_core.report.tables.table_format import Cell, Table, to_markdown
 from crt_core.stage_timing import RUN_STAGE_FILE, check_stage_record
 
 PROFILE_TABLE = "profile.md"

@@ -12,7 +12,7 @@ Every stage is the real code path of ``make paper`` under the ``paper`` profile 
 
 Stages: data (generate), features (extract + cache write, then a cache hit), per method one run
 (:func:`crt_core.experiments.grid.run_one`: train, greedy validation, beam search over the whole test split,
-scores, ``metrics.json``), the tables (:func:`crt_core.report.tables.write_all_tables`) and the model export
+scores, ``metrics.json``), the tables (:func:`crt_core.report.tables.tables.write_all_tables`) and the model export
 (:func:`crt_core.experiments.export.export_model`). Per stage: wall time, the peak resident memory *during the stage*
 (``/proc/self/statm`` sampled every 20 ms, beside ``resource.getrusage``'s process peak so far) and, when
 ``tracemalloc=True``, the Python heap peak (torch's tensors are not in it; it slows Python code down, so it is
@@ -47,7 +47,7 @@ from crt_core.evaluation.metrics import Scorer
 from crt_core.experiments.export import export_model
 from crt_core.experiments.grid import RunSpec, run_one
 from crt_core.paths import atomic_write_text, display_path, resolve
-from crt_core.report.tables import write_all_tables
+from crt_core.report.tables.tables import write_all_tables
 from crt_core.training import epochs_for, max_train_samples, prepare_run_data
 
 FULL_TRAIN_IMAGES = round((PAPER_SCALE["images"] - PAPER_SCALE["test_images"]) * 0.9)   # 1,044 (valid 116)

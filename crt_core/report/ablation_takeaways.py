@@ -2,8 +2,8 @@
 of the paper's orderings (its verdicts, never a verdict made from the means), the conditions with no target
 stream, destination accuracy without x_dest against chance, and the exercise's context-removal change.
 
-Every verdict comes from a claims row (:mod:`crt_core.report.claims`, read back by
-:mod:`crt_core.report.claims_record`) in the one form :func:`~crt_core.report.claims.verdict_phrase` writes; the
+Every verdict comes from a claims row (:mod:`crt_core.report.tables.claims`, read back by
+:mod:`crt_core.report.tables.claims_record`) in the one form :func:`~crt_core.report.tables.claims.verdict_phrase` writes; the
 numbers come from the aggregated runs.
 """
 from __future__ import annotations
@@ -12,9 +12,9 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from crt_core.report.claims import verdict_phrase
-from crt_core.report.claims_record import ClaimRows, rows_from_table
-from crt_core.report.table_format import Table
+from crt_core.report.tables.claims import verdict_phrase
+from crt_core.report.tables.claims_record import ClaimRows, rows_from_table
+from crt_core.report.tables.table_format import Table
 from crt_core.report.takeaways import Takeaways, blind_sentences
 
 CHANCE_FOUR, CHANCE_THREE = 25.0, 100 / 3      # one bin of four; one of the three that are not the source bin
@@ -43,7 +43,7 @@ def claims_of(claims: Table | Mapping[tuple[str, str], Any] | None) -> ClaimRows
 
 def table_iii_verdicts(claims: Table | Mapping[tuple[str, str], Any] | None, metric: str) -> list[str]:
     """One sentence per group of Table III's orderings on ``metric``: each claims row's verdict with ours and its
-    interval (:func:`~crt_core.report.claims.verdict_phrase`); [] when the table has none of them."""
+    interval (:func:`~crt_core.report.tables.claims.verdict_phrase`); [] when the table has none of them."""
     rows = [r for (_, m), r in claims_of(claims).items() if m == metric]
     out = []
     for group in TABLE_III_GROUPS:

@@ -11,13 +11,13 @@ row id) and the field, and the command exits 2:
 - rows of the key missing from a sheet; a rater id that is empty, changes within a file, or appears in two files.
 
 Then the existing analysis does the rest: MOS sheets are stacked into ``DIR/ratings.csv`` and go through
-:func:`crt_core.report.mos.analyse_mos` and :func:`crt_core.report.tables.table_mos` (mean ± std per system with a
+:func:`crt_core.report.mos.analyse_mos` and :func:`crt_core.report.tables.tables.table_mos` (mean ± std per system with a
 95% interval over items, the Wilcoxon signed-rank test over items of CRT vs ABEN, Krippendorff's alpha, raters and
 items); error sheets are merged into ``DIR/annotations.csv`` in :data:`crt_core.report.error_analysis.SHEET_COLUMNS`
 form (an annotator may mark several categories for one sample; a label is 1 when at least half the annotators set
-it) and go through :func:`crt_core.report.tables.table_errors`. The tables are written as ``DIR/table_mos.md`` /
+it) and go through :func:`crt_core.report.tables.tables.table_errors`. The tables are written as ``DIR/table_mos.md`` /
 ``DIR/table_errors.md`` and returned; their provenance footer describes the study itself (its id, runs, items and
-the raters imported, :func:`crt_core.report.provenance.study_provenance`), and a MOS study with fewer than the
+the raters imported, :func:`crt_core.report.tables.provenance.study_provenance`), and a MOS study with fewer than the
 paper's five raters returns a warning.
 """
 from __future__ import annotations
@@ -34,8 +34,8 @@ from crt_core.paths import atomic_write_text, resolve
 from crt_core.report.error_analysis import SHEET_COLUMNS, error_counts, read_sheet
 from crt_core.report.human_pages import KEY_FILE, STUDY_FILE
 from crt_core.report.mos import analyse_mos
-from crt_core.report.provenance import study_provenance
-from crt_core.report.tables import table_errors, table_mos, to_markdown
+from crt_core.report.tables.provenance import study_provenance
+from crt_core.report.tables.tables import table_errors, table_mos, to_markdown
 
 MAX_PROBLEMS = 12
 PAPER_RATERS = 5                 # the paper's MOS had 5 subjects (Kambara & Sugiura 2021, section V-C)
@@ -224,7 +224,7 @@ def rater_warnings(kind: str, raters: Sequence[str]) -> list[str]:
 def import_study(csvs: Sequence[str | Path], study_dir: str | Path | None = None,
                  replace: bool = False) -> dict[str, Any]:
     """Check the CSVs (:func:`check_sheets`, :func:`check_replacement`) and write the stacked answers and the
-    table; returns ``{"kind", "table" (a crt_core.report.tables.Table), "markdown", "written": [paths],
+    table; returns ``{"kind", "table" (a crt_core.report.tables.tables.Table), "markdown", "written": [paths],
     "analysis", "warnings"}``."""
     for path in map(Path, csvs):
         if path.is_dir():

@@ -2,7 +2,7 @@
 
 A look-alike target shares its category and colours with another object of its scene (the paper's case for
 context, section I). :func:`lookalike_story` says, from every run's ``metrics.json`` (the columns of
-:func:`crt_core.report.table_disambiguation.table_disambiguation`), what the faithful CRT (g) does with such
+:func:`crt_core.report.tables.table_disambiguation.table_disambiguation`), what the faithful CRT (g) does with such
 targets: how often its sentences single the target out against the test references, whether its encoder knows a
 look-alike is there (the probes), whether it prefers the true direction, what sampling reaches against beam search,
 what the SCST fine-tuning does, and how the variant "best" compares, with what that comparison confounds (read
@@ -24,8 +24,8 @@ from crt_core.evaluation.identification import (DIRECTION_WORDS, PATTERN_OF, REL
                                                 identification_hits)
 from crt_core.evaluation.target_check import tokens_of
 from crt_core.experiments.run_diagnostics import SAMPLES_PER_OBJECT
-from crt_core.report.claims import verdict_phrase
-from crt_core.report.claims_record import claim_row
+from crt_core.report.tables.claims import verdict_phrase
+from crt_core.report.tables.claims_record import claim_row
 from crt_core.report.takeaways import Takeaways
 
 UNIQUE_ID = "unique id. (look-alikes)"           # the claims rows' metric for identification
@@ -128,7 +128,7 @@ def epoch_caps(results_dir: str | Path, df: Any) -> dict[str, list[float]]:
 def lookalike_story(df: Any, claims: Mapping[tuple[str, str], Any], caps: Mapping[str, Sequence[float]]
                     ) -> Takeaways:
     """The closing section of notebook 04 (see the module's docstring). ``df``: every run of the profile
-    (``load_results``); ``claims``: the claims rows (:mod:`crt_core.report.claims_record`); ``caps``:
+    (``load_results``); ``claims``: the claims rows (:mod:`crt_core.report.tables.claims_record`); ``caps``:
     :func:`epoch_caps`. A sentence whose records are missing is left out, never guessed."""
     g = {c: _mean(df, "crt", c) for c in ("unique_id_share", "spatial_share_lookalike", "spatial_share_other",
                                           "probe_lookalike", "probe_category", "direction_prefers_true",

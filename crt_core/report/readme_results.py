@@ -1,8 +1,8 @@
-"""The README's results paragraph, generated from the claims table (:mod:`.claims`), never written by hand.
+"""The README's results paragraph, generated from the claims table (:mod:`crt_core.report.tables.claims`), never written by hand.
 
 :func:`results_paragraph` renders how many rows test the paper's claims and how many are this repository's own,
 and how many of the paper's hold, are not shown or are contradicted on the default profile, naming each one that
-does not hold and each that holds only trivially (:mod:`.claims_tally`); :func:`update_readme` rewrites the text between the
+does not hold and each that holds only trivially (:mod:`crt_core.report.tables.claims_tally`); :func:`update_readme` rewrites the text between the
 markers ``<!-- results:begin -->`` and ``<!-- results:end -->`` of ``README.md`` with it.
 """
 from __future__ import annotations
@@ -11,11 +11,12 @@ from pathlib import Path
 
 from crt_core.experiments.results import aggregate, format_mean_std, load_results
 from crt_core.report.blind_rows import blind_label, blind_note, distinct_text
-from crt_core.report.claims import PAPER_ALPHA, VERDICTS, not_separated_in_paper
-from crt_core.report.claims_tally import blind_comparisons, claim_lines, contradicted_text, is_own, trivial_claims
-from crt_core.report.paper_numbers import PAPER_RUNS
-from crt_core.report.table_format import Table
-from crt_core.report.tables_methods import METHOD_NAMES, METHOD_ORDER, load_calibration_rows
+from crt_core.report.tables.claims import PAPER_ALPHA, VERDICTS, not_separated_in_paper
+from crt_core.report.tables.claims_tally import (blind_comparisons, claim_lines, contradicted_text, is_own,
+                                                 trivial_claims)
+from crt_core.report.tables.paper_numbers import PAPER_RUNS
+from crt_core.report.tables.table_format import Table
+from crt_core.report.tables.tables_methods import METHOD_NAMES, METHOD_ORDER, load_calibration_rows
 
 BEGIN = "<!-- results:begin -->"
 END = "<!-- results:end -->"
@@ -24,7 +25,7 @@ END = "<!-- results:end -->"
 def results_paragraph(claims: Table, table_path: str = "paper_tables/default/claims.md",
                       sheet_csv: str | Path | None = None) -> str:
     """A short Markdown paragraph from a claims :class:`Table`: how many rows test the paper's claims and how many
-    are this repository's own (:func:`.claims_tally.is_own`); of the paper's, how many hold, are not shown or are
+    are this repository's own (:func:`crt_core.report.tables.claims_tally.is_own`); of the paper's, how many hold, are not shown or are
     contradicted, naming each one that does not hold (a contradicted one with both margins), the ones that hold
     only trivially (from the annotation sheet ``sheet_csv``) and the ones that compare with a side that sees no
     target; then the repository's own rows with their verdicts."""

@@ -11,13 +11,13 @@ testable:
   "(g)", "s0", "e-35" of a written exponent) are not numbers of the sentence.
 - :func:`wrong_comparisons`: every "A is above / is below / is level with ... B", "raises / lifts ... from A to
   B" and "lowers / cuts ... from A to B" must agree with A and B as written.
-- :func:`wrong_verdicts`: every verdict a text states must be the claims table's own (:mod:`.claims`): the form
-  :func:`crt_core.report.claims.verdict_phrase` writes ("CRT (g) above (f) on CIDEr-D: not shown (ours -1.2, 95%
+- :func:`wrong_verdicts`: every verdict a text states must be the claims table's own (:mod:`crt_core.report.tables.claims`): the form
+  :func:`crt_core.report.tables.claims.verdict_phrase` writes ("CRT (g) above (f) on CIDEr-D: not shown (ours -1.2, 95%
   CI [-4.4, +2.4])", the word and the numbers), a list "Not shown: A on M; B on M.", a row of a rendered claims
-  table; and no verdict word outside :data:`crt_core.report.claims.VERDICTS` ("does not hold", "not shown to
+  table; and no verdict word outside :data:`crt_core.report.tables.claims.VERDICTS` ("does not hold", "not shown to
   differ").
 - :func:`typed_values`: the lines of a hand-written text (a notebook source, the README outside its generated
-  blocks) that contain one of the given values, e.g. the paper's numbers (:mod:`.paper_numbers`) or the
+  blocks) that contain one of the given values, e.g. the paper's numbers (:mod:`crt_core.report.tables.paper_numbers`) or the
   committed runs' headline results.
 """
 from __future__ import annotations
@@ -133,7 +133,7 @@ def _signed(text: str) -> float:
 
 def wrong_verdicts(text: str, rows: Mapping[tuple[str, str], Any]) -> list[str]:
     """The verdict statements of ``text`` that differ from the claims rows ``rows`` ({(claim, metric): a
-    :class:`crt_core.report.claims.ClaimRow`}, e.g. :func:`crt_core.report.claims_record.read_claims_markdown`),
+    :class:`crt_core.report.tables.claims.ClaimRow`}, e.g. :func:`crt_core.report.tables.claims_record.read_claims_markdown`),
     and every verdict word outside the claims vocabulary; [] when every verdict is the table's."""
     bad = [f"verdict word outside the claims vocabulary: {m.group(0)!r}" for m in OFF_VOCABULARY.finditer(text)]
     metrics = sorted({m for _, m in rows}, key=len, reverse=True)

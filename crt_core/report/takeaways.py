@@ -17,11 +17,11 @@ from typing import Any
 
 from crt_core.evaluation.diagnostics import blind_reason, has_spatial_expression, target_blind
 from crt_core.evaluation.error_categories import CATEGORIES
-from crt_core.report.claims import verdict_phrase
-from crt_core.report.paper_numbers import PAPER_ERROR_TOTALS
+from crt_core.report.tables.claims import verdict_phrase
+from crt_core.report.tables.paper_numbers import PAPER_ERROR_TOTALS
 from crt_core.report.notebook_time import speedup_words
-from crt_core.report.provenance import collect_provenance, git_commit
-from crt_core.report.table_format import short_spice_reason
+from crt_core.report.tables.provenance import collect_provenance, git_commit
+from crt_core.report.tables.table_format import short_spice_reason
 
 ALPHA = 0.05   # the significance level the paired tests are read at
 
@@ -156,7 +156,7 @@ def methods_takeaways(agg: Any, metric: str = "CIDEr-D",
                       paper: Mapping[str, Mapping[str, tuple[float, float]]] | None = None,
                       runs: Any = None) -> Takeaways:
     """Notebook 03: which method is best on ``metric``, CRT against the others, and destination accuracy.
-    ``paper``: the paper's Table II (:data:`crt_core.report.paper_numbers.PAPER_TABLE_II`, method → metric →
+    ``paper``: the paper's Table II (:data:`crt_core.report.tables.paper_numbers.PAPER_TABLE_II`, method → metric →
     (mean, std)); ``runs``: the per-run rows (``load_results``), whose distinct-sentence counts say which methods
     collapsed because they are given no target (SAT, ORT)."""
     methods = list(agg["method"])

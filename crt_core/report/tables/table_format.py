@@ -11,7 +11,7 @@ from typing import Any
 
 import pandas as pd
 
-from crt_core.report.provenance import JOB_PROVENANCE_KEYS, PROVENANCE_KEYS, STUDY_PROVENANCE_KEYS, spice_line
+from crt_core.report.tables.provenance import JOB_PROVENANCE_KEYS, PROVENANCE_KEYS, STUDY_PROVENANCE_KEYS, spice_line
 
 NOT_GIVEN = "—"        # the paper's value is not given here
 MISSING = "missing"    # no finished run

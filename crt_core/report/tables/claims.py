@@ -43,10 +43,10 @@ from crt_core.experiments.rerank_runs import pooled_identification_hits
 from crt_core.report.error_analysis import read_predictions, read_sheet
 from crt_core.report.mos import KEY_COLUMNS, parse_ratings, ratings_collected, read_csv_columns
 from crt_core.evaluation.welch import welch_t
-from crt_core.report.paper_numbers import (PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P, PAPER_RUNS, PAPER_TABLE_II,
-                                           PAPER_TABLE_III)
-from crt_core.report.provenance import spice_line
-from crt_core.report.table_format import Cell, Table
+from crt_core.report.tables.paper_numbers import (PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P, PAPER_RUNS, PAPER_TABLE_II,
+                                                  PAPER_TABLE_III)
+from crt_core.report.tables.provenance import spice_line
+from crt_core.report.tables.table_format import Cell, Table
 from crt_core.training.feeder import run_splits
 
 CLAIM_METRICS = ("BLEU4", "ROUGE-L", "METEOR", "CIDEr-D")

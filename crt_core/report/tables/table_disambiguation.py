@@ -13,8 +13,8 @@ import pandas as pd
 
 from crt_core.experiments.results import aggregate
 from crt_core.experiments.run_diagnostics import SAMPLES_PER_OBJECT
-from crt_core.report.table_format import MISSING, Cell, Table, number_cell
-from crt_core.report.tables_methods import METHOD_ORDER, method_name
+from crt_core.report.tables.table_format import MISSING, Cell, Table, number_cell
+from crt_core.report.tables.tables_methods import METHOD_ORDER, method_name
 
 COLUMNS: dict[str, str] = {
     "unique_id_share": "unique id. (look-alikes)",

@@ -9,7 +9,7 @@ Read back from the table's cells (``claims.md`` is the record), never from the c
 - an error-analysis claim "a outnumbers b" **holds trivially** when side b counts no error at all in the
   annotation sheet: one error of side a is then enough. The reason is said from the sheet (for SE: how many of
   the sampled outputs hold a spatial expression at all, :func:`crt_core.evaluation.diagnostics.has_spatial_expression`);
-- a Tables II/III claim **compares with a blind side** when one side sees no target (:mod:`.blind_rows`): it
+- a Tables II/III claim **compares with a blind side** when one side sees no target (:mod:`crt_core.report.blind_rows`): it
   shows that CRT beats one or a few sentences said for every object;
 - a **contradicted** row is said with both margins: ours (with its interval) and the paper's own, with whether
   the paper's numbers separate the two sides at all (its Welch test, the row's evidence cell).
@@ -24,8 +24,8 @@ import pandas as pd
 
 from crt_core.evaluation.diagnostics import has_spatial_expression
 from crt_core.report.blind_rows import sees_target, side_name
-from crt_core.report.claims import CLAIMS_HEADER, ERROR_CLAIMS, NOT_SEPARATED, metric_claims, reversed_claim
-from crt_core.report.table_format import Cell, Table
+from crt_core.report.tables.claims import CLAIMS_HEADER, ERROR_CLAIMS, NOT_SEPARATED, metric_claims, reversed_claim
+from crt_core.report.tables.table_format import Cell, Table
 
 OWN_MARKERS = ("[ours]", "listener reranking")
 NUMBER = re.compile(r"[-+−]?\d+(?:\.\d+)?")
@@ -89,7 +89,7 @@ def _claim_sides() -> dict[str, tuple[tuple[str, str], tuple[str, str]]]:
 
 
 def blind_comparisons(lines: list[ClaimLine]) -> tuple[list[ClaimLine], list[str]]:
-    """The Tables II/III rows of ``lines`` one of whose sides sees no target (:func:`.blind_rows.sees_target`),
+    """The Tables II/III rows of ``lines`` one of whose sides sees no target (:func:`crt_core.report.blind_rows.sees_target`),
     and the names of those sides ("SAT", "CRT (a)"), in the order met."""
     sides = _claim_sides()
     rows, names = [], []

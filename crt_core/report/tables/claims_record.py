@@ -1,8 +1,8 @@
 """The claims rows read back, so that every verdict a takeaway or the README states is the claims table's own.
 
-:func:`rows_from_table` reads a claims :class:`~.table_format.Table` (:func:`crt_core.report.claims.table_claims`,
+:func:`rows_from_table` reads a claims :class:`~.table_format.Table` (:func:`crt_core.report.tables.claims.table_claims`,
 what notebook 04 builds), :func:`read_claims_markdown` the committed ``paper_tables/<profile>/claims.md``; both
-give {(claim, metric): :class:`~crt_core.report.claims.ClaimRow`} with the verdict, ours a − b and its 95%
+give {(claim, metric): :class:`~crt_core.report.tables.claims.ClaimRow`} with the verdict, ours a − b and its 95%
 interval. :func:`claim_row` looks one up and names what is missing when it is not there.
 """
 from __future__ import annotations
@@ -11,8 +11,8 @@ import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from crt_core.report.claims import CLAIMS_HEADER, ClaimRow
-from crt_core.report.table_format import Table
+from crt_core.report.tables.claims import CLAIMS_HEADER, ClaimRow
+from crt_core.report.tables.table_format import Table
 
 ClaimRows = dict[tuple[str, str], ClaimRow]
 _COLUMNS = {"claim": CLAIMS_HEADER[0], "group": CLAIMS_HEADER[1], "metric": CLAIMS_HEADER[2],
@@ -59,7 +59,7 @@ def rows_from_table(table: Table) -> ClaimRows:
 
 
 def read_claims_markdown(path: str | Path) -> ClaimRows:
-    """{(claim, metric): ClaimRow} of a written ``claims.md`` (:func:`crt_core.report.tables.write_all_tables`)."""
+    """{(claim, metric): ClaimRow} of a written ``claims.md`` (:func:`crt_core.report.tables.tables.write_all_tables`)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no claims table at {path}")

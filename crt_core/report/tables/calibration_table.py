@@ -1,11 +1,11 @@
 """The calibration rows of a dataset (:mod:`crt_core.experiments.calibration`) as a table, beside the paper's
-ORT and CRT rows of Table II (real PFN-PIC), read from :mod:`crt_core.report.paper_numbers`."""
+ORT and CRT rows of Table II (real PFN-PIC), read from :mod:`crt_core.report.tables.paper_numbers`."""
 from __future__ import annotations
 
 import pandas as pd
 
 from crt_core.experiments.calibration import CALIBRATION_METRICS, Calibration
-from crt_core.report.paper_numbers import PAPER_TABLE_II
+from crt_core.report.tables.paper_numbers import PAPER_TABLE_II
 
 PAPER_ROWS = ("ort", "crt")     # printed beside ours (the paper's Table II)
 

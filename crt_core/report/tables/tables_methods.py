@@ -30,10 +30,10 @@ from crt_core.experiments.results import aggregate
 from crt_core.experiments.scst_runs import MAIN_JOB_SCST
 from crt_core.experiments.variants import SCST_SUFFIX, VARIANTS, variant_label
 from crt_core.report.blind_rows import CONSTANT_WHAT, MARK, blind_label, blind_note
-from crt_core.report.paper_numbers import PAPER_TABLE_II, PAPER_TABLE_III
-from crt_core.report.provenance import spice_line
-from crt_core.report.table_format import (CHECK, MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
-                                          paper_cell, short_spice_reason)
+from crt_core.report.tables.paper_numbers import PAPER_TABLE_II, PAPER_TABLE_III
+from crt_core.report.tables.provenance import spice_line
+from crt_core.report.tables.table_format import (CHECK, MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number,
+                                                 number_cell, paper_cell, short_spice_reason)
 
 METHOD_NAMES = {"sat": "SAT", "aben": "ABEN", "ort": "ORT", "crt": "CRT"}
 METHOD_ORDER = ("sat", "aben", "ort", "crt")
@@ -361,7 +361,7 @@ def table_methods(df: pd.DataFrame, prov: dict[str, Any], calibration_file: Path
 def table_ablations(df: pd.DataFrame, prov: dict[str, Any], listener_report: Path | None = None,
                     rerank: pd.DataFrame | None = None, calibration_file: Path | None = None) -> Table:
     """Table III: CRT under (a)-(g), with (X_cont, x_dest, x_targ) marks and the paper's five metrics; the
-    conditions without x_targ are marked and noted (:mod:`.blind_rows`, beside the constant sentence of
+    conditions without x_targ are marked and noted (:mod:`crt_core.report.blind_rows`, beside the constant sentence of
     ``calibration_file``)."""
     crt = df[df["method"] == "crt"] if not df.empty else df
     extras = extra_present(crt) if not crt.empty else []

@@ -14,7 +14,7 @@ aggregated by :func:`crt_core.experiments.results.aggregate`: mean ± sample std
   and the paper's five metrics per condition; ``table3_ablations_per_seed``;
 - ``claims``: every ordering the paper claims, with a paired image-bootstrap interval and a verdict
   (:mod:`.claims`); for the ``default`` profile the README's results paragraph is rewritten from it
-  (:mod:`.readme_results`);
+  (:mod:`crt_core.report.readme_results`);
 - ``table_disambiguation`` (ours): per method and condition, unique identification of look-alike targets and how
   (spatial shares for look-alikes and others, true expressions, fitting descriptions; :mod:`.table_disambiguation`);
 - ``table_mos``: the mean opinion score (reference / ABEN / CRT), "not collected" until real ratings exist;
@@ -24,7 +24,7 @@ Rules every table follows: cells are "mean ± std" (one decimal, the paper's ×1
 values per column is bold, and separately the best of the paper's, as the paper bolds its best method; a value
 that does not exist is a word, never a number ("missing": no finished run; "n/a (reason)": the metric could not
 be computed, e.g. SPICE without its CoreNLP jars; "—": the paper's value is not given here); every table ends with
-the provenance footer of :func:`crt_core.report.provenance.collect_provenance`.
+the provenance footer of :func:`crt_core.report.tables.provenance.collect_provenance`.
 """
 from __future__ import annotations
 
@@ -44,18 +44,18 @@ from crt_core.experiments.results import aggregate, load_results, run_dirs
 from crt_core.experiments.variants import SCST_DIR, SCST_SUFFIX, variant_label
 from crt_core.paths import display_path, project_root, read_json, resolve
 from crt_core.report.blind_rows import MARK, blind_label, distinct_text, sees_target
-from crt_core.report.claims import N_BOOT, claim_rows, table_claims
+from crt_core.report.tables.claims import N_BOOT, claim_rows, table_claims
 from crt_core.report.error_analysis import MEANINGS as meaning, SAMPLES_ROW, error_counts, read_sheet
 from crt_core.report.mos import analyse_mos, ratings_collected
-from crt_core.report.paper_numbers import (PAPER_ERROR_TOTALS, PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P, PAPER_TABLE_I,
-                                           PAPER_TABLE_II)
-from crt_core.report.provenance import collect_provenance
+from crt_core.report.tables.paper_numbers import (PAPER_ERROR_TOTALS, PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P,
+                                                  PAPER_TABLE_I, PAPER_TABLE_II)
+from crt_core.report.tables.provenance import collect_provenance
 from crt_core.report.readme_results import results_block, update_readme
-from crt_core.report.table_disambiguation import table_disambiguation
-from crt_core.report.table_format import (MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
-                                          paper_cell, to_latex, to_markdown)
-from crt_core.report.tables_methods import (METHOD_NAMES, METHOD_ORDER, drop_stale_listener, lookup, per_seed_table,
-                                            table_ablations, table_methods)
+from crt_core.report.tables.table_disambiguation import table_disambiguation
+from crt_core.report.tables.table_format import (MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
+                                                 paper_cell, to_latex, to_markdown)
+from crt_core.report.tables.tables_methods import (METHOD_NAMES, METHOD_ORDER, drop_stale_listener, lookup,
+                                                   per_seed_table, table_ablations, table_methods)
 
 ERROR_CATEGORIES = ("STE", "MTE", "DE", "SE", "O")
 
@@ -268,7 +268,7 @@ def write_all_tables(results_dir: str | Path = "results/runs", out_dir: str | Pa
     written table files. ``paths`` may override ``error_sheet``, ``mos_ratings`` and ``mos_key``.
 
     For the ``default`` profile the results paragraph of ``readme`` is rewritten in place from the claims table
-    (:mod:`.readme_results`; not in the returned list). ``readme=None`` means the project's README.md, and only
+    (:mod:`crt_core.report.readme_results`; not in the returned list). ``readme=None`` means the project's README.md, and only
     when the tables go to the project's own ``paper_tables/default`` (a scale study or a test writing elsewhere
     leaves the README alone); other profiles never touch it."""
     results_dir, out = resolve(results_dir), resolve(out_dir) / profile
@@ -322,7 +322,7 @@ def run_counts_text(runs: pd.DataFrame, grid_ids: Sequence[str], footer_runs: in
 def plot_methods(results_dir: str | Path, profile: str, metrics: Sequence[str] = ("CIDEr-D", "ROUGE-L")):
     """Bars: ours (mean ± std over seeds, object unit) beside the paper's Table II, per method, each axis labelled
     with its metric; the legend names the data of each side (ours: the profile's data source, e.g. synthetic; the
-    paper: real PFN-PIC) and the scoring unit, and the methods that see no target are marked (:mod:`.blind_rows`),
+    paper: real PFN-PIC) and the scoring unit, and the methods that see no target are marked (:mod:`crt_core.report.blind_rows`),
     hatched, with their distinct sentences over the test objects above their bars. A metric with no value of ours
     is drawn as an empty bar labelled "missing"."""
     results_dir = resolve(results_dir)
