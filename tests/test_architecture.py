@@ -64,9 +64,10 @@ LAYERS = ("foundations", "data", "models", "features", "decoding", "evaluation",
 # Imports that stay inside a function, each with its reason (at most 15). Anything else is imported at the top of
 # its module, so the import statements at the top show every dependency a module has.
 FUNCTION_IMPORTS_ALLOWED = {
-    ("crt_core.report.explorer", "ipywidgets"): "the explorer widget runs only inside Jupyter; importing ipywidgets "
-                                                "elsewhere (the CLI, the tests) would load the widget stack for nothing",
-    ("crt_core.report.explorer", "IPython.display"): "same: display() exists only in a notebook kernel",
+    ("crt_core.report.figures.explorer", "ipywidgets"): "the explorer widget runs only inside Jupyter; importing "
+                                                        "ipywidgets elsewhere (the CLI, the tests) would load the "
+                                                        "widget stack for nothing",
+    ("crt_core.report.figures.explorer", "IPython.display"): "same: display() exists only in a notebook kernel",
 }
 
 
@@ -256,7 +257,7 @@ def test_private_import_check_finds_a_planted_one(tmp_path) -> None:
     _plant(tmp_path, {
         "crt_core/__init__.py": "",
         "crt_core/training/__init__.py": "",
-        "crt_core/training/loop.py": ("from crt_core.report.viz import _read_jsonl, read_jsonl\n"
+        "crt_core/training/loop.py": ("from crt_core.report.figures.viz import _read_jsonl, read_jsonl\n"
                                       "from .feeder import store_batch as _store_batch\n"
                                       "from . import _hidden\n"
                                       "import crt_core.evaluation._java\n"),
@@ -264,7 +265,7 @@ def test_private_import_check_finds_a_planted_one(tmp_path) -> None:
         "results/experiments/x/run.py": "from crt_core.experiments.rerank_study import _choose\n",
     })
     found = private_imports(tmp_path, list(tmp_path.rglob("*.py")))
-    assert found == ["crt_core/training/loop.py:1 imports _read_jsonl from crt_core.report.viz",
+    assert found == ["crt_core/training/loop.py:1 imports _read_jsonl from crt_core.report.figures.viz",
                      "crt_core/training/loop.py:3 imports _hidden from crt_core.training",
                      "crt_core/training/loop.py:4 imports crt_core.evaluation._java from crt_core",
                      "results/experiments/x/run.py:1 imports _choose from crt_core.experiments.rerank_study"]

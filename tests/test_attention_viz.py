@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 import torch
 
-from crt_core.report import figure_captions as fc
-from crt_core.report.attention_viz import (Pick, SampleVerdict, TokenAttention, load_predictions, per_sample_cider,
-                                           pick_examples, qualitative_figure, region_labels, token_attention,
-                                           token_attention_figure, verdicts)
-from crt_core.report.encoder_viz import encoder_attention, encoder_attention_figure, key_role_shares
-from crt_core.report.viz import MAX_WIDTH_PX, saved_size_px
-from crt_core.report.explorer import explorer, render_query, sample_batch
+from crt_core.report.figures import figure_captions as fc
+from crt_core.report.figures.attention_viz import (Pick, SampleVerdict, TokenAttention, load_predictions,
+                                                   per_sample_cider, pick_examples, qualitative_figure, region_labels,
+                                                   token_attention, token_attention_figure, verdicts)
+from crt_core.report.figures.encoder_viz import encoder_attention, encoder_attention_figure, key_role_shares
+from crt_core.report.figures.viz import MAX_WIDTH_PX, saved_size_px
+from crt_core.report.figures.explorer import explorer, render_query, sample_batch
 from crt_core.evaluation.predictions import PredictionsError
 from crt_core.config import get_profile
 from crt_core.data.bins import quadrant_bins
@@ -341,8 +341,8 @@ def test_explorer_is_static_under_the_main_job(tiny, monkeypatch, capsys):
 
 def _two_runs(monkeypatch, ours, theirs):
     """lookalike_comparison on hand-made verdicts: {key: (cider, ambiguous, identifies)} per run."""
-    from crt_core.report import attention_viz as av
-    from crt_core.report.lookalike_panel import lookalike_comparison
+    from crt_core.report.figures import attention_viz as av
+    from crt_core.report.figures.lookalike_panel import lookalike_comparison
 
     table = {"ours": ours, "theirs": theirs}
     monkeypatch.setattr(av, "verdicts", lambda preds, scenes: [
@@ -356,7 +356,7 @@ def _two_runs(monkeypatch, ours, theirs):
 
 
 def test_the_lookalike_panel_takes_a_target_only_the_variant_singles_out(monkeypatch):
-    from crt_core.report.figure_captions import check_caption, lookalike_caption
+    from crt_core.report.figures.figure_captions import check_caption, lookalike_caption
 
     ours = {"1.png#0": (50.0, True, True), "2.png#0": (90.0, True, True), "3.png#0": (70.0, True, True),
             "4.png#0": (99.0, False, None), "5.png#0": (10.0, True, False)}
@@ -380,14 +380,14 @@ def test_the_lookalike_panel_falls_back_to_one_both_single_out_then_to_none(monk
     none = {"1.png#0": (50.0, True, False)}
     c = _two_runs(monkeypatch, none, {"1.png#0": (50.0, True, True)})
     assert c.pick is None and c.targets == 1 and c.theirs_only == 1
-    from crt_core.report.figure_captions import lookalike_caption
+    from crt_core.report.figures.figure_captions import lookalike_caption
     text = " ".join(lookalike_caption(c, "variant", "faithful").sentences)
     assert "the faithful sentence for 1 (1 where" in text                     # the other run's hit is stated ...
     assert text.endswith("The variant sentence singles out no look-alike target, so there is no panel to show.")
 
 
 def test_the_lookalike_comparison_refuses_runs_over_different_objects():
-    from crt_core.report.lookalike_panel import lookalike_comparison
+    from crt_core.report.figures.lookalike_panel import lookalike_comparison
 
     with pytest.raises(ValueError, match="different"):
         lookalike_comparison({"1.png#0": {}}, {"2.png#0": {}}, [])
@@ -398,7 +398,7 @@ def test_the_lookalike_comparison_refuses_runs_over_different_objects():
 def _planted_attention(bin_row):
     """7 tokens over [targ, dest, c1..c28]; the bin words 'left' and 'box' get ``bin_row``, the others look at the
     target."""
-    from crt_core.report.attention_viz import region_labels
+    from crt_core.report.figures.attention_viz import region_labels
 
     roles = np.array([ROLE_TARGET, ROLE_DESTINATION] + [ROLE_CONTEXT] * 28)
     other = np.r_[0.9, 0.05, np.full(28, 0.05 / 28)]

@@ -198,7 +198,7 @@ def test_bad_context_settings_name_the_field():
 def test_viz_sample_crops_follow_the_context_mode(stores):
     from crt_core.data.bins import quadrant_bins
     from crt_core.features import load_image
-    from crt_core.report.viz import sample_crops
+    from crt_core.report.figures.viz import sample_crops
 
     _, scenes, det, _ = stores
     scene = scenes[0]

@@ -162,7 +162,7 @@ def _exists(name: str) -> bool:
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
 def test_every_module_a_notebook_names_exists(path):
-    """A module path or dotted name in a notebook's prose or code (``crt_core/report/attention_viz.py``,
+    """A module path or dotted name in a notebook's prose or code (``crt_core/report/figures/attention_viz.py``,
     ``crt_core.report.primers.model_anatomy``) must exist, so a reader who follows it finds the code."""
     text = "\n".join("".join(c["source"]) for c in _cells(path))
     missing = sorted({n for n in _named_objects(text) if not _exists(n)})
@@ -172,7 +172,7 @@ def test_every_module_a_notebook_names_exists(path):
 def test_the_module_check_catches_a_moved_module():
     assert _named_objects("see `crt_core/attention_viz.py` and crt_core.report.primers.model_anatomy") == \
         ["crt_core/attention_viz.py", "crt_core.report.primers.model_anatomy"]
-    assert not _exists("crt_core/attention_viz.py") and _exists("crt_core/report/attention_viz.py")
+    assert not _exists("crt_core/attention_viz.py") and _exists("crt_core/report/figures/attention_viz.py")
     assert _exists("crt_core.report.primers.model_anatomy") and not _exists("crt_core.report.primers.no_such_thing")
     assert not _exists("crt_core.attention_viz")
 
@@ -282,7 +282,7 @@ def _rendered():
     from crt_core.experiments.results import aggregate
     from crt_core.report import ablation_takeaways as at
     from crt_core.report import takeaways as tk
-    from crt_core.report.attention_viz import LOWEST, Pick
+    from crt_core.report.figures.attention_viz import LOWEST, Pick
     from crt_core.report.notebook_time import measured_time
     from crt_core.report.tables.paper_numbers import PAPER_TABLE_II
 
@@ -309,7 +309,7 @@ def _rendered():
                 [0.52, 0.358, 1280, 29, 0.0], [0.52 / 0.358]))
     from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET
     from crt_core.report.attention_reading import attention_takeaways
-    from crt_core.report.attention_viz import TokenAttention, region_labels
+    from crt_core.report.figures.attention_viz import TokenAttention, region_labels
 
     roles = np.array([ROLE_TARGET, ROLE_DESTINATION] + [ROLE_CONTEXT] * 28)
     by_token = [[0.04, 0.22], [0.73, 0.01], [0.0, 0.25], [0.03, 0.2]]          # (target, destination) per token

@@ -78,7 +78,7 @@ def _kernel_environment(name: str, value: str):
 
 def _headless_kernels():
     """``CRT_HEADLESS=1`` while a notebook runs; its kernel inherits it, so no interactive widget (and no widget
-    state) ends up in an executed copy that gets committed (:mod:`crt_core.report.explorer`)."""
+    state) ends up in an executed copy that gets committed (:mod:`crt_core.report.figures.explorer`)."""
     return _kernel_environment("CRT_HEADLESS", "1")
 
 

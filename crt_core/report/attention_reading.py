@@ -5,7 +5,7 @@ The context has up to 30 regions, the destination one: summed by role, the conte
 attention while no context region holds more than a few percent and the destination alone holds far more.
 :func:`read_attention` keeps both views (the sum and per region) so a sentence never calls the sum "where it
 looked"; :func:`attention_takeaways` says which region holds the most, per region, while the sentence names the
-bin, and what the qualitative picks are by their rule (:mod:`.pick_rule`).
+bin, and what the qualitative picks are by their rule (:mod:`crt_core.report.figures.pick_rule`).
 """
 from __future__ import annotations
 
@@ -17,8 +17,8 @@ import numpy as np
 
 from crt_core.evaluation.destination import BIN_NOUNS, DEST_PREPS, HORIZONTAL, VERTICAL, WEAK_PREPS
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET
-from crt_core.report.attention_viz import TokenAttention
-from crt_core.report.pick_rule import CATEGORY_NAMES, LOWEST
+from crt_core.report.figures.attention_viz import TokenAttention
+from crt_core.report.figures.pick_rule import CATEGORY_NAMES, LOWEST
 from crt_core.report.takeaways import Takeaways
 
 BIN_WORDS = set(VERTICAL) | set(HORIZONTAL) | BIN_NOUNS
@@ -78,10 +78,10 @@ def read_attention(att: TokenAttention, positions: Sequence[int] | None = None) 
 
 def attention_takeaways(attention: TokenAttention, picks: Sequence[Any]) -> Takeaways:
     """Notebook 05: where the last decoder layer looked while writing one sentence (``attention``, a
-    :class:`.attention_viz.TokenAttention`): overall, on the word most on the target, and while naming the bin,
+    :class:`crt_core.report.figures.attention_viz.TokenAttention`): overall, on the word most on the target, and while naming the bin,
     each role's summed share beside the heaviest single region (:func:`read_attention`: 28
     context regions can outweigh one destination in sum while each holds little); and what the picked examples
-    are by the stated rule (:mod:`.pick_rule`)."""
+    are by the stated rule (:mod:`crt_core.report.figures.pick_rule`)."""
     overall = read_attention(attention)
     n = overall.regions["context"]
     label, top = overall.top_context

@@ -72,7 +72,7 @@ def ort_omega_change(boxes: Any, w_g: Any, geo_dim: int) -> float:
 
 def target_token(attention: Any) -> str:
     """05: the token whose cross-attention puts the most weight on the target region (role 1), from the weights
-    (T, R) and the regions' roles of a :class:`crt_core.report.attention_viz.TokenAttention`."""
+    (T, R) and the regions' roles of a :class:`crt_core.report.figures.attention_viz.TokenAttention`."""
     on_target = [sum(w for w, role in zip(row, attention.roles) if role == ROLE_TARGET)
                  for row in attention.weights.tolist()]
     return attention.tokens[on_target.index(max(on_target))]

@@ -20,7 +20,7 @@ from crt_core.geometry import RATIO_EPS, displacement
 from crt_core.models import build_model
 from crt_core.models.base import ROLE_PAD, CaptionModel
 from crt_core.paths import display_path
-from crt_core.report.viz import sample_crops
+from crt_core.report.figures.viz import sample_crops
 from crt_core.training import load_run_model
 
 
@@ -118,7 +118,7 @@ def target_copy_sentence(scene: Scene, target: int, data_cfg: DataConfig, width:
 
 def crops_as_read(image: torch.Tensor, scene: Scene, target: int, bins: dict[str, BBox], features: FeatureConfig,
                   data_cfg: DataConfig) -> list[tuple[str, "object"]]:
-    """:func:`crt_core.report.viz.sample_crops` in the run's own context mode and cap (the crops the model reads:
+    """:func:`crt_core.report.figures.viz.sample_crops` in the run's own context mode and cap (the crops the model reads:
     target, destination, then up to N context regions), the target's own detection labelled as such.
     ``image`` (3, H, W) in [0, 1]."""
     crops = sample_crops(image, scene, target, bins, features.crop_margin, features.crop_size,

@@ -47,11 +47,11 @@ from crt_core.errors import InputNotFound, UserError
 from crt_core.folders import claim_folder
 from crt_core.experiments.progress import progress_bar
 from crt_core.paths import display_paths, read_json, resolve
-from crt_core.report.attention_viz import scene_bins, scene_image
+from crt_core.report.figures.attention_viz import scene_bins, scene_image
 from crt_core.report.error_analysis import REFERENCE_SEPARATOR, error_sheet, read_predictions
 from crt_core.report.human_template import PAGE_TEMPLATE
 from crt_core.report.mos import mos_sheet
-from crt_core.report.viz import draw_scene
+from crt_core.report.figures.viz import draw_scene
 
 MOS_SCALE = ((1, "Very bad"), (2, "Bad"), (3, "Normal"), (4, "Good"), (5, "Very good"))
 # One line per level for the raters. The paper gives the labels only; these readings of intelligibility (how clear
@@ -133,7 +133,7 @@ def test_scenes(data_dir: Path) -> list[Scene]:
 def render_item_images(scenes: Sequence[Scene], keys: Sequence[str], item_ids: Sequence[str], data_dir: Path,
                        out_dir: Path, progress: bool = False, what: str = "pictures") -> dict[str, str]:
     """One JPEG per item: the scene with the target (light blue) and the destination bin (red), as in the paper's
-    Fig. 5 (:func:`crt_core.report.viz.draw_scene`). Returns item_id → path relative to the page. ``progress``
+    Fig. 5 (:func:`crt_core.report.figures.viz.draw_scene`). Returns item_id → path relative to the page. ``progress``
     shows a bar on stderr ("what: k of n [elapsed, about ... left]"; off by default, as notebook 06 calls this)."""
 
     by_image = {s.image_file: s for s in scenes}

@@ -3,14 +3,14 @@ encoder's ω_G and ω are in :mod:`.encoder_viz`, the interactive explorer in :m
 
 Choices (documented here once, cited by the notebook):
 
-- **Qualitative picks**: the rule is :mod:`crt_core.report.pick_rule` (:func:`pick_examples`, re-exported here).
+- **Qualitative picks**: the rule is :mod:`crt_core.report.figures.pick_rule` (:func:`pick_examples`, re-exported here).
 - **Per-token cross-attention** (:func:`token_attention`). Each generated token's cross-attention over the
   regions, from the **last decoder layer, averaged over its heads** (the last layer feeds the generator
   directly; single heads are noisier and specialise). :func:`token_attention_figure` shows it three ways, one
   row per token: the share on the target, the destination and all context regions together (a region's box
   area says nothing about its weight, and the context's mass is spread thinly over many boxes, so it is summed
   rather than painted); the weight of every region as a heatmap; and the scene with the regions named.
-- **Qualitative titles** are the picks' labels (:mod:`crt_core.report.pick_rule`): what the rule found, the
+- **Qualitative titles** are the picks' labels (:mod:`crt_core.report.figures.pick_rule`): what the rule found, the
   bin the sentence names and the rank by per-sample CIDEr-D.
 """
 from __future__ import annotations
@@ -32,15 +32,15 @@ from crt_core.decoding.search import greedy_decode
 from crt_core.evaluation.predictions import PREDICTION_FIELDS, load_predictions as _load_predictions
 from crt_core.features import image_path_of, load_image
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, CaptionModel, FeatureBatch
-from crt_core.report.pick_rule import (LOWEST, Pick, SampleVerdict, per_sample_cider,  # noqa: F401 (re-exported)
-                                       pick_examples, verdicts)
-from crt_core.report.viz import CONTEXT_COLOUR, DESTINATION_COLOUR, TARGET_COLOUR, draw_scene
+from crt_core.report.figures.pick_rule import (LOWEST, Pick, SampleVerdict,  # noqa: F401 (re-exported)
+                                               per_sample_cider, pick_examples, verdicts)
+from crt_core.report.figures.viz import CONTEXT_COLOUR, DESTINATION_COLOUR, TARGET_COLOUR, draw_scene
 
 ROLE_COLOURS = {ROLE_TARGET: TARGET_COLOUR, ROLE_DESTINATION: DESTINATION_COLOUR, ROLE_CONTEXT: CONTEXT_COLOUR}
 
 
 # ================================================================================================================
-# predictions (the pick rule is crt_core.report.pick_rule, re-exported here for the notebook's ``av.``)
+# predictions (the pick rule is crt_core.report.figures.pick_rule, re-exported here for the notebook's ``av.``)
 
 
 def load_predictions(path: str | Path) -> dict[str, dict[str, Any]]:

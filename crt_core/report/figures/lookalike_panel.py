@@ -2,8 +2,8 @@
 
 The qualitative figure shows a variant naming a look-alike target uniquely, with the faithful CRT's sentence
 beside it. The target is chosen by the rule of :func:`lookalike_comparison`, not
-by eye; :func:`crt_core.report.attention_viz.qualitative_figure` draws it and
-:func:`crt_core.report.figure_captions.lookalike_caption` counts what each run singles out.
+by eye; :func:`crt_core.report.figures.attention_viz.qualitative_figure` draws it and
+:func:`crt_core.report.figures.figure_captions.lookalike_caption` counts what each run singles out.
 """
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from crt_core.data.records import Scene
-from crt_core.report import attention_viz as av
-from crt_core.report.attention_viz import Pick
+from crt_core.report.figures import attention_viz as av
+from crt_core.report.figures.attention_viz import Pick
 
 
 @dataclass
@@ -33,7 +33,7 @@ def lookalike_comparison(ours: Mapping[str, dict[str, Any]], theirs: Mapping[str
     CRT's sentence beside it): among the look-alike test targets whose ``ours`` sentence singles the
     target out (:func:`crt_core.evaluation.identification.identifies_target`) and whose ``theirs`` sentence does not, the one with
     the highest per-sample CIDEr-D of ``ours``; failing that, one both single out; failing that, None. ``ours``
-    and ``theirs``: :func:`crt_core.report.attention_viz.load_predictions` rows of two runs on the same test split."""
+    and ``theirs``: :func:`crt_core.report.figures.attention_viz.load_predictions` rows of two runs on the same test split."""
     if set(ours) != set(theirs):
         raise ValueError(f"lookalike_comparison: the runs predict different (image, object) keys "
                          f"({len(set(ours) ^ set(theirs))} differ)")

@@ -18,8 +18,8 @@ import torch
 from torch import Tensor
 
 from crt_core.models.base import ROLE_PAD, CaptionModel, FeatureBatch
-from crt_core.report.attention_viz import region_labels
-from crt_core.report.viz import MAX_HEATMAP_INCHES, heatmap
+from crt_core.report.figures.attention_viz import region_labels
+from crt_core.report.figures.viz import MAX_HEATMAP_INCHES, heatmap
 
 
 def encoder_attention(model: CaptionModel, batch: FeatureBatch) -> list[dict[str, np.ndarray]]:

@@ -27,8 +27,8 @@ from scipy import stats
 
 from crt_core.config import ABLATIONS
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET
-from crt_core.report.viz import (CONTEXT_COLOUR, DESTINATION_COLOUR, SAMPLES_FORMAT, TARGET_COLOUR, mark_stop,
-                                 read_jsonl, stop_legend_handles)
+from crt_core.report.figures.viz import (CONTEXT_COLOUR, DESTINATION_COLOUR, SAMPLES_FORMAT, TARGET_COLOUR, mark_stop,
+                                         read_jsonl, stop_legend_handles)
 
 ROLE_NAMES = {ROLE_TARGET: "target", ROLE_DESTINATION: "destination"}
 ROLE_COLOURS = {ROLE_TARGET: TARGET_COLOUR, ROLE_DESTINATION: DESTINATION_COLOUR, ROLE_CONTEXT: CONTEXT_COLOUR}

@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt
 from crt_core.data.records import DEST_CODES, Sample, Scene
 from crt_core.data.vocab import Vocabulary
 from crt_core.models.base import CaptionModel, FeatureBatch
-from crt_core.report.attention_viz import TokenAttention, scene_image, token_attention, token_attention_figure
+from crt_core.report.figures.attention_viz import TokenAttention, scene_image, token_attention, token_attention_figure
 
 
 def sample_batch(store: Any, image_file: str, object_index: int, dest: str | None = None) -> FeatureBatch:
