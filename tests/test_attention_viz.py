@@ -409,8 +409,8 @@ def _planted_attention(bin_row):
 
 
 def test_the_bin_sentence_compares_regions_not_sums_when_they_disagree():
-    from crt_core.report.attention_reading import attention_takeaways, read_attention
-    from crt_core.report.sentence_check import unsupported_numbers
+    from crt_core.report.prose.attention_reading import attention_takeaways, read_attention
+    from crt_core.report.prose.sentence_check import unsupported_numbers
 
     spread = _planted_attention(np.r_[0.0, 0.3, np.full(28, 0.7 / 28)])    # context 70% in sum, 2.5% per region
     reading = read_attention(spread, [5, 6])

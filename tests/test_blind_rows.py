@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from crt_core.report import readme_results
+from crt_core.report.prose import readme_results
 from crt_core.report.blind_rows import MARK, blind_label, blind_note, distinct_text, sees_target
 from crt_core.report.tables.tables_methods import table_ablations, table_methods
 
@@ -84,7 +84,7 @@ def test_committed_readme_results_table_is_the_generators():
     """The README's results table (marks, distinct sentences, the constant row, the note) is methods_summary of
     the committed runs, never typed."""
     from crt_core.paths import project_root
-    from crt_core.report.readme_results import readme_block
+    from crt_core.report.prose.readme_results import readme_block
 
     root = project_root()
     summary = readme_results.methods_summary(root / "results" / "runs", "default")
@@ -129,7 +129,7 @@ def test_the_note_says_which_blind_rows_beat_the_constant_and_when_their_checkpo
     """The constant row is the best training sentence tried, by train CIDEr-D, not the best constant: a blind
     row that scores above it is said so, with both numbers; the selected checkpoints' epochs come from the runs."""
     from crt_core.report.blind_rows import above_constant_text, early_checkpoint_text
-    from crt_core.report.sentence_check import unsupported_numbers, wrong_comparisons
+    from crt_core.report.prose.sentence_check import unsupported_numbers, wrong_comparisons
 
     df = _df()
     df.loc[df["method"] == "sat", "CIDEr-D"] = [26.0, 27.8]

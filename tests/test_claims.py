@@ -16,7 +16,7 @@ from crt_core.evaluation.bootstrap import paired_seeds_bootstrap
 from crt_core.report.tables.claims import claim_rows, metric_claims, table_claims, verdict, verdict_counts
 from crt_core.evaluation.object_scores import (CACHE_VERSION, OBJECT_SCORES_FILE, bleu_statistics, corpus_bleu4,
                                                metric_statistic, object_vectors, run_object_scores)
-from crt_core.report.readme_results import BEGIN, END, readme_block, results_paragraph, update_readme
+from crt_core.report.prose.readme_results import BEGIN, END, readme_block, results_paragraph, update_readme
 from crt_core.report.tables.table_format import to_latex, to_markdown
 from crt_core.report.tables.tables_methods import per_seed_table, table_ablations, table_methods
 
@@ -256,7 +256,7 @@ def test_the_tally_separates_own_rows_names_trivial_claims_and_both_margins(tmp_
     numbers are the rows'; a wrong number is caught."""
     from crt_core.report.tables.claims import ClaimRow, NOT_SEPARATED
     from crt_core.report.tables.claims_tally import claims_table_from_markdown
-    from crt_core.report.sentence_check import unsupported_numbers
+    from crt_core.report.prose.sentence_check import unsupported_numbers
 
     rows = [ClaimRow("CRT above ABEN", "g", "CIDEr-D", 78.4, 13.6, 9.6, 17.5, "holds", "", "separated (p = 1e-4)"),
             ClaimRow("ABEN above CRT", "g", "BLEU4", 0.3, -10.3, -11.3, -9.3, "contradicted", "",

@@ -1,6 +1,6 @@
 """Every generated sentence says only what its records hold: its numbers, its comparisons ("is above" where the
 numbers are above) and its verdict words, which must be the claims table's own (crt_core.report.tables.claims VERDICTS,
-in the form claims.verdict_phrase writes; crt_core.report.sentence_check.wrong_verdicts).
+in the form claims.verdict_phrase writes; crt_core.report.prose.sentence_check.wrong_verdicts).
 
 Checked three ways: notebook 04's and 06's generators rendered from hand-made records, with a planted wrong
 number, a flipped comparison and a flipped verdict each caught; the same generators rendered from the committed
@@ -18,7 +18,7 @@ import pandas as pd
 import pytest
 
 from crt_core.report.tables.claims import ClaimRow
-from crt_core.report.sentence_check import numbers_in, unsupported_numbers, wrong_comparisons, wrong_verdicts
+from crt_core.report.prose.sentence_check import numbers_in, unsupported_numbers, wrong_comparisons, wrong_verdicts
 
 REPO = Path(__file__).resolve().parents[1]
 RUNS = REPO / "results" / "runs"
@@ -27,10 +27,10 @@ EXECUTED = REPO / "results" / "notebooks"
 STALE_COMMIT = "e801b19"          # the commit the committed executed copies were made at
 # (notebook, the wrong words) the executed copies of STALE_COMMIT still print; each is fixed at its source:
 KNOWN_STALE = {
-    # 04: a verdict made from the means; crt_core.report.ablation_takeaways now says the claims rows' verdicts
+    # 04: a verdict made from the means; crt_core.report.prose.ablation_takeaways now says the claims rows' verdicts
     ("04_ablations.ipynb", "does not hold"),
     # 07: reranking's verdict from per-seed intervals, where the claims row "CRT + listener reranking above CRT"
-    # says holds; crt_core.report.takeaways.rerank_takeaways now states that row with claims.verdict_phrase
+    # says holds; crt_core.report.prose.takeaways.rerank_takeaways now states that row with claims.verdict_phrase
     ("07_augmentation.ipynb", "not shown to differ from"),
 }
 
@@ -78,8 +78,8 @@ def _rendered_by_hand():
     from crt_core.config import ABLATIONS
     from crt_core.experiments.results import aggregate
     from crt_core.experiments.run_diagnostics import SAMPLES_PER_OBJECT
-    from crt_core.report.ablation_takeaways import ablation_takeaways
-    from crt_core.report.lookalike_story import checker_credits, lookalike_story
+    from crt_core.report.prose.ablation_takeaways import ablation_takeaways
+    from crt_core.report.prose.lookalike_story import checker_credits, lookalike_story
 
     runs = _ablation_runs()
     agg = aggregate(runs, ("CIDEr-D", "dest_accuracy"), by=("condition",))
@@ -139,7 +139,7 @@ def test_the_destination_sentence_splits_chance_from_silence():
     """Without x_dest a sentence that names no bin scores 0: the sentence says how often a bin is named and how
     often a named bin is right, so a mean below chance is explained, not called chance."""
     from crt_core.config import ABLATIONS
-    from crt_core.report.ablation_takeaways import destination_sentences
+    from crt_core.report.prose.ablation_takeaways import destination_sentences
 
     sentences, numbers = destination_sentences(_ablation_runs(), ABLATIONS)
     assert "reach 12.0%, which is below chance" in sentences[0]
@@ -166,8 +166,8 @@ def test_the_committed_records_render_sentences_that_hold():
     from crt_core.evaluation.metrics import METRIC_KEYS
     from crt_core.experiments.results import aggregate
     from crt_core.experiments.run_diagnostics import SAMPLES_PER_OBJECT
-    from crt_core.report.ablation_takeaways import ablation_takeaways, destination_sentences
-    from crt_core.report.lookalike_story import checker_credits, epoch_caps, lookalike_story
+    from crt_core.report.prose.ablation_takeaways import ablation_takeaways, destination_sentences
+    from crt_core.report.prose.lookalike_story import checker_credits, epoch_caps, lookalike_story
 
     df, claims = _committed()
     crt = df[df["method"] == "crt"]
@@ -233,7 +233,7 @@ def executed_findings() -> list[tuple[str, str]]:
     """(where, what) for every verdict word that differs from claims.md or lies outside its vocabulary and every
     comparison its own numbers contradict, in the executed copies and the README's generated blocks."""
     from crt_core.report.tables.claims_record import read_claims_markdown
-    from crt_core.report.sentence_check import OFF_VOCABULARY
+    from crt_core.report.prose.sentence_check import OFF_VOCABULARY
 
     claims = read_claims_markdown(CLAIMS_MD)
     found = []
@@ -273,7 +273,7 @@ def test_the_executed_copies_hold_no_wrong_sentence():
 def test_the_executed_copies_numbers_of_04_and_06_are_the_records():
     """The takeaway and caption sentences of the executed 04 and 06 state only numbers of the committed records
     (every run's metrics, the tables, the error sheet), and a planted wrong number in one is caught."""
-    from crt_core.report.sentence_check import record_values
+    from crt_core.report.prose.sentence_check import record_values
 
     if not EXECUTED.is_dir():
         pytest.skip("no committed executed copies")

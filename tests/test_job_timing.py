@@ -7,7 +7,7 @@ import pytest
 
 from crt_core.jobs import job_timing
 from crt_core.paths import project_root
-from crt_core.report.readme_results import readme_block
+from crt_core.report.prose.readme_results import readme_block
 
 
 def _executed(path, start: float, seconds: float, exception=None):
@@ -131,7 +131,7 @@ def test_readme_block_is_rewritten_in_place_and_only_there(tmp_path):
 
 def test_committed_readme_timing_is_generated_from_the_committed_timing_record():
     """The README's timing sentence is the paragraph of results/notebooks/timing.json, never typed."""
-    from crt_core.report.readme_results import readme_block
+    from crt_core.report.prose.readme_results import readme_block
 
     readme = project_root() / "README.md"
     if job_timing.BEGIN not in readme.read_text(encoding="utf-8"):

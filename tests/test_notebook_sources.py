@@ -2,7 +2,7 @@
 papermill's ``-p data_root`` is honoured (two notebooks run on a copy of the smoke data). Every cell has an id,
 every module a notebook names exists, no notebook or README line types a result or a paper value, and every
 number and comparison of a generated sentence (takeaways, README blocks) comes from the record it summarises
-(crt_core.report.sentence_check), with a planted wrong number caught."""
+(crt_core.report.prose.sentence_check), with a planted wrong number caught."""
 from __future__ import annotations
 
 import json
@@ -223,7 +223,7 @@ def _hand_written_lines() -> dict[str, list[str]]:
 def test_no_notebook_or_readme_line_types_a_result_or_a_paper_value():
     """Results are printed by code from the records and paper values come from crt_core.report.tables.paper_numbers;
     a hand-written line with one of them goes stale the moment a rerun or a correction changes it."""
-    from crt_core.report.sentence_check import typed_values
+    from crt_core.report.prose.sentence_check import typed_values
 
     paper, results = _paper_values(), _result_values()
     found = [f"{name}:{k}: {'paper' if v in paper else 'result'} value {v!r} in {line.strip()[:100]!r}"
@@ -280,10 +280,10 @@ def _rendered():
 
     from crt_core.config import ABLATIONS
     from crt_core.experiments.results import aggregate
-    from crt_core.report import ablation_takeaways as at
-    from crt_core.report import takeaways as tk
+    from crt_core.report.prose import ablation_takeaways as at
+    from crt_core.report.prose import takeaways as tk
     from crt_core.report.figures.attention_viz import LOWEST, Pick
-    from crt_core.report.notebook_time import measured_time
+    from crt_core.report.prose.notebook_time import measured_time
     from crt_core.report.tables.paper_numbers import PAPER_TABLE_II
 
     out = []
@@ -308,7 +308,7 @@ def _rendered():
     out.append(("features", tk.features_takeaways(0.52, 0.358, True, 1280, 29, 0.0, first_hit=True).sentences,
                 [0.52, 0.358, 1280, 29, 0.0], [0.52 / 0.358]))
     from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET
-    from crt_core.report.attention_reading import attention_takeaways
+    from crt_core.report.prose.attention_reading import attention_takeaways
     from crt_core.report.figures.attention_viz import TokenAttention, region_labels
 
     roles = np.array([ROLE_TARGET, ROLE_DESTINATION] + [ROLE_CONTEXT] * 28)
@@ -335,7 +335,7 @@ def _rendered():
 
 
 def test_every_number_and_comparison_in_a_generated_sentence_comes_from_its_record():
-    from crt_core.report.sentence_check import unsupported_numbers, wrong_comparisons
+    from crt_core.report.prose.sentence_check import unsupported_numbers, wrong_comparisons
 
     for name, sentences, records, derived in _rendered():
         for s in sentences:
@@ -345,7 +345,7 @@ def test_every_number_and_comparison_in_a_generated_sentence_comes_from_its_reco
 
 def test_the_sentence_check_catches_a_planted_wrong_number_or_comparison():
     """Render from a record, then alter one number, or the direction of one comparison: the check must fail."""
-    from crt_core.report.sentence_check import numbers_in, unsupported_numbers, wrong_comparisons
+    from crt_core.report.prose.sentence_check import numbers_in, unsupported_numbers, wrong_comparisons
 
     caught = 0
     for name, sentences, records, derived in _rendered():
@@ -373,7 +373,7 @@ def test_the_reranking_takeaway_takes_its_verdict_from_the_claims_row_and_says_w
     with the reason a pooled 'holds' can sit beside seeds that each show nothing; ABEN's reranked destination is
     said to come from the listener."""
     from crt_core.report.tables.claims import ClaimRow, VERDICTS
-    from crt_core.report.takeaways import RERANK_CLAIM, rerank_takeaways
+    from crt_core.report.prose.takeaways import RERANK_CLAIM, rerank_takeaways
 
     frame = _rerank_frame([[0.0, 6.0], [0.0, 3.1]])
     bare = rerank_takeaways(frame).sentences[0]
@@ -395,7 +395,7 @@ def test_the_ablation_takeaway_takes_its_verdicts_from_the_claims_rows():
     orderings gets the claims row's own verdict (here a (g) below (f) on the means that is only 'not shown')."""
     from crt_core.config import ABLATIONS
     from crt_core.experiments.results import aggregate
-    from crt_core.report.ablation_takeaways import ablation_takeaways
+    from crt_core.report.prose.ablation_takeaways import ablation_takeaways
     from crt_core.report.tables.claims import ClaimRow
 
     abl = _ablation_frame()
@@ -411,7 +411,7 @@ def test_the_ablation_takeaway_takes_its_verdicts_from_the_claims_rows():
 
 
 def test_the_exercise_answer_is_true_whatever_the_numbers():
-    from crt_core.report.ablation_takeaways import change_answer
+    from crt_core.report.prose.ablation_takeaways import change_answer
 
     assert change_answer(93.7, 97.1, "down").endswith("does not match this run")
     assert change_answer(93.7, 97.1, "up").endswith("'up' matches this run")
@@ -421,7 +421,7 @@ def test_the_exercise_answer_is_true_whatever_the_numbers():
 
 
 def test_speed_and_measured_time_are_said_from_measurements(tmp_path):
-    from crt_core.report.notebook_time import measured_time, speedup_words
+    from crt_core.report.prose.notebook_time import measured_time, speedup_words
 
     assert speedup_words(0.52, 0.358) == "1.5× faster" and speedup_words(120.0, 0.36) == "333× faster"
     assert speedup_words(0.36, 0.35).startswith("about as fast") and speedup_words(0.3, 0.6).startswith("slower")
@@ -444,8 +444,8 @@ def test_readme_blocks_state_only_their_records_numbers():
     record it was rendered from, and a planted wrong number caught."""
     from crt_core.experiments.results import aggregate, load_results
     from crt_core.jobs.job_timing import timing_paragraph
-    from crt_core.report.readme_results import methods_summary, results_paragraph
-    from crt_core.report.sentence_check import unsupported_numbers
+    from crt_core.report.prose.readme_results import methods_summary, results_paragraph
+    from crt_core.report.prose.sentence_check import unsupported_numbers
     from crt_core.report.tables.table_format import Cell, Table
     from crt_core.report.tables.tables_methods import load_calibration_rows
 
@@ -488,7 +488,7 @@ def test_table_notes_state_only_their_records_numbers():
     """A generated table note (the reranking rows' note of Tables II and III) against the committed default
     records it summarises, and a planted wrong number caught."""
     from crt_core.experiments.rerank_runs import load_rerank_results
-    from crt_core.report.sentence_check import unsupported_numbers
+    from crt_core.report.prose.sentence_check import unsupported_numbers
     from crt_core.report.tables.tables_methods import rerank_note
 
     rerank = load_rerank_results(REPO / "results" / "runs", "default")

@@ -111,7 +111,7 @@ def test_the_whole_job_restates_each_copys_how_long_line_from_its_own_record(tmp
     """While a notebook runs it can only read the previous job's timing.json, which this job then replaces: the
     job re-renders each copy's "How long" line from the new record, so no copy names a commit or a time that no
     committed file holds. Other outputs, even one that happens to start the same way, stay as they ran."""
-    from crt_core.report.notebook_time import measured_time
+    from crt_core.report.prose.notebook_time import measured_time
 
     (tmp_path / "notebooks").mkdir()
     (tmp_path / "pyproject.toml").write_text('[project]\nname = "crt-core"\n')
@@ -121,7 +121,7 @@ def test_the_whole_job_restates_each_copys_how_long_line_from_its_own_record(tmp
              "machine": {"cpu": "an older machine", "logical_cores": 64}}
     (out_dir / "timing.json").write_text(json.dumps(stale))
     _nb(tmp_path / "notebooks" / "01_only.ipynb", 'profile = "smoke"',
-        "from crt_core.report.notebook_time import measured_time\nprint(measured_time('01_only.ipynb'))",
+        "from crt_core.report.prose.notebook_time import measured_time\nprint(measured_time('01_only.ipynb'))",
         "print('How long: this line is not a measured time')")
     monkeypatch.setenv("CRT_ROOT", str(tmp_path))
     monkeypatch.setattr(reproduce, "export_default_model", lambda profile: None)

@@ -182,7 +182,7 @@ def test_no_runs_means_missing_everywhere(tmp_path):
 def test_the_run_count_says_what_the_runs_are_and_why_the_footer_differs():
     import pandas as pd
 
-    from crt_core.report.sentence_check import unsupported_numbers
+    from crt_core.report.prose.sentence_check import unsupported_numbers
     from crt_core.report.tables.tables import run_counts_text
 
     runs = pd.DataFrame({"run_id": ["p_crt_g_s0", "p_sat_g_s0", "p_crt-best_g_s0", "p_crt_g_s0/scst"],
@@ -198,7 +198,7 @@ def test_the_run_count_says_what_the_runs_are_and_why_the_footer_differs():
 def test_the_reranking_note_explains_a_destination_the_speaker_never_had():
     import pandas as pd
 
-    from crt_core.report.sentence_check import unsupported_numbers, wrong_comparisons
+    from crt_core.report.prose.sentence_check import unsupported_numbers, wrong_comparisons
     from crt_core.report.tables.tables_methods import rerank_destination_text
 
     rerank = pd.DataFrame({"method": ["aben", "aben", "crt", "crt"], "condition": "g",

@@ -36,7 +36,7 @@ from crt_core.experiments.grid import is_finished
 from crt_core.experiments.results import run_dirs
 from crt_core.jobs.job_profile import job_stage_profile
 from crt_core.paths import atomic_write_text, project_root
-from crt_core.report.readme_results import update_readme
+from crt_core.report.prose.readme_results import update_readme
 
 BUDGET_SECONDS = 3600.0          # the default `make paper`'s time budget on 2 cores (docs/decisions.md)
 TIMING_FILE = "timing.json"

@@ -41,7 +41,7 @@ from crt_core.folders import claim_folder
 from crt_core import stage_timing
 from crt_core.jobs import job_profile, job_timing
 from crt_core.paths import display_path, project_root, resolve
-from crt_core.report.notebook_time import HOW_LONG, measured_time
+from crt_core.report.prose.notebook_time import HOW_LONG, measured_time
 from crt_core.report.tables.provenance import git_commit
 
 

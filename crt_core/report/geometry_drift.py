@@ -24,7 +24,7 @@ import torch
 
 from crt_core.models import build_model
 from crt_core.models.base import ROLE_PAD, CaptionModel, FeatureBatch
-from crt_core.report.takeaways import Takeaways
+from crt_core.report.prose.takeaways import Takeaways
 from crt_core.training import load_run_model
 from crt_core.training.checkpoint import seed_everything
 

@@ -1,7 +1,7 @@
 """What to see in each notebook figure: the caption printed under it, generated from the figure's own data.
 
 Every number a caption states is computed here from the same inputs the figure function draws, so a caption
-cannot drift from its figure. Each function returns a :class:`crt_core.report.takeaways.Takeaways` titled "What to see in the
+cannot drift from its figure. Each function returns a :class:`crt_core.report.prose.takeaways.Takeaways` titled "What to see in the
 figure" (Markdown in Jupyter, plain text elsewhere) whose ``numbers`` hold the values the sentences were filled
 from. :func:`check_caption` is the test-side guard: it says which expected values a caption does not state
 beside their subject.
@@ -23,7 +23,7 @@ from crt_core.report.figures.attention_viz import TokenAttention
 from crt_core.report.figures.encoder_viz import key_role_shares
 from crt_core.report.figures.pick_rule import CATEGORY_NAMES, LOWEST
 from crt_core.report.figures.figures import augmentation_intervals, target_query_row, top_keys
-from crt_core.report.takeaways import Takeaways
+from crt_core.report.prose.takeaways import Takeaways
 from crt_core.report.figures.viz import read_jsonl, run_aux_loss
 
 TITLE = "What to see in the figure"

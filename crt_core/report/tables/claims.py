@@ -82,7 +82,7 @@ class ClaimRow:
 def verdict_phrase(row: ClaimRow) -> str:
     """The one form in which a generated sentence states a claims row's verdict, its words from
     :data:`VERDICTS`: "CRT (g) above (f) on CIDEr-D: not shown (ours -1.2, 95% CI [-4.4, +2.4])".
-    :func:`crt_core.report.sentence_check.wrong_verdicts` reads it back against the claims table."""
+    :func:`crt_core.report.prose.sentence_check.wrong_verdicts` reads it back against the claims table."""
     if row.ours is None or row.low is None or row.high is None:
         return f"{row.claim} on {row.metric}: {row.verdict} ({row.detail or 'no interval'})"
     return (f"{row.claim} on {row.metric}: {row.verdict} (ours {row.ours:+.1f}, 95% CI "

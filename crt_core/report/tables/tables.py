@@ -14,7 +14,7 @@ aggregated by :func:`crt_core.experiments.results.aggregate`: mean ± sample std
   and the paper's five metrics per condition; ``table3_ablations_per_seed``;
 - ``claims``: every ordering the paper claims, with a paired image-bootstrap interval and a verdict
   (:mod:`.claims`); for the ``default`` profile the README's results paragraph is rewritten from it
-  (:mod:`crt_core.report.readme_results`);
+  (:mod:`crt_core.report.prose.readme_results`);
 - ``table_disambiguation`` (ours): per method and condition, unique identification of look-alike targets and how
   (spatial shares for look-alikes and others, true expressions, fitting descriptions; :mod:`.table_disambiguation`);
 - ``table_mos``: the mean opinion score (reference / ABEN / CRT), "not collected" until real ratings exist;
@@ -50,7 +50,7 @@ from crt_core.report.mos import analyse_mos, ratings_collected
 from crt_core.report.tables.paper_numbers import (PAPER_ERROR_TOTALS, PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P,
                                                   PAPER_TABLE_I, PAPER_TABLE_II)
 from crt_core.report.tables.provenance import collect_provenance
-from crt_core.report.readme_results import results_block, update_readme
+from crt_core.report.prose.readme_results import results_block, update_readme
 from crt_core.report.tables.table_disambiguation import table_disambiguation
 from crt_core.report.tables.table_format import (MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
                                                  paper_cell, to_latex, to_markdown)
@@ -268,7 +268,7 @@ def write_all_tables(results_dir: str | Path = "results/runs", out_dir: str | Pa
     written table files. ``paths`` may override ``error_sheet``, ``mos_ratings`` and ``mos_key``.
 
     For the ``default`` profile the results paragraph of ``readme`` is rewritten in place from the claims table
-    (:mod:`crt_core.report.readme_results`; not in the returned list). ``readme=None`` means the project's README.md, and only
+    (:mod:`crt_core.report.prose.readme_results`; not in the returned list). ``readme=None`` means the project's README.md, and only
     when the tables go to the project's own ``paper_tables/default`` (a scale study or a test writing elsewhere
     leaves the README alone); other profiles never touch it."""
     results_dir, out = resolve(results_dir), resolve(out_dir) / profile

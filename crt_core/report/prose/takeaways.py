@@ -19,7 +19,7 @@ from crt_core.evaluation.diagnostics import blind_reason, has_spatial_expression
 from crt_core.evaluation.error_categories import CATEGORIES
 from crt_core.report.tables.claims import verdict_phrase
 from crt_core.report.tables.paper_numbers import PAPER_ERROR_TOTALS
-from crt_core.report.notebook_time import speedup_words
+from crt_core.report.prose.notebook_time import speedup_words
 from crt_core.report.tables.provenance import collect_provenance, git_commit
 from crt_core.report.tables.table_format import short_spice_reason
 
@@ -191,11 +191,11 @@ def methods_takeaways(agg: Any, metric: str = "CIDEr-D",
 
 
 # ---- 04 ---------------------------------------------------------------------------------------------------
-# ablation_takeaways and change_answer live in crt_core.report.ablation_takeaways (verdicts from the claims rows)
+# ablation_takeaways and change_answer live in crt_core.report.prose.ablation_takeaways (verdicts from the claims rows)
 
 
 # ---- 05 ---------------------------------------------------------------------------------------------------
-# attention_takeaways lives in crt_core.report.attention_reading (it reads TokenAttention records)
+# attention_takeaways lives in crt_core.report.prose.attention_reading (it reads TokenAttention records)
 
 
 # ---- error analysis ---------------------------------------------------------------------------------------

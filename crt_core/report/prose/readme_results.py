@@ -79,7 +79,7 @@ SUMMARY_NAMES = {"dest_accuracy": "destination accuracy", "unique_id_share": "un
 def methods_summary(results_dir: str | Path, profile: str, calibration_file: str | Path | None = None) -> str:
     """A Markdown table of Table II's methods on the profile's finished runs (condition g, object unit, ×100,
     mean ± std over seeds) with each method's distinct sentences; the rows that see no target marked
-    (:mod:`.blind_rows`) and the constant-sentence calibration row under them (``calibration_file``, default
+    (:mod:`crt_core.report.blind_rows`) and the constant-sentence calibration row under them (``calibration_file``, default
     ``<results_dir>/../calibration/<profile>.json``); the references' unique-identification share; "" without
     runs."""
     df = load_results(results_dir, profile)

@@ -26,7 +26,7 @@ from crt_core.evaluation.target_check import tokens_of
 from crt_core.experiments.run_diagnostics import SAMPLES_PER_OBJECT
 from crt_core.report.tables.claims import verdict_phrase
 from crt_core.report.tables.claims_record import claim_row
-from crt_core.report.takeaways import Takeaways
+from crt_core.report.prose.takeaways import Takeaways
 
 UNIQUE_ID = "unique id. (look-alikes)"           # the claims rows' metric for identification
 THESIS, VARIANT = "CRT (g) above (f)", "[ours] CRT + all the variants above CRT (g)"

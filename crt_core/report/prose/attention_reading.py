@@ -19,7 +19,7 @@ from crt_core.evaluation.destination import BIN_NOUNS, DEST_PREPS, HORIZONTAL, V
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET
 from crt_core.report.figures.attention_viz import TokenAttention
 from crt_core.report.figures.pick_rule import CATEGORY_NAMES, LOWEST
-from crt_core.report.takeaways import Takeaways
+from crt_core.report.prose.takeaways import Takeaways
 
 BIN_WORDS = set(VERTICAL) | set(HORIZONTAL) | BIN_NOUNS
 

@@ -15,7 +15,7 @@ from typing import Any
 from crt_core.report.tables.claims import verdict_phrase
 from crt_core.report.tables.claims_record import ClaimRows, rows_from_table
 from crt_core.report.tables.table_format import Table
-from crt_core.report.takeaways import Takeaways, blind_sentences
+from crt_core.report.prose.takeaways import Takeaways, blind_sentences
 
 CHANCE_FOUR, CHANCE_THREE = 25.0, 100 / 3      # one bin of four; one of the three that are not the source bin
 # the groups of the paper's Table III orderings, as metric_claims names them
