@@ -1,4 +1,4 @@
-"""Exercises arrive open (crt_core.report.exercises): each exercise cell of a notebook source starts from ``None``,
+"""Exercises arrive open (crt_core.report.teaching.exercises): each exercise cell of a notebook source starts from ``None``,
 fills it only from the teacher's solutions, and ends on ``check``; every solution it names exists; the check says
 "Your turn" / "Right" / "Not yet" and raises only on a wrong teacher's solution. An executed copy of the main job
 shows no exercise solved unless its output says it is the teacher's copy."""
@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from crt_core.report import exercises
-from crt_core.report.exercise_solutions import SOLUTIONS
-from crt_core.report.exercises import ExerciseError, check, show_solutions, solve
+from crt_core.report.teaching import exercises
+from crt_core.report.teaching.exercise_solutions import SOLUTIONS
+from crt_core.report.teaching.exercises import ExerciseError, check, show_solutions, solve
 
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((REPO / "notebooks").glob("[0-9][0-9]_*.ipynb"))

@@ -1,4 +1,4 @@
-"""crt_core.report.explain's teaching helpers: the context is described from the configuration the runs read
+"""crt_core.report.teaching.explain's teaching helpers: the context is described from the configuration the runs read
 (either mode), the target's own detection is found where the feature store puts it, the crops figure shows every
 region the model reads, and notebook 02's ORT exercise has a check computed by the model itself that the
 teacher's solution, computed by hand, agrees with."""
@@ -16,9 +16,9 @@ from crt_core.features.detector import simulate_detections
 from crt_core.features.regions import scene_context_boxes
 from crt_core.models import build_model
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, FeatureBatch
-from crt_core.report.exercise_solutions import SOLUTIONS
-from crt_core.report.explain import (context_description, crops_as_read, omega_g_under, size_term_direction,
-                                     target_copy, target_copy_sentence)
+from crt_core.report.teaching.exercise_solutions import SOLUTIONS
+from crt_core.report.teaching.explain import (context_description, crops_as_read, omega_g_under, size_term_direction,
+                                              target_copy, target_copy_sentence)
 
 W, H = 160, 126
 

@@ -17,7 +17,7 @@ from scipy import stats
 from crt_core.config import get_profile
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET
 from crt_core.report.figures import figure_captions as fc
-from crt_core.report.explain import geometry_model
+from crt_core.report.teaching.explain import geometry_model
 from crt_core.report.figures.figures import (ablation_curves_figure, attention_on_scene_figure, augmentation_figure,
                                              mean_t_interval, role_names, target_query_row, top_keys)
 from crt_core.report.figures.viz import MAX_WIDTH_PX, heatmap, saved_size_px, training_curves

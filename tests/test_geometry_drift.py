@@ -1,4 +1,4 @@
-"""How far training moved ω_G (crt_core.report.geometry_drift): the start of a run is rebuilt exactly from its
+"""How far training moved ω_G (crt_core.report.teaching.geometry_drift): the start of a run is rebuilt exactly from its
 checkpoint (a run whose learning rate moves nothing measures zero change and r = 1), a real run measures a
 change, and the caption says what the numbers say, with a missing seed named."""
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from crt_core.data.splits import samples_of
-from crt_core.report.geometry_drift import GeometryDrift, drift_caption, initial_model, measure_geometry_drift
+from crt_core.report.teaching.geometry_drift import GeometryDrift, drift_caption, initial_model, measure_geometry_drift
 from crt_core.training.options import TrainOptions
 from crt_core.training.loop import train_run
 from crt_core.training.tiny import tiny_job, tiny_score
@@ -59,7 +59,7 @@ def test_the_caption_says_whether_omega_g_kept_its_pattern_and_moved_slower_than
 
 
 def test_a_checkpoint_without_its_seed_is_named(tmp_path, monkeypatch):
-    from crt_core.report import geometry_drift
+    from crt_core.report.teaching import geometry_drift
 
     monkeypatch.setattr(geometry_drift, "load_run_model", lambda path: (None, None, {"run_config": {}}))
     with pytest.raises(ValueError, match=r"best.pt: field 'run_config.seed' is missing"):

@@ -163,17 +163,17 @@ def _exists(name: str) -> bool:
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
 def test_every_module_a_notebook_names_exists(path):
     """A module path or dotted name in a notebook's prose or code (``crt_core/report/figures/attention_viz.py``,
-    ``crt_core.report.primers.model_anatomy``) must exist, so a reader who follows it finds the code."""
+    ``crt_core.report.teaching.primers.model_anatomy``) must exist, so a reader who follows it finds the code."""
     text = "\n".join("".join(c["source"]) for c in _cells(path))
     missing = sorted({n for n in _named_objects(text) if not _exists(n)})
     assert not missing, f"{path.name} names modules that do not exist: {missing}"
 
 
 def test_the_module_check_catches_a_moved_module():
-    assert _named_objects("see `crt_core/attention_viz.py` and crt_core.report.primers.model_anatomy") == \
-        ["crt_core/attention_viz.py", "crt_core.report.primers.model_anatomy"]
+    assert _named_objects("see `crt_core/attention_viz.py` and crt_core.report.teaching.primers.model_anatomy") == \
+        ["crt_core/attention_viz.py", "crt_core.report.teaching.primers.model_anatomy"]
     assert not _exists("crt_core/attention_viz.py") and _exists("crt_core/report/figures/attention_viz.py")
-    assert _exists("crt_core.report.primers.model_anatomy") and not _exists("crt_core.report.primers.no_such_thing")
+    assert _exists("crt_core.report.teaching.primers.model_anatomy") and not _exists("crt_core.report.teaching.primers.no_such_thing")
     assert not _exists("crt_core.attention_viz")
 
 

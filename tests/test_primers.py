@@ -7,7 +7,8 @@ from crt_core.config import ModelConfig
 from crt_core.data.vocab import Vocabulary, tokenize
 from crt_core.models import build_model
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET, FeatureBatch
-from crt_core.report.primers import bleu_by_hand, cider_weights, decoding_comparison, model_anatomy, repeated_ngrams
+from crt_core.report.teaching.primers import (bleu_by_hand, cider_weights, decoding_comparison, model_anatomy,
+                                              repeated_ngrams)
 
 REFS = ["put the red can in the top left box", "move the red tin to the upper left bin",
         "grab the red can next to the bottle and put it in the upper left box"]

@@ -1,4 +1,4 @@
-"""The teacher's solutions to the notebooks' exercises (:mod:`crt_core.report.exercises`), one function each.
+"""The teacher's solutions to the notebooks' exercises (:mod:`crt_core.report.teaching.exercises`), one function each.
 
 Each takes the notebook's own objects by keyword and returns the answer the exercise asks for. The notebooks call
 them only when solutions are shown (``solutions = True``, or ``$CRT_SOLUTIONS=1`` as the tests run them), so the

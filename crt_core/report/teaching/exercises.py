@@ -1,5 +1,5 @@
 """The notebooks' exercises: an open cell for the student, a check that says whether the answer is right, and the
-teacher's solutions kept apart, in :mod:`crt_core.report.exercise_solutions`.
+teacher's solutions kept apart, in :mod:`crt_core.report.teaching.exercise_solutions`.
 
 Every notebook's parameters cell has ``solutions = False``. An exercise cell reads::
 
@@ -26,7 +26,7 @@ import math
 import os
 from typing import Any
 
-from crt_core.report.exercise_solutions import SOLUTIONS
+from crt_core.report.teaching.exercise_solutions import SOLUTIONS
 
 SOLUTIONS_ENV = "CRT_SOLUTIONS"
 YOUR_TURN, RIGHT, NOT_YET, SOLUTION = "Your turn:", "Right:", "Not yet:", "Solution (teacher's copy):"
@@ -78,7 +78,7 @@ def check(name: str, answer: Any, expected: Any, *, what: str = "your answer", r
 
 
 def solve(name: str, **inputs: Any) -> Any:
-    """The teacher's solution of exercise ``name`` (:data:`crt_core.report.exercise_solutions.SOLUTIONS`) on the
+    """The teacher's solution of exercise ``name`` (:data:`crt_core.report.teaching.exercise_solutions.SOLUTIONS`) on the
     notebook's objects ``inputs``."""
     if name not in SOLUTIONS:
         raise KeyError(f"no solution for exercise {name!r}; known: {', '.join(sorted(SOLUTIONS))}")
