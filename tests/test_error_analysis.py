@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from crt_core.data.records import BBox, Scene, SceneObject
-from crt_core.report.error_analysis import error_counts, error_sheet, read_sheet, write_sheet
+from crt_core.report.human.error_analysis import error_counts, error_sheet, read_sheet, write_sheet
 
 
 def _obj(dest, meta):
@@ -91,7 +91,7 @@ def test_bad_label_names_file_line_and_field(tmp_path):
 
 
 def test_save_sheet_never_overwrites_human_labels(tmp_path):
-    from crt_core.report.error_analysis import save_sheet
+    from crt_core.report.human.error_analysis import save_sheet
 
     sheet = error_sheet(PREDS, SCENES)
     path, status = save_sheet(sheet, tmp_path / "s.csv")

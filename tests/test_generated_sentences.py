@@ -196,7 +196,7 @@ def test_the_committed_records_render_sentences_that_hold():
 
 
 def test_the_error_figure_says_who_labelled_and_why_se_is_zero():
-    from crt_core.report.error_analysis import error_counts, labelled_by_words, read_sheet, zero_se_reason
+    from crt_core.report.human.error_analysis import error_counts, labelled_by_words, read_sheet, zero_se_reason
 
     sheet_csv = REPO / "results" / "error_analysis" / "default_sheet.csv"
     if not sheet_csv.is_file():

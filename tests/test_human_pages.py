@@ -14,8 +14,8 @@ import pytest
 from crt_core.cli import main
 from crt_core.data.loading import load_scenes
 from crt_core.data.records import DEST_NAMES, ref_key
-from crt_core.report.human_import import SheetError, import_study
-from crt_core.report.human_pages import ERROR_DEFINITIONS, MOS_SCALE, build_error_study, build_mos_study
+from crt_core.report.human.human_import import SheetError, import_study
+from crt_core.report.human.human_pages import ERROR_DEFINITIONS, MOS_SCALE, build_error_study, build_mos_study
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
@@ -514,7 +514,7 @@ def test_a_study_drawn_from_predictions_since_retrained_is_rebuilt_unless_someon
     import shutil as _shutil
 
     from crt_core.errors import UserError
-    from crt_core.report.human_pages import STUDY_FILE, existing_study
+    from crt_core.report.human.human_pages import STUDY_FILE, existing_study
 
     run = tmp_path / runs["crt"].name
     _shutil.copytree(runs["crt"], run)

@@ -7,7 +7,7 @@ import pytest
 
 from crt_core.data.records import BBox, Scene, SceneObject
 from crt_core.evaluation.rating_study import rank_biserial
-from crt_core.report.mos import analyse_mos, mos_sheet, parse_ratings, ratings_collected, write_mos_files
+from crt_core.report.human.mos import analyse_mos, mos_sheet, parse_ratings, ratings_collected, write_mos_files
 
 FIXTURE = Path(__file__).parent / "fixtures" / "mos"
 

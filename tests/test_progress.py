@@ -83,7 +83,7 @@ def test_crt_human_mos_prints_pictures_k_of_n_with_the_time_left(tmp_path, smoke
 
 def test_the_library_call_of_the_notebooks_prints_no_progress(tmp_path, smoke_dataset, monkeypatch, capfd):
     """Notebook 06 calls build_mos_study without ``progress``: nothing may reach the cell's output."""
-    from crt_core.report.human_pages import build_mos_study
+    from crt_core.report.human.human_pages import build_mos_study
 
     monkeypatch.setattr(progress, "MIN_INTERVAL", 0)
     runs = [_make_run(tmp_path / "runs", m, smoke_dataset) for m in ("aben", "crt")]

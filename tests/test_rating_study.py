@@ -8,9 +8,9 @@ import pytest
 
 from crt_core.evaluation.rating_study import (item_means, mean_interval, paired_item_test, rank_biserial,
                                               rater_agreement, system_summary)
-from crt_core.report.human_import import import_study
-from crt_core.report.human_pages import build_mos_study
-from crt_core.report.human_simulation import simulate_mos_sheets
+from crt_core.report.human.human_import import import_study
+from crt_core.report.human.human_pages import build_mos_study
+from crt_core.report.human.human_simulation import simulate_mos_sheets
 
 from test_human_pages import _make_run
 

@@ -1,5 +1,5 @@
 """``crt human mos``, ``crt human errors`` and ``crt human import``: the human-evaluation pages and their import
-(:mod:`crt_core.report.human_pages`, :mod:`crt_core.report.human_import`)."""
+(:mod:`crt_core.report.human.human_pages`, :mod:`crt_core.report.human.human_import`)."""
 from __future__ import annotations
 
 import argparse
@@ -8,8 +8,8 @@ from pathlib import Path
 
 from crt_core.cli.types import positive_int
 from crt_core.errors import UserError
-from crt_core.report.human_import import import_study
-from crt_core.report.human_pages import build_error_study, build_mos_study
+from crt_core.report.human.human_import import import_study
+from crt_core.report.human.human_pages import build_error_study, build_mos_study
 
 
 def _say_written(paths: dict[str, Path], what: str) -> None:

@@ -40,8 +40,8 @@ from crt_core.evaluation.identification import identification_hits
 from crt_core.evaluation.metrics import Scorer
 from crt_core.evaluation.object_scores import metric_statistic, object_vectors, run_object_scores
 from crt_core.experiments.rerank_runs import pooled_identification_hits
-from crt_core.report.error_analysis import read_predictions, read_sheet
-from crt_core.report.mos import KEY_COLUMNS, parse_ratings, ratings_collected, read_csv_columns
+from crt_core.report.human.error_analysis import read_predictions, read_sheet
+from crt_core.report.human.mos import KEY_COLUMNS, parse_ratings, ratings_collected, read_csv_columns
 from crt_core.evaluation.welch import welch_t
 from crt_core.report.tables.paper_numbers import (PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P, PAPER_RUNS, PAPER_TABLE_II,
                                                   PAPER_TABLE_III)

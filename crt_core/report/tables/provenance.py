@@ -24,7 +24,7 @@ from crt_core.experiments.results import run_dirs
 
 PROVENANCE_KEYS = ("data source", "data counts", "backbone", "weights", "SPICE", "selection metric", "seeds",
                    "profile", "runs", "commit", "date")
-# the footer of a human study's table: what the study itself holds (crt_core.report.human_import)
+# the footer of a human study's table: what the study itself holds (crt_core.report.human.human_import)
 STUDY_PROVENANCE_KEYS = ("study", "profile", "data", "runs", "items", "raters", "commit", "date")
 # the footer of the main job's profile table: the job and where it ran (crt_core.jobs.job_profile)
 JOB_PROVENANCE_KEYS = ("job", "profile", "machine", "commit", "measured by")

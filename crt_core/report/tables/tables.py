@@ -45,8 +45,8 @@ from crt_core.experiments.variants import SCST_DIR, SCST_SUFFIX, variant_label
 from crt_core.paths import display_path, project_root, read_json, resolve
 from crt_core.report.blind_rows import MARK, blind_label, distinct_text, sees_target
 from crt_core.report.tables.claims import N_BOOT, claim_rows, table_claims
-from crt_core.report.error_analysis import MEANINGS as meaning, SAMPLES_ROW, error_counts, read_sheet
-from crt_core.report.mos import analyse_mos, ratings_collected
+from crt_core.report.human.error_analysis import MEANINGS as meaning, SAMPLES_ROW, error_counts, read_sheet
+from crt_core.report.human.mos import analyse_mos, ratings_collected
 from crt_core.report.tables.paper_numbers import (PAPER_ERROR_TOTALS, PAPER_ERRORS, PAPER_MOS, PAPER_MOS_P,
                                                   PAPER_TABLE_I, PAPER_TABLE_II)
 from crt_core.report.tables.provenance import collect_provenance
@@ -128,7 +128,7 @@ def _interval_text(low: Any, high: Any, digits: int = 2) -> str:
 def table_mos(prov: dict[str, Any], ratings_csv: Path | None, key_csv: Path | None) -> Table:
     """The MOS table: "not collected" until a ratings CSV with at least one rating exists. Mean ± std of the
     ratings as the paper gives them, a 95% interval over items, the test over items and the raters' agreement
-    (:func:`crt_core.report.mos.analyse_mos`)."""
+    (:func:`crt_core.report.human.mos.analyse_mos`)."""
     header = ["system", "paper MOS", "ours MOS", "95% interval (items)", "ratings"]
     systems = ("reference", "aben", "crt")
     names = {"reference": "reference", "aben": "ABEN", "crt": "CRT"}
@@ -216,7 +216,7 @@ def table_errors(prov: dict[str, Any], sheet_csv: Path | None) -> Table:
                 for c in ERROR_CATEGORIES]
         rows += [[name, m, paper, Cell(MISSING), Cell("")]
                  for name, m, paper in zip(total_names, total_meanings, paper_totals)]
-        notes.append("No annotation sheet yet: make it with crt_core.report.error_analysis.error_sheet (notebook 06).")
+        notes.append("No annotation sheet yet: make it with crt_core.report.human.error_analysis.error_sheet (notebook 06).")
     return Table("table_errors", "Error analysis of sampled CRT outputs", header, rows, notes, prov)
 
 

@@ -1,6 +1,6 @@
 """``crt human import DIR/*.csv``: check the CSVs exported by the study pages and make the MOS / error tables.
 
-Every CSV is checked against the study's hidden key (``DIR/key.csv``, :mod:`crt_core.report.human_pages`) before any
+Every CSV is checked against the study's hidden key (``DIR/key.csv``, :mod:`crt_core.report.human.human_pages`) before any
 number is computed; the first problems found are reported together, each naming the file, the line (with its
 row id) and the field, and the command exits 2:
 
@@ -11,9 +11,9 @@ row id) and the field, and the command exits 2:
 - rows of the key missing from a sheet; a rater id that is empty, changes within a file, or appears in two files.
 
 Then the existing analysis does the rest: MOS sheets are stacked into ``DIR/ratings.csv`` and go through
-:func:`crt_core.report.mos.analyse_mos` and :func:`crt_core.report.tables.tables.table_mos` (mean ± std per system with a
+:func:`crt_core.report.human.mos.analyse_mos` and :func:`crt_core.report.tables.tables.table_mos` (mean ± std per system with a
 95% interval over items, the Wilcoxon signed-rank test over items of CRT vs ABEN, Krippendorff's alpha, raters and
-items); error sheets are merged into ``DIR/annotations.csv`` in :data:`crt_core.report.error_analysis.SHEET_COLUMNS`
+items); error sheets are merged into ``DIR/annotations.csv`` in :data:`crt_core.report.human.error_analysis.SHEET_COLUMNS`
 form (an annotator may mark several categories for one sample; a label is 1 when at least half the annotators set
 it) and go through :func:`crt_core.report.tables.tables.table_errors`. The tables are written as ``DIR/table_mos.md`` /
 ``DIR/table_errors.md`` and returned; their provenance footer describes the study itself (its id, runs, items and
@@ -31,9 +31,9 @@ import pandas as pd
 
 from crt_core.errors import InputNotFound, UserError
 from crt_core.paths import atomic_write_text, resolve
-from crt_core.report.error_analysis import SHEET_COLUMNS, error_counts, read_sheet
-from crt_core.report.human_pages import KEY_FILE, STUDY_FILE
-from crt_core.report.mos import analyse_mos
+from crt_core.report.human.error_analysis import SHEET_COLUMNS, error_counts, read_sheet
+from crt_core.report.human.human_pages import KEY_FILE, STUDY_FILE
+from crt_core.report.human.mos import analyse_mos
 from crt_core.report.tables.provenance import study_provenance
 from crt_core.report.tables.tables import table_errors, table_mos, to_markdown
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from crt_core.report.human_pages import KEY_FILE, STUDY_FILE
+from crt_core.report.human.human_pages import KEY_FILE, STUDY_FILE
 
 # roughly the paper's MOS (reference 3.8, ABEN 1.2, CRT 2.6; section V-C)
 PAPER_LIKE_MEANS = {"reference": 3.8, "aben": 1.2, "crt": 2.6}

@@ -35,7 +35,7 @@ from crt_core.data.records import DEST_NAMES, Scene, ref_key
 from crt_core.evaluation.rating_study import item_means, paired_item_test, rater_agreement, system_summary
 from crt_core.experiments.grid import RunSpec
 from crt_core.paths import resolve
-from crt_core.report.error_analysis import read_predictions
+from crt_core.report.human.error_analysis import read_predictions
 
 SYSTEMS = ("reference", "aben", "crt")
 SHEET_COLUMNS = ("row_id", "item_id", "image", "target_box", "destination", "sentence", "rating")

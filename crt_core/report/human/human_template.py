@@ -1,6 +1,6 @@
-"""The single-file page of :mod:`crt_core.report.human_pages`: HTML, CSS and JavaScript, no external resource.
+"""The single-file page of :mod:`crt_core.report.human.human_pages`: HTML, CSS and JavaScript, no external resource.
 
-``__TITLE__`` and ``__STUDY_JSON__`` are replaced by :func:`crt_core.report.human_pages.page_html`. The study JSON
+``__TITLE__`` and ``__STUDY_JSON__`` are replaced by :func:`crt_core.report.human.human_pages.page_html`. The study JSON
 holds ``id``, ``kind`` ("mos" | "errors"), ``seed``, ``seconds_per_item`` (the time estimate), ``items`` [{row,
 item, image, sentence, references?}], ``practice`` ({image, sentence, references?} or null: one item shown first,
 answered like the others and never exported or scored) and ``scale`` [{value, label, hint}] (MOS) or

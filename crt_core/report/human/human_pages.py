@@ -9,13 +9,13 @@
 
 Give raters the ``page/`` folder (a USB stick will do); they open ``index.html``, type a rater id, rate with the
 keyboard and press *Export CSV*; collect the CSVs into DIR and run ``crt human import DIR/*.csv``
-(:mod:`crt_core.report.human_import`).
+(:mod:`crt_core.report.human.human_import`).
 
 **The paper's design** (docs/design.md §1, section V-C/V-D of the paper). MOS: 50 test images at random, the
 reference, ABEN and CRT sentences in random order, each rated for intelligibility on 1 Very bad, 2 Bad,
-3 Normal, 4 Good, 5 Very good. The sample and the blinded key come from :func:`crt_core.report.mos.mos_sheet` (rows
+3 Normal, 4 Good, 5 Very good. The sample and the blinded key come from :func:`crt_core.report.human.mos.mos_sheet` (rows
 anonymised as ``r0001``…, shuffled together). Error analysis: 100 random CRT outputs, each error put in one of
-STE / MTE / DE / SE / O by its main cause; the sample comes from :func:`crt_core.report.error_analysis.error_sheet`.
+STE / MTE / DE / SE / O by its main cause; the sample comes from :func:`crt_core.report.human.error_analysis.error_sheet`.
 
 **Practice.** Each page opens with one practice item that is not scored: an (image, object) of the test split
 outside the sample (:func:`pick_practice`, seeded), with a reference instruction (MOS) or the run's output (errors).
@@ -48,9 +48,9 @@ from crt_core.folders import claim_folder
 from crt_core.experiments.progress import progress_bar
 from crt_core.paths import display_paths, read_json, resolve
 from crt_core.report.figures.attention_viz import scene_bins, scene_image
-from crt_core.report.error_analysis import REFERENCE_SEPARATOR, error_sheet, read_predictions
-from crt_core.report.human_template import PAGE_TEMPLATE
-from crt_core.report.mos import mos_sheet
+from crt_core.report.human.error_analysis import REFERENCE_SEPARATOR, error_sheet, read_predictions
+from crt_core.report.human.human_template import PAGE_TEMPLATE
+from crt_core.report.human.mos import mos_sheet
 from crt_core.report.figures.viz import draw_scene
 
 MOS_SCALE = ((1, "Very bad"), (2, "Bad"), (3, "Normal"), (4, "Good"), (5, "Very good"))
@@ -263,7 +263,7 @@ def build_mos_study(run_dirs: Sequence[str | Path], out_dir: str | Path, n: int 
                     data: str | Path | None = None, overwrite: bool = False, progress: bool = False
                     ) -> dict[str, Path]:
     """The MOS page of an ABEN and a CRT run (their ``predictions.jsonl``) with the test references: ``n``
-    items × 3 sentences, sampled and blinded by :func:`crt_core.report.mos.mos_sheet` with ``seed``.
+    items × 3 sentences, sampled and blinded by :func:`crt_core.report.human.mos.mos_sheet` with ``seed``.
     ``progress``: a bar with the time left while the pictures render (``crt human mos`` turns it on)."""
     runs = [Path(r) for r in run_dirs]
     by_method: dict[str, Path] = {}
@@ -304,7 +304,7 @@ def build_error_study(run_dir: str | Path, out_dir: str | Path, n: int = 100, se
                       data: str | Path | None = None, overwrite: bool = False, progress: bool = False
                       ) -> dict[str, Path]:
     """The error-annotation page of one (CRT) run: ``n`` outputs sampled by
-    :func:`crt_core.report.error_analysis.error_sheet` with ``seed``; the key is that sheet (with its automatic
+    :func:`crt_core.report.human.error_analysis.error_sheet` with ``seed``; the key is that sheet (with its automatic
     labels, which the page does not show) plus a ``row_id``. ``progress``: as in :func:`build_mos_study`."""
     run = Path(run_dir)
     run_method(run)
