@@ -1,21 +1,21 @@
 """What a person reads: the paper's tables, the claims, figures, notebook prose and the human-study pages, all
 rendered from what the experiments wrote (``results/``); nothing here trains or decodes a caption model.
 
-Tables and claims
-    :mod:`.tables`, :mod:`.tables_methods`, :mod:`.table_format`  Tables I-III (Markdown and LaTeX) beside the paper
-    :mod:`.paper_numbers`   the paper's published numbers (the only place they are typed)
-    :mod:`.calibration_table` the calibration rows beside the paper's ORT and CRT
-    :mod:`.claims`          each of the paper's orderings with a paired image-bootstrap interval and a verdict
-    :mod:`.readme_results`  the README's results paragraph, generated from the claims table
-    :mod:`.blind_rows`      the rows that see no target (SAT, ORT, CRT (a)/(b)/(d)), marked with their distinct sentences
-    :mod:`.takeaways`       the notebooks' generated sentences
-    :mod:`.notebook_time`   a notebook's measured time in the last main job (its "How long" line)
-    :mod:`.provenance`      the provenance footer of every table
-Figures and teaching
-    :mod:`.viz`, :mod:`.figures`, :mod:`.attention_viz`, :mod:`.encoder_viz`, :mod:`.explorer`, :mod:`.primers`,
-    :mod:`.explain`; :mod:`.figure_captions` the generated caption under each figure
-Human studies
-    :mod:`.error_analysis`  the paper's error categories (STE, MTE, DE, SE, O) on a seeded sample of outputs
-    :mod:`.mos`             the blinded mean-opinion-score sheet and its significance test
-    :mod:`.human_pages`, :mod:`.human_template`, :mod:`.human_import`  offline rating pages and their import
+:mod:`.tables`      the paper's Tables I-III (Markdown and LaTeX) beside its published numbers, the claims tested
+                    on our runs, the disambiguation and calibration tables, the provenance footer of every table
+:mod:`.figures`     the notebooks' figures (scenes, curves, Fig. 5, cross- and encoder attention, the explorer) and
+                    the caption under each
+:mod:`.prose`       the sentences a reader is told: each notebook's takeaways, the README's results paragraph, the
+                    "How long" lines, and the checks that a generated sentence says only what its record holds
+:mod:`.teaching`    worked examples of the paper's equations, primers, and the notebooks' exercises and solutions
+:mod:`.human`       the paper's two human evaluations: the MOS and error-analysis samples, the offline rating
+                    pages, their import and analysis
+:mod:`.blind_rows`  the rows that see no target (SAT, ORT, CRT (a)/(b)/(d)), marked with their distinct sentences
+                    wherever their numbers appear: read by the tables and the prose alike
+
+Each subpackage's docstring lists its modules. Between them: the prose reads the tables (claims rows, the paper's
+numbers, cells); a figure's caption and the geometry drift are :class:`.prose.takeaways.Takeaways`; the rating pages
+draw with the figures; the tables read the studies' sheets and predictions (:mod:`.human.error_analysis`,
+:mod:`.human.mos`) and write the README's paragraph (:mod:`.prose.readme_results`), and the studies' import renders
+its tables with :mod:`.tables.tables`. No module imports in a circle (tests/test_architecture.py).
 """
