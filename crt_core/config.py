@@ -1,6 +1,8 @@
 """Dataclass configs and the named profiles.
 
-A config is saved with every checkpoint and every run (``asdict``), so a result always says how it was made.
+A config is saved with every checkpoint and every run (``asdict``), so a result always says how it was made. The
+model's config and its groups (the CRT add-ons, the LSTM decoder, SAT, ABEN) are :mod:`crt_core.model_config`'s;
+this module re-exports them.
 Profiles (docs/design.md §3):
 
 - ``smoke``: CI and nbval; tiny data and models, seconds to minutes.
@@ -19,9 +21,10 @@ from typing import Any
 
 from crt_core.config_checks import profile_problems
 from crt_core.errors import UserError
+from crt_core.model_config import (MAX_LEN, STREAMS, ABENConfig, CRTAddOns, LSTMDecoderConfig,  # re-exported
+                                   ModelConfig, SATConfig, moved_field_message)
 
 METHODS = ("crt", "ort", "sat", "aben")
-STREAMS = ("target", "destination", "context")
 
 # Ablation conditions of the paper's Table III as (X_cont, x_dest, x_targ).
 ABLATIONS: dict[str, tuple[str, ...]] = {
@@ -46,8 +49,8 @@ def sees_target(method: str, streams: tuple[str, ...]) -> bool:
     return True
 
 
-# The one place of two defaults that data, decoding, generation and the CLI share.
-MAX_LEN = 24      # most tokens of an instruction, without BOS/EOS (vocabulary, training and every decoder)
+# The defaults that data, decoding, generation and the CLI share: MAX_LEN (most tokens of an instruction, without
+# BOS/EOS; defined beside the ModelConfig it sizes, crt_core.model_config) and
 BEAM_SIZE = 3     # beam search's default width (evaluation, ``crt generate``, the primers)
 # A spatial-plan model's second search: the samples none of whose BEAM_SIZE beams agrees with the model's plan are
 # searched again with this many beams (plan_consistent_beam_search). Why 16: docs/decisions.md.
@@ -88,48 +91,6 @@ class FeatureConfig:
     cache_dir: str = "cache/features"
     bf16: bool = False                      # backbone under bf16 autocast, channels_last (AMX CPUs, GPUs); the
     #                                         features then differ by bf16 rounding, so the cache key includes it
-
-
-@dataclass
-class ModelConfig:
-    method: str = "crt"
-    streams: tuple[str, ...] = STREAMS
-    feat_dim: int = 1280               # backbone output D (1280 EfficientNet-Lite0, 2048 ResNet-50)
-    d_model: int = 128
-    n_heads: int = 4
-    n_enc_layers: int = 2
-    n_dec_layers: int = 2
-    d_ff: int = 512
-    dropout: float = 0.1
-    geo_dim: int = 64                  # sinusoidal embedding size of Λ (ORT)
-    geo_wave_len: float = 1000.0
-    geo_scale: float = 100.0
-    displacement_variant: str = "paper"  # "paper" (unnumbered, Λ), "ort" (ORT's released code) or "signed" (ours)
-    position_in_crb: bool = False      # ours, not the paper's: each region's box x_G (eq. 2) projected into h_V
-    relations: str = "none"            # ours: "none" (the paper), "cosine" or "learned" target-region similarity
-    #                                    and the own-detection flag into the CRB (crt_core/models/relations.py)
-    relation_dim: int = 64             # the learned same-kind embedding's size (relations="learned")
-    same_kind_weight: float = 1.0      # weight of the pairwise same-kind objective (relations="learned")
-    spatial_plan: bool = False         # ours: a plan bit "this sentence singles the target out in space" on the
-    #                                    first decoder input, predicted from the encoder's target slot
-    #                                    (crt_core/models/spatial_plan.py)
-    plan_weight: float = 1.0           # weight of the plan head's binary cross-entropy (spatial_plan)
-    plan_threshold: float = 0.5        # decoding writes a spatial expression when P(plan) > this (spatial_plan)
-    plan_inputs: str = "slot"          # what the plan head reads: "slot" (the encoder's target slot, and the
-    #                                    look-alike score with relations) or "score" (the look-alike score alone)
-    source_bin: bool = False           # ours: the bin holding the target (its crop, through the destination's
-    #                                    projection) added to the target slot, so "in the top left box" is said of
-    #                                    the target's own bin (crt_core/models/crt.py)
-    max_regions: int = 32              # N + 2
-    lstm_hidden: int = 256             # SAT / ABEN decoder
-    att_dim: int = 256                 # SAT / ABEN soft attention MLP
-    embed_dim: int = 128               # SAT / ABEN word embedding
-    doubly_stochastic: float = 1.0     # SAT's λ for mean_i (1 - Σ_t α_ti)^2 (mean over cells, as Xu's code)
-    aben_att_loss: float = 1.0         # ABEN attention-branch auxiliary loss weight
-    aben_box_inputs: bool = False      # ABEN extras not in the published model: target box coords + coverage map
-    vocab_size: int = 0                # set from the vocabulary at build time
-    max_len: int = MAX_LEN + 2         # decoder positions the KV cache holds at first (MAX_LEN words + BOS + EOS;
-    #                                    it grows past them, so a longer decode.max_len is safe)
 
 
 @dataclass
@@ -229,7 +190,7 @@ def _smoke() -> Profile:
                         image_width=320, image_height=252, min_freq=1),
         features=FeatureConfig(crop_size=96, grid_size=(160, 128), cache_dir="cache/features"),
         model=ModelConfig(d_model=32, n_heads=2, n_enc_layers=1, n_dec_layers=1, d_ff=64, dropout=0.0,
-                          lstm_hidden=48, att_dim=32, embed_dim=32),
+                          lstm=LSTMDecoderConfig(hidden_dim=48, att_dim=32, embed_dim=32)),
         train=TrainConfig(epochs={"crt": 2, "ort": 2, "sat": 2, "aben": 2}, eval_every_samples=200,
                           checkpoint_every_steps=5),
         decode=DecodeConfig(beam_size=2, max_len=20),
@@ -268,7 +229,7 @@ def _paper() -> Profile:
         data=DataConfig(source="pfnpic", data_root="data/pfn-pic", image_width=0, image_height=0, min_freq=1),
         features=FeatureConfig(backbone="resnet50"),
         model=ModelConfig(feat_dim=2048, d_model=512, n_heads=8, n_enc_layers=6, n_dec_layers=6, d_ff=2048,
-                          dropout=0.1, lstm_hidden=512, att_dim=512, embed_dim=512),
+                          dropout=0.1, lstm=LSTMDecoderConfig(hidden_dim=512, att_dim=512, embed_dim=512)),
         # caps = the paper's epochs (CRT 10, ORT/SAT 20, ABEN 30 on 4,000 samples); one validation per epoch
         train=TrainConfig(aben_max_samples=4000, evals_per_epoch=1.0, patience=5, min_evals=8),
         decode=DecodeConfig(),
@@ -354,7 +315,9 @@ def apply_overrides(obj: Any, overrides: list[str]) -> Any:
 
     Values are parsed as JSON when they can be (numbers, lists, true/false/null), else kept as strings, and must
     fit the field's type (``train.lr=abc`` and ``train.batch_size=1.5`` are errors naming the option); a profile
-    is then checked by :func:`validate_profile`.
+    is then checked by :func:`validate_profile`. A field of a model config group is set by its path
+    (``model.crt.relations=cosine``, ``model.lstm.hidden_dim=64``); a field's flat name from before the groups
+    (``model.relations``) is a UserError naming the new path, and so is a whole group (``model.crt={...}``).
     """
     for item in overrides:
         if "=" not in item:
@@ -371,8 +334,15 @@ def apply_overrides(obj: Any, overrides: list[str]) -> Any:
                 raise UserError(f"--set {item!r}: unknown section {part!r}")
             target = getattr(target, part)
         leaf = parts[-1]
+        moved = moved_field_message(leaf) if isinstance(target, ModelConfig) else None
+        if moved:
+            raise UserError(f"--set {item!r}: {moved}")
         if not dataclasses.is_dataclass(target) or leaf not in {f.name for f in dataclasses.fields(target)}:
             raise UserError(f"--set {item!r}: unknown field {key!r}")
+        if dataclasses.is_dataclass(getattr(target, leaf)):
+            names = ", ".join(f.name for f in dataclasses.fields(getattr(target, leaf)))
+            raise UserError(f"--set {item!r}: {key} is a group of fields; set one of them ({key}.NAME, NAME one of "
+                            f"{names})")
         hint = typing.get_type_hints(type(target)).get(leaf)
         setattr(target, leaf, _coerce(item, key, value, getattr(target, leaf), hint))
     if isinstance(obj, Profile):
@@ -383,7 +353,7 @@ def apply_overrides(obj: Any, overrides: list[str]) -> Any:
 def validate_profile(profile: Profile) -> Profile:
     """Range, type and choice checks of every config field a run uses (the table of
     :mod:`crt_core.config_checks`), before any work starts; one UserError listing each failed field
-    (``model.relations='foo': must be one of 'none', 'cosine', 'learned'``)."""
+    (``model.crt.relations='foo': must be one of 'none', 'cosine', 'learned'``)."""
     problems = profile_problems(profile, METHODS, STREAMS)
     if problems:
         raise UserError(f"profile {profile.name!r}: " + "; ".join(problems))

@@ -1,7 +1,7 @@
 """The range, type and choice checks of a profile (:func:`crt_core.config.validate_profile`), as a table: one row
 per config field a run uses, each naming the field and what it must be. A profile that passes them trains,
 decodes and scores without failing on a value later (``train.lr=Infinity`` would give "loss is nan" at step 2,
-``model.relations='foo'`` would fail after the feature cache is built).
+``model.crt.relations='foo'`` would fail after the feature cache is built).
 
 A foundation like :mod:`crt_core.config`, it imports nothing of ours: the choices of the modules that dispatch on
 a field are repeated here (tests/test_bad_inputs.py checks that they are the same tuples)."""
@@ -96,18 +96,18 @@ def _table(methods: tuple[str, ...], streams: tuple[str, ...]) -> list[Check]:
         ("model.geo_wave_len", lambda v: is_num(v, 0.0, low_open=True), "a number > 0"),
         ("model.geo_scale", lambda v: is_num(v, 0.0, low_open=True), "a number > 0"),
         ("model.displacement_variant", one_of("paper", "ort", "signed"), "'paper', 'ort' or 'signed'"),
-        ("model.position_in_crb", is_bool, "true or false"),
-        ("model.relations", one_of(*RELATION_KINDS), _choice_text(RELATION_KINDS)),
-        ("model.relation_dim", pos, "an integer >= 1"),
-        ("model.same_kind_weight", weight, "a number >= 0"),
-        ("model.spatial_plan", is_bool, "true or false"),
-        ("model.plan_weight", weight, "a number >= 0"),
-        ("model.plan_threshold", lambda v: is_num(v, 0.0, 1.0), "in [0, 1]"),
-        ("model.plan_inputs", one_of(*PLAN_INPUTS), _choice_text(PLAN_INPUTS)),
-        ("model.source_bin", is_bool, "true or false"),
-        ("model.doubly_stochastic", weight, "a number >= 0"),
-        ("model.aben_att_loss", weight, "a number >= 0"),
-        ("model.aben_box_inputs", is_bool, "true or false"),
+        ("model.crt.position_in_crb", is_bool, "true or false"),
+        ("model.crt.relations", one_of(*RELATION_KINDS), _choice_text(RELATION_KINDS)),
+        ("model.crt.relation_dim", pos, "an integer >= 1"),
+        ("model.crt.same_kind_weight", weight, "a number >= 0"),
+        ("model.crt.spatial_plan", is_bool, "true or false"),
+        ("model.crt.plan_weight", weight, "a number >= 0"),
+        ("model.crt.plan_threshold", lambda v: is_num(v, 0.0, 1.0), "in [0, 1]"),
+        ("model.crt.plan_inputs", one_of(*PLAN_INPUTS), _choice_text(PLAN_INPUTS)),
+        ("model.crt.source_bin", is_bool, "true or false"),
+        ("model.sat.doubly_stochastic", weight, "a number >= 0"),
+        ("model.aben.att_loss", weight, "a number >= 0"),
+        ("model.aben.box_inputs", is_bool, "true or false"),
         ("model.vocab_size", nonneg, "an integer >= 0 (set from the vocabulary)"),
         ("train.lr", lambda v: is_num(v, 0.0, low_open=True), "a finite number > 0"),
         ("train.betas", _pair(lambda b: is_num(b, 0.0, 1.0, high_open=True)), "two numbers in [0, 1)"),
@@ -148,8 +148,8 @@ def _table(methods: tuple[str, ...], streams: tuple[str, ...]) -> list[Check]:
          and len(set(v)) == len(v), "a non-empty list of distinct integers"),
     ]
     rows += [(f"model.{name}", pos, "an integer >= 1") for name in (
-        "d_model", "n_heads", "d_ff", "feat_dim", "lstm_hidden", "att_dim", "embed_dim", "max_len", "max_regions",
-        "geo_dim", "n_enc_layers", "n_dec_layers")]
+        "d_model", "n_heads", "d_ff", "feat_dim", "lstm.hidden_dim", "lstm.att_dim", "lstm.embed_dim", "max_len",
+        "max_regions", "geo_dim", "n_enc_layers", "n_dec_layers")]
     return rows
 
 
@@ -175,12 +175,13 @@ def _cross_field_problems(profile: Any) -> list[str]:
     m, problems = profile.model, []
     if is_int(m.d_model, 1) and is_int(m.n_heads, 1) and m.d_model % m.n_heads:
         problems.append(f"model.d_model={m.d_model!r}: must be a multiple of model.n_heads={m.n_heads}")
-    if m.spatial_plan is True and m.plan_inputs == "score" and m.relations == "none":
-        problems.append("model.plan_inputs='score': reads the look-alike score of model.relations; set "
-                        "model.relations to 'cosine' or 'learned'")
-    if m.relations == "learned" and is_num(m.same_kind_weight) and not m.same_kind_weight > 0:
-        problems.append(f"model.same_kind_weight={m.same_kind_weight!r}: must be > 0 with model.relations='learned' "
-                        f"(its embedding is trained by the pairwise objective alone)")
+    crt = m.crt
+    if crt.spatial_plan is True and crt.plan_inputs == "score" and crt.relations == "none":
+        problems.append("model.crt.plan_inputs='score': reads the look-alike score of model.crt.relations; set "
+                        "model.crt.relations to 'cosine' or 'learned'")
+    if crt.relations == "learned" and is_num(crt.same_kind_weight) and not crt.same_kind_weight > 0:
+        problems.append(f"model.crt.same_kind_weight={crt.same_kind_weight!r}: must be > 0 with "
+                        f"model.crt.relations='learned' (its embedding is trained by the pairwise objective alone)")
     return problems
 
 

@@ -57,7 +57,8 @@ def _graph() -> dict[str, set[str]]:
 
 # The layers, top of the pipeline first. A module may import its own package and any layer above its own, never one
 # below (docs/architecture.md). The foundations import nothing of ours but each other.
-FOUNDATIONS = ("config", "config_checks", "tokens", "paths", "geometry", "errors", "stage_timing", "folders")
+FOUNDATIONS = ("config", "config_checks", "model_config", "tokens", "paths", "geometry", "errors", "stage_timing",
+               "folders")
 LAYERS = ("foundations", "data", "models", "features", "decoding", "evaluation", "training", "experiments", "report",
           "jobs", "bench", "cli")
 

@@ -5,7 +5,7 @@ import dataclasses
 import pytest
 import torch
 
-from crt_core.config import ModelConfig
+from crt_core.config import LSTMDecoderConfig, ModelConfig
 from crt_core.models import build_model
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, FeatureBatch
 from crt_core.training import caption_loss
@@ -17,8 +17,8 @@ FEAT_DIM, VOCAB, B, R, T = 24, 20, 3, 7, 6
 
 def tiny_config(method: str) -> ModelConfig:
     return ModelConfig(method=method, feat_dim=FEAT_DIM, d_model=16, n_heads=2, n_enc_layers=1, n_dec_layers=1,
-                       d_ff=32, dropout=0.0, geo_dim=8, max_regions=R, lstm_hidden=16, att_dim=16, embed_dim=16,
-                       vocab_size=VOCAB, max_len=T + 1)
+                       d_ff=32, dropout=0.0, geo_dim=8, max_regions=R, vocab_size=VOCAB, max_len=T + 1,
+                       lstm=LSTMDecoderConfig(hidden_dim=16, att_dim=16, embed_dim=16))
 
 
 def tiny_batch(seed: int = 0) -> tuple[FeatureBatch, torch.Tensor, torch.Tensor]:

@@ -6,7 +6,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from crt_core.config import ModelConfig, get_profile
+from crt_core.config import CRTAddOns, ModelConfig, get_profile
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID
 from crt_core.decoding.search import greedy_decode
 from crt_core.models import build_model
@@ -256,7 +256,7 @@ def test_the_position_path_is_used_and_sees_a_shift_that_leaves_the_displacement
     plain = model_for(tiny_config())
     with torch.no_grad():                         # Λ is invariant to moving every box together: no change
         assert torch.allclose(plain(batch, tok).logits, plain(shifted, tok).logits, atol=1e-5)
-    model = model_for(tiny_config(position_in_crb=True))
+    model = model_for(tiny_config(crt=CRTAddOns(position_in_crb=True)))
     with torch.no_grad():
         assert not torch.allclose(model(batch, tok).logits, model(shifted, tok).logits, atol=1e-3)
     model.train()
@@ -265,4 +265,4 @@ def test_the_position_path_is_used_and_sees_a_shift_that_leaves_the_displacement
     grad = model.crb.position.weight.grad                               # (d, 4)
     assert grad is not None and grad.abs().sum() > 0
     with pytest.raises(ValueError, match="position_in_crb"):
-        model_for(tiny_config(method="ort", position_in_crb=True))
+        model_for(tiny_config(method="ort", crt=CRTAddOns(position_in_crb=True)))

@@ -27,6 +27,7 @@ from tests.conftest import cpu_signature, skip_unless_pinned_here
 from crt_core.config import ModelConfig
 from crt_core.decoding.search import beam_search, greedy_decode
 from crt_core.experiments.variants import VARIANTS
+from crt_core.model_config import with_model_fields
 from crt_core.models import build_model
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, FeatureBatch
 from crt_core.tokens import BOS_ID
@@ -37,29 +38,28 @@ GOLDEN = ROOT / "tests" / "fixtures" / "crt_parity_golden.json"
 SHIPPED = ROOT / "models" / "default" / "model.pt"
 FEAT, VOCAB, MAX_LEN = 12, 24, 8
 
-CONFIGS: dict[str, dict] = {
+CONFIGS: dict[str, dict] = {          # ModelConfig fields by their paths (``crt.relations``), as the variants name them
     "faithful": {},
     "ort": {"method": "ort", "displacement_variant": "ort"},
     "context_only": {"streams": ("context",)},
     "no_destination": {"streams": ("target", "context")},
     "signed": {"displacement_variant": "signed"},
-    "position": {"position_in_crb": True},
-    "relations_learned": {"relations": "learned"},
-    "relations_cosine": {"relations": "cosine"},
-    "plan_slot": {"spatial_plan": True, "plan_inputs": "slot"},
-    "plan_slot_relations": {"spatial_plan": True, "plan_inputs": "slot", "relations": "cosine"},
-    "plan_score": {"spatial_plan": True, "plan_inputs": "score", "relations": "learned"},
-    "source_bin": {"source_bin": True},
-    "source_bin_position": {"source_bin": True, "position_in_crb": True},
+    "position": {"crt.position_in_crb": True},
+    "relations_learned": {"crt.relations": "learned"},
+    "relations_cosine": {"crt.relations": "cosine"},
+    "plan_slot": {"crt.spatial_plan": True, "crt.plan_inputs": "slot"},
+    "plan_slot_relations": {"crt.spatial_plan": True, "crt.plan_inputs": "slot", "crt.relations": "cosine"},
+    "plan_score": {"crt.spatial_plan": True, "crt.plan_inputs": "score", "crt.relations": "learned"},
+    "source_bin": {"crt.source_bin": True},
+    "source_bin_position": {"crt.source_bin": True, "crt.position_in_crb": True},
     "best": dict(VARIANTS["best"].model_fields),
 }
 
 
-def _config(**kw) -> ModelConfig:
-    base = dict(feat_dim=FEAT, d_model=32, n_heads=4, n_enc_layers=2, n_dec_layers=2, d_ff=48, dropout=0.1,
-                vocab_size=VOCAB)
-    base.update(kw)
-    return ModelConfig(**base)
+def _config(fields: dict) -> ModelConfig:
+    base = ModelConfig(feat_dim=FEAT, d_model=32, n_heads=4, n_enc_layers=2, n_dec_layers=2, d_ff=48, dropout=0.1,
+                       vocab_size=VOCAB)
+    return with_model_fields(base, fields)
 
 
 def _boxes(g: torch.Generator, b: int, r: int) -> torch.Tensor:
@@ -151,7 +151,7 @@ def record(model: torch.nn.Module, batch: FeatureBatch, tokens: torch.Tensor, ma
 
 def config_record(name: str) -> dict:
     torch.manual_seed(0)
-    model = build_model(_config(**CONFIGS[name]))
+    model = build_model(_config(CONFIGS[name]))
     init = _hash(*model.state_dict().values())
     return {"init": init, **record(model, make_batch(), make_tokens(), MAX_LEN)}
 

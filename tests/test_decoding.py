@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from tests.conftest import skip_unless_pinned_here
-from crt_core.config import ModelConfig
+from crt_core.config import CRTAddOns, LSTMDecoderConfig, ModelConfig
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID
 from crt_core.decoding.search import beam_search, greedy_decode, length_penalty_factor, sample_decode
 from crt_core.models import build_model
@@ -195,7 +195,8 @@ def test_plan_decoding_matches_the_pinned_outputs():
     try:
         profile, data = tiny_job(images=8, objects=4)
         torch.manual_seed(0)
-        model = build_model(dataclasses.replace(profile.model, spatial_plan=True, vocab_size=len(data.vocab))).eval()
+        model = build_model(dataclasses.replace(profile.model, crt=CRTAddOns(spatial_plan=True),
+                                                vocab_size=len(data.vocab))).eval()
         with torch.no_grad():
             model.generator.bias[data.vocab.stoi["left"]] += 0.5
         model.plan.threshold = 1e-6
@@ -229,12 +230,12 @@ def test_a_model_declares_what_it_reads_as_typed_attributes():
     from crt_core.models.base import CaptionModel
     from crt_core.models.spatial_plan import SpatialPlan
 
-    base = dict(feat_dim=FEAT, d_model=16, n_heads=2, n_enc_layers=1, n_dec_layers=1, d_ff=16, lstm_hidden=16,
-                att_dim=16, embed_dim=16, vocab_size=20)
+    base = dict(feat_dim=FEAT, d_model=16, n_heads=2, n_enc_layers=1, n_dec_layers=1, d_ff=16, vocab_size=20,
+                lstm=LSTMDecoderConfig(hidden_dim=16, att_dim=16, embed_dim=16))
     for method, grid in (("crt", False), ("ort", False), ("sat", True), ("aben", True)):
         model = build_model(ModelConfig(method=method, **base))
         assert isinstance(model, CaptionModel)
         assert (model.needs_grid, model.needs_source_bin, model.plan) == (grid, False, None)
-    both = build_model(ModelConfig(method="crt", spatial_plan=True, source_bin=True, **base))
+    both = build_model(ModelConfig(method="crt", crt=CRTAddOns(spatial_plan=True, source_bin=True), **base))
     assert isinstance(both.plan, SpatialPlan) and both.needs_source_bin
     assert "plan" in dict(both.named_children())                  # still a registered submodule (its weights)

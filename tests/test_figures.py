@@ -158,7 +158,7 @@ def test_training_curves_say_the_seed_and_what_abens_dashed_loss_adds(tmp_path):
     ax_loss, ax_val = fig.axes
     assert len(ax_loss.lines) == 3 and ax_loss.lines[-1].get_linestyle() == "--"   # crt, aben, aben's total
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
-    assert labels[:2] == ["crt", "aben"] and "attention-branch loss (model.aben_att_loss = 1.0)" in labels[2]
+    assert labels[:2] == ["crt", "aben"] and "attention-branch loss (model.aben.att_loss = 1.0)" in labels[2]
     assert "eq. 13" in ax_loss.get_ylabel() and ax_val.get_ylabel() == "valid CIDEr-D"
     assert ax_loss.get_xlim()[0] == 0 and "seed 0 only" in fig._suptitle.get_text()
     assert fits_notebook(fig)

@@ -8,7 +8,7 @@ import json
 import pytest
 import torch
 
-from crt_core.config import ModelConfig, TrainConfig, get_profile
+from crt_core.config import ABENConfig, ModelConfig, TrainConfig, get_profile
 from crt_core.evaluation.diagnostics import (collapse_warning, has_spatial_expression, object_phrase,
                                              output_diagnostics)
 from crt_core.data.splits import samples_of
@@ -119,7 +119,7 @@ def test_baseline_runs_record_their_real_inputs(tmp_path):
     assert run_model_config(profile, "sat", None, data).streams == ()
     aben = run_model_config(profile, "aben", None, data)
     assert aben.streams == ("target",) and model_inputs(aben) == ("target crop", "whole-image grid")
-    assert "target box coordinates" in model_inputs(dataclasses.replace(aben, aben_box_inputs=True))
+    assert "target box coordinates" in model_inputs(dataclasses.replace(aben, aben=ABENConfig(box_inputs=True)))
 
 
 def test_output_diagnostics_and_spatial_rule():

@@ -7,7 +7,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from crt_core.config import ModelConfig
+from crt_core.config import CRTAddOns, ModelConfig
 from crt_core.data.records import BBox, Scene, SceneObject
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, FeatureBatch
 from crt_core.models.crt import CRTModel
@@ -25,11 +25,10 @@ BOXES = torch.tensor([[[0.40, 0.40, 0.50, 0.50],      # target
                        [0.0, 0.0, 0.0, 0.0]]])        # padding
 
 
-def tiny(**kw) -> ModelConfig:
-    base = dict(feat_dim=FEAT, d_model=32, n_heads=2, n_enc_layers=1, n_dec_layers=1, d_ff=64, dropout=0.0,
-                vocab_size=20, relation_dim=8)
-    base.update(kw)
-    return ModelConfig(**base)
+def tiny(streams: tuple[str, ...] = ModelConfig.streams, **crt) -> ModelConfig:
+    """A small CRT with the add-on fields ``crt`` (``relations="cosine"``)."""
+    return ModelConfig(feat_dim=FEAT, d_model=32, n_heads=2, n_enc_layers=1, n_dec_layers=1, d_ff=64, dropout=0.0,
+                       vocab_size=20, streams=streams, crt=CRTAddOns(relation_dim=8, **crt))
 
 
 def test_box_iou_matrix_on_hand_made_boxes():

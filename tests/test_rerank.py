@@ -295,7 +295,7 @@ def test_the_plain_side_of_a_plan_models_comparison_is_its_own_plan_consistent_d
     """compare_on_test on a spatial-plan model: "plain beam" is what the run's test evaluation writes (the
     plan-consistent beam search, widened as decode.plan_widen_to), and its reranked side only offers candidates
     that agree with the plan where some do."""
-    from crt_core.config import ModelConfig
+    from crt_core.config import CRTAddOns, ModelConfig
     from crt_core.experiments.rerank_study import compare_on_test
     from crt_core.models import build_model
     from crt_core.decoding.plan import plan_consistent_beam_search
@@ -304,7 +304,7 @@ def test_the_plain_side_of_a_plan_models_comparison_is_its_own_plan_consistent_d
 
     torch.manual_seed(0)
     cfg = ModelConfig(feat_dim=data.store.feat_dim, d_model=32, n_heads=2, n_enc_layers=1, n_dec_layers=1, d_ff=48,
-                      dropout=0.0, vocab_size=len(data.vocab), spatial_plan=True)
+                      dropout=0.0, vocab_size=len(data.vocab), crt=CRTAddOns(spatial_plan=True))
     planner = build_model(cfg).eval()
     listener, _ = train_rerank_listener(data, ListenerConfig(seed=1, **TINY))
     rerank_cfg = RerankConfig(rerank_lambda=1.0, rerank_candidates=3, rerank_samples=2, max_len=10)

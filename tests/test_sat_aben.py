@@ -7,7 +7,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from crt_core.config import ModelConfig
+from crt_core.config import ABENConfig, LSTMDecoderConfig, ModelConfig, SATConfig
 from crt_core.data.vocab import BOS_ID, EOS_ID, PAD_ID
 from crt_core.models.aben import ABEN, attention_branch_loss, bag_of_words, box_coverage_map
 from crt_core.models.base import FeatureBatch, map_state
@@ -19,9 +19,11 @@ GRID_H, GRID_W, FEAT = 3, 4, 8
 MODELS = {"sat": SAT, "aben": ABEN}
 
 
-def tiny_config(method: str, dropout: float = 0.0, **kw) -> ModelConfig:
-    return ModelConfig(method=method, feat_dim=FEAT, embed_dim=16, lstm_hidden=32, att_dim=16, dropout=dropout,
-                       vocab_size=VOCAB, max_len=10, **kw)
+def tiny_config(method: str, dropout: float = 0.0, doubly_stochastic: float = 1.0, att_loss: float = 1.0,
+                box_inputs: bool = False) -> ModelConfig:
+    return ModelConfig(method=method, feat_dim=FEAT, dropout=dropout, vocab_size=VOCAB, max_len=10,
+                       lstm=LSTMDecoderConfig(hidden_dim=32, att_dim=16, embed_dim=16),
+                       sat=SATConfig(doubly_stochastic), aben=ABENConfig(att_loss, box_inputs))
 
 
 def make_batch(batch_size: int, seed: int = 0, dtype: torch.dtype = torch.float32) -> FeatureBatch:
@@ -177,7 +179,7 @@ def test_aben_bag_of_words_and_branch_loss():
     logits = torch.randn(2, VOCAB)
     expected = 0.7 * F.binary_cross_entropy_with_logits(logits, bow, reduction="none").sum(-1).mean()
     torch.testing.assert_close(attention_branch_loss(logits, bow, 0.7), expected)
-    model = build("aben", aben_att_loss=0.7)
+    model = build("aben", att_loss=0.7)
     state = model.encode(make_batch(2))
     model.decode_prefix(state, tokens)
     torch.testing.assert_close(model.aux_loss(state), attention_branch_loss(state["bow_logits"], bow, 0.7))
@@ -198,7 +200,7 @@ def test_box_coverage_map():
 def test_inputs_each_method_reads(method, box_inputs):
     """SAT sees the grid only; ABEN the grid and the target crop (its box only with the optional
     aben_box_inputs); neither the regions (where the destination is)."""
-    model = build(method, **({"aben_box_inputs": True} if box_inputs else {})).eval()
+    model = build(method, box_inputs=box_inputs).eval()
     batch, tokens = make_batch(2), make_tokens(2, 6)
     base = model(batch, tokens).logits
 
@@ -232,7 +234,7 @@ def test_bad_inputs_raise_clear_errors(method):
         with pytest.raises(ValueError, match="batch.target_feat missing"):
             model.encode(FeatureBatch(**{**batch.__dict__, "target_feat": None}))
         with pytest.raises(ValueError, match=r"batch.target_box must be \(2, 4\)"):
-            build(method, aben_box_inputs=True).encode(FeatureBatch(**{**batch.__dict__,
+            build(method, box_inputs=True).encode(FeatureBatch(**{**batch.__dict__,
                                                                        "target_box": torch.zeros(2, 2)}))
 
 
@@ -334,7 +336,7 @@ def test_aben_fast_path_equals_the_written_out_reference(box_inputs):
     """The fast attention branch (no (B, L, V) word maps) and the gain on the decoder's weights (no modulated
     map) give the reference's logits, branch scores and gradients, at every real (non-PAD) input position:
     positions after a sentence's end predict nothing (AttentionLSTMCore.teacher_forced freezes their state)."""
-    model = build("aben", aben_box_inputs=box_inputs)
+    model = build("aben", box_inputs=box_inputs)
     batch, tokens = make_batch(3), make_tokens(3, 7)
     real = tokens != PAD_ID
     grads = []
@@ -420,8 +422,8 @@ def test_decoding_projects_each_images_grid_once_with_the_same_values():
     assert torch.allclose(fast, F.linear(feats, w, b), rtol=1e-6, atol=1e-6)
     assert torch.equal(fast[0], fast[2]) and torch.equal(grid_linear(feats[:1], w, b), F.linear(feats[:1], w, b))
     for method in ("aben", "sat"):
-        cfg = dataclasses.replace(ModelConfig(), method=method, vocab_size=50, feat_dim=64, lstm_hidden=32,
-                                  att_dim=16, embed_dim=16)
+        cfg = dataclasses.replace(ModelConfig(), method=method, vocab_size=50, feat_dim=64,
+                                  lstm=LSTMDecoderConfig(hidden_dim=32, att_dim=16, embed_dim=16))
         model = build_model(cfg).eval()
         batch, _, _ = synthetic_batch(6, 8, 64, (7, 7), torch.device("cpu"))
         batch.grid = batch.grid[torch.tensor([0, 0, 0, 1, 2, 2])]

@@ -14,7 +14,7 @@ from crt_core.cli import main
 REPO = Path(__file__).resolve().parents[1]
 TINY = ["data.image_width=160", "data.image_height=128", "features.crop_size=32", "features.grid_size=[64,64]",
         "model.d_model=16", "model.n_heads=2", "model.n_enc_layers=1", "model.n_dec_layers=1", "model.d_ff=32",
-        "model.lstm_hidden=16", "model.att_dim=16", "model.embed_dim=16", "decode.max_len=8"]
+        "model.lstm.hidden_dim=16", "model.lstm.att_dim=16", "model.lstm.embed_dim=16", "decode.max_len=8"]
 
 
 def test_dry_run_every_stage_and_report(tmp_path, one_torch_thread, capsys):

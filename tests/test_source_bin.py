@@ -3,7 +3,7 @@ target slot through the destination's projection; a batch without it is refused.
 import pytest
 import torch
 
-from crt_core.config import ModelConfig
+from crt_core.config import CRTAddOns, ModelConfig
 from crt_core.features.regions import source_bin_index
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_TARGET, FeatureBatch
 from crt_core.models.crt import CRTModel
@@ -34,7 +34,7 @@ def _batch(source_feat):
 def test_the_target_slot_sees_its_bin_and_nothing_else_does():
     torch.manual_seed(0)
     cfg = ModelConfig(feat_dim=8, d_model=16, n_heads=2, n_enc_layers=1, n_dec_layers=1, d_ff=32, dropout=0.0,
-                      vocab_size=20, max_regions=4, source_bin=True, position_in_crb=True)
+                      vocab_size=20, max_regions=4, crt=CRTAddOns(source_bin=True, position_in_crb=True))
     model = CRTModel(cfg).eval()
     a, b = torch.randn(1, 8), torch.randn(1, 8)
     with torch.no_grad():
@@ -49,7 +49,7 @@ def test_the_target_slot_sees_its_bin_and_nothing_else_does():
     with pytest.raises(ValueError, match="source_bin_feat"):
         model.encode(FeatureBatch(*_args(_batch(a))[:1], _batch(a).region_boxes, _batch(a).region_roles))
     with pytest.raises(ValueError, match="destination streams"):
-        CRTModel(ModelConfig(feat_dim=8, d_model=16, n_heads=2, vocab_size=20, source_bin=True,
+        CRTModel(ModelConfig(feat_dim=8, d_model=16, n_heads=2, vocab_size=20, crt=CRTAddOns(source_bin=True),
                              streams=("target", "context")))
 
 

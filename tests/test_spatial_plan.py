@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-from crt_core.config import ModelConfig
+from crt_core.config import CRTAddOns, ModelConfig
 from crt_core.data.records import BBox, Sample, Scene, SceneObject
 from crt_core.decoding.search import beam_search
 from crt_core.models.base import ROLE_CONTEXT, ROLE_DESTINATION, ROLE_PAD, ROLE_TARGET, FeatureBatch
@@ -17,10 +17,12 @@ from crt_core.training.labelled_batches import LabelledStore, labelled_store, pl
 FEAT = 16
 
 
-def _model(**kw) -> CRTModel:
+def _model(streams: tuple[str, ...] = ModelConfig.streams, **crt) -> CRTModel:
+    """A small CRT with the spatial plan and the add-on fields ``crt``."""
     torch.manual_seed(0)
     cfg = ModelConfig(feat_dim=FEAT, d_model=32, n_heads=2, n_enc_layers=1, n_dec_layers=2, d_ff=64, dropout=0.0,
-                      vocab_size=20, max_regions=6, max_len=7, spatial_plan=True, **kw)
+                      vocab_size=20, max_regions=6, max_len=7, streams=streams,
+                      crt=CRTAddOns(spatial_plan=True, **crt))
     return CRTModel(cfg).eval()
 
 
@@ -166,14 +168,14 @@ def test_a_plan_run_stores_the_threshold_chosen_on_valid_in_its_best_checkpoint(
     for scene in data.train + data.valid:          # half the objects get a spatial reference beside a plain one
         for j, obj in enumerate(scene.objects[::2]):
             obj.instructions[1] = obj.instructions[0].replace("move the ", "move the left ", 1)
-    profile.model = dataclasses.replace(profile.model, spatial_plan=True)
+    profile.model = dataclasses.replace(profile.model, crt=CRTAddOns(spatial_plan=True))
     profile.train = dataclasses.replace(profile.train, epochs={m: 1 for m in profile.train.epochs})
     summary = train_run(profile, "crt", None, 0, tmp_path / "run", data,
                         options=TrainOptions(progress=False, device="cpu", score_fn=tiny_score))
     chosen = summary["plan_threshold_valid"]
     assert chosen["with_spatial"] > 0 and 0.0 < chosen["threshold"] < 1.0
     ckpt = load_checkpoint(tmp_path / "run" / "best.pt")
-    assert ckpt["config"]["model"]["plan_threshold"] == chosen["threshold"]
+    assert ckpt["config"]["model"]["crt"]["plan_threshold"] == chosen["threshold"]
 
 
 def test_with_relations_the_plan_head_also_reads_the_look_alike_score():
@@ -201,7 +203,7 @@ def test_a_plan_head_on_the_score_alone_reads_nothing_of_the_target_slot():
     assert model.encode(_batch())["plan_logit"].shape == (2,)
     with pytest.raises(ValueError, match="plan_inputs='score' reads the look-alike score"):
         _model(plan_inputs="score")
-    with pytest.raises(ValueError, match="model.plan_inputs must be one of"):
+    with pytest.raises(ValueError, match="model.crt.plan_inputs must be one of"):
         _model(relations="cosine", plan_inputs="both")
 
 
@@ -245,7 +247,7 @@ def test_generate_sentences_gives_a_plan_model_the_beam_that_agrees_with_its_pla
     from crt_core.training.validation import generate_sentences, object_queries
 
     profile, data = tiny_job(images=4, objects=3)
-    cfg = dataclasses.replace(profile.model, spatial_plan=True, vocab_size=len(data.vocab))
+    cfg = dataclasses.replace(profile.model, crt=CRTAddOns(spatial_plan=True), vocab_size=len(data.vocab))
     torch.manual_seed(0)
     model = build_model(cfg).eval()
     with torch.no_grad():                            # make the untrained decoder like "left": spatial beams exist
@@ -277,7 +279,8 @@ def test_crt_generate_gives_a_plan_model_the_beam_that_agrees_with_its_plan():
 
     profile, data = tiny_job(images=4, objects=3)
     torch.manual_seed(0)
-    model = build_model(dataclasses.replace(profile.model, spatial_plan=True, vocab_size=len(data.vocab))).eval()
+    model = build_model(dataclasses.replace(profile.model, crt=CRTAddOns(spatial_plan=True),
+                                            vocab_size=len(data.vocab))).eval()
     with torch.no_grad():
         model.generator.bias[data.vocab.stoi["left"]] += 4.0
     model.plan.threshold = 1e-6                                                # the plan asks every target for one
@@ -301,7 +304,8 @@ def test_the_wider_second_search_changes_only_the_outputs_that_disobeyed_the_pla
 
     profile, data = tiny_job(images=8, objects=4)
     torch.manual_seed(0)
-    model = build_model(dataclasses.replace(profile.model, spatial_plan=True, vocab_size=len(data.vocab))).eval()
+    model = build_model(dataclasses.replace(profile.model, crt=CRTAddOns(spatial_plan=True),
+                                            vocab_size=len(data.vocab))).eval()
     with torch.no_grad():                            # "left" likely enough to be in some beams, not in all
         model.generator.bias[data.vocab.stoi["left"]] += 0.5
     model.plan.threshold = 1e-6                                                # the plan asks every target for one

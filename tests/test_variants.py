@@ -9,16 +9,17 @@ from crt_core.config import get_profile
 from crt_core.experiments.grid import RunSpec, finished_config_mismatch, grid
 from crt_core.experiments.results import load_results
 from crt_core.experiments.variants import VARIANTS, variant_label, variant_method, variant_profile
+from crt_core.model_config import model_field, with_model_fields
 from crt_core.report.tables.tables import build_tables
 
 
 def test_a_variant_is_a_profile_change_with_its_own_run_id():
     profile = get_profile("smoke")
     best = variant_profile(profile, "best")
-    assert (best.model.displacement_variant, best.model.position_in_crb, best.model.relations,
-            best.model.spatial_plan) == ("signed", True, "learned", True)
+    assert (best.model.displacement_variant, best.model.crt.position_in_crb, best.model.crt.relations,
+            best.model.crt.spatial_plan) == ("signed", True, "learned", True)
     assert variant_profile(profile, "") is profile
-    assert profile.model.displacement_variant == "paper" and not profile.model.spatial_plan   # untouched
+    assert profile.model.displacement_variant == "paper" and not profile.model.crt.spatial_plan   # untouched
     assert best.train == profile.train                        # one training rule for the faithful CRT and best
     assert variant_profile(profile, "signed").train.epochs == profile.train.epochs
     averaged = variant_profile(profile, "best_averaged")      # the one variant with a recipe of its own
@@ -87,13 +88,21 @@ def test_a_finished_variant_run_is_compared_with_the_variant_profile(tmp_path):
     (d / "config.json").write_text(json.dumps(stored))
     assert finished_config_mismatch(d, variant_profile(profile, "plan"), spec) == []
     diffs = finished_config_mismatch(d, profile, spec)
-    assert any("spatial_plan" in x for x in diffs)
+    assert any("crt.spatial_plan" in x for x in diffs)
 
 
 def test_every_variant_names_real_model_fields():
-    fields = set(get_profile("smoke").model.__dataclass_fields__)
+    """By their paths under model (``crt.relations``), each one an add-on (the CRT group, or the shared geometry's
+    signed variant), never a field the faithful CRT and the baselines share."""
+    model = get_profile("smoke").model
     for v in VARIANTS.values():
-        assert set(v.model_fields) <= fields, v.name
+        for path in v.model_fields:
+            model_field(model, path)                                     # a real field (AttributeError if not)
+            assert path.startswith("crt.") or path == "displacement_variant", (v.name, path)
+    with pytest.raises(ValueError, match="model.crt.nope"):
+        with_model_fields(model, {"crt.nope": 1})
+    signed = with_model_fields(model, {"crt.relations": "learned", "d_model": 64})
+    assert (signed.crt.relations, signed.d_model, model.crt.relations) == ("learned", 64, "none")   # a copy
 
 
 def _fake_run_one(monkeypatch, summary, diagnostics):

@@ -65,7 +65,7 @@ def speaker_listener_logprob(model: CaptionModel, store: Any, queries: Sequence[
             rows = [store.object_regions(queries[qi].image_file, j, queries[qi].dest) for qi, j in chunk]
             index = torch.tensor([qi for qi, _ in chunk], device=device)
             batch = stack_batch(rows)
-            if hasattr(store, "with_source_bins"):       # the bin holding each object (model.source_bin)
+            if hasattr(store, "with_source_bins"):       # the bin holding each object (model.crt.source_bin)
                 batch = store.with_source_bins(batch, [(queries[qi].image_file, j) for qi, j in chunk])
             scores[start:start + len(chunk)] = candidate_logprobs(model, batch.to(device),
                                                                   tokens.index_select(0, index)).cpu()

@@ -234,7 +234,7 @@ class _Export:
             rows = [query_batch(self.store, scene.image_file, i, d) for i, d in chunk]
             grids = [self.store.images[scene.image_file].grid] * len(rows) if self.gen.needs_grid else None
             batch = stack_batch(rows, grids)
-            if self.gen.profile.model.source_bin:      # the bin holding each target, as crt generate gives it
+            if self.gen.profile.model.crt.source_bin:      # the bin holding each target, as crt generate gives it
                 batch = self.store.with_source_bins(batch, [(scene.image_file, i) for i, _ in chunk])
             sentences += decode_batch(self.gen, batch, self.decoding, generator=rng,
                                       scenes=self.store, queries=[Query(scene.image_file, i, d) for i, d in chunk])

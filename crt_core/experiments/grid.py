@@ -138,6 +138,21 @@ def is_finished(run_dir: Path) -> bool:
 FINGERPRINT_SKIP = ("vocab_size", "feat_dim", "method", "streams")   # set from the data or the spec, compared apart
 
 
+def _fields_both_have(section: str, want: dict[str, Any], have: dict[str, Any]) -> list[tuple[str, Any, Any]]:
+    """(key, wanted value, stored value) for every field of a config section that the stored one holds too, the
+    model's groups (``crt``, ``lstm``, ...) field by field (``crt.relations``): a field the stored config predates
+    is skipped, not a difference. Other dict values (``train.epochs``) compare whole."""
+    out = []
+    for key, value in want.items():
+        if key not in have:
+            continue
+        if section == "model" and isinstance(value, dict) and isinstance(have[key], dict):
+            out += [(f"{key}.{name}", v, have[key][name]) for name, v in value.items() if name in have[key]]
+        else:
+            out.append((key, value, have[key]))
+    return out
+
+
 def finished_config_mismatch(run_dir: Path, profile: Profile, spec: RunSpec, data: Any = None) -> list[str]:
     """How the stored ``config.json`` of a finished run differs from what ``profile`` and ``spec`` would train
     (empty: the same run). Settings that cannot change a result (:data:`NOT_IN_FINGERPRINT`) are ignored, and so
@@ -158,19 +173,23 @@ def finished_config_mismatch(run_dir: Path, profile: Profile, spec: RunSpec, dat
         train=stopping_rule(dataclasses.replace(profile.train, schedule=schedule),
                             sees_target(spec.method, run_streams(spec)), spec.method))
     expected = run_fingerprint({"profile": run_profile.to_dict()})["profile"]
+    try:        # the model config in the nested form, whether the run saved it flat (before the groups) or not
+        stored_profile = run_fingerprint({"profile": stored.get("profile") or {}})["profile"]
+    except ValueError as err:
+        return [f"config.json: {err}"]
     run_length_warmup = schedule == "noam" and profile.train.warmup_fraction is not None
     diffs = []
     for section, values in expected.items():
         if not isinstance(values, dict):
             continue
-        have = (stored.get("profile") or {}).get(section) or {}
-        for key, want in values.items():
-            if key in FINGERPRINT_SKIP or key not in have:
+        have = stored_profile.get(section) or {}
+        for key, want, had in _fields_both_have(section, values, have):
+            if key in FINGERPRINT_SKIP:
                 continue
             if section == "train" and key == "warmup" and run_length_warmup:
                 continue        # a share of the run's length: the data fingerprint and the epochs compare it
-            if have[key] != want:
-                diffs.append(f"{section}.{key}: run has {have[key]!r}, profile {profile.name!r} has {want!r}")
+            if had != want:
+                diffs.append(f"{section}.{key}: run has {had!r}, profile {profile.name!r} has {want!r}")
     want_streams = list(spec.streams) if spec.method == "crt" else None
     for key, want in (("method", spec.method), ("seed", spec.seed), ("streams", want_streams)):
         if want is not None and key in stored and stored[key] != want:

@@ -1,5 +1,6 @@
-"""Named CRT variants: this repository's extensions, each a set of ``ModelConfig`` fields over the faithful CRT,
-run as their own rows beside it (never changing the faithful default).
+"""Named CRT variants: this repository's extensions, each a set of ``ModelConfig`` fields over the faithful CRT
+(by their paths under ``model``, as ``--set`` names them: ``crt.relations``), run as their own rows beside it
+(never changing the faithful default).
 
 A grid run of a variant is ``RunSpec("crt", "g", seed, variant)``; its run id is
 ``<profile>_crt-<variant>_g_s<seed>`` and its results load with method ``crt-<variant>`` (:func:`variant_method`),
@@ -15,7 +16,7 @@ so every table keyed by method gives it its own row.
   (:mod:`crt_core.models.spatial_plan`);
 - ``source_bin``: the bin holding the target, through the destination's projection, on the target slot, so
   "the red can in the top left box" can be said of the target's own bin;
-- ``best``: all of them together, the plan head reading the look-alike score alone (``model.plan_inputs``), which
+- ``best``: all of them together, the plan head reading the look-alike score alone (``model.crt.plan_inputs``), which
   tells look-alike targets from the others better on new objects than a head on the target slot;
 - ``best_averaged``: ``best`` trained with weight averaging (:data:`WEIGHT_AVERAGING`), the one variant whose
   training recipe differs from the faithful CRT's, so its row measures what the averaging adds.
@@ -28,18 +29,19 @@ from typing import Any, Mapping
 
 from crt_core.config import ModelConfig, Profile, TrainConfig
 from crt_core.errors import UserError
+from crt_core.model_config import model_field, with_model_fields
 
 
 @dataclass(frozen=True)
 class Variant:
     name: str
     description: str
-    model_fields: Mapping[str, Any]
+    model_fields: Mapping[str, Any]                                             # path under model -> value
     train_fields: Mapping[str, Any] = dataclasses.field(default_factory=dict)   # TrainConfig fields it sets
 
 
-_ALL = {"displacement_variant": "signed", "position_in_crb": True, "relations": "learned", "spatial_plan": True,
-        "plan_inputs": "score", "source_bin": True}
+_ALL = {"displacement_variant": "signed", "crt.position_in_crb": True, "crt.relations": "learned",
+        "crt.spatial_plan": True, "crt.plan_inputs": "score", "crt.source_bin": True}
 # Weight averaging, a training recipe of its own row: a moving average of the weights validated and kept
 # (train.weight_ema), and the average of the best and final weights kept when validation scores it higher
 # (train.average_best_last). The measurements behind it: docs/decisions.md.
@@ -49,10 +51,10 @@ WEIGHT_AVERAGING = {"weight_ema": 0.999, "average_best_last": True}
 # the training recipe is its own row, named by it.
 VARIANTS: dict[str, Variant] = {v.name: v for v in (
     Variant("signed", "signed geometry", {"displacement_variant": "signed"}),
-    Variant("position", "position in the CRB", {"position_in_crb": True}),
-    Variant("relations", "learned relations", {"relations": "learned"}),
-    Variant("plan", "spatial plan", {"spatial_plan": True}),
-    Variant("source_bin", "source bin", {"source_bin": True}),
+    Variant("position", "position in the CRB", {"crt.position_in_crb": True}),
+    Variant("relations", "learned relations", {"crt.relations": "learned"}),
+    Variant("plan", "spatial plan", {"crt.spatial_plan": True}),
+    Variant("source_bin", "source bin", {"crt.source_bin": True}),
     Variant("best", "signed geometry + position + relations + spatial plan on the look-alike score + source bin",
             _ALL),
     Variant("best_averaged", "variant best + moving weight average + best/final weight average", _ALL,
@@ -69,11 +71,11 @@ def variant_of(profile: Profile) -> str:
     CRT or a combination that no variant names): what a checkpoint says it is when no ``run.json`` came with it
     (a run ``crt train`` made)."""
     model_default, train_default = ModelConfig(), TrainConfig()
-    changed = {k for k in ADDON_FIELDS if getattr(profile.model, k) != getattr(model_default, k)}
+    changed = {k for k in ADDON_FIELDS if model_field(profile.model, k) != model_field(model_default, k)}
     changed_train = {k for k in TRAIN_FIELDS if getattr(profile.train, k) != getattr(train_default, k)}
     for v in VARIANTS.values():
         if (set(v.model_fields), set(v.train_fields)) == (changed, changed_train) and all(
-                getattr(profile.model, k) == val for k, val in v.model_fields.items()):
+                model_field(profile.model, k) == val for k, val in v.model_fields.items()):
             return v.name
     return ""
 
@@ -90,7 +92,7 @@ def variant_profile(profile: Profile, variant: str) -> Profile:
     if not variant:
         return profile
     v = check_variant(variant)
-    return dataclasses.replace(profile, model=dataclasses.replace(profile.model, **v.model_fields),
+    return dataclasses.replace(profile, model=with_model_fields(profile.model, v.model_fields),
                                train=dataclasses.replace(profile.train, **v.train_fields))
 
 

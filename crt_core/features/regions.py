@@ -206,7 +206,7 @@ def features_for_query(image: Tensor | Image.Image | str | Path, target_box: BBo
     (:func:`query_context`: in ``"detector"`` mode the target box joins them unless ``context_includes_target``).
 
     ``bins``: the bin boxes; default ``load_bin_layout(data_dir)`` when ``data_dir`` is given, else the image's
-    quadrants. ``with_source_bin`` (a ``model.source_bin`` checkpoint): the batch also carries the bin holding
+    quadrants. ``with_source_bin`` (a ``model.crt.source_bin`` checkpoint): the batch also carries the bin holding
     the target (:func:`source_bin_index`), as :meth:`crt_core.features.cache.FeatureStore.with_source_bins` fills
     it for a dataset.
     """

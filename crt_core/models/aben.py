@@ -6,17 +6,17 @@ trained with its own loss and feeds an LSTM decoder). Every choice below is ours
 
 Inputs (docs/design.md §5), as published: the target crop's pooled feature ``batch.target_feat`` (B, D) and the
 whole image's grid ``batch.grid`` (B, Hg, Wg, D). **No destination input** (published: ABEN does not see the
-destination). ``ModelConfig.aben_box_inputs`` (default False, not published) adds the target's normalised box
+destination). ``ModelConfig.aben.box_inputs`` (default False, not published) adds the target's normalised box
 ``batch.target_box`` (B, 4) xyxy to the target code and the box-coverage map to the branch; runs record which
 (``training.run_config.model_inputs``).
 
 Attention branch (ABN-style, 1x1 convolutions written as per-cell linear layers over the L = Hg·Wg cells):
 
 1. Target code t = tanh(W_t target_feat + b) (with box inputs: W_t [target_feat; target_box]), size
-   E = ModelConfig.embed_dim.
+   E = ModelConfig.lstm.embed_dim.
 2. (box inputs only) Box map m_i ∈ [0, 1]: the fraction of grid cell i covered by the target box (a location
    prior; :func:`box_coverage_map`).
-3. Branch hidden map u_i = ReLU(W_u [a_i; t] + b) (with box inputs [a_i; t; m_i]), size A = ModelConfig.att_dim:
+3. Branch hidden map u_i = ReLU(W_u [a_i; t] + b) (with box inputs [a_i; t; m_i]), size A = ModelConfig.lstm.att_dim:
    a 1x1 conv over the grid conditioned on the target code.
 4. Word maps k_i = W_k u_i, one channel per vocabulary word (ABN's K class channels, K = V here).
 5. Bag-of-words logits s = GAP_i(k_i) (B, V) (ABN's global average pooling to class scores).
@@ -27,8 +27,8 @@ Attention branch (ABN-style, 1x1 convolutions written as per-cell linear layers 
 Attention-branch loss (``aux_loss``): multi-label binary cross-entropy between s and the instruction's bag of
 words y ∈ {0, 1}^V (1 for every vocabulary word that occurs in the input tokens, special tokens <pad>, <bos>,
 <eos> and <unk> excluded), **summed over the vocabulary and averaged over the batch** (the same per-sample scale
-as the caption NLL of the CRT paper's eq. (13)), times ModelConfig.aben_att_loss. The bag of words comes from the tokens given to
-``decode_prefix`` (teacher forcing input, which holds every word of the sentence), stored in ``state["aux"]``;
+as the caption NLL of the CRT paper's eq. (13)), times ModelConfig.aben.att_loss. The bag of words comes from the tokens
+given to ``decode_prefix`` (teacher forcing input, which holds every word of the sentence), stored in ``state["aux"]``;
 so the base class's ``forward`` (encode → decode_prefix → aux_loss) returns it with no extra argument. The word-
 map bias starts at ``BOW_BIAS_INIT`` = −4 (p ≈ 0.018) so the V-term sum does not swamp the caption loss early.
 
@@ -155,14 +155,15 @@ class ABEN(CaptionModel):
             raise ValueError(f"ModelConfig.vocab_size must be set from the vocabulary (> {len(SPECIALS)}), got "
                              f"{config.vocab_size}")
         self.config = config
-        code_dim = config.embed_dim
-        self.box_inputs = bool(config.aben_box_inputs)
+        code_dim = config.lstm.embed_dim
+        self.box_inputs = bool(config.aben.box_inputs)
         self.target_code = nn.Linear(config.feat_dim + 4 * self.box_inputs, code_dim)
-        self.branch = AttentionBranch(config.feat_dim, code_dim, config.att_dim, config.vocab_size,
+        self.branch = AttentionBranch(config.feat_dim, code_dim, config.lstm.att_dim, config.vocab_size,
                                       box_map=self.box_inputs)
-        self.init_state = InitialState(config.feat_dim + code_dim, config.lstm_hidden)
-        self.core = AttentionLSTMCore(config.vocab_size, config.embed_dim, config.feat_dim, config.lstm_hidden,
-                                      config.att_dim, config.dropout, extra_dim=code_dim, deep_output=deep_output)
+        self.init_state = InitialState(config.feat_dim + code_dim, config.lstm.hidden_dim)
+        lstm = config.lstm
+        self.core = AttentionLSTMCore(config.vocab_size, lstm.embed_dim, config.feat_dim, lstm.hidden_dim,
+                                      lstm.att_dim, config.dropout, extra_dim=code_dim, deep_output=deep_output)
 
     def _check_target(self, batch: FeatureBatch, batch_size: int) -> tuple[Tensor, Tensor]:
         D = self.config.feat_dim
@@ -221,4 +222,4 @@ class ABEN(CaptionModel):
         """The attention-branch loss (module docstring) for the last ``decode_prefix`` on this state."""
         if "aux" not in state:
             raise RuntimeError("ABEN.aux_loss needs the tokens of a decode_prefix call on this state first")
-        return attention_branch_loss(state["bow_logits"], state["aux"]["bow_target"], self.config.aben_att_loss)
+        return attention_branch_loss(state["bow_logits"], state["aux"]["bow_target"], self.config.aben.att_loss)

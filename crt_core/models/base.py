@@ -90,9 +90,9 @@ class CaptionModel(nn.Module):
     - ``needs_grid``: it reads ``FeatureBatch.grid``, the whole-image grid (SAT, ABEN); the others are given
       batches without it (most of a batch's bytes).
     - ``needs_source_bin``: it reads ``FeatureBatch.source_bin_feat/box``, the bin holding the target
-      (CRT with ``model.source_bin``).
+      (CRT with ``model.crt.source_bin``).
     - ``plan``: its spatial plan (:class:`~crt_core.models.spatial_plan.SpatialPlan`, CRT with
-      ``model.spatial_plan``), or None. A model with a plan puts its 0/1 decision in ``encode(...)["plan"]``,
+      ``model.crt.spatial_plan``), or None. A model with a plan puts its 0/1 decision in ``encode(...)["plan"]``,
       and decoding gives it the beam that agrees with it (:mod:`crt_core.decoding.plan`).
     """
 

@@ -3,9 +3,9 @@
 The paper's CRB (:class:`crt_core.models.crt.CaseRelationBlock`) computes h_V = f_FC^role(x_V) + e_role. An add-on
 (:class:`CRBAddon`) then adds a term of its own to h_V, in one loop at the end of the CRB's ``forward``:
 
-- :class:`crt_core.models.crb_position.PositionInCRB` (``model.position_in_crb``): W_pos x_G on every valid slot;
-- :class:`crt_core.models.relations.RelationsInCRB` (``model.relations``): the look-alike relation terms;
-- :class:`crt_core.models.source_bin.SourceBinInCRB` (``model.source_bin``): the bin holding the target, on the
+- :class:`crt_core.models.crb_position.PositionInCRB` (``model.crt.position_in_crb``): W_pos x_G on every valid slot;
+- :class:`crt_core.models.relations.RelationsInCRB` (``model.crt.relations``): the look-alike relation terms;
+- :class:`crt_core.models.source_bin.SourceBinInCRB` (``model.crt.source_bin``): the bin holding the target, on the
   target slot.
 
 :func:`crt_core.models.crt_addons.attach_crb_addons` chooses them from the config. An add-on keeps no weights of its

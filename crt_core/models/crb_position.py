@@ -1,5 +1,5 @@
-"""Position in the CRB (``model.position_in_crb``, this repository's option, not the paper's): each valid region adds
-a linear projection of its own box x_G (eq. 2) to h_V, so the encoder knows where in the image a region is.
+"""Position in the CRB (``model.crt.position_in_crb``, this repository's option, not the paper's): each valid region
+adds a linear projection of its own box x_G (eq. 2) to h_V, so the encoder knows where in the image a region is.
 
 In the paper x_G feeds only the displacement Λ (unnumbered, Λ) that box attention weighs by, which is relative:
 nothing else tells the encoder whether the target is in the left or the right half of the image. ORT's shared
@@ -20,7 +20,7 @@ class PositionInCRB(CRBAddon):
 
     @staticmethod
     def enabled(config: ModelConfig) -> bool:
-        return bool(config.position_in_crb)
+        return bool(config.crt.position_in_crb)
 
     def weights(self, config: ModelConfig) -> nn.Module:
         return nn.Linear(4, config.d_model)
@@ -28,5 +28,5 @@ class PositionInCRB(CRBAddon):
     def add(self, crb: nn.Module, h: Tensor, x: CRBInputs) -> Tensor:
         """h (B, R, d) → h + W_pos x_G · valid (B, R, d)."""
         if x.boxes is None:
-            raise ValueError("model.position_in_crb needs the region boxes")
+            raise ValueError("model.crt.position_in_crb needs the region boxes")
         return h + crb.position(x.boxes.to(h.dtype)) * x.valid[..., None].to(h.dtype)   # (B, R, d)

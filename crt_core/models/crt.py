@@ -84,7 +84,7 @@ class CaseRelationBlock(nn.Module):
     def forward(self, feats: Tensor, roles: Tensor, boxes: Tensor | None = None,
                 source_bin: tuple[Tensor | None, Tensor | None] = (None, None)) -> tuple[Tensor, Tensor]:
         """feats (B, R, D), roles (B, R) long, boxes (B, R, 4) normalised xyxy (read by the add-ons only),
-        source_bin (feat (B, D), box (B, 4)) of the bin holding the target (read by ``model.source_bin`` only)
+        source_bin (feat (B, D), box (B, 4)) of the bin holding the target (read by ``model.crt.source_bin`` only)
         → h (B, R, d), valid (B, R) bool (active, non-padding roles)."""
         b, r, _ = feats.shape
         d = self.role_embedding.embedding_dim
@@ -258,7 +258,7 @@ class CRTModel(CaptionModel):
                                      for _ in range(config.n_dec_layers))
         self.decoder_norm = nn.LayerNorm(config.d_model)
         self.generator = nn.Linear(config.d_model, config.vocab_size)
-        self.needs_source_bin = bool(config.source_bin)                         # add-ons
+        self.needs_source_bin = bool(config.crt.source_bin)                     # add-ons
         self.plan = spatial_plan_for(config)                                    # add-ons: None in the paper's CRT
         self._init_weights()
 

@@ -5,13 +5,16 @@ place: which are on for a config, the checks of their fields, and what they add 
 add-on          ModelConfig field             where it acts                                module
 =============== ============================= ============================================ ===========================
 signed geometry ``displacement_variant``      Λ of box attention keeps the offsets' sign   :mod:`crt_core.geometry`
-position        ``position_in_crb``           h_V + W_pos x_G (the CRB hook)                :mod:`.crb_position`
-relations       ``relations``                 h_V + look-alike terms (the CRB hook); the   :mod:`.relations`
+position        ``crt.position_in_crb``       h_V + W_pos x_G (the CRB hook)                :mod:`.crb_position`
+relations       ``crt.relations``             h_V + look-alike terms (the CRB hook); the   :mod:`.relations`
                                               same-kind loss after the encoder
-source bin      ``source_bin``                the target slot of h_V (the CRB hook)        :mod:`.source_bin`
-spatial plan    ``spatial_plan``,             a head on the encoder's target slot; its     :mod:`.spatial_plan`
-                ``plan_inputs``               decision on BOS
+source bin      ``crt.source_bin``            the target slot of h_V (the CRB hook)        :mod:`.source_bin`
+spatial plan    ``crt.spatial_plan``,         a head on the encoder's target slot; its     :mod:`.spatial_plan`
+                ``crt.plan_inputs``           decision on BOS
 =============== ============================= ============================================ ===========================
+
+Every field but the shared ``displacement_variant`` is in the config's group ``ModelConfig.crt``
+(:class:`crt_core.model_config.CRTAddOns`), whose defaults are the paper's CRT.
 
 :mod:`crt_core.models.crt` reaches them only through this module: :func:`check_addons` and
 :func:`attach_crb_addons` (the CRB's one hook, :class:`~crt_core.models.crb_hook.CRBAddon`) when it is built,
@@ -41,28 +44,29 @@ ADDON_LOSSES = ("same_kind_loss", "plan_loss")      # the state's weighted auxil
 
 def check_addons(config: ModelConfig) -> None:
     """The add-on fields that do not go together with each other or with the method (UserError naming the field)."""
-    if config.position_in_crb and config.method == "ort":
-        raise UserError("model.position_in_crb: ORT's shared region embedding has no position path; it is a CRT "
-                        "option")
-    if config.relations not in RELATION_KINDS:
-        raise UserError(f"model.relations must be one of {RELATION_KINDS}, got {config.relations!r}")
-    if config.relations != "none" and (config.method == "ort" or "target" not in config.streams):
-        raise UserError("model.relations compares the context with the target slot: a CRT option that needs the "
-                        "target stream")
-    if config.source_bin and (config.method == "ort" or not {"target", "destination"} <= set(config.streams)):
-        raise UserError("model.source_bin adds the target's bin through the destination's projection: a CRT "
+    crt, ort = config.crt, config.method == "ort"
+    if crt.position_in_crb and ort:
+        raise UserError("model.crt.position_in_crb: ORT's shared region embedding has no position path; it is a "
+                        "CRT option")
+    if crt.relations not in RELATION_KINDS:
+        raise UserError(f"model.crt.relations must be one of {RELATION_KINDS}, got {crt.relations!r}")
+    if crt.relations != "none" and (ort or "target" not in config.streams):
+        raise UserError("model.crt.relations compares the context with the target slot: a CRT option that needs "
+                        "the target stream")
+    if crt.source_bin and (ort or not {"target", "destination"} <= set(config.streams)):
+        raise UserError("model.crt.source_bin adds the target's bin through the destination's projection: a CRT "
                         "option that needs the target and destination streams")
-    if config.spatial_plan and (config.method == "ort" or "target" not in config.streams):
-        raise UserError("model.spatial_plan reads the encoder's target slot: a CRT option that needs the target "
-                        "stream")
-    if config.plan_inputs not in PLAN_INPUTS:
-        raise UserError(f"model.plan_inputs must be one of {PLAN_INPUTS}, got {config.plan_inputs!r}")
-    if config.spatial_plan and config.plan_inputs == "score" and config.relations == "none":
-        raise UserError("model.plan_inputs='score' reads the look-alike score of model.relations; set "
-                        "model.relations to 'cosine' or 'learned'")
-    if config.relations == "learned" and not config.same_kind_weight > 0:
-        raise UserError(f"model.relations='learned' trains its embedding by the pairwise objective alone: "
-                        f"model.same_kind_weight must be > 0, got {config.same_kind_weight}")
+    if crt.spatial_plan and (ort or "target" not in config.streams):
+        raise UserError("model.crt.spatial_plan reads the encoder's target slot: a CRT option that needs the "
+                        "target stream")
+    if crt.plan_inputs not in PLAN_INPUTS:
+        raise UserError(f"model.crt.plan_inputs must be one of {PLAN_INPUTS}, got {crt.plan_inputs!r}")
+    if crt.spatial_plan and crt.plan_inputs == "score" and crt.relations == "none":
+        raise UserError("model.crt.plan_inputs='score' reads the look-alike score of model.crt.relations; set "
+                        "model.crt.relations to 'cosine' or 'learned'")
+    if crt.relations == "learned" and not crt.same_kind_weight > 0:
+        raise UserError(f"model.crt.relations='learned' trains its embedding by the pairwise objective alone: "
+                        f"model.crt.same_kind_weight must be > 0, got {crt.same_kind_weight}")
 
 
 def attach_crb_addons(crb: nn.Module, config: ModelConfig) -> tuple[CRBAddon, ...]:
@@ -79,28 +83,29 @@ def attach_crb_addons(crb: nn.Module, config: ModelConfig) -> tuple[CRBAddon, ..
 
 
 def spatial_plan_for(config: ModelConfig) -> SpatialPlan | None:
-    """The plan head of ``model.spatial_plan`` (None without it): on the target slot, the look-alike score beside
-    it with ``model.relations``, or the score alone with ``model.plan_inputs='score'``."""
-    if not config.spatial_plan:
+    """The plan head of ``model.crt.spatial_plan`` (None without it): on the target slot, the look-alike score
+    beside it with ``model.crt.relations``, or the score alone with ``model.crt.plan_inputs='score'``."""
+    crt = config.crt
+    if not crt.spatial_plan:
         return None
-    return SpatialPlan(config.d_model, config.plan_threshold, extra=int(config.relations != "none"),
-                       reads_slot=config.plan_inputs == "slot")
+    return SpatialPlan(config.d_model, crt.plan_threshold, extra=int(crt.relations != "none"),
+                       reads_slot=crt.plan_inputs == "slot")
 
 
 def encoded_state(config: ModelConfig, crb: nn.Module, plan: SpatialPlan | None, batch: FeatureBatch,
                   memory: Tensor) -> dict[str, Any]:
     """What the add-ons put in the encoder's state (nothing for the paper's CRT), memory (B, R', d):
 
-    - ``same_kind_loss``: model.same_kind_weight × the pairwise same-kind objective over the batch's labelled
+    - ``same_kind_loss``: model.crt.same_kind_weight × the pairwise same-kind objective over the batch's labelled
       regions, when the model learns its relations and the batch carries ``region_kinds`` (training batches);
     - ``plan`` (B,) long, the decoder's plan (the batch's labels, else the head's decision), ``plan_logit`` (B,),
-      and ``plan_loss`` (model.plan_weight × the head's BCE) when the batch has ``plan_labels``.
+      and ``plan_loss`` (model.crt.plan_weight × the head's BCE) when the batch has ``plan_labels``.
     """
     state: dict[str, Any] = {}
     relation = getattr(crb, "relation", None)
     if relation is not None and relation.embedding is not None and batch.region_kinds is not None:
         loss, _ = same_kind_loss(relation.embedding, batch.region_feats, batch.region_kinds)
-        state["same_kind_loss"] = config.same_kind_weight * loss
+        state["same_kind_loss"] = config.crt.same_kind_weight * loss
     if plan is not None:      # the target is slot 0 of the CRB order, kept by drop_empty_slots
         extra = None if relation is None else relation.similarities(
             batch.region_feats, batch.region_boxes, batch.region_roles)[2]        # (B, 1) look-alike score
@@ -108,5 +113,5 @@ def encoded_state(config: ModelConfig, crb: nn.Module, plan: SpatialPlan | None,
         state["plan"] = plan.choose(logit, batch.plan_labels)                     # (B,) long
         state["plan_logit"] = logit
         if batch.plan_labels is not None:
-            state["plan_loss"] = config.plan_weight * plan_loss(logit, batch.plan_labels)
+            state["plan_loss"] = config.crt.plan_weight * plan_loss(logit, batch.plan_labels)
     return state

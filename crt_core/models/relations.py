@@ -3,7 +3,7 @@
 The paper's CRB projects each region's crop feature on its own, so whether another region *looks like* the
 target must be computed by attention from two independent projections, and the default corpus has only 641
 look-alike training targets to learn that from (the encoder probe for "a look-alike is in the scene" stays at
-chance). ``ModelConfig.relations`` makes the relation explicit:
+chance). ``ModelConfig.crt.relations`` makes the relation explicit:
 
 - ``"cosine"``: s_i = cos(x_V^targ, x_V^i), the cosine of the raw crop features;
 - ``"learned"``: s_i = σ(τ · cos(f(x_V^targ), f(x_V^i)) + b), a learned same-kind embedding f
@@ -81,11 +81,11 @@ def target_similarity(feats: Tensor, roles: Tensor, relations: str,
         return F.cosine_similarity(feats, target.expand_as(feats), dim=-1, eps=1e-8)
     if relations == "learned":
         if embedding is None:
-            raise ValueError("model.relations='learned' needs the same-kind embedding")
+            raise ValueError("model.crt.relations='learned' needs the same-kind embedding")
         e = embedding.embed(feats)                                               # (B, R, dim)
         et = (e * is_target).sum(1, keepdim=True)                               # (B, 1, dim)
         return torch.sigmoid(embedding.scale * (e * et).sum(-1) + embedding.bias)
-    raise ValueError(f"model.relations: {relations!r} is not one of {RELATION_KINDS}")
+    raise ValueError(f"model.crt.relations: {relations!r} is not one of {RELATION_KINDS}")
 
 
 class RelationInput(nn.Module):
@@ -130,15 +130,15 @@ class RelationsInCRB(CRBAddon):
 
     @staticmethod
     def enabled(config: ModelConfig) -> bool:
-        return config.relations != "none"
+        return config.crt.relations != "none"
 
     def weights(self, config: ModelConfig) -> nn.Module:
-        return RelationInput(config.relations, config.feat_dim, config.d_model, config.relation_dim)
+        return RelationInput(config.crt.relations, config.feat_dim, config.d_model, config.crt.relation_dim)
 
     def add(self, crb: nn.Module, h: Tensor, x: CRBInputs) -> Tensor:
         """h (B, R, d) → h + W_rel [s, own] on the context slots, W_any · best on the target slot (B, R, d)."""
         if x.boxes is None:
-            raise ValueError("model.relations needs the region boxes (own-detection flag)")
+            raise ValueError("model.crt.relations needs the region boxes (own-detection flag)")
         return h + (crb.relation(x.feats, x.boxes, x.roles) * x.valid[..., None]).to(h.dtype)   # (B, R, d)
 
 

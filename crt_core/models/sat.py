@@ -8,10 +8,10 @@ Input is the whole image's backbone grid ``batch.grid`` (B, Hg, Wg, D) only: no 
 - The gating scalar β_t = σ(W_β h_{t-1}) multiplies the context vector (sec. 4.2.1).
 - An LSTMCell over [E y_{t-1}; ẑ_t] (Xu et al. eq. 1-3).
 - Deep output layer (Xu et al. eq. 7) by default; ``deep_output=False`` uses a linear layer on h_t instead.
-- ``aux_loss`` is the doubly stochastic term λ mean_i (1 − Σ_t α_ti)^2 (Xu et al. eq. 14, scaled as the reference code) with λ = ModelConfig.
-  doubly_stochastic, averaged over the batch, Σ_t over real (non-PAD) input steps only. It is computed from the
-  attention weights that the last ``decode_prefix`` on the same state stored under ``state["aux"]``; the base
-  class's ``forward`` (encode → decode_prefix → aux_loss) therefore returns it.
+- ``aux_loss`` is the doubly stochastic term λ mean_i (1 − Σ_t α_ti)^2 (Xu et al. eq. 14, scaled as the reference
+  code) with λ = ModelConfig.sat.doubly_stochastic, averaged over the batch, Σ_t over real (non-PAD) input steps
+  only. It is computed from the attention weights that the last ``decode_prefix`` on the same state stored under
+  ``state["aux"]``; the base class's ``forward`` (encode → decode_prefix → aux_loss) therefore returns it.
 
 State (batch-first): ``feats`` (B, L, D), ``feats_proj`` (B, L, A), ``h0``/``c0`` (B, H).
 Cache: ``{"h", "c", "attention"}``, (B, H), (B, H) and (B, L); ``attention`` is the step's α over the grid
@@ -41,9 +41,10 @@ class SAT(CaptionModel):
             raise ValueError(f"ModelConfig.vocab_size must be set from the vocabulary (> 4), got "
                              f"{config.vocab_size}")
         self.config = config
-        self.init_state = InitialState(config.feat_dim, config.lstm_hidden)
-        self.core = AttentionLSTMCore(config.vocab_size, config.embed_dim, config.feat_dim, config.lstm_hidden,
-                                      config.att_dim, config.dropout, extra_dim=0, deep_output=deep_output)
+        lstm = config.lstm
+        self.init_state = InitialState(config.feat_dim, lstm.hidden_dim)
+        self.core = AttentionLSTMCore(config.vocab_size, lstm.embed_dim, config.feat_dim, lstm.hidden_dim,
+                                      lstm.att_dim, config.dropout, extra_dim=0, deep_output=deep_output)
 
     def encode(self, batch: FeatureBatch, capture_attention: bool = False) -> dict[str, Any]:
         """Grid → annotation vectors and h_0, c_0. α is always in the step cache, whatever capture_attention."""
@@ -71,4 +72,4 @@ class SAT(CaptionModel):
         if "aux" not in state:
             raise RuntimeError("SAT.aux_loss needs the attention of a decode_prefix call on this state first")
         aux = state["aux"]
-        return doubly_stochastic_penalty(aux["alphas"], aux["step_mask"], self.config.doubly_stochastic)
+        return doubly_stochastic_penalty(aux["alphas"], aux["step_mask"], self.config.sat.doubly_stochastic)

@@ -1,4 +1,4 @@
-"""The spatial plan (``ModelConfig.spatial_plan``, this repository's option, not the paper's): decide first whether
+"""The spatial plan (``ModelConfig.crt.spatial_plan``, this repository's option, not the paper's): decide first whether
 the sentence must single its target out in space, then write it.
 
 Cross-entropy alone does not teach the CRT *when* a spatial referring expression is needed: on the default corpus
@@ -7,14 +7,14 @@ writes them at the same marginal rate for both, and beam search, which prefers t
 never writes one. The plan makes the decision a variable of its own, as control codes do in controllable
 generation (Ficler & Goldberg 2017; Cornia et al. 2019, "Show, control and tell"):
 
-- a plan head reads the encoder's target slot (and, with ``model.relations``, the look-alike score: the largest
+- a plan head reads the encoder's target slot (and, with ``model.crt.relations``, the look-alike score: the largest
   similarity of another region to the target, :meth:`crt_core.models.relations.RelationInput.similarities`), or
-  with ``model.plan_inputs = "score"`` the look-alike score alone, and predicts z = "the instruction has a spatial
+  with ``model.crt.plan_inputs = "score"`` the look-alike score alone, and predicts z = "the instruction has a spatial
   expression",
   trained by binary cross-entropy on the label of the reference it is teacher-forced on (the label is read from
   the reference's text: :mod:`crt_core.training.labelled_batches`);
 - the decoder's first input, BOS, gets the plan embedding e_z added: p(y | x, z). Teacher forcing uses the
-  reference's z; decoding uses the head's prediction z = [σ(logit) > τ] (``model.plan_threshold``, 0.5 unless
+  reference's z; decoding uses the head's prediction z = [σ(logit) > τ] (``model.crt.plan_threshold``, 0.5 unless
   chosen on the valid split: :func:`crt_core.training.labelled_batches.plan_threshold_on_valid`) unless the
   batch gives a plan.
 
@@ -28,13 +28,13 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 
-PLAN_INPUTS = ("slot", "score")   # ModelConfig.plan_inputs
+PLAN_INPUTS = ("slot", "score")   # ModelConfig.crt.plan_inputs
 
 
 class SpatialPlan(nn.Module):
     """Plan head h_V^targ (B, d) → logit (B,) and plan embedding z (rows,) long → e_z (rows, d).
 
-    With ``reads_slot`` False (``model.plan_inputs = "score"``) the head is a logistic regression on the extra
+    With ``reads_slot`` False (``model.crt.plan_inputs = "score"``) the head is a logistic regression on the extra
     inputs alone (the look-alike score), logit = softplus(w) · score + b: two parameters, so it cannot memorise the
     training objects through the target slot, and increasing in the score by construction, so a threshold chosen
     on valid is a threshold on the score itself. The slope is kept positive because an unconstrained one did not
@@ -44,10 +44,10 @@ class SpatialPlan(nn.Module):
     def __init__(self, d_model: int, threshold: float = 0.5, extra: int = 0, reads_slot: bool = True) -> None:
         super().__init__()
         if not 0.0 < threshold < 1.0:
-            raise ValueError(f"model.plan_threshold must be in (0, 1), got {threshold}")
+            raise ValueError(f"model.crt.plan_threshold must be in (0, 1), got {threshold}")
         if not reads_slot and not extra:
             raise ValueError("a plan head that does not read the target slot needs the look-alike score "
-                             "(model.relations)")
+                             "(model.crt.relations)")
         self.threshold = threshold
         self.extra = extra          # inputs beside the target slot (the relations' look-alike score)
         self.reads_slot = reads_slot
@@ -70,7 +70,8 @@ class SpatialPlan(nn.Module):
 
     def choose(self, logit: Tensor, labels: Tensor | None) -> Tensor:
         """The plan the decoder is given: the labels when the batch has them (teacher forcing, or a plan chosen
-        from outside), else the head's decision [σ(logit) > threshold] (``model.plan_threshold``). → (B,) long."""
+        from outside), else the head's decision [σ(logit) > threshold] (``model.crt.plan_threshold``).
+        → (B,) long."""
         if labels is not None:
             if labels.shape != logit.shape:
                 raise ValueError(f"plan_labels has shape {tuple(labels.shape)}, expected {tuple(logit.shape)}")

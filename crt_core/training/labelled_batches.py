@@ -1,8 +1,8 @@
 """Training batches that carry the labels of this repository's auxiliary objectives, read from the data itself:
 
-- ``region_kinds`` (B, R) for the pairwise same-kind objective of ``model.relations="learned"``
+- ``region_kinds`` (B, R) for the pairwise same-kind objective of ``model.crt.relations="learned"``
   (:mod:`crt_core.training.same_kind`: each object's kind from its own instructions);
-- ``plan_labels`` (B,) for the spatial plan of ``model.spatial_plan`` (:mod:`crt_core.models.spatial_plan`):
+- ``plan_labels`` (B,) for the spatial plan of ``model.crt.spatial_plan`` (:mod:`crt_core.models.spatial_plan`):
   1 when the instruction the sample is teacher-forced on uses a spatial referring expression for its target
   (source bin, position or neighbour, as :func:`crt_core.evaluation.identification.spatial_expression_kinds`
   reads the text; the scene's metadata is not passed, so the label exists for the real data too).
@@ -74,7 +74,7 @@ class LabelledStore:
 def labelled_store(store: Any, scenes: Sequence[Scene], model_cfg: ModelConfig) -> Any:
     """The training feature source of a run: ``store`` wrapped in a :class:`LabelledStore` when the model has an
     auxiliary objective that needs labels, else ``store`` itself."""
-    kinds, plans = model_cfg.relations == "learned", bool(model_cfg.spatial_plan)
+    kinds, plans = model_cfg.crt.relations == "learned", bool(model_cfg.crt.spatial_plan)
     return LabelledStore(store, scenes, kinds=kinds, plans=plans) if (kinds or plans) else store
 
 
@@ -95,7 +95,7 @@ def plan_threshold_on_valid(model: CaptionModel, store: Any, scenes: Sequence[Sc
 
     ValueError for a model without a plan, a split with one class only or an unknown rule."""
     if model.plan is None:
-        raise ValueError("plan_threshold_on_valid: the model has no spatial plan (model.spatial_plan)")
+        raise ValueError("plan_threshold_on_valid: the model has no spatial plan (model.crt.spatial_plan)")
     if rule not in PLAN_THRESHOLD_RULES:       # before the encoder runs
         raise ValueError(f"plan_threshold_on_valid: rule must be one of {PLAN_THRESHOLD_RULES}, got {rule!r}")
     samples = [Sample(s.image_file, oi, ii) for s in scenes for oi, o in enumerate(s.objects)

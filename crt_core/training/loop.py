@@ -284,17 +284,17 @@ class _Run:
         self.best_last_average = {"value": value, "best_value": best_value, "kept": value > best_value}
 
     def calibrate_plan(self) -> None:
-        """With ``model.spatial_plan``: choose the plan threshold on the valid split with the best checkpoint's
+        """With ``model.crt.spatial_plan``: choose the plan threshold on the valid split with the best checkpoint's
         weights (:func:`~crt_core.training.labelled_batches.plan_threshold_on_valid`) and store it in
         ``best.pt``'s config, so every decoding of the run uses it; the choice goes into the summary."""
         self.plan_calibration = None
-        if not self.model_cfg.spatial_plan or not self.ctx.is_main or not self.best_path.is_file():
+        if not self.model_cfg.crt.spatial_plan or not self.ctx.is_main or not self.best_path.is_file():
             return
         ckpt = load_checkpoint(self.best_path, map_location="cpu")
         model = build_model(self.model_cfg)
         model.load_state_dict(ckpt["model"])
         self.plan_calibration = plan_threshold_on_valid(model, self.data.store, self.data.valid)
-        ckpt["config"]["model"]["plan_threshold"] = self.plan_calibration["threshold"]
+        ckpt["config"]["model"]["crt"]["plan_threshold"] = self.plan_calibration["threshold"]
         save_checkpoint(self.best_path, {k: v for k, v in ckpt.items() if k != "format"})
 
     def step(self, net: torch.nn.Module) -> tuple[float, float]:
@@ -434,7 +434,7 @@ class _Run:
             summary["best_last_average"] = self.best_last_average
         if getattr(self, "plan_calibration", None) is not None:
             summary["plan_threshold_valid"] = self.plan_calibration
-        if self.model_cfg.relations == "learned":   # the pairwise objective's held-out AUC (final weights)
+        if self.model_cfg.crt.relations == "learned":   # the pairwise objective's held-out AUC (final weights)
             summary["same_kind_auc_valid"] = same_kind_auc(self.model, self.data.store, self.data.valid)
         if self.ctx.is_main:
             atomic_write_text(self.run_dir / "summary.json", json.dumps(summary, indent=1, sort_keys=True))

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from crt_core.config import DataConfig, DecodeConfig, FeatureConfig, ModelConfig, Profile, TrainConfig
+from crt_core.model_config import nested_model_dict
 from crt_core.data.records import Sample
 from crt_core.data.vocab import Vocabulary
 from crt_core.training.checkpoint import CheckpointError
@@ -22,6 +23,9 @@ def json_normal(obj: Any) -> Any:
 
 
 def dataclass_from_dict(cls: type, values: Mapping[str, Any], where: str) -> Any:
+    """``cls`` from its ``asdict`` form: JSON lists become tuples where ``cls`` has tuples, a group (a field whose
+    default is a dataclass, such as ``ModelConfig.crt``) is read from its own object, and absent fields keep their
+    defaults (a config saved before they existed). ValueError naming ``where`` for an unknown field."""
     names = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - set(names))
     if unknown:
@@ -29,10 +33,26 @@ def dataclass_from_dict(cls: type, values: Mapping[str, Any], where: str) -> Any
     defaults = cls()
     kwargs = {}
     for key, value in values.items():
-        if isinstance(getattr(defaults, key), tuple) and isinstance(value, list):
+        default = getattr(defaults, key)
+        if isinstance(default, tuple) and isinstance(value, list):
             value = tuple(value)
+        elif dataclasses.is_dataclass(default):
+            if not isinstance(value, Mapping):
+                raise ValueError(f"{where}.{key}: expected an object of {type(default).__name__}'s fields, got "
+                                 f"{value!r}")
+            value = dataclass_from_dict(type(default), value, f"{where}.{key}")
         kwargs[key] = value
     return cls(**kwargs)
+
+
+def model_config_from_dict(saved: Mapping[str, Any], where: str = "model") -> ModelConfig:
+    """A saved ``model`` config, flat (written before ModelConfig's groups) or nested, as a ModelConfig
+    (:func:`crt_core.model_config.nested_model_dict`)."""
+    try:
+        nested = nested_model_dict(saved)
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+    return dataclass_from_dict(ModelConfig, nested, where)
 
 
 def _with_legacy_context(data: Mapping[str, Any]) -> Mapping[str, Any]:
@@ -41,12 +61,13 @@ def _with_legacy_context(data: Mapping[str, Any]) -> Mapping[str, Any]:
 
 
 def profile_from_dict(d: Mapping[str, Any], where: str = "profile") -> Profile:
-    """Inverse of ``Profile.to_dict`` (lists from JSON become tuples where the config has tuples)."""
+    """Inverse of ``Profile.to_dict`` (lists from JSON become tuples where the config has tuples); a model config
+    saved flat, before its groups, is read too (:func:`model_config_from_dict`)."""
     try:
         return Profile(name=d["name"],
                        data=dataclass_from_dict(DataConfig, _with_legacy_context(d["data"]), f"{where}.data"),
                        features=dataclass_from_dict(FeatureConfig, d["features"], f"{where}.features"),
-                       model=dataclass_from_dict(ModelConfig, d["model"], f"{where}.model"),
+                       model=model_config_from_dict(d["model"], f"{where}.model"),
                        train=dataclass_from_dict(TrainConfig, d["train"], f"{where}.train"),
                        decode=dataclass_from_dict(DecodeConfig, d["decode"], f"{where}.decode"),
                        seeds=tuple(d.get("seeds", (0,))))
@@ -72,7 +93,7 @@ def method_recipe(profile: Profile, method: str, streams: Sequence[str] | None) 
     if method == "crt":
         return {"streams": tuple(streams) if streams is not None else tuple(profile.model.streams)}
     if method == "ort":
-        return {"streams": ("context",), "displacement_variant": "ort"}
+        return {"streams": ("context",), "displacement_variant": "ort"}   # a shared field, not a CRT add-on
     if method == "sat":
         return {"streams": ()}
     if method == "aben":
@@ -90,7 +111,7 @@ def model_inputs(model_cfg: ModelConfig) -> tuple[str, ...]:
     if method == "sat":
         return ("whole-image grid",)
     if method == "aben":
-        extras = ("target box coordinates", "target box coverage map") if model_cfg.aben_box_inputs else ()
+        extras = ("target box coordinates", "target box coverage map") if model_cfg.aben.box_inputs else ()
         return ("target crop", "whole-image grid", *extras)
     raise ValueError(f"model.method: unknown method {method!r}")
 
@@ -102,8 +123,13 @@ NOT_IN_FINGERPRINT = (("seeds",), ("train", "device"), ("train", "checkpoint_eve
 
 
 def run_fingerprint(run_config: Mapping[str, Any]) -> dict[str, Any]:
-    """The JSON-normal run config minus :data:`NOT_IN_FINGERPRINT`: what a resumed run must match."""
+    """The JSON-normal run config minus :data:`NOT_IN_FINGERPRINT`, its model config in the nested form (a run
+    saved before ModelConfig's groups has the same fingerprint as the same run now): what a resumed run must
+    match. Applied to a fingerprint it gives the fingerprint back."""
     out = json_normal(run_config)
+    profile = out.get("profile")
+    if isinstance(profile, dict) and isinstance(profile.get("model"), dict):
+        profile["model"] = json_normal(nested_model_dict(profile["model"]))
     for path in NOT_IN_FINGERPRINT:
         node = out.get("profile", {})
         for key in path[:-1]:
@@ -128,11 +154,19 @@ def data_fingerprint(samples: Sequence[Sample], vocab: Vocabulary) -> str:
 
 
 def check_same_run(path: Path, ckpt: Mapping[str, Any], fingerprint: Mapping[str, Any]) -> None:
+    """CheckpointError naming the differing fields when the checkpoint's saved fingerprint (read in the current
+    form, :func:`run_fingerprint`) is not ``fingerprint``."""
     saved = ckpt.get("run_config")
     if saved == fingerprint:
         return
     if not isinstance(saved, dict):
         raise CheckpointError(f"{path}: field 'run_config' is missing or malformed")
+    try:
+        saved = run_fingerprint(saved)
+    except ValueError as err:
+        raise CheckpointError(f"{path}: field 'run_config': {err}") from None
+    if saved == fingerprint:
+        return
     diffs = differing_fields(saved, fingerprint)
     shown = "; ".join(f"{name}: checkpoint has {a!r}, this run has {b!r}" for name, a, b in diffs[:6])
     more = f" (and {len(diffs) - 6} more)" if len(diffs) > 6 else ""

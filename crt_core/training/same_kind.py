@@ -1,4 +1,4 @@
-"""Same-kind labels for the pairwise objective of ``model.relations="learned"`` (:mod:`crt_core.models.relations`),
+"""Same-kind labels for the pairwise objective of ``model.crt.relations="learned"`` (:mod:`crt_core.models.relations`),
 read from what the real PFN-PIC also has: each object's own instructions.
 
 An object's kind is the (category, colours) its instructions name most often, parsed as the target checker
@@ -93,7 +93,7 @@ def same_kind_auc(model: Any, store: Any, scenes: Sequence[Scene]) -> dict[str, 
     "positives"}. Raises ValueError for a model without a learned relation."""
     relation = getattr(getattr(model, "crb", None), "relation", None)
     if relation is None or relation.embedding is None:
-        raise ValueError("same_kind_auc: the model has no learned same-kind embedding (model.relations='learned')")
+        raise ValueError("same_kind_auc: the model has no learned same-kind embedding (model.crt.relations='learned')")
     kinds, _ = kind_table(scenes)
     labels, scores = [], []
     for scene in scenes:

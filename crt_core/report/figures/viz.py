@@ -16,6 +16,7 @@ from matplotlib.ticker import StrMethodFormatter
 from crt_core.config import DataConfig
 from crt_core.data.records import BBox, Scene
 from crt_core.features.regions import crop_region, scene_context_boxes
+from crt_core.model_config import nested_model_dict
 from crt_core.paths import resolve
 
 TARGET_COLOUR = "#4fc3f7"       # light blue, as in the paper's Fig. 5
@@ -175,14 +176,16 @@ def read_jsonl(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
 
 
-# the methods whose training loss adds an auxiliary term to eq. (13): its name and its weight's ModelConfig field
-AUX_LOSSES = {"aben": ("attention-branch loss", "aben_att_loss"),
-              "sat": ("doubly stochastic attention penalty", "doubly_stochastic")}
+# the methods whose training loss adds an auxiliary term to eq. (13): its name and its weight's ModelConfig group and
+# field
+AUX_LOSSES = {"aben": ("attention-branch loss", ("aben", "att_loss")),
+              "sat": ("doubly stochastic attention penalty", ("sat", "doubly_stochastic"))}
 
 
 def run_aux_loss(run_dir: str | Path) -> tuple[str, str, Any] | None:
     """(method, what the run's auxiliary loss is, its weight) when the run's logged ``aux_loss`` is not all
-    zero, else None; read from ``config.json`` (method, profile.model) and ``curves/loss.jsonl``."""
+    zero, else None; read from ``config.json`` (method, profile.model, flat or nested:
+    :func:`crt_core.model_config.nested_model_dict`) and ``curves/loss.jsonl``."""
     run_dir = Path(run_dir)
     loss = read_jsonl(run_dir / "curves" / "loss.jsonl")
     if not any(r.get("aux_loss", 0) for r in loss):
@@ -191,8 +194,11 @@ def run_aux_loss(run_dir: str | Path) -> tuple[str, str, Any] | None:
     config = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
     method = config.get("method", run_dir.name)
     name, field = AUX_LOSSES.get(method, ("auxiliary loss", None))
-    weight = config.get("profile", {}).get("model", {}).get(field, "?") if field else "?"
-    return method, f"{name} (model.{field} = {weight})" if field else name, weight
+    if field is None:
+        return method, name, "?"
+    group, key = field
+    weight = nested_model_dict(config.get("profile", {}).get("model", {})).get(group, {}).get(key, "?")
+    return method, f"{name} (model.{group}.{key} = {weight})", weight
 
 
 SAMPLES_FORMAT = StrMethodFormatter("{x:,.0f}")   # "25,000" on a training-samples axis
