@@ -1,4 +1,4 @@
-"""Relations (model.relations, ours): the own-detection flag, the similarity inputs, the pairwise same-kind
+"""Relations (model.crt.relations, ours): the own-detection flag, the similarity inputs, the pairwise same-kind
 objective and its labels from the objects' own instructions, on hand-made scenes."""
 import itertools
 

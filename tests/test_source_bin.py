@@ -1,4 +1,4 @@
-"""The source-bin option (model.source_bin, ours): the bin holding the target, found from the boxes, reaches the
+"""The source-bin option (model.crt.source_bin, ours): the bin holding the target, found from the boxes, reaches the
 target slot through the destination's projection; a batch without it is refused."""
 import pytest
 import torch

@@ -1,4 +1,4 @@
-"""The spatial plan (model.spatial_plan, ours): labels read from the reference's text, the plan on BOS in the
+"""The spatial plan (model.crt.spatial_plan, ours): labels read from the reference's text, the plan on BOS in the
 cached and the full-prefix decoder alike, the head trained by its own loss, and the labelled training batches."""
 from types import SimpleNamespace
 
