@@ -16,7 +16,7 @@ from crt_core.errors import UserError
 from crt_core.experiments.grid import RunSpec, finished_config_mismatch
 from crt_core.experiments.variants import variant_profile
 from crt_core.model_config import MOVED_FIELDS, model_field, moved_field_message, nested_model_dict
-from crt_core.report.viz import run_aux_loss
+from crt_core.report.figures.viz import run_aux_loss
 from crt_core.training.checkpoint import CheckpointError
 from crt_core.training.run_config import (check_same_run, differing_fields, model_config_from_dict,
                                           profile_from_dict, run_fingerprint)
