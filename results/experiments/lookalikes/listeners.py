@@ -54,7 +54,7 @@ for key in chosen:
         row[set_name] = listener_accuracy(listener, examples, data.store, data.vocab)["target_accuracy"]
     out["listeners"][name] = row
     if boxes:
-        save_listener(Path(f"/tmp/exp/reward_listener_{key}.pt"), listener, data.vocab,
+        save_listener(Path(f"<scratch>/reward_listener_{key}.pt"), listener, data.vocab,
                       {"role": "reward listener (SCST), issue 25 experiment", "seed": cfg.seed,
                        "splits_seen": ["train"], "config": dataclasses.asdict(cfg)})
     print(name, json.dumps({k: v for k, v in row.items() if k.startswith(("test", "valid"))}), flush=True)

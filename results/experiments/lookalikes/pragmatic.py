@@ -63,7 +63,7 @@ def refs(scenes):
 
 
 t0 = time.perf_counter()
-cached = Path(f"/tmp/pragmatic_{name}_choices.json")      # the decoded choices, so a scoring error loses no work
+cached = Path(f"<scratch>/pragmatic_{name}_choices.json")      # the decoded choices, so a scoring error loses no work
 if cached.is_file():
     saved = json.loads(cached.read_text())
     valid_out, valid_picks, test_out, test_picks, t_valid, seconds = (
