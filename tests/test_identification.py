@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from crt_core.data.records import BBox, Scene, SceneObject
-from crt_core.evaluation.identification import identification_scores, identifies_target, resolve_referent
+from crt_core.evaluation.identification import (false_spatial_expressions, identification_scores, identifies_target,
+                                                object_descriptions, resolve_referent, spatial_expression_kinds,
+                                                spatial_expression_verdicts)
 
 
 def _obj(x: float, y: float, category: str, colours: list[str], bin_code: str, **attrs) -> SceneObject:
@@ -85,3 +87,32 @@ def test_reranking_gain_is_measured_on_look_alike_targets_with_a_paired_interval
     out = unique_identification_gain(reranked, plain, [scene])
     assert out["targets"] == 4 and out["plain_share"] == 0.0 and out["reranked_share"] == 25.0
     assert out["diff"] == 25.0 and out["n_images"] == 1     # one image: the interval cannot be wider
+
+
+@pytest.mark.parametrize("sentence, target, verdicts", [
+    ("move the red can to the top right box", 0, {}),                                        # no spatial expression
+    ("move the red can in the bottom left box to the top right box", 0, {"source bin": True}),
+    ("move the red can in the top left box to the top right box", 0, {"source bin": False}),
+    ("move the right red can in the bottom left box to the top right box", 1, {"source bin": True, "position": True}),
+    ("move the right red can to the top right box", 0, {"position": False}),                   # can 1 is farther right
+    ("move the red can next to the yellow bottle to the top right box", 1, {"neighbour": True}),
+    ("move the red can next to the yellow bottle to the top right box", 0, {"neighbour": False}),   # can 1 is nearer
+    ("move the red can next to the blue sandal to the top right box", 1, {"neighbour": False}),     # no such object
+    ("move the yellow bottle to the top right box", 2, {}),
+])
+def test_each_kind_of_spatial_expression_is_judged_true_or_false_for_the_target(scene, sentence, target, verdicts):
+    """One verdict per kind written (True: it holds for the target), the kinds of spatial_expression_kinds, and
+    false_spatial_expressions lists exactly the false ones' reasons, in rule order."""
+    metas, boxes = [o.extra["synthetic"] for o in scene.objects], [o.bbox for o in scene.objects]
+    got = spatial_expression_verdicts(sentence, metas, boxes, target)
+    assert {k: reason is None for k, reason in got.items()} == verdicts
+    assert list(got) == spatial_expression_kinds(sentence, metas)
+    assert false_spatial_expressions(sentence, metas, boxes, target) == [r for r in got.values() if r]
+
+
+def test_object_descriptions_reads_the_target_then_each_neighbour():
+    assert object_descriptions("move the white cup next to the white jar to the top right box") == [
+        ("cup", ["white"], 2, 4), ("jar", ["white"], 7, 9)]
+    assert object_descriptions("move the silver and silver scissors to the top right box") == [
+        ("scissors", ["silver", "silver"], 2, 6)]
+    assert object_descriptions("move it to the top right box") == []

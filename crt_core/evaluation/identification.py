@@ -18,8 +18,9 @@ shine and bin are known (``SceneObject.extra["synthetic"]``), so a sentence can 
 The sentence identifies its target when exactly the target remains. A sentence with no target phrase, or whose
 words fit no object, identifies nothing. The rule is checked against the generator's own record of which
 references are unique (``tests/test_identification.py``); it reads English, so it is an estimate, and the
-references' share is reported beside every model's. :func:`false_spatial_expressions` runs rules 2-4 the other
-way round for the error analysis's SE: which spatial expression is false for the target.
+references' share is reported beside every model's. :func:`spatial_expression_verdicts` runs rules 2-4 the other
+way round, per kind, and :func:`false_spatial_expressions` lists its reasons for the error analysis's SE: which
+spatial expression is false for the target.
 """
 from __future__ import annotations
 
@@ -77,6 +78,19 @@ def _describe(tokens: list[str], start: int) -> tuple[str | None, list[str], int
     s, e, category = found
     colours, first = colours_before(tokens[start:], s)
     return category, colours, start + first, start + e
+
+
+def object_descriptions(sentence: str) -> list[tuple[str | None, list[str], int, int]]:
+    """Every object description of ``sentence`` in order, the target's first: (category, canonical colours in
+    sentence order, phrase start, phrase end) over :func:`~crt_core.evaluation.target_check.tokens_of`'s tokens,
+    each noun phrase found after the end of the one before (rule 1's reading, applied again to the rest: the
+    neighbour of "the white cup next to the white jar" is a description of its own)."""
+    tokens = tokens_of(sentence)
+    found, start = [], 0
+    while (described := _describe(tokens, start)) is not None:
+        found.append(described)
+        start = described[3]
+    return found
 
 
 def _source_bin(sentence: str) -> str | None:
@@ -188,43 +202,55 @@ def resolve_referent(sentence: str, metas: Sequence[Mapping[str, Any]], boxes: S
     return cands
 
 
-def false_spatial_expressions(sentence: str, metas: Sequence[Mapping[str, Any]], boxes: Sequence[BBox],
-                              target: int) -> list[str]:
-    """The spatial referring expressions of ``sentence`` that are false for object ``target`` of the scene (the
-    paper's SE), each as a short reason; empty when it states none or all hold. Judged as if the sentence meant
-    the target, whatever its colour and category words say (those are STE/MTE), so the candidates are the
+def spatial_expression_verdicts(sentence: str, metas: Sequence[Mapping[str, Any]], boxes: Sequence[BBox],
+                                target: int) -> dict[str, str | None]:
+    """Each kind of spatial referring expression ``sentence`` uses for object ``target`` (the kinds of
+    :func:`spatial_expression_kinds`, in rule order) → None when it holds for the target, else a short reason why
+    it is false (the paper's SE); empty when the sentence names no target or uses none. Judged as if the sentence
+    meant the target, whatever its colour and category words say (those are STE/MTE), so the candidates are the
     target, its look-alikes (its category and colours, and the phrase's size, pattern and shine words) and the
     objects the description fits:
 
-    - **source bin** (rule 2): the bin the sentence takes the object from is not the target's;
-    - **position** (rule 3): the direction does not pick the target out of the candidates (another is farther
-      that way, or none by the margin);
-    - **neighbour** (rule 4): no other object fits the neighbour's description ("next to the blue sandal" where
-      there is none), or another candidate is closer to it than the target.
+    - **source bin** (rule 2): false when the bin the sentence takes the object from is not the target's;
+    - **position** (rule 3): false when the direction does not pick the target out of the candidates (another is
+      farther that way, or none by the margin);
+    - **neighbour** (rule 4): false when no other object fits the neighbour's description ("next to the blue
+      sandal" where there is none), or another candidate is closer to it than the target.
     """
     tokens = tokens_of(sentence)
     described = _describe(tokens, 0)
     if described is None:
-        return []
+        return {}
     category, colours, p0, p1 = described
     own, phrase = metas[target], tokens[p0:p1]
     cands = sorted({target, *(j for j, m in enumerate(metas) if _fits(m, category, colours, phrase)
                               or _fits(m, own.get("category"), own.get("colours", ()), phrase))})
-    false: list[str] = []
+    verdicts: dict[str, str | None] = {}
     source = _source_bin(sentence)
-    if source is not None and metas[target].get("bin") not in (None, source):
-        false.append(f"source bin {source}, but the target is in {metas[target].get('bin')}")
+    if source is not None:
+        verdicts["source bin"] = None if metas[target].get("bin") in (None, source) else \
+            f"source bin {source}, but the target is in {metas[target].get('bin')}"
     directions = _target_directions(tokens, p0, p1)
-    if directions and len(cands) > 1 and _farthest(cands, boxes, directions[0]) != [target]:
-        false.append(f"'{directions[0]}' does not pick the target out of {len(cands)} candidates")
+    if directions:
+        verdicts["position"] = None if len(cands) <= 1 or _farthest(cands, boxes, directions[0]) == [target] else \
+            f"'{directions[0]}' does not pick the target out of {len(cands)} candidates"
     relation = _relation_anchors(tokens, p1, metas)
     if relation is not None:
         rel, anchors = relation
+        verdicts["neighbour"] = None
         if not [a for a in anchors if a != target]:
-            false.append(f"'{rel}' names a neighbour that is not in the scene")
+            verdicts["neighbour"] = f"'{rel}' names a neighbour that is not in the scene"
         elif len(cands) > 1 and _nearest_to_anchor(cands, anchors, boxes) != [target]:
-            false.append(f"'{rel}': the target is not the candidate nearest that neighbour")
-    return false
+            verdicts["neighbour"] = f"'{rel}': the target is not the candidate nearest that neighbour"
+    return verdicts
+
+
+def false_spatial_expressions(sentence: str, metas: Sequence[Mapping[str, Any]], boxes: Sequence[BBox],
+                              target: int) -> list[str]:
+    """The spatial referring expressions of ``sentence`` that are false for object ``target`` of the scene (the
+    paper's SE), each as a short reason in rule order (source bin, position, neighbour); empty when it states none
+    or all hold. The reasons of :func:`spatial_expression_verdicts`, which gives the verdict per kind."""
+    return [reason for reason in spatial_expression_verdicts(sentence, metas, boxes, target).values() if reason]
 
 
 def spatial_expression_kinds(sentence: str, metas: Sequence[Mapping[str, Any]]) -> list[str]:
