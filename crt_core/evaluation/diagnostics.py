@@ -8,6 +8,9 @@
 - ``mean_length``: mean number of tokens (whitespace split) of the generated sentences;
 - ``spatial_share``: share (×100) of sentences whose *object phrase* holds a spatial expression
   (:func:`has_spatial_expression`);
+- ``repeated_colour_share``: share (×100) of sentences that write one colour word twice within one object
+  description ("the silver and silver scissors"; :func:`crt_core.evaluation.fluency.repeated_colours`), a
+  fluency check;
 - ``input_independent``: True when distinct sentences < 25% of test images (:data:`COLLAPSE_SHARE`): the model
   says (nearly) the same thing whatever it sees. :func:`collapse_warning` turns it into a visible message: a
   NOTE for the runs given no target (:func:`target_blind`: SAT, ORT, CRT (a), (b), (d)), where it is by design, a
@@ -28,6 +31,7 @@ import re
 from typing import Any, Mapping
 
 from crt_core.config import ABLATIONS
+from crt_core.evaluation.fluency import repeated_colour_share
 
 COLLAPSE_SHARE = 0.25
 SPATIAL_PHRASES = ("next to", "left of", "right of", "beside", "near", "between", "in front of", "behind",
@@ -78,6 +82,7 @@ def output_diagnostics(predictions: Mapping[str, str]) -> dict[str, Any]:
         "distinct_per_image": 100.0 * distinct / len(images),
         "mean_length": sum(len(s.split()) for s in sentences) / len(sentences),
         "spatial_share": 100.0 * sum(has_spatial_expression(s) for s in sentences) / len(sentences),
+        "repeated_colour_share": repeated_colour_share(sentences),
         "input_independent": distinct < COLLAPSE_SHARE * len(images),
     }
 
