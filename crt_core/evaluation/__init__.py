@@ -11,7 +11,9 @@ render (the layers are in docs/architecture.md).
     :mod:`.destination`      a rule-based parser: which bin does a sentence send the object to?
     :mod:`.target_check`     on synthetic data: does a sentence name the target's category and colours?
     :mod:`.identification`   does a sentence single out the target among look-alikes?
+    :mod:`.expression_kinds` per kind of spatial expression (source bin, position, neighbour): written, true
     :mod:`.error_categories` the paper's error categories, decided automatically
     :mod:`.diagnostics`      output diagnostics: distinct sentences, length, spatial share, collapse
+    :mod:`.fluency`          a colour written twice within one object description
     :mod:`.welch`            Welch's t from reported means ± std (does a paper's own table separate two rows?)
 """

@@ -23,7 +23,9 @@ A run folder holds:
   ``target_colour_accuracy``, ``target_both_accuracy`` (×100; ``null`` without metadata), ``selection_metric``,
   ``best_step``, ``best_epoch``, ``stop_reason``, ``validations``, the output diagnostics of
   :func:`crt_core.evaluation.diagnostics.output_diagnostics` (distinct sentences per object and per image, mean
-  length, spatial-expression share, ``input_independent``), timings, decode settings.
+  length, spatial-expression share, repeated-colour share, ``input_independent``), the per-kind spatial shares of
+  :func:`crt_core.evaluation.expression_kinds.expression_kind_scores` (outputs and references), timings, decode
+  settings.
   It is written last; with ``best.pt`` beside it, the run counts as finished (:func:`is_finished`), and is
   reused only when its ``config.json`` matches the grid's profile (:func:`check_finished_run`; else refused).
 
@@ -49,6 +51,8 @@ from crt_core.data.splits import samples_of
 from crt_core.evaluation.destination import destination_accuracy
 from crt_core.evaluation.diagnostics import collapse_warning, output_diagnostics
 from crt_core.evaluation.disambiguation import disambiguation_scores
+from crt_core.evaluation.expression_kinds import expression_kind_scores
+from crt_core.evaluation.fluency import reference_fluency_scores
 from crt_core.evaluation.identification import identification_scores
 from crt_core.evaluation.java import require_java
 from crt_core.evaluation.lifetime import sigterm_raises
@@ -234,14 +238,16 @@ def _write_json(path: Path, obj: Any) -> None:
 
 def output_scores(predictions: dict[str, str], scenes: list[Scene], scorer) -> dict[str, Any]:
     """What a run's ``metrics.json`` and a reranked run's ``rerank/metrics.json`` carry beside the object-unit
-    metrics: instruction unit, target checks, unique identification and the disambiguation diagnostics,
-    destination parser, diagnostics."""
+    metrics: instruction unit, target checks, unique identification and the disambiguation diagnostics (with the
+    per-kind shares of :mod:`crt_core.evaluation.expression_kinds`), the references' repeated-colour share
+    (:mod:`crt_core.evaluation.fluency`), destination parser, diagnostics."""
 
     refs = {ref_key(s.image_file, i): o.instructions for s in scenes for i, o in enumerate(s.objects)}
     dest = destination_accuracy(predictions, destination_gold(scenes))
     return {"instruction_unit": score_in_unit(predictions, refs, "instruction", scorer.score),
             **target_check_scores(predictions, scenes), **identification_scores(predictions, scenes),
-            **disambiguation_scores(predictions, scenes),
+            **disambiguation_scores(predictions, scenes), **expression_kind_scores(predictions, scenes),
+            **reference_fluency_scores(predictions, scenes),
             "dest_accuracy": 100.0 * dest["accuracy"], "dest_coverage": 100.0 * dest["coverage"],
             **output_diagnostics(predictions)}
 
