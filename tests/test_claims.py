@@ -368,7 +368,7 @@ def test_write_all_tables_rewrites_the_readme_only_for_default(tmp_path: Path) -
     written = write_all_tables(runs, tmp_path / "pt", "smoke", readme=readme)
     assert "hand-written" in readme.read_text() and (tmp_path / "pt" / "smoke" / "claims.md") in written
     written = write_all_tables(runs, tmp_path / "pt", "default", readme=readme)
-    assert readme not in written and len(written) == 18          # the notebook checks 2 files per table
+    assert readme not in written and len(written) == 20          # the notebook checks 2 files per table
     block = readme_block(readme)
     assert "hand-written" not in block and "**0 hold**" in block
     assert (tmp_path / "pt" / "default" / "claims.md").read_text().count("no data") > 10

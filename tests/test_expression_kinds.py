@@ -2,12 +2,17 @@
 targets and the others, and how often it is true, for hand-made predictions and for the references."""
 from __future__ import annotations
 
+import pandas as pd
 import pytest
 
 from crt_core.data.records import BBox, Scene, SceneObject
 from crt_core.errors import UnknownKey
+from crt_core.evaluation.diagnostics import output_diagnostics
 from crt_core.evaluation.disambiguation import disambiguation_scores
 from crt_core.evaluation.expression_kinds import KIND_KEYS, expression_kind_scores, kind_key
+from crt_core.evaluation.fluency import reference_fluency_scores
+from crt_core.report.tables.table_disambiguation import (NOT_APPLICABLE, PREDATES, table_disambiguation,
+                                                         table_expression_kinds)
 
 
 def _obj(x: float, y: float, category: str, colours: list[str], bin_code: str, ambiguous: bool,
@@ -75,3 +80,43 @@ def test_without_metadata_nothing_is_guessed(scene):
     assert only_others[kind_key("position", "written_other")] == 0.0
     with pytest.raises(UnknownKey, match="9.png#0"):
         expression_kind_scores({"9.png#0": "x"}, [scene])
+
+
+def _run(scene: Scene, seed: int, preds: dict[str, str], method: str = "crt") -> dict:
+    """One run's metrics.json row as load_results gives it, from hand-made predictions."""
+    return {"method": method, "condition": "g", "seed": seed, **disambiguation_scores(preds, [scene]),
+            **expression_kind_scores(preds, [scene]), **reference_fluency_scores(preds, [scene]),
+            **output_diagnostics(preds)}
+
+
+def test_the_tables_show_each_kind_and_the_repeated_colours_from_hand_made_predictions(scene):
+    scene.objects[3].instructions[:] = ["move the green green cup to the top right box"]      # one reference of 5
+    plain = {"1.png#0": "move the red can to the top right box", "1.png#1": "move the red can to the top right box",
+             "1.png#2": "move the yellow bottle to the top right box", "1.png#3": "move the green cup to the top right box"}
+    seed0 = dict(plain, **{"1.png#0": "move the left red can to the top right box",                # true position
+                           "1.png#3": "move the green and green cup to the top right box"})    # a repeated colour
+    seed1 = dict(plain, **{"1.png#0": "move the left red can to the top right box",
+                           "1.png#1": "move the left red can to the top right box"})           # false position
+    old = {"method": "sat", "condition": "g", "seed": 0, "unique_id_share": 0.0}               # predates both checks
+    df = pd.DataFrame([_run(scene, 0, seed0), _run(scene, 1, seed1), old])
+
+    kinds = table_expression_kinds(df, {}).frame()
+    crt = kinds[kinds["method"] == "CRT"].iloc[0]
+    assert crt["seeds"] == "2"
+    assert crt["position: written (look-alikes)"] == "75.0 ± 35.4"          # 50 and 100
+    assert crt["position: written (others)"] == "0.0 ± 0.0"
+    assert crt["position: true"] == "75.0 ± 35.4"                           # 100 (1 of 1) and 50 (1 of 2)
+    assert crt["neighbour: true"] == NOT_APPLICABLE                         # checked, none written
+    assert kinds[kinds["method"] == "SAT"].iloc[0]["position: true"] == PREDATES
+    refs = kinds.iloc[-1]
+    assert refs["method"] == "test references"
+    assert refs["position: written (look-alikes)"] == "66.7" and refs["position: true"] == "50.0"
+    assert refs["source bin: written (others)"] == "50.0" and refs["source bin: true"] == "100.0"
+    assert refs["neighbour: written (look-alikes)"] == "0.0" and refs["neighbour: true"] == NOT_APPLICABLE
+
+    dis = table_disambiguation(df, {}).frame()
+    crt = dis[dis["method"] == "CRT"].iloc[0]
+    assert crt["colour repeated (all)"] == "12.5 ± 17.7"                    # 25 and 0
+    assert dis[dis["method"] == "SAT"].iloc[0]["colour repeated (all)"] == PREDATES
+    assert dis.iloc[-1]["colour repeated (all)"] == "20.0"                  # the references: 1 of 5
+    assert crt["spatial (look-alikes)"] == "75.0 ± 35.4"                    # an existing column, as before

@@ -153,7 +153,7 @@ def _balanced(text: str) -> bool:
 
 def test_latex_is_syntactically_sound(results, tmp_path):
     written = write_all_tables(results, tmp_path / "paper_tables", "fake")
-    assert len(written) == 18 and all(p.parent.name == "fake" for p in written)   # 9 tables; no README for "fake"
+    assert len(written) == 20 and all(p.parent.name == "fake" for p in written)   # 10 tables; no README for "fake"
     for path in written:
         text = path.read_text()
         assert "nan" not in text.lower().replace("nanc", "")      # never a NaN printed as a number

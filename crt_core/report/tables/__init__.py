@@ -4,7 +4,8 @@
                              the MOS and error tables, and the claims and disambiguation tables
 :mod:`.tables_methods`       Tables II and III in full beside the paper, and their per-seed supplements
 :mod:`.table_format`         cells and tables as data, and their Markdown and LaTeX renderings
-:mod:`.table_disambiguation` ours: does each method's output single out look-alike targets, and how
+:mod:`.table_disambiguation` ours: does each method's output single out look-alike targets, and how (also per kind
+                             of spatial expression)
 :mod:`.calibration_table`    the calibration rows beside the paper's ORT and CRT
 :mod:`.claims`               each of the paper's orderings with a paired image-bootstrap interval and a verdict
 :mod:`.claims_record`        the claims rows read back, so every verdict a sentence states is the table's own

@@ -16,7 +16,9 @@ aggregated by :func:`crt_core.experiments.results.aggregate`: mean ± sample std
   (:mod:`.claims`); for the ``default`` profile the README's results paragraph is rewritten from it
   (:mod:`crt_core.report.prose.readme_results`);
 - ``table_disambiguation`` (ours): per method and condition, unique identification of look-alike targets and how
-  (spatial shares for look-alikes and others, true expressions, fitting descriptions; :mod:`.table_disambiguation`);
+  (spatial shares for look-alikes and others, true expressions, fitting descriptions, repeated colours;
+  :mod:`.table_disambiguation`); ``table_expression_kinds`` (ours) beside it: per kind of spatial expression (source
+  bin, position, neighbour), how often it is written and how often it is true, the references' shares as a row;
 - ``table_mos``: the mean opinion score (reference / ABEN / CRT), "not collected" until real ratings exist;
 - ``table_errors``: the error analysis (STE, MTE, DE, SE, O) from the annotation sheet.
 
@@ -51,7 +53,7 @@ from crt_core.report.tables.paper_numbers import (PAPER_ERROR_TOTALS, PAPER_ERRO
                                                   PAPER_TABLE_I, PAPER_TABLE_II)
 from crt_core.report.tables.provenance import collect_provenance
 from crt_core.report.prose.readme_results import results_block, update_readme
-from crt_core.report.tables.table_disambiguation import table_disambiguation
+from crt_core.report.tables.table_disambiguation import table_disambiguation, table_expression_kinds
 from crt_core.report.tables.table_format import (MISSING, NOT_GIVEN, Cell, Table, bold_best, is_number, number_cell,
                                                  paper_cell, to_latex, to_markdown)
 from crt_core.report.tables.tables_methods import (METHOD_NAMES, METHOD_ORDER, drop_stale_listener, lookup,
@@ -251,7 +253,7 @@ def build_tables(results_dir: str | Path, profile: str = "default", error_sheet:
               per_seed_table(df, prov, "table2_methods_per_seed"),
               table_ablations(df, prov, paths["listener_report"], rerank, paths["calibration"]),
               per_seed_table(df, prov, "table3_ablations_per_seed"),
-              table_disambiguation(df, prov),
+              table_disambiguation(df, prov), table_expression_kinds(df, prov),
               table_mos(prov, ratings, key), table_errors(prov, sheet)]
     if claims:
         n_boot = n_boot or N_BOOT
