@@ -22,6 +22,9 @@ gives, over one prediction per (image, object) (beam output or one sample each):
   (without it no spatial phrase can help);
 - ``lookalike_targets`` / ``other_targets``: the counts behind the shares.
 
+The same split per kind, as shares written and true, with the references' own, is
+:func:`crt_core.evaluation.expression_kinds.expression_kind_scores`.
+
 All shares are None, with ``disambiguation_status`` saying why, on data without synthetic metadata (the real
 PFN-PIC) or without look-alike targets.
 """
