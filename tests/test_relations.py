@@ -61,9 +61,10 @@ def test_cosine_similarity_marks_the_look_alike_and_the_embedding_is_symmetric()
 
 def test_the_target_slot_reads_whether_a_look_alike_other_than_its_own_detection_is_there():
     """The relation input changes the target slot's encoding when a context region turns into a look-alike, and
-    not when only the target's own detection changes its similarity (it is excluded from the max)."""
+    not when only the target's own detection changes its similarity (it is excluded from the max). The CRB's h_V
+    has no attention: the target slot's row changes through the relation term alone."""
     torch.manual_seed(0)
-    model = CRTModel(tiny(relations="cosine", streams=("target",))).eval()   # the target slot sees only itself
+    model = CRTModel(tiny(relations="cosine")).eval()
     g = torch.Generator().manual_seed(1)
     feats = torch.randn(1, 6, FEAT, generator=g)
     look = feats.clone()
@@ -76,6 +77,31 @@ def test_the_target_slot_reads_whether_a_look_alike_other_than_its_own_detection
     assert torch.allclose(h[0], h[2], atol=1e-6)
     plain = CRTModel(tiny(streams=("target",)))
     assert getattr(plain.crb, "relation") is None
+
+
+def test_a_stream_the_model_does_not_see_reaches_no_relation_input():
+    """Under an ablation without the context stream ((f): destination and target), the relation terms, the plan's
+    look-alike score and the pairwise objective read no context region (CaseRelationBlock.seen_roles): a context
+    region turned into a look-alike changes nothing, and the only labelled region seen, the target, makes no pair.
+    Under (g) the same change reaches the plan's score, and the context's labels make pairs."""
+    g = torch.Generator().manual_seed(1)
+    feats = torch.randn(1, 6, FEAT, generator=g)
+    look = feats.clone()
+    look[0, 4] = feats[0, 0]                                   # the third context region: the target's twin
+    kinds = torch.tensor([[0, UNLABELLED, 0, 1, 0, UNLABELLED]])
+
+    def states(streams):
+        torch.manual_seed(0)
+        model = CRTModel(tiny(relations="learned", spatial_plan=True, plan_inputs="score", streams=streams)).eval()
+        with torch.no_grad():
+            return [model.encode(FeatureBatch(f, BOXES, ROLES, region_kinds=kinds)) for f in (feats, look)]
+
+    plain, twin = states(("destination", "target"))
+    assert torch.equal(plain["memory"], twin["memory"]) and torch.equal(plain["plan_logit"], twin["plan_logit"])
+    assert float(plain["same_kind_loss"]) == 0.0
+    plain, twin = states(ModelConfig.streams)
+    assert not torch.allclose(plain["plan_logit"], twin["plan_logit"])
+    assert float(plain["same_kind_loss"]) > 0.0
 
 
 def test_the_pairwise_objective_is_balanced_skips_unlabelled_regions_and_reaches_held_out_pairs():

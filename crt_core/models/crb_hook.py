@@ -26,7 +26,7 @@ class CRBInputs:
     """What the CRB was given, and which slots it found valid."""
 
     feats: Tensor                                   # (B, R, D)  x_V in the CRB order [targ, dest, cont...]
-    roles: Tensor                                   # (B, R)     long, ROLE_*
+    roles: Tensor                                   # (B, R)     long, ROLE_*; a stream not seen: ROLE_PAD
     boxes: Tensor | None                            # (B, R, 4)  x_G normalised xyxy
     valid: Tensor                                   # (B, R)     bool, slots of an active, non-padding role
     source_bin: tuple[Tensor | None, Tensor | None]   # (B, D), (B, 4): the bin holding the target, or None

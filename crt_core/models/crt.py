@@ -12,7 +12,8 @@ only. Read top to bottom, this module is the paper's model in one pass:
   dropout follow ORT's ``att_embed``) plus a learned role embedding, over regions already ordered
   [targ, dest, cont...]. Without the per-role projection or the role embedding the target would be
   indistinguishable from its copy among the context regions. Regions of roles not in ``config.streams`` are
-  masked out entirely (ablations a-g): they are never a key of any attention, so they cannot change the output.
+  masked out entirely (ablations a-g): they are never a key of any attention, and the add-ons read them as
+  padding (:meth:`CaseRelationBlock.seen_roles`), so they cannot change the output.
 - **Encoder**: box multi-head attention (eqs. 3-9) with the pairwise displacement Λ of the region boxes,
   pre-norm layers as in ORT's code, and a final LayerNorm. There is no positional encoding: the encoder is
   permutation-equivariant over regions, and only the role embedding tells the target from the context.
@@ -81,6 +82,16 @@ class CaseRelationBlock(nn.Module):
         self.active_roles = tuple(ROLE_OF_STREAM[s] for s in self.streams)
         self.addons = attach_crb_addons(self, config)                           # add-ons: () in the paper's CRT
 
+    def seen_roles(self, roles: Tensor) -> Tensor:
+        """roles (B, R) long with every region of a stream not in ``config.streams`` (ablations a-f) given as
+        padding (ROLE_PAD): the roles the add-ons read (:class:`~crt_core.models.crb_hook.CRBInputs`, the plan's
+        look-alike score, the same-kind objective), so a masked stream reaches the output by no path, theirs
+        included. Under (g) only padding is ROLE_PAD, as before."""
+        seen = torch.zeros_like(roles, dtype=torch.bool)
+        for role in self.active_roles:
+            seen = seen | (roles == role)
+        return roles.masked_fill(~seen, ROLE_PAD)
+
     def forward(self, feats: Tensor, roles: Tensor, boxes: Tensor | None = None,
                 source_bin: tuple[Tensor | None, Tensor | None] = (None, None)) -> tuple[Tensor, Tensor]:
         """feats (B, R, D), roles (B, R) long, boxes (B, R, 4) normalised xyxy (read by the add-ons only),
@@ -97,7 +108,7 @@ class CaseRelationBlock(nn.Module):
             h = h.to(proj.dtype).masked_scatter(is_role[..., None], proj)
             valid = valid | is_role
         h = h + self.role_embedding(roles.masked_fill(~valid, ROLE_PAD))       # (B, R, d)
-        inputs = CRBInputs(feats, roles, boxes, valid, source_bin)
+        inputs = CRBInputs(feats, self.seen_roles(roles), boxes, valid, source_bin)   # add-ons: seen streams only
         for addon in self.addons:                                               # add-ons
             h = addon.add(self, h, inputs)                                      # (B, R, d)
         return h, valid
@@ -116,6 +127,11 @@ class SharedRegionEmbedding(nn.Module):
         valid = roles == ROLE_OF_STREAM["context"]                              # (B, R)
         h = self.proj(feats) * valid[..., None].to(feats.dtype)                # (B, R, d), padding rows 0
         return h, valid
+
+    def seen_roles(self, roles: Tensor) -> Tensor:
+        """roles (B, R) long with every region but the context's given as padding (ROLE_PAD): what ORT sees, as
+        :meth:`CaseRelationBlock.seen_roles` says it for CRT."""
+        return roles.masked_fill(roles != ROLE_OF_STREAM["context"], ROLE_PAD)
 
 
 # ---- encoder, eqs. (3)-(9) -----------------------------------------------------------------------------------

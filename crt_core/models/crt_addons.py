@@ -30,10 +30,10 @@ from torch import Tensor, nn
 
 from crt_core.config import ModelConfig
 from crt_core.errors import UserError
-from crt_core.models.base import FeatureBatch
+from crt_core.models.base import ROLE_PAD, FeatureBatch
 from crt_core.models.crb_hook import CRBAddon
 from crt_core.models.crb_position import PositionInCRB
-from crt_core.models.relations import RELATION_KINDS, RelationsInCRB, same_kind_loss
+from crt_core.models.relations import RELATION_KINDS, UNLABELLED, RelationsInCRB, same_kind_loss
 from crt_core.models.source_bin import SourceBinInCRB
 from crt_core.models.spatial_plan import PLAN_INPUTS, SpatialPlan, plan_loss
 
@@ -94,7 +94,9 @@ def spatial_plan_for(config: ModelConfig) -> SpatialPlan | None:
 
 def encoded_state(config: ModelConfig, crb: nn.Module, plan: SpatialPlan | None, batch: FeatureBatch,
                   memory: Tensor) -> dict[str, Any]:
-    """What the add-ons put in the encoder's state (nothing for the paper's CRT), memory (B, R', d):
+    """What the add-ons put in the encoder's state (nothing for the paper's CRT), memory (B, R', d), from the
+    regions of the streams the model sees (``crb.seen_roles``: under an ablation without the context stream the
+    context regions count for nothing here either):
 
     - ``same_kind_loss``: model.crt.same_kind_weight × the pairwise same-kind objective over the batch's labelled
       regions, when the model learns its relations and the batch carries ``region_kinds`` (training batches);
@@ -103,12 +105,14 @@ def encoded_state(config: ModelConfig, crb: nn.Module, plan: SpatialPlan | None,
     """
     state: dict[str, Any] = {}
     relation = getattr(crb, "relation", None)
+    roles = crb.seen_roles(batch.region_roles)          # (B, R): a stream the model does not see is padding
     if relation is not None and relation.embedding is not None and batch.region_kinds is not None:
-        loss, _ = same_kind_loss(relation.embedding, batch.region_feats, batch.region_kinds)
+        kinds = batch.region_kinds.masked_fill(roles == ROLE_PAD, UNLABELLED)     # (B, R): seen regions only
+        loss, _ = same_kind_loss(relation.embedding, batch.region_feats, kinds)
         state["same_kind_loss"] = config.crt.same_kind_weight * loss
     if plan is not None:      # the target is slot 0 of the CRB order, kept by drop_empty_slots
         extra = None if relation is None else relation.similarities(
-            batch.region_feats, batch.region_boxes, batch.region_roles)[2]        # (B, 1) look-alike score
+            batch.region_feats, batch.region_boxes, roles)[2]                   # (B, 1) look-alike score
         logit = plan.logit(memory[:, 0], extra)                                  # (B,)
         state["plan"] = plan.choose(logit, batch.plan_labels)                     # (B,) long
         state["plan_logit"] = logit
