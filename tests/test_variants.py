@@ -173,3 +173,29 @@ def test_the_main_job_trains_the_diagnostic_variants_on_one_seed_and_the_readme_
     assert main_job_seeds("paper", "signed", (0, 1, 2, 3, 4)) == (0, 1, 2, 3, 4)
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
     assert "DIAGNOSTIC_VARIANTS" in readme and all(VARIANTS[v].description in readme for v in DIAGNOSTIC_VARIANTS)
+
+
+def test_the_main_job_trains_variant_best_under_f_on_every_seed_and_smoke_under_g_only(monkeypatch):
+    """The thesis tested on the variant (the claims row "[ours] CRT + all the variants (g) above (f)") needs best's
+    (f) runs on every seed of the profile: the runs that notebook 04's variant cell asks ensure_runs for include
+    them, beside best (g) on the same seeds; under smoke best trains under (g) alone."""
+    import pandas as pd
+
+    from crt_core.experiments import grid as grid_module
+    from crt_core.experiments.variants import default_variants, main_job_conditions
+
+    asked = []
+    monkeypatch.setattr(grid_module, "run_grid", lambda profile, specs, **k: asked.append(list(specs)) or pd.DataFrame())
+    seeds = get_profile("default").seeds
+    grid_module.ensure_runs("default", methods=("crt",), conditions=("g",), progress=False,
+                            variants=default_variants("default"))
+    runs = {(s.variant, s.condition, s.seed) for s in asked[-1]}
+    assert {("best", "f", s) for s in seeds} | {("best", "g", s) for s in seeds} <= runs
+    assert not {(v, c, s) for v, c, s in runs if c == "f" and v != "best"}      # the diagnostics: (g) only
+    assert ("", "f", seeds[0]) not in runs                 # conditions=("g",): no faithful (f) run is asked here
+    assert main_job_conditions("default", "best") == ("g", "f") == main_job_conditions("paper", "best")
+    assert main_job_conditions("smoke", "best") == ("g",) and main_job_conditions("default", "signed") == ("g",)
+    grid_module.ensure_runs("smoke", methods=("crt",), conditions=("g",), progress=False,
+                            variants=default_variants("smoke"))
+    assert {(s.variant, s.condition) for s in asked[-1] if s.variant} == {("best", "g")}
+    assert RunSpec("crt", "f", 2, "best").run_id("default") == "default_crt-best_f_s2"

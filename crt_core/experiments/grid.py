@@ -64,7 +64,8 @@ from crt_core.experiments.parallel_runs import expected_cost, run_parallel
 from crt_core.experiments.progress import LoopProgress
 from crt_core.experiments.results import load_results
 from crt_core.experiments.run_diagnostics import run_diagnostics
-from crt_core.experiments.variants import check_variant, main_job_seeds, variant_method, variant_profile
+from crt_core.experiments.variants import (check_variant, main_job_conditions, main_job_seeds, variant_method,
+                                             variant_profile)
 from crt_core.folders import claim_folder
 from crt_core.paths import atomic_write_text, read_json, resolve
 from crt_core import stage_timing
@@ -115,6 +116,15 @@ def grid(profile: Profile, methods: tuple[str, ...] = METHODS, conditions: tuple
         specs += [RunSpec("crt", c, s) for c in conditions if c != "g" for s in seeds]
     specs += [RunSpec("crt", "g", s, v) for v in variants for s in seeds]
     return specs
+
+
+def main_job_variant_specs(profile: Profile, variants: tuple[str, ...]) -> list[RunSpec]:
+    """The main job's runs of the named CRT ``variants``: each under its conditions
+    (:func:`~crt_core.experiments.variants.main_job_conditions`: (g), and (f) too for variant best outside smoke)
+    on its seeds (:func:`~crt_core.experiments.variants.main_job_seeds`: a diagnostic variant of the default
+    profile on its first), every condition of a variant on the same seeds."""
+    return [RunSpec("crt", c, s, v) for v in variants for c in main_job_conditions(profile.name, v)
+            for s in main_job_seeds(profile.name, v, tuple(profile.seeds))]
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -343,13 +353,12 @@ def ensure_runs(profile_name: str, methods: tuple[str, ...] = METHODS, condition
                 results_dir: str | Path = "results/runs", progress: bool = True, overrides: list[str] | None = None,
                 variants: tuple[str, ...] = ()) -> pd.DataFrame:
     """What the notebooks call: the profile's grid restricted to ``methods`` × ``conditions`` (CRT only for
-    conditions other than g) plus the named CRT ``variants`` (condition g; a diagnostic variant of the default
-    profile on its first seed only, :func:`~crt_core.experiments.variants.main_job_seeds`), trained where not
-    finished, as a DataFrame of finished runs."""
+    conditions other than g) plus the main job's runs of the named CRT ``variants`` (:func:`main_job_variant_specs`,
+    whatever ``conditions`` says: variant best under (g) and (f), a diagnostic variant of the default profile on
+    its first seed only), trained where not finished, as a DataFrame of finished runs."""
     profile = apply_overrides(get_profile(profile_name), overrides or [])
-    specs = [s for s in grid(profile, methods=methods, conditions=conditions, variants=tuple(variants))
-             if (s.condition in conditions or s.variant)
-             and (not s.variant or s.seed in main_job_seeds(profile.name, s.variant, profile.seeds))]
+    specs = [s for s in grid(profile, methods=methods, conditions=conditions) if s.condition in conditions]
+    specs += main_job_variant_specs(profile, tuple(variants))
     df = run_grid(profile, specs, results_dir=results_dir, progress=progress)
     wanted = {s.run_id(profile.name) for s in specs}
     return df[df["run_id"].isin(wanted)].reset_index(drop=True) if len(df) else df

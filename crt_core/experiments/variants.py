@@ -2,9 +2,10 @@
 (by their paths under ``model``, as ``--set`` names them: ``crt.relations``), run as their own rows beside it
 (never changing the faithful default).
 
-A grid run of a variant is ``RunSpec("crt", "g", seed, variant)``; its run id is
-``<profile>_crt-<variant>_g_s<seed>`` and its results load with method ``crt-<variant>`` (:func:`variant_method`),
-so every table keyed by method gives it its own row.
+A grid run of a variant is ``RunSpec("crt", condition, seed, variant)``, condition (g) unless the variant is
+trained under an ablation too (:func:`main_job_conditions`); its run id is
+``<profile>_crt-<variant>_<condition>_s<seed>`` and its results load with method ``crt-<variant>`` and that
+condition (:func:`variant_method`), so every table keyed by method and condition gives it its own row.
 
 - ``signed``: the signed displacement (δx, δy keep their sign, embedded as the paper embeds Λ), so a region left
   of the target differs from one right of it (:func:`crt_core.geometry.displacement`);
@@ -132,10 +133,28 @@ def main_job_seeds(profile_name: str, variant: str, seeds: tuple[int, ...]) -> t
     return seeds[:1] if profile_name == "default" and variant in DIAGNOSTIC_VARIANTS else seeds
 
 
+# The paper's thesis (context lets CRT single out the target, section I) tested on a variant too: the variant under
+# condition (f), the paper's ablation without the context stream X_cont, against itself under (g), on unique
+# identification of look-alike targets (the claims row of crt_core.report.tables.claims). Such a run feeds a claim,
+# so the main job trains it on every seed, by the rule of every run; under smoke (CI and the notebook checks) the
+# variant trains under (g) alone, as the other variants do there.
+CONTEXT_ABLATION = "f"
+THESIS_VARIANTS = ("best",)
+
+
+def main_job_conditions(profile_name: str, variant: str) -> tuple[str, ...]:
+    """The ablation conditions the main job of ``profile_name`` trains ``variant`` under: (g), and
+    :data:`CONTEXT_ABLATION` (f) too for a variant the thesis is tested on (:data:`THESIS_VARIANTS`) outside the
+    smoke profile."""
+    thesis = variant in THESIS_VARIANTS and profile_name != "smoke"
+    return ("g", CONTEXT_ABLATION) if thesis else ("g",)
+
+
 def default_variants(profile_name: str) -> tuple[str, ...]:
     """The variants a profile's main job trains beside the faithful CRT, 3 seeds each under ``default``: the rows
-    the disambiguation study reports (signed geometry, position, relations, and all of them together), so that
-    each part that "best" adds on the paper's geometry and relations shows on its own. ``plan`` and
+    the disambiguation study reports (signed geometry, position, relations, and all of them together; "best" under
+    (f) too, :func:`main_job_conditions`), so that each part that "best" adds on the paper's geometry and relations
+    shows on its own. ``plan`` and
     ``source_bin`` alone are one command away (``crt grid --variant plan``); under ``smoke`` (CI and notebook
     checks) the combination alone shows the rows work."""
     return ("best",) if profile_name == "smoke" else MAIN_JOB_VARIANTS
