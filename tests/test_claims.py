@@ -414,13 +414,70 @@ def test_identification_claims_bootstrap_the_look_alike_hits_over_images(tmp_pat
         (d / "predictions.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines))
     df = pd.DataFrame([{"run_id": "x_crt_g_s0", "method": "crt", "condition": "g"},
                        {"run_id": "x_crt_f_s0", "method": "crt", "condition": "f"}])
-    thesis, variant = identification_claim_rows(tmp_path, df, "x", n_boot=200, scenes=scenes)
+    thesis, variant, variant_thesis = identification_claim_rows(tmp_path, df, "x", n_boot=200, scenes=scenes)
     assert thesis.ours == pytest.approx(50.0)             # 6 look-alike targets: (g) gets 3, (f) none
     assert thesis.low > 0 and thesis.verdict == "holds"
     assert "6 look-alike targets, 3 images" in thesis.detail
     assert variant.verdict == "no data" and "crt-best" in variant.detail
+    assert variant_thesis.verdict == "no data" and variant_thesis.detail == (
+        "no data: no finished run of crt-best (g) or crt-best (f)")
     none = identification_claim_rows(tmp_path, df, "not-a-profile", n_boot=200)
     assert all(r.verdict == "no data" and "not-a-profile" in r.detail for r in none)
+
+
+def _look_alike_scenes():
+    """Three hand-made scenes of two red cans (look-alikes of each other) and a blue cup."""
+    from crt_core.data.records import BBox, Scene, SceneObject
+
+    def obj(x, colour="red"):
+        meta = {"category": "can", "colours": [colour], "bin": "bl", "ambiguous": colour == "red"}
+        return SceneObject(BBox(x, 400, 40, 40), "tr", ["move the red can to the top right box"],
+                           extra={"synthetic": meta})
+
+    return [Scene(f"{i}.png", [obj(100), obj(200), obj(300, "blue")]) for i in range(3)]
+
+
+def _write_predictions(root: Path, run_id: str, first_object: str) -> None:
+    """A run folder whose sentence for each scene's first object is ``first_object``, the plain one elsewhere."""
+    plain = "move the red can to the top right box"
+    d = root / run_id
+    d.mkdir()
+    lines = [{"key": f"{i}.png#{j}", "dest_box": "tr", "prediction": first_object if j == 0 else plain,
+              "references": ["x"]} for i in range(3) for j in range(3)]
+    (d / "predictions.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines))
+
+
+def test_the_thesis_on_variant_best_compares_its_g_runs_with_its_f_runs_and_is_the_repositorys_own(tmp_path):
+    """The row "[ours] CRT + all the variants (g) above (f)": variant best's (g) runs against its (f) runs (never
+    the faithful CRT's (f)), each side's hits averaged over its seeds per look-alike target, paired bootstrap over
+    images; "no data" with the reason while the (f) runs are missing; the tally counts it as the repository's own."""
+    from crt_core.report.tables.claims import identification_claim_rows
+    from crt_core.report.tables.claims_tally import claim_lines, claims_table_from_markdown, is_own
+    from crt_core.report.prose.readme_results import results_paragraph
+
+    left, plain = "move the left red can to the top right box", "move the red can to the top right box"
+    runs = {"x_crt-best_g_s0": left, "x_crt-best_g_s1": plain, "x_crt-best_f_s0": plain, "x_crt-best_f_s1": plain,
+            "x_crt_f_s0": left}                   # the faithful (f) identifies: it must not enter the variant's row
+    for run_id, sentence in runs.items():
+        _write_predictions(tmp_path, run_id, sentence)
+    rows = [{"run_id": r, "method": r.split("_")[1], "condition": r.split("_")[2]} for r in runs]
+    df = pd.DataFrame(rows)
+    row = identification_claim_rows(tmp_path, df, "x", n_boot=200, scenes=_look_alike_scenes())[-1]
+    assert row.claim == "[ours] CRT + all the variants (g) above (f)" and "thesis" in row.group
+    assert row.ours == pytest.approx(25.0)                # (g): 3 of 6 targets in one seed of two; (f): none
+    assert row.low >= 0 and "seeds 2/2, 6 look-alike targets, 3 images" in row.detail
+    without_f = df[~((df["method"] == "crt-best") & (df["condition"] == "f"))]
+    none = identification_claim_rows(tmp_path, without_f, "x", n_boot=200, scenes=_look_alike_scenes())[-1]
+    assert none.verdict == "no data" and none.detail == "no data: no finished run of crt-best (f)"
+
+    table = table_claims([row, none], {"profile": "p", "commit": "c"}, n_boot=200)
+    md = tmp_path / "claims.md"
+    md.write_text(to_markdown(table))
+    lines = claim_lines(claims_table_from_markdown(md))
+    assert [is_own(ln) for ln in lines] == [True, True]
+    text = results_paragraph(table)
+    assert "0 of the paper's claims" in text and "1 of this repository's own" in text
+    assert f"[ours] CRT + all the variants (g) above (f) on unique id. (look-alikes) {row.verdict}" in text
 
 
 def test_listener_rows_name_the_test_references_without_calling_them_a_ceiling():

@@ -40,7 +40,7 @@ def results_paragraph(claims: Table, table_path: str = "paper_tables/default/cla
     out = [f"The claims table (`{table_path}`: paired bootstrap over test images, all seeds, 95% interval; profile "
            f"{prov.get('profile', '?')}, commit {prov.get('commit', '?')}) tests {len(tested)} rows: {len(paper)} of "
            f"the paper's claims (the orderings of its Tables II and III, its error analysis and its stated aims)"
-           + (f" and {len(own)} of this repository's own, which test no claim of the paper ("
+           + (f" and {len(own)} of this repository's own, which test this repository's methods, not the paper's model ("
               f"{'; '.join(ln.name for ln in own)})" if own else "") + "."]
     out.append(f"Of the paper's {len(paper)}, **{are(len(by['holds']), 'holds')}**, "
                f"**{len(by['not shown'])} {be(len(by['not shown']))} not shown** and "

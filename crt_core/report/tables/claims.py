@@ -325,6 +325,9 @@ IDENTIFICATION_CLAIMS = (
      "the paper's thesis: context lets CRT single out the target (section I), measured where it must show"),
     (("crt-best", "g"), ("crt", "g"), "[ours] CRT + all the variants above CRT (g)",
      "ours: the named variant 'best' (crt_core.experiments.variants) against the faithful CRT"),
+    (("crt-best", "g"), ("crt-best", "f"), "[ours] CRT + all the variants (g) above (f)",
+     "ours: the paper's thesis (section I) tested on the named variant 'best'; (f) is the variant without the "
+     "context stream X_cont (the paper's ablation (f))"),
 )
 
 

@@ -3,9 +3,10 @@ repository's own, which of the paper's hold only trivially, and what a contradic
 
 Read back from the table's cells (``claims.md`` is the record), never from the code that made them:
 
-- a row is **the repository's own** when it tests something the paper does not have: a method of ours (the
-  claim names "[ours]" or "listener reranking", :data:`OWN_MARKERS`). Every other row tests a claim of the paper:
-  an ordering of its Tables II and III, its error analysis, its MOS, or its stated thesis (section I);
+- a row is **the repository's own** when it tests something the paper does not have: a method of ours, alone or
+  with the paper's thesis tested on it (the claim names "[ours]" or "listener reranking", :data:`OWN_MARKERS`).
+  Every other row tests a claim of the paper on the paper's model: an ordering of its Tables II and III, its
+  error analysis, its MOS, or its stated thesis (section I);
 - an error-analysis claim "a outnumbers b" **holds trivially** when side b counts no error at all in the
   annotation sheet: one error of side a is then enough. The reason is said from the sheet (for SE: how many of
   the sampled outputs hold a spatial expression at all, :func:`crt_core.evaluation.diagnostics.has_spatial_expression`);
