@@ -55,7 +55,9 @@ def _claims_rows() -> dict[tuple[str, str], ClaimRow]:
             ClaimRow("CRT (g) above (f)", "the paper's thesis", "unique id. (look-alikes)", None, 1.7, -1.9, 5.2,
                      "not shown"),
             ClaimRow("[ours] CRT + all the variants above CRT (g)", "ours", "unique id. (look-alikes)", None, 31.6,
-                     22.6, 40.0, "holds")]
+                     22.6, 40.0, "holds"),
+            ClaimRow("[ours] CRT + all the variants (g) above (f)", "ours", "unique id. (look-alikes)", None, 21.3,
+                     12.9, 29.8, "holds")]
     return {(r.claim, r.metric): r for r in rows}
 
 
@@ -69,7 +71,9 @@ def _lookalike_runs() -> pd.DataFrame:
             {"run_id": "t_crt+scst_g_s0", "method": "crt+scst", "condition": "g", **base, "unique_id_share": 1.4,
              "CIDEr-D": 98.1},
             {"run_id": "t_crt-best_g_s0", "method": "crt-best", "condition": "g", **base, "unique_id_share": 37.5,
-             "spatial_share_lookalike": 64.6, "spatial_share_other": 14.5, "best_epoch": 7.88}]
+             "spatial_share_lookalike": 64.6, "spatial_share_other": 14.5, "best_epoch": 7.88},
+            {"run_id": "t_crt-best_f_s0", "method": "crt-best", "condition": "f", **base, "unique_id_share": 16.2,
+             "spatial_share_lookalike": 30.2, "spatial_share_other": 12.5, "best_epoch": 9.13}]
     return pd.DataFrame(rows)
 
 
@@ -180,7 +184,7 @@ def test_the_committed_records_render_sentences_that_hold():
                  [agg, crt, interval], list(dest.values())),
                 ("look-alike story", lookalike_story(df, claims, caps).sentences, [means, interval, caps],
                  [50, 5, SAMPLES_PER_OBJECT, caps["crt-best"][0] / caps["crt"][0],
-                  df[df["method"] == "crt-best"]["best_epoch"].mean(),
+                  df[(df["method"] == "crt-best") & (df["condition"] == "g")]["best_epoch"].mean(),
                   df[(df["method"] == "crt") & (df["condition"] == "g")]["best_epoch"].mean()]),
                 ("checker credits", checker_credits(df)[1:], [means], [])]
     story = " ".join(rendered[1][1])
@@ -306,3 +310,16 @@ def test_the_readme_claims_block_agrees_with_claims_md_and_a_flipped_verdict_is_
         assert wrong_verdicts(text.replace("Contradicted: ", "Not shown: ", 1), claims)
     planted = CLAIMS_MD.read_text(encoding="utf-8").replace("**not shown**", "**holds**", 1)
     assert wrong_verdicts(planted, claims)
+
+
+def test_the_story_states_the_thesis_on_the_variant_from_its_claims_row_and_its_f_runs():
+    """With variant best's (f) runs and its claims row, the look-alike story says what removing the context stream
+    does to the variant, in the claims row's own verdict form; without the (f) runs it says nothing of it."""
+    from crt_core.report.prose.lookalike_story import VARIANT_THESIS, lookalike_story
+
+    looks, claims, caps = _lookalike_runs(), _claims_rows(), {"crt-best": [8.0], "crt": [4.0]}
+    story = " ".join(lookalike_story(looks, claims, caps).sentences)
+    assert ("its (f) runs single out 16.2%): [ours] CRT + all the variants (g) above (f) on unique id. "
+            "(look-alikes): holds (ours +21.3, 95% CI [+12.9, +29.8])") in story
+    without_f = looks[~((looks["method"] == "crt-best") & (looks["condition"] == "f"))]
+    assert VARIANT_THESIS in story and VARIANT_THESIS not in " ".join(lookalike_story(without_f, claims, caps).sentences)

@@ -6,7 +6,7 @@ context, section I). :func:`lookalike_story` says, from every run's ``metrics.js
 targets: how often its sentences single the target out against the test references, whether its encoder knows a
 look-alike is there (the probes), whether it prefers the true direction, what sampling reaches against beam search,
 what the SCST fine-tuning does, and how the variant "best" compares, with what that comparison confounds (read
-from the runs' ``config.json``). :func:`checker_credits` says what the identification check
+from the runs' ``config.json``), and what removing the context stream does to it (its (f) runs). :func:`checker_credits` says what the identification check
 (:mod:`crt_core.evaluation.identification`) credits besides spatial expressions, from its own word lists.
 """
 from __future__ import annotations
@@ -30,6 +30,7 @@ from crt_core.report.prose.takeaways import Takeaways
 
 UNIQUE_ID = "unique id. (look-alikes)"           # the claims rows' metric for identification
 THESIS, VARIANT = "CRT (g) above (f)", "[ours] CRT + all the variants above CRT (g)"
+VARIANT_THESIS = "[ours] CRT + all the variants (g) above (f)"    # the thesis tested on the variant
 CHANCE = 50.0                                      # balanced accuracy of a probe; a two-way direction choice
 NEAR = 5.0                                         # points from chance that count as "near chance"
 SCST_METHOD, VARIANT_METHOD = "crt+scst", "crt-best"
@@ -197,6 +198,11 @@ def lookalike_story(df: Any, claims: Mapping[tuple[str, str], Any], caps: Mappin
                        f"on average, so its added parts and its longer training are not separated.")
         elif len(cv) == 1 and cv == cg:
             out.append(f"Both trained under the same epoch cap ({cv[0]:g}, `epochs` in the runs' config.json).")
+    variant_thesis = claim_row(claims, VARIANT_THESIS, UNIQUE_ID)
+    vf_uid = _mean(df, VARIANT_METHOD, "unique_id_share", "f")
+    if variant_thesis is not None and _ok(vf_uid):
+        out.append(f"The thesis tested on the variant, against itself without the context stream (its (f) runs "
+                   f"single out {_num(vf_uid)}%): {verdict_phrase(variant_thesis)}.")
     return Takeaways(out or ["No run of this profile has the disambiguation columns."],
                      title="The look-alike story, from the disambiguation table",
                      numbers={"crt": g, "references": ref, "scst": scst_uid, "variant": v_uid})
