@@ -176,3 +176,29 @@ def test_direction_preference_counts_pairs_and_reads_the_model(scene, monkeypatc
     monkeypatch.setattr(dp, "sequence_logprob", fake_logprob)
     out = dp.direction_preference(model, SimpleNamespace(store=store, vocab=vocab), [scene])
     assert out["pairs"] == 2 and out["prefers_true"] == 50.0 and out["mean_logprob_gap"] == 0.0
+
+
+def test_variant_best_under_f_has_its_own_row_beside_its_g_row_and_the_note_says_what_f_is():
+    import pandas as pd
+
+    from crt_core.report.tables.table_disambiguation import table_disambiguation
+
+    runs = [("crt", "g", 30.0), ("crt", "f", 5.0), ("crt-best", "g", 40.0), ("crt-best", "f", 20.0),
+            ("crt-best", "f", 22.0), ("crt-signed", "g", 31.0), ("crt+scst", "g", 29.0), ("sat", "g", 0.0)]
+    df = pd.DataFrame([{"method": m, "condition": c, "seed": k, "unique_id_share": u}
+                       for k, (m, c, u) in enumerate(runs)])
+    table = table_disambiguation(df, {})
+    order = [(r[0].text, r[1].text) for r in table.rows]
+    best_f, best_g = order.index(("[ours] CRT + " + _best_description(), "(f)")), order.index(
+        ("[ours] CRT + " + _best_description(), "(g)"))
+    assert best_g == best_f + 1 and order[0][0] == "SAT" and order[-1][0] == "test references"
+    assert order.index(("[ours] CRT + signed geometry", "(g)")) < best_f      # the variants in their own order
+    assert table.frame().iloc[best_f]["unique id. (look-alikes)"] == "21.0 ± 1.4"
+    assert any("(f) is the full model without the context stream X_cont" in n and "a variant's (f) row" in n
+               for n in table.notes)
+
+
+def _best_description() -> str:
+    from crt_core.experiments.variants import VARIANTS
+
+    return VARIANTS["best"].description

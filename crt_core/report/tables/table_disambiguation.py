@@ -18,7 +18,7 @@ from crt_core.evaluation.expression_kinds import KINDS, kind_key
 from crt_core.experiments.results import aggregate
 from crt_core.experiments.run_diagnostics import SAMPLES_PER_OBJECT
 from crt_core.report.tables.table_format import MISSING, Cell, Table, number_cell
-from crt_core.report.tables.tables_methods import METHOD_ORDER, method_name
+from crt_core.report.tables.tables_methods import METHOD_ORDER, method_name, variant_methods
 
 COLUMNS: dict[str, str] = {
     "unique_id_share": "unique id. (look-alikes)",
@@ -54,15 +54,18 @@ KIND_COLUMNS: dict[str, str] = {kind_key(k, what): f"{k}: {label}" for k in KIND
 
 
 def method_rows(df: pd.DataFrame, columns: Sequence[str], status_of: Mapping[str, str | None]) -> list[list[Cell]]:
-    """One row per (method, condition) of ``df`` in the methods' order: name, condition, seeds, then each of
-    ``columns`` as mean ± std over seeds; a value no run recorded reads "n/a" where the runs record the check
-    (``status_of[column]``, a metrics key) and "missing (run predates the check)" where they do not."""
+    """One row per (method, condition) of ``df`` in the methods' order: the paper's methods first, then this
+    repository's rows (:func:`~crt_core.report.tables.tables_methods.variant_methods`), each method's conditions
+    in order (a variant's (f) beside its (g)); name, condition, seeds, then each of ``columns`` as mean ± std over
+    seeds; a value no run recorded reads "n/a" where the runs record the check (``status_of[column]``, a metrics
+    key) and "missing (run predates the check)" where they do not."""
     rows: list[list[Cell]] = []
     if df.empty:
         return rows
     agg = aggregate(df, tuple(columns))
-    order = {m: k for k, m in enumerate(METHOD_ORDER)}
-    agg = agg.assign(_o=agg["method"].map(lambda m: order.get(m, len(order)))).sort_values(["_o", "condition"])
+    order = {m: k for k, m in enumerate((*METHOD_ORDER, *variant_methods()))}
+    agg = agg.assign(_o=agg["method"].map(lambda m: order.get(m, len(order)))).sort_values(
+        ["_o", "method", "condition"], kind="stable")
     for _, r in agg.iterrows():
         rows_of = (df["method"] == r["method"]) & (df["condition"] == r["condition"])
         cells = []
@@ -114,7 +117,12 @@ def table_disambiguation(df: pd.DataFrame, prov: dict[str, Any]) -> Table:
              "spatial expression: table_expression_kinds.",
              "Beam-search output, one sentence per (image, object); the synthetic metadata decides, so the columns "
              "but colour repeated are n/a on the real PFN-PIC. spatial true is n/a where no sentence has a spatial expression to check.",
-             "From the trained model (CRT (g) and its variants; n/a for the others): spatial in samples, the spatial shares over "
+             "condition: the paper's ablation of CRT's input streams (Table III); (f) is the full model without the "
+             "context stream X_cont, (g) all three streams, and a variant's (f) row is that variant trained without "
+             "X_cont (the paper's thesis tested on it: the claims row '[ours] CRT + all the variants (g) above (f)'). "
+             "The baselines are (g): all the inputs they can see.",
+             "From the trained model (CRT (g) and its variants' (g) runs; n/a for the others): spatial in samples, "
+             "the spatial shares over "
              f"{SAMPLES_PER_OBJECT} sentences per test object drawn at temperature 1 (a model that has learnt when "
              "one is needed draws it more often for look-alikes, even where beam search hides it); some sample "
              "identifies, the share of look-alike targets of which at least one draw singles the target out (what "

@@ -254,14 +254,19 @@ def rerank_note(rerank: pd.DataFrame | None) -> list[str]:
             + (f" {dest}" if (dest := rerank_destination_text(rerank)) else "")]
 
 
+def variant_methods() -> tuple[str, ...]:
+    """The method labels of this repository's rows in the order the tables list them: the faithful CRT's SCST
+    fine-tuning, then each named CRT variant of :data:`crt_core.experiments.variants.VARIANTS` in its order, each
+    followed by its SCST fine-tuning (``<method>+scst``)."""
+    return (f"crt{SCST_SUFFIX}", *(m for name in VARIANTS for m in (f"crt-{name}", f"crt-{name}{SCST_SUFFIX}")))
+
+
 def variant_rows(agg: pd.DataFrame, extras: list[str], reason: str) -> list[list[Cell]]:
-    """One "[ours] CRT + <variant>" row (object unit) per named CRT variant with finished runs, in the order of
-    :data:`crt_core.experiments.variants.VARIANTS`, each fine-tuned by SCST after it (``<method>+scst``), the
-    faithful CRT's SCST row first."""
+    """One "[ours] CRT + <variant>" row (object unit) per named CRT variant with finished runs, condition (g), in
+    the order of :func:`variant_methods`."""
     rows = []
     present = set(agg["method"]) if len(agg) else set()
-    variants = [m for name in VARIANTS for m in (f"crt-{name}", f"crt-{name}{SCST_SUFFIX}")]
-    for method in (f"crt{SCST_SUFFIX}", *variants):
+    for method in variant_methods():
         row = lookup(agg, method, "g") if method in present else None
         if row is None:
             continue
