@@ -6,12 +6,12 @@ import math
 import pytest
 import torch
 
-from crt_core.models.activations import tanh, tanh_reference
+from crt_core.models.activations import tanh
 
 
 def test_values_agree_with_torch_tanh_across_the_range():
     x = torch.cat([torch.linspace(-30, 30, 20001), torch.randn(10000) * 3, torch.tensor([0.0, -0.0, 1e-8, -1e-8])])
-    assert torch.allclose(tanh(x), tanh_reference(x), rtol=0, atol=3e-7)
+    assert torch.allclose(tanh(x), torch.tanh(x), rtol=0, atol=3e-7)
     assert tanh(torch.tensor([40.0, -40.0])).tolist() == [1.0, -1.0]
 
 
@@ -28,7 +28,7 @@ def test_gradient_is_tanhs():
     b = a.detach().clone().requires_grad_()
     g = torch.randn(4, 7, 5)
     tanh(a).backward(g)
-    tanh_reference(b).backward(g)
+    torch.tanh(b).backward(g)
     assert torch.allclose(a.grad, b.grad, rtol=0, atol=1e-6)
 
 

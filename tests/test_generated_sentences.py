@@ -19,6 +19,7 @@ import pytest
 
 from crt_core.report.tables.claims import ClaimRow
 from crt_core.report.prose.sentence_check import numbers_in, unsupported_numbers, wrong_comparisons, wrong_verdicts
+from tests.hand_made_records import ablation_runs
 
 REPO = Path(__file__).resolve().parents[1]
 RUNS = REPO / "results" / "runs"
@@ -37,14 +38,7 @@ KNOWN_STALE = {
 
 # ---- hand-made records --------------------------------------------------------------------------------------------
 def _ablation_runs() -> pd.DataFrame:
-    from crt_core.config import ABLATIONS
-
-    scores = {"a": 16.1, "b": 26.5, "c": 88.9, "d": 29.9, "e": 93.6, "f": 97.1, "g": 93.7}
-    return pd.DataFrame([{"run_id": f"t_crt_{c}_s{s}", "method": "crt", "condition": c, "seed": s,
-                          "CIDEr-D": v + 0.4 * s, "dest_accuracy": 100.0 if "destination" in ABLATIONS[c] else 24.0 * s,
-                          "dest_coverage": 100.0 if "destination" in ABLATIONS[c] or s else 0.0,
-                          "distinct_sentences": 1 + s if "target" not in ABLATIONS[c] else 380 + s, "test_images": 20,
-                          "test_objects": 481, "best_epoch": 0.25 * (s + 1)} for c, v in scores.items() for s in (0, 1)])
+    return ablation_runs(blind_dest_per_seed=24.0)
 
 
 def _claims_rows() -> dict[tuple[str, str], ClaimRow]:

@@ -250,16 +250,9 @@ def _runs_frame():
 
 
 def _ablation_frame():
-    import pandas as pd
+    from tests.hand_made_records import ablation_runs
 
-    from crt_core.config import ABLATIONS
-
-    scores = {"a": 16.1, "b": 26.5, "c": 88.9, "d": 29.9, "e": 93.6, "f": 97.1, "g": 93.7}
-    return pd.DataFrame([{"run_id": f"t_crt_{c}_s{s}", "method": "crt", "condition": c, "seed": s,
-                          "CIDEr-D": v + 0.4 * s, "dest_accuracy": 100.0 if "destination" in ABLATIONS[c] else 18.0 * s,
-                          "dest_coverage": 100.0 if "destination" in ABLATIONS[c] or s else 0.0,
-                          "distinct_sentences": 1 + s if "target" not in ABLATIONS[c] else 380 + s, "test_images": 20,
-                          "test_objects": 481, "best_epoch": 0.25 * (s + 1)} for c, v in scores.items() for s in (0, 1)])
+    return ablation_runs(blind_dest_per_seed=18.0)
 
 
 def _rerank_frame(cis):

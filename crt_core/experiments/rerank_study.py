@@ -67,17 +67,16 @@ def candidate_tables(model: Any, data: Any, scenes: Sequence[Any], listener: Any
     for start in range(0, len(samples), batch_size):
         batch = data.store.batch(samples[start: start + batch_size]).to(device)
         chunk_queries = queries[start: start + batch_size]
-        beams = {k: make_candidates(model, batch, dataclasses.replace(base, rerank_candidates=k, rerank_samples=0))
-                 for k in widths}
-        drawn = (make_candidates(model, batch, dataclasses.replace(base, rerank_candidates=0), gen)
-                 if base.rerank_samples else None)
+        parts = {k: make_candidates(model, batch, dataclasses.replace(base, rerank_candidates=k, rerank_samples=0))
+                 for k in widths}                                                  # one beam search per width
+        if base.rerank_samples:                                                    # one set of samples for every K
+            parts["samples"] = make_candidates(model, batch, dataclasses.replace(base, rerank_candidates=0), gen)
+        texts = {name: [[data.vocab.decode(r) for r in row] for row in part.tokens.cpu().tolist()]
+                 for name, part in parts.items()}
         for key in ("plain", *ks):
-            parts = [beams[plain_beam if key == "plain" else key]] + ([drawn] if drawn is not None and key != "plain"
-                                                                      else [])
-            rows = [sum(per_part, []) for per_part in zip(*[[[data.vocab.decode(r) for r in row]
-                                                             for row in part.tokens.cpu().tolist()]
-                                                            for part in parts])]
-            spk = torch.cat([part.speaker.cpu() for part in parts], dim=1)
+            names = [plain_beam] if key == "plain" else [key] + (["samples"] if "samples" in parts else [])
+            rows = [sum(per_query, []) for per_query in zip(*(texts[n] for n in names))]
+            spk = torch.cat([parts[n].speaker.cpu() for n in names], dim=1)
             lp, good = listener_logprob(listener, rows, chunk_queries, data.store, data.vocab)
             c = cols[key]
             c["sents"] += rows

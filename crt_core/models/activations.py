@@ -38,8 +38,3 @@ def tanh(x: Tensor) -> Tensor:
     if x.device.type != "cpu":
         return torch.tanh(x)
     return SigmoidTanh.apply(x)
-
-
-def tanh_reference(x: Tensor) -> Tensor:
-    """torch's own tanh, the reference the tests hold :func:`tanh` to."""
-    return torch.tanh(x)
